@@ -1,0 +1,42 @@
+"""The ``casnet-warp`` command line. Each subcommand lives in ``casnet_warp/commands/<name>.py``
+and exposes ``add_parser(subparsers)``, which registers its parser with ``func=handler``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Subcommand modules, in the order `casnet-warp --help` lists them.
+COMMANDS = ["robots"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="casnet-warp",
+        description="Train one policy for a whole robot family and transfer it zero-shot.",
+    )
+    from casnet_warp import __version__
+
+    parser.add_argument("--version", action="version", version=f"casnet-warp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"casnet_warp.commands.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, KeyError) as exc:  # user errors: no traceback
+        print(f"casnet-warp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
