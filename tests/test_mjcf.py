@@ -1,0 +1,311 @@
+"""MJCF writer: compiles, names, parameters and kinematics checked against MuJoCo C.
+
+The sample robots here (a planar reacher, a 3-D arm with alternating axes, a floating-base
+quadruped) are built from the model directly; other test modules import them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import mujoco
+import numpy as np
+import pytest
+
+from robots.mjcf import custom_numeric, custom_text, to_mjcf
+from robots.model import (
+    Actuator,
+    Base,
+    Joint,
+    Limb,
+    Link,
+    Robot,
+    SimOptions,
+    axis_angle_quat,
+    forward_kinematics,
+    quat_to_mat,
+    sphere_inertial,
+)
+
+
+def planar_reacher(n: int = 3) -> Robot:
+    links = tuple(
+        Link(
+            name=f"link{i}",
+            length=0.1 + 0.01 * i,
+            joint=Joint(
+                axis=(0.0, 0.0, 1.0),
+                range=None if i == 0 else (-3.0, 3.0),
+                damping=1.0,
+                armature=1.0,
+            ),
+            actuator=Actuator(gear=20.0),
+            radius=0.01,
+        )
+        for i in range(n)
+    )
+    return Robot(
+        name="PlanarReacher-3",
+        family="reacher",
+        limbs=(Limb("arm", links, tip_offset=0.01),),
+        options=SimOptions(timestep=0.01, integrator="RK4", frame_skip=2),
+        split="train",
+        tags={"dov_group": 3, "note": 'quotes " and <tags>'},
+    )
+
+
+def spatial_arm() -> Robot:
+    """Five links, alternating axes, tilted frames, skewed link directions, one passive joint."""
+    axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+    dirs = [(0.0, 0.0, 1.0), (0.6, 0.0, 0.8), (0.6, 0.8, 0.0), (1.0, 0.0, 0.0), (0.0, 0.6, 0.8)]
+    links = tuple(
+        Link(
+            name=f"seg{i}",
+            length=0.24 + 0.05 * i,
+            joint=Joint(
+                axis=axes[i],
+                range=(-1.5 + 0.1 * i, 1.5),
+                damping=22.0 + i,
+                frictionloss=9.0 + 0.5 * i,
+                armature=0.1 * i,
+            ),
+            actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.5 + i)),
+            direction=dirs[i],
+            quat=axis_angle_quat((1.0, 0.3, 0.0), 0.3 * i),
+            radius=0.03,
+            density=500.0 + 100 * i,
+        )
+        for i in range(5)
+    )
+    return Robot(
+        name="Arm-5",
+        family="manipulator",
+        limbs=(Limb("arm", links, base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=Base(floating=False, pos=(0.1, -0.2, 0.3), radius=0.05),
+        options=SimOptions(timestep=0.005, integrator="Euler", gravity=(0.0, 0.0, 0.0)),
+        split="test",
+    )
+
+
+def quadruped() -> Robot:
+    limbs = []
+    for k in range(4):
+        ang = math.pi / 4 + k * math.pi / 2
+        hip = Link(
+            f"leg{k}_hip",
+            0.2828,
+            Joint(axis=(0.0, 0.0, 1.0), range=(-0.52, 0.52), damping=1.0, armature=1.0),
+            Actuator(gear=150.0),
+            radius=0.06,
+            density=5.0,
+        )
+        ankle = Link(
+            f"leg{k}_ankle",
+            0.5656,
+            Joint(axis=(0.0, 1.0, 0.0), range=(0.17, 1.57), damping=1.0, armature=1.0),
+            Actuator(gear=150.0),
+            quat=axis_angle_quat((0.0, 1.0, 0.0), 0.7),
+            radius=0.06,
+            density=5.0,
+        )
+        limbs.append(
+            Limb(
+                f"leg{k}",
+                (hip, ankle),
+                base_pos=(0.2 * math.cos(ang), 0.2 * math.sin(ang), 0.0),
+                base_quat=axis_angle_quat((0.0, 0.0, 1.0), ang),
+            )
+        )
+    return Robot(
+        name="Quadruped-test",
+        family="crawler",
+        limbs=tuple(limbs),
+        base=Base(
+            floating=True, pos=(0.0, 0.0, 0.75), radius=0.25, inertial=sphere_inertial(0.25, 5.0)
+        ),
+        options=SimOptions(timestep=0.01, integrator="RK4", frame_skip=5, ground=True),
+    )
+
+
+SAMPLES = {"reacher": planar_reacher, "arm": spatial_arm, "quadruped": quadruped}
+
+
+def compile_mjcf(xml: str) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+def mujoco_frames(model: mujoco.MjModel, robot: Robot, q: np.ndarray) -> dict:
+    """MuJoCo's world poses of every link body and tip site at hinge angles q."""
+    data = mujoco.MjData(model)
+    off = 7 if robot.base.floating else 0
+    data.qpos[off:] = q
+    mujoco.mj_kinematics(model, data)
+    out = {}
+    for link in robot.links:
+        b = data.body(link.name)
+        out[link.name] = (b.xpos.copy(), b.xmat.reshape(3, 3).copy())
+    for limb in robot.limbs:
+        s = data.site(limb.tip_site)
+        out[limb.tip_site] = (s.xpos.copy(), s.xmat.reshape(3, 3).copy())
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_compiles_with_conventional_names_and_order(name):
+    robot = SAMPLES[name]()
+    model = compile_mjcf(to_mjcf(robot))
+    off = 7 if robot.base.floating else 0
+    base = "torso" if robot.base.floating else "base"
+    assert model.nq == off + robot.dof and model.nu == robot.nu
+    assert model.body(base).id == 1
+    if robot.base.floating:
+        assert model.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
+    else:
+        assert model.body(base).jntnum == 0
+    # Joint and actuator order follows Robot.links.
+    for k, link in enumerate(robot.links):
+        j = model.joint(f"{link.name}_joint")
+        assert j.type == mujoco.mjtJoint.mjJNT_HINGE
+        assert j.qposadr[0] == off + k
+        assert model.body(link.name).id == j.bodyid[0]
+        assert model.geom(f"{link.name}_geom").bodyid[0] == model.body(link.name).id
+    motors = [lk.name for lk in robot.links if lk.actuator is not None]
+    for a, lname in enumerate(motors):
+        assert model.actuator(f"{lname}_motor").id == a
+        assert model.actuator_trnid[a, 0] == model.joint(f"{lname}_joint").id
+    for limb in robot.limbs:
+        assert model.site(limb.tip_site).bodyid[0] == model.body(limb.links[-1].name).id
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_parameters_reach_mujoco(name):
+    robot = SAMPLES[name]()
+    model = compile_mjcf(to_mjcf(robot))
+    o = robot.options
+    assert model.opt.timestep == o.timestep
+    integ = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegrator.mjINT_EULER}
+    assert model.opt.integrator == integ[o.integrator]
+    np.testing.assert_array_equal(model.opt.gravity, o.gravity)
+    assert model.opt.disableflags == 0
+    for link in robot.links:
+        j = model.joint(f"{link.name}_joint")
+        np.testing.assert_allclose(j.axis, link.joint.axis, rtol=0, atol=1e-15)
+        assert bool(j.limited[0]) == link.joint.limited
+        if link.joint.limited:
+            np.testing.assert_array_equal(j.range, link.joint.range)
+        assert model.dof_damping[j.dofadr[0]] == link.joint.damping
+        assert model.dof_frictionloss[j.dofadr[0]] == link.joint.frictionloss
+        assert model.dof_armature[j.dofadr[0]] == link.joint.armature
+        g = model.geom(f"{link.name}_geom")
+        assert g.type == mujoco.mjtGeom.mjGEOM_CAPSULE and g.size[0] == link.radius
+        np.testing.assert_allclose(2 * g.size[1], link.length, rtol=1e-14)
+        if link.actuator is not None:
+            a = model.actuator(f"{link.name}_motor")
+            assert a.gear[0] == link.actuator.gear and bool(a.ctrllimited[0])
+            np.testing.assert_array_equal(a.ctrlrange, link.actuator.ctrlrange)
+            assert a.gaintype == mujoco.mjtGain.mjGAIN_FIXED and a.gainprm[0] == 1.0
+            assert a.biastype == mujoco.mjtBias.mjBIAS_NONE
+    # Metadata in <custom>.
+    assert custom_numeric(model, "casnet_frame_skip").tolist() == [o.frame_skip]
+    assert custom_text(model, "casnet_family") == robot.family
+    assert json.loads(custom_text(model, "casnet_tags")) == robot.tags
+    assert custom_text(model, "casnet_split") == robot.split
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_forward_kinematics_matches_mujoco(name):
+    robot = SAMPLES[name]()
+    model = compile_mjcf(to_mjcf(robot))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(-2.0, 2.0, robot.dof)
+        ours = forward_kinematics(robot, q)
+        ref = mujoco_frames(model, robot, q)
+        for key, (p, r) in ref.items():
+            np.testing.assert_allclose(ours[key][0], p, rtol=0, atol=1e-12, err_msg=key)
+            np.testing.assert_allclose(ours[key][1], r, rtol=0, atol=1e-12, err_msg=key)
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_explicit_inertia_equals_mujoco_capsule_inference(name):
+    """Strip the explicit <inertial> of every link and let MuJoCo infer it from the capsule
+    geom at the link's density: masses, centres and full tensors (off-diagonal order included,
+    the arm's skewed links have all three products of inertia) must agree."""
+    robot = SAMPLES[name]()
+    xml = to_mjcf(robot)
+    model = compile_mjcf(xml)
+    inferred = xml.replace('inertiafromgeom="false"', 'inertiafromgeom="true"')
+    for link in robot.links:
+        body_start = inferred.index(f'<body name="{link.name}"')
+        head, tail = inferred[:body_start], inferred[body_start:]
+        tail = re.sub(r"<inertial [^>]*/>", "", tail, count=1)
+        tail = tail.replace(
+            f'name="{link.name}_geom" ', f'name="{link.name}_geom" density="{link.density!r}" ', 1
+        )
+        inferred = head + tail
+    assert inferred.count("<inertial") == (1 if robot.base.inertial is not None else 0)
+    ref = compile_mjcf(inferred)
+    for link in robot.links:
+        mine, theirs = model.body(link.name), ref.body(link.name)
+        np.testing.assert_allclose(mine.mass, theirs.mass, rtol=1e-12)
+        np.testing.assert_allclose(mine.ipos, theirs.ipos, rtol=0, atol=1e-14)
+        full_mine = _full_inertia(mine)
+        full_ref = _full_inertia(theirs)
+        np.testing.assert_allclose(full_mine, full_ref, rtol=0, atol=1e-12 * np.abs(full_ref).max())
+    if name == "arm":  # the test would not see a swapped ixy/ixz/iyz order without these
+        for seg in ("seg1", "seg2", "seg4"):
+            assert np.abs(_full_inertia(model.body(seg))[[0, 0, 1], [1, 2, 2]]).max() > 1e-6
+
+
+def _full_inertia(body) -> np.ndarray:
+    r = quat_to_mat(body.iquat)
+    return r @ np.diag(body.inertia) @ r.T
+
+
+def test_disable_flags():
+    robot = spatial_arm()
+    model = compile_mjcf(to_mjcf(robot, disable=("limit", "frictionloss")))
+    bits = mujoco.mjtDisableBit
+    assert model.opt.disableflags == int(bits.mjDSBL_LIMIT) | int(bits.mjDSBL_FRICTIONLOSS)
+    with pytest.raises(ValueError, match="unknown MJCF option flag 'limits'"):
+        to_mjcf(robot, disable=("limits",))
+
+
+def test_no_contacts_without_ground_even_when_links_overlap():
+    robot = planar_reacher(4)
+    model = compile_mjcf(to_mjcf(robot))
+    data = mujoco.MjData(model)
+    data.qpos[:] = [0.0, 2.9, 2.9, 2.9]  # folds the chain back onto itself
+    mujoco.mj_forward(model, data)
+    assert data.ncon == 0
+    # Positive control: with contacts allowed the same pose does collide.
+    colliding = to_mjcf(robot).replace('contype="0" conaffinity="0"', 'contype="1" conaffinity="1"')
+    model2 = compile_mjcf(colliding)
+    data2 = mujoco.MjData(model2)
+    data2.qpos[:] = data.qpos
+    mujoco.mj_forward(model2, data2)
+    assert data2.ncon > 0
+
+
+def test_crawler_touches_floor_only():
+    robot = quadruped()
+    model = compile_mjcf(to_mjcf(robot))
+    data = mujoco.MjData(model)
+    floor = model.geom("floor").id
+    # Fold the legs inward so that they cross below the torso, then let it fall.
+    seen = 0
+    for _ in range(150):
+        data.ctrl[:] = 1.0
+        mujoco.mj_step(model, data)
+        for c in data.contact[: data.ncon]:
+            assert floor in (c.geom1, c.geom2), (c.geom1, c.geom2)
+            seen += 1
+    assert seen > 0
+
+
+def test_writer_rejects_tags_that_are_not_json():
+    robot = planar_reacher().replace(tags={"f": object()})
+    with pytest.raises(ValueError, match="JSON"):
+        to_mjcf(robot)
