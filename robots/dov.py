@@ -1,0 +1,239 @@
+"""Dimensions of variation (DOVs): the paper's DOV limits per family, limit checks, DOV vectors
+and a distance between robots normalised by the limits.
+
+The limits are the paper's table "envDetails"; ``docs/robots.md`` gives the interpretation of
+every entry, the meaning of "widened by p %" and the math of :func:`distance`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from robots.model import Robot, ValidationError
+
+__all__ = [
+    "Interval",
+    "DOVLimits",
+    "PAPER_LIMITS",
+    "paper_limits",
+    "limits_for",
+    "check_dov_limits",
+]
+
+# A widened lower bound of a positive quantity (length, span, gain) never goes below this
+# fraction of the interval's centre, so every widened robot stays physical.
+WIDEN_FLOOR_FRACTION = 0.1
+# A hinge range wider than a full turn is meaningless.
+MAX_JOINT_SPAN = 2.0 * math.pi
+# Values exactly on a limit pass; this absorbs the rounding of cm -> m and similar.
+LIMIT_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A closed interval ``[lo, hi]`` of one continuous DOV."""
+
+    lo: float
+    hi: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi) and self.lo < self.hi):
+            raise ValueError(f"Interval needs finite lo < hi, got [{self.lo}, {self.hi}]")
+
+    @property
+    def centre(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+    @property
+    def width(self) -> float:
+        return self.hi - self.lo
+
+    def contains(self, x: float, tol: float = LIMIT_TOL) -> bool:
+        return self.lo - tol <= x <= self.hi + tol
+
+    def widened(self, percent: float, cap: float | None = None) -> Interval:
+        """The interval widened by ``percent`` % of its centre on each side.
+
+        ``[c - h, c + h]`` becomes ``[c - h - c p/100, c + h + c p/100]``: for the manipulator
+        limits "nominal +- 25 %" widening by 25 % gives "nominal +- 50 %", the paper's steps.
+        The lower bound is floored at ``WIDEN_FLOOR_FRACTION * c`` (values stay positive) and
+        the upper bound capped at ``cap`` when given.
+        """
+        if not math.isfinite(percent) or percent < 0:
+            raise ValueError(f"widening percent must be a finite number >= 0, got {percent!r}")
+        c = self.centre
+        grow = abs(c) * percent / 100.0
+        lo = max(self.lo - grow, WIDEN_FLOOR_FRACTION * c)
+        hi = self.hi + grow
+        if cap is not None:
+            hi = min(hi, cap)
+        return Interval(lo, hi)
+
+    def __str__(self) -> str:
+        return f"[{self.lo:.6g}, {self.hi:.6g}]"
+
+
+@dataclass(frozen=True)
+class DOVLimits:
+    """The DOV limits of one family (paper table "envDetails"), in SI units.
+
+    A field that is ``None`` is not a DOV of that family (it is fixed, or it does not exist).
+
+    Attributes:
+        family: ``"reacher"``, ``"crawler"`` or ``"manipulator"``.
+        dof: allowed numbers of hinge joints of the whole robot (reacher, manipulator).
+        dof_per_leg: allowed hinge counts per leg (crawler).
+        n_legs: allowed numbers of legs (crawler).
+        symmetry: allowed leg symmetries (crawler): ``"radial"``, ``"bilateral"``,
+            ``"irregular"``.
+        link_length: every link's length, m.
+        joint_span: every hinge's range width ``upper - lower``, rad (crawler "joint angle
+            limits [0.7-1.6]").
+        damping: every joint's damping, N m s/rad.
+        frictionloss: every joint's dry friction, N m.
+        gear: every motor's gear = its torque limit at |ctrl| = 1, N m.
+        widened_percent: 0 for the paper's limits, p for limits widened by p %.
+    """
+
+    family: str
+    dof: tuple[int, ...] | None = None
+    dof_per_leg: tuple[int, ...] | None = None
+    n_legs: tuple[int, ...] | None = None
+    symmetry: tuple[str, ...] | None = None
+    link_length: Interval | None = None
+    joint_span: Interval | None = None
+    damping: Interval | None = None
+    frictionloss: Interval | None = None
+    gear: Interval | None = None
+    widened_percent: float = 0.0
+    extra: dict = field(default_factory=dict, compare=False, hash=False)
+
+    def intervals(self) -> dict[str, Interval]:
+        """The continuous DOVs of this family, name -> interval."""
+        out = {}
+        for name in ("link_length", "joint_span", "damping", "frictionloss", "gear"):
+            iv = getattr(self, name)
+            if iv is not None:
+                out[name] = iv
+        return out
+
+    def widened(self, percent: float) -> DOVLimits:
+        """These limits with every continuous DOV widened by ``percent`` % (see
+        :meth:`Interval.widened`); discrete DOVs (DOF counts, legs, symmetry) are unchanged.
+        Widening is relative to the paper's limits: ``widened(25).widened(25)`` is not
+        ``widened(50)``, so always widen the paper's limits."""
+        changes = {}
+        for name, iv in self.intervals().items():
+            cap = MAX_JOINT_SPAN if name == "joint_span" else None
+            changes[name] = iv.widened(percent, cap=cap)
+        return replace(self, widened_percent=self.widened_percent + percent, **changes)
+
+    def with_dof(self, dof: tuple[int, ...]) -> DOVLimits:
+        return replace(self, dof=tuple(dof))
+
+
+PAPER_LIMITS: dict[str, DOVLimits] = {
+    "reacher": DOVLimits(
+        family="reacher",
+        dof=(1, 2, 3, 4, 5),
+        link_length=Interval(0.07, 0.17),
+    ),
+    "crawler": DOVLimits(
+        family="crawler",
+        dof_per_leg=(2, 3),
+        n_legs=(4, 6),
+        symmetry=("bilateral", "radial", "irregular"),
+        joint_span=Interval(0.7, 1.6),
+        link_length=Interval(0.07, 0.17),
+    ),
+    "manipulator": DOVLimits(
+        family="manipulator",
+        dof=(5, 6, 7),
+        # The paper writes "3 +- 25 %" without a unit; read as 3 dm (docs/robots.md).
+        link_length=Interval(0.3 * 0.75, 0.3 * 1.25),
+        damping=Interval(30.0 * 0.75, 30.0 * 1.25),
+        frictionloss=Interval(10.0 * 0.75, 10.0 * 1.25),
+        gear=Interval(80.0 * 0.75, 80.0 * 1.25),
+    ),
+}
+
+
+def paper_limits(family: str) -> DOVLimits:
+    """The paper's DOV limits of ``family``."""
+    try:
+        return PAPER_LIMITS[family]
+    except KeyError:
+        raise KeyError(
+            f"no DOV limits for family {family!r}; known families: {sorted(PAPER_LIMITS)}"
+        ) from None
+
+
+def limits_for(robot: Robot) -> DOVLimits:
+    """The limits a robot of a paper family is meant to satisfy.
+
+    The paper's limits, widened by ``robot.tags["widened_percent"]`` when an OOD generator
+    made the robot, and with the DOF set extended to the robot's own DOF for the new-DOF-count
+    study (``robot.tags["group"] == "ood-dof"``), whose robots keep every other limit.
+    """
+    lim = paper_limits(robot.family)
+    pct = float(robot.tags.get("widened_percent", 0.0))
+    if pct:
+        lim = lim.widened(pct)
+    if robot.tags.get("group") == "ood-dof" and lim.dof is not None:
+        lim = lim.with_dof(tuple(sorted(set(lim.dof) | {robot.dof})))
+    return lim
+
+
+def _fmt_set(values: tuple) -> str:
+    return "one of {" + ", ".join(str(v) for v in values) + "}"
+
+
+def check_dov_limits(robot: Robot, limits: DOVLimits | str | None = None) -> None:
+    """Raise :class:`~robots.model.ValidationError` if ``robot`` lies outside DOV limits.
+
+    Args:
+        robot: the robot to check.
+        limits: a :class:`DOVLimits`, a family name (its paper limits), or ``None`` for
+            :func:`limits_for` ``(robot)`` (paper limits, widened for widened robots).
+
+    The error names the field (path into the robot), its value and the allowed range.
+    """
+    if limits is None:
+        lim = limits_for(robot)
+    elif isinstance(limits, str):
+        lim = paper_limits(limits)
+    else:
+        lim = limits
+    path = f"robot {robot.name!r}"
+    suffix = f" ({lim.family} DOV limits"
+    suffix += f", widened by {lim.widened_percent:g} %)" if lim.widened_percent else ")"
+
+    if lim.dof is not None and robot.dof not in lim.dof:
+        raise ValidationError(f"{path}.dof", robot.dof, _fmt_set(lim.dof) + suffix)
+    if lim.n_legs is not None and robot.n_legs not in lim.n_legs:
+        raise ValidationError(f"{path}.n_legs", robot.n_legs, _fmt_set(lim.n_legs) + suffix)
+    if lim.symmetry is not None:
+        sym = robot.tags.get("symmetry")
+        if sym not in lim.symmetry:
+            raise ValidationError(f"{path}.tags['symmetry']", sym, _fmt_set(lim.symmetry) + suffix)
+    for i, limb in enumerate(robot.limbs):
+        lpath = f"{path}.limbs[{i}] ({limb.name!r})"
+        if lim.dof_per_leg is not None and limb.dof not in lim.dof_per_leg:
+            raise ValidationError(f"{lpath}.dof", limb.dof, _fmt_set(lim.dof_per_leg) + suffix)
+        for j, link in enumerate(limb.links):
+            kpath = f"{lpath}.links[{j}] ({link.name!r})"
+            checks: list[tuple[str, float | None, Interval | None]] = [
+                ("length", link.length, lim.link_length),
+                ("joint.span", link.joint.span, lim.joint_span),
+                ("joint.damping", link.joint.damping, lim.damping),
+                ("joint.frictionloss", link.joint.frictionloss, lim.frictionloss),
+                ("actuator.gear", None if link.actuator is None else link.actuator.gear, lim.gear),
+            ]
+            for fname, value, iv in checks:
+                if iv is None:
+                    continue
+                if value is None:
+                    raise ValidationError(f"{kpath}.{fname}", None, f"a value in {iv}{suffix}")
+                if not iv.contains(value):
+                    raise ValidationError(f"{kpath}.{fname}", value, f"{iv}{suffix}")
