@@ -1,0 +1,384 @@
+"""MuJoCo C behind the :class:`~casnet_warp.sim.base.Simulator` interface, on all cores.
+
+Each robot is compiled from its MJCF (:func:`robots.mjcf.to_mjcf`) into its own ``MjModel``.
+Worlds are stepped by :class:`mujoco.batch.Batch`, MuJoCo's persistent thread pool over
+per-simulation state rows: one ``Batch`` per group of robots whose models give ``MjData`` the
+same layout (same sizes) and the same ``frame_skip``, each simulation running on its own robot's
+model (``Batch.set_models``). ``Batch`` is bit-identical to a loop of ``mj_step`` over one
+``MjData`` per world at any thread count; on the 2-core development machine it was as fast as
+``mujoco.rollout`` over a list of models (both 1.1-1.6x a Python thread pool over ``MjData``,
+within the machine's noise of each other) and, unlike ``rollout``, keeps the state in place
+between calls and reports failing simulations one by one.
+
+State is float64 (MuJoCo's ``mjtNum``): ``qpos``, ``qvel``, ``ctrl`` and ``site_xpos`` are
+padded torch tensors over numpy buffers (see :mod:`casnet_warp.sim.base`), refreshed after every
+``step``/``reset``. They are outputs: change the state through ``reset(qpos=..., qvel=...)``.
+
+Controls: ``step(ctrl)`` hands the raw control to MuJoCo, which clamps it to each actuator's
+``ctrlrange`` (the MJCF sets ``ctrllimited``); ``self.ctrl`` shows the clamped values.
+
+Non-finite or exploding worlds: MuJoCo detects them (``mjWARN_BADQPOS``/``BADQVEL``/
+``BADQACC``) and resets such a world on its own; this backend instead keeps the world's state
+from before the step, freezes it (it is no longer stepped) and lists it in ``bad_worlds()``
+until it is reset. MuJoCo prints its own one-line warning when that happens.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+from mujoco import batch as mj_batch
+
+from casnet_warp.sim.base import Simulator, expand_worlds
+from robots.model import Robot
+
+__all__ = ["MujocoSimulator", "RobotModel", "compile_robots", "group_key"]
+
+_BAD_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+)
+
+
+@dataclass
+class RobotModel:
+    """One robot compiled by MuJoCo, with the indices the padded layout needs.
+
+    Attributes:
+        robot: the morphology.
+        xml: the MJCF text the model was compiled from.
+        model: the compiled ``mujoco.MjModel``.
+        site_ids: (nsite,) MuJoCo site ids of the limb tip sites, in ``Robot.limbs`` order.
+        ctrl_lo, ctrl_hi: (nu,) control clamp per actuator (``-inf``/``inf`` if not limited).
+    """
+
+    robot: Robot
+    xml: str
+    model: mujoco.MjModel
+    site_ids: np.ndarray
+    ctrl_lo: np.ndarray
+    ctrl_hi: np.ndarray
+
+    @property
+    def nq(self) -> int:
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        return int(self.model.nv)
+
+    @property
+    def nu(self) -> int:
+        return int(self.model.nu)
+
+    @property
+    def nsite(self) -> int:
+        return len(self.site_ids)
+
+
+def compile_robots(
+    robots: Sequence[Robot],
+    disable: Iterable[str] = (),
+    mjcf: Sequence[str] | None = None,
+) -> list[RobotModel]:
+    """Compile each robot's MJCF and check it matches the padded layout of ``base.py``.
+
+    Args:
+        robots: the robots.
+        disable: MJCF ``<option><flag>`` names to disable (see :func:`robots.mjcf.to_mjcf`),
+            e.g. ``("limit", "frictionloss")``; ignored where ``mjcf`` is given.
+        mjcf: optional MJCF text per robot replacing :func:`robots.mjcf.to_mjcf` (it must use
+            the generated names: hinge ``"<link>_joint"`` in ``Robot.links`` order, free joint
+            first for a floating base, one actuator per actuated link, tip sites).
+
+    Returns:
+        One :class:`RobotModel` per robot.
+    """
+    from robots.mjcf import to_mjcf
+
+    robots = list(robots)
+    if not robots:
+        raise ValueError("need at least one robot")
+    if mjcf is not None and len(mjcf) != len(robots):
+        raise ValueError(f"mjcf has {len(mjcf)} entries for {len(robots)} robots")
+    disable = tuple(disable)
+    out = []
+    for i, robot in enumerate(robots):
+        if not isinstance(robot, Robot):
+            raise TypeError(f"robots[{i}] is a {type(robot).__name__}, not a robots.model.Robot")
+        xml = to_mjcf(robot, disable=disable) if mjcf is None else mjcf[i]
+        try:
+            model = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            raise ValueError(f"MJCF of robot {robot.name!r} does not compile: {exc}") from exc
+        nq = robot.dof + (7 if robot.base.floating else 0)
+        nv = robot.dof + (6 if robot.base.floating else 0)
+        if (model.nq, model.nv, model.nu) != (nq, nv, robot.nu):
+            raise ValueError(
+                f"MJCF of robot {robot.name!r} has nq={model.nq}, nv={model.nv}, nu={model.nu}; "
+                f"the robot needs nq={nq}, nv={nv}, nu={robot.nu}"
+            )
+        site_ids = []
+        for limb in robot.limbs:
+            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, limb.tip_site)
+            if sid < 0:
+                raise ValueError(f"MJCF of robot {robot.name!r} has no site {limb.tip_site!r}")
+            site_ids.append(sid)
+        limited = model.actuator_ctrllimited.astype(bool)
+        lo = np.where(limited, model.actuator_ctrlrange[:, 0], -np.inf)
+        hi = np.where(limited, model.actuator_ctrlrange[:, 1], np.inf)
+        out.append(RobotModel(robot, xml, model, np.asarray(site_ids, dtype=np.int64), lo, hi))
+    return out
+
+
+# Sizes of model-only data (names, custom text, keyframes, user fields, render assets): models
+# differing only in these still give MjData the same layout.
+_MODEL_ONLY_SIZES = re.compile(
+    r"^n(names.*|text.*|paths|buffer|numeric.*|tuple.*|key|user_.*|tex.*|mat|skin.*)$"
+)
+
+
+def group_key(model: mujoco.MjModel) -> tuple[int, ...]:
+    """The sizes of a model that shape its ``MjData``: models with equal keys can share one
+    ``mujoco.batch.Batch`` (which checks the layout itself too)."""
+    names = sorted(
+        n
+        for n in dir(model)
+        if n.startswith("n")
+        and isinstance(getattr(model, n), int)
+        and not _MODEL_ONLY_SIZES.match(n)
+    )
+    return tuple(int(getattr(model, n)) for n in names)
+
+
+class _PaddedState:
+    """Padded per-world tensors shared by the MuJoCo-based backends (see ``base.py``)."""
+
+    def _init_layout(
+        self, compiled: list[RobotModel], worlds_per_robot, dtype: torch.dtype
+    ) -> None:
+        self.compiled = compiled
+        self.robots = [c.robot for c in compiled]
+        wr = np.asarray(expand_worlds(self.robots, worlds_per_robot), dtype=np.int64)
+        self._wr = wr
+        self.nworld = len(wr)
+        per = lambda attr: np.asarray([getattr(c, attr) for c in compiled], dtype=np.int64)  # noqa: E731
+        self._nq, self._nv, self._nu, self._nsite = (per(a)[wr] for a in ("nq", "nv", "nu", "nsite"))
+        nq_max, nv_max = int(self._nq.max()), int(self._nv.max())
+        nu_max, ns_max = int(self._nu.max()), int(self._nsite.max())
+        npd = torch.empty(0, dtype=dtype).numpy().dtype
+        self._qpos = np.zeros((self.nworld, nq_max), dtype=npd)
+        self._qvel = np.zeros((self.nworld, nv_max), dtype=npd)
+        self._ctrl = np.zeros((self.nworld, nu_max), dtype=npd)
+        self._site = np.zeros((self.nworld, ns_max, 3), dtype=npd)
+        self.qpos = torch.from_numpy(self._qpos)
+        self.qvel = torch.from_numpy(self._qvel)
+        self.ctrl = torch.from_numpy(self._ctrl)
+        self.site_xpos = torch.from_numpy(self._site)
+        self.world_robot = torch.from_numpy(wr.copy())
+        self.nq = torch.from_numpy(self._nq.copy())
+        self.nv = torch.from_numpy(self._nv.copy())
+        self.nu = torch.from_numpy(self._nu.copy())
+        self.nsite = torch.from_numpy(self._nsite.copy())
+        lo = np.full((self.nworld, max(nu_max, 1)), -np.inf)[:, :nu_max]
+        hi = np.full((self.nworld, max(nu_max, 1)), np.inf)[:, :nu_max]
+        for w, r in enumerate(wr):
+            c = compiled[r]
+            lo[w, : c.nu] = c.ctrl_lo
+            hi[w, : c.nu] = c.ctrl_hi
+        self._ctrl_lo, self._ctrl_hi = lo, hi
+        self._bad = np.zeros(self.nworld, dtype=bool)
+
+    # --- input checks ------------------------------------------------------------------
+    def _mask_ids(self, mask) -> np.ndarray:
+        if mask is None:
+            return np.arange(self.nworld)
+        m = torch.as_tensor(mask).detach().cpu().numpy()
+        if m.dtype != np.bool_ or m.shape != (self.nworld,):
+            raise ValueError(
+                f"mask must be a bool tensor of shape ({self.nworld},), got {m.dtype} {m.shape}"
+            )
+        return np.flatnonzero(m)
+
+    def _rows(self, value, ids: np.ndarray, width: int, what: str) -> np.ndarray | None:
+        """Rows of ``value`` for worlds ``ids``: accepts (len(ids), width) or (nworld, width)."""
+        if value is None:
+            return None
+        v = torch.as_tensor(value).detach().cpu().to(torch.float64).numpy()
+        if v.ndim != 2 or v.shape[1] != width or v.shape[0] not in (len(ids), self.nworld):
+            raise ValueError(
+                f"{what} must have shape ({len(ids)}, {width}) (masked worlds) or "
+                f"({self.nworld}, {width}) (all worlds), got {tuple(v.shape)}"
+            )
+        if v.shape[0] == self.nworld and len(ids) != self.nworld:
+            v = v[ids]
+        lengths = (self._nq if what == "qpos" else self._nv)[ids]
+        for k in range(len(ids)):
+            if not np.isfinite(v[k, : lengths[k]]).all():
+                w = int(ids[k])
+                raise ValueError(
+                    f"{what} for world {w} ({self.robots[self._wr[w]].name}) is not finite"
+                )
+        return v
+
+    def _check_ctrl(self, ctrl) -> np.ndarray:
+        c = torch.as_tensor(ctrl).detach().cpu().to(torch.float64).numpy()
+        if c.shape != self._ctrl.shape:
+            raise ValueError(
+                f"ctrl must have shape {tuple(self._ctrl.shape)} (nworld, nu_max), got {c.shape}"
+            )
+        valid = np.arange(c.shape[1])[None, :] < self._nu[:, None]
+        bad = ~np.isfinite(c) & valid
+        if bad.any():
+            w = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise ValueError(f"ctrl for world {w} ({self.robots[self._wr[w]].name}) is not finite")
+        return np.where(valid, c, 0.0)
+
+    def bad_worlds(self) -> list[tuple[int, str]]:
+        return [(int(w), self.robots[self._wr[w]].name) for w in np.flatnonzero(self._bad)]
+
+
+@dataclass
+class _Group:
+    worlds: np.ndarray  # (n,) global world indices
+    batch: mj_batch.Batch
+    frame_skip: int
+    nq: int
+    nv: int
+    nu: int
+    site_ids: np.ndarray  # (n, nsite) per-world tip site ids (robots of a group may differ)
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    site_xpos: np.ndarray
+    time: np.ndarray
+
+
+class MujocoSimulator(_PaddedState, Simulator):
+    """MuJoCo C on all cores: one ``mujoco.batch.Batch`` per group of same-sized models.
+
+    Args:
+        robots: the robots (a mixed list).
+        worlds_per_robot: worlds of each robot (an int for all, or one per robot).
+        nthread: threads of each batch's pool (default ``os.cpu_count()``).
+        disable: MJCF option flags to disable, e.g. ``("limit", "frictionloss")``.
+        mjcf: optional MJCF text per robot replacing :func:`robots.mjcf.to_mjcf`.
+
+    Tensors (float64): ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl``
+    (nworld, nu_max), ``site_xpos`` (nworld, nsite_max, 3); ``world_robot``, ``nq``, ``nv``,
+    ``nu``, ``nsite`` (nworld,) long.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        worlds_per_robot: int | Sequence[int] = 1,
+        *,
+        nthread: int | None = None,
+        disable: Iterable[str] = (),
+        mjcf: Sequence[str] | None = None,
+    ):
+        compiled = compile_robots(robots, disable, mjcf)
+        self._init_layout(compiled, worlds_per_robot, torch.float64)
+        self.nthread = int(nthread or os.cpu_count() or 1)
+        if self.nthread < 1:
+            raise ValueError(f"nthread must be >= 1, got {nthread}")
+        buckets: dict[tuple, list[int]] = {}
+        for w, r in enumerate(self._wr):
+            c = compiled[r]
+            buckets.setdefault((group_key(c.model), c.robot.options.frame_skip), []).append(w)
+        self._groups: list[_Group] = []
+        for (_, frame_skip), worlds in buckets.items():
+            worlds = np.asarray(worlds, dtype=np.int64)
+            models = [compiled[self._wr[w]].model for w in worlds]
+            b = mj_batch.Batch(models[0], nsim=len(worlds), nthread=self.nthread)
+            b.set_models(models)
+            c0 = compiled[self._wr[worlds[0]]]
+            sites = np.stack([compiled[self._wr[w]].site_ids for w in worlds])
+            self._groups.append(
+                _Group(
+                    worlds=worlds,
+                    batch=b,
+                    frame_skip=int(frame_skip),
+                    nq=c0.nq,
+                    nv=c0.nv,
+                    nu=c0.nu,
+                    site_ids=sites,
+                    qpos=b.bind("qpos"),
+                    qvel=b.bind("qvel"),
+                    ctrl=b.bind("ctrl"),
+                    site_xpos=b.bind("site_xpos"),
+                    time=b.bind("time"),
+                )
+            )
+        self.reset()
+
+    @property
+    def groups(self) -> list[np.ndarray]:
+        """World indices of each batch (robots stepped together)."""
+        return [g.worlds for g in self._groups]
+
+    def _pull(self, g: _Group, local: np.ndarray) -> None:
+        """Copy the group's state of local worlds ``local`` into the padded tensors."""
+        if len(local) == 0:
+            return
+        w = g.worlds[local]
+        self._qpos[w, : g.nq] = g.qpos[local]
+        self._qvel[w, : g.nv] = g.qvel[local]
+        ns = g.site_ids.shape[1]
+        self._site[w, :ns] = np.take_along_axis(
+            g.site_xpos[local], g.site_ids[local][:, :, None], axis=1
+        )
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        ids = self._mask_ids(mask)
+        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
+        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
+        pos_in_ids = np.full(self.nworld, -1, dtype=np.int64)
+        pos_in_ids[ids] = np.arange(len(ids))
+        sel = np.zeros(self.nworld, dtype=bool)
+        sel[ids] = True
+        for g in self._groups:
+            local = np.flatnonzero(sel[g.worlds])
+            if len(local) == 0:
+                continue
+            rows = pos_in_ids[g.worlds[local]]
+            g.batch.reset(local, stage=mujoco.mjtStage.mjSTAGE_NONE)
+            if qp is not None:
+                g.qpos[local] = qp[rows, : g.nq]
+            if qv is not None:
+                g.qvel[local] = qv[rows, : g.nv]
+            g.batch.forward(local, stage=mujoco.mjtStage.mjSTAGE_POS)
+            self._pull(g, local)
+        self._ctrl[ids] = 0.0
+        self._bad[ids] = False
+
+    def step(self, ctrl: torch.Tensor) -> None:
+        c = self._check_ctrl(ctrl)
+        self._ctrl[~self._bad] = np.clip(c, self._ctrl_lo, self._ctrl_hi)[~self._bad]
+        for g in self._groups:
+            local = np.flatnonzero(~self._bad[g.worlds])
+            if len(local) == 0:
+                continue
+            g.ctrl[local] = c[g.worlds[local], : g.nu]
+            warn = g.batch.warning
+            warn[:, _BAD_WARNINGS, 1] = 0
+            failed = np.zeros(0, dtype=np.int64)
+            try:
+                g.batch.step(local, nstep=g.frame_skip, stage=mujoco.mjtStage.mjSTAGE_POS)
+            except mj_batch.SimulationError as exc:
+                failed = np.asarray(exc.ids, dtype=np.int64)
+            bad = warn[local][:, _BAD_WARNINGS, 1].any(axis=1)
+            bad |= np.isin(local, failed)
+            if bad.any():
+                # MuJoCo reset these worlds; keep their pre-step state frozen instead.
+                self._bad[g.worlds[local[bad]]] = True
+                local = local[~bad]
+            self._pull(g, local)
