@@ -42,12 +42,14 @@ from robots.model import (
 )
 
 # --- Nominal design (docs/robots.md, "Crawlers") ----------------------------------------------
-TORSO_RADIUS = 0.05  # m, sphere
-TORSO_DENSITY = 1000.0  # kg/m^3 -> 0.524 kg
+TORSO_RADIUS = 0.08  # m, sphere
+TORSO_MASS = 0.5  # kg (a shell with electronics; inertia of a uniform sphere of this mass)
 LEG_RADIUS = 0.012  # m, capsule radius of every leg link
 LEG_DENSITY = 1000.0  # kg/m^3
-LEG_ATTACH_RADIUS = TORSO_RADIUS  # legs start on the torso's surface
-LEG_ATTACH_Z = 0.0  # on the equator
+# Legs start on the torso's surface, 0.03 m below its centre (a belly mount: the torso then
+# rides higher than the hips, which keeps it off the ground when the legs sag).
+LEG_ATTACH_Z = -0.03
+LEG_ATTACH_RADIUS = (TORSO_RADIUS**2 - LEG_ATTACH_Z**2) ** 0.5
 
 COXA_LENGTH = 0.08
 FEMUR_LENGTH = 0.10
@@ -57,13 +59,13 @@ TIBIA_LENGTH = 0.14
 # tip-down, so that under zero control the robot settles on its joint limits with the torso
 # clear of the ground (docs/robots.md derives the resting height).
 COXA_RANGE = (-math.pi / 6.0, math.pi / 6.0)
-FEMUR_RANGE = (-0.25, 0.75)
+FEMUR_RANGE = (-0.1, 0.9)
 TIBIA_RANGE = (-0.35, 0.85)
 TIBIA_PITCH = 1.2  # rad, the tibia points 68.8 deg below its parent at q = 0
 
 ARMATURE = 0.005  # kg m^2
 DAMPING = 0.1  # N m s / rad
-FRICTIONLOSS = 0.0
+FRICTIONLOSS = 0.02
 GEAR = 2.0  # N m at |ctrl| = 1
 CTRLRANGE = (-1.0, 1.0)
 
@@ -354,7 +356,7 @@ def _lowest_point(limbs: tuple[Limb, ...]) -> float:
     """Lowest z of any leg capsule at q = 0 with the torso centre at the origin."""
     probe = Robot(name="probe", family="crawler", limbs=limbs,
                   base=Base(floating=True, radius=TORSO_RADIUS,
-                            inertial=sphere_inertial(TORSO_RADIUS, density=TORSO_DENSITY)))
+                            inertial=sphere_inertial(TORSO_RADIUS, mass=TORSO_MASS)))
     fk = forward_kinematics(probe, [0.0] * probe.dof, base_pos=(0.0, 0.0, 0.0))
     low = -TORSO_RADIUS
     for limb in limbs:
@@ -441,7 +443,7 @@ def make_crawler(
             floating=True,
             pos=(0.0, 0.0, z0),
             radius=TORSO_RADIUS,
-            inertial=sphere_inertial(TORSO_RADIUS, density=TORSO_DENSITY),
+            inertial=sphere_inertial(TORSO_RADIUS, mass=TORSO_MASS),
         ),
         options=CRAWLER_OPTIONS,
         split=split,

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from robots.model import Robot, ValidationError
 
 __all__ = [
@@ -19,6 +21,10 @@ __all__ = [
     "paper_limits",
     "limits_for",
     "check_dov_limits",
+    "dov_vector",
+    "distance",
+    "pairwise_distances",
+    "nearest_train_distance",
 ]
 
 # A widened lower bound of a positive quantity (length, span, gain) never goes below this
@@ -237,3 +243,172 @@ def check_dov_limits(robot: Robot, limits: DOVLimits | str | None = None) -> Non
                     raise ValidationError(f"{kpath}.{fname}", None, f"a value in {iv}{suffix}")
                 if not iv.contains(value):
                     raise ValidationError(f"{kpath}.{fname}", value, f"{iv}{suffix}")
+
+
+# --- DOV space ---------------------------------------------------------------------------------
+# Coordinates of the embedding phi(robot) (docs/robots.md, "DOV space and distance"). Every
+# continuous DOV is normalised by its paper limit: u = (v - lo) / (hi - lo).
+MISSING_LINK_COST = 1.0  # presence coordinate of a link slot
+MISSING_LIMB_COST = 1.0  # presence coordinate of a limb slot
+HEADING_WEIGHT = 0.5  # weight of a leg's heading unit vector
+DOF_WEIGHT = 1.0  # weight of the normalised DOF count
+LEG_COUNT_WEIGHT = 1.0  # weight of the normalised number of legs
+MISSING_VALUE = 0.5  # normalised value given to every DOV of a missing slot (the centre)
+
+# Per family: the link DOVs (Link attribute getters) and the widths that scale counts.
+_LINK_DOVS: dict[str, tuple[str, ...]] = {
+    "reacher": ("link_length",),
+    "crawler": ("link_length", "joint_span"),
+    "manipulator": ("link_length", "damping", "frictionloss", "gear"),
+}
+_DOF_WIDTH = {"reacher": 4.0, "manipulator": 2.0, "crawler": 10.0}  # 1..5, 5..7, 8..18
+_LEG_WIDTH = 2.0  # 4 or 6 legs
+
+
+def _link_value(link, dov: str) -> float:
+    if dov == "link_length":
+        return link.length
+    if dov == "joint_span":
+        return link.joint.span
+    if dov == "damping":
+        return link.joint.damping
+    if dov == "frictionloss":
+        return link.joint.frictionloss
+    if dov == "gear":
+        return 0.0 if link.actuator is None else link.actuator.gear
+    raise KeyError(dov)
+
+
+def _slots(n_links: int, family: str) -> list[int]:
+    """Slot index of each link of a limb. Crawler legs align by role: a 2-link leg is
+    (coxa, tibia) -> slots (0, 2), a 3-link leg (coxa, femur, tibia) -> (0, 1, 2); chains and
+    other legs align link by link."""
+    if family == "crawler" and n_links == 2:
+        return [0, 2]
+    return list(range(n_links))
+
+
+def _heading(limb) -> tuple[float, float]:
+    from robots.model import quat_to_mat
+
+    x = quat_to_mat(limb.base_quat)[:, 0]
+    n = math.hypot(x[0], x[1])
+    return (0.0, 0.0) if n < 1e-12 else (x[0] / n, x[1] / n)
+
+
+def _resolve_family(robot: Robot, family: str | None) -> str:
+    fam = family or robot.family
+    if fam not in _LINK_DOVS:
+        raise ValueError(
+            f"robot {robot.name!r} has family {robot.family!r}: give family= one of "
+            f"{sorted(_LINK_DOVS)} to place it in that family's DOV space"
+        )
+    return fam
+
+
+def _sizes(robot: Robot, family: str) -> tuple[int, int]:
+    n_slots = max(max(_slots(limb.dof, family)) + 1 for limb in robot.limbs)
+    if family == "crawler":
+        n_slots = max(n_slots, 3)
+    return robot.n_legs if family == "crawler" else 1, n_slots
+
+
+def dov_vector(
+    robot: Robot,
+    family: str | None = None,
+    n_limbs: int | None = None,
+    n_slots: int | None = None,
+) -> np.ndarray:
+    """The robot's point phi(robot) in its family's DOV space, (D,) float64.
+
+    Layout (docs/robots.md): ``[dof term, (leg-count term), then per limb slot: (presence,
+    base_pos / w_len (3), heading (2)) for crawlers, then per link slot: presence, u_1..u_m]``
+    where ``u`` are the link DOVs normalised by the paper limits. ``n_limbs`` / ``n_slots``
+    pad with missing limbs / links (default: the robot's own sizes); two robots compared must
+    use the same padding, :func:`distance` takes care of it.
+    """
+    fam = _resolve_family(robot, family)
+    lim = paper_limits(fam)
+    dovs = _LINK_DOVS[fam]
+    ivs = [getattr(lim, d) for d in dovs]
+    own_limbs, own_slots = _sizes(robot, fam)
+    n_limbs = own_limbs if n_limbs is None else n_limbs
+    n_slots = own_slots if n_slots is None else n_slots
+    if fam != "crawler" and robot.n_legs != 1:
+        raise ValueError(f"robot {robot.name!r}: a {fam} has one limb, got {robot.n_legs}")
+    if n_limbs < own_limbs or n_slots < own_slots:
+        raise ValueError(f"padding ({n_limbs}, {n_slots}) smaller than the robot's "
+                         f"({own_limbs}, {own_slots})")
+    w_len = lim.link_length.width
+    out = [DOF_WEIGHT * robot.dof / _DOF_WIDTH[fam]]
+    if fam == "crawler":
+        out.append(LEG_COUNT_WEIGHT * robot.n_legs / _LEG_WIDTH)
+    missing_link = [0.0] + [MISSING_VALUE] * len(dovs)
+    for li in range(n_limbs):
+        limb = robot.limbs[li] if li < robot.n_legs else None
+        if fam == "crawler":
+            if limb is None:
+                out += [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            else:
+                hx, hy = _heading(limb)
+                out += [MISSING_LIMB_COST]
+                out += [float(p) / w_len for p in limb.base_pos]
+                out += [HEADING_WEIGHT * hx, HEADING_WEIGHT * hy]
+        slots = [None] * n_slots
+        if limb is not None:
+            for link, s in zip(limb.links, _slots(limb.dof, fam), strict=True):
+                slots[s] = link
+        for link in slots:
+            if link is None:
+                out += missing_link
+            else:
+                out.append(MISSING_LINK_COST)
+                pairs = zip(dovs, ivs, strict=True)
+                out += [(_link_value(link, d) - iv.lo) / iv.width for d, iv in pairs]
+    return np.asarray(out, dtype=np.float64)
+
+
+def distance(a: Robot, b: Robot, family: str | None = None) -> float:
+    """Distance between two robots in their family's DOV space: the Euclidean norm of
+    ``dov_vector(a) - dov_vector(b)`` with both padded to the larger sizes.
+
+    A metric on DOV values (identity, symmetry and the triangle inequality hold because it is
+    a Euclidean distance of an embedding; padding adds only coordinates equal in both), zero
+    for robots whose DOVs agree. Defined across DOF counts, legs per robot and links per leg.
+    """
+    fam_a = _resolve_family(a, family)
+    fam_b = _resolve_family(b, family)
+    if fam_a != fam_b:
+        raise ValueError(
+            f"robots {a.name!r} ({fam_a}) and {b.name!r} ({fam_b}) are in different DOV "
+            "spaces; pass family= to compare them in one"
+        )
+    la, sa = _sizes(a, fam_a)
+    lb, sb = _sizes(b, fam_a)
+    nl, ns = max(la, lb), max(sa, sb)
+    va = dov_vector(a, fam_a, nl, ns)
+    vb = dov_vector(b, fam_a, nl, ns)
+    return float(np.linalg.norm(va - vb))
+
+
+def pairwise_distances(robots: list[Robot], family: str | None = None) -> np.ndarray:
+    """(n, n) matrix of :func:`distance` between ``robots``."""
+    n = len(robots)
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            out[i, j] = out[j, i] = distance(robots[i], robots[j], family)
+    return out
+
+
+def nearest_train_distance(robot: Robot, family: str | None = None) -> tuple[float, str]:
+    """(distance, name) of the training robot of the registry family closest to ``robot``."""
+    from robots import registry
+
+    fam = _resolve_family(robot, family)
+    best = (math.inf, "")
+    for r in registry.family(fam).train:
+        d = distance(robot, r, fam)
+        if d < best[0]:
+            best = (d, r.name)
+    return best
