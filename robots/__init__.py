@@ -13,7 +13,11 @@ from robots.dov import (
     DOVLimits,
     Interval,
     check_dov_limits,
+    distance,
+    dov_vector,
     limits_for,
+    nearest_train_distance,
+    pairwise_distances,
     paper_limits,
 )
 from robots.model import (
@@ -32,7 +36,8 @@ from robots.model import (
     quat_to_mat,
     sphere_inertial,
 )
-from robots.registry import Family, families, family, get, names
+from robots.ood import ood_reachers, outside_limits, widened
+from robots.registry import Family, all_robots, families, family, get, names
 
 __all__ = [
     "Actuator",
@@ -54,6 +59,14 @@ __all__ = [
     "family",
     "get",
     "names",
+    "all_robots",
+    "dov_vector",
+    "distance",
+    "pairwise_distances",
+    "nearest_train_distance",
+    "ood_reachers",
+    "outside_limits",
+    "widened",
     "PAPER_LIMITS",
     "DOVLimits",
     "Interval",

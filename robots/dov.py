@@ -8,7 +8,7 @@ every entry, the meaning of "widened by p %" and the math of :func:`distance`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -113,7 +113,6 @@ class DOVLimits:
     frictionloss: Interval | None = None
     gear: Interval | None = None
     widened_percent: float = 0.0
-    extra: dict = field(default_factory=dict, compare=False, hash=False)
 
     def intervals(self) -> dict[str, Interval]:
         """The continuous DOVs of this family, name -> interval."""
