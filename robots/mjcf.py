@@ -36,15 +36,28 @@ errors for everything else).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from lxml import etree
 
-from robots.model import IDENTITY_QUAT, Inertial, Robot
+from robots.model import (
+    IDENTITY_QUAT,
+    Actuator,
+    Base,
+    Inertial,
+    Joint,
+    Limb,
+    Link,
+    Robot,
+    SimOptions,
+    quat_to_mat,
+)
 
 #: ``<flag>`` names of ``<option>`` that :func:`to_mjcf` may disable (MuJoCo's names).
 DISABLE_FLAGS = (
@@ -96,6 +109,29 @@ def quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, 
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
     )
+
+
+def mat_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (3, 3)."""
+    r = np.asarray(r, dtype=np.float64)
+    t = np.trace(r)
+    if t > 0.0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    qa = np.asarray(q)
+    qa = qa / np.linalg.norm(qa)
+    if qa[0] < 0:
+        qa = -qa
+    return tuple(float(x) for x in qa)  # type: ignore[return-value]
 
 
 def _is_identity(q: tuple[float, ...]) -> bool:
@@ -304,4 +340,803 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
     return etree.tostring(root, encoding="unicode") + "\n"
 
 
-__all__ = ["DISABLE_FLAGS", "custom_numeric", "custom_text", "quat_mul", "to_mjcf"]
+__all__ = [
+    "DISABLE_FLAGS",
+    "custom_numeric",
+    "custom_text",
+    "mat_to_quat",
+    "quat_mul",
+    "to_mjcf",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Reader
+# --------------------------------------------------------------------------------------------
+
+#: Elements the morphology model cannot represent: tag -> reason.
+_UNSUPPORTED_TAGS = {
+    "mesh": "mesh assets are not supported (link geometry is a capsule)",
+    "hfield": "height fields are not supported (the ground is a plane)",
+    "skin": "skins are not supported",
+    "flex": "flexible bodies are not supported",
+    "flexcomp": "flexible bodies are not supported",
+    "composite": "composite bodies are not supported",
+    "plugin": "engine plugins are not supported",
+    "extension": "engine plugins are not supported",
+    "model": "attached sub-models are not supported",
+    "attach": "attached sub-models are not supported",
+    "replicate": "<replicate> is not supported: write the bodies out",
+}
+_UNSUPPORTED_CHILDREN = {
+    "tendon": "tendons are not supported",
+    "equality": "equality constraints are not supported",
+}
+_MAX_INCLUDE_DEPTH = 8
+_TOL = 1e-9
+
+
+def _tag(el: etree._Element) -> str:
+    return etree.QName(el).localname
+
+
+def _elements(root: etree._Element):
+    return root.iter(etree.Element)
+
+
+class _Source:
+    """The parsed document after <include> expansion, with each element's file for messages."""
+
+    def __init__(self, path: Path):
+        from robots.xmlsafe import read_xml
+
+        self.path = path
+        self.folder = path.resolve().parent
+        self.root = read_xml(path)
+        self.file_of: dict[etree._Element, Path] = {}
+        if _tag(self.root) != "mujoco":
+            self.error(self.root, f"the root element is <{_tag(self.root)}>, not <mujoco>")
+        self._expand(self.root, path, 0, (path.resolve(),))
+
+    def error(self, el: etree._Element | None, message: str):
+        from robots.xmlsafe import RobotFileError, describe
+
+        if el is None:
+            raise RobotFileError(self.path, message)
+        where = self.file_of.get(el, self.path)
+        raise RobotFileError(where, f"{describe(el)}: {message}", line=el.sourceline)
+
+    def _expand(self, root: etree._Element, path: Path, depth: int, chain: tuple) -> None:
+        from robots.xmlsafe import read_xml, resolve_inside
+
+        for inc in [e for e in _elements(root) if _tag(e) == "include"]:
+            ref = inc.get("file")
+            if not ref:
+                self.error(inc, "<include> without a file attribute")
+            target = resolve_inside(self.folder, ref, path=self.file_of.get(inc, path),
+                                    line=inc.sourceline)
+            if depth >= _MAX_INCLUDE_DEPTH or target in chain:
+                self.error(inc, f"<include> nesting too deep or circular at {ref!r}")
+            sub = read_xml(target)
+            if _tag(sub) != "mujoco":
+                self.error(inc, f"included file {ref!r} has root <{_tag(sub)}>, not <mujoco>")
+            for el in _elements(sub):
+                self.file_of[el] = target
+            self._expand(sub, target, depth + 1, chain + (target,))
+            parent = inc.getparent()
+            idx = parent.index(inc)
+            parent.remove(inc)
+            for k, child in enumerate(list(sub)):
+                parent.insert(idx + k, child)
+
+    def check_supported(self) -> None:
+        from robots.xmlsafe import resolve_inside
+
+        compiler_dirs = {}
+        for el in _elements(self.root):
+            tag = _tag(el)
+            parent = el.getparent()
+            ptag = _tag(parent) if parent is not None else ""
+            if tag == "compiler":
+                for attr in ("assetdir", "meshdir", "texturedir"):
+                    if el.get(attr) is not None:
+                        resolve_inside(self.folder, el.get(attr), path=self.path,
+                                       line=el.sourceline)
+                        compiler_dirs[attr] = el.get(attr)
+            for attr, value in el.attrib.items():
+                if attr.startswith("file"):
+                    where = self.file_of.get(el, self.path)
+                    resolve_inside(self.folder, value, path=where, line=el.sourceline)
+                    for d in compiler_dirs.values():
+                        resolve_inside(self.folder, str(Path(d) / value), path=where,
+                                       line=el.sourceline)
+            if tag == "default" or ptag == "default":
+                continue  # defaults classes only hold attribute values
+            if ptag in _UNSUPPORTED_CHILDREN:
+                self.error(el, _UNSUPPORTED_CHILDREN[ptag])
+            if ptag == "contact" and tag == "pair":
+                self.error(el, "explicit contact pairs are not supported")
+            if tag in _UNSUPPORTED_TAGS:
+                self.error(el, _UNSUPPORTED_TAGS[tag])
+            if tag == "geom" and el.get("type") in ("mesh", "hfield", "sdf"):
+                self.error(el, f"geom type {el.get('type')!r} is not supported")
+
+    def compile_text(self) -> str:
+        """The document as MJCF for ``from_xml_string``: file-based textures (visual only) are
+        replaced by flat builtin ones, so compiling reads no file."""
+        root = etree.fromstring(etree.tostring(self.root))
+        for el in _elements(root):
+            if _tag(el) == "texture" and any(a.startswith("file") for a in el.attrib):
+                for a in [a for a in el.attrib if a.startswith("file")]:
+                    del el.attrib[a]
+                el.set("builtin", "flat")
+                el.set("width", el.get("width", "8"))
+                el.set("height", el.get("height", "8"))
+        return etree.tostring(root, encoding="unicode")
+
+    def body_elements(self) -> list[etree._Element] | None:
+        """XML <body> elements in MuJoCo's body order (depth-first, frames are transparent)."""
+        out: list[etree._Element] = []
+
+        def walk(el):
+            for child in el:
+                if not isinstance(child.tag, str):
+                    continue
+                t = _tag(child)
+                if t == "body":
+                    out.append(child)
+                    walk(child)
+                elif t == "frame":
+                    walk(child)
+
+        for wb in self.root.iter("worldbody"):
+            walk(wb)
+        return out
+
+
+def _rot_inertia(mass, ipos, inertia, iquat) -> Inertial:
+    r = quat_to_mat(tuple(float(x) for x in iquat))
+    full = r @ np.diag(np.asarray(inertia, dtype=np.float64)) @ r.T
+    full = 0.5 * (full + full.T)
+    return Inertial(
+        mass=float(mass),
+        com=tuple(float(x) for x in ipos),
+        inertia=(full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2]),
+    )
+
+
+def _merge_inertial(a: Inertial, b: Inertial) -> Inertial:
+    """Mass properties of two rigidly joined parts, both given in the same frame."""
+    m = a.mass + b.mass
+    ca, cb = np.asarray(a.com), np.asarray(b.com)
+    c = (a.mass * ca + b.mass * cb) / m
+
+    def shifted(part: Inertial, cp: np.ndarray) -> np.ndarray:
+        d = cp - c
+        return part.matrix() + part.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+
+    full = shifted(a, ca) + shifted(b, cb)
+    return Inertial(
+        mass=float(m),
+        com=tuple(float(x) for x in c),
+        inertia=(full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2]),
+    )
+
+
+def _inertial_from_body(model, b: int) -> Inertial:
+    return _rot_inertia(model.body_mass[b], model.body_ipos[b], model.body_inertia[b],
+                        model.body_iquat[b])
+
+
+def _quat_conj(q):
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def _clean_quat(q) -> tuple[float, float, float, float]:
+    qa = np.asarray(q, dtype=np.float64)
+    qa = qa / np.linalg.norm(qa)
+    # The sign stays as written (q and -q are the same rotation), so a round trip keeps it.
+    if np.abs(qa - np.array(IDENTITY_QUAT)).max() < 1e-14:
+        return IDENTITY_QUAT
+    return tuple(float(x) for x in qa)  # type: ignore[return-value]
+
+
+def _unit(v) -> tuple[float, float, float]:
+    v = np.asarray(v, dtype=np.float64)
+    v = v / np.linalg.norm(v)
+    # Exact axis-aligned units stay exact (normalisation can leave 1 - 1e-17 otherwise).
+    v = np.where(np.abs(v) < 1e-15, 0.0, v)
+    return tuple(float(x) for x in v)  # type: ignore[return-value]
+
+
+class _MjcfReader:
+    def __init__(self, src: _Source, model):
+        import mujoco
+
+        self.mj = mujoco
+        self.src = src
+        self.m = model
+        bodies = src.body_elements()
+        ok = bodies is not None and len(bodies) == model.nbody - 1
+        if ok:
+            for i, el in enumerate(bodies, start=1):
+                nm = el.get("name")
+                if nm and nm != self.name(mujoco.mjtObj.mjOBJ_BODY, i):
+                    ok = False
+                    break
+        self.body_el = {i: el for i, el in enumerate(bodies, start=1)} if ok else {}
+
+    # --- helpers ------------------------------------------------------------------------
+    def name(self, obj, i: int) -> str | None:
+        return self.mj.mj_id2name(self.m, obj, i)
+
+    def body_name(self, b: int) -> str:
+        return self.name(self.mj.mjtObj.mjOBJ_BODY, b) or f"body#{b}"
+
+    def fail_body(self, b: int, message: str):
+        el = self.body_el.get(b)
+        if el is None:
+            self.src.error(None, f"body {self.body_name(b)!r}: {message}")
+        self.src.error(el, message)
+
+    def fail(self, kind: str, i: int, message: str, owner_body: int | None = None):
+        obj = {
+            "joint": self.mj.mjtObj.mjOBJ_JOINT,
+            "geom": self.mj.mjtObj.mjOBJ_GEOM,
+            "site": self.mj.mjtObj.mjOBJ_SITE,
+            "actuator": self.mj.mjtObj.mjOBJ_ACTUATOR,
+        }[kind]
+        nm = self.name(obj, i)
+        label = f"{kind} {nm!r}" if nm else f"{kind} #{i}"
+        el = None
+        if owner_body is not None and owner_body in self.body_el:
+            el = self.body_el[owner_body]
+            for child in el:
+                if isinstance(child.tag, str) and nm and child.get("name") == nm:
+                    el = child
+                    break
+        if kind == "actuator":
+            for cand in _elements(self.src.root):
+                if cand.getparent() is not None and _tag(cand.getparent()) == "actuator" and \
+                        nm and cand.get("name") == nm:
+                    el = cand
+        if el is None:
+            self.src.error(None, f"{label}: {message}")
+        self.src.error(el, message if el.get("name") == nm else f"{label}: {message}")
+
+    def children(self, b: int) -> list[int]:
+        return [c for c in range(1, self.m.nbody) if self.m.body_parentid[c] == b]
+
+    def joints(self, b: int) -> list[int]:
+        a, n = self.m.body_jntadr[b], self.m.body_jntnum[b]
+        return list(range(a, a + n))
+
+    def geoms(self, b: int) -> list[int]:
+        a, n = self.m.body_geomadr[b], self.m.body_geomnum[b]
+        return list(range(a, a + n)) if a >= 0 else []
+
+    def sites(self, b: int) -> list[int]:
+        return [s for s in range(self.m.nsite) if self.m.site_bodyid[s] == b]
+
+    def colliding(self, g: int) -> bool:
+        return bool(self.m.geom_contype[g] or self.m.geom_conaffinity[g])
+
+    # --- checks on the whole model ------------------------------------------------------
+    def check_model(self) -> None:
+        m, mj = self.m, self.mj
+        counts = {
+            "tendons": m.ntendon, "equality constraints": m.neq, "explicit contact pairs":
+            m.npair, "flexible bodies": m.nflex, "skins": m.nskin, "meshes": m.nmesh,
+            "height fields": m.nhfield, "engine plugins": m.nplugin, "mocap bodies": m.nmocap,
+        }
+        for what, n in counts.items():
+            if n:
+                self.src.error(None, f"the model has {n} {what}: not supported")
+        integ = {int(mj.mjtIntegrator.mjINT_RK4): "RK4", int(mj.mjtIntegrator.mjINT_EULER): "Euler"}
+        if int(m.opt.integrator) not in integ:
+            name = mj.mjtIntegrator(int(m.opt.integrator)).name
+            self._option_error(f"integrator {name}: only RK4 and Euler are supported")
+        if m.opt.disableflags:
+            flags = [f.name.replace("mjDSBL_", "").lower() for f in mj.mjtDisableBit
+                     if f.name != "mjNDISABLE" and m.opt.disableflags & int(f)]
+            self._option_error(f"disabled flags {flags}: the model always simulates "
+                               "everything (limits, friction loss, contacts, ...)")
+        allowed_enable = int(mj.mjtEnableBit.mjENBL_ENERGY)
+        if m.opt.enableflags & ~allowed_enable:
+            flags = [f.name.replace("mjENBL_", "").lower() for f in mj.mjtEnableBit
+                     if f.name != "mjNENABLE" and m.opt.enableflags & int(f)]
+            self._option_error(f"enabled flags {flags} are not supported")
+        if np.any(m.opt.wind) or m.opt.density or m.opt.viscosity:
+            self._option_error("fluid forces (wind, density, viscosity) are not supported")
+        if np.any(m.body_gravcomp):
+            b = int(np.flatnonzero(m.body_gravcomp)[0])
+            self.fail_body(b, "gravity compensation is not supported")
+
+    def _option_error(self, message: str):
+        el = next((e for e in _elements(self.src.root) if _tag(e) == "option"), None)
+        self.src.error(el, message)
+
+    # --- structure ----------------------------------------------------------------------
+    def read(self, path: Path) -> Robot:
+        from robots.model import ValidationError
+
+        m, mj = self.m, self.mj
+        self.check_model()
+        ground = self.read_world()
+        roots = self.children(0)
+        free_t = int(mj.mjtJoint.mjJNT_FREE)
+        hinge_t = int(mj.mjtJoint.mjJNT_HINGE)
+        moving = [b for b in roots if m.body_jntnum[b] > 0 or self.children(b)]
+        for b in roots:
+            if b not in moving:
+                self.fail_body(b, "a static body beside the robot is not supported")
+        if not moving:
+            self.src.error(None, "no robot found: the world has no moving body")
+        base_rot = np.eye(3)
+        base_body = 0
+        if len(moving) == 1 and self.joint_types(moving[0]) == [free_t]:
+            base_body = moving[0]
+            base = self.read_floating_base(base_body, ground)
+            limb_roots = self.children(base_body)
+        elif len(moving) == 1 and self.joint_types(moving[0]) == []:
+            base_body = moving[0]
+            base, base_rot = self.read_fixed_base(base_body, ground)
+            limb_roots = self.children(base_body)
+        else:
+            for b in moving:
+                if self.joint_types(b) != [hinge_t]:
+                    self.fail_body(b, "the world holds several bodies: expected one robot, "
+                                      "either a base body or hinge-jointed limbs")
+            base = Base(floating=False, pos=(0.0, 0.0, 0.0))
+            limb_roots = moving
+        if not limb_roots:
+            self.fail_body(base_body, "the base has no limbs")
+        act_of = self.read_actuators()
+        limbs = []
+        for k, b in enumerate(limb_roots):
+            limbs.append(self.read_limb(b, k, len(limb_roots), base, base_body, base_rot,
+                                        ground, act_of))
+        used = {j for j in act_of}
+        for lb in limbs:
+            for lk in lb.links:
+                used.discard(lk.name)
+        custom = self.read_custom()
+        options = SimOptions(
+            timestep=float(m.opt.timestep),
+            integrator="RK4" if int(m.opt.integrator) == int(mj.mjtIntegrator.mjINT_RK4)
+            else "Euler",
+            frame_skip=custom["frame_skip"],
+            gravity=tuple(float(x) for x in m.opt.gravity),
+            ground=ground,
+        )
+        name = self.src.root.get("model") or path.stem
+        try:
+            return Robot(
+                name=name,
+                family=custom["family"],
+                limbs=tuple(limbs),
+                base=base,
+                options=options,
+                split=custom["split"],
+                tags=custom["tags"],
+            )
+        except ValidationError as exc:
+            self.src.error(None, f"the file's values are outside the model's ranges: {exc}")
+            raise  # unreachable
+
+    def joint_types(self, b: int) -> list[int]:
+        return [int(self.m.jnt_type[j]) for j in self.joints(b)]
+
+    def read_world(self) -> bool:
+        m, mj = self.m, self.mj
+        ground = False
+        for g in self.geoms(0):
+            if not self.colliding(g):
+                continue
+            if int(m.geom_type[g]) != int(mj.mjtGeom.mjGEOM_PLANE):
+                self.fail("geom", g, "a colliding world geom other than a ground plane is not "
+                                     "supported", owner_body=None)
+            z = quat_to_mat(tuple(m.geom_quat[g]))[:, 2]
+            if abs(m.geom_pos[g][2]) > _TOL or np.abs(z - [0, 0, 1]).max() > _TOL:
+                self.fail("geom", g, "the ground plane must be horizontal at z = 0")
+            if ground:
+                self.fail("geom", g, "more than one ground plane")
+            ground = True
+        return ground
+
+    def read_floating_base(self, b: int, ground: bool) -> Base:
+        m = self.m
+        if _clean_quat(m.body_quat[b]) != IDENTITY_QUAT:
+            self.fail_body(b, "a rotated floating torso is not supported: the model's torso "
+                              "frame starts aligned with the world")
+        j = self.joints(b)[0]
+        d = m.jnt_dofadr[j]
+        if np.any(m.dof_damping[d:d + 6]) or np.any(m.dof_armature[d:d + 6]) or \
+                np.any(m.dof_frictionloss[d:d + 6]):
+            self.fail("joint", j, "damping, armature or friction loss on the free joint is "
+                                  "not supported", owner_body=b)
+        radius = self.base_radius(b, ground, floating=True)
+        return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
+                    inertial=_inertial_from_body(m, b))
+
+    def read_fixed_base(self, b: int, ground: bool):
+        m = self.m
+        rot = quat_to_mat(tuple(m.body_quat[b]))
+        radius = self.base_radius(b, ground, floating=False)
+        inertial = _inertial_from_body(m, b) if m.body_mass[b] > 0 else None
+        if inertial is not None and not np.all(np.abs(rot - np.eye(3)) < 1e-15):
+            c = rot @ np.asarray(inertial.com)
+            full = rot @ inertial.matrix() @ rot.T
+            inertial = Inertial(inertial.mass, tuple(float(x) for x in c),
+                                (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2],
+                                 full[1, 2]))
+        base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
+                    inertial=inertial)
+        return base, rot
+
+    def base_radius(self, b: int, ground: bool, floating: bool) -> float:
+        m, mj = self.m, self.mj
+        radius = None
+        for g in self.geoms(b):
+            is_sphere = int(m.geom_type[g]) == int(mj.mjtGeom.mjGEOM_SPHERE)
+            centred = np.abs(m.geom_pos[g]).max() < _TOL
+            if is_sphere and centred and radius is None:
+                radius = float(m.geom_size[g][0])
+            elif ground and self.colliding(g):
+                self.fail("geom", g, "a colliding base geom other than one sphere at the base "
+                                     "origin is not supported", owner_body=b)
+        if radius is None:
+            if ground and floating:
+                self.fail_body(b, "with a ground plane the torso needs a sphere geom at its "
+                                  "origin (the model's torso shape)")
+            radius = Base.radius
+        return radius
+
+    def read_actuators(self) -> dict[str, tuple[int, Actuator]]:
+        """joint name -> (actuator id, Actuator)."""
+        m, mj = self.m, self.mj
+        out: dict[str, tuple[int, Actuator]] = {}
+        for a in range(m.nu):
+            if int(m.actuator_trntype[a]) != int(mj.mjtTrn.mjTRN_JOINT):
+                self.fail("actuator", a, "only actuators on a joint are supported")
+            j = int(m.actuator_trnid[a, 0])
+            if int(m.jnt_type[j]) != int(mj.mjtJoint.mjJNT_HINGE):
+                self.fail("actuator", a, "an actuator on a non-hinge joint is not supported")
+            if int(m.actuator_dyntype[a]) != int(mj.mjtDyn.mjDYN_NONE):
+                self.fail("actuator", a, "actuator activation dynamics are not supported "
+                                         "(the model's motor is torque = gear * ctrl)")
+            if int(m.actuator_gaintype[a]) != int(mj.mjtGain.mjGAIN_FIXED) or \
+                    np.any(m.actuator_gainprm[a, 1:]):
+                self.fail("actuator", a, "only a fixed gain is supported (motor)")
+            if int(m.actuator_biastype[a]) != int(mj.mjtBias.mjBIAS_NONE) and \
+                    np.any(m.actuator_biasprm[a]):
+                self.fail("actuator", a, "actuator bias (position/velocity servos) is not "
+                                         "supported: use a motor")
+            if not m.actuator_ctrllimited[a]:
+                self.fail("actuator", a, "control is not limited: the model's motor clamps "
+                                         "control to ctrlrange, give ctrlrange")
+            if m.actuator_forcelimited[a]:
+                self.fail("actuator", a, "forcerange is not supported")
+            for extra in ("actuator_armature", "actuator_damping"):
+                if hasattr(m, extra) and np.any(getattr(m, extra)[a]):
+                    self.fail("actuator", a, f"{extra.split('_')[1]} on an actuator is not "
+                                             "supported: put it on the joint")
+            gear = float(m.actuator_gear[a, 0] * m.actuator_gainprm[a, 0])
+            lo, hi = (float(x) for x in m.actuator_ctrlrange[a])
+            if gear < 0:  # torque = g * c = (-g) * (-c): the same motor
+                gear, lo, hi = -gear, -hi, -lo
+            if gear == 0:
+                self.fail("actuator", a, "gear * gain is zero")
+            jname = self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}"
+            if jname in out:
+                self.fail("actuator", a, f"a second actuator on joint {jname!r} is not "
+                                         "supported")
+            out[jname] = (a, Actuator(gear=gear, ctrlrange=(lo, hi)))
+        return out
+
+    def read_limb(self, root: int, k: int, n_limbs: int, base: Base, base_body: int,
+                  base_rot: np.ndarray, ground: bool, act_of) -> Limb:
+        m, mj = self.m, self.mj
+        chain = [root]
+        tip_body = None
+        while True:
+            b = chain[-1]
+            if self.joint_types(b) != [int(mj.mjtJoint.mjJNT_HINGE)]:
+                if not self.joints(b):
+                    self.fail_body(b, "a body without a joint inside a limb is not supported "
+                                      "(every link is driven by exactly one hinge)")
+                if len(self.joints(b)) > 1:
+                    self.fail_body(b, "more than one joint in a body is not supported")
+                jt = mj.mjtJoint(self.joint_types(b)[0]).name.replace("mjJNT_", "").lower()
+                self.fail("joint", self.joints(b)[0], f"{jt} joints are not supported (only "
+                                                      "hinge)", owner_body=b)
+            kids = self.children(b)
+            moving = [c for c in kids if m.body_jntnum[c] > 0 or self.children(c)]
+            static = [c for c in kids if c not in moving]
+            if len(moving) > 1:
+                self.fail_body(b, f"the chain branches here (child bodies "
+                                  f"{[self.body_name(c) for c in moving]}): a limb is a serial "
+                                  "chain")
+            if moving:
+                if static:
+                    self.fail_body(static[0], "a body without a joint inside a limb is not "
+                                              "supported")
+                chain.append(moving[0])
+                continue
+            if len(static) > 1:
+                self.fail_body(static[1], "more than one jointless body at the end of a limb")
+            tip_body = static[0] if static else None
+            break
+        last = chain[-1]
+        # The tip: a site named "*_tip", else the only site, else a jointless end body.
+        sites = self.sites(last)
+        tip_site = None
+        named = [s for s in sites if (self.name(mj.mjtObj.mjOBJ_SITE, s) or "").endswith("_tip")]
+        if named:
+            tip_site = named[0]
+        elif len(sites) == 1:
+            tip_site = sites[0]
+        limb_name = None
+        if tip_site is not None:
+            sname = self.name(mj.mjtObj.mjOBJ_SITE, tip_site) or ""
+            if sname.endswith("_tip") and len(sname) > 4:
+                limb_name = sname[:-4]
+        if limb_name is None:
+            if n_limbs == 1 and not base.floating:
+                limb_name = "arm"
+            else:
+                limb_name = f"leg{k + 1}" if base.floating else f"limb{k + 1}"
+        tip_point = None
+        if tip_site is not None:
+            if _clean_quat(m.site_quat[tip_site]) != IDENTITY_QUAT:
+                pass  # a site's orientation carries no physics; the model's tip has the link's
+            tip_point = np.array(m.site_pos[tip_site], dtype=np.float64)
+        elif tip_body is not None:
+            tip_point = np.array(m.body_pos[tip_body], dtype=np.float64)
+
+        links: list[Link] = []
+        for i, b in enumerate(chain):
+            j = self.joints(b)[0]
+            jname = self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}"
+            joint = self.read_joint(j, b)
+            if i + 1 < len(chain):
+                end = np.array(m.body_pos[chain[i + 1]], dtype=np.float64)
+                tip_offset = None
+            else:
+                end, tip_offset = self.last_link_end(b, tip_point, ground)
+            length = float(np.linalg.norm(end))
+            if length < 1e-9:
+                self.fail_body(chain[i + 1] if i + 1 < len(chain) else b,
+                               "zero link length (two joints at the same point) is not "
+                               "supported")
+            direction = _unit(end / length)
+            radius = self.link_radius(b, end, ground)
+            inertial = _inertial_from_body(m, b)
+            if i + 1 == len(chain) and tip_body is not None:
+                tb = tip_body
+                if m.body_mass[tb] > 0:
+                    part = _inertial_from_body(m, tb)
+                    rt = quat_to_mat(tuple(m.body_quat[tb]))
+                    c = np.asarray(m.body_pos[tb]) + rt @ np.asarray(part.com)
+                    full = rt @ part.matrix() @ rt.T
+                    inertial = _merge_inertial(
+                        inertial,
+                        Inertial(part.mass, tuple(float(x) for x in c),
+                                 (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2],
+                                  full[1, 2])),
+                    )
+                for g in self.geoms(tb):
+                    if ground and self.colliding(g):
+                        self.fail("geom", g, "a colliding geom on the limb's end body is not "
+                                             "supported", owner_body=tb)
+            quat = tuple(float(x) for x in m.body_quat[b])
+            name = self.name(mj.mjtObj.mjOBJ_BODY, b) or f"{limb_name}_link{i}"
+            act = act_of.get(jname)
+            links.append(Link(
+                name=name,
+                length=length,
+                joint=joint,
+                actuator=None if act is None else act[1],
+                direction=direction,
+                quat=_clean_quat(quat),
+                radius=radius,
+                inertial=inertial,
+            ))
+            if i + 1 == len(chain):
+                last_offset = tip_offset
+        # Limb frame: position on the base; orientation split by a "<limb>_mount" site if any.
+        pos0 = base_rot @ np.asarray(m.body_pos[root], dtype=np.float64)
+        q0 = quat_mul(mat_to_quat(base_rot), tuple(links[0].quat))
+        base_quat: tuple[float, ...] = IDENTITY_QUAT
+        for s in self.sites(base_body) if base_body else []:
+            if self.name(mj.mjtObj.mjOBJ_SITE, s) == f"{limb_name}_mount" and \
+                    np.abs(m.site_pos[s] - m.body_pos[root]).max() < _TOL:
+                base_quat = _clean_quat(quat_mul(mat_to_quat(base_rot), tuple(m.site_quat[s])))
+        first_quat = _clean_quat(quat_mul(_quat_conj(base_quat), q0))
+        links[0] = dataclasses.replace(links[0], quat=first_quat)
+        return Limb(
+            name=limb_name,
+            links=tuple(links),
+            base_pos=tuple(float(x) for x in pos0),
+            base_quat=base_quat,
+            tip_offset=float(last_offset),
+        )
+
+    def read_joint(self, j: int, b: int) -> Joint:
+        m = self.m
+        if np.abs(m.jnt_pos[j]).max() > _TOL:
+            self.fail("joint", j, f"the joint is offset from its body's origin by "
+                                  f"{m.jnt_pos[j].tolist()}: the model puts each hinge at its "
+                                  "link frame origin (move the body instead)", owner_body=b)
+        if m.qpos0[m.jnt_qposadr[j]] != 0:
+            self.fail("joint", j, "a joint reference angle (ref) other than 0 is not "
+                                  "supported", owner_body=b)
+        if m.jnt_stiffness[j] or (hasattr(m, "jnt_stiffnesspoly")
+                                   and np.any(m.jnt_stiffnesspoly[j])):
+            self.fail("joint", j, "joint stiffness (springs) is not supported", owner_body=b)
+        d = m.jnt_dofadr[j]
+        if hasattr(m, "dof_dampingpoly") and np.any(m.dof_dampingpoly[d]):
+            self.fail("joint", j, "nonlinear damping is not supported", owner_body=b)
+        if hasattr(m, "jnt_actfrclimited") and m.jnt_actfrclimited[j]:
+            self.fail("joint", j, "actuatorfrcrange is not supported", owner_body=b)
+        rng = None
+        if m.jnt_limited[j]:
+            lo, hi = (float(x) for x in m.jnt_range[j])
+            rng = (lo, hi)
+        return Joint(
+            axis=_unit(m.jnt_axis[j]),
+            range=rng,
+            damping=float(m.dof_damping[d]),
+            frictionloss=float(m.dof_frictionloss[d]),
+            armature=float(m.dof_armature[d]),
+        )
+
+    def capsule(self, b: int):
+        """(geom id, start, end) of the first capsule/cylinder geom of body b, or None."""
+        m, mj = self.m, self.mj
+        for g in self.geoms(b):
+            if int(m.geom_type[g]) in (int(mj.mjtGeom.mjGEOM_CAPSULE),
+                                       int(mj.mjtGeom.mjGEOM_CYLINDER)):
+                axis = quat_to_mat(tuple(m.geom_quat[g]))[:, 2]
+                p = np.asarray(m.geom_pos[g], dtype=np.float64)
+                a, c = p - axis * m.geom_size[g][1], p + axis * m.geom_size[g][1]
+                if np.linalg.norm(a) > np.linalg.norm(c):
+                    a, c = c, a
+                return g, a, c
+        return None
+
+    def last_link_end(self, b: int, tip_point, ground: bool):
+        """(end of the last link (3,), tip_offset)."""
+        cap = self.capsule(b)
+        if tip_point is None:
+            if cap is None:
+                self.fail_body(b, "cannot tell the length of the last link: give it a tip "
+                                  "site or a capsule geom")
+            return cap[2], 0.0
+        tip_len = float(np.linalg.norm(tip_point))
+        if cap is not None and tip_len > 0:
+            _, start, end = cap
+            end_len = float(np.linalg.norm(end))
+            collinear = np.linalg.norm(np.cross(end, tip_point)) <= 1e-9 * max(tip_len, 1.0)
+            if collinear and np.dot(end, tip_point) > 0 and end_len <= tip_len + _TOL:
+                return end, max(0.0, tip_len - end_len)
+            if ground:
+                self.fail_body(b, "the tip site is not on the extension of the last link's "
+                                  "capsule: the model puts the end effector on the link's line")
+        return tip_point, 0.0
+
+    def link_radius(self, b: int, end: np.ndarray, ground: bool) -> float:
+        m, mj = self.m, self.mj
+        cap = self.capsule(b)
+        if ground:
+            for g in self.geoms(b):
+                if self.colliding(g) and (cap is None or g != cap[0]):
+                    self.fail("geom", g, "with a ground plane only one colliding capsule per "
+                                         "link is supported (the model's link shape)",
+                              owner_body=b)
+            if cap is None:
+                self.fail_body(b, "with a ground plane every link needs a capsule geom")
+            g, start, stop = cap
+            if int(m.geom_type[g]) != int(mj.mjtGeom.mjGEOM_CAPSULE):
+                self.fail("geom", g, "with a ground plane link geoms must be capsules",
+                          owner_body=b)
+            length = np.linalg.norm(end)
+            if np.linalg.norm(start) > 1e-6 * length or np.linalg.norm(
+                    stop - end) > 1e-6 * length:
+                self.fail("geom", g, "the capsule does not run from the joint to the link's "
+                                     "end: the model's link shape is that capsule",
+                          owner_body=b)
+        if cap is None:
+            return Link.radius
+        return float(m.geom_size[cap[0]][0])
+
+    def read_custom(self) -> dict[str, Any]:
+        m = self.m
+        fs = custom_numeric(m, CUSTOM_PREFIX + "frame_skip")
+        frame_skip = 1
+        if fs is not None:
+            if fs.size != 1 or fs[0] != int(fs[0]) or fs[0] < 1:
+                self.src.error(None, f"custom numeric {CUSTOM_PREFIX}frame_skip must be one "
+                                     f"integer >= 1, got {fs.tolist()}")
+            frame_skip = int(fs[0])
+        family = custom_text(m, CUSTOM_PREFIX + "family") or "custom"
+        split = custom_text(m, CUSTOM_PREFIX + "split")
+        if split not in (None, "train", "test"):
+            self.src.error(None, f"custom text {CUSTOM_PREFIX}split must be 'train' or "
+                                 f"'test', got {split!r}")
+        tags_text = custom_text(m, CUSTOM_PREFIX + "tags")
+        tags: dict[str, Any] = {}
+        if tags_text:
+            try:
+                tags = json.loads(tags_text)
+            except json.JSONDecodeError as exc:
+                self.src.error(None, f"custom text {CUSTOM_PREFIX}tags is not JSON: {exc}")
+            if not isinstance(tags, dict):
+                self.src.error(None, f"custom text {CUSTOM_PREFIX}tags must be a JSON object")
+        return {"frame_skip": frame_skip, "family": family, "split": split, "tags": tags}
+
+
+def from_mjcf(path: str | Path) -> Robot:
+    """Read a user's MJCF file into the morphology model.
+
+    Supported: a serial arm (fixed base: a jointless base body, or hinge-jointed bodies straight
+    on the world) or a legged robot (one torso body with a free joint), every limb a chain of
+    bodies each with exactly one hinge joint at the body origin; motors (or ``general``
+    actuators with a fixed gain and no bias) on those joints, with ``ctrlrange``; an optional
+    horizontal ground plane at z = 0. Everything MuJoCo resolves is taken from the compiled
+    model (``<default>`` classes, ``euler``/``axisangle``/``xyaxes`` orientations, ``angle``
+    units, ``<frame>``, inertia inferred from geoms): body masses and inertias come from
+    ``body_mass/ipos/inertia/iquat`` as full tensors in the body frame (so every link gets an
+    explicit ``Link.inertial``).
+
+    Mapping: link length and direction = the vector to the child body; for the last link, to
+    the end of its capsule/cylinder geom, the limb's tip (a site named ``"<limb>_tip"``, the
+    body's only site, or a jointless end body, whose mass is merged into the link) lying
+    ``tip_offset`` beyond it; ``Link.quat`` = the body's orientation; joint
+    axis/range/damping/frictionloss/armature from the compiled joint. A hinge without an
+    ``axis`` gets MJCF's documented default ``0 0 1``, as in MuJoCo itself (unlike URDF, see
+    :func:`robots.urdf.from_urdf`). Limb names come from ``"<limb>_tip"`` sites, else
+    ``"arm"`` / ``"legN"`` / ``"limbN"``; a ``"<limb>_mount"`` site on the base restores the
+    split between ``Limb.base_quat`` and the first ``Link.quat`` (without it the whole
+    orientation goes to the link). ``<custom>`` entries written by :func:`to_mjcf` restore
+    frame skip, family, split and tags; otherwise frame skip is 1 and the family ``"custom"``.
+
+    Contacts: the model's semantics are "robot geoms collide with the ground only". With a
+    ground plane every colliding link geom must be the link's capsule from joint to end and the
+    torso's a sphere at its origin; without ground geometry has no effect on the model and only
+    sets the radius (a link without a capsule gets the default radius). Contact parameters
+    (friction, solref, ...) and self-collision settings are not carried over.
+
+    Refused, each with an error naming the element (tag, name, file and line) and the reason:
+    slide/ball joints, several joints in one body, branching limbs, jointless bodies inside a
+    limb, joints offset from their body, joint ``ref``/stiffness, tendons, equality
+    constraints, explicit contact pairs, meshes, height fields, flex/skin/composite, plugins,
+    other integrators than RK4/Euler, disabled option flags, fluid forces, actuators that are
+    not plain torque motors on hinges or have no ``ctrlrange``.
+
+    Security: the file is parsed by :mod:`robots.xmlsafe` (no entity declarations, no DTD, no
+    network). ``<include>`` is expanded here, only for files inside the robot file's folder;
+    any other file reference (textures included) must stay inside the folder too, and none of
+    those files is opened: textures are visual only and compiled as flat placeholders, meshes
+    and height fields are refused. MuJoCo compiles the resulting string, so it opens no file.
+
+    Raises:
+        FileNotFoundError: no such file.
+        robots.xmlsafe.RobotFileError (a ValueError): anything listed above.
+    """
+    import mujoco
+
+    from robots.xmlsafe import RobotFileError
+
+    path = Path(path)
+    src = _Source(path)
+    src.check_supported()
+    try:
+        model = mujoco.MjModel.from_xml_string(src.compile_text())
+    except ValueError as exc:
+        msg = str(exc).strip().replace("\n", " ")
+        raise RobotFileError(path, f"MuJoCo cannot compile the model: {msg}") from None
+    return _MjcfReader(src, model).read(path)
+
+
+__all__ += ["from_mjcf"]

@@ -1,0 +1,161 @@
+"""Secure XML parsing for robot files (MJCF and URDF readers).
+
+A robot file comes from a user and may come from anywhere, so reading it must never make the
+parser open another file or the network:
+
+* lxml with ``resolve_entities=False``, ``no_network=True``, ``load_dtd=False``,
+  ``huge_tree=False`` (libxml2's limits against expansion bombs stay on);
+* any ``<!ENTITY`` declaration is refused *before* parsing, with its line number, so neither
+  internal (expansion bombs) nor external (file disclosure) entities reach libxml2, and a
+  ``<!DOCTYPE>`` naming an external DTD (``SYSTEM`` / ``PUBLIC``) is refused as well;
+* file references inside the document are checked with :func:`resolve_inside`, which refuses
+  any path that leaves the robot file's folder (``..``, absolute paths, symlinks pointing out,
+  URLs).
+
+Errors are :class:`RobotFileError` (a ``ValueError``) whose message starts with the file and,
+where known, the line (and column).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from lxml import etree
+
+#: Robot files larger than this are refused (bytes).
+MAX_FILE_BYTES = 64 * 1024 * 1024
+
+_ENTITY_RE = re.compile(rb"<!ENTITY\s+(%\s*)?([^\s>]*)")
+_DOCTYPE_EXTERNAL_RE = re.compile(rb"<!DOCTYPE\s+[^\s>\[]+\s+(SYSTEM|PUBLIC)\b")
+_URL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+
+
+class RobotFileError(ValueError):
+    """A robot file is malformed, unsafe or holds content the morphology model cannot represent.
+
+    Attributes:
+        path: the file.
+        line: 1-based line of the offending element, or ``None``.
+    """
+
+    def __init__(self, path: str | Path, message: str, line: int | None = None, col=None):
+        self.path = str(path)
+        self.line = line
+        where = self.path
+        if line is not None:
+            where += f":{line}"
+            if col is not None:
+                where += f":{col}"
+        super().__init__(f"{where}: {message}")
+
+
+def _parser() -> etree.XMLParser:
+    return etree.XMLParser(
+        resolve_entities=False,
+        no_network=True,
+        load_dtd=False,
+        dtd_validation=False,
+        huge_tree=False,
+        remove_comments=True,
+        remove_pis=True,
+    )
+
+
+def _line_of(data: bytes, offset: int) -> int:
+    return data.count(b"\n", 0, offset) + 1
+
+
+def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
+    """Parse XML ``data`` (the content of ``path``, used in messages) safely; returns the root.
+
+    Raises:
+        RobotFileError: entity declarations, an external DTD, or malformed XML (with line and
+            column).
+    """
+    m = _ENTITY_RE.search(data)
+    if m:
+        name = m.group(2).decode("utf-8", "replace")
+        raise RobotFileError(
+            path,
+            f"the document declares an XML entity (<!ENTITY {name} ...>): entity declarations "
+            "are refused in robot files (they can read other files or expand without bound)",
+            line=_line_of(data, m.start()),
+        )
+    m = _DOCTYPE_EXTERNAL_RE.search(data)
+    if m:
+        raise RobotFileError(
+            path,
+            "the <!DOCTYPE> refers to an external DTD: external DTDs are refused in robot files",
+            line=_line_of(data, m.start()),
+        )
+    try:
+        root = etree.fromstring(data, parser=_parser())
+    except etree.XMLSyntaxError as exc:
+        line, col = exc.position if exc.position else (exc.lineno, None)
+        msg = exc.msg or str(exc)
+        # lxml appends ", line L, column C" to its messages; the prefix already says where.
+        msg = re.sub(r",? line \d+, column \d+$", "", msg)
+        raise RobotFileError(path, f"malformed XML: {msg}", line=line, col=col) from None
+    if root is None:
+        raise RobotFileError(path, "empty XML document")
+    # Defence in depth: nothing may survive as an unresolved entity reference.
+    for el in root.iter():
+        if isinstance(el, etree._Entity):
+            raise RobotFileError(
+                path, f"unresolved XML entity reference {el.text}", line=el.sourceline
+            )
+    return root
+
+
+def read_xml(path: str | Path) -> etree._Element:
+    """Read and securely parse the XML file ``path``; returns the root element.
+
+    Raises:
+        FileNotFoundError: no such file.
+        RobotFileError: too large, unsafe or malformed (see :func:`parse_bytes`).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"robot file not found: {p}")
+    size = p.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise RobotFileError(p, f"file is {size} bytes, more than the {MAX_FILE_BYTES} allowed")
+    return parse_bytes(p.read_bytes(), p)
+
+
+def resolve_inside(folder: str | Path, ref: str, *, path: str | Path, line=None) -> Path:
+    """The file ``ref`` names, relative to ``folder``, provided it stays inside ``folder``.
+
+    ``folder`` is the robot file's folder; ``path`` and ``line`` locate the reference for the
+    error message. Absolute paths are accepted only if they point inside the folder; URLs
+    (``file://``, ``http://``, ``package://``, ...) never.
+
+    Raises:
+        RobotFileError: the reference leaves the folder or is a URL.
+    """
+    if _URL_RE.match(ref):
+        raise RobotFileError(
+            path, f"file reference {ref!r} is a URL: only files beside the robot file are read",
+            line=line,
+        )
+    base = Path(folder).resolve()
+    target = (base / ref).resolve()
+    if target != base and base not in target.parents:
+        raise RobotFileError(
+            path,
+            f"file reference {ref!r} leaves the robot file's folder {str(base)!r}: refused",
+            line=line,
+        )
+    return target
+
+
+def describe(el: etree._Element) -> str:
+    """Short description of an element for messages: ``<joint name='hip'>``."""
+    name = el.get("name")
+    tag = etree.QName(el).localname if isinstance(el.tag, str) else str(el.tag)
+    return f"<{tag} name={name!r}>" if name else f"<{tag}>"
+
+
+__all__ = ["MAX_FILE_BYTES", "RobotFileError", "describe", "parse_bytes", "read_xml",
+           "resolve_inside"]
