@@ -20,6 +20,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter
 
 from analysis.representations import Embedding
 from analysis.transfer import SweepSummary, TransferAnalysis
@@ -53,14 +54,14 @@ def _new_figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _style(ax) -> None:
+def _style(ax, labelsize: float = 9.5) -> None:
     ax.grid(True, color="#e6e6e6", linewidth=0.8)
     ax.set_axisbelow(True)
     for side in ("top", "right"):
         ax.spines[side].set_visible(False)
     for side in ("left", "bottom"):
         ax.spines[side].set_color("#888888")
-    ax.tick_params(colors="#444444", labelsize=9)
+    ax.tick_params(colors="#444444", labelsize=labelsize)
 
 
 def figure_to_png(fig: Figure, dpi: int = _DPI) -> bytes:
@@ -128,15 +129,16 @@ def embedding_scatter_png(
     palette = _TAB10 if len(groups) <= 10 else _TAB20
     lab_str = np.array([str(g) for g in lab])
 
-    fig = _new_figure(7.2, 5.0)
+    # Sized for half a page width: the report shows t-SNE and PCA side by side.
+    fig = _new_figure(6.0, 4.7)
     ax = fig.add_subplot()
-    _style(ax)
+    _style(ax, labelsize=10)
     for i, g in enumerate(groups):
         pts = coords[lab_str == g]
         ax.scatter(
             pts[:, 0],
             pts[:, 1],
-            s=26,
+            s=32,
             color=palette[i % len(palette)],
             # Past 20 groups colours repeat; the marker keeps them apart.
             marker=_MARKERS[(i // len(palette)) % len(_MARKERS)],
@@ -145,18 +147,18 @@ def embedding_scatter_png(
             linewidths=0.4,
             label=g,
         )
-    ax.set_xlabel(axis_names[0], fontsize=10)
-    ax.set_ylabel(axis_names[1], fontsize=10)
+    ax.set_xlabel(axis_names[0], fontsize=11)
+    ax.set_ylabel(axis_names[1], fontsize=11)
     if title or default_title:
-        ax.set_title(title or default_title, fontsize=12, loc="left")
+        ax.set_title(title or default_title, fontsize=13, loc="left")
     if len(groups) > 1 or groups[0]:
         ax.legend(
             title=legend_title,
             loc="upper left",
             bbox_to_anchor=(1.01, 1.0),
             frameon=False,
-            fontsize=9,
-            title_fontsize=9,
+            fontsize=10,
+            title_fontsize=10,
             ncols=1 if len(groups) <= 16 else 2,
             markerscale=1.3,
         )
@@ -205,7 +207,8 @@ def transfer_scatter_png(
     ax.set_ylabel(ylabel, fontsize=10)
     if title:
         ax.set_title(title, fontsize=12, loc="left")
-    ax.legend(loc="best", frameon=True, framealpha=0.9, edgecolor="#dddddd", fontsize=8.5)
+    # Below the axes: a legend inside would sit on points somewhere for some family.
+    fig.legend(loc="outside lower center", frameon=False, fontsize=10, ncols=1)
     return figure_to_png(fig, dpi)
 
 
@@ -262,10 +265,12 @@ def training_curves_png(
     colors = method_colors([n or "run" for n in runs])
     ncols = min(len(ys), 2)
     nrows = (len(ys) + ncols - 1) // ncols
-    fig = _new_figure(7.2 if ncols == 1 else 10.0, 3.6 * nrows)
+    fig = _new_figure(7.2 if ncols == 1 else 11.0, 4.2 * nrows)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax, key in zip(axes, ys, strict=False):
-        _style(ax)
+        _style(ax, labelsize=10)
+        # 1.5M rather than 1.5 with a detached "1e6" in the corner.
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))
         for name, cols in runs.items():
             if key not in cols:
                 continue
@@ -285,10 +290,10 @@ def training_curves_png(
             if smooth > 1:
                 ax.plot(xv, yv, color=c, linewidth=0.8, alpha=0.25)
             ax.plot(xv, _smooth(yv, smooth), color=c, linewidth=1.8, label=name or None)
-        ax.set_title(key, fontsize=10, loc="left")
-        ax.set_xlabel(x if any(x in c for c in runs.values()) else "log row", fontsize=9)
+        ax.set_title(key, fontsize=12, loc="left")
+        ax.set_xlabel(x if any(x in c for c in runs.values()) else "log row", fontsize=11)
         if any(runs):
-            ax.legend(frameon=False, fontsize=8.5)
+            ax.legend(frameon=False, fontsize=10)
     for ax in axes[len(ys) :]:
         ax.set_visible(False)
     if title:
@@ -299,7 +304,7 @@ def training_curves_png(
 def sweep_png(
     sweeps: Mapping[str, SweepSummary],
     *,
-    xlabel: str = "DOV limit relative to training",
+    xlabel: str = "DOV limit enlargement over training (fraction)",
     ylabel: str = "normalised score (%)",
     title: str = "",
     reference_lines: Sequence[float] = (0.0, 100.0),

@@ -85,12 +85,16 @@ class KeyNumber:
 
 @dataclass(frozen=True)
 class FigureBlock:
-    """A figure: PNG bytes, caption, alt text; ``name`` is the file stem in markdown output."""
+    """A figure: PNG bytes, caption, alt text; ``name`` is the file stem in markdown output.
+
+    A figure on its own is shown at most 820 px wide unless ``wide`` (multi-panel figures).
+    """
 
     png: bytes
     caption: str
     alt: str = ""
     name: str = "figure"
+    wide: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.png, (bytes, bytearray)) or not self.png.startswith(PNG_SIGNATURE):
@@ -245,6 +249,7 @@ p.table-notes,p.notes{font-size:12.5px;color:var(--muted);margin:6px 0 0}
 align-items:start}
 .grid>div{min-width:0}
 section>figure{max-width:820px}
+section>figure.wide{max-width:none}
 details.fold{margin:6px 0 4px;border-top:1px solid var(--line);padding-top:12px}
 details.fold summary{font-size:15px}
 figure{margin:10px 0 6px}
@@ -301,8 +306,9 @@ def _table_html(b: TableBlock) -> str:
 def _block_html(b: Block, counter: list[int]) -> str:
     if isinstance(b, FigureBlock):
         counter[0] += 1
+        cls = " class='wide'" if b.wide else ""
         return (
-            f"<figure><img src='{_data_uri(b.png)}' alt='{_e(b.alt or b.caption)}'>"
+            f"<figure{cls}><img src='{_data_uri(b.png)}' alt='{_e(b.alt or b.caption)}'>"
             f"<figcaption><b>Figure {counter[0]}.</b> {_e(b.caption)}</figcaption></figure>"
         )
     if isinstance(b, TableBlock):
@@ -645,6 +651,7 @@ def build_report(
                             "all robots); thick lines are trailing 5-point means, faint lines the "
                             "logged values.",
                             name="training_curves",
+                            wide=len(present) > 1,
                         ),
                     ),
                 )
