@@ -494,15 +494,26 @@ class _Source:
         return out
 
 
-def _rot_inertia(mass, ipos, inertia, iquat) -> Inertial:
-    r = quat_to_mat(tuple(float(x) for x in iquat))
-    full = r @ np.diag(np.asarray(inertia, dtype=np.float64)) @ r.T
-    full = 0.5 * (full + full.T)
+def _inertial_of(mass: float, com, full: np.ndarray) -> Inertial:
+    """Inertial from a mass, a centre (3,) and a full tensor (3, 3), all in one frame."""
+    full = 0.5 * (np.asarray(full, dtype=np.float64) + np.asarray(full, dtype=np.float64).T)
+    six = (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2])
     return Inertial(
         mass=float(mass),
-        com=tuple(float(x) for x in ipos),
-        inertia=(full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2]),
+        com=tuple(float(x) for x in com),  # type: ignore[arg-type]
+        inertia=tuple(float(x) for x in six),  # type: ignore[arg-type]
     )
+
+
+def _rotated(part: Inertial, rot: np.ndarray, pos=(0.0, 0.0, 0.0)) -> Inertial:
+    """``part`` expressed in a parent frame where its own frame is at ``pos`` rotated ``rot``."""
+    c = np.asarray(pos, dtype=np.float64) + rot @ np.asarray(part.com)
+    return _inertial_of(part.mass, c, rot @ part.matrix() @ rot.T)
+
+
+def _rot_inertia(mass, ipos, inertia, iquat) -> Inertial:
+    r = quat_to_mat(tuple(float(x) for x in iquat))
+    return _inertial_of(mass, ipos, r @ np.diag(np.asarray(inertia, dtype=np.float64)) @ r.T)
 
 
 def _merge_inertial(a: Inertial, b: Inertial) -> Inertial:
@@ -515,12 +526,7 @@ def _merge_inertial(a: Inertial, b: Inertial) -> Inertial:
         d = cp - c
         return part.matrix() + part.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
 
-    full = shifted(a, ca) + shifted(b, cb)
-    return Inertial(
-        mass=float(m),
-        com=tuple(float(x) for x in c),
-        inertia=(full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2]),
-    )
+    return _inertial_of(m, c, shifted(a, ca) + shifted(b, cb))
 
 
 def _inertial_from_body(model, b: int) -> Inertial:
@@ -765,11 +771,7 @@ class _MjcfReader:
         radius = self.base_radius(b, ground, floating=False)
         inertial = _inertial_from_body(m, b) if m.body_mass[b] > 0 else None
         if inertial is not None and not np.all(np.abs(rot - np.eye(3)) < 1e-15):
-            c = rot @ np.asarray(inertial.com)
-            full = rot @ inertial.matrix() @ rot.T
-            inertial = Inertial(inertial.mass, tuple(float(x) for x in c),
-                                (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2],
-                                 full[1, 2]))
+            inertial = _rotated(inertial, rot)
         base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
                     inertial=inertial)
         return base, rot
@@ -915,16 +917,9 @@ class _MjcfReader:
             if i + 1 == len(chain) and tip_body is not None:
                 tb = tip_body
                 if m.body_mass[tb] > 0:
-                    part = _inertial_from_body(m, tb)
-                    rt = quat_to_mat(tuple(m.body_quat[tb]))
-                    c = np.asarray(m.body_pos[tb]) + rt @ np.asarray(part.com)
-                    full = rt @ part.matrix() @ rt.T
-                    inertial = _merge_inertial(
-                        inertial,
-                        Inertial(part.mass, tuple(float(x) for x in c),
-                                 (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2],
-                                  full[1, 2])),
-                    )
+                    part = _rotated(_inertial_from_body(m, tb),
+                                    quat_to_mat(tuple(m.body_quat[tb])), m.body_pos[tb])
+                    inertial = _merge_inertial(inertial, part)
                 for g in self.geoms(tb):
                     if ground and self.colliding(g):
                         self.fail("geom", g, "a colliding geom on the limb's end body is not "

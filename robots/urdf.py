@@ -1,0 +1,828 @@
+"""URDF output and input for the morphology model.
+
+Writer: :func:`to_urdf` builds the robot with yourdfpy's model classes and lets yourdfpy
+serialise it; the result loads in yourdfpy and in pytorch-kinematics
+(``pk.build_chain_from_urdf``).
+
+* Root link ``"base"`` for a fixed base, ``"torso"`` for a floating one. URDF has no free
+  joint, so a floating robot's URDF is its kinematic tree with the torso as root (forward
+  kinematics relative to the torso); that the base floats, and its initial position, are
+  stated in the extension below.
+* Link ``name`` for every model link, joint ``"<link>_joint"``; the URDF joint frame is the
+  model's link frame: ``origin xyz`` = the parent link's end (``Limb.base_pos`` for a limb's
+  first link), ``rpy`` from ``Link.quat`` (composed with ``Limb.base_quat`` for a first link).
+* ``revolute`` with ``<limit lower upper>`` for a limited joint, ``continuous`` for an unlimited
+  one; ``<dynamics damping friction>`` = damping, frictionloss; ``<limit effort>`` = the
+  actuator's torque limit (0 for a passive joint), ``velocity`` = :data:`VELOCITY_LIMIT` (URDF
+  requires one, the model has none).
+* ``<inertial>`` with the full tensor about the centre of mass; collision and visual geometry a
+  cylinder along the link (URDF has no capsule; the reader maps it back to the capsule radius).
+* Per limb an extra fixed joint ``"<limb>_tip_joint"`` to a massless link ``"<limb>_tip"`` at the
+  end-effector site.
+* Per actuator a standard ``<transmission>`` (``SimpleTransmission``, ``mechanicalReduction`` =
+  gear), which ROS tools understand.
+
+What URDF cannot say (armature, exact ``ctrlrange`` and ``gear``, simulation options, frame
+skip, family/split/tags, that the base floats and where it starts, the split of a first link's
+orientation into ``Limb.base_quat`` and ``Link.quat``) goes into one namespaced extension
+element ``<casnet:robot xmlns:casnet="urn:casnet-warp:urdf:1">``. yourdfpy drops unknown
+elements when it parses, so the writer adds the extension to yourdfpy's XML afterwards, and the
+reader takes it from its own parse. The element sits inside a ``<gazebo>`` block: URDF parsers
+that warn on unknown tags (pytorch-kinematics' does, on stderr) accept ``<gazebo>`` as raw
+content, and a namespaced element there is a valid custom element of the SDF that Gazebo makes
+of it. ``to_urdf(robot, extension=False)`` writes plain URDF without it.
+
+Reader: ``from_urdf`` reads a user's URDF (see its docstring).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yourdfpy
+from lxml import etree
+
+from robots.mjcf import (
+    _f,
+    _inertial_of,
+    _merge_inertial,
+    _rotated,
+    _tags_json,
+    _unit,
+    _v,
+    mat_to_quat,
+    quat_mul,
+)
+from robots.model import (
+    IDENTITY_QUAT,
+    Actuator,
+    Base,
+    Inertial,
+    Joint,
+    Limb,
+    Link,
+    Robot,
+    SimOptions,
+    ValidationError,
+    quat_to_mat,
+)
+from robots.xmlsafe import RobotFileError, describe, read_xml
+
+NS = "urn:casnet-warp:urdf:1"
+EXT = f"{{{NS}}}"
+#: ``<limit velocity>`` written for every joint (rad/s); the model has no velocity limit.
+VELOCITY_LIMIT = 1000.0
+TRANSMISSION_TYPE = "transmission_interface/SimpleTransmission"
+HARDWARE_INTERFACE = "hardware_interface/EffortJointInterface"
+
+
+def _pose(pos, rot: np.ndarray | None = None) -> np.ndarray:
+    t = np.eye(4)
+    if rot is not None:
+        t[:3, :3] = rot
+    t[:3, 3] = np.asarray(pos, dtype=np.float64)
+    return t
+
+
+def _z_to(d: np.ndarray) -> np.ndarray:
+    """A rotation taking +z to the unit vector d (the cylinder's axis)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, d))
+    if c > 1.0 - 1e-15:
+        return np.eye(3)
+    if c < -1.0 + 1e-15:
+        return np.diag([1.0, -1.0, -1.0])
+    axis = np.cross(z, d)
+    axis = axis / np.linalg.norm(axis)
+    ang = math.atan2(np.linalg.norm(np.cross(z, d)), c)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(ang) * k + (1 - math.cos(ang)) * (k @ k)
+
+
+def _inertial(inertial: Inertial | None) -> yourdfpy.Inertial | None:
+    if inertial is None:
+        return None
+    return yourdfpy.Inertial(
+        origin=_pose(inertial.com), mass=float(inertial.mass), inertia=inertial.matrix()
+    )
+
+
+def _geoms(origin: np.ndarray, geometry: yourdfpy.Geometry):
+    # Unnamed: valid URDF either way, but pytorch-kinematics warns about a name attribute.
+    return (
+        [yourdfpy.Visual(name=None, origin=origin, geometry=geometry)],
+        [yourdfpy.Collision(name=None, origin=origin, geometry=geometry)],
+    )
+
+
+def _sub(parent, tag: str, **attrs: str):
+    el = etree.SubElement(parent, tag)
+    for k, v in attrs.items():
+        el.set(k, v)
+    return el
+
+
+def to_urdf(robot: Robot, extension: bool = True) -> str:
+    """URDF text of ``robot`` (loads in yourdfpy and pytorch-kinematics).
+
+    Args:
+        robot: the robot.
+        extension: add the ``<casnet:robot>`` element that lets :func:`from_urdf` restore what
+            URDF cannot express (see the module docstring).
+
+    Returns:
+        The XML document as a string.
+    """
+    robot.validate()
+    base_name = "torso" if robot.base.floating else "base"
+    names = {base_name} | {lk.name for lk in robot.links}
+    for limb in robot.limbs:
+        if limb.tip_site in names:
+            raise ValueError(
+                f"cannot write URDF: tip link name {limb.tip_site!r} of limb {limb.name!r} "
+                "clashes with a link name"
+            )
+        names.add(limb.tip_site)
+
+    links: list[yourdfpy.Link] = []
+    joints: list[yourdfpy.Joint] = []
+    vis, col = _geoms(
+        _pose((0, 0, 0)), yourdfpy.Geometry(sphere=yourdfpy.Sphere(float(robot.base.radius)))
+    )
+    links.append(
+        yourdfpy.Link(base_name, inertial=_inertial(robot.base.inertial), visuals=vis,
+                      collisions=col)
+    )
+    for limb in robot.limbs:
+        parent = base_name
+        origin_pos = np.asarray(limb.base_pos, dtype=np.float64)
+        for i, link in enumerate(limb.links):
+            quat = quat_mul(limb.base_quat, link.quat) if i == 0 else link.quat
+            d = np.asarray(link.direction, dtype=np.float64)
+            geom = yourdfpy.Geometry(
+                cylinder=yourdfpy.Cylinder(radius=float(link.radius), length=float(link.length))
+            )
+            vis, col = _geoms(_pose(link.end / 2.0, _z_to(d)), geom)
+            links.append(
+                yourdfpy.Link(
+                    link.name,
+                    inertial=_inertial(link.mass_properties()),
+                    visuals=vis,
+                    collisions=col,
+                )
+            )
+            j = link.joint
+            effort = 0.0 if link.actuator is None else float(link.actuator.torque_limit)
+            limit = yourdfpy.Limit(effort=effort, velocity=VELOCITY_LIMIT)
+            if j.range is not None:
+                limit.lower, limit.upper = float(j.range[0]), float(j.range[1])
+            joints.append(
+                yourdfpy.Joint(
+                    name=f"{link.name}_joint",
+                    type="revolute" if j.limited else "continuous",
+                    parent=parent,
+                    child=link.name,
+                    origin=_pose(origin_pos, quat_to_mat(quat)),
+                    axis=np.asarray(j.axis, dtype=np.float64),
+                    dynamics=yourdfpy.Dynamics(
+                        damping=float(j.damping), friction=float(j.frictionloss)
+                    ),
+                    limit=limit,
+                )
+            )
+            parent = link.name
+            origin_pos = link.end
+        last = limb.links[-1]
+        tip = np.asarray(last.direction, dtype=np.float64) * (last.length + limb.tip_offset)
+        links.append(yourdfpy.Link(limb.tip_site))
+        joints.append(
+            yourdfpy.Joint(
+                name=f"{limb.tip_site}_joint",
+                type="fixed",
+                parent=parent,
+                child=limb.tip_site,
+                origin=_pose(tip),
+            )
+        )
+
+    model = yourdfpy.URDF(
+        robot=yourdfpy.Robot(name=robot.name, links=links, joints=joints),
+        build_scene_graph=False,
+        load_meshes=False,
+    )
+    root = model.write_xml().getroot()
+    for link in robot.links:
+        if link.actuator is None:
+            continue
+        tr = _sub(root, "transmission", name=f"{link.name}_transmission")
+        _sub(tr, "type").text = TRANSMISSION_TYPE
+        tj = _sub(tr, "joint", name=f"{link.name}_joint")
+        _sub(tj, "hardwareInterface").text = HARDWARE_INTERFACE
+        ta = _sub(tr, "actuator", name=f"{link.name}_motor")
+        _sub(ta, "mechanicalReduction").text = _f(link.actuator.gear)
+    if extension:
+        root.append(_extension(robot))
+    etree.indent(root, space="  ")
+    return etree.tostring(root, encoding="unicode", xml_declaration=False) + "\n"
+
+
+def _extension(robot: Robot) -> etree._Element:
+    gazebo = etree.Element("gazebo")
+    ext = etree.SubElement(gazebo, EXT + "robot", nsmap={"casnet": NS})
+    ext.set("version", "1")
+    ext.set("family", robot.family)
+    if robot.split is not None:
+        ext.set("split", robot.split)
+    ext.set("tags", _tags_json(robot.tags))
+    o = robot.options
+    _sub(
+        ext,
+        EXT + "options",
+        timestep=_f(o.timestep),
+        integrator=o.integrator,
+        frame_skip=str(int(o.frame_skip)),
+        gravity=_v(o.gravity),
+        ground="true" if o.ground else "false",
+    )
+    b = robot.base
+    _sub(ext, EXT + "base", floating="true" if b.floating else "false", pos=_v(b.pos))
+    for limb in robot.limbs:
+        _sub(ext, EXT + "limb", name=limb.name, base_quat=_v(limb.base_quat))
+    for link in robot.links:
+        attrs = {"name": f"{link.name}_joint", "armature": _f(link.joint.armature)}
+        if link.actuator is None:
+            attrs["actuated"] = "false"
+        else:
+            attrs.update(
+                actuated="true", gear=_f(link.actuator.gear), ctrlrange=_v(link.actuator.ctrlrange)
+            )
+        _sub(ext, EXT + "joint", **attrs)
+    return gazebo
+
+
+__all__ = ["NS", "VELOCITY_LIMIT", "from_urdf", "to_urdf"]
+
+
+# --------------------------------------------------------------------------------------------
+# Reader
+# --------------------------------------------------------------------------------------------
+
+_MOVING = ("revolute", "continuous")
+_TOL = 1e-9
+
+
+def _floats(text: str | None, n: int, what: str, fail) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in (text or "").split())
+    except ValueError:
+        fail(f"{what} = {text!r} is not a list of numbers")
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        fail(f"{what} = {text!r}: expected {n} finite numbers")
+    return vals
+
+
+class _UrdfReader:
+    def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool):
+        self.path = path
+        self.root = root
+        self.strict = strict
+        self.floating_arg = floating
+        self.link_el: dict[str, etree._Element] = {}
+        self.joint_el: dict[str, etree._Element] = {}
+
+    def error(self, el: etree._Element | None, message: str):
+        if el is None:
+            raise RobotFileError(self.path, message)
+        raise RobotFileError(self.path, f"{describe(el)}: {message}", line=el.sourceline)
+
+    # --- XML-level checks ---------------------------------------------------------------
+    def check_structure(self) -> None:
+        if etree.QName(self.root).localname != "robot" or self.root.tag != "robot":
+            self.error(self.root, "the root element must be <robot>")
+        if not self.root.get("name"):
+            self.error(self.root, "<robot> needs a name attribute")
+        for el in self.root.findall("link"):
+            name = el.get("name")
+            if not name:
+                self.error(el, "<link> without a name")
+            if name in self.link_el:
+                self.error(el, f"duplicate link name {name!r}")
+            self.link_el[name] = el
+            for g in el.iter("geometry"):
+                for shape in g:
+                    if isinstance(shape.tag, str) and shape.tag == "capsule":
+                        # Not URDF; read as the cylinder of the same radius and length.
+                        shape.tag = "cylinder"
+        for el in self.root.findall("joint"):
+            name = el.get("name")
+            if not name:
+                self.error(el, "<joint> without a name")
+            if name in self.joint_el:
+                self.error(el, f"duplicate joint name {name!r}")
+            self.joint_el[name] = el
+            jtype = el.get("type")
+            if jtype is None:
+                self.error(el, "<joint> without a type")
+            if jtype not in _MOVING + ("fixed", "floating"):
+                allowed = ", ".join(_MOVING + ("fixed",))
+                self.error(el, f"unsupported joint type {jtype!r}: the model has hinge joints "
+                               f"only (URDF {allowed}; 'floating' only from the world link)")
+            for side in ("parent", "child"):
+                sub = el.find(side)
+                if sub is None or not sub.get("link"):
+                    self.error(el, f"<joint> without <{side} link=...>")
+                if sub.get("link") not in self.link_el:
+                    self.error(sub, f"<{side}> names link {sub.get('link')!r}, which does not "
+                                    "exist")
+            if el.find("mimic") is not None:
+                self.error(el.find("mimic"), "mimic joints are not supported")
+            if jtype in _MOVING:
+                axis = el.find("axis")
+                if axis is None:
+                    if self.strict:
+                        self.error(el, "missing <axis>: URDF would silently default to "
+                                       "'1 0 0'; state the axis (or read with strict=False "
+                                       "to accept URDF's default)")
+                elif axis.get("xyz") is None:
+                    self.error(axis, "<axis> without xyz")
+                else:
+                    v = _floats(
+                        axis.get("xyz"), 3, "axis xyz", lambda m, el=axis: self.error(el, m)
+                    )
+                    if math.sqrt(sum(x * x for x in v)) < 1e-12:
+                        self.error(axis, "zero joint axis")
+
+    def extension(self) -> dict[str, Any]:
+        ext = self.root.find(f".//{EXT}robot")
+        out: dict[str, Any] = {"joints": {}, "limbs": {}}
+        if ext is None:
+            return out
+        if ext.get("version") != "1":
+            self.error(ext, f"unknown casnet extension version {ext.get('version')!r}")
+
+        def fail_on(el):
+            return lambda m: self.error(el, m)
+
+        out["family"] = ext.get("family") or "custom"
+        out["split"] = ext.get("split")
+        tags = ext.get("tags")
+        if tags:
+            try:
+                out["tags"] = json.loads(tags)
+            except json.JSONDecodeError as exc:
+                self.error(ext, f"tags are not JSON: {exc}")
+            if not isinstance(out["tags"], dict):
+                self.error(ext, "tags must be a JSON object")
+        o = ext.find(EXT + "options")
+        if o is not None:
+            f = fail_on(o)
+            try:
+                out["options"] = SimOptions(
+                    timestep=_floats(o.get("timestep"), 1, "timestep", f)[0],
+                    integrator=o.get("integrator", "RK4"),
+                    frame_skip=int(o.get("frame_skip", "1")),
+                    gravity=_floats(o.get("gravity", "0 0 -9.81"), 3, "gravity", f),
+                    ground=o.get("ground", "false") == "true",
+                )
+            except ValueError as exc:
+                self.error(o, str(exc))
+        b = ext.find(EXT + "base")
+        if b is not None:
+            out["floating"] = b.get("floating") == "true"
+            out["base_pos"] = _floats(b.get("pos", "0 0 0"), 3, "pos", fail_on(b))
+        for el in ext.findall(EXT + "limb"):
+            out["limbs"][el.get("name")] = _floats(
+                el.get("base_quat", "1 0 0 0"), 4, "base_quat", fail_on(el)
+            )
+        for el in ext.findall(EXT + "joint"):
+            f = fail_on(el)
+            j: dict[str, Any] = {"armature": _floats(el.get("armature", "0"), 1, "armature", f)[0]}
+            j["actuated"] = el.get("actuated", "true") == "true"
+            if j["actuated"]:
+                j["gear"] = _floats(el.get("gear"), 1, "gear", f)[0]
+                j["ctrlrange"] = _floats(el.get("ctrlrange"), 2, "ctrlrange", f)
+            out["joints"][el.get("name")] = j
+        return out
+
+    def transmissions(self) -> dict[str, float]:
+        """joint name -> mechanical reduction, from standard and old-style <transmission>s."""
+        out: dict[str, float] = {}
+        for tr in self.root.findall("transmission"):
+            joints = tr.findall("joint")
+            reds = tr.findall("actuator/mechanicalReduction") + tr.findall("mechanicalReduction")
+            if len(joints) != 1 or len(reds) > 1:
+                self.error(tr, "only transmissions of one joint are supported")
+            red = 1.0
+            if reds:
+                red = _floats(reds[0].text, 1, "mechanicalReduction",
+                              lambda m, el=reds[0]: self.error(el, m))[0]
+            if red == 0:
+                self.error(tr, "mechanicalReduction is zero")
+            out[joints[0].get("name")] = red
+        return out
+
+    # --- model --------------------------------------------------------------------------
+    def read(self) -> Robot:
+        self.check_structure()
+        ext = self.extension()
+        trans = self.transmissions()
+        clean = etree.fromstring(etree.tostring(self.root))
+        for g in clean.findall("gazebo"):
+            clean.remove(g)
+        try:
+            model = yourdfpy.URDF.load(
+                io.StringIO(etree.tostring(clean, encoding="unicode")),
+                build_scene_graph=False,
+                build_collision_scene_graph=False,
+                load_meshes=False,
+                load_collision_meshes=False,
+            )
+        except Exception as exc:  # yourdfpy raises bare exceptions on bad content
+            raise RobotFileError(self.path, f"yourdfpy cannot read the URDF: {exc}") from None
+        self.links = {lk.name: lk for lk in model.robot.links}
+        self.joints = {j.name: j for j in model.robot.joints}
+        self.child_joints: dict[str, list] = {n: [] for n in self.links}
+        parent_of: dict[str, str] = {}
+        for j in model.robot.joints:  # document order
+            if j.child in parent_of:
+                self.error(self.joint_el[j.name], f"link {j.child!r} has two parent joints")
+            parent_of[j.child] = j.name
+            self.child_joints[j.parent].append(j)
+        roots = [n for n in self.links if n not in parent_of]
+        if len(roots) != 1:
+            self.error(self.root, f"expected one root link, found {roots}")
+        self.check_acyclic(roots[0])
+        options = ext.get("options", SimOptions())
+        self.ground = options.ground
+
+        root = roots[0]
+        base_rot = np.eye(3)
+        base_pos = np.zeros(3)
+        floating = ext.get("floating", self.floating_arg)
+        if self.floating_arg is not None:
+            floating = self.floating_arg
+        base_link = root
+        if root == "world":
+            kids = self.child_joints[root]
+            if len(kids) == 1 and kids[0].type in ("fixed", "floating"):
+                j = kids[0]
+                if j.type == "floating":
+                    if self.floating_arg is False:
+                        self.error(self.joint_el[j.name], "the file says the base floats, but "
+                                                          "floating=False was given")
+                    floating = True
+                elif self.floating_arg:
+                    self.error(self.joint_el[j.name], "the base is fixed to the world, but "
+                                                      "floating=True was given")
+                else:
+                    floating = False
+                t = self.origin(j)
+                base_pos, base_rot = t[:3, 3].copy(), t[:3, :3].copy()
+                if floating and np.abs(base_rot - np.eye(3)).max() > 1e-12:
+                    self.error(self.joint_el[j.name], "a rotated initial torso pose is not "
+                                                      "supported")
+                base_link = j.child
+            elif floating:
+                self.error(self.link_el[root], "a floating base cannot be the world link")
+        elif self.floating_arg is None and "floating" not in ext:
+            floating = False
+        if floating and np.abs(base_rot - np.eye(3)).max() > 1e-12:
+            self.error(self.link_el[base_link], "a rotated floating base is not supported")
+        if "base_pos" in ext:
+            base_pos = np.asarray(ext["base_pos"], dtype=np.float64)
+        floating = bool(floating)
+
+        base_inertial = self.inertial(base_link, required=floating)
+        if base_inertial is not None and not floating:
+            base_inertial = _rotated(base_inertial, base_rot)
+        base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
+                    radius=self.base_radius(base_link, floating), inertial=base_inertial)
+
+        limb_joints = [j for j in self.child_joints[base_link] if j.type != "fixed"
+                       or not self.ignorable_leaf(j)]
+        for j in limb_joints:
+            if j.type not in _MOVING:
+                self.error(self.joint_el[j.name], f"a {j.type} joint on the base is not "
+                                                  "supported: limbs start with a revolute or "
+                                                  "continuous joint")
+        if not limb_joints:
+            self.error(self.link_el[base_link], "the base has no limbs")
+        limbs = [self.read_limb(j, k, len(limb_joints), floating, base_rot, ext, trans)
+                 for k, j in enumerate(limb_joints)]
+        try:
+            return Robot(
+                name=self.root.get("name"),
+                family=ext.get("family", "custom"),
+                limbs=tuple(limbs),
+                base=base,
+                options=options,
+                split=ext.get("split"),
+                tags=ext.get("tags", {}),
+            )
+        except ValidationError as exc:
+            raise RobotFileError(self.path, f"the file's values are outside the model's "
+                                            f"ranges: {exc}") from None
+
+    def check_acyclic(self, root: str) -> None:
+        seen = {root}
+        stack = [root]
+        while stack:
+            n = stack.pop()
+            for j in self.child_joints[n]:
+                if j.child in seen:
+                    self.error(self.joint_el[j.name], "the joints form a cycle")
+                seen.add(j.child)
+                stack.append(j.child)
+        missing = set(self.links) - seen
+        if missing:
+            self.error(self.root, f"links not connected to the root: {sorted(missing)}")
+
+    def origin(self, j) -> np.ndarray:
+        return np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
+
+    def inertial(self, name: str, required: bool) -> Inertial | None:
+        lk = self.links[name]
+        if lk.inertial is None or lk.inertial.mass is None or lk.inertial.mass == 0:
+            if required:
+                self.error(self.link_el[name], "the link needs an <inertial> with a positive "
+                                               "mass")
+            return None
+        t = np.eye(4) if lk.inertial.origin is None else np.asarray(lk.inertial.origin)
+        full = np.eye(3) if lk.inertial.inertia is None else np.asarray(lk.inertial.inertia,
+                                                                       dtype=np.float64)
+        return _rotated(_inertial_of(float(lk.inertial.mass), (0.0, 0.0, 0.0), full),
+                        t[:3, :3], t[:3, 3])
+
+    def ignorable_leaf(self, j) -> bool:
+        """A fixed joint to a massless link without children or collision geometry: a marker
+        frame (sensor, camera) that carries no physics."""
+        lk = self.links[j.child]
+        return (j.type == "fixed" and not self.child_joints[j.child]
+                and self.inertial(j.child, required=False) is None
+                and (not self.ground or not lk.collisions))
+
+    def collisions(self, name: str):
+        """[(kind, radius, start (3,), end (3,))] of the link's collision shapes."""
+        out = []
+        for c in self.links[name].collisions:
+            t = np.eye(4) if c.origin is None else np.asarray(c.origin, dtype=np.float64)
+            g = c.geometry
+            if g is None:
+                continue
+            if g.cylinder is not None:
+                axis = t[:3, 2]
+                h = float(g.cylinder.length) / 2.0
+                a, b = t[:3, 3] - axis * h, t[:3, 3] + axis * h
+                if np.linalg.norm(a) > np.linalg.norm(b):
+                    a, b = b, a
+                out.append(("cylinder", float(g.cylinder.radius), a, b))
+            elif g.sphere is not None:
+                out.append(("sphere", float(g.sphere.radius), t[:3, 3], t[:3, 3]))
+            else:
+                kind = "box" if g.box is not None else "mesh"
+                out.append((kind, 0.0, t[:3, 3], t[:3, 3]))
+        return out
+
+    def base_radius(self, name: str, floating: bool) -> float:
+        radius = None
+        for kind, r, a, _ in self.collisions(name):
+            if kind == "sphere" and np.linalg.norm(a) < _TOL and radius is None:
+                radius = r
+            elif self.ground:
+                self.error(self.link_el[name], f"a {kind} collision on the base: with ground "
+                                               "contact the torso is one sphere at its origin")
+        if radius is None:
+            if self.ground and floating:
+                self.error(self.link_el[name], "with ground contact the torso needs a sphere "
+                                               "collision at its origin")
+            radius = Base.radius
+        return radius
+
+    def read_limb(self, first, k: int, n_limbs: int, floating: bool, base_rot: np.ndarray,
+                  ext: dict, trans: dict[str, float]) -> Limb:
+        chain = [first]
+        tip_joint = None
+        while True:
+            link = chain[-1].child
+            kids = [j for j in self.child_joints[link]]
+            moving = [j for j in kids if j.type in _MOVING]
+            fixed = [j for j in kids if j.type == "fixed"]
+            other = [j for j in kids if j.type not in _MOVING + ("fixed",)]
+            if other:
+                self.error(self.joint_el[other[0].name], f"a {other[0].type} joint inside a "
+                                                         "limb is not supported")
+            if len(moving) > 1:
+                self.error(self.link_el[link], f"the chain branches here (joints "
+                                               f"{[j.name for j in moving]}): a limb is a "
+                                               "serial chain")
+            for j in fixed:
+                if self.child_joints[j.child]:
+                    self.error(self.joint_el[j.name], "a fixed joint inside a limb is not "
+                                                      "supported (only to an end link)")
+            if moving:
+                for j in fixed:
+                    if not self.ignorable_leaf(j):
+                        self.error(self.joint_el[j.name], "a fixed link with mass or collision "
+                                                          "geometry in the middle of a limb is "
+                                                          "not supported")
+                chain.append(moving[0])
+                continue
+            named = [j for j in fixed if j.child.endswith("_tip")]
+            candidates = named or [j for j in fixed if not self.ignorable_leaf(j)] or fixed
+            if len(candidates) > 1:
+                self.error(self.link_el[link], f"several end links {[j.child for j in fixed]}: "
+                                               "cannot tell which is the limb's tip")
+            tip_joint = candidates[0] if candidates else None
+            for j in fixed:
+                if j is not tip_joint and not self.ignorable_leaf(j):
+                    self.error(self.joint_el[j.name], "a second fixed end link with mass or "
+                                                      "collision geometry is not supported")
+            break
+        limb_name = None
+        if tip_joint is not None and tip_joint.child.endswith("_tip") and len(tip_joint.child) > 4:
+            limb_name = tip_joint.child[:-4]
+        if limb_name is None:
+            if n_limbs == 1 and not floating:
+                limb_name = "arm"
+            else:
+                limb_name = f"leg{k + 1}" if floating else f"limb{k + 1}"
+        tip_point = None
+        if tip_joint is not None:
+            tip_point = self.origin(tip_joint)[:3, 3].copy()
+
+        links: list[Link] = []
+        last_offset = 0.0
+        for i, j in enumerate(chain):
+            jel = self.joint_el[j.name]
+            if i + 1 < len(chain):
+                end = self.origin(chain[i + 1])[:3, 3].copy()
+            else:
+                end, last_offset = self.last_link_end(j.child, tip_point)
+            length = float(np.linalg.norm(end))
+            if length < 1e-9:
+                self.error(self.joint_el[chain[i + 1].name] if i + 1 < len(chain) else jel,
+                           "zero link length (two joints at the same point) is not supported")
+            inertial = self.inertial(j.child, required=True)
+            if i + 1 == len(chain) and tip_joint is not None:
+                part = self.inertial(tip_joint.child, required=False)
+                if part is not None:
+                    t = self.origin(tip_joint)
+                    inertial = _merge_inertial(inertial, _rotated(part, t[:3, :3], t[:3, 3]))
+            links.append(Link(
+                name=j.child,
+                length=length,
+                joint=self.read_joint(j, ext),
+                actuator=self.read_actuator(j, ext, trans),
+                direction=_unit(end / length),
+                quat=_quat_of(self.origin(j)[:3, :3]),
+                radius=self.link_radius(j.child, end),
+                inertial=inertial,
+            ))
+        t0 = self.origin(first)
+        pos0 = base_rot @ t0[:3, 3]
+        q0 = mat_to_quat(base_rot @ t0[:3, :3])
+        base_quat = ext["limbs"].get(limb_name, IDENTITY_QUAT)
+        base_quat = tuple(float(x) for x in base_quat)
+        first_quat = quat_mul((base_quat[0], -base_quat[1], -base_quat[2], -base_quat[3]), q0)
+        links[0] = dataclasses.replace(links[0], quat=_quat_of(quat_to_mat(first_quat)))
+        return Limb(
+            name=limb_name,
+            links=tuple(links),
+            base_pos=tuple(float(x) for x in pos0),
+            base_quat=base_quat,
+            tip_offset=float(last_offset),
+        )
+
+    def read_joint(self, j, ext: dict) -> Joint:
+        el = self.joint_el[j.name]
+        axis = (1.0, 0.0, 0.0) if j.axis is None else _unit(j.axis)
+        rng = None
+        if j.type == "revolute":
+            if j.limit is None or j.limit.lower is None or j.limit.upper is None:
+                self.error(el, "a revolute joint needs <limit lower=... upper=...> (use "
+                               "'continuous' for an unlimited joint)")
+            rng = (float(j.limit.lower), float(j.limit.upper))
+            if not rng[0] < rng[1]:
+                self.error(el, f"joint range {rng} is empty: lower must be below upper")
+        dyn = j.dynamics
+        damping = float(dyn.damping) if dyn is not None and dyn.damping is not None else 0.0
+        friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
+        armature = ext["joints"].get(j.name, {}).get("armature", 0.0)
+        return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
+                     armature=float(armature))
+
+    def read_actuator(self, j, ext: dict, trans: dict[str, float]) -> Actuator | None:
+        e = ext["joints"].get(j.name)
+        if e is not None:
+            if not e["actuated"]:
+                return None
+            return Actuator(gear=e["gear"], ctrlrange=e["ctrlrange"])
+        effort = 0.0
+        if j.limit is not None and j.limit.effort is not None:
+            effort = abs(float(j.limit.effort))
+        if j.name in trans:
+            red = trans[j.name]
+            lim = effort / abs(red) if effort > 0 else 1.0
+            gear, rng = abs(red), (-lim, lim)
+            return Actuator(gear=gear, ctrlrange=rng)
+        if effort > 0:
+            return Actuator(gear=effort, ctrlrange=(-1.0, 1.0))
+        return None
+
+    def cylinder(self, name: str):
+        for kind, r, a, b in self.collisions(name):
+            if kind == "cylinder":
+                return r, a, b
+        return None
+
+    def last_link_end(self, name: str, tip_point):
+        cyl = self.cylinder(name)
+        if tip_point is None:
+            if cyl is None:
+                self.error(self.link_el[name], "cannot tell the length of the last link: give "
+                                               "it a fixed tip link or a cylinder collision")
+            return cyl[2], 0.0
+        tip_len = float(np.linalg.norm(tip_point))
+        if cyl is not None and tip_len > 0:
+            end = cyl[2]
+            end_len = float(np.linalg.norm(end))
+            collinear = np.linalg.norm(np.cross(end, tip_point)) <= 1e-9 * max(tip_len, 1.0)
+            if collinear and np.dot(end, tip_point) > 0 and end_len <= tip_len + _TOL:
+                return end, max(0.0, tip_len - end_len)
+            if self.ground:
+                self.error(self.link_el[name], "the tip is not on the extension of the last "
+                                               "link's cylinder")
+        return tip_point, 0.0
+
+    def link_radius(self, name: str, end: np.ndarray) -> float:
+        shapes = self.collisions(name)
+        cyl = self.cylinder(name)
+        if self.ground:
+            if len(shapes) != 1 or cyl is None:
+                self.error(self.link_el[name], "with ground contact every link needs exactly "
+                                               "one collision cylinder (the model's capsule)")
+            _, a, b = cyl
+            length = np.linalg.norm(end)
+            if np.linalg.norm(a) > 1e-6 * length or np.linalg.norm(b - end) > 1e-6 * length:
+                self.error(self.link_el[name], "the collision cylinder does not run from the "
+                                               "joint to the link's end")
+        return Link.radius if cyl is None else cyl[0]
+
+
+def _quat_of(rot: np.ndarray) -> tuple[float, float, float, float]:
+    q = mat_to_quat(rot)
+    if np.abs(np.asarray(q) - np.asarray(IDENTITY_QUAT)).max() < 1e-14:
+        return IDENTITY_QUAT
+    return q
+
+
+def from_urdf(path: str | Path, *, floating: bool | None = None, strict: bool = True) -> Robot:
+    """Read a user's URDF file into the morphology model.
+
+    Supported: a tree whose root is the base (or a ``world`` link joined to the base by a
+    ``fixed`` joint, or by a ``floating`` joint for a free torso), each limb a chain of
+    ``revolute`` (limited) or ``continuous`` (unlimited) joints; ``fixed`` joints only to a link
+    at the end of a limb (the tip: preferably named ``"<limb>_tip"``; its mass is merged into
+    the last link) or to massless marker links without collision geometry, which are ignored.
+    ``yourdfpy`` parses the values (origins, axes, limits, dynamics, inertia); the structure,
+    line numbers and extension come from a secure parse (:mod:`robots.xmlsafe`).
+
+    Mapping: a joint's origin is the link frame: its translation is the previous link's end
+    (link length and direction), its rotation ``Link.quat``; the last link ends at its
+    collision cylinder's end with the tip ``tip_offset`` beyond (or, without a cylinder, at the
+    tip); ``<dynamics damping friction>`` are damping and frictionloss; inertia is the full
+    tensor, rotated into the link frame when ``<inertial><origin rpy>`` is not zero. Without the
+    ``casnet`` extension (see the module docstring): armature 0; an actuator on every joint with
+    ``<limit effort>`` > 0, as ``gear = effort``, ``ctrlrange = (-1, 1)``, or, with a
+    ``<transmission>`` of reduction r, ``gear = r``, ``ctrlrange = +-effort / r``; options are
+    :class:`~robots.model.SimOptions` defaults, the family ``"custom"``. Velocity limits are
+    not represented (the model has none) and are dropped; the tip frame's own orientation is
+    dropped (the model's tip frame is its link's). Geometry is only read from ``<collision>``;
+    no mesh or other referenced file is ever opened.
+
+    Args:
+        path: the ``.urdf`` file.
+        floating: whether the base floats, for a file that does not say it (URDF has no free
+            joint: a ``world`` link with a ``floating`` joint, or the casnet extension, says
+            it). ``None``: as the file says, else fixed.
+        strict: a ``revolute``/``continuous`` joint without ``<axis>`` is an error (URDF
+            silently defaults to ``1 0 0``, which hides mistakes); ``False`` accepts URDF's
+            default.
+
+    Raises:
+        FileNotFoundError: no such file.
+        robots.xmlsafe.RobotFileError (a ValueError): malformed or unsafe XML (line and
+            column), unsupported joint types (prismatic, planar, floating inside the tree),
+            mimic joints, branching limbs, fixed joints inside a limb, missing axis (strict),
+            missing ``<limit>`` on a revolute joint, missing inertia, values outside the model's
+            ranges.
+    """
+    path = Path(path)
+    root = read_xml(path)
+    return _UrdfReader(path, root, floating, strict).read()
