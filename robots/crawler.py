@@ -66,7 +66,7 @@ TIBIA_PITCH = 1.2  # rad, the tibia points 68.8 deg below its parent at q = 0
 ARMATURE = 0.005  # kg m^2
 DAMPING = 0.1  # N m s / rad
 FRICTIONLOSS = 0.02
-GEAR = 2.0  # N m at |ctrl| = 1
+GEAR = 3.0  # N m at |ctrl| = 1 (docs/robots.md: torque vs weight)
 CTRLRANGE = (-1.0, 1.0)
 
 TIMESTEP = 0.01
