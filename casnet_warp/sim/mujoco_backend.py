@@ -169,8 +169,10 @@ class _PaddedState:
         wr = np.asarray(expand_worlds(self.robots, worlds_per_robot), dtype=np.int64)
         self._wr = wr
         self.nworld = len(wr)
-        per = lambda attr: np.asarray([getattr(c, attr) for c in compiled], dtype=np.int64)  # noqa: E731
-        self._nq, self._nv, self._nu, self._nsite = (per(a)[wr] for a in ("nq", "nv", "nu", "nsite"))
+        self._nq, self._nv, self._nu, self._nsite = (
+            np.asarray([getattr(c, a) for c in compiled], dtype=np.int64)[wr]
+            for a in ("nq", "nv", "nu", "nsite")
+        )
         nq_max, nv_max = int(self._nq.max()), int(self._nv.max())
         nu_max, ns_max = int(self._nu.max()), int(self._nsite.max())
         npd = torch.empty(0, dtype=dtype).numpy().dtype

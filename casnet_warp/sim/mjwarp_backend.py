@@ -1,0 +1,522 @@
+"""MuJoCo Warp (``mujoco_warp``) behind the :class:`~casnet_warp.sim.base.Simulator` interface.
+
+Every family runs here, the crawlers with ground contact included. It is not differentiable
+(MuJoCo Warp 4.0 has no gradients) and computes in float32.
+
+Batching: robots whose compiled MuJoCo Warp models agree in everything that is not a per-world
+parameter share one model and one ``Data`` (a *group*). Per-world parameters are the Model
+fields whose array spec starts with ``"*"`` in ``mujoco_warp/_src/types.py`` (body poses,
+masses, inertias, joint axes and ranges, damping, armature, frictionloss, geom sizes, gears,
+ctrl ranges, the derived ``*_invweight0``, timestep, ...); MuJoCo Warp reads them as
+``field[worldid % field.shape[0]]``, so a group expands each field that differs between its
+robots to one row per world. Everything else (tree shape, sizes, joint and geom types, which
+joints are limited, contact filters, integrator, solver settings) must be equal, and is
+compared field by field on the models ``mujoco_warp.put_model`` makes. The 18 reachers form 6
+groups (one per link count); the 270 manipulators 3 (one per DOF count); the 19 training
+crawlers 12.
+
+Buffers: ``nconmax`` (contacts, pooled over a group's worlds) and ``njmax`` (constraint rows,
+per world) are sized from MuJoCo C: each robot is simulated for ``calibration_steps`` physics
+steps standing (zero control) and under random controls, recording the contacts MuJoCo makes
+and the broadphase candidates MuJoCo Warp's plane/sphere filters would pass; ``nconmax`` is the
+largest count plus 25 % (contacts cost: doubling it made a crawler step 1.5x slower here, and
+sizing it by nworld 10x). ``njmax`` is the joint-limit and dry-friction rows plus the contact
+rows of ``nconmax`` contacts. Should a step still overflow, the group's buffers grow, the step is
+redone from the saved state and a :class:`RuntimeWarning` names the new sizes (set them with
+``nconmax=``/``njmax=`` to avoid it).
+
+Speed: each group's ``frame_skip`` physics steps (plus forward kinematics for ``site_xpos``) are
+captured once into a Warp graph (``wp.ScopedCapture``), so a step is one graph launch per group.
+The first construction compiles MuJoCo Warp's kernels (20-30 s on a CPU; a few more seconds per
+new topology); they are cached in ``~/.cache/warp``.
+
+State tensors are float32, padded as in :mod:`casnet_warp.sim.base`; they are outputs (change
+the state with ``reset``). Worlds whose state turns non-finite or exceeds 1e10 (MuJoCo's
+``mjMAXVAL``) are frozen at their last finite state and listed by ``bad_worlds()`` until reset.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import math
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+
+from casnet_warp.sim.base import Simulator
+from casnet_warp.sim.mujoco_backend import RobotModel, _PaddedState, compile_robots
+from robots.model import Robot
+
+__all__ = ["MjWarpSimulator", "calibrate_buffers"]
+
+_MAXVAL = 1e10  # MuJoCo's mjMAXVAL: larger state values count as exploded
+_MARGIN = 1.25
+
+
+def _import():
+    import mujoco_warp as mjw
+    import warp as wp
+
+    return wp, mjw
+
+
+@contextlib.contextmanager
+def _quiet(wp):
+    """Hold Warp's log level at WARNING while kernels load (it logs every module at INFO)."""
+    old = wp.config.log_level
+    wp.config.log_level = max(old, wp.LOG_WARNING)
+    try:
+        yield
+    finally:
+        wp.config.log_level = old
+
+
+def _spec_shape(ftype: Any) -> tuple:
+    return tuple(getattr(ftype, "shape", ()))
+
+
+def _is_array_field(ftype: Any) -> bool:
+    return type(ftype).__name__ in ("array", "_ArrayAnnotation") or hasattr(ftype, "dtype")
+
+
+def _batched_fields(obj: Any) -> list[str]:
+    """Names of the fields of a mujoco_warp dataclass whose spec has a leading ``"*"``."""
+    return [
+        f.name
+        for f in dataclasses.fields(obj)
+        if _is_array_field(f.type) and _spec_shape(f.type)[:1] == ("*",)
+    ]
+
+
+def _feed(h: Any, name: str, value: Any) -> None:
+    h.update(name.encode())
+    if value is None:
+        h.update(b"<none>")
+    elif hasattr(value, "numpy") and hasattr(value, "dtype"):  # a warp array
+        a = value.numpy()
+        h.update(repr((a.shape, a.dtype.str)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    elif isinstance(value, np.ndarray):
+        h.update(repr((value.shape, value.dtype.str)).encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    else:
+        h.update(repr(value).encode())
+
+
+# Shared (not per-world) fields that only a feature the models leave off reads: robots may
+# differ in them and still share a model. dof_length: read by sleeping alone (sleep.py).
+_UNUSED_WITHOUT_SLEEP = ("dof_length",)
+
+
+def _signature(mw: Any, sleep: bool) -> str:
+    """Hash of everything in a mujoco_warp Model that is shared by all worlds (not ``"*"``)."""
+    h = hashlib.sha256()
+    skip = {"opt", "block_dim", "callback"} | (set() if sleep else set(_UNUSED_WITHOUT_SLEEP))
+    for obj, prefix in ((mw, ""), (mw.opt, "opt."), (mw.block_dim, "block_dim.")):
+        batched = set(_batched_fields(obj)) if dataclasses.is_dataclass(obj) else set()
+        for f in dataclasses.fields(obj):
+            if f.name in skip:
+                continue
+            v = getattr(obj, f.name)
+            if f.name in batched:
+                # the per-world values may differ; their shapes past the world dim may not
+                _feed(h, prefix + f.name, None if v is None else tuple(v.shape[1:]))
+            else:
+                _feed(h, prefix + f.name, v)
+    return h.hexdigest()
+
+
+def calibrate_buffers(
+    c: RobotModel, steps: int = 200, seed: int = 0
+) -> tuple[int, int, dict[str, int]]:
+    """Per-world ``nconmax``/``njmax`` for one robot, from MuJoCo C trajectories.
+
+    Simulates ``steps`` physics steps standing (zero control) and ``steps`` under uniform random
+    controls, from the initial state. Counts per step MuJoCo's contacts and the geom pairs that
+    pass MuJoCo Warp's plane and sphere broadphase filters (an upper bound of the candidates its
+    broadphase stores in the contact buffer).
+
+    Returns:
+        (nconmax, njmax, stats) with stats the raw maxima: ``ncon``, ``ncand``, ``nefc``.
+    """
+    m = c.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(seed)
+    pairs = _contact_pairs(m)
+    max_con = max_cand = max_efc = 0
+    lo = np.where(np.isfinite(c.ctrl_lo), c.ctrl_lo, -1.0)
+    hi = np.where(np.isfinite(c.ctrl_hi), c.ctrl_hi, 1.0)
+    for mode in ("zero", "random"):
+        mujoco.mj_resetData(m, d)
+        for _ in range(steps if len(pairs) else 0):
+            d.ctrl[:] = 0.0 if mode == "zero" else rng.uniform(lo, hi)
+            mujoco.mj_step(m, d)
+            max_con = max(max_con, int(d.ncon))
+            max_efc = max(max_efc, int(d.nefc))
+            max_cand = max(max_cand, _count_candidates(m, d, pairs))
+    # Rows that need no contact: one per dof with dry friction, one per limited hinge.
+    nfric = int((m.dof_frictionloss > 0).sum()) if not _disabled(m, "FRICTIONLOSS") else 0
+    nlim = int(m.jnt_limited.sum()) if not _disabled(m, "LIMIT") else 0
+    npyr = 2 * (int(m.geom_condim.max(initial=1)) - 1) if len(pairs) else 0
+    nconmax = math.ceil(max(max_con, max_cand) * _MARGIN) if len(pairs) else 0
+    ncon_rows = math.ceil(max_con * _MARGIN) + 1 if len(pairs) else 0
+    njmax = max(nfric + nlim + ncon_rows * max(npyr, 1), max_efc, 1)
+    return nconmax, njmax, {"ncon": max_con, "ncand": max_cand, "nefc": max_efc}
+
+
+def _disabled(m: mujoco.MjModel, flag: str) -> bool:
+    return bool(m.opt.disableflags & int(getattr(mujoco.mjtDisableBit, "mjDSBL_" + flag)))
+
+
+def _contact_pairs(m: mujoco.MjModel) -> np.ndarray:
+    """(npair, 2) geom pairs MuJoCo's contype/conaffinity and parent filters let collide."""
+    if _disabled(m, "CONTACT") or _disabled(m, "CONSTRAINT"):
+        return np.zeros((0, 2), dtype=np.int64)
+    out = []
+    body_parent = m.body_parentid
+    weld = m.body_weldid
+    for g1 in range(m.ngeom):
+        for g2 in range(g1 + 1, m.ngeom):
+            if not (
+                (m.geom_contype[g1] & m.geom_conaffinity[g2])
+                or (m.geom_contype[g2] & m.geom_conaffinity[g1])
+            ):
+                continue
+            b1, b2 = weld[m.geom_bodyid[g1]], weld[m.geom_bodyid[g2]]
+            if b1 == b2:
+                continue
+            if not _disabled(m, "FILTERPARENT") and b1 != 0 and b2 != 0:
+                if weld[body_parent[b1]] == b2 or weld[body_parent[b2]] == b1:
+                    continue
+            out.append((g1, g2))
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _count_candidates(m: mujoco.MjModel, d: mujoco.MjData, pairs: np.ndarray) -> int:
+    g1, g2 = pairs[:, 0], pairs[:, 1]
+    r1, r2 = m.geom_rbound[g1], m.geom_rbound[g2]
+    margin = m.geom_margin[g1] + m.geom_margin[g2]
+    p1, p2 = d.geom_xpos[g1], d.geom_xpos[g2]
+    n1 = d.geom_xmat[g1].reshape(-1, 3, 3)[:, :, 2]
+    n2 = d.geom_xmat[g2].reshape(-1, 3, 3)[:, :, 2]
+    plane1, plane2 = r1 == 0.0, r2 == 0.0
+    dist1 = np.einsum("ij,ij->i", p2 - p1, n1)
+    dist2 = np.einsum("ij,ij->i", p1 - p2, n2)
+    bound = r1 + r2 + margin
+    sphere = ((p2 - p1) ** 2).sum(axis=1) <= bound * bound
+    ok = np.where(plane1, dist1 <= r2 + margin, np.where(plane2, dist2 <= r1 + margin, sphere))
+    return int(ok.sum())
+
+
+@dataclass
+class _Group:
+    worlds: np.ndarray  # (n,) global world indices
+    robots: list[int]  # robot indices in the group
+    frame_skip: int
+    nq: int
+    nv: int
+    nu: int
+    site_ids: np.ndarray  # (nsite,) tip site ids (equal for all robots of a group)
+    geom_xpos0: np.ndarray  # (n, ngeom, 3) C kinematics at qpos0, for static geoms
+    geom_xmat0: np.ndarray  # (n, ngeom, 9)
+    nconmax: int
+    njmax: int
+    model: Any = None
+    data: Any = None
+    graph: Any = None
+    kin_graph: Any = None
+    warm: Any = None  # saved qacc_warmstart, to redo an overflowed step
+    time: Any = None
+
+
+class MjWarpSimulator(_PaddedState, Simulator):
+    """MuJoCo Warp: one model + data per group of robots of one topology.
+
+    Args:
+        robots: the robots (a mixed list).
+        worlds_per_robot: worlds of each robot (an int for all, or one per robot).
+        disable: MJCF option flags to disable, e.g. ``("limit", "frictionloss")``.
+        mjcf: optional MJCF text per robot replacing :func:`robots.mjcf.to_mjcf`.
+        nconmax, njmax: per-world buffer sizes for every group (default: calibrated with MuJoCo
+            C, see the module docstring).
+        calibration_steps: MuJoCo C steps per calibration trajectory.
+        device: Warp device (``"cpu"``; a CUDA device works the same way).
+        graph: capture each group's step in a Warp graph (``False``: launch kernels one by one).
+
+    Tensors (float32): ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl``
+    (nworld, nu_max), ``site_xpos`` (nworld, nsite_max, 3); ``world_robot``, ``nq``, ``nv``,
+    ``nu``, ``nsite`` (nworld,) long.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        worlds_per_robot: int | Sequence[int] = 1,
+        *,
+        disable: Iterable[str] = (),
+        mjcf: Sequence[str] | None = None,
+        nconmax: int | None = None,
+        njmax: int | None = None,
+        calibration_steps: int = 200,
+        device: str = "cpu",
+        graph: bool = True,
+    ):
+        wp, mjw = _import()
+        self._wp, self._mjw = wp, mjw
+        ot = mjw.OverflowType
+        # buffer overflows only (ITERATIONS etc. are also reported there, but are no overflow)
+        self._overflow_bits = int(ot.NEFC | ot.NJMAX_NNZ | ot.BROADPHASE | ot.NARROWPHASE)
+        self.device = device
+        self._use_graph = bool(graph)
+        for name, v in (("nconmax", nconmax), ("njmax", njmax)):
+            if v is not None and (not isinstance(v, int) or v < 0):
+                raise ValueError(f"{name} must be a non-negative int, got {v!r}")
+        compiled = compile_robots(robots, disable, mjcf)
+        self._init_layout(compiled, worlds_per_robot, torch.float32)
+        used = sorted(set(self._wr.tolist()))
+        with wp.ScopedDevice(device), _quiet(wp):
+            models = {}
+            for r in used:
+                try:
+                    models[r] = mjw.put_model(compiled[r].model)
+                except NotImplementedError as exc:
+                    raise ValueError(
+                        f"robot {compiled[r].robot.name!r}: MuJoCo Warp does not support "
+                        f"its model: {exc}"
+                    ) from exc
+            buckets: dict[tuple, list[int]] = {}
+            for r in used:
+                sleep = bool(compiled[r].model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP)
+                key = (_signature(models[r], sleep), compiled[r].robot.options.frame_skip)
+                buckets.setdefault(key, []).append(r)
+            self._groups: list[_Group] = []
+            for (_, frame_skip), rs in buckets.items():
+                g = self._make_group(rs, int(frame_skip), models, nconmax, njmax, calibration_steps)
+                self._groups.append(g)
+            self.reset()
+
+    # --- construction --------------------------------------------------------------------
+    def _make_group(self, rs, frame_skip, models, nconmax, njmax, calibration_steps) -> _Group:
+        wp = self._wp
+        compiled = self.compiled
+        worlds = np.flatnonzero(np.isin(self._wr, rs))
+        robot_of = self._wr[worlds]
+        c0 = compiled[rs[0]]
+        m = models[rs[0]]
+        # Per-world parameters: expand every "*" field in which the group's robots differ.
+        for obj_of in (lambda mw: mw, lambda mw: mw.opt):
+            for name in _batched_fields(obj_of(m)):
+                vals = {r: getattr(obj_of(models[r]), name).numpy() for r in rs}
+                first = vals[rs[0]]
+                if all(np.array_equal(v, first) for v in vals.values()):
+                    continue
+                stacked = np.concatenate([vals[r][:1] for r in robot_of], axis=0)
+                dtype = getattr(obj_of(m), name).dtype
+                setattr(obj_of(m), name, wp.array(stacked, dtype=dtype))
+        # Overflow is checked after every step; MuJoCo Warp's own printf would only repeat it.
+        m.opt.warn_overflow = 0
+        if nconmax is None or njmax is None:
+            cal = [calibrate_buffers(compiled[r], calibration_steps) for r in rs]
+            nconmax = max(x[0] for x in cal) if nconmax is None else nconmax
+            njmax = max(x[1] for x in cal) if njmax is None else njmax
+        kin = []
+        for r in robot_of:
+            d = mujoco.MjData(compiled[r].model)
+            mujoco.mj_kinematics(compiled[r].model, d)
+            kin.append((d.geom_xpos.copy(), d.geom_xmat.copy()))
+        g = _Group(
+            worlds=worlds,
+            robots=list(rs),
+            frame_skip=frame_skip,
+            nq=c0.nq,
+            nv=c0.nv,
+            nu=c0.nu,
+            site_ids=c0.site_ids,
+            geom_xpos0=np.stack([k[0] for k in kin]).astype(np.float32),
+            geom_xmat0=np.stack([k[1] for k in kin]).astype(np.float32),
+            nconmax=int(nconmax),
+            njmax=int(njmax),
+            model=m,
+        )
+        self._build_data(g)
+        return g
+
+    def _build_data(self, g: _Group) -> None:
+        """(Re)allocate a group's Data for its buffer sizes and capture its graphs."""
+        wp, mjw = self._wp, self._mjw
+        mjm = self.compiled[g.robots[0]].model
+        g.data = mjw.make_data(mjm, nworld=len(g.worlds), nconmax=g.nconmax, njmax=g.njmax)
+        d = g.data
+        # make_data places static geoms (those welded to the world, e.g. a fixed base's
+        # marker) from the first robot only; the physics never moves them.
+        d.geom_xpos.assign(g.geom_xpos0)
+        d.geom_xmat.assign(g.geom_xmat0.reshape(len(g.worlds), -1, 3, 3))
+        g.warm = wp.zeros_like(d.qacc_warmstart)
+        g.time = wp.zeros_like(d.time)
+        m = g.model
+
+        def step():
+            d.overflow.zero_()
+            wp.copy(g.warm, d.qacc_warmstart)
+            wp.copy(g.time, d.time)
+            for _ in range(g.frame_skip):
+                mjw.step(m, d)
+            mjw.kinematics(m, d)
+
+        def kinematics():
+            mjw.kinematics(m, d)
+
+        if self._use_graph:
+            step()  # compile outside the capture
+            for fn, attr in ((step, "graph"), (kinematics, "kin_graph")):
+                with wp.ScopedCapture(device=self.device) as cap:
+                    fn()
+                setattr(g, attr, cap.graph)
+        g._step_fn, g._kin_fn = step, kinematics
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _launch(self, g: _Group, which: str) -> None:
+        if self._use_graph:
+            self._wp.capture_launch(g.graph if which == "step" else g.kin_graph)
+        else:
+            (g._step_fn if which == "step" else g._kin_fn)()
+        self._wp.synchronize_device(self.device)
+
+    def _pull(self, g: _Group, local: np.ndarray) -> None:
+        if len(local) == 0:
+            return
+        d = g.data
+        w = g.worlds[local]
+        self._qpos[w, : g.nq] = d.qpos.numpy()[local]
+        self._qvel[w, : g.nv] = d.qvel.numpy()[local]
+        self._site[w, : len(g.site_ids)] = d.site_xpos.numpy()[local][:, g.site_ids]
+
+    def _set_rows(self, arr, local: np.ndarray, rows: np.ndarray) -> None:
+        a = arr.numpy().copy() if self.device != "cpu" else arr.numpy()
+        a[local] = rows
+        if self.device != "cpu":
+            arr.assign(a)
+
+    @property
+    def groups(self) -> list[np.ndarray]:
+        """World indices of each group (worlds sharing one MuJoCo Warp model)."""
+        return [g.worlds for g in self._groups]
+
+    @property
+    def buffer_sizes(self) -> list[tuple[int, int]]:
+        """(nconmax, njmax) of each group."""
+        return [(g.nconmax, g.njmax) for g in self._groups]
+
+    # --- interface ---------------------------------------------------------------------------
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        wp = self._wp
+        ids = self._mask_ids(mask)
+        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
+        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
+        pos_in_ids = np.full(self.nworld, -1, dtype=np.int64)
+        pos_in_ids[ids] = np.arange(len(ids))
+        sel = np.zeros(self.nworld, dtype=bool)
+        sel[ids] = True
+        with wp.ScopedDevice(self.device):
+            for g in self._groups:
+                local = np.flatnonzero(sel[g.worlds])
+                if len(local) == 0:
+                    continue
+                self._reset_group(g, local)
+                rows = pos_in_ids[g.worlds[local]]
+                if qp is not None:
+                    self._set_rows(g.data.qpos, local, qp[rows, : g.nq])
+                if qv is not None:
+                    self._set_rows(g.data.qvel, local, qv[rows, : g.nv])
+                self._launch(g, "kinematics")
+                self._pull(g, local)
+        self._ctrl[ids] = 0.0
+        self._bad[ids] = False
+
+    def _reset_group(self, g: _Group, local: np.ndarray) -> None:
+        wp = self._wp
+        flags = np.zeros(len(g.worlds), dtype=bool)
+        flags[local] = True
+        # qpos = the world's own qpos0 (a per-world model field where robots differ)
+        self._mjw.reset_data(g.model, g.data, reset=wp.array(flags, dtype=wp.bool))
+
+    def step(self, ctrl: torch.Tensor) -> None:
+        c = self._check_ctrl(ctrl)
+        clamped = np.clip(c, self._ctrl_lo, self._ctrl_hi)
+        with self._wp.ScopedDevice(self.device):
+            for g in self._groups:
+                self._step_group(g, c)
+        good = ~self._bad
+        self._ctrl[good] = clamped[good]
+
+    def _step_group(self, g: _Group, c: np.ndarray) -> None:
+        d = g.data
+        bad_before = self._bad[g.worlds]
+        gc = c[g.worlds, : g.nu].astype(np.float32)
+        gc[bad_before] = 0.0
+        self._set_rows(d.ctrl, np.arange(len(g.worlds)), gc)
+        for attempt in range(6):
+            self._launch(g, "step")
+            if not (d.overflow.numpy() & self._overflow_bits).any():
+                break
+            if attempt == 5:
+                raise RuntimeError(
+                    f"MuJoCo Warp buffers still overflow at nconmax={g.nconmax}, "
+                    f"njmax={g.njmax} for robots {self._names(g)}"
+                )
+            self._grow(g)
+            d = g.data
+            self._set_rows(d.ctrl, np.arange(len(g.worlds)), gc)
+        q = d.qpos.numpy()
+        v = d.qvel.numpy()
+        with np.errstate(invalid="ignore"):
+            ok = (np.abs(q) < _MAXVAL).all(axis=1) & (np.abs(v) < _MAXVAL).all(axis=1)
+        newly = ~ok & ~bad_before
+        if newly.any():
+            self._bad[g.worlds[newly]] = True
+        frozen = np.flatnonzero(~ok)
+        if len(frozen):
+            # keep non-finite numbers out of the shared buffers: park these worlds at their
+            # initial state (they are no longer reported until reset)
+            self._reset_group(g, frozen)
+        self._pull(g, np.flatnonzero(ok & ~bad_before))
+
+    def _grow(self, g: _Group) -> None:
+        """Enlarge a group's buffers after an overflow and restore the pre-step state."""
+        d = g.data
+        n = len(g.worlds)
+        ncand = max(int(d.ncollision.numpy()[0]), int(d.nacon.numpy()[0]))
+        nefc = int(d.nefc.numpy().max())
+        old = (g.nconmax, g.njmax)
+        g.nconmax = max(g.nconmax, math.ceil(ncand / n * _MARGIN) + 1)
+        g.njmax = max(g.njmax, math.ceil(nefc * _MARGIN) + 1)
+        if (g.nconmax, g.njmax) == old:
+            g.nconmax, g.njmax = 2 * g.nconmax + 1, 2 * g.njmax + 1
+        warnings.warn(
+            f"MuJoCo Warp buffers overflowed for robots {self._names(g)}: growing "
+            f"(nconmax, njmax) from {old} to {(g.nconmax, g.njmax)} and redoing the step; "
+            f"pass nconmax=/njmax= to size them up front",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+        warm = g.warm.numpy().copy()
+        time = g.time.numpy().copy()
+        with _quiet(self._wp):
+            self._build_data(g)
+        d = g.data
+        w = g.worlds
+        d.qpos.assign(self._qpos[w, : g.nq].astype(np.float32))
+        d.qvel.assign(self._qvel[w, : g.nv].astype(np.float32))
+        d.qacc_warmstart.assign(warm)
+        d.time.assign(time)
+
+    def _names(self, g: _Group) -> str:
+        names = [self.robots[r].name for r in g.robots]
+        return ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
