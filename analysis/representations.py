@@ -24,8 +24,7 @@ from typing import Literal
 import numpy as np
 from sklearn.decomposition import PCA
 from sklearn.manifold import TSNE
-from sklearn.metrics import silhouette_score
-from sklearn.neighbors import NearestNeighbors
+from sklearn.metrics import pairwise_distances, silhouette_score
 
 __all__ = [
     "ClusterQuality",
@@ -256,7 +255,7 @@ def knn_label_agreement(
     """Mean fraction of each point's k nearest neighbours that carry the same label.
 
     The point itself is excluded even when other points coincide with it exactly. Distance ties
-    are broken by row order (scikit-learn's brute-force search), so the result is deterministic.
+    are broken by row order, so the result is deterministic. Exact search, O(N^2) distances.
 
     Args:
         representations: (N, D).
@@ -272,16 +271,17 @@ def knn_label_agreement(
     lab = _as_labels(labels, n)
     if not 1 <= k <= n - 1:
         raise ValueError(f"k must be in [1, N-1={n - 1}], got {k}")
-    nn = NearestNeighbors(n_neighbors=k + 1, metric=metric, algorithm="brute").fit(x)
-    _, idx = nn.kneighbors(x)
-    rows = np.arange(n)
-    is_self = idx == rows[:, None]
-    # Drop self where it was returned; otherwise (duplicates pushed it out) drop the k+1-th.
-    has_self = is_self.any(axis=1)
-    keep = ~is_self
-    keep[~has_self, -1] = False
-    neigh = idx[keep].reshape(n, k)
-    return float(np.mean(lab[neigh] == lab[:, None]))
+    same = np.empty((n, k), dtype=bool)
+    # Row blocks bound memory at block x N distances; a plain stable sort breaks distance ties by
+    # row order and excluding self by index (not by zero distance) handles duplicate points.
+    block = 1024
+    for start in range(0, n, block):
+        rows = np.arange(start, min(start + block, n))
+        d = pairwise_distances(x[rows], x, metric=metric)
+        d[np.arange(rows.size), rows] = np.inf
+        neigh = np.argsort(d, axis=1, kind="stable")[:, :k]
+        same[rows] = lab[neigh] == lab[rows, None]
+    return float(np.mean(same))
 
 
 def knn_chance_level(labels: Sequence | np.ndarray) -> float:
