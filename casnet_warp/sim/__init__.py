@@ -1,0 +1,85 @@
+"""Batched physics for families of robots, behind one interface (:class:`Simulator`).
+
+Backends (see the Physics section of the design notes):
+
+* ``"warp"``: the project's own Warp kernels (:mod:`casnet_warp.sim.warp_backend`), fixed-base
+  robots without contact, differentiable.
+* ``"mjwarp"``: MuJoCo Warp (:mod:`casnet_warp.sim.mjwarp_backend`), every family including the
+  crawlers with ground contact; float32, not differentiable.
+* ``"mujoco"``: MuJoCo C on all cores (:mod:`casnet_warp.sim.mujoco_backend`), every family;
+  float64, the ground truth of the tests and the baseline of the benchmarks.
+
+``make_simulator(robots, backend="auto")`` picks ``"mujoco"`` when any robot has contact (a
+floating base or a ground plane: the crawlers), since on a CPU MuJoCo C is several times
+faster than MuJoCo Warp there, and ``"warp"`` for fixed-base robots.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
+from robots.model import Robot
+
+__all__ = [
+    "BACKENDS",
+    "Simulator",
+    "SimulationError",
+    "expand_worlds",
+    "has_contact",
+    "make_simulator",
+]
+
+BACKENDS = ("auto", "warp", "mjwarp", "mujoco")
+
+
+def has_contact(robot: Robot) -> bool:
+    """Whether a robot needs contact dynamics (a floating base or a ground plane)."""
+    return bool(robot.base.floating or robot.options.ground)
+
+
+def make_simulator(
+    robots: Sequence[Robot],
+    worlds_per_robot: int | Sequence[int] = 1,
+    backend: str = "auto",
+    **kw,
+) -> Simulator:
+    """A simulator for ``worlds_per_robot`` worlds of each robot.
+
+    Args:
+        robots: the robots (a mixed list).
+        worlds_per_robot: worlds of each robot (an int for all, or one per robot).
+        backend: ``"auto"``, ``"warp"``, ``"mjwarp"`` or ``"mujoco"``. ``"auto"``: ``"mujoco"``
+            if any robot has contact (crawlers), else ``"warp"``.
+        **kw: passed to the backend's constructor.
+
+    Returns:
+        The :class:`Simulator`.
+    """
+    robots = list(robots)
+    if not robots:
+        raise ValueError("make_simulator needs at least one robot")
+    for i, r in enumerate(robots):
+        if not isinstance(r, Robot):
+            raise TypeError(f"robots[{i}] is a {type(r).__name__}, not a robots.model.Robot")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if backend == "auto":
+        backend = "mujoco" if any(has_contact(r) for r in robots) else "warp"
+    if backend == "warp":
+        contact = [r.name for r in robots if has_contact(r)]
+        if contact:
+            raise ValueError(
+                f"the warp backend simulates fixed-base robots without contact; "
+                f"{', '.join(contact[:5])} need contact: use backend='mujoco' or 'mjwarp'"
+            )
+        from casnet_warp.sim.warp_backend import WarpSimulator
+
+        return WarpSimulator(robots, worlds_per_robot, **kw)
+    if backend == "mjwarp":
+        from casnet_warp.sim.mjwarp_backend import MjWarpSimulator
+
+        return MjWarpSimulator(robots, worlds_per_robot, **kw)
+    from casnet_warp.sim.mujoco_backend import MujocoSimulator
+
+    return MujocoSimulator(robots, worlds_per_robot, **kw)
