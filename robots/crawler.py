@@ -7,7 +7,8 @@ the values here are this project's choices for a small Ant-like robot inside the
 
 Frames and ordering:
 
-* Forward is +y, up is +z. Legs attach on the torso sphere's equator at azimuths
+* Forward is +y, up is +z. Legs attach on the torso sphere, on the circle LEG_ATTACH_Z below
+  its centre, at azimuths
   ``90 deg - (k + 1/2) * 360 deg / n`` (k = 0..n-1), i.e. clockwise about +z seen from above,
   starting with the first leg clockwise from the forward direction (front right). ``L1 ..
   L6`` of the tables are the limbs ``leg1 .. leg6`` in this order.
@@ -73,15 +74,16 @@ TIMESTEP = 0.01
 FRAME_SKIP = 5
 START_CLEARANCE = 0.005  # m, lowest point of the robot above the ground at the start
 
-# Lowest torso-centre height of a healthy crawler (the survival criterion, like the authors'
-# z > 0.2 for the Ant): the torso sphere touching the ground has its centre at TORSO_RADIUS.
-HEALTHY_MIN_Z = TORSO_RADIUS
+# Torso-centre heights of a "healthy" crawler (the survival reward's "not too close or far from
+# the surface"; the authors' Ant uses z > 0.2): lying on its belly the torso centre is at
+# TORSO_RADIUS = 0.08, standing at q = 0 at 0.1725, legs fully pushed down below 0.26.
+HEALTHY_Z_RANGE = (0.09, 0.40)
 
 # Design modifications in concrete numbers.
 WIDE_COXA_SPAN = 1.5
 NARROW_SPAN = 0.8
 WIDE_TIBIA_SPAN = 1.6
-BASE_SHIFT = math.radians(15.0)  # a moved leg base: 15 deg counter-clockwise on the equator
+BASE_SHIFT = math.radians(15.0)  # a moved leg base: 15 deg counter-clockwise
 
 CRAWLER_OPTIONS = SimOptions(
     timestep=TIMESTEP, integrator="RK4", frame_skip=FRAME_SKIP, ground=True
@@ -101,7 +103,7 @@ class Mod:
             ``"range"`` (joint ``part`` gets span ``value`` rad, both limits scaled by
             ``value / nominal span`` so q = 0 stays inside), ``"length"`` (link ``part`` gets
             length ``value`` m) or ``"base"`` (leg ``part``'s attachment moves ``value`` rad
-            counter-clockwise along the torso's equator; its heading is unchanged).
+            counter-clockwise along the attachment circle; its heading is unchanged).
         part: ``"L<k>"`` for dof/base, ``"C<k>"``, ``"F<k>"`` or ``"T<k>"`` for range/length.
         value: see ``kind``.
     """
@@ -166,8 +168,8 @@ Q, H = "Quadruped", "Hexapod"
 
 # The single place where the paper's crawler tables live (table order). Ranges: the first
 # listed joint is widened, the second narrowed, the third widened (femurs are only narrowed,
-# see docs/robots.md); lengths: coxae get longer (0.12 / 0.15), tibiae shorter / longer
-# (0.10 / 0.16), femurs longer / shorter (0.13 / 0.08).
+# see docs/robots.md); lengths: coxae get longer (0.12 or 0.15), tibiae shorter (0.10) or
+# longer (0.16), femurs longer (0.13) or shorter (0.08).
 CRAWLER_TABLE: tuple[CrawlerRow, ...] = (
     # --- single DOV: DOF per leg -----------------------------------------------------------
     CrawlerRow(Q, "10", R, 2, True, (), "None"),
@@ -432,7 +434,7 @@ def make_crawler(
         "dof_per_leg": dof_per_leg,
         "leg_dofs": [s.dof for s in legs],
         "modifications": [m.describe() for m in mods],
-        "healthy_min_z": HEALTHY_MIN_Z,
+        "healthy_z_range": list(HEALTHY_Z_RANGE),
     }
     all_tags.update(tags or {})
     return Robot(
