@@ -406,10 +406,11 @@ def render_markdown(report: Report, figure_dir: str | None = None) -> str:
     if report.summary:
         md += [f"- **{_md_escape(k)}:** {_md_escape(v)}" for k, v in report.summary] + [""]
     if report.key_numbers:
-        md += ["## Key numbers", "", "| | | |", "|---|---:|---|"]
+        md += ["## Key numbers", ""]
         for k in report.key_numbers:
-            val = f"**{_md_escape(k.value)}**" if k.highlight else _md_escape(k.value)
-            md.append(f"| {_md_escape(k.label)} | {val} | {_md_escape(k.detail)} |")
+            best = " (best)" if k.highlight else ""
+            detail = f" ({_md_escape(k.detail)})" if k.detail else ""
+            md.append(f"- {_md_escape(k.label)}: **{_md_escape(k.value)}**{best}{detail}")
         md.append("")
     counter = [0]
     names = _figure_files(report)
@@ -685,11 +686,15 @@ def _results_part(
     blocks: list[Block] = []
     keys: list[KeyNumber] = []
 
-    groups: list[tuple[str, tuple[str, ...] | None]]
-    if "test" in splits and "train" in splits:
-        groups = [("Zero-shot (test robots)", ("test",)), ("Training robots", ("train",))]
+    groups: list[tuple[str, tuple[str | None, ...] | None]]
+    if "test" in splits and len(splits) > 1:
+        groups = [("Test robots", ("test",))]
+        if "train" in splits:
+            groups.append(("Training robots", ("train",)))
+        if None in splits:
+            groups.append(("Robots without a train/test split", (None,)))
     elif splits == {"test"}:
-        groups = [("Zero-shot (test robots)", None)]
+        groups = [("Test robots", None)]
     else:
         groups = [("All robots", None)]
 
@@ -713,7 +718,7 @@ def _results_part(
         else:
             blocks.extend(tb)
 
-    zero_shot = groups[0][0].startswith("Zero-shot")
+    zero_shot = groups[0][0] == "Test robots"
     scope = "test robots" if zero_shot else "robots"
     best = headline.best(None)
     for m in headline.methods[:4]:
@@ -722,7 +727,7 @@ def _results_part(
             continue
         keys.append(
             KeyNumber(
-                label=f"{m} · {'zero-shot ' if zero_shot else ''}return",
+                label=f"{m} · {'test-robot ' if zero_shot else ''}return",
                 value=_fmt_num(s.mean),
                 detail=f"± {_fmt_num(s.std)} cumulative over {s.n} {scope}",
                 highlight=m in best,
@@ -734,7 +739,7 @@ def _results_part(
         if s is not None:
             keys.append(
                 KeyNumber(
-                    label=f"{top[0]} · {'zero-shot ' if zero_shot else ''}success",
+                    label=f"{top[0]} · {'test-robot ' if zero_shot else ''}success",
                     value=f"{s.mean:.2f}",
                     detail=f"best success ratio, ± {s.std:.2f} over {s.n} {scope}",
                 )

@@ -310,3 +310,12 @@ def test_report_renders_in_headless_chromium(tmp_path: Path) -> None:
         shutil.copy(shot, dst / "report_screenshot.png")
         shutil.copy(paths.html, dst / "report.html")
         shutil.copy(paths.markdown, dst / "report.md")
+
+
+def test_every_robot_lands_in_a_table() -> None:
+    rows = [RobotResult("a", [1.0], split="test"), RobotResult("b", [2.0], split="train"),
+            RobotResult("c", [3.0])]  # fmt: skip
+    rep = build_report(title="t", results={"CASNET": rows, "HCP-I": rows})
+    tables = _results_tables(rep)
+    assert sorted(r for t in tables for r in t.robots) == ["a", "b", "c"]
+    assert [t.title for t in tables][0].startswith("Test robots")
