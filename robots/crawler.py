@@ -434,7 +434,8 @@ def make_crawler(
         "dof_per_leg": dof_per_leg,
         "leg_dofs": [s.dof for s in legs],
         "modifications": [m.describe() for m in mods],
-        "healthy_z_range": list(HEALTHY_Z_RANGE),
+        "healthy_min_z": HEALTHY_Z_RANGE[0],
+        "healthy_max_z": HEALTHY_Z_RANGE[1],
     }
     all_tags.update(tags or {})
     return Robot(

@@ -319,7 +319,7 @@ def test_crawler_physical_values():
         assert (o.timestep, o.integrator, o.frame_skip, o.ground) == (0.01, "RK4", 5, True)
         assert o.gravity[2] < 0
         assert r.base.floating and r.base.inertial is not None
-        lo, hi = r.tags["healthy_z_range"]
+        lo, hi = r.tags["healthy_min_z"], r.tags["healthy_max_z"]
         assert r.base.radius < lo < STAND_MIN_Z < r.base.pos[2] < hi
         for lk in r.links:
             assert lk.actuator is not None and lk.actuator.ctrlrange == (-1.0, 1.0)
