@@ -1,0 +1,832 @@
+"""Warp kernels of the project's own simulator (private; see ``warp_backend.py``).
+
+One thread per world. Kernels are generated per (dtype, nlink_max, integrator, frame_skip,
+backward) by :func:`build`: every loop over links is unrolled at code-generation time
+(``wp.static``) over the compile-time ``nlink_max`` and guarded by ``if i < ndof[w]``, so a
+world of any DOF up to ``nlink_max`` runs in the same launch and only does its own work.
+Unrolled loops are what make ``wp.Tape`` gradients exact: Warp does not differentiate
+loop-carried variables of dynamic (runtime-bounded) loops.
+
+Dynamics (all quantities in world coordinates, spatial vectors in Plücker form about the
+world origin, ``(angular, linear)``):
+
+* kinematics: link frames from the parent frame, ``frame_rot`` and the joint rotation;
+* bias forces ``C(q, qd)`` (Coriolis, centrifugal, gravity): recursive Newton-Euler with the
+  base accelerating at ``-g``;
+* mass matrix: composite-rigid-body algorithm, plus armature on the diagonal;
+* ``qacc = M^-1 (gear * clamp(ctrl) - damping * qd - C + qfrc_constraint)`` by Cholesky;
+* joint limits and friction loss: MuJoCo's soft-constraint model (default ``solref`` and
+  ``solimp``) solved exactly, see :func:`_classify` and ``docs/sim.md``;
+* MuJoCo's RK4 (4 stages, everything recomputed per stage) or its semi-implicit Euler with
+  implicit joint damping ``(M + h D) qacc = ...``.
+"""
+
+import functools
+import math
+import types
+
+import warp as wp
+
+from casnet_warp.sim.model_arrays import SOLIMP
+
+# MuJoCo's mjMINVAL, mjMINIMP and mjMAXIMP.
+_MINVAL = 1.0e-15
+_MINIMP = 0.0001
+_MAXIMP = 0.9999
+
+#: Most Newton iterations of the constraint solve (MuJoCo's default is 100; the exact line
+#: search here needs a handful, see docs/sim.md).
+_MAX_NEWTON = 30
+
+
+def _scalar(dtype: str):
+    if dtype == "float32":
+        return wp.float32
+    if dtype == "float64":
+        return wp.float64
+    raise ValueError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+
+
+@functools.cache
+def model_struct(dtype: str, nlink: int):
+    """The Warp struct of per-world model arrays for one (dtype, nlink) (cached)."""
+    S = _scalar(dtype)
+    vec3 = wp.types.vector(3, S)
+    vec6 = wp.types.vector(6, S)
+    mat33 = wp.types.matrix((3, 3), S)
+
+    @wp.struct
+    class Model:
+        ndof: wp.array(dtype=int)
+        link_root: wp.array2d(dtype=int)
+        link_limb: wp.array2d(dtype=int)
+        frame_rot: wp.array2d(dtype=mat33)
+        root_pos: wp.array2d(dtype=vec3)
+        axis: wp.array2d(dtype=vec3)
+        direction: wp.array2d(dtype=vec3)
+        length: wp.array2d(dtype=S)
+        radius: wp.array2d(dtype=S)
+        density: wp.array2d(dtype=S)
+        capsule: wp.array2d(dtype=int)
+        mass_in: wp.array2d(dtype=S)
+        com_in: wp.array2d(dtype=vec3)
+        inertia_in: wp.array2d(dtype=vec6)
+        body_mass: wp.array2d(dtype=S)
+        body_com: wp.array2d(dtype=vec3)
+        body_inertia: wp.array2d(dtype=mat33)
+        invweight0: wp.array2d(dtype=S)
+        armature: wp.array2d(dtype=S)
+        damping: wp.array2d(dtype=S)
+        frictionloss: wp.array2d(dtype=S)
+        limited: wp.array2d(dtype=int)
+        range_lo: wp.array2d(dtype=S)
+        range_hi: wp.array2d(dtype=S)
+        act_index: wp.array2d(dtype=int)
+        gear: wp.array2d(dtype=S)
+        ctrl_lo: wp.array2d(dtype=S)
+        ctrl_hi: wp.array2d(dtype=S)
+        site_link: wp.array2d(dtype=int)
+        site_offset: wp.array2d(dtype=S)
+        timestep: wp.array(dtype=S)
+        gravity: wp.array(dtype=vec3)
+        lim_k: wp.array(dtype=S)
+        lim_b: wp.array(dtype=S)
+        fr_b: wp.array(dtype=S)
+
+    return Model
+
+
+@functools.cache
+def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bool):
+    """Generate the kernels for one configuration (cached).
+
+    Args:
+        dtype: ``"float32"`` or ``"float64"``.
+        nlink: compile-time link count (``nlink_max`` of the batch).
+        integrator: ``"RK4"`` or ``"Euler"``.
+        frame_skip: physics steps fused into one ``step`` launch.
+        backward: whether Warp generates adjoint kernels (needed for ``wp.Tape``).
+
+    Returns:
+        A namespace with ``Model`` (the struct of model arrays), ``step`` (one environment
+        step), ``kinematics``, ``inertia`` and ``invweight`` (model set-up), ``terms`` (mass
+        matrix and bias forces, for tests) and the Warp types used.
+    """
+    S = _scalar(dtype)
+    if integrator not in ("RK4", "Euler"):
+        raise ValueError(f"integrator must be 'RK4' or 'Euler', got {integrator!r}")
+    N = int(nlink)
+    RK4 = integrator == "RK4"
+    FS = int(frame_skip)
+
+    vec3 = wp.types.vector(3, S)
+    vec6 = wp.types.vector(6, S)
+    mat33 = wp.types.matrix((3, 3), S)
+    vecN = wp.types.vector(N, S)
+    matNN = wp.types.matrix((N, N), S)
+    matN3 = wp.types.matrix((N, 3), S)
+
+    IMP_DMIN = float(min(max(SOLIMP[0], _MINIMP), _MAXIMP))
+    IMP_DMAX = float(min(max(SOLIMP[1], _MINIMP), _MAXIMP))
+    IMP_WIDTH = float(SOLIMP[2])
+    IMP_MID = float(SOLIMP[3])
+    IMP_POW = float(SOLIMP[4])
+    IMP_FLAT = SOLIMP[0] == SOLIMP[1] or SOLIMP[2] <= _MINVAL
+    # Constants as Python floats wrapped in S(...) keep full float64 precision.
+    IMP_A = 1.0 / IMP_MID ** (IMP_POW - 1.0)
+    IMP_B = 1.0 / (1.0 - IMP_MID) ** (IMP_POW - 1.0)
+    IMP_SPAN = IMP_DMAX - IMP_DMIN
+    IMP_FLATV = 0.5 * (IMP_DMIN + IMP_DMAX)
+    FR_RSCALE = (1.0 - IMP_DMIN) / IMP_DMIN
+    PI = math.pi
+    C_4_3 = 4.0 / 3.0
+    C_2_5 = 2.0 / 5.0
+    C_3_8 = 3.0 / 8.0
+    C_83_320 = 83.0 / 320.0
+
+    Model = model_struct(dtype, N)
+
+    # ------------------------------------------------------------------ linear algebra
+    @wp.func
+    def _chol(A: matNN, dq: vecN, n: int) -> matNN:
+        """Lower Cholesky factor of A + diag(dq) (leading n x n block; lower triangle of A)."""
+        L = matNN()
+        for i in range(wp.static(N)):
+            if i < n:
+                for j in range(wp.static(i + 1)):
+                    s = A[i, j]
+                    for k in range(wp.static(j)):
+                        s = s - L[i, k] * L[j, k]
+                    if wp.static(i == j):
+                        L[i, i] = wp.sqrt(s + dq[i])
+                    else:
+                        L[i, j] = s / L[j, j]
+        return L
+
+    @wp.func
+    def _chol_solve(L: matNN, b: vecN, n: int) -> vecN:
+        y = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                s = b[i]
+                for k in range(wp.static(i)):
+                    s = s - L[i, k] * y[k]
+                y[i] = s / L[i, i]
+        x = vecN()
+        for ii in range(wp.static(N)):
+            i = wp.static(N - 1 - ii)
+            if i < n:
+                s = y[i]
+                for k in range(wp.static(i + 1), wp.static(N)):
+                    if k < n:
+                        s = s - L[k, i] * x[k]
+                x[i] = s / L[i, i]
+        return x
+
+    @wp.func
+    def _sym_mul(A: matNN, x: vecN, n: int) -> vecN:
+        """A x for a symmetric A given by its lower triangle."""
+        y = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                s = S(0.0)
+                for j in range(wp.static(N)):
+                    if j < n:
+                        if wp.static(j <= i):
+                            s = s + A[i, j] * x[j]
+                        else:
+                            s = s + A[j, i] * x[j]
+                y[i] = s
+        return y
+
+    # ------------------------------------------------------------------ kinematics & dynamics
+    @wp.func
+    def _rodrigues(axis: vec3, angle: S) -> mat33:
+        K = wp.skew(axis)
+        return wp.identity(n=3, dtype=S) + wp.sin(angle) * K + (S(1.0) - wp.cos(angle)) * (K @ K)
+
+    @wp.func
+    def _terms(m: Model, w: int, n: int, q: vecN, qd: vecN, grav: vec3):
+        """Mass matrix (lower triangle, armature included) and bias forces C(q, qd).
+
+        Returns:
+            (M (N, N) lower triangle, C (N,)) of the world's leading n DOF.
+        """
+        SA = matN3()  # motion subspace, angular part: world joint axis
+        SL = matN3()  # linear part: p x axis
+        FA = matN3()  # RNEA body forces, then subtree sums (angular, about the origin)
+        FL = matN3()  # (linear)
+        CM = vecN()  # composite mass
+        CH = matN3()  # composite first moment (mass * com)
+        CX = matN3()  # composite rotational inertia about the origin, rows x, y, z
+        CY = matN3()
+        CZ = matN3()
+        R = wp.identity(n=3, dtype=S)
+        p = vec3()
+        vw = vec3()
+        vv = vec3()
+        aw = vec3()
+        av = vec3()
+        for i in range(wp.static(N)):
+            if i < n:
+                Q = m.frame_rot[w, i]
+                B = Q
+                if m.link_root[w, i] == 1:
+                    p = m.root_pos[w, i]
+                    vw = vec3()
+                    vv = vec3()
+                    aw = vec3()
+                    av = -grav
+                else:
+                    if wp.static(i > 0):
+                        p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
+                    B = R @ Q
+                ax_l = m.axis[w, i]
+                ax = B @ ax_l
+                R = B @ _rodrigues(ax_l, q[i])
+                sl = wp.cross(p, ax)
+                # velocity and velocity-product acceleration (qdd = 0)
+                ua = ax * qd[i]
+                ul = sl * qd[i]
+                vw = vw + ua
+                vv = vv + ul
+                aw = aw + wp.cross(vw, ua)
+                av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
+                # body inertia about the world origin
+                mass = m.body_mass[w, i]
+                c = p + R @ m.body_com[w, i]
+                h = mass * c
+                Io = R @ m.body_inertia[w, i] @ wp.transpose(R) + mass * (
+                    wp.dot(c, c) * wp.identity(n=3, dtype=S) - wp.outer(c, c)
+                )
+                # f = I a + v x* (I v)
+                iva = Io @ vw + wp.cross(h, vv)
+                ivl = mass * vv - wp.cross(h, vw)
+                iaa = Io @ aw + wp.cross(h, av)
+                ial = mass * av - wp.cross(h, aw)
+                FA[i] = iaa + wp.cross(vw, iva) + wp.cross(vv, ivl)
+                FL[i] = ial + wp.cross(vw, ivl)
+                SA[i] = ax
+                SL[i] = sl
+                CM[i] = mass
+                CH[i] = h
+                CX[i] = Io[0]
+                CY[i] = Io[1]
+                CZ[i] = Io[2]
+        M = matNN()
+        C = vecN()
+        # Subtree sums of link i + 1, carried down the chain (each container entry is
+        # written once: Warp's adjoint of in-place component stores assumes that).
+        tfa = vec3()
+        tfl = vec3()
+        tm = S(0.0)
+        th = vec3()
+        tI = mat33()
+        for ii in range(wp.static(N)):
+            i = wp.static(N - 1 - ii)
+            if i < n:
+                child = wp.int32(0)
+                if wp.static(i + 1 < N):
+                    if i + 1 < n:
+                        child = 1 - m.link_root[w, i + 1]
+                fa_i = FA[i]
+                fl_i = FL[i]
+                cm_i = CM[i]
+                ch_i = CH[i]
+                ci_i = wp.matrix_from_rows(CX[i], CY[i], CZ[i])
+                if child == 1:
+                    fa_i = fa_i + tfa
+                    fl_i = fl_i + tfl
+                    cm_i = cm_i + tm
+                    ch_i = ch_i + th
+                    ci_i = ci_i + tI
+                tfa = fa_i
+                tfl = fl_i
+                tm = cm_i
+                th = ch_i
+                tI = ci_i
+                sa = SA[i]
+                sl = SL[i]
+                C[i] = wp.dot(sa, fa_i) + wp.dot(sl, fl_i)
+                fa = ci_i @ sa + wp.cross(ch_i, sl)
+                fl = cm_i * sl - wp.cross(ch_i, sa)
+                M[i, i] = wp.dot(sa, fa) + wp.dot(sl, fl) + m.armature[w, i]
+                limb = m.link_limb[w, i]
+                for j in range(wp.static(i)):
+                    if m.link_limb[w, j] == limb:
+                        M[i, j] = wp.dot(SA[j], fa) + wp.dot(SL[j], fl)
+        return M, C
+
+    @wp.func
+    def _frames(m: Model, w: int, n: int, q: vecN):
+        """Link frame origins (rows of the returned matrix) and the tip sites' positions."""
+        R = wp.identity(n=3, dtype=S)
+        p = vec3()
+        P = matN3()
+        RX = matN3()
+        RY = matN3()
+        RZ = matN3()
+        for i in range(wp.static(N)):
+            if i < n:
+                Q = m.frame_rot[w, i]
+                B = Q
+                if m.link_root[w, i] == 1:
+                    p = m.root_pos[w, i]
+                else:
+                    if wp.static(i > 0):
+                        p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
+                    B = R @ Q
+                R = B @ _rodrigues(m.axis[w, i], q[i])
+                P[i] = p
+                RX[i] = R[0]
+                RY[i] = R[1]
+                RZ[i] = R[2]
+        return P, RX, RY, RZ
+
+    # ------------------------------------------------------------------ constraints
+    @wp.func
+    def _impedance(dist: S) -> S:
+        """MuJoCo's getimpedance for solimp at |dist| (margin 0)."""
+        if wp.static(IMP_FLAT):
+            return S(IMP_FLATV)
+        x = wp.abs(dist) / S(IMP_WIDTH)
+        if x >= S(1.0):
+            return S(IMP_DMAX)
+        y = S(0.0)
+        if wp.static(IMP_POW == 1.0):
+            y = x
+        else:
+            if x <= S(IMP_MID):
+                y = S(IMP_A) * wp.pow(x, S(IMP_POW))
+            else:
+                y = S(1.0) - S(IMP_B) * wp.pow(S(1.0) - x, S(IMP_POW))
+        return S(IMP_DMIN) + y * S(IMP_SPAN)
+
+    @wp.func
+    def _states(
+        a: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> int:
+        """Constraint states at qacc = a, 3 bits per DOF: limit active, friction at +/- bound."""
+        cls = wp.int32(0)
+        for i in range(n):
+            if ls[i] != S(0.0):
+                if ls[i] * a[i] - laref[i] < S(0.0):
+                    cls = cls | (1 << (3 * i))
+            if fD[i] > S(0.0):
+                x = a[i] - faref[i]
+                rf = floss[i] / fD[i]
+                if x >= rf:
+                    cls = cls | (2 << (3 * i))
+                elif x <= -rf:
+                    cls = cls | (4 << (3 * i))
+        return cls
+
+    @wp.func
+    def _piece(
+        M: matNN,
+        fs: vecN,
+        n: int,
+        cls: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> vecN:
+        """Minimiser of the constraint problem's quadratic piece selected by ``cls``."""
+        dq = vecN()
+        rhs = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                d = S(0.0)
+                r = fs[i]
+                c = (cls >> (3 * i)) & 7
+                if (c & 1) != 0:
+                    d = d + lD[i]
+                    r = r + lD[i] * ls[i] * laref[i]
+                if fD[i] > S(0.0):
+                    if (c & 2) != 0:
+                        r = r - floss[i]
+                    elif (c & 4) != 0:
+                        r = r + floss[i]
+                    else:
+                        d = d + fD[i]
+                        r = r + fD[i] * faref[i]
+                dq[i] = d
+                rhs[i] = r
+        L = _chol(M, dq, n)
+        return _chol_solve(L, rhs, n)
+
+    @wp.func
+    def _dphi(
+        alpha: S,
+        dMd: S,
+        dMr: S,
+        a: vecN,
+        d: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ):
+        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
+        g = dMr + alpha * dMd
+        k = dMd
+        for i in range(n):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                x = ls[i] * a[i] - laref[i] + alpha * dl
+                if x < S(0.0):
+                    g = g + dl * lD[i] * x
+                    k = k + dl * dl * lD[i]
+            if fD[i] > S(0.0):
+                x = a[i] - faref[i] + alpha * d[i]
+                f = fD[i] * x
+                if f >= floss[i]:
+                    g = g + d[i] * floss[i]
+                elif f <= -floss[i]:
+                    g = g - d[i] * floss[i]
+                else:
+                    g = g + d[i] * f
+                    k = k + d[i] * d[i] * fD[i]
+        return g, k
+
+    @wp.func
+    def _next_break(
+        alpha: S,
+        a: vecN,
+        d: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> S:
+        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
+        best = S(-1.0)
+        for i in range(n):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                if dl != S(0.0):
+                    t = -(ls[i] * a[i] - laref[i]) / dl
+                    if t > alpha and (best < S(0.0) or t < best):
+                        best = t
+            if fD[i] > S(0.0) and d[i] != S(0.0):
+                x0 = a[i] - faref[i]
+                rf = floss[i] / fD[i]
+                t1 = (rf - x0) / d[i]
+                t2 = (-rf - x0) / d[i]
+                if t1 > alpha and (best < S(0.0) or t1 < best):
+                    best = t1
+                if t2 > alpha and (best < S(0.0) or t2 < best):
+                    best = t2
+        return best
+
+    @wp.func
+    def _classify(
+        M: matNN,
+        fs: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> int:
+        """Active set of MuJoCo's soft-constraint problem (limits + friction loss).
+
+        Minimises, over qacc a, ``0.5 (a - a0)' M (a - a0) + sum of constraint costs`` with
+        ``a0 = M^-1 fs`` (MuJoCo's primal problem; joint rows have unit Jacobians): a limit
+        costs ``0.5 D x^2`` while ``x = s a - aref < 0``, a friction row is Huber-like
+        (``0.5 D x^2`` for ``|D x| < floss``, linear beyond). Newton's method with an exact
+        line search on this convex piecewise-quadratic cost (MuJoCo's algorithm) ends when
+        the minimiser of the current piece lies inside that piece, which certifies the
+        global optimum. Only the active set is returned: the kernel recomputes the
+        solution from it by one differentiable solve, so gradients are those of the exact
+        solution (and this function needs no adjoint).
+        """
+        L0 = _chol(M, vecN(), n)
+        a = _chol_solve(L0, fs, n)
+        a0 = a
+        cls = _states(a, n, ls, laref, fD, faref, floss)
+        for _it in range(_MAX_NEWTON):
+            b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+            cb = _states(b, n, ls, laref, fD, faref, floss)
+            if cb == cls:
+                return cls
+            d = b - a
+            Md = _sym_mul(M, d, n)
+            dMd = wp.dot(d, Md)
+            dMr = wp.dot(Md, a - a0)
+            if dMd <= S(0.0):
+                return cb
+            alpha = S(0.0)
+            for _k in range(3 * n + 2):
+                nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
+                mid = alpha + S(1.0)
+                if nb > S(0.0):
+                    mid = alpha + S(0.5) * (nb - alpha)
+                g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
+                root = mid - g / k
+                if nb < S(0.0) or root <= nb:
+                    alpha = wp.max(root, alpha)
+                    break
+                alpha = nb
+            a = a + alpha * d
+            cls = _states(a, n, ls, laref, fD, faref, floss)
+        return cls
+
+    @wp.func_grad(_classify)
+    def _adj_classify(
+        M: matNN,
+        fs: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+        adj_ret: int,
+    ):
+        # The active set is piecewise constant: no gradient.
+        pass
+
+    @wp.func
+    def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S) -> vecN:
+        """qacc of one world (MuJoCo's forward dynamics for this model class)."""
+        M, C = _terms(m, w, n, q, qd, grav)
+        fs = vecN()
+        ls = vecN()
+        laref = vecN()
+        lD = vecN()
+        fD = vecN()
+        faref = vecN()
+        floss = vecN()
+        damp = vecN()
+        has = wp.int32(0)
+        lk = m.lim_k[w]
+        lb = m.lim_b[w]
+        fb = m.fr_b[w]
+        for i in range(wp.static(N)):
+            if i < n:
+                dmp = m.damping[w, i]
+                damp[i] = dmp
+                fs[i] = tau[i] - dmp * qd[i] - C[i]
+                iw = m.invweight0[w, i]
+                fl = m.frictionloss[w, i]
+                if fl > S(0.0):
+                    has = 1
+                    floss[i] = fl
+                    fD[i] = S(1.0) / wp.max(S(_MINVAL), S(FR_RSCALE) * iw)
+                    faref[i] = -fb * qd[i]
+                if m.limited[w, i] == 1:
+                    dlo = q[i] - m.range_lo[w, i]
+                    dhi = m.range_hi[w, i] - q[i]
+                    s = S(0.0)
+                    dist = S(0.0)
+                    if dlo < S(0.0):
+                        s = S(1.0)
+                        dist = dlo
+                    elif dhi < S(0.0):
+                        s = S(-1.0)
+                        dist = dhi
+                    if s != S(0.0):
+                        has = 1
+                        imp = _impedance(dist)
+                        ls[i] = s
+                        lD[i] = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
+                        laref[i] = -lb * s * qd[i] - lk * imp * dist
+        cls = wp.int32(0)
+        if has == 1:
+            cls = _classify(M, fs, n, ls, laref, lD, fD, faref, floss)
+        acc = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+        if wp.static(not RK4):
+            # MuJoCo's Euler: the constraint force comes from the problem with M, the
+            # velocity update from (M + h D) qacc = qfrc_smooth + qfrc_constraint.
+            rhs = fs
+            if has == 1:
+                rhs = _sym_mul(M, acc, n)
+            Le = _chol(M, h * damp, n)
+            acc = _chol_solve(Le, rhs, n)
+        return acc
+
+    @wp.func
+    def _physics_step(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S):
+        if wp.static(RK4):
+            half = S(0.5) * h
+            a1 = _acc(m, w, n, q, qd, tau, grav, h)
+            v2 = qd + half * a1
+            a2 = _acc(m, w, n, q + half * qd, v2, tau, grav, h)
+            v3 = qd + half * a2
+            a3 = _acc(m, w, n, q + half * v2, v3, tau, grav, h)
+            v4 = qd + h * a3
+            a4 = _acc(m, w, n, q + h * v3, v4, tau, grav, h)
+            sixth = h / S(6.0)
+            qn = q + sixth * (qd + S(2.0) * v2 + S(2.0) * v3 + v4)
+            vn = qd + sixth * (a1 + S(2.0) * a2 + S(2.0) * a3 + a4)
+            return qn, vn
+        else:
+            a = _acc(m, w, n, q, qd, tau, grav, h)
+            vn = qd + h * a
+            return q + h * vn, vn
+
+    @wp.func
+    def _healthy(q: vecN, qd: vecN, n: int, vmax: S) -> int:
+        ok = wp.int32(1)
+        for i in range(wp.static(N)):
+            if i < n:
+                if not (wp.isfinite(q[i]) and wp.isfinite(qd[i])):
+                    ok = 0
+                elif wp.abs(qd[i]) > vmax:
+                    ok = 0
+        return ok
+
+    @wp.func
+    def _write_sites(
+        m: Model,
+        w: int,
+        n: int,
+        q: vecN,
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        P, RX, RY, RZ = _frames(m, w, n, q)
+        for i in range(wp.static(N)):
+            if i < n:
+                xpos_out[w, i] = P[i]
+        for s in range(wp.static(N)):
+            k = -1
+            if s < site_out.shape[1]:
+                k = m.site_link[w, s]
+            if k >= 0:
+                off = (m.length[w, k] + m.site_offset[w, s]) * m.direction[w, k]
+                R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
+                site_out[w, s] = P[k] + R @ off
+
+    @wp.kernel(enable_backward=backward, module="unique")
+    def step(
+        m: Model,
+        vmax: S,
+        qpos_in: wp.array2d(dtype=S),
+        qvel_in: wp.array2d(dtype=S),
+        ctrl_in: wp.array2d(dtype=S),
+        bad_in: wp.array(dtype=int),
+        qpos_out: wp.array2d(dtype=S),
+        qvel_out: wp.array2d(dtype=S),
+        ctrl_out: wp.array2d(dtype=S),
+        bad_out: wp.array(dtype=int),
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        """One environment step (frame_skip physics steps) of world tid; padded entries of
+        qpos/qvel/ctrl are ignored and not written (``ctrl_out`` gets the clamped controls)."""
+        w = wp.tid()
+        n = m.ndof[w]
+        q = vecN()
+        qd = vecN()
+        tau = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                q[i] = qpos_in[w, i]
+                qd[i] = qvel_in[w, i]
+                k = m.act_index[w, i]
+                if k >= 0:
+                    u = wp.clamp(ctrl_in[w, k], m.ctrl_lo[w, i], m.ctrl_hi[w, i])
+                    ctrl_out[w, k] = u
+                    tau[i] = m.gear[w, i] * u
+        bad = bad_in[w]
+        h = m.timestep[w]
+        grav = m.gravity[w]
+        for _s in range(wp.static(FS)):
+            if bad == 0:
+                qn, vn = _physics_step(m, w, n, q, qd, tau, grav, h)
+                if _healthy(qn, vn, n, vmax) == 1:
+                    q = qn
+                    qd = vn
+                else:
+                    bad = 1
+        for i in range(wp.static(N)):
+            if i < n:
+                qpos_out[w, i] = q[i]
+                qvel_out[w, i] = qd[i]
+        bad_out[w] = bad
+        _write_sites(m, w, n, q, site_out, xpos_out)
+
+    @wp.kernel(enable_backward=backward, module="unique")
+    def kinematics(
+        m: Model,
+        qpos: wp.array2d(dtype=S),
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        w = wp.tid()
+        n = m.ndof[w]
+        q = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                q[i] = qpos[w, i]
+        _write_sites(m, w, n, q, site_out, xpos_out)
+
+    @wp.kernel(enable_backward=backward, module="unique")
+    def inertia(
+        m: Model,
+        mass_out: wp.array2d(dtype=S),
+        com_out: wp.array2d(dtype=vec3),
+        inertia_out: wp.array2d(dtype=mat33),
+    ):
+        """Link mass properties: from the capsule at the current length (MuJoCo's capsule
+        formula, as robots.model.capsule_inertial) or the explicit ones (held fixed)."""
+        w, i = wp.tid()
+        if i < m.ndof[w]:
+            d = m.direction[w, i]
+            if m.capsule[w, i] == 1:
+                r = m.radius[w, i]
+                hh = S(0.5) * m.length[w, i]
+                rho = m.density[w, i]
+                pi = S(PI)
+                m_cyl = rho * pi * r * r * S(2.0) * hh
+                m_sph = rho * S(C_4_3) * pi * r * r * r
+                i_ax = m_cyl * r * r / S(2.0) + m_sph * S(C_2_5) * r * r
+                e = hh + S(C_3_8) * r
+                i_tr = m_cyl * (S(3.0) * r * r + S(4.0) * hh * hh) / S(12.0) + m_sph * (
+                    S(C_83_320) * r * r + e * e
+                )
+                dd = wp.outer(d, d)
+                mass_out[w, i] = m_cyl + m_sph
+                com_out[w, i] = hh * d
+                inertia_out[w, i] = i_tr * (wp.identity(n=3, dtype=S) - dd) + i_ax * dd
+            else:
+                v = m.inertia_in[w, i]
+                mass_out[w, i] = m.mass_in[w, i]
+                com_out[w, i] = m.com_in[w, i]
+                inertia_out[w, i] = mat33(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2])
+
+    @wp.kernel(enable_backward=backward, module="unique")
+    def invweight(m: Model, out: wp.array2d(dtype=S)):
+        """diag(M(qpos0)^-1): MuJoCo's dof_invweight0 for hinges, the constraints' scale."""
+        w = wp.tid()
+        n = m.ndof[w]
+        M, C = _terms(m, w, n, vecN(), vecN(), vec3())
+        L = _chol(M, vecN(), n)
+        for i in range(wp.static(N)):
+            if i < n:
+                e = vecN()
+                e[i] = S(1.0)
+                x = _chol_solve(L, e, n)
+                out[w, i] = x[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def terms(
+        m: Model,
+        qpos: wp.array2d(dtype=S),
+        qvel: wp.array2d(dtype=S),
+        M_out: wp.array3d(dtype=S),
+        C_out: wp.array2d(dtype=S),
+        acc_out: wp.array2d(dtype=S),
+    ):
+        """Mass matrix (full), bias forces and qacc at zero control (for tests)."""
+        w = wp.tid()
+        n = m.ndof[w]
+        q = vecN()
+        qd = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                q[i] = qpos[w, i]
+                qd[i] = qvel[w, i]
+        grav = m.gravity[w]
+        M, C = _terms(m, w, n, q, qd, grav)
+        acc = _acc(m, w, n, q, qd, vecN(), grav, m.timestep[w])
+        for i in range(wp.static(N)):
+            if i < n:
+                C_out[w, i] = C[i]
+                acc_out[w, i] = acc[i]
+                for j in range(wp.static(i + 1)):
+                    M_out[w, i, j] = M[i, j]
+                    M_out[w, j, i] = M[i, j]
+
+    return types.SimpleNamespace(
+        Model=Model,
+        step=step,
+        kinematics=kinematics,
+        inertia=inertia,
+        invweight=invweight,
+        terms=terms,
+        scalar=S,
+        vec3=vec3,
+        vec6=vec6,
+        mat33=mat33,
+        nlink=N,
+    )

@@ -1,0 +1,418 @@
+"""The project's own simulator: Warp kernels for batched fixed-base articulated robots.
+
+:class:`WarpSimulator` steps a mixed batch (worlds of different DOF in one launch, one Warp
+thread per world) of fixed-base trees (planar reachers, 3-D manipulators) with MuJoCo's
+semantics for everything :func:`robots.mjcf.to_mjcf` writes: timestep, RK4 or semi-implicit
+Euler (implicit damping), joint damping, armature, friction loss and joint limits (MuJoCo's
+soft constraints with the default ``solref``/``solimp``, solved exactly), gear, control
+clamping and gravity. See ``docs/sim.md`` for the model and the measured agreement with
+MuJoCo C.
+
+State tensors are ``torch`` views of the Warp arrays (zero copy, CPU), padded as described
+in :mod:`casnet_warp.sim.base`. Gradients: :func:`casnet_warp.sim.autograd.rollout`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import torch
+import warp as wp
+
+from casnet_warp.sim import _warp_kernels
+from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
+from casnet_warp.sim.model_arrays import (
+    DEFAULT_MAX_QVEL,
+    PARAMETERS,
+    ModelArrays,
+    compile_model,
+)
+from robots.model import Robot
+
+_DEVICE = "cpu"
+
+#: Below this many worlds per thread a second thread costs more than it saves (measured,
+#: docs/sim.md).
+MIN_WORLDS_PER_THREAD = 64
+
+# Model-struct fields that are float arrays of per-world data (cast to the sim's dtype).
+_FLOAT_FIELDS = (
+    "length",
+    "radius",
+    "density",
+    "mass",
+    "armature",
+    "damping",
+    "frictionloss",
+    "range_lo",
+    "range_hi",
+    "gear",
+    "ctrl_lo",
+    "ctrl_hi",
+    "site_offset",
+    "timestep",
+    "lim_k",
+    "lim_b",
+    "fr_b",
+)
+_INT_FIELDS = ("link_root", "link_limb", "capsule", "limited", "act_index", "site_link")
+_VEC3_FIELDS = ("root_pos", "axis", "direction", "com", "gravity")
+# Model-array name -> struct field name where they differ.
+_STRUCT_NAME = {"mass": "mass_in", "com": "com_in"}
+#: Arrays computed from the parameters by the set-up kernels.
+DERIVED = ("body_mass", "body_com", "body_inertia", "invweight0")
+
+
+class WarpSimulator(Simulator):
+    """Batched simulator on the project's Warp kernels (CPU).
+
+    Args:
+        robots: distinct fixed-base robots (no ground); all share one integrator and
+            frame_skip (timestep and gravity may differ).
+        worlds_per_robot: worlds of each robot (an int for all, or one per robot), laid out
+            robot-major (:func:`casnet_warp.sim.base.expand_worlds`).
+        dtype: ``"float32"`` (default) or ``"float64"``.
+        nlink_max: pad to this many links (default: the largest robot's DOF); batches with
+            the same value share compiled kernels.
+        max_qvel: a world whose |qvel| exceeds this bound (rad/s), or whose state becomes
+            non-finite, is frozen at its last good state and reported by :meth:`bad_worlds`.
+        raise_on_bad: raise :class:`~casnet_warp.sim.base.SimulationError` from ``step`` as
+            soon as a world goes bad (otherwise call :meth:`check`).
+        nthread: CPU threads that step the batch (worlds split in contiguous chunks; Warp
+            releases the GIL). Default: 2 (or the CPU count if smaller) when there are at
+            least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1.
+        capture: replay each chunk's step launch from a captured Warp CPU graph.
+
+    Attributes (besides :class:`~casnet_warp.sim.base.Simulator`'s):
+        xpos: (nworld, nlink_max, 3) world positions of the link frames (joint centres).
+        params: dict of (nworld, nlink_max) tensors ``length``, ``damping``, ``gear``; edit
+            them in place, then call :meth:`update_model` (or use :meth:`set_params`).
+        timestep: (nworld,) physics timestep; frame_skip: physics steps per ``step``.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        worlds_per_robot: int | Sequence[int] = 1,
+        *,
+        dtype: str = "float32",
+        nlink_max: int | None = None,
+        max_qvel: float = DEFAULT_MAX_QVEL,
+        raise_on_bad: bool = False,
+        nthread: int | None = None,
+        capture: bool = True,
+    ):
+        wp.config.quiet = True
+        wp.init()
+        self.robots = list(robots)
+        world_robot = expand_worlds(self.robots, worlds_per_robot)
+        self.model: ModelArrays = compile_model(self.robots, world_robot, nlink_max)
+        self.nworld = self.model.nworld
+        self.dtype = dtype
+        self.nlink_max = self.model.nlink_max
+        self.nu_max = self.model.nu_max
+        self.nsite_max = self.model.nsite_max
+        self.integrator = self.model.integrator
+        self.frame_skip = self.model.frame_skip
+        self.max_qvel = float(max_qvel)
+        if not self.max_qvel > 0:
+            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
+        self.raise_on_bad = bool(raise_on_bad)
+        self._k = _warp_kernels.build(
+            dtype, self.nlink_max, self.integrator, self.frame_skip, False
+        )
+        self._S = self._k.scalar
+        self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
+
+        a = self.model.arrays
+        nw, n = self.nworld, self.nlink_max
+        self._wp: dict[str, wp.array] = {}
+        for name in _FLOAT_FIELDS:
+            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._S)
+        for name in _INT_FIELDS:
+            self._wp[name] = wp.array(a[name].astype(np.int32), dtype=int, device=_DEVICE)
+        self._wp["ndof"] = wp.array(a["ndof"].astype(np.int32), dtype=int, device=_DEVICE)
+        for name in _VEC3_FIELDS:
+            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._k.vec3)
+        self._wp["frame_rot"] = wp.array(a["frame_rot"], dtype=self._k.mat33, device=_DEVICE)
+        self._wp["inertia_in"] = wp.array(a["inertia"], dtype=self._k.vec6, device=_DEVICE)
+        self._wp["body_mass"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
+        self._wp["body_com"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
+        self._wp["body_inertia"] = wp.zeros((nw, n), dtype=self._k.mat33, device=_DEVICE)
+        self._wp["invweight0"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
+
+        # State.
+        self._qpos = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
+        self._qvel = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
+        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
+        self._ctrl = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
+        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
+        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
+        self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
+        self.qpos = wp.to_torch(self._qpos)
+        self.qvel = wp.to_torch(self._qvel)
+        self.ctrl = wp.to_torch(self._ctrl)
+        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
+        self._bad_t = wp.to_torch(self._bad)
+        self.site_xpos = wp.to_torch(self._site)
+        self.xpos = wp.to_torch(self._xpos)
+        self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
+        self.timestep = wp.to_torch(self._wp["timestep"])
+
+        self.world_robot = torch.as_tensor(self.model.world_robot, dtype=torch.long)
+        self.nq = torch.as_tensor(a["ndof"], dtype=torch.long)
+        self.nv = self.nq.clone()
+        self.nu = torch.as_tensor(a["nu"], dtype=torch.long)
+        self.nsite = torch.as_tensor(a["nsite"], dtype=torch.long)
+        self._qmask = torch.arange(n)[None, :] < self.nq[:, None]  # (nworld, nlink_max)
+
+        self._model_full = self.model_struct()
+        # Chunks of worlds for the threads.
+        if nthread is None:
+            cpus = os.cpu_count() or 1
+            nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
+        nthread = max(1, min(int(nthread), nw))
+        self.nthread = nthread
+        bounds = np.linspace(0, nw, nthread + 1).round().astype(int)
+        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nthread)]
+        self._pool = ThreadPoolExecutor(max_workers=nthread - 1) if nthread > 1 else None
+        self._capture = bool(capture)
+        self._graphs: list | None = None
+        self._chunk_args = [self._step_args(lo, hi) for lo, hi in self._chunks]
+
+        self.update_model()
+        self.reset()
+
+    # ------------------------------------------------------------------ model
+    def model_struct(self, overrides: dict[str, wp.array] | None = None, lo=0, hi=None):
+        """The Warp model struct over worlds [lo, hi), with some arrays replaced."""
+        m = self._k.Model()
+        arrays = dict(self._wp)
+        if overrides:
+            arrays.update(overrides)
+        hi = self.nworld if hi is None else hi
+        full = lo == 0 and hi == self.nworld
+        for name, arr in arrays.items():
+            setattr(m, name, arr if full else arr[lo:hi])
+        return m
+
+    def update_model(self) -> None:
+        """Recompute what depends on the parameters (link inertia from the capsule at the
+        current length, MuJoCo's ``dof_invweight0``) and the kinematics; call after editing
+        :attr:`params` in place."""
+        w = self._wp
+        m = self._model_full
+        wp.launch(
+            self._k.inertia,
+            dim=(self.nworld, self.nlink_max),
+            inputs=[m],
+            outputs=[w["body_mass"], w["body_com"], w["body_inertia"]],
+            device=_DEVICE,
+        )
+        wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]])
+        self._kinematics()
+
+    def set_params(self, **values: torch.Tensor | np.ndarray | float) -> None:
+        """Set per-world parameters (``length``, ``damping``, ``gear``): each value is a
+        scalar or broadcastable to (nworld, nlink_max); padded entries stay untouched."""
+        for k, v in values.items():
+            if k not in PARAMETERS:
+                raise ValueError(f"unknown parameter {k!r}: allowed {', '.join(PARAMETERS)}")
+            t = torch.as_tensor(v, dtype=self._torch_dtype)
+            t = torch.broadcast_to(t, (self.nworld, self.nlink_max))
+            if not torch.isfinite(t[self._qmask]).all():
+                raise ValueError(f"parameter {k!r} must be finite")
+            if k == "length" and not (t[self._qmask] > 0).all():
+                raise ValueError("parameter 'length' must be > 0")
+            if k in ("damping",) and not (t[self._qmask] >= 0).all():
+                raise ValueError(f"parameter {k!r} must be >= 0")
+            p = self.params[k]
+            p[self._qmask] = t[self._qmask]
+        self.update_model()
+
+    # ------------------------------------------------------------------ state
+    def _rows(self, x, mask: torch.Tensor, name: str, width: int) -> torch.Tensor:
+        t = torch.as_tensor(x, dtype=self._torch_dtype)
+        nm = int(mask.sum())
+        if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
+            raise ValueError(
+                f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}) for the "
+                f"masked worlds, got {tuple(t.shape)}"
+            )
+        return t[mask] if t.shape[0] == self.nworld and nm != self.nworld else t
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        if mask is None:
+            mask = torch.ones(self.nworld, dtype=torch.bool)
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool)
+            if mask.shape != (self.nworld,):
+                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
+        valid = self._qmask[mask].to(self._torch_dtype)
+        for state, val, name in ((self.qpos, qpos, "qpos"), (self.qvel, qvel, "qvel")):
+            if val is None:
+                state[mask] = 0.0
+            else:
+                state[mask] = self._rows(val, mask, name, self.nlink_max) * valid
+        self.ctrl[mask] = 0.0
+        self._bad_t[mask] = 0
+        self._kinematics()
+
+    def _kinematics(self) -> None:
+        wp.launch(
+            self._k.kinematics,
+            dim=self.nworld,
+            inputs=[self._model_full, self._qpos],
+            outputs=[self._site, self._xpos],
+            device=_DEVICE,
+        )
+
+    # ------------------------------------------------------------------ stepping
+    def _step_args(self, lo: int, hi: int) -> list:
+        m = self.model_struct(lo=lo, hi=hi)
+        qp, qv, ci, co, b = (
+            x[lo:hi] for x in (self._qpos, self._qvel, self._ctrl_in, self._ctrl, self._bad)
+        )
+        return [
+            m,
+            self._S(self.max_qvel),
+            qp,
+            qv,
+            ci,
+            b,
+            qp,
+            qv,
+            co,
+            b,
+            self._site[lo:hi],
+            self._xpos[lo:hi],
+        ]
+
+    def _launch_chunk(self, i: int) -> None:
+        if self._graphs is not None:
+            wp.capture_launch(self._graphs[i])
+            return
+        lo, hi = self._chunks[i]
+        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+
+    def _capture_graphs(self) -> None:
+        graphs = []
+        for i, (lo, hi) in enumerate(self._chunks):
+            with wp.ScopedCapture(device=_DEVICE) as cap:
+                wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+            graphs.append(cap.graph)
+        self._graphs = graphs
+
+    def step(self, ctrl: torch.Tensor) -> None:
+        """Advance every world by ``frame_skip`` physics steps holding ``ctrl``.
+
+        Args:
+            ctrl: (nworld, nu_max) controls, clamped to each actuator's ctrlrange; padded
+                columns are ignored.
+        """
+        ctrl = torch.as_tensor(ctrl)
+        if ctrl.shape != (self.nworld, self.nu_max):
+            raise ValueError(
+                f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
+            )
+        self._ctrl_in_t.copy_(ctrl)
+        if self._capture and self._graphs is None:
+            # Compile before capturing (loading a module inside a capture is not allowed).
+            wp.load_module(self._k.step.module, device=_DEVICE)
+            self._capture_graphs()
+        if self._pool is None:
+            self._launch_chunk(0)
+        else:
+            futures = [self._pool.submit(self._launch_chunk, i) for i in range(1, self.nthread)]
+            self._launch_chunk(0)
+            for f in futures:
+                f.result()
+        if self.raise_on_bad:
+            self.check()
+
+    # ------------------------------------------------------------------ health
+    def bad_worlds(self) -> list[tuple[int, str]]:
+        idx = torch.nonzero(self._bad_t).flatten().tolist()
+        names = [r.name for r in self.robots]
+        return [(int(w), names[int(self.world_robot[w])]) for w in idx]
+
+    def check(self) -> None:
+        """Raise :class:`SimulationError` naming every bad world (non-finite or
+        |qvel| > ``max_qvel``); bad worlds stay frozen until ``reset``."""
+        bad = self.bad_worlds()
+        if bad:
+            raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
+
+    # ------------------------------------------------------------------ tests and tools
+    def dynamics_terms(self, qpos=None, qvel=None):
+        """Mass matrix, bias forces and zero-control qacc at the given (or current) state.
+
+        Returns:
+            (M (nworld, nlink_max, nlink_max), qfrc_bias (nworld, nlink_max),
+            qacc (nworld, nlink_max)) as torch tensors (copies).
+        """
+        k = _warp_kernels.build(self.dtype, self.nlink_max, self.integrator, 1, False)
+        nw, n = self.nworld, self.nlink_max
+        qp = wp.from_torch(
+            (
+                self.qpos if qpos is None else torch.as_tensor(qpos, dtype=self._torch_dtype)
+            ).contiguous()
+        )
+        qv = wp.from_torch(
+            (
+                self.qvel if qvel is None else torch.as_tensor(qvel, dtype=self._torch_dtype)
+            ).contiguous()
+        )
+        M = wp.zeros((nw, n, n), dtype=self._S)
+        C = wp.zeros((nw, n), dtype=self._S)
+        acc = wp.zeros((nw, n), dtype=self._S)
+        m = self.model_struct()
+        wp.launch(k.terms, dim=nw, inputs=[m, qp, qv], outputs=[M, C, acc])
+        return wp.to_torch(M).clone(), wp.to_torch(C).clone(), wp.to_torch(acc).clone()
+
+    def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
+        """Timing hook for benchmarks: a differentiable rollout of ``ctrl_seq`` (T, nworld,
+        nu_max) from the current state and its backward pass (loss: sum of final qpos^2).
+
+        Returns:
+            dict with median ``forward_s`` and ``backward_s`` over ``repeats`` runs and
+            ``world_steps`` (T * frame_skip * nworld physics world-steps per run).
+        """
+        from casnet_warp.sim.autograd import rollout
+
+        fwd, bwd = [], []
+        for _ in range(max(1, int(repeats))):
+            c = ctrl_seq.detach().clone().requires_grad_(True)
+            t0 = time.perf_counter()
+            qpos, _ = rollout(self, c)
+            t1 = time.perf_counter()
+            qpos[-1].pow(2).sum().backward()
+            t2 = time.perf_counter()
+            fwd.append(t1 - t0)
+            bwd.append(t2 - t1)
+        return {
+            "forward_s": float(np.median(fwd)),
+            "backward_s": float(np.median(bwd)),
+            "world_steps": int(ctrl_seq.shape[0]) * self.frame_skip * self.nworld,
+        }
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            self.nthread = 1
+            self._chunks = [(0, self.nworld)]
+            self._chunk_args = [self._step_args(0, self.nworld)]
+            self._graphs = None
+
+    def __del__(self):
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown(wait=False)
+
+
+__all__ = ["DERIVED", "MIN_WORLDS_PER_THREAD", "WarpSimulator"]
