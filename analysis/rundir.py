@@ -43,8 +43,11 @@ eval.json
              "split": "test",                       # optional: "train" | "test"
              "group": "v1x",                        # optional: DOV group label
              "dov_distance": 0.42}                  # optional: DOV distance to nearest
-          ]                                         #   training robot (robots.dov)
+          ]                                         #   training robot
         }
+
+    ``dov_distance`` is the distance from ``robots.dov.nearest_train_distance(robot)`` (the
+    first element of the (distance, name) pair it returns), 0 for training robots.
 
     ``successes``, if present, has as many entries as ``returns``. Values must be finite.
 

@@ -3,8 +3,8 @@
 The paper's claim is that a CASNET policy degrades gracefully as test robots move away from the
 training family ("Out of distribution generalization and retraining"). Here that becomes numbers:
 
-- x: each test robot's DOV distance to its nearest training robot (``robots.dov``'s
-  ``nearest_train_distance``; this module only sees the numbers),
+- x: each test robot's DOV distance to its nearest training robot (the distance that
+  ``robots.dov.nearest_train_distance(robot)`` returns; this module only sees the numbers),
 - y: its zero-shot performance (mean episode return or success ratio),
 - :func:`linear_trend`: least-squares line y = slope x + intercept and its R^2,
 - :func:`spearman_bootstrap`: Spearman's rank correlation (monotone, scale-free, robust to the
