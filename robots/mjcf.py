@@ -643,14 +643,16 @@ class _MjcfReader:
             name = mj.mjtIntegrator(int(m.opt.integrator)).name
             self._option_error(f"integrator {name}: only RK4 and Euler are supported")
         if m.opt.disableflags:
-            flags = [f.name.replace("mjDSBL_", "").lower() for f in mj.mjtDisableBit
-                     if f.name != "mjNDISABLE" and m.opt.disableflags & int(f)]
+            flags = [n.replace("mjDSBL_", "").lower()
+                     for n, f in mj.mjtDisableBit.__members__.items()
+                     if n != "mjNDISABLE" and m.opt.disableflags & int(f)]
             self._option_error(f"disabled flags {flags}: the model always simulates "
                                "everything (limits, friction loss, contacts, ...)")
         allowed_enable = int(mj.mjtEnableBit.mjENBL_ENERGY)
         if m.opt.enableflags & ~allowed_enable:
-            flags = [f.name.replace("mjENBL_", "").lower() for f in mj.mjtEnableBit
-                     if f.name != "mjNENABLE" and m.opt.enableflags & int(f)]
+            flags = [n.replace("mjENBL_", "").lower()
+                     for n, f in mj.mjtEnableBit.__members__.items()
+                     if n != "mjNENABLE" and m.opt.enableflags & int(f) & ~allowed_enable]
             self._option_error(f"enabled flags {flags} are not supported")
         if np.any(m.opt.wind) or m.opt.density or m.opt.viscosity:
             self._option_error("fluid forces (wind, density, viscosity) are not supported")

@@ -1,0 +1,3 @@
+<mujoco model="includer">
+  <include file="../arm.xml"/>
+</mujoco>

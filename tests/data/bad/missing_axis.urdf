@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<robot name="no_axis">
+  <link name="base"/>
+  <link name="l1">
+    <inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <link name="arm_tip"/>
+  <joint name="j1" type="revolute">
+    <parent link="base"/>
+    <child link="l1"/>
+    <limit lower="-1" upper="1" effort="5" velocity="1"/>
+  </joint>
+  <joint name="tip" type="fixed">
+    <parent link="l1"/>
+    <child link="arm_tip"/>
+    <origin xyz="0.3 0 0"/>
+  </joint>
+</robot>
