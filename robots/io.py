@@ -25,7 +25,6 @@ form, within a tolerance:
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -102,10 +101,6 @@ def save_robot(robot: Robot, path: str | Path, format: str | None = None) -> Pat
 # --- comparison --------------------------------------------------------------------------------
 
 
-def _close(a: float, b: float, rtol: float, atol: float) -> bool:
-    return math.isclose(float(a), float(b), rel_tol=rtol, abs_tol=atol)
-
-
 class _Diff:
     def __init__(self, rtol: float, atol: float):
         self.rtol, self.atol = rtol, atol
@@ -123,8 +118,8 @@ class _Diff:
             return
         xa = np.atleast_1d(np.asarray(a, dtype=np.float64))
         xb = np.atleast_1d(np.asarray(b, dtype=np.float64))
-        if xa.shape != xb.shape or not all(
-            _close(x, y, self.rtol, atol) for x, y in zip(xa.ravel(), xb.ravel(), strict=True)
+        if xa.shape != xb.shape or not bool(
+            np.all(np.abs(xa - xb) <= atol + self.rtol * np.maximum(np.abs(xa), np.abs(xb)))
         ):
             self.out.append(f"{path}: {a!r} != {b!r}")
 

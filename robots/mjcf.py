@@ -213,7 +213,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
     Returns:
         The XML document as a string.
     """
-    robot.validate()
+    # No robot.validate(): a Robot is validated when built and is frozen.
     disable = tuple(disable)
     for flag in disable:
         if flag not in DISABLE_FLAGS:

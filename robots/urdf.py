@@ -139,7 +139,7 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
     Returns:
         The XML document as a string.
     """
-    robot.validate()
+    # No robot.validate(): a Robot is validated when built and is frozen.
     base_name = "torso" if robot.base.floating else "base"
     names = {base_name} | {lk.name for lk in robot.links}
     for limb in robot.limbs:
