@@ -369,8 +369,7 @@ class ObsBuilder:
             # Static: the hinge axes at q = 0 with the base at the identity pose.
             kin0 = FamilyKinematics(rs, list(range(n_r)), dtype=torch.float64)
             nq = max(r.dof + (7 if r.base.floating else 0) for r in rs)
-            q0 = torch.zeros(n_r, nq, dtype=torch.float64)
-            q0[:, 3] = 1.0
+            q0 = torch.zeros(n_r, nq, dtype=torch.float64)  # base pose passed explicitly
             res = kin0.forward(q0, base_pos=torch.zeros(n_r, 3, dtype=torch.float64),
                                base_quat=torch.tensor([[1.0, 0, 0, 0]] * n_r,
                                                       dtype=torch.float64))
