@@ -1,0 +1,314 @@
+"""DDPG (Lillicrap et al. 2016) with hindsight experience replay on a goal family vector env.
+
+Paper's manipulator table: learning rate 1e-4, 40 updates per episode, 50 steps per episode,
+batch 64, "Polyak 0.95", gamma 0.98, replay_k 4. Polyak convention: as in the HER baselines and
+the authors' code, 0.95 is the weight of the *target*: ``target <- 0.95 target + 0.05 online``,
+applied once per episode after its 40 updates. Left open by the paper, from the authors' code:
+Gaussian exploration noise 0.2 and random actions with probability 0.3, an action L2 penalty of
+weight 1 in the actor loss, running normalisation of observations (clip 5), target Q clipped to
+a range (``target_clip``; ``(-1 / (1 - gamma), 0)`` suits -1/0 rewards, as they used).
+
+Episode protocol: every ``episode_steps`` env steps all envs are reset (``env.reset()``), so
+episodes are synchronous; an env ending an episode earlier is an error (set its time limit to at
+least ``episode_steps``). The critic is a Q network with each actuator's action entering its
+link's encoder input (``CasnetQ``). Losses are averaged per robot then over robots
+(``per_robot_loss``). Losses are pure functions: ``ddpg_target``, ``ddpg_critic_loss``,
+``ddpg_actor_loss``.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import torch
+
+from casnet_warp.nn.distributions import action_mask, masked_sum
+
+from .common import (
+    OBS_FIELDS,
+    Algorithm,
+    CascadeNormalizer,
+    IdentityNormalizer,
+    obs_from_tensors,
+    obs_where,
+    per_robot_mean,
+    polyak_update,
+)
+from .her import HerReplayBuffer
+
+Reduce = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class DDPGHERConfig:
+    """DDPG + HER hyperparameters."""
+
+    lr_actor: float = 1e-4
+    """Actor learning rate (paper)."""
+    lr_critic: float = 1e-4
+    """Critic learning rate (paper)."""
+    batch_size: int = 64
+    """Minibatch size (paper)."""
+    gamma: float = 0.98
+    """Discount (paper)."""
+    polyak: float = 0.95
+    """Weight of the target network in the soft update (paper; HER convention)."""
+    episode_steps: int = 50
+    """Steps per episode (paper)."""
+    updates_per_episode: int = 40
+    """Gradient steps after each (vector) episode (paper)."""
+    replay_k: int = 4
+    """HER future-goal ratio (paper)."""
+    buffer_episodes: int = 20_000
+    """Replay capacity in episodes (one per env per vector episode)."""
+    noise_eps: float = 0.2
+    """Std of Gaussian exploration noise."""
+    random_eps: float = 0.3
+    """Probability of a uniformly random action."""
+    action_l2: float = 1.0
+    """Weight of the mean squared action in the actor loss."""
+    target_clip: tuple[float, float] | None = None
+    """Clamp of the TD target, e.g. (-1/(1-gamma), 0) for -1/0 rewards; None: no clamp."""
+    normalize_obs: bool = True
+    """Running observation normalisation."""
+    obs_clip: float = 5.0
+    """Clip of normalised observations."""
+    episodes_per_iteration: int = 1
+    """Vector episodes per ``learn`` iteration."""
+    per_robot_loss: bool = True
+    """Average losses per robot, then over robots (objective normalisation)."""
+
+
+def ddpg_target(
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    next_q: torch.Tensor,
+    gamma: float,
+    clip: tuple[float, float] | None = None,
+) -> torch.Tensor:
+    """y = r + gamma (1 - d) Q'(s', mu'(s')), optionally clamped to ``clip``."""
+    y = reward + gamma * (1.0 - terminated.to(reward.dtype)) * next_q
+    return y if clip is None else y.clamp(clip[0], clip[1])
+
+
+def ddpg_critic_loss(
+    q: torch.Tensor, target: torch.Tensor, reduce: Reduce = torch.mean
+) -> torch.Tensor:
+    return reduce((q - target.detach()) ** 2)
+
+
+def ddpg_actor_loss(
+    q_pi: torch.Tensor,
+    actions: torch.Tensor,
+    mask: torch.Tensor,
+    action_l2: float,
+    reduce: Reduce = torch.mean,
+) -> torch.Tensor:
+    """-reduce(Q(s, mu(s))) + action_l2 * reduce(mean over real actuators of mu(s)^2)."""
+    n = mask.sum(-1).clamp_min(1).to(actions.dtype)
+    l2 = masked_sum(actions * actions, mask) / n
+    return -reduce(q_pi) + action_l2 * reduce(l2)
+
+
+class DDPGHER(Algorithm):
+    """DDPG with a HER buffer; the actor is a policy network whose squashed mean is the action."""
+
+    algo_name = "ddpg_her"
+    Config = DDPGHERConfig
+    goal_env = True
+
+    def _build(self, net_cfgs):
+        cfg = self.config
+        self.actor = self._make("policy", net_cfgs, "actor")
+        self.critic = self._make("q", net_cfgs, "critic")
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self.normalizer = (
+            CascadeNormalizer(self.spec, cfg.obs_clip)
+            if cfg.normalize_obs
+            else IdentityNormalizer()
+        )
+        env = self.env
+        self.buffer = HerReplayBuffer(
+            cfg.buffer_episodes,
+            cfg.episode_steps,
+            self.spec.max_actuators,
+            env.with_goal if env is not None else _no_env,
+            env.compute_reward if env is not None else _no_env,
+            cfg.replay_k,
+        )
+        self.n_updates = 0
+
+    def _modules(self):
+        return {
+            "actor": self.actor,
+            "critic": self.critic,
+            "actor_target": self.actor_target,
+            "critic_target": self.critic_target,
+        }
+
+    def _net_roles(self):
+        return {"actor": "policy", "critic": "q", "actor_target": "policy", "critic_target": "q"}
+
+    def _optimizers(self):
+        return {"actor": self.actor_opt, "critic": self.critic_opt}
+
+    def _extra_tensors(self):
+        return {**self.normalizer.state(), "algo/n_updates": torch.tensor(self.n_updates)}
+
+    def _load_extra(self, t):
+        self.normalizer.load(t)
+        self.n_updates = int(t["algo/n_updates"])
+
+    def _buffer_tensors(self):
+        return self.buffer.state() if self.buffer.size else None
+
+    def _load_buffer(self, t):
+        self.buffer.load(t)
+
+    def _reduce(self, robot):
+        if self.config.per_robot_loss:
+            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
+        return torch.mean
+
+    def _act(self, net, obs_n, robot):
+        A = self.spec.max_actuators
+        mean, _ = net(obs_n, robot, A)
+        mask = action_mask(obs_n.n_actuators(), A)
+        return torch.where(mask, torch.tanh(mean), torch.zeros(())), mask
+
+    @torch.no_grad()
+    def predict(self, obs, deterministic=True, robot=None):
+        """Deterministic actions tanh(mu(s)) (B, max_actuators); ``deterministic=False`` adds
+        the exploration noise."""
+        robot = self._robot_arg(robot, obs.batch_size)
+        a, mask = self._act(self.actor, self.normalizer.normalize(obs), robot)
+        if deterministic:
+            return a
+        return self._explore(a, mask)
+
+    def _explore(self, a, mask):
+        cfg = self.config
+        g = self.generator
+        a = (a + cfg.noise_eps * torch.randn(a.shape, generator=g)).clamp(-1.0, 1.0)
+        rnd = torch.rand(a.shape, generator=g) * 2.0 - 1.0
+        use = torch.rand(a.shape[0], generator=g) < cfg.random_eps
+        a = torch.where(use[:, None], rnd, a)
+        return torch.where(mask, a, torch.zeros(()))
+
+    def _collect_episode(self) -> dict[str, float]:
+        cfg = self.config
+        env = self._require_env()
+        T = cfg.episode_steps
+        obs = env.reset()
+        robot = self.env_robot
+        obs_seq, ag_seq, act_seq, term_seq = [obs], [env.achieved_goal(obs)], [], []
+        goal = env.desired_goal(obs)
+        success = None
+        for t in range(T):
+            act = self.predict(obs, deterministic=False, robot=robot)
+            nxt, rew, term, trunc, info = self._step_env(act)
+            done = term.bool() | trunc.bool()
+            if bool(done.any()):
+                if t < T - 1:
+                    raise ValueError(
+                        f"an episode ended after {t + 1} steps; DDPG+HER needs episodes of "
+                        f"episode_steps={T} steps (set the env's time limit to at least that)"
+                    )
+                nxt_true = obs_where(done, info["final_obs"], nxt)
+            else:
+                nxt_true = nxt
+            obs_seq.append(nxt_true)
+            ag_seq.append(env.achieved_goal(nxt_true))
+            act_seq.append(act)
+            term_seq.append(term.bool())
+            if "is_success" in info:
+                success = info["is_success"]
+            obs = nxt
+        self._last_obs = obs
+        stacked = obs_from_tensors(
+            {f: torch.stack([getattr(o, f) for o in obs_seq], dim=1) for f in OBS_FIELDS},
+            obs_seq[0].depth,
+        )
+        ag = torch.stack(ag_seq, dim=1)
+        self.buffer.add_episodes(
+            stacked, ag, goal, torch.stack(act_seq, dim=1), torch.stack(term_seq, dim=1), robot
+        )
+        if self.config.normalize_obs:
+            # statistics over both goal distributions the critic will see: the episode's own
+            # goal and achieved goals (what relabelling substitutes)
+            flat = [o for o in obs_seq]
+            for o, a in zip(flat, ag_seq, strict=True):
+                self.normalizer.update(o)
+                self.normalizer.update(env.with_goal(o, a))
+        self.num_steps += T * env.num_envs
+        out = {}
+        if success is not None:
+            out["rollout/success_rate"] = float(success.float().mean())
+        final_r = env.compute_reward(ag[:, -1], goal, {"robot": robot})
+        out["rollout/final_reward"] = float(final_r.mean())
+        return out
+
+    def _update(self) -> dict[str, float]:
+        cfg = self.config
+        b = self.buffer.sample(cfg.batch_size, self.generator)
+        obs = self.normalizer.normalize(b["obs"])
+        nxt = self.normalizer.normalize(b["next_obs"])
+        robot = b["robot"]
+        reduce = self._reduce(robot)
+        with torch.no_grad():
+            a2, _ = self._act(self.actor_target, nxt, robot)
+            y = ddpg_target(
+                b["reward"],
+                b["terminated"],
+                self.critic_target(nxt, a2, robot),
+                cfg.gamma,
+                cfg.target_clip,
+            )
+        q = self.critic(obs, b["actions"], robot)
+        critic_loss = ddpg_critic_loss(q, y, reduce)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        a_pi, mask = self._act(self.actor, obs, robot)
+        self.critic.requires_grad_(False)
+        actor_loss = ddpg_actor_loss(
+            self.critic(obs, a_pi, robot), a_pi, mask, cfg.action_l2, reduce
+        )
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+        self.n_updates += 1
+        return {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "q_mean": float(q.detach().mean()),
+        }
+
+    def _iteration(self):
+        cfg = self.config
+        t0 = time.perf_counter()
+        out: dict[str, float] = {}
+        stats: dict[str, list[float]] = {}
+        for _ in range(cfg.episodes_per_iteration):
+            out.update(self._collect_episode())
+            for _ in range(cfg.updates_per_episode):
+                for k, v in self._update().items():
+                    stats.setdefault(k, []).append(v)
+            polyak_update(self.actor, self.actor_target, 1.0 - cfg.polyak)
+            polyak_update(self.critic, self.critic_target, 1.0 - cfg.polyak)
+        out.update({f"train/{k}": sum(v) / len(v) for k, v in stats.items()})
+        out["time/iteration_s"] = time.perf_counter() - t0
+        return out
+
+
+def _no_env(*args, **kwargs):
+    raise ValueError("this DDPG+HER was loaded without an env: pass one to train")

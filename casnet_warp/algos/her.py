@@ -1,0 +1,172 @@
+"""Hindsight experience replay (Andrychowicz et al. 2017) as a replay buffer, SB3-style: DDPG
+(or SAC) sample from it like from any buffer.
+
+Episodes have a fixed length ``T`` (the manipulators' 50 steps). Each stored episode row keeps
+the raw observations ``o_0 .. o_T``, achieved goals ``ag_0 .. ag_T``, the desired goal ``g``,
+actions ``a_0 .. a_{T-1}``, terminated flags and the robot id.
+
+Sampling with the *future* strategy and ``k = replay_k``: a transition ``t`` is drawn uniformly
+over stored episodes and steps; with probability ``1 - 1 / (1 + k)`` (0.8 for k = 4) its goal is
+replaced by ``ag_{t'}``, ``t'`` drawn uniformly from ``t + 1 .. T`` (an achieved goal later in the
+same episode, the baselines' ``future_offset`` rule); the reward is recomputed,
+vectorised, as ``compute_reward(ag_{t+1}, goal, info)`` with ``info = {"robot": ids}``, and
+``o_t``, ``o_{t+1}`` are rewritten with the new goal by ``with_goal``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+from kinematics.cascade import CascadeObs
+
+from .common import OBS_FIELDS, obs_from_tensors, obs_tensors
+
+
+class HerReplayBuffer:
+    """Episode buffer with future-strategy relabelling.
+
+    Args:
+        capacity: episodes kept (circular).
+        episode_steps: T.
+        action_dim: A.
+        with_goal: ``(obs, goal (N, G)) -> obs`` (the env's).
+        compute_reward: ``(achieved (N, G), desired (N, G), info) -> (N,)`` (the env's).
+        replay_k: ratio of relabelled to original goals (k = 4 in the paper's table).
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        episode_steps: int,
+        action_dim: int,
+        with_goal: Callable[[CascadeObs, torch.Tensor], CascadeObs],
+        compute_reward: Callable[[torch.Tensor, torch.Tensor, dict], torch.Tensor],
+        replay_k: int = 4,
+    ):
+        if capacity < 1 or episode_steps < 1:
+            raise ValueError("HER buffer needs capacity >= 1 and episode_steps >= 1")
+        if replay_k < 0:
+            raise ValueError(f"replay_k must be >= 0, got {replay_k}")
+        self.capacity, self.T, self.action_dim = int(capacity), int(episode_steps), int(action_dim)
+        self.with_goal, self.compute_reward = with_goal, compute_reward
+        self.replay_k = replay_k
+        self.future_p = 1.0 - 1.0 / (1.0 + replay_k)
+        self.pos, self.size, self.depth = 0, 0, 1
+        self.data: dict[str, torch.Tensor] = {}
+
+    def _alloc(self, obs_seq: CascadeObs, goal_dim: int) -> None:
+        c, T = self.capacity, self.T
+        for f, t in obs_tensors(obs_seq).items():  # (N, T+1, ...)
+            self.data["obs/" + f] = torch.zeros((c, T + 1) + tuple(t.shape[2:]), dtype=t.dtype)
+        self.data["ag"] = torch.zeros(c, T + 1, goal_dim)
+        self.data["g"] = torch.zeros(c, goal_dim)
+        self.data["actions"] = torch.zeros(c, T, self.action_dim)
+        self.data["terminated"] = torch.zeros(c, T, dtype=torch.bool)
+        self.data["robot"] = torch.zeros(c, dtype=torch.long)
+        self.depth = obs_seq.depth
+
+    def add_episodes(
+        self,
+        obs_seq: CascadeObs,
+        achieved: torch.Tensor,
+        goal: torch.Tensor,
+        actions: torch.Tensor,
+        terminated: torch.Tensor,
+        robot: torch.Tensor,
+    ) -> None:
+        """Store N episodes.
+
+        Args:
+            obs_seq: CascadeObs whose fields are (N, T+1, ...) (raw observations o_0..o_T).
+            achieved: (N, T+1, G) achieved goals.
+            goal: (N, G) desired goal of each episode.
+            actions: (N, T, A).
+            terminated: (N, T) bool.
+            robot: (N,) long.
+        """
+        N = goal.shape[0]
+        if achieved.shape[:2] != (N, self.T + 1) or actions.shape != (N, self.T, self.action_dim):
+            raise ValueError(
+                f"HER episodes must have T={self.T} steps: achieved (N, T+1, G), actions "
+                f"(N, T, {self.action_dim}); got {tuple(achieved.shape)}, {tuple(actions.shape)}"
+            )
+        if not self.data:
+            self._alloc(obs_seq, goal.shape[-1])
+        idx = (self.pos + torch.arange(N)) % self.capacity
+        for f, t in obs_tensors(obs_seq).items():
+            self.data["obs/" + f][idx] = t.to(self.data["obs/" + f].dtype)
+        self.data["ag"][idx] = achieved.float()
+        self.data["g"][idx] = goal.float()
+        self.data["actions"][idx] = actions.float()
+        self.data["terminated"][idx] = terminated.bool()
+        self.data["robot"][idx] = robot
+        self.pos = int((self.pos + N) % self.capacity)
+        self.size = min(self.size + N, self.capacity)
+
+    def __len__(self) -> int:
+        return self.size * self.T
+
+    def _obs_at(self, ep: torch.Tensor, t: torch.Tensor) -> CascadeObs:
+        return obs_from_tensors({f: self.data["obs/" + f][ep, t] for f in OBS_FIELDS}, self.depth)
+
+    def sample(
+        self,
+        batch_size: int,
+        generator: torch.Generator,
+        ep: torch.Tensor | None = None,
+        t: torch.Tensor | None = None,
+        her_mask: torch.Tensor | None = None,
+        future_t: torch.Tensor | None = None,
+    ) -> dict[str, Any]:
+        """Sample relabelled transitions; ``ep``, ``t``, ``her_mask``, ``future_t`` override
+        the random draws (for tests).
+
+        Returns dict: obs, next_obs (CascadeObs with the sampled goal), actions (N, A),
+        reward (N,), terminated (N,), robot (N,), goal (N, G), relabelled (N,) bool,
+        future_t (N,) (index of the achieved goal used where relabelled).
+        """
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty HER buffer")
+        n, T = batch_size, self.T
+        if ep is None:
+            ep = torch.randint(0, self.size, (n,), generator=generator)
+        if t is None:
+            t = torch.randint(0, T, (n,), generator=generator)
+        if her_mask is None:
+            her_mask = torch.rand(n, generator=generator) < self.future_p
+        if future_t is None:
+            offset = (torch.rand(n, generator=generator) * (T - t).float()).long()
+            future_t = t + 1 + offset.clamp_max(T - 1 - t)
+        g = torch.where(her_mask[:, None], self.data["ag"][ep, future_t], self.data["g"][ep])
+        robot = self.data["robot"][ep]
+        reward = self.compute_reward(self.data["ag"][ep, t + 1], g, {"robot": robot})
+        return {
+            "obs": self.with_goal(self._obs_at(ep, t), g),
+            "next_obs": self.with_goal(self._obs_at(ep, t + 1), g),
+            "actions": self.data["actions"][ep, t],
+            "reward": reward.float(),
+            "terminated": self.data["terminated"][ep, t],
+            "robot": robot,
+            "goal": g,
+            "relabelled": her_mask,
+            "future_t": future_t,
+        }
+
+    def state(self) -> dict[str, torch.Tensor]:
+        out = {f"data/{k}": v[: self.size] for k, v in self.data.items()}
+        out.update(
+            pos=torch.tensor(self.pos), size=torch.tensor(self.size), depth=torch.tensor(self.depth)
+        )
+        return out
+
+    def load(self, t: dict[str, torch.Tensor]) -> None:
+        self.pos, self.size, self.depth = int(t["pos"]), int(t["size"]), int(t["depth"])
+        self.data = {}
+        for k, v in t.items():
+            if k.startswith("data/"):
+                full = torch.zeros((self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype)
+                full[: v.shape[0]] = v
+                self.data[k[5:]] = full

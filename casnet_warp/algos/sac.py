@@ -1,0 +1,321 @@
+"""Soft actor-critic (Haarnoja et al. 2018) on a family vector env.
+
+Paper's crawler table: learning rate 3e-4, batch 256, "Polyak 0.05", gamma 0.99, alpha 0.2.
+Polyak convention: the authors' code updates ``target <- (1 - 0.05) * target + 0.05 * online``
+(``tau = 0.05`` is the weight of the online network), after every gradient step; we do the same.
+Left open by the paper, from the authors' code: one gradient step per vector-env step, uniform
+random actions until the buffer holds ``learning_starts`` transitions (they used 10 batches).
+
+- Twin Q critics with action input per actuator (``CasnetQ`` feeds each actuator's action into
+  its link's encoder input; the authors' Q networks ignored the action), target critics,
+  clipped double-Q target ``r + gamma (1 - terminated) (min Q'(s', a') - alpha log pi(a'|s'))``;
+  truncated transitions bootstrap from the true final observation.
+- tanh-squashed Gaussian actor; log-prob summed over real actuators with the exact tanh
+  correction (``casnet_warp.nn.distributions``).
+- Temperature fixed (``alpha = 0.2``, the paper) or learned (``learn_alpha``) towards a target
+  entropy of ``target_entropy_per_actuator * n_actuators`` of each sample's robot (SB3's -|A|,
+  per robot).
+- Objective normalisation: losses averaged per robot then over robots (``per_robot_loss``).
+
+Losses are pure functions: ``sac_target``, ``sac_critic_loss``, ``sac_actor_loss``,
+``sac_temperature_loss``.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import torch
+import torch.nn as nn
+
+from casnet_warp.nn.distributions import action_mask, tanh_gaussian_rsample
+
+from .common import (
+    Algorithm,
+    CascadeNormalizer,
+    EpisodeTracker,
+    IdentityNormalizer,
+    ReplayBuffer,
+    obs_where,
+    per_robot_mean,
+    polyak_update,
+)
+
+Reduce = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class SACConfig:
+    """SAC hyperparameters."""
+
+    lr: float = 3e-4
+    """Adam learning rate of actor, critics and temperature (paper)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity in transitions."""
+    batch_size: int = 256
+    """Minibatch size (paper)."""
+    gamma: float = 0.99
+    """Discount (paper)."""
+    tau: float = 0.05
+    """Target update weight of the online critic (paper's "Polyak 0.05")."""
+    alpha: float = 0.2
+    """Entropy temperature (paper); initial value when learned."""
+    learn_alpha: bool = False
+    """Learn the temperature towards the target entropy."""
+    target_entropy_per_actuator: float = -1.0
+    """Target entropy per actuator when learning alpha."""
+    learning_starts: int = 2560
+    """Transitions collected with uniform random actions before learning."""
+    train_freq: int = 1
+    """Vector-env steps between gradient phases."""
+    gradient_steps: int = 1
+    """Gradient steps per phase."""
+    steps_per_iteration: int = 50
+    """Vector-env steps per ``learn`` iteration (logging / checkpoint granularity)."""
+    per_robot_loss: bool = True
+    """Average losses per robot, then over robots (objective normalisation)."""
+    normalize_obs: bool = False
+    """Running observation normalisation (the authors' SAC used none)."""
+    obs_clip: float = 10.0
+    """Clip of normalised observations."""
+
+
+def sac_target(
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    next_q1: torch.Tensor,
+    next_q2: torch.Tensor,
+    next_log_prob: torch.Tensor,
+    alpha: float | torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
+    """Soft clipped double-Q target (N,): r + gamma (1 - d) (min(Q1', Q2') - alpha log pi')."""
+    soft_v = torch.min(next_q1, next_q2) - alpha * next_log_prob
+    return reward + gamma * (1.0 - terminated.to(reward.dtype)) * soft_v
+
+
+def sac_critic_loss(
+    q1: torch.Tensor, q2: torch.Tensor, target: torch.Tensor, reduce: Reduce = torch.mean
+) -> torch.Tensor:
+    """reduce((Q1 - y)^2) + reduce((Q2 - y)^2), y detached."""
+    y = target.detach()
+    return reduce((q1 - y) ** 2) + reduce((q2 - y) ** 2)
+
+
+def sac_actor_loss(
+    log_prob: torch.Tensor,
+    q1_pi: torch.Tensor,
+    q2_pi: torch.Tensor,
+    alpha: float | torch.Tensor,
+    reduce: Reduce = torch.mean,
+) -> torch.Tensor:
+    """reduce(alpha log pi(a|s) - min(Q1, Q2)(s, a)), a ~ pi reparameterised."""
+    return reduce(alpha * log_prob - torch.min(q1_pi, q2_pi))
+
+
+def sac_temperature_loss(
+    log_alpha: torch.Tensor,
+    log_prob: torch.Tensor,
+    target_entropy: torch.Tensor | float,
+    reduce: Reduce = torch.mean,
+) -> torch.Tensor:
+    """-reduce(log_alpha (log pi + H_target)) with log pi detached (SB3's form): its gradient
+    raises alpha when the entropy -log pi is below the target."""
+    return -reduce(log_alpha * (log_prob.detach() + target_entropy))
+
+
+class _Temperature(nn.Module):
+    def __init__(self, alpha: float):
+        super().__init__()
+        self.log_alpha = nn.Parameter(torch.tensor(float(alpha)).log())
+
+
+class SAC(Algorithm):
+    """SAC with twin Q critics; networks built by architecture name."""
+
+    algo_name = "sac"
+    Config = SACConfig
+
+    def _build(self, net_cfgs):
+        cfg = self.config
+        self.actor = self._make("policy", net_cfgs, "actor")
+        self.q1 = self._make("q", net_cfgs, "q1")
+        self.q2 = self._make("q", net_cfgs, "q2")
+        self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
+        self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
+        self.temperature = _Temperature(cfg.alpha)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam(
+            list(self.q1.parameters()) + list(self.q2.parameters()), lr=cfg.lr
+        )
+        self.alpha_opt = torch.optim.Adam(self.temperature.parameters(), lr=cfg.lr)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.spec.max_actuators)
+        self.normalizer = (
+            CascadeNormalizer(self.spec, cfg.obs_clip)
+            if cfg.normalize_obs
+            else IdentityNormalizer()
+        )
+        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
+        self.n_updates = 0
+
+    def _modules(self):
+        return {
+            "actor": self.actor,
+            "q1": self.q1,
+            "q2": self.q2,
+            "q1_target": self.q1_target,
+            "q2_target": self.q2_target,
+            "temperature": self.temperature,
+        }
+
+    def _net_roles(self):
+        return {"actor": "policy", "q1": "q", "q2": "q", "q1_target": "q", "q2_target": "q"}
+
+    def _optimizers(self):
+        return {"actor": self.actor_opt, "critic": self.critic_opt, "alpha": self.alpha_opt}
+
+    def _extra_tensors(self):
+        return {
+            **self.normalizer.state(),
+            **self.tracker.state(),
+            "algo/n_updates": torch.tensor(self.n_updates),
+        }
+
+    def _load_extra(self, t):
+        self.normalizer.load(t)
+        if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
+            self.tracker.load(t)
+        self.n_updates = int(t["algo/n_updates"])
+
+    def _buffer_tensors(self):
+        return self.buffer.state() if len(self.buffer) else None
+
+    def _load_buffer(self, t):
+        self.buffer.load(t)
+
+    def _on_env_reset(self):
+        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.temperature.log_alpha.exp().detach()
+
+    def _reduce(self, robot):
+        if self.config.per_robot_loss:
+            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
+        return torch.mean
+
+    @torch.no_grad()
+    def predict(self, obs, deterministic=True, robot=None):
+        """Actions (B, max_actuators) in (-1, 1): tanh(mean) or a sample."""
+        robot = self._robot_arg(robot, obs.batch_size)
+        A = self.spec.max_actuators
+        mean, log_std = self.actor(self.normalizer.normalize(obs), robot, A)
+        mask = action_mask(obs.n_actuators(), A)
+        if deterministic:
+            return torch.where(mask, torch.tanh(mean), torch.zeros(()))
+        return tanh_gaussian_rsample(mean, log_std, mask, self.generator)[0]
+
+    def _random_actions(self, obs) -> torch.Tensor:
+        A = self.spec.max_actuators
+        a = torch.rand(obs.batch_size, A, generator=self.generator) * 2.0 - 1.0
+        return torch.where(action_mask(obs.n_actuators(), A), a, torch.zeros(()))
+
+    def _iteration(self):
+        cfg = self.config
+        env = self._require_env()
+        t0 = time.perf_counter()
+        stats: dict[str, list[float]] = {}
+        obs = self._last_obs
+        for _ in range(cfg.steps_per_iteration):
+            if len(self.buffer) < cfg.learning_starts:
+                act = self._random_actions(obs)
+            else:
+                act = self.predict(obs, deterministic=False, robot=self.env_robot)
+            nxt, rew, term, trunc, info = self._step_env(act)
+            term, trunc = term.bool(), trunc.bool()
+            done = term | trunc
+            true_next = obs_where(done, info["final_obs"], nxt) if bool(done.any()) else nxt
+            if cfg.normalize_obs:
+                self.normalizer.update(obs)
+            self.buffer.add(obs, act, rew, true_next, term, self.env_robot)
+            self.tracker.step(rew, done)
+            obs = nxt
+            self.num_steps += env.num_envs
+            vec_steps = self.num_steps // env.num_envs
+            if len(self.buffer) >= cfg.learning_starts and vec_steps % cfg.train_freq == 0:
+                for _ in range(cfg.gradient_steps):
+                    for k, v in self._update().items():
+                        stats.setdefault(k, []).append(v)
+        self._last_obs = obs
+        out = {f"train/{k}": sum(v) / len(v) for k, v in stats.items()}
+        out.update(self.tracker.pop_stats())
+        out["train/alpha"] = float(self.alpha)
+        out["time/fps"] = (
+            cfg.steps_per_iteration * env.num_envs / max(time.perf_counter() - t0, 1e-9)
+        )
+        return out
+
+    def _update(self) -> dict[str, float]:
+        cfg = self.config
+        A = self.spec.max_actuators
+        b = self.buffer.sample(cfg.batch_size, self.generator)
+        obs = self.normalizer.normalize(b["obs"])
+        nxt = self.normalizer.normalize(b["next_obs"])
+        robot = b["robot"]
+        reduce = self._reduce(robot)
+        alpha = self.alpha
+        mask_next = action_mask(nxt.n_actuators(), A)
+        with torch.no_grad():
+            m2, ls2 = self.actor(nxt, robot, A)
+            a2, lp2 = tanh_gaussian_rsample(m2, ls2, mask_next, self.generator)
+            y = sac_target(
+                b["reward"],
+                b["terminated"],
+                self.q1_target(nxt, a2, robot),
+                self.q2_target(nxt, a2, robot),
+                lp2,
+                alpha,
+                cfg.gamma,
+            )
+        q1, q2 = self.q1(obs, b["actions"], robot), self.q2(obs, b["actions"], robot)
+        critic_loss = sac_critic_loss(q1, q2, y, reduce)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        mask = action_mask(obs.n_actuators(), A)
+        m, ls = self.actor(obs, robot, A)
+        a_pi, lp = tanh_gaussian_rsample(m, ls, mask, self.generator)
+        self.q1.requires_grad_(False)
+        self.q2.requires_grad_(False)
+        actor_loss = sac_actor_loss(
+            lp, self.q1(obs, a_pi, robot), self.q2(obs, a_pi, robot), alpha, reduce
+        )
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.q1.requires_grad_(True)
+        self.q2.requires_grad_(True)
+
+        out = {
+            "critic_loss": float(critic_loss.detach()),
+            "actor_loss": float(actor_loss.detach()),
+            "q_mean": float(q1.detach().mean()),
+            "entropy": float(-lp.detach().mean()),
+        }
+        if cfg.learn_alpha:
+            target_ent = cfg.target_entropy_per_actuator * obs.n_actuators().to(lp.dtype)
+            al = sac_temperature_loss(self.temperature.log_alpha, lp, target_ent, reduce)
+            self.alpha_opt.zero_grad(set_to_none=True)
+            al.backward()
+            self.alpha_opt.step()
+            out["alpha_loss"] = float(al.detach())
+        polyak_update(self.q1, self.q1_target, cfg.tau)
+        polyak_update(self.q2, self.q2_target, cfg.tau)
+        self.n_updates += 1
+        return out
