@@ -699,15 +699,15 @@ class _MjcfReader:
             limb_roots = moving
         if not limb_roots:
             self.fail_body(base_body, "the base has no limbs")
+        for b in limb_roots:
+            if not self.joints(b):
+                self.fail_body(b, "a body without a joint on the base is not supported: the "
+                                  "base is one body and every limb starts with a hinge")
         act_of = self.read_actuators()
         limbs = []
         for k, b in enumerate(limb_roots):
             limbs.append(self.read_limb(b, k, len(limb_roots), base, base_body, base_rot,
                                         ground, act_of))
-        used = {j for j in act_of}
-        for lb in limbs:
-            for lk in lb.links:
-                used.discard(lk.name)
         custom = self.read_custom()
         options = SimOptions(
             timestep=float(m.opt.timestep),
@@ -892,8 +892,7 @@ class _MjcfReader:
                 limb_name = f"leg{k + 1}" if base.floating else f"limb{k + 1}"
         tip_point = None
         if tip_site is not None:
-            if _clean_quat(m.site_quat[tip_site]) != IDENTITY_QUAT:
-                pass  # a site's orientation carries no physics; the model's tip has the link's
+            # Only the position: the model's tip frame has its link's orientation.
             tip_point = np.array(m.site_pos[tip_site], dtype=np.float64)
         elif tip_body is not None:
             tip_point = np.array(m.body_pos[tip_body], dtype=np.float64)
@@ -1089,7 +1088,8 @@ def from_mjcf(path: str | Path) -> Robot:
     Mapping: link length and direction = the vector to the child body; for the last link, to
     the end of its capsule/cylinder geom, the limb's tip (a site named ``"<limb>_tip"``, the
     body's only site, or a jointless end body, whose mass is merged into the link) lying
-    ``tip_offset`` beyond it; ``Link.quat`` = the body's orientation; joint
+    ``tip_offset`` beyond it (a tip site's own orientation is dropped: the model's tip frame is
+    its link's); ``Link.quat`` = the body's orientation; joint
     axis/range/damping/frictionloss/armature from the compiled joint. A hinge without an
     ``axis`` gets MJCF's documented default ``0 0 1``, as in MuJoCo itself (unlike URDF, see
     :func:`robots.urdf.from_urdf`). Limb names come from ``"<limb>_tip"`` sites, else

@@ -309,3 +309,104 @@ def test_writer_rejects_tags_that_are_not_json():
     robot = planar_reacher().replace(tags={"f": object()})
     with pytest.raises(ValueError, match="JSON"):
         to_mjcf(robot)
+
+
+# --- reading back what the writer wrote ------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_read_write_round_trip(name, tmp_path):
+    from robots.io import robot_differences
+    from robots.mjcf import from_mjcf
+
+    robot = SAMPLES[name]()
+    path = tmp_path / "robot.xml"
+    path.write_text(to_mjcf(robot))
+    back = from_mjcf(path)
+    assert robot_differences(robot, back, split_quats=True) == []
+    # What a file stores exactly comes back exactly.
+    assert (back.name, back.family, back.split, back.options) == (
+        robot.name, robot.family, robot.split, robot.options)
+    assert back.tags == json.loads(json.dumps(robot.tags))
+    for a, b in zip(robot.links, back.links, strict=True):
+        assert (a.name, a.joint.range, a.joint.damping, a.joint.frictionloss) == (
+            b.name, b.joint.range, b.joint.damping, b.joint.frictionloss)
+        assert a.actuator == b.actuator and a.radius == b.radius
+        assert b.inertial is not None  # readers return explicit mass properties
+    for a, b in zip(robot.limbs, back.limbs, strict=True):
+        assert a.name == b.name and a.base_pos == b.base_pos
+        # The "<limb>_mount" site restores the split of the first body's orientation.
+        np.testing.assert_allclose(quat_to_mat(a.base_quat), quat_to_mat(b.base_quat), atol=1e-15)
+
+
+def test_without_mount_site_the_orientation_goes_to_the_first_link(tmp_path):
+    from robots.io import robot_differences
+    from robots.mjcf import from_mjcf
+
+    robot = quadruped()
+    xml = re.sub(r'\s*<site name="leg\d_mount"[^>]*/>', "", to_mjcf(robot))
+    path = tmp_path / "robot.xml"
+    path.write_text(xml)
+    back = from_mjcf(path)
+    assert all(lb.base_quat == (1.0, 0.0, 0.0, 0.0) for lb in back.limbs)
+    assert robot_differences(robot, back) == []  # the composed orientation is the same
+    assert robot_differences(robot, back, split_quats=True) != []
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        "name", "family", "split", "tags", "timestep", "frame_skip", "gravity", "ground",
+        "base_pos", "limb_name", "base_pos_limb", "tip_offset", "length", "direction", "quat",
+        "radius", "axis", "range", "unlimited", "damping", "frictionloss", "armature", "gear",
+        "ctrlrange", "passive", "density", "link_count",
+    ],
+)
+def test_robot_differences_sees_every_field(change):
+    """The comparison the round-trip tests rely on notices a change in each field."""
+    import dataclasses as dc
+
+    from robots.io import robot_differences
+
+    robot = spatial_arm()
+    limb = robot.limbs[0]
+    lk = limb.links[2]
+
+    def with_link(**kw):
+        links = limb.links[:2] + (dc.replace(lk, **kw),) + limb.links[3:]
+        return robot.replace(limbs=(dc.replace(limb, links=links),))
+
+    def with_joint(**kw):
+        return with_link(joint=dc.replace(lk.joint, **kw))
+
+    changed = {
+        "name": lambda: robot.replace(name="other"),
+        "family": lambda: robot.replace(family="custom"),
+        "split": lambda: robot.replace(split="train"),
+        "tags": lambda: robot.replace(tags={"a": 1}),
+        "timestep": lambda: robot.replace(options=dc.replace(robot.options, timestep=0.0051)),
+        "frame_skip": lambda: robot.replace(options=dc.replace(robot.options, frame_skip=2)),
+        "gravity": lambda: robot.replace(options=dc.replace(robot.options, gravity=(0, 0, -1))),
+        "ground": lambda: robot.replace(options=dc.replace(robot.options, ground=True)),
+        "base_pos": lambda: robot.replace(base=dc.replace(robot.base, pos=(0.1, -0.2, 0.31))),
+        "limb_name": lambda: robot.replace(limbs=(dc.replace(limb, name="hand"),)),
+        "base_pos_limb": lambda: robot.replace(limbs=(dc.replace(limb, base_pos=(0, 0, 0.11)),)),
+        "tip_offset": lambda: robot.replace(limbs=(dc.replace(limb, tip_offset=0.021),)),
+        "length": lambda: with_link(length=lk.length * (1 + 1e-7)),
+        "direction": lambda: with_link(direction=(0.8, 0.6, 0.0)),
+        "quat": lambda: with_link(quat=axis_angle_quat((0, 0, 1), 1e-6)),
+        "radius": lambda: with_link(radius=0.031),
+        "axis": lambda: with_joint(axis=(0.0, 0.0, 1.0)),
+        "range": lambda: with_joint(range=(lk.joint.range[0], 1.4)),
+        "unlimited": lambda: with_joint(range=None),
+        "damping": lambda: with_joint(damping=lk.joint.damping + 1e-6),
+        "frictionloss": lambda: with_joint(frictionloss=lk.joint.frictionloss * 1.01),
+        "armature": lambda: with_joint(armature=0.3),
+        "gear": lambda: with_link(actuator=Actuator(gear=1.0, ctrlrange=lk.actuator.ctrlrange)),
+        "ctrlrange": lambda: with_link(actuator=Actuator(lk.actuator.gear, (-1.0, 1.0))),
+        "passive": lambda: with_link(actuator=None),
+        "density": lambda: with_link(density=lk.density * 1.001),
+        "link_count": lambda: robot.replace(limbs=(dc.replace(limb, links=limb.links[:4]),)),
+    }[change]()
+    assert robot_differences(robot, robot) == []
+    assert robot_differences(robot, changed) != []
