@@ -472,7 +472,9 @@ class _Source:
                 el.set("builtin", "flat")
                 el.set("width", el.get("width", "8"))
                 el.set("height", el.get("height", "8"))
-        return etree.tostring(root, encoding="unicode")
+        # Blank lines for what preceded the root (declaration, comments), so MuJoCo's error
+        # messages give the file's line numbers (when no <include> was expanded).
+        return "\n" * (self.root.sourceline - 1) + etree.tostring(root, encoding="unicode")
 
     def body_elements(self) -> list[etree._Element] | None:
         """XML <body> elements in MuJoCo's body order (depth-first, frames are transparent)."""

@@ -57,8 +57,9 @@ def _parser() -> etree.XMLParser:
         load_dtd=False,
         dtd_validation=False,
         huge_tree=False,
-        remove_comments=True,
-        remove_pis=True,
+        # Comments stay: removing them would shift the line numbers of what follows.
+        remove_comments=False,
+        remove_pis=False,
     )
 
 

@@ -670,3 +670,31 @@ def test_texture_inside_the_folder_is_accepted_but_not_read(tmp_path):
         assert robot.dof == 1
     finally:
         assert not wire.close()
+
+
+def test_errors_inside_an_included_file_name_that_file(tmp_path):
+    folder = tmp_path / "robot"
+    (folder / "parts").mkdir(parents=True)
+    (folder / "parts" / "arm.xml").write_text(
+        "<mujoco>\n<worldbody>\n"
+        + ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="s" type="slide"/>'
+                                '<geom size="0.01"/></body>')
+        + "\n</worldbody>\n</mujoco>\n"
+    )
+    (folder / "robot.xml").write_text('<mujoco model="inc">\n<include file="parts/arm.xml"/>\n'
+                                      "</mujoco>\n")
+    with pytest.raises(RobotFileError, match=r"parts/arm\.xml:\d+: <joint name='s'>: slide"):
+        from_mjcf(folder / "robot.xml")
+
+
+def test_mujoco_compile_errors_keep_the_file_line(tmp_path):
+    path = tmp_path / "robot.xml"
+    path.write_text(
+        '<?xml version="1.0"?>\n<!-- a comment\n over two lines -->\n<mujoco model="e">\n'
+        "  <worldbody>\n    <body name=\"a\">\n      <joint name=\"j\"/>\n"
+        '      <geom type="capsule" size="abc" fromto="0 0 0 1 0 0"/>\n'
+        "    </body>\n  </worldbody>\n</mujoco>\n"
+    )
+    with pytest.raises(RobotFileError, match=r"MuJoCo cannot compile the model: .*'size'.*"
+                                             r"line 8"):
+        from_mjcf(path)
