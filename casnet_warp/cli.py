@@ -34,7 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, KeyError) as exc:  # user errors: no traceback
-        print(f"casnet-warp {args.command}: error: {exc}", file=sys.stderr)
+        # KeyError's str() adds quotes around its message; show the message itself.
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"casnet-warp {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 
