@@ -291,10 +291,38 @@ class FamilyKinematics:
         self.floating = floating.to(dev)
         self.fixed_base_pos = base_pos.to(dt).to(dev)
         self.any_floating = bool(floating.any())
+        self._full_plan = None
 
     # --- evaluation ----------------------------------------------------------------------------
     def _robots_of(self, worlds: torch.Tensor | None) -> torch.Tensor:
         return self.world_robot if worlds is None else self.world_robot[worlds]
+
+    def _plan(self, wr: torch.Tensor) -> dict[str, object]:
+        """Per-world gathers and flat indices for worlds of robots ``wr`` (cached for the
+        full batch): frames are rows of a (B * (F+1), ...) array, and every depth level lists
+        only the real frames of every world, so the level loop touches no padding."""
+        b = int(wr.numel())
+        nf = self.n_frames_max + 1
+        base = torch.arange(b, device=self.device)[:, None] * nf
+        levels = []
+        for lv in self.levels:
+            idx = lv[wr]
+            keep = idx != self.n_frames_max
+            par = self.parent[wr].gather(1, idx)
+            levels.append(((base + idx)[keep], (base + par)[keep]))
+        return {
+            "static_rot": self.static_rot[wr].reshape(b * nf, 3, 3),
+            "static_pos": self.static_pos[wr].reshape(b * nf, 3, 1),
+            "axis": self.axis[wr],
+            "qcol": self.qcol[wr],
+            "levels": levels,
+            "link": (base + self.link_frame[wr].reshape(b, -1)).reshape(-1),
+            "tip": (base + self.tip_frame[wr]).reshape(-1),
+            "mask": self.link_mask[wr],
+            "end": self.link_end_local[wr][..., None],
+            "floating": self.floating[wr],
+            "fixed_pos": self.fixed_base_pos[wr],
+        }
 
     def forward(
         self,
@@ -324,53 +352,54 @@ class FamilyKinematics:
         need = int(self.qcol.max()) + 1
         if qpos.shape[1] < need:
             raise ValueError(f"qpos has {qpos.shape[1]} columns, the family needs {need}")
+        if worlds is None:
+            if getattr(self, "_full_plan", None) is None:
+                self._full_plan = self._plan(wr)
+            plan = self._full_plan
+        else:
+            plan = self._plan(wr)
+        nf = self.n_frames_max + 1
         qpos = qpos.to(device=self.device, dtype=self.dtype)
         q_ext = torch.nn.functional.pad(qpos, (0, 1))  # last column: zero for fixed frames
-        col = self.qcol[wr]
+        col = plan["qcol"]
         col = torch.where(col < 0, q_ext.shape[1] - 1, col)
         theta = q_ext.gather(1, col)  # (B, F+1)
-        lrot = self.static_rot[wr] @ _axis_angle_rotmat(self.axis[wr], theta)
-        lpos = self.static_pos[wr]
+        jrot = _axis_angle_rotmat(plan["axis"], theta).reshape(b * nf, 3, 3)
+        lrot = plan["static_rot"] @ jrot
+        lpos = plan["static_pos"]
 
+        floating = plan["floating"]
         if base_pos is None:
-            fixed = self.fixed_base_pos[wr]
-            bpos = torch.where(self.floating[wr][:, None], qpos[:, :3], fixed) \
-                if self.any_floating else fixed
+            bpos = plan["fixed_pos"]
+            if self.any_floating:
+                bpos = torch.where(floating[:, None], qpos[:, :3], bpos)
         else:
             bpos = base_pos.to(device=self.device, dtype=self.dtype)
         if base_quat is None:
-            eye = torch.eye(3, dtype=self.dtype, device=self.device).expand(b, 3, 3)
+            brot = torch.eye(3, dtype=self.dtype, device=self.device).expand(b, 3, 3)
             if self.any_floating:
-                brot = torch.where(self.floating[wr][:, None, None], quat_to_rotmat(qpos[:, 3:7]),
-                                   eye)
-            else:
-                brot = eye
+                brot = torch.where(floating[:, None, None], quat_to_rotmat(qpos[:, 3:7]), brot)
         else:
             brot = quat_to_rotmat(base_quat.to(device=self.device, dtype=self.dtype))
 
-        nf = self.n_frames_max + 1
-        wrot = torch.zeros(b, nf, 3, 3, dtype=self.dtype, device=self.device)
-        wpos = torch.zeros(b, nf, 3, dtype=self.dtype, device=self.device)
-        wrot[:, 0] = brot @ lrot[:, 0]
-        wpos[:, 0] = bpos + (brot @ lpos[:, 0, :, None])[..., 0]
-        bi = torch.arange(b, device=self.device)[:, None]
-        for lv in self.levels:
-            idx = lv[wr]  # (B, W)
-            par = self.parent[wr].gather(1, idx)
-            prot = wrot[bi, par]
-            wpos[bi, idx] = wpos[bi, par] + (prot @ lpos[bi, idx][..., None])[..., 0]
-            wrot[bi, idx] = prot @ lrot[bi, idx]
+        root = torch.arange(b, device=self.device) * nf
+        wrot = torch.zeros(b * nf, 3, 3, dtype=self.dtype, device=self.device)
+        wpos = torch.zeros(b * nf, 3, 1, dtype=self.dtype, device=self.device)
+        wrot[root] = brot @ lrot[root]
+        wpos[root] = bpos[..., None] + brot @ lpos[root]
+        for idx, par in plan["levels"]:
+            prot = wrot.index_select(0, par)
+            wpos.index_copy_(0, idx, wpos.index_select(0, par) + prot @ lpos.index_select(0, idx))
+            wrot.index_copy_(0, idx, prot @ lrot.index_select(0, idx))
 
-        lf = self.link_frame[wr].reshape(b, -1)
-        mask = self.link_mask[wr]
+        mask = plan["mask"]
         shape = mask.shape
         m3 = mask[..., None].to(self.dtype)
-        link_pos = wpos[bi, lf].reshape(*shape, 3) * m3
-        link_rot = wrot[bi, lf].reshape(*shape, 3, 3) * m3[..., None]
-        link_end = (link_pos + (link_rot @ self.link_end_local[wr][..., None])[..., 0]) * m3
-        tip_pos = wpos[bi, self.tip_frame[wr]]
-        limb_mask = mask.any(-1)
-        tip_pos = tip_pos * limb_mask[..., None].to(self.dtype)
+        link_pos = wpos.index_select(0, plan["link"]).reshape(*shape, 3) * m3
+        link_rot = wrot.index_select(0, plan["link"]).reshape(*shape, 3, 3) * m3[..., None]
+        link_end = (link_pos + (link_rot @ plan["end"])[..., 0]) * m3
+        tip_pos = wpos.index_select(0, plan["tip"]).reshape(b, -1, 3)
+        tip_pos = tip_pos * mask.any(-1)[..., None].to(self.dtype)
         return FKResult(link_pos, link_rot, link_end, tip_pos, bpos, brot, mask)
 
     def forward_pk(self, qpos: torch.Tensor, worlds: torch.Tensor | None = None) -> FKResult:

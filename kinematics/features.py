@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import torch
 
 from kinematics.cascade import CascadeObs
-from kinematics.chains import FamilyKinematics, FKResult
+from kinematics.chains import FamilyKinematics, FKResult, quat_to_rotmat
 from robots.model import Robot
 
 __all__ = [
@@ -410,6 +410,9 @@ class ObsBuilder:
         self._limb_mask = (torch.arange(n_l)[None, :] < n_limbs[:, None]).to(dev)[wr]
         self._limb_static_w = limb_static.to(dt).to(dev)[wr]
         self.floating = torch.tensor([r.base.floating for r in rs], device=dev)[wr]
+        self._fixed_base_pos_w = torch.tensor(
+            [r.base.pos if not r.base.floating else (0.0, 0.0, 0.0) for r in rs], dtype=dt,
+            device=dev)[wr]
         self._flat_compile()
 
     def _flat_compile(self) -> None:
@@ -433,6 +436,21 @@ class ObsBuilder:
         self._flat_index = index.to(self.device)
 
     # --- building ----------------------------------------------------------------------------
+    def _to_base_frame(self, points: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        """World points (B, ..., 3) in each world's base frame: the free joint's pose for a
+        floating base, the fixed base's position (no rotation) otherwise."""
+        qp = qpos.to(device=self.device, dtype=self.dtype)
+        pos = self._fixed_base_pos_w
+        shape = points.shape
+        flat = points.reshape(shape[0], -1, 3)
+        if bool(self.floating.any()):
+            fl = self.floating[:, None]
+            pos = torch.where(fl, qp[:, :3], pos)
+            eye = torch.eye(3, dtype=self.dtype, device=self.device).expand(shape[0], 3, 3)
+            rot = torch.where(fl[..., None], quat_to_rotmat(qp[:, 3:7]), eye)
+            return ((flat - pos[:, None, :]) @ rot).reshape(shape)  # R^T (p - p0), row form
+        return (flat - pos[:, None, :]).reshape(shape)
+
     def _gather(self, x: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
         x = x.to(device=self.device, dtype=self.dtype)
         x_ext = torch.nn.functional.pad(x, (0, 1))
@@ -445,6 +463,7 @@ class ObsBuilder:
         qvel: torch.Tensor,
         goal: torch.Tensor | None = None,
         fk: FKResult | None = None,
+        site_xpos: torch.Tensor | None = None,
     ) -> CascadeObs:
         """Observations of every world.
 
@@ -453,6 +472,9 @@ class ObsBuilder:
             qvel: (nworld, nv_max) padded velocities (``Simulator.qvel``).
             goal: (nworld, G) desired goals, when the feature set uses one.
             fk: forward kinematics of these states (computed here when needed and not given).
+            site_xpos: (nworld, L, 3) world positions of the limb tip sites of these states
+                (``Simulator.site_xpos``); when given, tip features (``tip``, ``fingertip``,
+                ``goal_delta``) use them and forward kinematics runs only for ``link_end``.
 
         Returns:
             CascadeObs with link (nworld, L, K, F_link), n_links (nworld, L), limb (nworld, L,
@@ -469,8 +491,21 @@ class ObsBuilder:
                 got = None if goal is None else tuple(goal.shape)
                 raise ValueError(f"goal must have shape ({b}, {self.goal_dim}), got {got}")
             goal = goal.to(device=self.device, dtype=self.dtype)
-        if fs.needs_fk and fk is None:
+        if site_xpos is not None:
+            tips = site_xpos.to(device=self.device, dtype=self.dtype)
+            if tips.shape[:2] != (b, self.max_limbs):
+                raise ValueError(
+                    f"site_xpos must have shape ({b}, {self.max_limbs}, 3), got "
+                    f"{tuple(tips.shape)}"
+                )
+            need_fk = "link_end" in fs.link
+        else:
+            tips = None
+            need_fk = fs.needs_fk
+        if need_fk and fk is None:
             fk = self.kinematics.forward(qpos)
+        if tips is None and fk is not None:
+            tips = fk.tip_pos.to(self.dtype)
 
         q = v = None
         pieces = []
@@ -490,7 +525,7 @@ class ObsBuilder:
                     v = self._gather(qvel, self._vcol)
                 pieces.append(v[..., None])
             elif n == "link_end":
-                pieces.append(fk.to_base_frame(fk.link_end.to(self.dtype)))
+                pieces.append(self._to_base_frame(fk.link_end.to(self.dtype), qpos))
         link = torch.cat(pieces, -1) * self._link_mask[..., None].to(self.dtype)
 
         limb_pieces = []
@@ -500,7 +535,7 @@ class ObsBuilder:
             elif n == "base_loc3":
                 limb_pieces.append(self._limb_static_w)
             elif n == "tip":
-                limb_pieces.append(fk.to_base_frame(fk.tip_pos.to(self.dtype)))
+                limb_pieces.append(self._to_base_frame(tips, qpos))
         if limb_pieces:
             limb = torch.cat(limb_pieces, -1) * self._limb_mask[..., None].to(self.dtype)
         else:
@@ -514,9 +549,9 @@ class ObsBuilder:
             if n == "goal":
                 ext_pieces.append(goal)
             elif n == "fingertip":
-                ext_pieces.append(fk.tip_pos[:, 0, : self.goal_dim].to(self.dtype))
+                ext_pieces.append(tips[:, 0, : self.goal_dim].clone())
             elif n == "goal_delta":
-                ext_pieces.append(goal - fk.tip_pos[:, 0, : self.goal_dim].to(self.dtype))
+                ext_pieces.append(goal - tips[:, 0, : self.goal_dim])
             elif n == "torso_height":
                 ext_pieces.append(qp[:, 2:3] * fl)
             elif n == "torso_quat":

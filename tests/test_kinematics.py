@@ -173,6 +173,16 @@ def test_features_match_mujoco_and_model(family, features):
         g = b.goal_dim
         goal = torch.tensor(rng.normal(size=(len(rows), g))) if g else None
         obs = b.build(torch.tensor(qpos[rows]), torch.tensor(qvel[rows]), goal=goal)
+        # The same observation from the simulator's tip sites (MuJoCo's site_xpos here)
+        sites = torch.zeros(len(rows), b.max_limbs, 3, dtype=torch.float64)
+        for i, w in enumerate(rows):
+            r, m, d = datas[w]
+            for li, limb in enumerate(r.limbs):
+                sites[i, li] = torch.tensor(d.site_xpos[_site(m, limb.tip_site)])
+        obs_sites = b.build(torch.tensor(qpos[rows]), torch.tensor(qvel[rows]), goal=goal,
+                            site_xpos=sites)
+        for f in ("link", "limb", "external"):
+            assert torch.allclose(getattr(obs_sites, f), getattr(obs, f), atol=TOL), f
         assert obs.link.shape == (len(rows), b.max_limbs, b.max_links, fs.link_dim())
         assert obs.depth == fs.depth
         for i, w in enumerate(rows):

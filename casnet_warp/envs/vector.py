@@ -284,7 +284,8 @@ class FamilyVecEnv:
     # --- stepping ------------------------------------------------------------------------------
     def _observe(self, fk=None) -> CascadeObs:
         goal = self.goal if self.builder.features.needs_goal else None
-        return self.builder.build(self.sim.qpos, self.sim.qvel, goal=goal, fk=fk)
+        return self.builder.build(self.sim.qpos, self.sim.qvel, goal=goal, fk=fk,
+                                  site_xpos=self.sim.site_xpos)
 
     def check_actions(self, actions) -> torch.Tensor:
         """Validated, clamped controls (num_envs, max_actuators) float64, padding zeroed."""
