@@ -138,8 +138,9 @@ def test_reset_without_seed_continues_the_streams():
     assert torch.equal(g1, g3) and not torch.equal(g1, g2)
 
 
-def test_same_step_autoreset_and_episode_stats():
-    env = FamilyVecEnv(["Reacher-v20", "Reacher-v30"], 1, backend="mujoco",
+@pytest.mark.parametrize("backend", [None, "mujoco"])
+def test_same_step_autoreset_and_episode_stats(backend):
+    env = FamilyVecEnv(["Reacher-v20", "Reacher-v30"], 1, backend=backend,
                        task={"max_steps": 4})
     assert env.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
     obs = env.reset(seed=0)
@@ -336,3 +337,26 @@ def test_sb3_ppo_smoke():
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (2,)
+
+
+@pytest.mark.parametrize("backend", [None, "mujoco"])
+def test_get_state_set_state_resumes_exactly(backend):
+    def make():
+        return FamilyVecEnv(["Reacher-v20", "Reacher-v31"], 2, backend=backend,
+                            task={"max_steps": 7})
+
+    rng = np.random.default_rng(4)
+    acts = torch.tensor(rng.uniform(-1, 1, (20, 4, 3)))
+    env = make()
+    env.reset(seed=9)
+    for a in acts[:10]:
+        env.step(a)
+    state = {k: v.clone() for k, v in env.get_state().items()}
+    ref = [env.step(a) for a in acts[10:]]
+    other = make()
+    other.reset(seed=1)
+    other.set_state(state)
+    got = [other.step(a) for a in acts[10:]]
+    for (o1, r1, *_), (o2, r2, *_) in zip(ref, got, strict=True):
+        assert torch.equal(o1.link, o2.link) and torch.equal(o1.external, o2.external)
+        assert torch.equal(r1, r2)

@@ -89,6 +89,30 @@ def make_backend(
     raise ValueError(f"unknown backend {backend!r}; use 'warp', 'mjwarp' or 'mujoco'")
 
 
+def _pcg_words(g: np.random.Generator) -> list[int]:
+    st = g.bit_generator.state
+    if st["bit_generator"] != "PCG64":
+        raise ValueError(f"cannot save a {st['bit_generator']} generator")
+    words = []
+    for v in (st["state"]["state"], st["state"]["inc"]):
+        words.extend((v >> (32 * i)) & 0xFFFFFFFF for i in range(4))
+    return words + [int(st["has_uint32"]), int(st["uinteger"])]
+
+
+def _pcg_from_words(words: list[int]) -> np.random.Generator:
+    def join(ws):
+        return sum(int(w) << (32 * i) for i, w in enumerate(ws))
+
+    bg = np.random.PCG64()
+    bg.state = {
+        "bit_generator": "PCG64",
+        "state": {"state": join(words[0:4]), "inc": join(words[4:8])},
+        "has_uint32": int(words[8]),
+        "uinteger": int(words[9]),
+    }
+    return np.random.Generator(bg)
+
+
 def _default_backend(family: str) -> str:
     want = DEFAULT_BACKEND.get(family, "mujoco")
     if want == "warp":
@@ -404,6 +428,43 @@ class FamilyVecEnv:
             raise ValueError(f"compute_reward needs a goal-conditioned task, not {self.family}")
         return self.task.compute_reward(torch.as_tensor(achieved), torch.as_tensor(desired),
                                         info)
+
+    # --- checkpoint state (optional part of the protocol) --------------------------------------
+    def get_state(self) -> dict[str, torch.Tensor]:
+        """Everything a resumed run needs to continue these episodes: simulator ``qpos`` /
+        ``qvel``, goals, step counters, returns and every world's generator state (PCG64,
+        as (num_envs, 10) int64: state and increment in 32-bit words, then the cached
+        32-bit draw). Restoring is exact for the contact-free backends; MuJoCo's contact
+        solver warm start is not part of the state, so a crawler resumes up to solver
+        tolerance."""
+        if self.rngs is None:
+            raise RuntimeError("call reset() before get_state()")
+        rng = torch.tensor([_pcg_words(g) for g in self.rngs], dtype=torch.int64)
+        return {
+            "qpos": self.sim.qpos.detach().to(torch.float64).clone(),
+            "qvel": self.sim.qvel.detach().to(torch.float64).clone(),
+            "goal": self.goal.clone(),
+            "elapsed": self.elapsed.clone(),
+            "episode_return": self.episode_return.clone(),
+            "rng": rng,
+        }
+
+    def set_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore what :meth:`get_state` returned (same robots and worlds)."""
+        need = ("qpos", "qvel", "goal", "elapsed", "episode_return", "rng")
+        missing = [k for k in need if k not in state]
+        if missing:
+            raise KeyError(f"env state lacks {missing}")
+        if tuple(state["rng"].shape) != (self.num_envs, 10):
+            raise ValueError(
+                f"env state is for {state['rng'].shape[0]} worlds, this env has {self.num_envs}"
+            )
+        self.rngs = [_pcg_from_words(row) for row in state["rng"].tolist()]
+        self.sim.reset(qpos=state["qpos"], qvel=state["qvel"])
+        self.goal = state["goal"].to(self.dtype).clone()
+        self.elapsed = state["elapsed"].to(torch.long).clone()
+        self.episode_return = state["episode_return"].to(torch.float64).clone()
+        self._last_obs = self._observe()
 
     # --- helpers -------------------------------------------------------------------------------
     def flat(self, obs: CascadeObs) -> torch.Tensor:
