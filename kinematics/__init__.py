@@ -9,7 +9,7 @@ over a family, and per-subsystem features in the cascade layout (links -> limbs 
 """
 
 from kinematics.cascade import CascadeObs
-from kinematics.chains import FamilyKinematics, FKResult, robot_chain, urdf_text
+from kinematics.chains import FamilyKinematics, FKResult, chain_from_file, robot_chain, urdf_text
 from kinematics.features import (
     EXTERNAL_FEATURES,
     FEATURE_SETS,
@@ -27,6 +27,7 @@ __all__ = [
     "FamilyKinematics",
     "FKResult",
     "robot_chain",
+    "chain_from_file",
     "urdf_text",
     "EXTERNAL_FEATURES",
     "FEATURE_SETS",

@@ -33,6 +33,7 @@ from robots.model import Robot
 __all__ = [
     "urdf_text",
     "robot_chain",
+    "chain_from_file",
     "FKResult",
     "FamilyKinematics",
     "quat_to_rotmat",
@@ -80,6 +81,16 @@ def robot_chain(
             f"{expected}"
         )
     return chain
+
+
+def chain_from_file(path) -> tuple[Robot, Any]:
+    """A user's robot file (MJCF ``.xml``/``.mjcf`` or ``.urdf``) -> (Robot, chain): the file
+    is read into the model by :func:`robots.io.load_robot`, and the chain built from the URDF
+    the model writes (never from pytorch-kinematics' MJCF loader)."""
+    from robots.io import load_robot
+
+    robot = load_robot(path)
+    return robot, robot_chain(robot)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from kinematics.chains import FamilyKinematics, quat_to_rotmat, robot_chain, rotmat_to_quat
+from kinematics.chains import (
+    FamilyKinematics,
+    chain_from_file,
+    quat_to_rotmat,
+    robot_chain,
+    rotmat_to_quat,
+)
 from kinematics.features import (
     FEATURE_SETS,
     FeatureSet,
@@ -350,3 +356,53 @@ def test_bad_inputs_are_named():
         name="l0", length=0.1, actuator=None),)),))
     with pytest.raises(ValueError, match="passive joint"):
         ObsBuilder([passive], [0])
+
+
+USER_ARM = """
+<mujoco model="user_arm">
+  <compiler angle="degree"/>
+  <worldbody>
+    <body name="base" pos="0.1 -0.2 0.3">
+      <geom type="sphere" size="0.05"/>
+      <body name="shoulder" euler="0 0 30">
+        <joint name="j0" type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.25" size="0.03"/>
+        <body name="upper" pos="0 0 0.25" euler="0 -90 0">
+          <joint name="j1" type="hinge" axis="0 1 0" range="-90 90"/>
+          <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"/>
+          <body name="fore" pos="0.3 0 0" axisangle="1 0 0 20">
+            <joint name="j2" type="hinge" axis="0 1 0" range="-120 120"/>
+            <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.025"/>
+            <site name="arm_tip" pos="0.23 0 0"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="j0" gear="10" ctrlrange="-1 1"/>
+    <motor joint="j1" gear="10" ctrlrange="-1 1"/>
+    <motor joint="j2" gear="10" ctrlrange="-1 1"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def test_user_mjcf_robot_goes_through_the_model_and_urdf(tmp_path):
+    path = tmp_path / "user_arm.xml"
+    path.write_text(USER_ARM)
+    robot, chain = chain_from_file(path)
+    assert chain.get_joint_parameter_names() == [f"{lk.name}_joint" for lk in robot.links]
+    m = mujoco.MjModel.from_xml_string(USER_ARM)  # the user's own file, not our writer's
+    d = mujoco.MjData(m)
+    kin = FamilyKinematics([robot], [0, 0, 0], dtype=torch.float64)
+    rng = np.random.default_rng(8)
+    q = rng.uniform(-1.5, 1.5, (3, 3))
+    res = kin.forward(torch.tensor(q))
+    for w in range(3):
+        d.qpos[:] = q[w]
+        mujoco.mj_kinematics(m, d)
+        tip = d.site_xpos[_site(m, "arm_tip")]
+        assert np.abs(res.tip_pos[w, 0].numpy() - tip).max() < TOL
+        for ki, body in enumerate(["shoulder", "upper", "fore"]):
+            assert np.abs(res.link_pos[w, 0, ki].numpy() - d.xpos[_body(m, body)]).max() < TOL
