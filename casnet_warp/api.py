@@ -1,0 +1,1086 @@
+"""Train a policy for a robot family and evaluate it zero-shot: the library behind the CLI.
+
+    >>> import casnet_warp
+    >>> cfg = casnet_warp.TrainConfig(family="reacher", algo="ppo", policy="casnet", seed=1,
+    ...                               out="runs/casnet-s1")
+    >>> run = casnet_warp.train(cfg)                           # -> Path("runs/casnet-s1")
+    >>> res = casnet_warp.evaluate(run, "test", episodes=10)   # the 10 test reachers
+    >>> res["Reacher-v21"].mean, res["Reacher-v21"].dov_distance
+
+A run directory (``TrainConfig.out``) follows the run-directory contract the analysis layer reads
+(``analysis/rundir.py``)::
+
+    <run>/config.json                  resolved TrainConfig + method, train_robots, test_robots
+    <run>/progress.csv                 training log, SB3-style "<group>/<key>" columns,
+                                       "time/steps" = env steps summed over worlds
+    <run>/events.out.tfevents.*        the same scalars for TensorBoard
+    <run>/checkpoint/                  latest checkpoint (safetensors + checkpoint.json)
+    <run>/eval.json                    per-robot evaluation episodes (written at the end)
+    <run>/representations.safetensors  robot-level representations over evaluation states
+
+Library code never prints: long work reports through ``progress_fn(Progress)``, which the CLI
+turns into tqdm bars.
+
+Resume: ``train(cfg, resume=True)`` continues from ``<run>/checkpoint`` (weights, optimiser,
+RNG states, normaliser, counters and, through :class:`ResumableEnv`, the environment's exact
+state), so a run stopped at any checkpoint and resumed ends with the same weights as one that
+never stopped. Rows of progress.csv logged after the checkpoint are dropped on resume (those
+iterations run again).
+
+Evaluation robots (``evaluate(run, robots)``): registered names, a split of the run's family
+(``"train"``, ``"test"``, ``"ood"``), paths to a user's MJCF/URDF file, or :class:`Robot`
+objects, mixed freely. Each robot runs ``episodes`` episodes (one world each, all robots in one
+vector env, deterministic actions by default) from ``seed``: world ``k`` of a robot draws the
+same goals for every policy evaluated with the same seed, so methods are compared on identical
+episodes. Labels: ``"train"`` (a robot the run trained on), ``"test"`` (another robot of the
+family's paper table: zero-shot), ``"ood"`` (registered robots outside the paper's DOV limits:
+the 6-DOF reachers), ``"custom"`` (read from a file). ``dov_distance`` is the DOV distance to the
+nearest training robot (``robots.dov.distance``; for the default training split this is
+``robots.dov.nearest_train_distance``), 0 for training robots.
+
+Baselines without a learned robot representation act on test robots as follows: Expert uses
+the expert of the nearest training robot in DOV space, HCP-I the learned embedding of that
+robot (the same as ``HcpImplicit.add_robots(like=nearest)``), HCP-E its explicit hardware
+vector; Expert, HCP-E and HCP-I cannot act for more actuators than they were built for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import inspect
+import io
+import json
+import math
+import os
+import random
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from casnet_warp.config import (
+    METHOD_NAMES,
+    RUN_EXTRA_KEYS,
+    SPLITS,
+    ConfigError,
+    TrainConfig,
+    check_device,
+)
+
+__all__ = [
+    "CHECKPOINT_DIR",
+    "BASELINE_DIR",
+    "Progress",
+    "RobotEval",
+    "EvalResults",
+    "ComparisonRow",
+    "ResumableEnv",
+    "train",
+    "evaluate",
+    "evaluate_random",
+    "compare_with_random",
+    "load_algorithm",
+    "load_run_config",
+    "make_env",
+    "resolve_robots",
+    "write_eval",
+    "write_baseline_run",
+    "reward_upper_bound",
+]
+
+CHECKPOINT_DIR = "checkpoint"
+#: Where the quickstart puts its random-policy baseline run inside a run directory.
+BASELINE_DIR = "baselines"
+EVAL_FORMAT = "casnet-warp-eval"
+EVAL_VERSION = 1
+#: Steps between representation samples of one evaluation episode (a 300-step reacher
+#: episode gives 6 states per episode).
+REPRESENTATION_EVERY = 50
+#: At most this many representation rows are saved (t-SNE stays quick in the report).
+MAX_REPRESENTATION_ROWS = 2000
+
+
+# ----------------------------------------------------------------------------------------------
+# Progress reporting
+
+
+@dataclass(frozen=True)
+class Progress:
+    """One progress event.
+
+    Attributes:
+        phase: ``"train"`` (``done``/``total`` in env steps), ``"eval"`` or ``"baseline"``
+            (env steps of the evaluation episodes).
+        done: work done so far.
+        total: work planned.
+        metrics: the last logged metrics (train) or {} (eval).
+    """
+
+    phase: str
+    done: int
+    total: int
+    metrics: dict = field(default_factory=dict)
+
+
+ProgressFn = Callable[[Progress], None]
+
+
+# ----------------------------------------------------------------------------------------------
+# Environments
+
+
+def make_env(
+    config: TrainConfig,
+    robots: Sequence,
+    worlds_per_robot: int,
+    *,
+    device: str | None = None,
+):
+    """The family vector env of a run's settings (backend, features, task) over ``robots``
+    (names or Robot objects) with ``worlds_per_robot`` worlds each."""
+    from casnet_warp.envs import FamilyVecEnv
+
+    return FamilyVecEnv(
+        list(robots),
+        worlds_per_robot,
+        backend=config.backend,
+        features=config.features,
+        task=dict(config.task) or None,
+        family=config.family,
+        device=device or config.device,
+    )
+
+
+def _pack_rng(g: np.random.Generator) -> torch.Tensor:
+    st = g.bit_generator.state
+    if st.get("bit_generator") != "PCG64":
+        raise ValueError(f"cannot save the state of a {st.get('bit_generator')} generator")
+    raw = (
+        int(st["state"]["state"]).to_bytes(16, "little")
+        + int(st["state"]["inc"]).to_bytes(16, "little")
+        + int(st["has_uint32"]).to_bytes(4, "little")
+        + int(st["uinteger"]).to_bytes(4, "little")
+    )
+    return torch.frombuffer(bytearray(raw), dtype=torch.uint8).clone()
+
+
+def _unpack_rng(t: torch.Tensor) -> np.random.Generator:
+    raw = bytes(t.to(torch.uint8).tolist())
+    g = np.random.Generator(np.random.PCG64())
+    g.bit_generator.state = {
+        "bit_generator": "PCG64",
+        "state": {
+            "state": int.from_bytes(raw[:16], "little"),
+            "inc": int.from_bytes(raw[16:32], "little"),
+        },
+        "has_uint32": int.from_bytes(raw[32:36], "little"),
+        "uinteger": int.from_bytes(raw[36:40], "little"),
+    }
+    return g
+
+
+class ResumableEnv:
+    """A :class:`casnet_warp.envs.FamilyVecEnv` with ``get_state`` / ``set_state``, so that
+    checkpoints hold the environment too and a resumed run continues bit for bit.
+
+    The state is what a family vector env's future depends on: the simulator's ``qpos`` /
+    ``qvel`` (the whole physical state of these hinge chains; the backends keep no solver warm
+    start between steps that changes results), goals, episode step counters and returns, and
+    every world's random generator (PCG64, 40 bytes each). Everything else is forwarded to the
+    wrapped env. Where the env implements ``get_state`` itself, that is used instead.
+    """
+
+    def __init__(self, env):
+        self._env = env
+
+    def __getattr__(self, name: str):
+        return getattr(self._env, name)
+
+    @property
+    def unwrapped(self):
+        return self._env
+
+    def get_state(self) -> dict[str, torch.Tensor]:
+        e = self._env
+        if hasattr(e, "get_state"):
+            return e.get_state()
+        if e.rngs is None:
+            raise RuntimeError("the env has not been reset: nothing to save")
+        return {
+            "qpos": e.sim.qpos.detach().cpu().clone(),
+            "qvel": e.sim.qvel.detach().cpu().clone(),
+            "goal": e.goal.detach().cpu().clone(),
+            "elapsed": e.elapsed.clone(),
+            "episode_return": e.episode_return.clone(),
+            "rng": torch.stack([_pack_rng(g) for g in e.rngs]),
+        }
+
+    def set_state(self, state: dict[str, torch.Tensor]) -> None:
+        e = self._env
+        if hasattr(e, "set_state"):
+            e.set_state(state)
+            return
+        need = ("qpos", "qvel", "goal", "elapsed", "episode_return", "rng")
+        missing = [k for k in need if k not in state]
+        if missing:
+            raise ValueError(f"saved env state lacks {missing}")
+        for k, ref in (("qpos", e.sim.qpos), ("qvel", e.sim.qvel), ("goal", e.goal),
+                       ("elapsed", e.elapsed), ("episode_return", e.episode_return)):
+            if tuple(state[k].shape) != tuple(ref.shape):
+                raise ValueError(
+                    f"saved env state {k!r} has shape {tuple(state[k].shape)}, this env "
+                    f"{tuple(ref.shape)}"
+                )
+        if state["rng"].shape[0] != e.num_envs:
+            raise ValueError(f"saved env state holds {state['rng'].shape[0]} world generators "
+                             f"for {e.num_envs} worlds")
+        e.rngs = [_unpack_rng(row) for row in state["rng"]]
+        e.sim.reset(mask=None, qpos=state["qpos"].clone(), qvel=state["qvel"].clone())
+        e.goal.copy_(state["goal"].to(e.goal.dtype))
+        e.elapsed.copy_(state["elapsed"])
+        e.episode_return.copy_(state["episode_return"])
+        e._last_obs = e._observe()
+
+
+# ----------------------------------------------------------------------------------------------
+# Logging
+
+
+def _logger_class():
+    from casnet_warp.algos.common import Logger
+
+    class RunLogger(Logger):
+        """The algorithms' Logger plus the run-directory contract's ``time/steps`` column and
+        wall time; on resume, keeps the rows logged up to the checkpoint."""
+
+        def __init__(self, run_dir, formats, resume_step: int | None = None):
+            super().__init__(run_dir, formats)
+            self.t0 = time.perf_counter()
+            self.elapsed_offset = 0.0
+            if resume_step is not None and "csv" in self.formats and self.csv_path.exists():
+                self._truncate(resume_step)
+
+        def _truncate(self, step: int) -> None:
+            with open(self.csv_path, newline="") as f:
+                reader = csv.DictReader(f)
+                header = list(reader.fieldnames or [])
+                rows = [r for r in reader if _num(r.get("step")) <= step]
+            if not header:
+                return
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, fieldnames=header)
+            w.writeheader()
+            w.writerows(rows)
+            _atomic_write(self.csv_path, buf.getvalue().encode())
+            self.keys = header
+            if rows and "time/elapsed_s" in header:
+                self.elapsed_offset = _num(rows[-1].get("time/elapsed_s"), 0.0)
+
+        def dump(self, step: int) -> None:
+            if self.pending:
+                self.pending["time/steps"] = float(step)
+                self.pending["time/elapsed_s"] = (
+                    self.elapsed_offset + time.perf_counter() - self.t0
+                )
+            super().dump(step)
+
+    return RunLogger
+
+
+def _num(s, default: float = math.inf) -> float:
+    try:
+        return float(s)
+    except (TypeError, ValueError):
+        return default
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# ----------------------------------------------------------------------------------------------
+# Algorithms and checkpoints
+
+
+def _algo_class(algo: str) -> type:
+    if algo == "ppo":
+        from casnet_warp.algos.ppo import PPO
+
+        return PPO
+    if algo == "sac":
+        from casnet_warp.algos.sac import SAC
+
+        return SAC
+    if algo == "ddpg_her":
+        from casnet_warp.algos.ddpg_her import DDPGHER
+
+        return DDPGHER
+    raise ConfigError(f"algo: unknown algorithm {algo!r}")
+
+
+def _check_algo_device(cls: type, device: str) -> dict:
+    """Keyword arguments that put ``cls`` on ``device``; a clear error where it cannot."""
+    check_device(device)
+    if "device" in inspect.signature(cls.__init__).parameters:
+        return {"device": device}
+    if device != "cpu":
+        raise ConfigError(
+            f"device: {device!r} exists here, but {cls.__name__} (casnet_warp.algos) keeps its "
+            "networks, buffers and random generators on the CPU (it takes no device argument "
+            "yet); use --device cpu"
+        )
+    return {}
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+@contextlib.contextmanager
+def _global_rng_preserved() -> Iterator[None]:
+    """Loading a checkpoint restores the RNG states saved in it (python, numpy, torch); put
+    the caller's back afterwards, so evaluating does not reseed the user's process."""
+    py, npst, th = random.getstate(), np.random.get_state(), torch.get_rng_state()
+    try:
+        yield
+    finally:
+        random.setstate(py)
+        np.random.set_state(npst)
+        torch.set_rng_state(th)
+
+
+def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """The resolved TrainConfig saved in ``<run>/config.json``."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise FileNotFoundError(f"run directory {run} does not exist")
+    if not (run / "config.json").is_file():
+        raise FileNotFoundError(f"{run} is not a run directory: config.json is missing")
+    return TrainConfig.load(run / "config.json")
+
+
+def load_algorithm(run_dir: str | os.PathLike, env=None):
+    """The trained algorithm of a run (from ``<run>/checkpoint``), for ``predict`` (no env) or
+    to continue training on ``env``. Raises CheckpointError (a ValueError) with the reason if
+    the checkpoint is missing, corrupted or does not fit."""
+    from casnet_warp.algos.common import MANIFEST, CheckpointError
+
+    run = Path(run_dir)
+    cfg = load_run_config(run)
+    ckpt = run / CHECKPOINT_DIR
+    if not (ckpt / MANIFEST).is_file():
+        raise CheckpointError(
+            f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
+            "reach its first checkpoint"
+        )
+    with _global_rng_preserved():
+        return _algo_class(cfg.algo).load(ckpt, env=env)
+
+
+def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
+    from casnet_warp import __version__
+    from robots import registry
+
+    doc = cfg.to_dict()
+    doc.update(
+        method=cfg.method,
+        train_robots=list(cfg.robots),
+        test_robots=[n for n in registry.names(cfg.family, "test") if n not in cfg.robots],
+        casnet_warp_version=__version__,
+    )
+    assert set(doc) - set(cfg.to_dict()) <= set(RUN_EXTRA_KEYS)
+    _atomic_write(run_dir / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+
+
+def _identity_diff(saved: TrainConfig, new: TrainConfig) -> list[str]:
+    a, b = saved.training_identity(), new.training_identity()
+    return [f"{k}: run has {a[k]!r}, config says {b[k]!r}" for k in a if a[k] != b[k]]
+
+
+# ----------------------------------------------------------------------------------------------
+# Training
+
+
+def train(
+    config: TrainConfig,
+    *,
+    resume: bool = False,
+    progress_fn: ProgressFn | None = None,
+) -> Path:
+    """Train a policy as ``config`` says and write its run directory; returns its path.
+
+    Builds the family vector env over the training robots (``worlds_per_robot`` worlds each)
+    and the algorithm (``config.algo`` with ``config.policy`` networks), runs ``learn`` until
+    ``total_steps`` (or ``time_limit_s``), logging every iteration to progress.csv and
+    TensorBoard, checkpointing every ``checkpoint_every`` iterations and at the end, then
+    evaluates on ``eval_splits`` (eval.json, representations.safetensors).
+
+    Args:
+        config: the run's configuration (validated and resolved here).
+        resume: continue from the run directory's checkpoint if it has one (the config must
+            agree with the saved one on everything that changes learning; the budget may grow);
+            without a checkpoint, start a new run there.
+        progress_fn: called with a :class:`Progress` after every iteration and evaluation step.
+
+    Raises:
+        ConfigError: invalid config, a device that does not exist, or a resume whose config
+            disagrees with the run's.
+        ValueError: the run directory already holds a run and ``resume`` is False.
+        CheckpointError: the checkpoint to resume from is corrupted or does not fit.
+    """
+    from casnet_warp.algos.common import MANIFEST
+
+    cfg = config.resolved()
+    algo_cls = _algo_class(cfg.algo)
+    device_kw = _check_algo_device(algo_cls, cfg.device)
+    run_dir = Path(cfg.out)
+    ckpt = run_dir / CHECKPOINT_DIR
+    has_ckpt = (ckpt / MANIFEST).is_file()
+    if not resume and (has_ckpt or (run_dir / "config.json").exists()):
+        raise ValueError(
+            f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
+            "another output directory"
+        )
+    if resume and has_ckpt:
+        saved = load_run_config(run_dir)
+        diff = _identity_diff(saved, cfg)
+        if diff:
+            raise ConfigError(
+                f"cannot resume {run_dir} with a different configuration: " + "; ".join(diff)
+            )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _write_run_config(run_dir, cfg)
+
+    with _torch_threads(cfg.threads):
+        env = ResumableEnv(make_env(cfg, cfg.robots, cfg.worlds_per_robot))
+        logger = None
+        try:
+            resume_step = None
+            if resume and has_ckpt:
+                from casnet_warp.algos.common import load_checkpoint
+
+                manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
+                resume_step = int(manifest.get("counters", {}).get("num_steps", 0))
+            logger = _logger_class()(run_dir, cfg.log_formats, resume_step)
+            if resume and has_ckpt:
+                algo = algo_cls.load(ckpt, env=env, logger=logger)
+            else:
+                algo = algo_cls(
+                    env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, logger, **device_kw
+                )
+            t0 = time.perf_counter()
+            total = int(cfg.total_steps)
+
+            def callback(step: int, metrics: dict) -> bool:
+                if progress_fn is not None:
+                    progress_fn(Progress("train", int(step), total, dict(metrics)))
+                limit = cfg.time_limit_s
+                return not (limit is not None and time.perf_counter() - t0 >= limit)
+
+            algo.learn(total, callback=callback, checkpoint_dir=ckpt,
+                       checkpoint_every=cfg.checkpoint_every)
+            algo.save(ckpt)
+        finally:
+            if logger is not None:
+                logger.close()
+            env.close()
+
+        if cfg.eval_splits:
+            targets = list(cfg.robots) + [s for s in cfg.eval_splits if s != "train"]
+            evaluate(
+                run_dir,
+                targets,
+                episodes=cfg.eval_episodes,
+                seed=cfg.eval_seed,
+                save=True,
+                representations=cfg.save_representations,
+                progress_fn=progress_fn,
+            )
+    return run_dir
+
+
+# ----------------------------------------------------------------------------------------------
+# Evaluation
+
+
+@dataclass
+class RobotEval:
+    """Evaluation episodes of one policy on one robot.
+
+    Attributes:
+        robot: robot name.
+        split: ``"train"``, ``"test"``, ``"ood"`` or ``"custom"`` (module docstring).
+        group: DOV group label (e.g. ``"Reacher-v2x"``: the 2-DOF reachers).
+        returns: (episodes,) undiscounted episode returns.
+        successes: (episodes,) success at the episode's end (goal tasks), else None.
+        dov_distance: DOV distance to the nearest training robot (None if undefined).
+        nearest_train: that training robot's name.
+        dof: the robot's number of actuated joints.
+    """
+
+    robot: str
+    split: str
+    group: str | None
+    returns: np.ndarray
+    successes: np.ndarray | None = None
+    dov_distance: float | None = None
+    nearest_train: str | None = None
+    dof: int = 0
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.returns))
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["returns"] = [float(x) for x in self.returns]
+        d["successes"] = None if self.successes is None else [float(x) for x in self.successes]
+        return d
+
+
+@dataclass
+class EvalResults:
+    """Results of one policy on a set of robots.
+
+    Attributes:
+        method: e.g. ``"CASNET"`` or ``"Random"``.
+        robots: one :class:`RobotEval` per robot, in evaluation order.
+        episodes: episodes per robot.
+        seed: evaluation seed.
+        representations: (N, D) robot-level representations over evaluation states, or None.
+        rep_robots: (N,) robot name of each representation row.
+        rep_labels: (N,) DOV group of each row.
+    """
+
+    method: str
+    robots: list[RobotEval]
+    episodes: int
+    seed: int
+    representations: np.ndarray | None = None
+    rep_robots: list[str] | None = None
+    rep_labels: list[str] | None = None
+
+    def __getitem__(self, name: str) -> RobotEval:
+        for r in self.robots:
+            if r.robot == name:
+                return r
+        raise KeyError(f"no result for robot {name!r}; evaluated: {self.names()}")
+
+    def names(self) -> list[str]:
+        return [r.robot for r in self.robots]
+
+    def split(self, split: str) -> list[RobotEval]:
+        return [r for r in self.robots if r.split == split]
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "robots": [r.to_dict() for r in self.robots],
+        }
+
+
+@dataclass(frozen=True)
+class _Target:
+    robot: Any  # robots.model.Robot
+    split: str
+
+
+def _dov_group(robot) -> str:
+    g = robot.tags.get("dov_group") if isinstance(robot.tags, dict) else None
+    return str(g) if g else f"{robot.dof}-DOF"
+
+
+def _looks_like_path(item: str) -> bool:
+    from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES
+
+    return Path(item).suffix.lower() in MJCF_SUFFIXES + URDF_SUFFIXES or os.sep in item
+
+
+def resolve_robots(
+    robots: str | os.PathLike | Sequence, config: TrainConfig
+) -> list[tuple[Any, str]]:
+    """(Robot, label) per evaluation robot (module docstring), duplicates removed.
+
+    ``robots``: one item or a sequence of items, each a split name, a registered robot name,
+    a path to an MJCF/URDF file or a Robot."""
+    from robots import registry
+    from robots.io import load_robot
+    from robots.model import Robot
+
+    items = [robots] if isinstance(robots, (str, os.PathLike, Robot)) else list(robots)
+    if not items:
+        raise ValueError("no robots to evaluate")
+    fam = registry.family(config.family)
+    train = set(config.robots or ())
+    out: list[_Target] = []
+
+    def label(r: Robot) -> str:
+        if r.name in train:
+            return "train"
+        if r.tags.get("ood"):
+            return "ood"
+        return "test"
+
+    for item in items:
+        if isinstance(item, Robot):
+            out.append(_Target(item, label(item) if item.name in fam else "custom"))
+        elif isinstance(item, str) and item in SPLITS:
+            picked = fam.split(item)
+            if not picked:
+                raise ValueError(f"family {config.family!r} has no robots in split {item!r}")
+            out += [_Target(r, label(r)) for r in picked]
+        elif isinstance(item, os.PathLike) or (isinstance(item, str) and _looks_like_path(item)):
+            robot = load_robot(item)
+            if robot.name in fam:
+                raise ValueError(
+                    f"robot file {item} names its robot {robot.name!r}, the name of a registered "
+                    f"{config.family}; rename it (e.g. <mujoco model=...>) to tell them apart"
+                )
+            out.append(_Target(robot, "custom"))
+        elif isinstance(item, str):
+            robot = registry.get(item)
+            if robot.family != config.family:
+                raise ValueError(
+                    f"robot {item!r} is a {robot.family}; this run was trained on the "
+                    f"{config.family} family"
+                )
+            out.append(_Target(robot, label(robot)))
+        else:
+            raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
+    seen: dict[str, _Target] = {}
+    for t in out:
+        prev = seen.get(t.robot.name)
+        if prev is not None and prev.robot is not t.robot and prev.robot != t.robot:
+            raise ValueError(f"two different robots are named {t.robot.name!r}")
+        seen.setdefault(t.robot.name, t)
+    return [(t.robot, t.split) for t in seen.values()]
+
+
+def _nearest_training(
+    robot, train_robots: Sequence, family: str
+) -> tuple[float | None, str | None]:
+    from robots.dov import distance
+
+    best: tuple[float | None, str | None] = (None, None)
+    for tr in train_robots:
+        if tr.name == robot.name:
+            return 0.0, tr.name
+        try:
+            d = float(distance(robot, tr, family))
+        except (ValueError, KeyError, TypeError):
+            continue
+        if math.isfinite(d) and (best[0] is None or d < best[0]):
+            best = (d, tr.name)
+    return best
+
+
+@contextlib.contextmanager
+def _action_width(algo, width: int) -> Iterator[None]:
+    """Let ``algo.predict`` emit ``width`` actions for robots with more actuators than it was
+    trained with (CASNET has one decoder step per link, so any width works)."""
+    spec = algo.spec
+    if width > spec.max_actuators:
+        algo.spec = dataclasses.replace(spec, max_actuators=width)
+    try:
+        yield
+    finally:
+        algo.spec = spec
+
+
+def _actor(algo):
+    for name in ("policy", "actor"):
+        net = getattr(algo, name, None)
+        if isinstance(net, torch.nn.Module):
+            return net
+    return None
+
+
+def _check_can_act(cfg: TrainConfig, spec, targets: Sequence[tuple[Any, str]]) -> None:
+    if cfg.policy == "casnet":
+        return
+    too_big = [r.name for r, _ in targets
+               if r.nu > spec.max_actuators or len(r.limbs) > spec.max_limbs]
+    if too_big:
+        raise ValueError(
+            f"the {METHOD_NAMES.get(cfg.policy, cfg.policy)} policy of this run was built for at "
+            f"most {spec.max_actuators} actuators and {spec.max_limbs} limbs and cannot act for "
+            f"{too_big} (a zero-padded MLP cannot grow; CASNET can)"
+        )
+
+
+def _run_episodes(
+    env,
+    act: Callable,
+    seed: int,
+    phase: str,
+    progress_fn: ProgressFn | None,
+    represent: Callable | None = None,
+) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]]]:
+    """One episode per world. Returns returns (B,), successes (B,) or None, and the
+    representation samples [(world ids (n,), rows (n, D))]."""
+    obs = env.reset(seed=seed)
+    B = env.num_envs
+    T = int(env.task.max_steps)
+    ret = torch.zeros(B, dtype=torch.float64)
+    done = torch.zeros(B, dtype=torch.bool)
+    success = torch.zeros(B, dtype=torch.float64)
+    has_success = False
+    reps: list[tuple[np.ndarray, np.ndarray]] = []
+    t = 0
+    with torch.no_grad():
+        while not bool(done.all()):
+            if t > T:
+                raise RuntimeError(f"evaluation episodes ran past the task's {T} steps")
+            if represent is not None and t % REPRESENTATION_EVERY == 0:
+                live = (~done).nonzero().flatten()
+                if live.numel():
+                    rows = represent(obs)
+                    reps.append((live.numpy(), rows[live].detach().cpu().double().numpy()))
+            obs, r, term, trunc, info = env.step(act(obs))
+            r = r.detach().cpu().double()
+            ret += torch.where(done, torch.zeros((), dtype=torch.float64), r)
+            ended = (term.cpu() | trunc.cpu()) & ~done
+            if "is_success" in info:
+                has_success = True
+                s = info["is_success"].detach().cpu().double()
+                success = torch.where(ended, s, success)
+            done |= ended
+            t += 1
+            if progress_fn is not None:
+                progress_fn(Progress(phase, t, T))
+    return ret.numpy(), (success.numpy() if has_success else None), reps
+
+
+def _results(
+    method: str,
+    targets: Sequence[tuple[Any, str]],
+    cfg: TrainConfig,
+    episodes: int,
+    seed: int,
+    returns: np.ndarray,
+    successes: np.ndarray | None,
+) -> EvalResults:
+    from robots import registry
+
+    fam = registry.family(cfg.family)
+    train = [fam.get(n) if n in fam else None for n in (cfg.robots or ())]
+    train = [r for r in train if r is not None]
+    out = []
+    for i, (robot, split) in enumerate(targets):
+        sl = slice(i * episodes, (i + 1) * episodes)
+        d, near = _nearest_training(robot, train, cfg.family)
+        out.append(
+            RobotEval(
+                robot=robot.name,
+                split=split,
+                group=_dov_group(robot),
+                returns=returns[sl].copy(),
+                successes=None if successes is None else successes[sl].copy(),
+                dov_distance=d,
+                nearest_train=near,
+                dof=int(robot.dof),
+            )
+        )
+    return EvalResults(method, out, episodes, seed)
+
+
+def evaluate(
+    run_dir: str | os.PathLike,
+    robots: str | os.PathLike | Sequence = ("train", "test"),
+    *,
+    episodes: int = 10,
+    seed: int = 12345,
+    deterministic: bool = True,
+    device: str = "cpu",
+    save: bool = False,
+    representations: bool = False,
+    progress_fn: ProgressFn | None = None,
+) -> EvalResults:
+    """Evaluate a trained run on ``robots`` (module docstring), zero-shot.
+
+    Args:
+        run_dir: a run directory written by :func:`train`.
+        robots: split names, registered names, MJCF/URDF paths or Robot objects.
+        episodes: episodes per robot.
+        seed: seed of the episodes (goals); same seed, same episodes for every method.
+        deterministic: act with the policy's mean action (else sample).
+        device: torch device of the evaluation.
+        save: merge the results into ``<run>/eval.json`` (entries of the same robots replaced).
+        representations: also collect the policy's robot-level representations every
+            ``REPRESENTATION_EVERY`` steps (CASNET: the top encoder's final hidden state) and,
+            with ``save``, write ``<run>/representations.safetensors``.
+        progress_fn: called with ``Progress("eval", step, episode_steps)``.
+
+    Returns:
+        EvalResults with one RobotEval per robot.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    run = Path(run_dir)
+    cfg = load_run_config(run)
+    algo = load_algorithm(run)
+    _check_algo_device(type(algo), device)
+    targets = resolve_robots(robots, cfg)
+    spec = algo.spec
+    _check_can_act(cfg, spec, targets)
+    names = list(spec.robot_names)
+
+    ids = []
+    for robot, _ in targets:
+        if robot.name in names:
+            rid = names.index(robot.name)
+        else:
+            from robots import registry
+
+            fam = registry.family(cfg.family)
+            train = [fam.get(n) for n in names if n in fam]
+            _, near = _nearest_training(robot, train, cfg.family)
+            rid = names.index(near) if near in names else 0
+        ids += [rid] * episodes
+    robot_ids = torch.tensor(ids, dtype=torch.long)
+
+    with _torch_threads(cfg.threads):
+        env = make_env(cfg, [r for r, _ in targets], episodes, device=device)
+        try:
+            width = env.max_actuators
+            actor = _actor(algo)
+
+            def act(obs):
+                with _action_width(algo, width):
+                    a = algo.predict(obs, deterministic=deterministic, robot=robot_ids)
+                return a[:, :width]
+
+            represent = None
+            if representations and actor is not None and hasattr(actor, "represent"):
+                probe = actor.represent(algo.normalizer.normalize(env.reset(seed=seed)), robot_ids)
+                if "robot" in probe:
+
+                    def represent(obs):
+                        rep = actor.represent(algo.normalizer.normalize(obs), robot_ids)
+                        return rep["robot"]
+
+            with _global_rng_preserved():
+                rets, succ, reps = _run_episodes(env, act, seed, "eval", progress_fn, represent)
+        finally:
+            env.close()
+    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ)
+    if reps:
+        world_robot = [r.name for r, _ in targets for _ in range(episodes)]
+        group = {r.name: _dov_group(r) for r, _ in targets}
+        rows = np.concatenate([x for _, x in reps])
+        who = [world_robot[w] for ws, _ in reps for w in ws]
+        if len(rows) > MAX_REPRESENTATION_ROWS:
+            keep = np.random.default_rng(seed).choice(len(rows), MAX_REPRESENTATION_ROWS,
+                                                      replace=False)
+            keep.sort()
+            rows, who = rows[keep], [who[i] for i in keep]
+        res.representations = rows
+        res.rep_robots = who
+        res.rep_labels = [group[n] for n in who]
+    if save:
+        write_eval(run, res)
+        if res.representations is not None:
+            _write_representations(run, res)
+    return res
+
+
+def evaluate_random(
+    config: TrainConfig | str | os.PathLike,
+    robots: str | os.PathLike | Sequence = ("train", "test"),
+    *,
+    episodes: int = 10,
+    seed: int = 12345,
+    progress_fn: ProgressFn | None = None,
+) -> EvalResults:
+    """The random-policy baseline: actions uniform in each actuator's control range, on the
+    same episodes (goals) as :func:`evaluate` with the same ``seed``.
+
+    Args:
+        config: a TrainConfig or a run directory (its family, backend, features, task and
+            training robots, for labels and DOV distances).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
+    targets = resolve_robots(robots, cfg)
+    g = torch.Generator().manual_seed(int(seed) + 7919)
+    with _torch_threads(cfg.threads):
+        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
+        try:
+            lo = env.ctrl_low.to(torch.float32)
+            hi = env.ctrl_high.to(torch.float32)
+
+            def act(obs):
+                u = torch.rand(lo.shape, generator=g)
+                return lo + (hi - lo) * u
+
+            rets, succ, _ = _run_episodes(env, act, seed, "baseline", progress_fn)
+        finally:
+            env.close()
+    return _results("Random", targets, cfg, episodes, seed, rets, succ)
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing results (the run-directory contract of analysis/rundir.py)
+
+
+def _eval_entry(r: RobotEval) -> dict:
+    e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
+    if r.successes is not None:
+        e["successes"] = [float(x) for x in r.successes]
+    if r.split in ("train", "test"):
+        e["split"] = r.split
+    if r.group is not None:
+        e["group"] = r.group
+    if r.dov_distance is not None:
+        e["dov_distance"] = float(r.dov_distance)
+    return e
+
+
+def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool = True) -> Path:
+    """Write ``<run>/eval.json`` (atomically). With ``merge``, entries already there for other
+    robots are kept and those for the same robots replaced.
+
+    The file's ``split`` is ``"train"`` or ``"test"`` (zero-shot within the paper's table);
+    ``"ood"`` and ``"custom"`` robots carry no split (the contract knows only those two)."""
+    path = Path(run_dir) / "eval.json"
+    entries: list[dict] = []
+    if merge and path.is_file():
+        try:
+            old = json.loads(path.read_text())
+            entries = [e for e in old.get("robots", []) if isinstance(e, dict)]
+        except (json.JSONDecodeError, AttributeError):
+            entries = []
+    new = {r.robot: _eval_entry(r) for r in results.robots}
+    merged = [new.pop(e.get("robot")) if e.get("robot") in new else e for e in entries]
+    merged += list(new.values())
+    doc = {"format": EVAL_FORMAT, "version": EVAL_VERSION, "method": results.method,
+           "robots": merged}
+    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
+    return path
+
+
+def _write_representations(run_dir: str | os.PathLike, results: EvalResults) -> Path:
+    from safetensors.numpy import save_file
+
+    path = Path(run_dir) / "representations.safetensors"
+    x = np.ascontiguousarray(results.representations, dtype=np.float32)
+    meta = {"labels": json.dumps(list(results.rep_labels)),
+            "robots": json.dumps(list(results.rep_robots))}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        save_file({"representations": x}, tmp, metadata=meta)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_baseline_run(
+    out_dir: str | os.PathLike, results: EvalResults, config: TrainConfig
+) -> Path:
+    """A run directory holding only a baseline's evaluation (config.json + eval.json), so the
+    report compares it like any other run (e.g. ``<run>/baselines/random``)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = results.method.lower()
+    doc = {
+        "name": name,
+        "method": results.method,
+        "family": config.family,
+        "seed": int(results.seed),
+        "policy": name,
+        "train_robots": list(config.robots or ()),
+        "eval_episodes": results.episodes,
+        "eval_seed": results.seed,
+    }
+    _atomic_write(out / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_eval(out, results, merge=False)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Comparison with the random policy
+
+
+def reward_upper_bound(config: TrainConfig) -> float | None:
+    """The largest episode return the family's reward allows, if it has one: 0 for reachers
+    (reward = -distance - control cost <= 0), ``max_steps`` for manipulators (+1 per step at
+    most), None for crawlers (unbounded speed reward)."""
+    from casnet_warp.envs.tasks import make_task
+
+    if config.family == "reacher":
+        return 0.0
+    if config.family == "manipulator":
+        return float(make_task("manipulator", **config.task).max_steps)
+    return None
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One robot: the policy's return against the random policy's.
+
+    ``score`` = 100 (R - R_random) / (R_best - R_random): 0 % is random actions, 100 % the
+    reference ``R_best`` (by default the reward's upper bound, see
+    :func:`reward_upper_bound`; the paper uses expert policies there). None without one."""
+
+    robot: str
+    split: str
+    mean: float
+    std: float
+    random_mean: float
+    random_std: float
+    score: float | None
+    dov_distance: float | None
+
+
+def compare_with_random(
+    results: EvalResults,
+    random_results: EvalResults,
+    best: float | dict[str, float] | None = None,
+) -> list[ComparisonRow]:
+    """Per-robot rows comparing ``results`` with ``random_results`` (same robots)."""
+    rows = []
+    for r in results.robots:
+        rnd = random_results[r.robot]
+        ref = best.get(r.robot) if isinstance(best, dict) else best
+        score = None
+        if ref is not None and ref != rnd.mean:
+            score = 100.0 * (r.mean - rnd.mean) / (ref - rnd.mean)
+        rows.append(ComparisonRow(r.robot, r.split, r.mean, r.std, rnd.mean, rnd.std, score,
+                                  r.dov_distance))
+    return rows

@@ -1,0 +1,533 @@
+"""The training configuration: one dataclass, every field documented, saved beside the run.
+
+:class:`TrainConfig` says what to train (family, robots, algorithm, network), with which budget
+and hyperparameters, where to write it and how to evaluate it at the end. Fields left at their
+"resolve" defaults (``robots=None``, ``algo=""``, ``total_steps=None``) are filled in by
+:meth:`TrainConfig.resolved` from the family and the paper, and the resolved config is what a
+run directory's ``config.json`` holds (cleanrl's habit: the run says exactly how it was made).
+
+Paper defaults (appendix, "Hyperparameters"), per family:
+
+============  ==========  =============================================================
+family        algorithm   budget (``total_steps`` default, env steps summed over worlds)
+============  ==========  =============================================================
+reacher       PPO         "Total episodes 2000", read as 2000 episodes per training robot:
+                          2000 x 300 steps x n_robots (3 M for the 5 training reachers)
+crawler       SAC         "Total num-steps 200000"
+manipulator   DDPG+HER    "Total num-steps 625000"
+============  ==========  =============================================================
+
+The algorithm hyperparameters default to the algorithm's own config dataclass
+(:class:`casnet_warp.algos.ppo.PPOConfig`, ``SACConfig``, ``DDPGHERConfig``), whose defaults are
+the paper's tables plus documented choices for what the paper leaves open; ``hparams`` overrides
+any of its fields by name. A budget stated in episodes of another family's length scales with
+``task["max_steps"]``.
+
+Validation collects every problem and raises one :class:`ConfigError` naming each field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ALGOS",
+    "POLICIES",
+    "BACKENDS",
+    "SPLITS",
+    "METHOD_NAMES",
+    "ConfigError",
+    "TrainConfig",
+    "algo_config_class",
+    "default_algo",
+    "paper_total_steps",
+    "check_device",
+]
+
+ALGOS = ("ppo", "sac", "ddpg_her")
+POLICIES = ("casnet", "expert", "hcp_e", "hcp_i")
+BACKENDS = ("warp", "mjwarp", "mujoco")
+SPLITS = ("train", "test", "ood")
+#: Display name of each policy architecture (the method column of the report's tables).
+METHOD_NAMES = {"casnet": "CASNET", "expert": "Expert", "hcp_e": "HCP-E", "hcp_i": "HCP-I"}
+#: The paper's algorithm per family (appendix hyperparameter tables).
+PAPER_ALGO = {"reacher": "ppo", "crawler": "sac", "manipulator": "ddpg_her"}
+#: Algorithms that need goal-conditioned envs (hindsight relabelling).
+GOAL_ALGOS = ("ddpg_her",)
+GOAL_FAMILIES = ("manipulator",)
+#: Keys that config.json holds beside the TrainConfig fields (the run-directory contract's
+#: ``method``, ``train_robots``, ``test_robots``; provenance).
+RUN_EXTRA_KEYS = ("method", "train_robots", "test_robots", "casnet_warp_version", "resolved")
+
+PAPER_REACHER_EPISODES = 2000
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names every offending field."""
+
+
+def default_algo(family: str) -> str:
+    """The paper's learning algorithm for ``family`` (PPO where the paper names none)."""
+    return PAPER_ALGO.get(family, "ppo")
+
+
+def algo_config_class(algo: str) -> type:
+    """The hyperparameter dataclass of ``algo`` (``"ppo"``, ``"sac"``, ``"ddpg_her"``)."""
+    if algo == "ppo":
+        from casnet_warp.algos.ppo import PPOConfig
+
+        return PPOConfig
+    if algo == "sac":
+        from casnet_warp.algos.sac import SACConfig
+
+        return SACConfig
+    if algo == "ddpg_her":
+        from casnet_warp.algos.ddpg_her import DDPGHERConfig
+
+        return DDPGHERConfig
+    raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
+
+
+def paper_total_steps(algo: str, n_robots: int, episode_steps: int) -> int:
+    """The paper's training budget in env steps summed over all worlds (module docstring)."""
+    if algo == "ppo":
+        return PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
+    if algo == "sac":
+        return 200_000
+    if algo == "ddpg_her":
+        return 625_000
+    raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
+
+
+_DEVICE_RE = re.compile(r"^(cpu|cuda(:\d+)?)$")
+
+
+def check_device(device: str) -> str:
+    """Validate a torch device string and that it exists here; returns it.
+
+    Raises ConfigError for anything but ``"cpu"``, ``"cuda"``, ``"cuda:N"``, and for a CUDA
+    device on a machine where torch sees none (or fewer than N + 1)."""
+    if not isinstance(device, str) or not _DEVICE_RE.match(device):
+        raise ConfigError(f"device: {device!r} is not a device; use 'cpu', 'cuda' or 'cuda:N'")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ConfigError(
+                f"device: {device!r} was asked for, but torch sees no CUDA device on this "
+                "machine (torch.cuda.is_available() is False); use --device cpu"
+            )
+        idx = int(device.split(":")[1]) if ":" in device else 0
+        if idx >= torch.cuda.device_count():
+            raise ConfigError(
+                f"device: {device!r} does not exist; this machine has "
+                f"{torch.cuda.device_count()} CUDA device(s)"
+            )
+    return device
+
+
+def _json_value(v: Any) -> Any:
+    if isinstance(v, tuple):
+        return [_json_value(x) for x in v]
+    if isinstance(v, list):
+        return [_json_value(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _json_value(x) for k, x in v.items()}
+    return v
+
+
+@dataclass
+class TrainConfig:
+    """Everything one training run needs (the CLI's ``casnet-warp train`` flags map onto it)."""
+
+    family: str = "reacher"
+    """Robot family: ``"reacher"``, ``"crawler"`` or ``"manipulator"``."""
+    robots: tuple[str, ...] | None = None
+    """Registered robot names to train on; None: the family's training split (the paper's
+    starred robots, e.g. Reacher-v10, v20, v30, v40, v50)."""
+    algo: str = ""
+    """Learning algorithm ``"ppo"``, ``"sac"`` or ``"ddpg_her"``; "": the paper's choice for
+    the family (reacher PPO, crawler SAC, manipulator DDPG+HER)."""
+    policy: str = "casnet"
+    """Network architecture: ``"casnet"``, ``"expert"``, ``"hcp_e"`` or ``"hcp_i"``."""
+    seed: int = 1
+    """Seed of everything random (networks, sampling, env goals); the paper used 1, 2 and 3."""
+    total_steps: int | None = None
+    """Training budget in environment steps summed over all worlds; None: the paper's budget
+    (module docstring). A resumed run trains until this absolute count."""
+    time_limit_s: float | None = None
+    """Stop learning after this many seconds of wall time even if ``total_steps`` is not
+    reached (the quickstart's minutes budget); None: no limit. A run stopped this way is
+    still complete: it is checkpointed and evaluated."""
+    worlds_per_robot: int = 16
+    """Parallel worlds (environments) per training robot; num_envs = worlds x robots."""
+    device: str = "cpu"
+    """Torch device for networks and observations: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``."""
+    threads: int = 1
+    """Torch CPU threads. 1 by default: the networks are small and the physics runs on its
+    own thread, so more torch threads mostly contend for the cores (measured here on a shared
+    2-core machine: a CASNET forward of 40 reachers took 4.6 ms with 1 thread, 58-170 ms with
+    2)."""
+    out: str = "runs/casnet"
+    """Run directory (``runs/<name>``): config.json, progress.csv, TensorBoard events,
+    checkpoint/, eval.json, representations.safetensors."""
+    name: str = ""
+    """Run name shown in reports; "": the run directory's name."""
+    backend: str | None = None
+    """Physics backend ``"warp"``, ``"mjwarp"`` or ``"mujoco"``; None: the family's default
+    (Warp kernels for reachers and manipulators, MuJoCo C for crawlers)."""
+    features: str = "paper"
+    """Observation feature set (``kinematics.features.FEATURE_SETS``): ``"paper"`` (the paper's
+    per-link state) or ``"rich"`` (adds forward-kinematics positions and the fingertip)."""
+    task: dict = field(default_factory=dict)
+    """Overrides of the family's task (``casnet_warp.envs.tasks``), e.g. ``{"max_steps": 100}``."""
+    hparams: dict = field(default_factory=dict)
+    """Overrides of the algorithm's hyperparameters by field name (e.g. ``{"n_steps": 128}``
+    for PPO); resolved to the full set, paper values for the rest."""
+    net: dict = field(default_factory=dict)
+    """Network keyword arguments per role, e.g. ``{"policy": {"encoder_hidden": 32}}``
+    (roles: ``policy``, ``value``, ``q``)."""
+    checkpoint_every: int = 10
+    """Write a checkpoint every this many algorithm iterations (and always at the end); 0:
+    only at the end."""
+    log_formats: tuple[str, ...] = ("csv", "tensorboard")
+    """Training log outputs: ``"csv"`` (progress.csv) and/or ``"tensorboard"``."""
+    eval_splits: tuple[str, ...] = ("train", "test")
+    """Splits of the family evaluated when training ends (``"train"``, ``"test"``, ``"ood"``);
+    the training robots are always included. Empty: no final evaluation."""
+    eval_episodes: int = 10
+    """Evaluation episodes per robot (one world per episode, deterministic actions)."""
+    eval_seed: int = 12345
+    """Seed of the evaluation episodes (goals), the same for every method compared."""
+    save_representations: bool = True
+    """Save the policy's robot-level representations over evaluation states
+    (representations.safetensors, for the report's t-SNE/PCA) when the network has them."""
+
+    # -- conversion ------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """JSON-able dict of every field (tuples as lists)."""
+        return {f.name: _json_value(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def to_json(self, indent: int | None = 1) -> str:
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, d: dict, *, ignore: tuple[str, ...] = ()) -> TrainConfig:
+        """Build from a dict (the inverse of :meth:`to_dict`), validating names and types.
+
+        Args:
+            d: field name -> value; lists are accepted for tuple fields.
+            ignore: extra keys to drop silently (e.g. the run directory's ``method``).
+        Raises:
+            ConfigError: unknown fields (with close names) or values of the wrong type.
+        """
+        if not isinstance(d, dict):
+            raise ConfigError(f"a config must be a JSON object, got {type(d).__name__}")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        errors = []
+        for k in d:
+            if k not in fields and k not in ignore:
+                close = difflib.get_close_matches(str(k), list(fields), n=3, cutoff=0.6)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                errors.append(f"unknown field {k!r}{hint}")
+        kwargs = {}
+        for name in fields:
+            if name not in d:
+                continue
+            v = d[name]
+            err = _type_error(name, v)
+            if err:
+                errors.append(err)
+                continue
+            if name in _TUPLE_FIELDS and isinstance(v, list):
+                v = tuple(v)
+            kwargs[name] = v
+        if errors:
+            raise ConfigError("invalid config: " + "; ".join(errors))
+        return cls(**kwargs)
+
+    @classmethod
+    def from_json(cls, text: str, *, ignore: tuple[str, ...] = ()) -> TrainConfig:
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"config is not valid JSON: {exc}") from None
+        return cls.from_dict(d, ignore=ignore)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(self.to_json() + "\n")
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TrainConfig:
+        """Read a config file, or a run directory's config.json (its extra keys ignored)."""
+        p = Path(path)
+        if p.is_dir():
+            p = p / "config.json"
+        if not p.is_file():
+            raise FileNotFoundError(f"no config file at {p}")
+        return cls.from_json(p.read_text(), ignore=RUN_EXTRA_KEYS)
+
+    def replace(self, **changes) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    # -- meaning ---------------------------------------------------------------------------------
+    @property
+    def method(self) -> str:
+        """Display name of the policy (CASNET, Expert, HCP-E, HCP-I)."""
+        return METHOD_NAMES.get(self.policy, self.policy)
+
+    @property
+    def run_name(self) -> str:
+        return self.name or Path(self.out).name or "run"
+
+    def validate(self) -> TrainConfig:
+        """Check every field; raise one ConfigError listing all problems. Returns self."""
+        errors = self._problems()
+        if errors:
+            raise ConfigError("invalid config: " + "; ".join(errors))
+        return self
+
+    def _problems(self) -> list[str]:
+        from robots import registry
+
+        errors: list[str] = []
+        for name in dataclasses.fields(self):
+            err = _type_error(name.name, getattr(self, name.name))
+            if err:
+                errors.append(err)
+        if errors:
+            return errors
+        fams = registry.families()
+        if self.family not in fams:
+            errors.append(f"family: unknown family {self.family!r}; choose from {', '.join(fams)}")
+            return errors
+        if self.robots is not None:
+            if not self.robots:
+                errors.append("robots: the list is empty (leave it unset for the training split)")
+            fam = registry.family(self.family)
+            for r in self.robots:
+                if r not in fam:
+                    close = difflib.get_close_matches(r, fam.names(), n=3, cutoff=0.5)
+                    hint = f" (close: {', '.join(close)})" if close else ""
+                    errors.append(f"robots: no robot {r!r} in family {self.family!r}{hint}")
+            dup = sorted({r for r in self.robots if self.robots.count(r) > 1})
+            if dup:
+                errors.append(f"robots: listed twice: {dup}")
+        if self.algo and self.algo not in ALGOS:
+            errors.append(f"algo: unknown algorithm {self.algo!r}; choose from {', '.join(ALGOS)}")
+        algo = self.algo or default_algo(self.family)
+        if algo in GOAL_ALGOS and self.family not in GOAL_FAMILIES:
+            errors.append(
+                f"algo: {algo!r} needs a goal-conditioned family ({', '.join(GOAL_FAMILIES)}); "
+                f"family {self.family!r} has no goals to relabel"
+            )
+        if self.policy not in POLICIES:
+            errors.append(
+                f"policy: unknown architecture {self.policy!r}; choose from {', '.join(POLICIES)}"
+            )
+        if self.seed < 0:
+            errors.append(f"seed: must be >= 0, got {self.seed}")
+        if self.total_steps is not None and self.total_steps < 1:
+            errors.append(f"total_steps: must be >= 1, got {self.total_steps}")
+        if self.time_limit_s is not None and not (self.time_limit_s > 0):
+            errors.append(f"time_limit_s: must be > 0, got {self.time_limit_s}")
+        if self.worlds_per_robot < 1:
+            errors.append(f"worlds_per_robot: must be >= 1, got {self.worlds_per_robot}")
+        if self.threads < 1:
+            errors.append(f"threads: must be >= 1, got {self.threads}")
+        if not _DEVICE_RE.match(self.device):
+            errors.append(f"device: {self.device!r} is not a device; use 'cpu', 'cuda' or 'cuda:N'")
+        if not self.out.strip():
+            errors.append("out: the run directory must not be empty")
+        if self.backend is not None and self.backend not in BACKENDS:
+            errors.append(f"backend: unknown backend {self.backend!r}; choose from "
+                          f"{', '.join(BACKENDS)} (or leave unset)")
+        from kinematics.features import FEATURE_SETS
+
+        known_feats = FEATURE_SETS.get(self.family, {})
+        if self.features not in known_feats:
+            errors.append(f"features: no feature set {self.features!r} for family "
+                          f"{self.family!r}; choose from {', '.join(known_feats)}")
+        errors += _task_problems(self.family, self.task)
+        if algo in ALGOS:
+            errors += _hparam_problems(algo, self.hparams)
+        bad_roles = sorted(set(self.net) - {"policy", "value", "q"})
+        if bad_roles:
+            errors.append(f"net: unknown roles {bad_roles}; use 'policy', 'value', 'q'")
+        for role, kw in self.net.items():
+            if not isinstance(kw, dict):
+                errors.append(f"net.{role}: must be a dict of keyword arguments")
+        if self.checkpoint_every < 0:
+            errors.append(f"checkpoint_every: must be >= 0, got {self.checkpoint_every}")
+        bad_fmt = sorted(set(self.log_formats) - {"csv", "tensorboard"})
+        if bad_fmt:
+            errors.append(f"log_formats: unknown {bad_fmt}; use 'csv', 'tensorboard'")
+        bad_split = sorted(set(self.eval_splits) - set(SPLITS))
+        if bad_split:
+            errors.append(f"eval_splits: unknown {bad_split}; use {', '.join(SPLITS)}")
+        if self.eval_episodes < 1:
+            errors.append(f"eval_episodes: must be >= 1, got {self.eval_episodes}")
+        if self.eval_seed < 0:
+            errors.append(f"eval_seed: must be >= 0, got {self.eval_seed}")
+        return errors
+
+    def resolved(self) -> TrainConfig:
+        """Validate, then fill every "resolve" default: robots (training split), algo (the
+        paper's), total_steps (the paper's budget), hparams (all fields of the algorithm's
+        config, paper values where not overridden), name (the run directory's)."""
+        self.validate()
+        from casnet_warp.envs.tasks import make_task
+        from robots import registry
+
+        robots = tuple(self.robots) if self.robots else tuple(registry.names(self.family, "train"))
+        algo = self.algo or default_algo(self.family)
+        cls = algo_config_class(algo)
+        hp = dataclasses.asdict(cls(**_hparam_values(cls, self.hparams)))
+        task = make_task(self.family, **self.task)
+        total = self.total_steps
+        if total is None:
+            total = paper_total_steps(algo, len(robots), task.max_steps)
+        return dataclasses.replace(
+            self,
+            robots=robots,
+            algo=algo,
+            total_steps=int(total),
+            hparams=_json_value(hp),
+            name=self.run_name,
+            log_formats=tuple(self.log_formats),
+            eval_splits=tuple(self.eval_splits),
+        )
+
+    def algo_config(self) -> Any:
+        """The algorithm's hyperparameter dataclass instance (paper defaults + ``hparams``)."""
+        algo = self.algo or default_algo(self.family)
+        cls = algo_config_class(algo)
+        return cls(**_hparam_values(cls, self.hparams))
+
+    def training_identity(self) -> dict:
+        """Fields that must agree between a run and its resumption (everything that changes
+        what is learned; not the budget, device, output or evaluation settings)."""
+        d = self.resolved().to_dict()
+        keep = ("family", "robots", "algo", "policy", "seed", "worlds_per_robot", "backend",
+                "features", "task", "hparams", "net")
+        return {k: d[k] for k in keep}
+
+
+_TUPLE_FIELDS = ("robots", "log_formats", "eval_splits")
+
+_FIELD_TYPES: dict[str, tuple] = {
+    "family": (str,),
+    "robots": (tuple, list, type(None)),
+    "algo": (str,),
+    "policy": (str,),
+    "seed": (int,),
+    "total_steps": (int, type(None)),
+    "time_limit_s": (int, float, type(None)),
+    "worlds_per_robot": (int,),
+    "device": (str,),
+    "threads": (int,),
+    "out": (str,),
+    "name": (str,),
+    "backend": (str, type(None)),
+    "features": (str,),
+    "task": (dict,),
+    "hparams": (dict,),
+    "net": (dict,),
+    "checkpoint_every": (int,),
+    "log_formats": (tuple, list),
+    "eval_splits": (tuple, list),
+    "eval_episodes": (int,),
+    "eval_seed": (int,),
+    "save_representations": (bool,),
+}
+
+
+def _type_error(name: str, v: Any) -> str | None:
+    want = _FIELD_TYPES.get(name)
+    if want is None:
+        return None
+    # bool is an int subclass; a bool where a count is wanted is a mistake.
+    if isinstance(v, bool) and bool not in want:
+        return f"{name}: expected {_type_names(want)}, got a boolean ({v})"
+    if not isinstance(v, want):
+        return f"{name}: expected {_type_names(want)}, got {type(v).__name__} ({v!r})"
+    if isinstance(v, float) and not math.isfinite(v):
+        return f"{name}: must be finite, got {v}"
+    if name in _TUPLE_FIELDS and v is not None and not all(isinstance(x, str) for x in v):
+        return f"{name}: expected a list of strings, got {v!r}"
+    return None
+
+
+def _type_names(types: tuple) -> str:
+    names = {tuple: "a list", list: "a list", type(None): "null", int: "an integer",
+             float: "a number", str: "a string", dict: "an object", bool: "true/false"}
+    return " or ".join(dict.fromkeys(names.get(t, t.__name__) for t in types))
+
+
+def _hparam_values(cls: type, overrides: dict) -> dict:
+    """Overrides converted to the dataclass's field types (lists -> tuples)."""
+    out = {}
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    for k, v in overrides.items():
+        if isinstance(v, list) and (isinstance(defaults.get(k), tuple) or defaults.get(k) is None):
+            v = tuple(v)
+        out[k] = v
+    return out
+
+
+def _hparam_problems(algo: str, hparams: dict) -> list[str]:
+    cls = algo_config_class(algo)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    errors = []
+    for k, v in hparams.items():
+        if k not in fields:
+            close = difflib.get_close_matches(str(k), list(fields), n=3, cutoff=0.5)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            errors.append(
+                f"hparams: {algo} has no hyperparameter {k!r}{hint}; known: {', '.join(fields)}"
+            )
+            continue
+        default = fields[k].default
+        if default is dataclasses.MISSING or default is None or v is None:
+            continue
+        if isinstance(default, bool):
+            ok = isinstance(v, bool)
+        elif isinstance(default, int):
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        elif isinstance(default, float):
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        elif isinstance(default, str):
+            ok = isinstance(v, str)
+        elif isinstance(default, tuple):
+            ok = isinstance(v, (list, tuple))
+        else:
+            ok = True
+        if not ok:
+            errors.append(
+                f"hparams.{k}: expected {type(default).__name__} like the default "
+                f"{default!r}, got {v!r}"
+            )
+    return errors
+
+
+def _task_problems(family: str, task: dict) -> list[str]:
+    from casnet_warp.envs.tasks import make_task
+
+    try:
+        make_task(family, **task)
+    except TypeError as exc:
+        return [f"task: {exc}"]
+    except (ValueError, KeyError) as exc:
+        return [f"task: {exc}"]
+    return []
