@@ -51,6 +51,7 @@ def _scalar(dtype: str):
 def model_struct(dtype: str, nlink: int):
     """The Warp struct of per-world model arrays for one (dtype, nlink) (cached)."""
     S = _scalar(dtype)
+    vec2 = wp.types.vector(2, S)
     vec3 = wp.types.vector(3, S)
     vec6 = wp.types.vector(6, S)
     mat33 = wp.types.matrix((3, 3), S)
@@ -92,6 +93,15 @@ def model_struct(dtype: str, nlink: int):
         lim_k: wp.array(dtype=S)
         lim_b: wp.array(dtype=S)
         fr_b: wp.array(dtype=S)
+        planar: wp.array(dtype=int)
+        pl_sign: wp.array2d(dtype=S)
+        pl_dir: wp.array2d(dtype=vec2)
+        pl_e1: wp.array2d(dtype=vec3)
+        pl_e2: wp.array2d(dtype=vec3)
+        pl_n: wp.array2d(dtype=vec3)
+        pl_root: wp.array2d(dtype=vec2)
+        pl_grav: wp.array(dtype=vec2)
+        body_planar: wp.array2d(dtype=vec3)
 
     return Model
 
@@ -119,6 +129,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
     RK4 = integrator == "RK4"
     FS = int(frame_skip)
 
+    vec2 = wp.types.vector(2, S)
     vec3 = wp.types.vector(3, S)
     vec6 = wp.types.vector(6, S)
     mat33 = wp.types.matrix((3, 3), S)
@@ -148,9 +159,16 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
 
     # ------------------------------------------------------------------ linear algebra
     @wp.func
-    def _chol(A: matNN, dq: vecN, n: int) -> matNN:
-        """Lower Cholesky factor of A + diag(dq) (leading n x n block; lower triangle of A)."""
+    def _chol(A: matNN, dq: vecN, n: int):
+        """Cholesky factor of A + diag(dq) (leading n x n block, lower triangle of A read).
+
+        Returns:
+            (L, 1 / diag(L)): the strictly lower part of L and the inverse diagonal, so that
+            solves multiply instead of divide (the factorisation is a serial dependency
+            chain; divisions and square roots dominate its latency).
+        """
         L = matNN()
+        invd = vecN()
         for i in range(wp.static(N)):
             if i < n:
                 for j in range(wp.static(i + 1)):
@@ -158,20 +176,20 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                     for k in range(wp.static(j)):
                         s = s - L[i, k] * L[j, k]
                     if wp.static(i == j):
-                        L[i, i] = wp.sqrt(s + dq[i])
+                        invd[i] = S(1.0) / wp.sqrt(s + dq[i])
                     else:
-                        L[i, j] = s / L[j, j]
-        return L
+                        L[i, j] = s * invd[j]
+        return L, invd
 
     @wp.func
-    def _chol_solve(L: matNN, b: vecN, n: int) -> vecN:
+    def _chol_solve(L: matNN, invd: vecN, b: vecN, n: int) -> vecN:
         y = vecN()
         for i in range(wp.static(N)):
             if i < n:
                 s = b[i]
                 for k in range(wp.static(i)):
                     s = s - L[i, k] * y[k]
-                y[i] = s / L[i, i]
+                y[i] = s * invd[i]
         x = vecN()
         for ii in range(wp.static(N)):
             i = wp.static(N - 1 - ii)
@@ -180,7 +198,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 for k in range(wp.static(i + 1), wp.static(N)):
                     if k < n:
                         s = s - L[k, i] * x[k]
-                x[i] = s / L[i, i]
+                x[i] = s * invd[i]
         return x
 
     @wp.func
@@ -318,6 +336,138 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         return M, C
 
     @wp.func
+    def _terms_planar(m: Model, w: int, n: int, q: vecN, qd: vecN):
+        """:func:`_terms` for a planar world: every joint axis is +-n (the plane's normal),
+        so spatial vectors reduce to (angular about n, in-plane linear) and each link's
+        orientation to one angle. Exact for such chains (out-of-plane forces are taken by
+        the joints and never reach qacc); about 5x fewer operations than the 3-D path."""
+        SW = vecN()
+        SX = vecN()
+        SY = vecN()
+        FW = vecN()
+        FX = vecN()
+        FY = vecN()
+        CM = vecN()
+        CHX = vecN()
+        CHY = vecN()
+        CI = vecN()
+        g = m.pl_grav[w]
+        phi = S(0.0)
+        cp = S(1.0)
+        sp = S(0.0)
+        px = S(0.0)
+        py = S(0.0)
+        vw = S(0.0)
+        vx = S(0.0)
+        vy = S(0.0)
+        aw = S(0.0)
+        ax = S(0.0)
+        ay = S(0.0)
+        for i in range(wp.static(N)):
+            if i < n:
+                if m.link_root[w, i] == 1:
+                    r = m.pl_root[w, i]
+                    px = r[0]
+                    py = r[1]
+                    phi = S(0.0)
+                    vw = S(0.0)
+                    vx = S(0.0)
+                    vy = S(0.0)
+                    aw = S(0.0)
+                    ax = -g[0]
+                    ay = -g[1]
+                else:
+                    if wp.static(i > 0):
+                        d = m.length[w, i - 1] * m.pl_dir[w, i - 1]
+                        px = px + cp * d[0] - sp * d[1]
+                        py = py + sp * d[0] + cp * d[1]
+                sg = m.pl_sign[w, i]
+                phi = phi + sg * q[i]
+                cp = wp.cos(phi)
+                sp = wp.sin(phi)
+                bp = m.body_planar[w, i]  # (I about n through the com, com in the plane)
+                cx = px + cp * bp[1] - sp * bp[2]
+                cy = py + sp * bp[1] + cp * bp[2]
+                mass = m.body_mass[w, i]
+                hx = mass * cx
+                hy = mass * cy
+                io = bp[0] + mass * (cx * cx + cy * cy)
+                sx = sg * py
+                sy = -sg * px
+                u = qd[i]
+                uw = sg * u
+                ux = sx * u
+                uy = sy * u
+                vw = vw + uw
+                vx = vx + ux
+                vy = vy + uy
+                ax = ax - vw * uy + uw * vy
+                ay = ay + vw * ux - uw * vx
+                ivx = mass * vx - vw * hy
+                ivy = mass * vy + vw * hx
+                FW[i] = io * aw + hx * ay - hy * ax + vx * ivy - vy * ivx
+                FX[i] = mass * ax - aw * hy - vw * ivy
+                FY[i] = mass * ay + aw * hx + vw * ivx
+                SW[i] = sg
+                SX[i] = sx
+                SY[i] = sy
+                CM[i] = mass
+                CHX[i] = hx
+                CHY[i] = hy
+                CI[i] = io
+        M = matNN()
+        C = vecN()
+        tfw = S(0.0)
+        tfx = S(0.0)
+        tfy = S(0.0)
+        tm = S(0.0)
+        thx = S(0.0)
+        thy = S(0.0)
+        ti = S(0.0)
+        for ii in range(wp.static(N)):
+            i = wp.static(N - 1 - ii)
+            if i < n:
+                child = wp.int32(0)
+                if wp.static(i + 1 < N):
+                    if i + 1 < n:
+                        child = 1 - m.link_root[w, i + 1]
+                fw_i = FW[i]
+                fx_i = FX[i]
+                fy_i = FY[i]
+                cm_i = CM[i]
+                hx_i = CHX[i]
+                hy_i = CHY[i]
+                ci_i = CI[i]
+                if child == 1:
+                    fw_i = fw_i + tfw
+                    fx_i = fx_i + tfx
+                    fy_i = fy_i + tfy
+                    cm_i = cm_i + tm
+                    hx_i = hx_i + thx
+                    hy_i = hy_i + thy
+                    ci_i = ci_i + ti
+                tfw = fw_i
+                tfx = fx_i
+                tfy = fy_i
+                tm = cm_i
+                thx = hx_i
+                thy = hy_i
+                ti = ci_i
+                sw = SW[i]
+                sx = SX[i]
+                sy = SY[i]
+                C[i] = sw * fw_i + sx * fx_i + sy * fy_i
+                fw = ci_i * sw + hx_i * sy - hy_i * sx
+                fx = cm_i * sx - sw * hy_i
+                fy = cm_i * sy + sw * hx_i
+                M[i, i] = sw * fw + sx * fx + sy * fy + m.armature[w, i]
+                limb = m.link_limb[w, i]
+                for j in range(wp.static(i)):
+                    if m.link_limb[w, j] == limb:
+                        M[i, j] = SW[j] * fw + SX[j] * fx + SY[j] * fy
+        return M, C
+
+    @wp.func
     def _frames(m: Model, w: int, n: int, q: vecN):
         """Link frame origins (rows of the returned matrix) and the tip sites' positions."""
         R = wp.identity(n=3, dtype=S)
@@ -421,8 +571,8 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                         r = r + fD[i] * faref[i]
                 dq[i] = d
                 rhs[i] = r
-        L = _chol(M, dq, n)
-        return _chol_solve(L, rhs, n)
+        L, invd = _chol(M, dq, n)
+        return _chol_solve(L, invd, rhs, n)
 
     @wp.func
     def _dphi(
@@ -494,8 +644,9 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         return best
 
     @wp.func
-    def _classify(
+    def _solve_constraints(
         M: matNN,
+        a0: vecN,
         fs: vecN,
         n: int,
         ls: vecN,
@@ -504,8 +655,8 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         fD: vecN,
         faref: vecN,
         floss: vecN,
-    ) -> int:
-        """Active set of MuJoCo's soft-constraint problem (limits + friction loss).
+    ):
+        """MuJoCo's soft-constraint problem for joint limits and friction loss, solved exactly.
 
         Minimises, over qacc a, ``0.5 (a - a0)' M (a - a0) + sum of constraint costs`` with
         ``a0 = M^-1 fs`` (MuJoCo's primal problem; joint rows have unit Jacobians): a limit
@@ -513,25 +664,26 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         (``0.5 D x^2`` for ``|D x| < floss``, linear beyond). Newton's method with an exact
         line search on this convex piecewise-quadratic cost (MuJoCo's algorithm) ends when
         the minimiser of the current piece lies inside that piece, which certifies the
-        global optimum. Only the active set is returned: the kernel recomputes the
-        solution from it by one differentiable solve, so gradients are those of the exact
-        solution (and this function needs no adjoint).
+        global optimum.
+
+        Returns:
+            (active set, 3 bits per DOF (limit active, friction at +bound, at -bound);
+            qacc, the minimiser).
         """
-        L0 = _chol(M, vecN(), n)
-        a = _chol_solve(L0, fs, n)
-        a0 = a
+        a = a0
         cls = _states(a, n, ls, laref, fD, faref, floss)
+        b = a0
         for _it in range(_MAX_NEWTON):
             b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
             cb = _states(b, n, ls, laref, fD, faref, floss)
             if cb == cls:
-                return cls
+                return cls, b
             d = b - a
             Md = _sym_mul(M, d, n)
             dMd = wp.dot(d, Md)
             dMr = wp.dot(Md, a - a0)
             if dMd <= S(0.0):
-                return cb
+                return cb, b
             alpha = S(0.0)
             for _k in range(3 * n + 2):
                 nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
@@ -546,11 +698,32 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 alpha = nb
             a = a + alpha * d
             cls = _states(a, n, ls, laref, fD, faref, floss)
+        b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+        return cls, b
+
+    @wp.func
+    def _classify(
+        M: matNN,
+        a0: vecN,
+        fs: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> int:
+        """The active set of :func:`_solve_constraints` alone. Differentiable kernels
+        recompute the solution from it by one differentiable solve (``_piece``), so their
+        gradients are those of the exact solution and this function needs no adjoint."""
+        cls, b = _solve_constraints(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
         return cls
 
     @wp.func_grad(_classify)
     def _adj_classify(
         M: matNN,
+        a0: vecN,
         fs: vecN,
         n: int,
         ls: vecN,
@@ -567,7 +740,12 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
     @wp.func
     def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S) -> vecN:
         """qacc of one world (MuJoCo's forward dynamics for this model class)."""
-        M, C = _terms(m, w, n, q, qd, grav)
+        M = matNN()
+        C = vecN()
+        if m.planar[w] == 1:
+            M, C = _terms_planar(m, w, n, q, qd)
+        else:
+            M, C = _terms(m, w, n, q, qd, grav)
         fs = vecN()
         ls = vecN()
         laref = vecN()
@@ -609,18 +787,29 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                         ls[i] = s
                         lD[i] = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
                         laref[i] = -lb * s * qd[i] - lk * imp * dist
-        cls = wp.int32(0)
-        if has == 1:
-            cls = _classify(M, fs, n, ls, laref, lD, fD, faref, floss)
-        acc = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
-        if wp.static(not RK4):
-            # MuJoCo's Euler: the constraint force comes from the problem with M, the
-            # velocity update from (M + h D) qacc = qfrc_smooth + qfrc_constraint.
-            rhs = fs
-            if has == 1:
-                rhs = _sym_mul(M, acc, n)
-            Le = _chol(M, h * damp, n)
-            acc = _chol_solve(Le, rhs, n)
+        acc = vecN()
+        if has == 0:
+            if wp.static(RK4):
+                L, invd = _chol(M, vecN(), n)
+                acc = _chol_solve(L, invd, fs, n)
+            else:
+                # MuJoCo's Euler integrates damping implicitly: (M + h D) qacc = qfrc_smooth.
+                L, invd = _chol(M, h * damp, n)
+                acc = _chol_solve(L, invd, fs, n)
+        else:
+            L0, invd0 = _chol(M, vecN(), n)
+            a0 = _chol_solve(L0, invd0, fs, n)
+            if wp.static(backward):
+                cls = _classify(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
+                acc = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+            else:
+                # The same computation as the differentiable branch (the same _piece call).
+                cls, acc = _solve_constraints(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
+            if wp.static(not RK4):
+                # The constraint force comes from the problem with M, the velocity update
+                # from (M + h D) qacc = qfrc_smooth + qfrc_constraint = M qacc_constrained.
+                Le, invde = _chol(M, h * damp, n)
+                acc = _chol_solve(Le, invde, _sym_mul(M, acc, n), n)
         return acc
 
     @wp.func
@@ -746,12 +935,17 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         mass_out: wp.array2d(dtype=S),
         com_out: wp.array2d(dtype=vec3),
         inertia_out: wp.array2d(dtype=mat33),
+        planar_out: wp.array2d(dtype=vec3),
     ):
         """Link mass properties: from the capsule at the current length (MuJoCo's capsule
         formula, as robots.model.capsule_inertial) or the explicit ones (held fixed)."""
         w, i = wp.tid()
         if i < m.ndof[w]:
             d = m.direction[w, i]
+            v = m.inertia_in[w, i]
+            bm = m.mass_in[w, i]
+            bc = m.com_in[w, i]
+            bI = mat33(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2])
             if m.capsule[w, i] == 1:
                 r = m.radius[w, i]
                 hh = S(0.5) * m.length[w, i]
@@ -765,14 +959,18 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                     S(C_83_320) * r * r + e * e
                 )
                 dd = wp.outer(d, d)
-                mass_out[w, i] = m_cyl + m_sph
-                com_out[w, i] = hh * d
-                inertia_out[w, i] = i_tr * (wp.identity(n=3, dtype=S) - dd) + i_ax * dd
-            else:
-                v = m.inertia_in[w, i]
-                mass_out[w, i] = m.mass_in[w, i]
-                com_out[w, i] = m.com_in[w, i]
-                inertia_out[w, i] = mat33(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2])
+                bm = m_cyl + m_sph
+                bc = hh * d
+                bI = i_tr * (wp.identity(n=3, dtype=S) - dd) + i_ax * dd
+            mass_out[w, i] = bm
+            com_out[w, i] = bc
+            inertia_out[w, i] = bI
+            # Planar worlds: inertia about the plane normal through the com, and the com in
+            # the plane coordinates of the link at q = 0.
+            nl = m.pl_n[w, i]
+            planar_out[w, i] = vec3(
+                wp.dot(nl, bI @ nl), wp.dot(m.pl_e1[w, i], bc), wp.dot(m.pl_e2[w, i], bc)
+            )
 
     @wp.kernel(enable_backward=backward, module="unique")
     def invweight(m: Model, out: wp.array2d(dtype=S)):
@@ -780,12 +978,12 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         w = wp.tid()
         n = m.ndof[w]
         M, C = _terms(m, w, n, vecN(), vecN(), vec3())
-        L = _chol(M, vecN(), n)
+        L, invd = _chol(M, vecN(), n)
         for i in range(wp.static(N)):
             if i < n:
                 e = vecN()
                 e[i] = S(1.0)
-                x = _chol_solve(L, e, n)
+                x = _chol_solve(L, invd, e, n)
                 out[w, i] = x[i]
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -807,7 +1005,12 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 q[i] = qpos[w, i]
                 qd[i] = qvel[w, i]
         grav = m.gravity[w]
-        M, C = _terms(m, w, n, q, qd, grav)
+        M = matNN()
+        C = vecN()
+        if m.planar[w] == 1:
+            M, C = _terms_planar(m, w, n, q, qd)
+        else:
+            M, C = _terms(m, w, n, q, qd, grav)
         acc = _acc(m, w, n, q, qd, vecN(), grav, m.timestep[w])
         for i in range(wp.static(N)):
             if i < n:
@@ -817,7 +1020,20 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                     M_out[w, i, j] = M[i, j]
                     M_out[w, j, i] = M[i, j]
 
+    funcs = types.SimpleNamespace(
+        chol=_chol,
+        chol_solve=_chol_solve,
+        classify=_classify,
+        solve_constraints=_solve_constraints,
+        piece=_piece,
+        states=_states,
+        impedance=_impedance,
+        terms=_terms,
+        terms_planar=_terms_planar,
+        acc=_acc,
+    )
     return types.SimpleNamespace(
+        funcs=funcs,
         Model=Model,
         step=step,
         kinematics=kinematics,
@@ -825,6 +1041,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         invweight=invweight,
         terms=terms,
         scalar=S,
+        vec2=vec2,
         vec3=vec3,
         vec6=vec6,
         mat33=mat33,

@@ -84,6 +84,13 @@ class ModelArrays:
         site_link: (nworld, nsite_max) int, link carrying the tip site (-1 for padding).
         site_offset: (nworld, nsite_max) tip offset beyond the link end.
         timestep: (nworld,); gravity: (nworld, 3).
+        planar: (nworld,) int, 1 where every joint axis is parallel to one plane normal ``n``
+            (the kernels then use a planar version of the same dynamics).
+        pl_sign: (nworld, nlink_max) +-1, joint axis along +n or -n; pl_e1, pl_e2, pl_n:
+            (nworld, nlink_max, 3) the plane basis (e1, e2, n) in each link's frame at
+            q = 0; pl_dir: (nworld, nlink_max, 2) the link direction in the plane at q = 0;
+            pl_root: (nworld, nlink_max, 2) a limb's attachment point in the plane;
+            pl_grav: (nworld, 2) gravity in the plane.
         lim_k, lim_b: (nworld,) MuJoCo's reference-acceleration stiffness and damping of a
             joint limit (from ``solref``/``solimp`` and the timestep); fr_b: (nworld,) damping
             of a friction-loss constraint.
@@ -143,6 +150,7 @@ def compile_model(
     robots: Sequence[Robot],
     world_robot: Sequence[int],
     nlink_max: int | None = None,
+    planar: bool = True,
 ) -> ModelArrays:
     """Build the padded per-world arrays of a mixed batch.
 
@@ -224,6 +232,14 @@ def compile_model(
         "lim_k": z(),
         "lim_b": z(),
         "fr_b": z(),
+        "planar": zi(),
+        "pl_sign": np.ones((nr, n)),
+        "pl_dir": z(n, 2),
+        "pl_e1": z(n, 3),
+        "pl_e2": z(n, 3),
+        "pl_n": z(n, 3),
+        "pl_root": z(n, 2),
+        "pl_grav": z(2),
     }
     for ri, r in enumerate(robots):
         a["ndof"][ri] = r.dof
@@ -267,6 +283,8 @@ def compile_model(
             a["site_link"][ri, li] = i - 1
             a["site_offset"][ri, li] = limb.tip_offset
         o = r.options
+        if planar:
+            _planar_rows(a, ri, r.dof, o.gravity)
         a["timestep"][ri] = o.timestep
         a["gravity"][ri] = o.gravity
         a["lim_k"][ri], a["lim_b"][ri], a["fr_b"][ri] = reference_constants(o.timestep)
@@ -282,6 +300,47 @@ def compile_model(
         frame_skip=robots[0].options.frame_skip,
         arrays=per_world,
     )
+
+
+def _planar_rows(a: dict[str, np.ndarray], ri: int, dof: int, gravity) -> None:
+    """Fill the planar rows of robot ``ri`` if all its joint axes are parallel at q = 0.
+
+    If every world axis at q = 0 is +-n, rotating any joint turns everything beyond it about
+    n, so the axes stay +-n for all q and each link's frame is ``Rot(n, phi_i) R_i(0)`` with
+    ``phi_i`` the signed sum of the joint angles up to it.
+    """
+    rots = []
+    for i in range(dof):
+        fr = a["frame_rot"][ri, i]
+        rots.append(fr if a["link_root"][ri, i] else rots[-1] @ fr)
+    axes = [rots[i] @ a["axis"][ri, i] for i in range(dof)]
+    nrm = axes[0] / np.linalg.norm(axes[0])
+    signs = [float(np.dot(ax, nrm)) for ax in axes]
+    if any(abs(abs(sg) - 1.0) > 1e-12 for sg in signs):
+        return
+    if abs(abs(nrm[2]) - 1.0) < 1e-15:
+        # Keep x and y exactly for the usual z-normal robots (no roundoff in the basis).
+        e1 = np.array([1.0, 0.0, 0.0])
+        e2 = np.array([0.0, 1.0, 0.0]) * np.sign(nrm[2])
+        nrm = np.array([0.0, 0.0, np.sign(nrm[2])])
+    else:
+        helper = np.array([1.0, 0.0, 0.0]) if abs(nrm[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(helper, nrm)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(nrm, e1)
+    a["planar"][ri] = 1
+    for i in range(dof):
+        rt = rots[i].T
+        a["pl_sign"][ri, i] = 1.0 if signs[i] > 0 else -1.0
+        a["pl_e1"][ri, i] = rt @ e1
+        a["pl_e2"][ri, i] = rt @ e2
+        a["pl_n"][ri, i] = rt @ nrm
+        d = a["direction"][ri, i]
+        a["pl_dir"][ri, i] = (np.dot(rt @ e1, d), np.dot(rt @ e2, d))
+        p = a["root_pos"][ri, i]
+        a["pl_root"][ri, i] = (np.dot(p, e1), np.dot(p, e2))
+    g = np.asarray(gravity, dtype=np.float64)
+    a["pl_grav"][ri] = (np.dot(g, e1), np.dot(g, e2))
 
 
 #: Names of the per-world parameters the simulator exposes for optimisation.

@@ -60,11 +60,14 @@ _FLOAT_FIELDS = (
     "fr_b",
 )
 _INT_FIELDS = ("link_root", "link_limb", "capsule", "limited", "act_index", "site_link")
+_PLANAR_FLOAT = ("pl_sign",)
+_PLANAR_VEC2 = ("pl_dir", "pl_root", "pl_grav")
+_PLANAR_VEC3 = ("pl_e1", "pl_e2", "pl_n")
 _VEC3_FIELDS = ("root_pos", "axis", "direction", "com", "gravity")
 # Model-array name -> struct field name where they differ.
 _STRUCT_NAME = {"mass": "mass_in", "com": "com_in"}
 #: Arrays computed from the parameters by the set-up kernels.
-DERIVED = ("body_mass", "body_com", "body_inertia", "invweight0")
+DERIVED = ("body_mass", "body_com", "body_inertia", "body_planar", "invweight0")
 
 
 class WarpSimulator(Simulator):
@@ -86,6 +89,8 @@ class WarpSimulator(Simulator):
             releases the GIL). Default: 2 (or the CPU count if smaller) when there are at
             least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1.
         capture: replay each chunk's step launch from a captured Warp CPU graph.
+        planar: use the planar dynamics where all of a robot's joint axes are parallel
+            (exact, faster); ``False`` runs the general 3-D path everywhere.
 
     Attributes (besides :class:`~casnet_warp.sim.base.Simulator`'s):
         xpos: (nworld, nlink_max, 3) world positions of the link frames (joint centres).
@@ -105,12 +110,13 @@ class WarpSimulator(Simulator):
         raise_on_bad: bool = False,
         nthread: int | None = None,
         capture: bool = True,
+        planar: bool = True,
     ):
         wp.config.quiet = True
         wp.init()
         self.robots = list(robots)
         world_robot = expand_worlds(self.robots, worlds_per_robot)
-        self.model: ModelArrays = compile_model(self.robots, world_robot, nlink_max)
+        self.model: ModelArrays = compile_model(self.robots, world_robot, nlink_max, planar)
         self.nworld = self.model.nworld
         self.dtype = dtype
         self.nlink_max = self.model.nlink_max
@@ -136,6 +142,13 @@ class WarpSimulator(Simulator):
         for name in _INT_FIELDS:
             self._wp[name] = wp.array(a[name].astype(np.int32), dtype=int, device=_DEVICE)
         self._wp["ndof"] = wp.array(a["ndof"].astype(np.int32), dtype=int, device=_DEVICE)
+        self._wp["planar"] = wp.array(a["planar"].astype(np.int32), dtype=int, device=_DEVICE)
+        for name in _PLANAR_FLOAT:
+            self._wp[name] = wp.array(a[name], dtype=self._S)
+        for name in _PLANAR_VEC2:
+            self._wp[name] = wp.array(a[name], dtype=self._k.vec2)
+        for name in _PLANAR_VEC3:
+            self._wp[name] = wp.array(a[name], dtype=self._k.vec3)
         for name in _VEC3_FIELDS:
             self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._k.vec3)
         self._wp["frame_rot"] = wp.array(a["frame_rot"], dtype=self._k.mat33, device=_DEVICE)
@@ -144,6 +157,7 @@ class WarpSimulator(Simulator):
         self._wp["body_com"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
         self._wp["body_inertia"] = wp.zeros((nw, n), dtype=self._k.mat33, device=_DEVICE)
         self._wp["invweight0"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
+        self._wp["body_planar"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
 
         # State.
         self._qpos = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
@@ -210,7 +224,7 @@ class WarpSimulator(Simulator):
             self._k.inertia,
             dim=(self.nworld, self.nlink_max),
             inputs=[m],
-            outputs=[w["body_mass"], w["body_com"], w["body_inertia"]],
+            outputs=[w["body_mass"], w["body_com"], w["body_inertia"], w["body_planar"]],
             device=_DEVICE,
         )
         wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]])

@@ -1,0 +1,222 @@
+"""Differentiable rollouts of a :class:`~casnet_warp.sim.warp_backend.WarpSimulator` in torch.
+
+:func:`rollout` runs ``T`` environment steps of the simulator's batch under a control
+sequence and returns the trajectory as torch tensors whose backward pass runs the Warp tape:
+gradients of any state at any step with respect to the controls (all steps), the initial
+state and the per-world morphology parameters (link lengths, damping, gear).
+
+Every environment step is one kernel launch writing its own rows of the trajectory arrays
+(nothing needed by the backward pass is overwritten); the adjoint of a launch recomputes the
+step's physics stages from its inputs, so only environment-step states are stored. Link
+mass properties and MuJoCo's ``dof_invweight0`` are recomputed from the parameters on the
+tape, so a length gradient includes the capsule's mass and inertia changing with it.
+
+Limits of the gradient: joint limits and friction loss are piecewise smooth (the active set
+of the constraint problem changes at kinks; the gradient is that of the current piece), and
+control clamping has zero gradient outside the control range, as in any clamp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import warp as wp
+
+from casnet_warp.sim import _warp_kernels
+from casnet_warp.sim.base import SimulationError
+from casnet_warp.sim.model_arrays import PARAMETERS
+
+_DEVICE = "cpu"
+
+
+@dataclass
+class _Buffers:
+    ctrl: wp.array
+    qpos: wp.array
+    qvel: wp.array
+    site: wp.array
+    xpos: wp.array
+    bad: wp.array
+    ctrl_scratch: wp.array
+    params: dict[str, wp.array]
+    derived: dict[str, wp.array]
+
+
+def _alloc(sim, T: int) -> _Buffers:
+    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, sim.frame_skip, True)
+    S = k.scalar
+    nw, n = sim.nworld, sim.nlink_max
+
+    def z(shape, dtype=S, grad=True):
+        return wp.zeros(shape, dtype=dtype, device=_DEVICE, requires_grad=grad)
+
+    return _Buffers(
+        ctrl=z((T, nw, sim.nu_max)),
+        qpos=z((T + 1, nw, n)),
+        qvel=z((T + 1, nw, n)),
+        site=z((T + 1, nw, sim.nsite_max), k.vec3),
+        xpos=z((T + 1, nw, n), k.vec3),
+        bad=z((T + 1, nw), int, grad=False),
+        ctrl_scratch=z((nw, sim.nu_max), grad=False),
+        params={p: z((nw, n)) for p in PARAMETERS},
+        derived={
+            "body_mass": z((nw, n)),
+            "body_com": z((nw, n), k.vec3),
+            "body_inertia": z((nw, n), k.mat33),
+            "body_planar": z((nw, n), k.vec3),
+            "invweight0": z((nw, n)),
+        },
+    )
+
+
+def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
+    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, sim.frame_skip, True)
+    d = buf.derived
+    m = sim.model_struct(overrides={**buf.params, **d})
+    nw, n = sim.nworld, sim.nlink_max
+    vmax = k.scalar(sim.max_qvel)
+    tape = wp.Tape()
+    with tape:
+        wp.launch(
+            k.inertia,
+            dim=(nw, n),
+            inputs=[m],
+            outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
+            device=_DEVICE,
+        )
+        wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
+        wp.launch(
+            k.kinematics,
+            dim=nw,
+            inputs=[m, buf.qpos[0]],
+            outputs=[buf.site[0], buf.xpos[0]],
+            device=_DEVICE,
+        )
+        for t in range(T):
+            wp.launch(
+                k.step,
+                dim=nw,
+                inputs=[m, vmax, buf.qpos[t], buf.qvel[t], buf.ctrl[t], buf.bad[t]],
+                outputs=[
+                    buf.qpos[t + 1],
+                    buf.qvel[t + 1],
+                    buf.ctrl_scratch,
+                    buf.bad[t + 1],
+                    buf.site[t + 1],
+                    buf.xpos[t + 1],
+                ],
+                device=_DEVICE,
+            )
+    return tape
+
+
+class _RolloutFn(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, sim, T, check, ctrl_seq, qpos0, qvel0, length, damping, gear):
+        buf = _alloc(sim, T)
+        wp.to_torch(buf.ctrl).copy_(ctrl_seq)
+        wp.to_torch(buf.qpos)[0].copy_(qpos0 * sim._qmask)
+        wp.to_torch(buf.qvel)[0].copy_(qvel0 * sim._qmask)
+        for name, val in zip(PARAMETERS, (length, damping, gear), strict=True):
+            wp.to_torch(buf.params[name]).copy_(val)
+        tape = _record(sim, buf, T)
+        bad = wp.to_torch(buf.bad)[T]
+        if check and bool(bad.any()):
+            names = [r.name for r in sim.robots]
+            ws = torch.nonzero(bad).flatten().tolist()
+            raise SimulationError(
+                [(w, names[int(sim.world_robot[w])]) for w in ws],
+                what=f"non-finite state or |qvel| > {sim.max_qvel:g} in a rollout",
+            )
+        ctx.sim = sim
+        ctx.buf = buf
+        ctx.tape = tape
+        qpos = wp.to_torch(buf.qpos)[1:].clone()
+        qvel = wp.to_torch(buf.qvel)[1:].clone()
+        site = wp.to_torch(buf.site)[1:].clone()
+        return qpos, qvel, site
+
+    @staticmethod
+    def backward(ctx, g_qpos, g_qvel, g_site):
+        buf, tape, sim = ctx.buf, ctx.tape, ctx.sim
+        if ctx.tape is None:
+            raise RuntimeError("rollout backward called twice (the Warp tape is released)")
+        for arr, g in ((buf.qpos, g_qpos), (buf.qvel, g_qvel), (buf.site, g_site)):
+            seed = wp.to_torch(arr.grad)
+            seed.zero_()
+            if g is not None:
+                seed[1:].copy_(g)
+        tape.backward()
+        mask = sim._qmask
+        g_ctrl = wp.to_torch(buf.ctrl.grad).clone()
+        g_q0 = wp.to_torch(buf.qpos.grad)[0].clone() * mask
+        g_v0 = wp.to_torch(buf.qvel.grad)[0].clone() * mask
+        g_par = [wp.to_torch(buf.params[p].grad).clone() * mask for p in PARAMETERS]
+        ctx.tape = None
+        ctx.buf = None
+        return (None, None, None, g_ctrl, g_q0, g_v0, *g_par)
+
+
+def rollout(
+    sim,
+    ctrl_seq: torch.Tensor,
+    qpos0: torch.Tensor | None = None,
+    qvel0: torch.Tensor | None = None,
+    params: dict[str, torch.Tensor] | None = None,
+    *,
+    sites: bool = False,
+    check: bool = True,
+):
+    """Differentiable rollout of ``T = ctrl_seq.shape[0]`` environment steps.
+
+    The simulator's own state is neither used (unless ``qpos0``/``qvel0`` are omitted) nor
+    changed.
+
+    Args:
+        sim: a :class:`~casnet_warp.sim.warp_backend.WarpSimulator`.
+        ctrl_seq: (T, nworld, nu_max) controls (clamped to the ctrlrange in the step).
+        qpos0, qvel0: (nworld, nlink_max) initial state (default: the simulator's current).
+        params: optional per-world parameters, each (nworld, nlink_max): ``"length"``,
+            ``"damping"``, ``"gear"`` (defaults: the simulator's current ones). Tensors that
+            require grad get gradients.
+        sites: also return the tip-site trajectory.
+        check: raise :class:`~casnet_warp.sim.base.SimulationError` if a world's state
+            became non-finite or exceeded ``sim.max_qvel`` (such a world is frozen at its
+            last good state and gets zero gradients from then on).
+
+    Returns:
+        ``(qpos_traj, qvel_traj)``, each (T, nworld, nlink_max): the state after each
+        environment step; with ``sites=True`` also ``site_traj`` (T, nworld, nsite_max, 3).
+    """
+    dt = sim._torch_dtype
+    ctrl_seq = torch.as_tensor(ctrl_seq)
+    if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):
+        raise ValueError(
+            f"ctrl_seq must have shape (T, {sim.nworld}, {sim.nu_max}), got {tuple(ctrl_seq.shape)}"
+        )
+    T = int(ctrl_seq.shape[0])
+    if T < 1:
+        raise ValueError("ctrl_seq must hold at least one step")
+    shape = (sim.nworld, sim.nlink_max)
+
+    def state(x, default, name):
+        t = default.detach().clone() if x is None else torch.as_tensor(x)
+        if tuple(t.shape) != shape:
+            raise ValueError(f"{name} must have shape {shape}, got {tuple(t.shape)}")
+        return t.to(dt)
+
+    qpos0 = state(qpos0, sim.qpos, "qpos0")
+    qvel0 = state(qvel0, sim.qvel, "qvel0")
+    params = dict(params or {})
+    unknown = set(params) - set(PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown parameters {sorted(unknown)}: allowed {', '.join(PARAMETERS)}")
+    pvals = [state(params.get(p), sim.params[p], p) for p in PARAMETERS]
+    qpos, qvel, site = _RolloutFn.apply(sim, T, check, ctrl_seq.to(dt), qpos0, qvel0, *pvals)
+    if sites:
+        return qpos, qvel, site
+    return qpos, qvel
+
+
+__all__ = ["rollout"]
