@@ -15,13 +15,13 @@ compared field by field on the models ``mujoco_warp.put_model`` makes. The 18 re
 groups (one per link count); the 270 manipulators 3 (one per DOF count); the 19 training
 crawlers 12.
 
-Buffers: ``nconmax`` (contacts, pooled over a group's worlds) and ``njmax`` (constraint rows,
-per world) are sized from MuJoCo C: each robot is simulated for ``calibration_steps`` physics
-steps standing (zero control) and under random controls, recording the contacts MuJoCo makes
-and the broadphase candidates MuJoCo Warp's plane/sphere filters would pass; ``nconmax`` is the
-largest count plus 25 % (contacts cost: doubling it made a crawler step 1.5x slower here, and
-sizing it by nworld 10x). ``njmax`` is the joint-limit and dry-friction rows plus the contact
-rows of ``nconmax`` contacts. Should a step still overflow, the group's buffers grow, the step is
+Buffers: ``nconmax`` (contact slots per world, pooled over a group's worlds) and ``njmax``
+(constraint rows, per world) are sized per robot by :func:`calibrate_buffers`: ``nconmax`` =
+the larger of the geom pairs that may collide (which bounds the broadphase candidates MuJoCo
+Warp keeps in the same buffer) and 1.25x the most contacts MuJoCo C makes in
+``calibration_steps`` steps standing and under random controls; ``njmax`` = dry-friction and
+joint-limit rows plus the pyramid rows of those contacts. (Oversizing them by nworld made MuJoCo
+Warp 10x slower.) Should a step still overflow, the group's buffers grow, the step is
 redone from the saved state and a :class:`RuntimeWarning` names the new sizes (set them with
 ``nconmax=``/``njmax=`` to avoid it).
 
@@ -136,39 +136,41 @@ def _signature(mw: Any, sleep: bool) -> str:
 def calibrate_buffers(
     c: RobotModel, steps: int = 200, seed: int = 0
 ) -> tuple[int, int, dict[str, int]]:
-    """Per-world ``nconmax``/``njmax`` for one robot, from MuJoCo C trajectories.
+    """Per-world ``nconmax``/``njmax`` for one robot, from its collision pairs and MuJoCo C.
 
-    Simulates ``steps`` physics steps standing (zero control) and ``steps`` under uniform random
-    controls, from the initial state. Counts per step MuJoCo's contacts and the geom pairs that
-    pass MuJoCo Warp's plane and sphere broadphase filters (an upper bound of the candidates its
-    broadphase stores in the contact buffer).
+    ``nconmax`` must hold the broadphase candidates (MuJoCo Warp stores them in the contact
+    buffer) and the contacts: the candidates are at most the geom pairs that may collide
+    (contype/conaffinity and parent filters), the contacts are measured: MuJoCo C is run for
+    ``steps`` physics steps standing (zero control) and ``steps`` under uniform random
+    controls from the initial state, and the largest contact count plus 25 % is kept.
+    ``njmax`` holds one row per dof with dry friction, one per limited joint and the pyramid
+    rows of that many contacts (or the most rows MuJoCo C used, if larger).
 
     Returns:
-        (nconmax, njmax, stats) with stats the raw maxima: ``ncon``, ``ncand``, ``nefc``.
+        (nconmax, njmax, stats) with stats ``npair``, ``ncon`` and ``nefc`` (the C maxima).
     """
     m = c.model
-    d = mujoco.MjData(m)
-    rng = np.random.default_rng(seed)
     pairs = _contact_pairs(m)
-    max_con = max_cand = max_efc = 0
-    lo = np.where(np.isfinite(c.ctrl_lo), c.ctrl_lo, -1.0)
-    hi = np.where(np.isfinite(c.ctrl_hi), c.ctrl_hi, 1.0)
-    for mode in ("zero", "random"):
-        mujoco.mj_resetData(m, d)
-        for _ in range(steps if len(pairs) else 0):
-            d.ctrl[:] = 0.0 if mode == "zero" else rng.uniform(lo, hi)
-            mujoco.mj_step(m, d)
-            max_con = max(max_con, int(d.ncon))
-            max_efc = max(max_efc, int(d.nefc))
-            max_cand = max(max_cand, _count_candidates(m, d, pairs))
-    # Rows that need no contact: one per dof with dry friction, one per limited hinge.
+    max_con = max_efc = 0
+    if len(pairs):
+        d = mujoco.MjData(m)
+        rng = np.random.default_rng(seed)
+        lo = np.where(np.isfinite(c.ctrl_lo), c.ctrl_lo, -1.0)
+        hi = np.where(np.isfinite(c.ctrl_hi), c.ctrl_hi, 1.0)
+        for mode in ("zero", "random"):
+            mujoco.mj_resetData(m, d)
+            for _ in range(steps):
+                d.ctrl[:] = 0.0 if mode == "zero" else rng.uniform(lo, hi)
+                mujoco.mj_step(m, d)
+                max_con = max(max_con, int(d.ncon))
+                max_efc = max(max_efc, int(d.nefc))
     nfric = int((m.dof_frictionloss > 0).sum()) if not _disabled(m, "FRICTIONLOSS") else 0
     nlim = int(m.jnt_limited.sum()) if not _disabled(m, "LIMIT") else 0
-    npyr = 2 * (int(m.geom_condim.max(initial=1)) - 1) if len(pairs) else 0
-    nconmax = math.ceil(max(max_con, max_cand) * _MARGIN) if len(pairs) else 0
-    ncon_rows = math.ceil(max_con * _MARGIN) + 1 if len(pairs) else 0
-    njmax = max(nfric + nlim + ncon_rows * max(npyr, 1), max_efc, 1)
-    return nconmax, njmax, {"ncon": max_con, "ncand": max_cand, "nefc": max_efc}
+    ncon = math.ceil(max_con * _MARGIN) + 1 if len(pairs) else 0
+    npyr = 2 * (int(m.geom_condim.max(initial=1)) - 1)
+    nconmax = max(len(pairs), ncon)
+    njmax = max(nfric + nlim + ncon * max(npyr, 1), max_efc, 1)
+    return nconmax, njmax, {"npair": len(pairs), "ncon": max_con, "nefc": max_efc}
 
 
 def _disabled(m: mujoco.MjModel, flag: str) -> bool:
@@ -197,22 +199,6 @@ def _contact_pairs(m: mujoco.MjModel) -> np.ndarray:
                     continue
             out.append((g1, g2))
     return np.asarray(out, dtype=np.int64).reshape(-1, 2)
-
-
-def _count_candidates(m: mujoco.MjModel, d: mujoco.MjData, pairs: np.ndarray) -> int:
-    g1, g2 = pairs[:, 0], pairs[:, 1]
-    r1, r2 = m.geom_rbound[g1], m.geom_rbound[g2]
-    margin = m.geom_margin[g1] + m.geom_margin[g2]
-    p1, p2 = d.geom_xpos[g1], d.geom_xpos[g2]
-    n1 = d.geom_xmat[g1].reshape(-1, 3, 3)[:, :, 2]
-    n2 = d.geom_xmat[g2].reshape(-1, 3, 3)[:, :, 2]
-    plane1, plane2 = r1 == 0.0, r2 == 0.0
-    dist1 = np.einsum("ij,ij->i", p2 - p1, n1)
-    dist2 = np.einsum("ij,ij->i", p1 - p2, n2)
-    bound = r1 + r2 + margin
-    sphere = ((p2 - p1) ** 2).sum(axis=1) <= bound * bound
-    ok = np.where(plane1, dist1 <= r2 + margin, np.where(plane2, dist2 <= r1 + margin, sphere))
-    return int(ok.sum())
 
 
 @dataclass

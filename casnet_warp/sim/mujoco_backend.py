@@ -357,10 +357,19 @@ class MujocoSimulator(_PaddedState, Simulator):
                 g.qpos[local] = qp[rows, : g.nq]
             if qv is not None:
                 g.qvel[local] = qv[rows, : g.nv]
+            g.batch.warning[:, _BAD_WARNINGS, 1] = 0
             g.batch.forward(local, stage=mujoco.mjtStage.mjSTAGE_POS)
-            self._pull(g, local)
+            bad = g.batch.warning[local][:, _BAD_WARNINGS, 1].any(axis=1)
+            self._bad[g.worlds[local]] = bad
+            if bad.any():
+                # MuJoCo rejected (and reset) these states: show them as given, frozen
+                w = g.worlds[local[bad]]
+                if qp is not None:
+                    self._qpos[w, : g.nq] = qp[rows[bad], : g.nq]
+                if qv is not None:
+                    self._qvel[w, : g.nv] = qv[rows[bad], : g.nv]
+            self._pull(g, local[~bad])
         self._ctrl[ids] = 0.0
-        self._bad[ids] = False
 
     def step(self, ctrl: torch.Tensor) -> None:
         c = self._check_ctrl(ctrl)
