@@ -360,3 +360,18 @@ def test_get_state_set_state_resumes_exactly(backend):
     for (o1, r1, *_), (o2, r2, *_) in zip(ref, got, strict=True):
         assert torch.equal(o1.link, o2.link) and torch.equal(o1.external, o2.external)
         assert torch.equal(r1, r2)
+
+
+def test_sb3_her_smoke_on_the_goal_dict():
+    from stable_baselines3 import DDPG, HerReplayBuffer
+
+    from casnet_warp.envs.sb3 import make_sb3_env
+
+    env = make_sb3_env("Manipulator-v5-00", backend="mujoco")
+    model = DDPG(
+        "MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+        learning_starts=100, batch_size=32, seed=0, device="cpu",
+    )
+    model.learn(total_timesteps=120)
+    assert model.replay_buffer.size() >= 100
