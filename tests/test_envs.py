@@ -63,16 +63,18 @@ def test_every_robot_is_registered():
 
 
 def _rollout_single(env, seed, actions):
+    """Observations after each step, the next episode's first one where an episode ended
+    (what a same-step autoreset vector env returns), and the rewards."""
     obs, _ = env.reset(seed=seed)
-    out = [obs]
-    rewards = []
+    out, rewards, ends = [obs], [], 0
     for a in actions:
         obs, r, term, trunc, _ = env.step(a)
-        out.append(obs)
         rewards.append(r)
         if term or trunc:
-            break
-    return out, rewards
+            obs, _ = env.reset()
+            ends += 1
+        out.append(obs)
+    return out, rewards, ends
 
 
 @pytest.mark.parametrize(
@@ -84,22 +86,23 @@ def _rollout_single(env, seed, actions):
     ],
 )
 def test_vector_env_equals_single_env(names, target, backend):
-    seed = 123
-    vec = FamilyVecEnv(names, 3, backend=backend)
-    single = CasnetEnv(target, backend=backend)
+    seed, steps, task = 123, 12, {"max_steps": 5}
+    vec = FamilyVecEnv(names, 3, backend=backend, task=task)
+    single = CasnetEnv(target, backend=backend, task=task)
     w = vec.robot_names.index(target)  # replica 0 of the target robot
     rng = np.random.default_rng(0)
     nu = single.nu
-    steps = 12
     acts = rng.uniform(-1.2, 1.2, (steps, vec.num_envs, vec.max_actuators))
-    s_obs, s_rew = _rollout_single(single, seed, [a[w, :nu] for a in acts])
+    s_obs, s_rew, ends = _rollout_single(single, seed, [a[w, :nu] for a in acts])
+    assert ends == 2  # the comparison crosses episode boundaries (autoreset vs reset())
     obs = vec.reset(seed=seed)
     v_obs, v_rew = [obs], []
     for a in acts:
         obs, r, *_ = vec.step(torch.tensor(a))
         v_obs.append(obs)
         v_rew.append(float(r[w]))
-    for so, vo in zip(s_obs, v_obs, strict=False):
+    assert len(v_obs) == len(s_obs)
+    for so, vo in zip(s_obs, v_obs, strict=True):
         flat = vec.flat(vo)[w, : single.flat_dim].numpy()
         if isinstance(so, dict):
             ext = vo.external[w].numpy()
@@ -109,7 +112,7 @@ def test_vector_env_equals_single_env(names, target, backend):
             assert np.array_equal(so["observation"], flat[single._obs_cols])
         else:
             assert np.array_equal(so, flat)
-    assert np.allclose(s_rew, v_rew[: len(s_rew)], rtol=0, atol=1e-6)
+    assert np.allclose(s_rew, v_rew, rtol=0, atol=1e-6)
 
 
 def test_same_seed_same_episode_and_different_seed_differs():

@@ -237,6 +237,7 @@ class FamilyVecEnv:
         self.episode_return = torch.zeros(self.num_envs, dtype=torch.float64)
         self.rngs: list[np.random.Generator] | None = None
         self._last_obs: CascadeObs | None = None
+        self._goal_kinematics: FamilyKinematics | None = None
 
     # --- seeding and resets --------------------------------------------------------------------
     def seed_worlds(self, seed: int) -> None:
@@ -279,7 +280,11 @@ class FamilyVecEnv:
         qpos, qvel, qgoal = self._initial_rows(ids)
         if self.goal_dim:
             idx = torch.from_numpy(ids)
-            fk = self.kinematics.forward(qgoal.to(self.dtype), worlds=idx)
+            if self._goal_kinematics is None:
+                # float64, then rounded: a goal does not depend on which worlds reset with it
+                self._goal_kinematics = FamilyKinematics(self.robots, self.world_robot,
+                                                         dtype=torch.float64)
+            fk = self._goal_kinematics.forward(qgoal, worlds=idx)
             self.goal[idx] = fk.tip_pos[:, 0, : self.goal_dim].to(self.goal.dtype).cpu()
         self.sim.reset(mask=mask, qpos=qpos, qvel=qvel)
         self.elapsed[mask] = 0
