@@ -860,8 +860,15 @@ class Algorithm:
         pass
 
     def predict(
-        self, obs: CascadeObs, deterministic: bool = True, robot: torch.Tensor | None = None
+        self,
+        obs: CascadeObs,
+        deterministic: bool = True,
+        robot: torch.Tensor | None = None,
+        num_actions: int | None = None,
     ) -> torch.Tensor:
+        """Actions (B, A) in [-1, 1] for raw observations; ``A = num_actions`` or the training
+        width (widened for bigger robots); ``robot`` ids for per-robot networks (default: the
+        training env's, when ``obs`` has its batch size)."""
         raise NotImplementedError
 
     # -- helpers -------------------------------------------------------------------------------
@@ -884,6 +891,14 @@ class Algorithm:
     def _step_env(self, actions: torch.Tensor):
         env = self._require_env()
         return check_step(env, env.step(actions), env.num_envs)
+
+    def _width(self, obs: CascadeObs, num_actions: int | None) -> int:
+        """Action width for ``predict``: ``num_actions``, else the training width, widened to
+        the largest robot of ``obs`` (zero-shot on robots with more actuators)."""
+        if num_actions is not None:
+            return int(num_actions)
+        n = int(obs.n_actuators().max()) if obs.batch_size else 0
+        return max(self.spec.max_actuators, n)
 
     def _robot_arg(self, robot: torch.Tensor | None, B: int) -> torch.Tensor | None:
         if robot is not None:

@@ -177,18 +177,19 @@ class DDPGHER(Algorithm):
             return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
         return torch.mean
 
-    def _act(self, net, obs_n, robot):
-        A = self.spec.max_actuators
+    def _act(self, net, obs_n, robot, A=None):
+        A = self.spec.max_actuators if A is None else A
         mean, _ = net(obs_n, robot, A)
         mask = action_mask(obs_n.n_actuators(), A)
         return torch.where(mask, torch.tanh(mean), torch.zeros(())), mask
 
     @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None):
-        """Deterministic actions tanh(mu(s)) (B, max_actuators); ``deterministic=False`` adds
-        the exploration noise."""
+    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+        """Deterministic actions tanh(mu(s)) (B, A); ``deterministic=False`` adds the
+        exploration noise."""
         robot = self._robot_arg(robot, obs.batch_size)
-        a, mask = self._act(self.actor, self.normalizer.normalize(obs), robot)
+        A = self._width(obs, num_actions)
+        a, mask = self._act(self.actor, self.normalizer.normalize(obs), robot, A)
         if deterministic:
             return a
         return self._explore(a, mask)

@@ -106,7 +106,7 @@ def ppo_policy_loss(
     loss = -reduce(torch.min(surr1, surr2))
     with torch.no_grad():
         stats = {
-            "clip_fraction": float(((ratio - 1.0).abs() > clip_range).float().mean()),
+            "clip_fraction": float(((ratio - 1.0).abs() > clip_range).to(ratio.dtype).mean()),
             "approx_kl": float(((ratio - 1.0) - log_ratio).mean()),
         }
     return loss, stats
@@ -205,15 +205,17 @@ class PPO(Algorithm):
         return torch.mean
 
     @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None):
-        """Actions (B, max_actuators) in [-1, 1] for raw observations (normaliser frozen)."""
+    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+        """Actions (B, A) in [-1, 1] for raw observations (normaliser frozen): the Gaussian
+        mean (clipped) or a sample."""
         robot = self._robot_arg(robot, obs.batch_size)
+        A = self._width(obs, num_actions)
         obs_n = self.normalizer.normalize(obs)
-        mean, log_std = self.policy(obs_n, robot, self.spec.max_actuators)
+        mean, log_std = self.policy(obs_n, robot, A)
         if deterministic:
             a = mean
         else:
-            mask = action_mask(obs.n_actuators(), self.spec.max_actuators)
+            mask = action_mask(obs.n_actuators(), A)
             a = gaussian_sample(mean, log_std, mask, self.generator)
         return a.clamp(-1.0, 1.0)
 
@@ -340,6 +342,6 @@ class PPO(Algorithm):
             if stop:
                 break
         out = {f"train/{k}": sum(v) / len(v) for k, v in stats.items()}
-        out["train/log_std"] = float(self.policy.log_std.mean())
+        out["train/log_std"] = float(self.policy.log_std.detach().mean())
         out["train/lr"] = self.optimizer.param_groups[0]["lr"]
         return out

@@ -210,10 +210,10 @@ class SAC(Algorithm):
         return torch.mean
 
     @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None):
-        """Actions (B, max_actuators) in (-1, 1): tanh(mean) or a sample."""
+    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+        """Actions (B, A) in (-1, 1): tanh(mean) or a sample."""
         robot = self._robot_arg(robot, obs.batch_size)
-        A = self.spec.max_actuators
+        A = self._width(obs, num_actions)
         mean, log_std = self.actor(self.normalizer.normalize(obs), robot, A)
         mask = action_mask(obs.n_actuators(), A)
         if deterministic:

@@ -36,7 +36,7 @@ import torch.nn as nn
 
 from kinematics.cascade import CascadeObs
 
-from .casnet import ObsSpec, links_to_actions, mlp, validate_obs
+from .casnet import ObsSpec, links_to_actions, mlp, obs_as, validate_obs
 
 ARCHS = ("expert", "hcp_e", "hcp_i")
 
@@ -161,6 +161,7 @@ class FlatBackbone(nn.Module):
     def forward(
         self, obs: CascadeObs, robot: torch.Tensor | None = None, extra: torch.Tensor | None = None
     ) -> torch.Tensor:
+        obs = obs_as(obs, next(self.parameters()).dtype)
         x = flat_observation(obs, self.spec, self.link_features, presence=self.arch == "hcp_e")
         B = x.shape[0]
         if extra is not None:

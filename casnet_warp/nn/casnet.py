@@ -167,6 +167,20 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
             )
 
 
+def obs_as(obs: CascadeObs, dtype: torch.dtype) -> CascadeObs:
+    """The observation with float fields cast to ``dtype`` (a no-op when they already are)."""
+    if obs.link.dtype == dtype and obs.limb.dtype == dtype and obs.external.dtype == dtype:
+        return obs
+    return CascadeObs(
+        obs.link.to(dtype),
+        obs.n_links,
+        obs.limb.to(dtype),
+        obs.n_limbs,
+        obs.external.to(dtype),
+        obs.depth,
+    )
+
+
 # ----------------------------------------------------------------------------------------------
 # Action layout
 
@@ -368,6 +382,7 @@ class CascadeEncoder(nn.Module):
             limb_hidden: (B, L, H2) level-2 hidden state per limb (depth 2 only).
         """
         validate_obs(obs, self.spec)
+        obs = obs_as(obs, self.link_rnn.weight_ih_l0.dtype)
         B, L, K, _ = obs.link.shape
         x = obs.link
         if self.extra_link_dim:
