@@ -135,17 +135,13 @@ def rotmat_to_quat(m: torch.Tensor) -> torch.Tensor:
     return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
 
 
-def _axis_angle_rotmat(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rodrigues: (..., 3) unit axes (zero axis -> identity), (...) angles -> (..., 3, 3)."""
-    x, y, z = axis.unbind(-1)
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3)."""
+    x, y, z = v.unbind(-1)
     zero = torch.zeros_like(x)
-    k = torch.stack(
+    return torch.stack(
         [torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1),
          torch.stack([-y, x, zero], -1)], -2)
-    s = torch.sin(angle)[..., None, None]
-    c = torch.cos(angle)[..., None, None]
-    eye = torch.eye(3, dtype=axis.dtype, device=axis.device)
-    return eye + s * k + (1 - c) * (k @ k)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -308,7 +304,7 @@ class FamilyKinematics:
     def _robots_of(self, worlds: torch.Tensor | None) -> torch.Tensor:
         return self.world_robot if worlds is None else self.world_robot[worlds]
 
-    def _plan(self, wr: torch.Tensor) -> dict[str, object]:
+    def _plan(self, wr: torch.Tensor) -> dict:
         """Per-world gathers and flat indices for worlds of robots ``wr`` (cached for the
         full batch): frames are rows of a (B * (F+1), ...) array, and every depth level lists
         only the real frames of every world, so the level loop touches no padding."""
@@ -321,10 +317,16 @@ class FamilyKinematics:
             keep = idx != self.n_frames_max
             par = self.parent[wr].gather(1, idx)
             levels.append(((base + idx)[keep], (base + par)[keep]))
+        # Rodrigues with a static axis: S R(q) = S + sin q (S K) + (1 - cos q) (S K^2), so the
+        # per-step local rotations need no matrix product.
+        srot = self.static_rot[wr].reshape(b * nf, 3, 3)
+        k = _skew(self.axis[wr].reshape(b * nf, 3))  # zero for fixed frames
+        kk = k @ k
         return {
-            "static_rot": self.static_rot[wr].reshape(b * nf, 3, 3),
+            "srot_k": srot @ k,
+            "srot_kk": srot @ kk,
+            "static_rot": srot,
             "static_pos": self.static_pos[wr].reshape(b * nf, 3, 1),
-            "axis": self.axis[wr],
             "qcol": self.qcol[wr],
             "levels": levels,
             "link": (base + self.link_frame[wr].reshape(b, -1)).reshape(-1),
@@ -372,11 +374,15 @@ class FamilyKinematics:
         nf = self.n_frames_max + 1
         qpos = qpos.to(device=self.device, dtype=self.dtype)
         q_ext = torch.nn.functional.pad(qpos, (0, 1))  # last column: zero for fixed frames
-        col = plan["qcol"]
-        col = torch.where(col < 0, q_ext.shape[1] - 1, col)
-        theta = q_ext.gather(1, col)  # (B, F+1)
-        jrot = _axis_angle_rotmat(plan["axis"], theta).reshape(b * nf, 3, 3)
-        lrot = plan["static_rot"] @ jrot
+        width = q_ext.shape[1]
+        flat = plan.get(("qflat", width))
+        if flat is None:
+            col = torch.where(plan["qcol"] < 0, width - 1, plan["qcol"])
+            flat = (torch.arange(b, device=self.device)[:, None] * width + col).reshape(-1)
+            plan[("qflat", width)] = flat
+        theta = q_ext.reshape(-1).index_select(0, flat)  # (B * (F+1),)
+        lrot = (plan["static_rot"] + torch.sin(theta)[:, None, None] * plan["srot_k"]
+                + (1 - torch.cos(theta))[:, None, None] * plan["srot_kk"])
         lpos = plan["static_pos"]
 
         floating = plan["floating"]

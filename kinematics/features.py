@@ -434,6 +434,7 @@ class ObsBuilder:
         for w, r in enumerate(rows):
             index[w, : len(r)] = torch.tensor(r, dtype=torch.long)
         self._flat_index = index.to(self.device)
+        self._flat_cols: dict[tuple[int, int], torch.Tensor] = {}
 
     # --- building ----------------------------------------------------------------------------
     def _to_base_frame(self, points: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
@@ -452,10 +453,20 @@ class ObsBuilder:
         return (flat - pos[:, None, :]).reshape(shape)
 
     def _gather(self, x: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        """Columns ``cols`` (B, L*K) of x (B, W), 0 where cols < 0, as (B, L, K)."""
         x = x.to(device=self.device, dtype=self.dtype)
+        width = x.shape[1] + 1
+        key = (id(cols), width)
+        flat = self._flat_cols.get(key)
+        if flat is None:
+            # one index_select on the flattened rows: several times faster than gather on CPU
+            c = torch.where(cols < 0, width - 1, cols)
+            flat = (torch.arange(self.nworld, device=self.device)[:, None] * width + c).reshape(-1)
+            self._flat_cols[key] = flat
         x_ext = torch.nn.functional.pad(x, (0, 1))
-        c = torch.where(cols < 0, x_ext.shape[1] - 1, cols)
-        return x_ext.gather(1, c).reshape(self.nworld, self.max_limbs, self.max_links)
+        return x_ext.reshape(-1).index_select(0, flat).reshape(
+            self.nworld, self.max_limbs, self.max_links
+        )
 
     def build(
         self,
@@ -612,7 +623,9 @@ class ObsBuilder:
              obs.external.new_zeros(b, 1)], 1
         )
         index = self._flat_index if worlds is None else self._flat_index[worlds]
-        return cat.gather(1, index)
+        width = cat.shape[1]
+        rows = torch.arange(b, device=cat.device)[:, None] * width
+        return cat.reshape(-1).index_select(0, (rows + index).reshape(-1)).reshape(index.shape)
 
     def external_slices(self) -> dict[str, slice]:
         """Where each external feature sits in ``CascadeObs.external``."""
