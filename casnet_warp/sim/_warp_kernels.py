@@ -1,9 +1,10 @@
 """Warp kernels of the project's own simulator (private; see ``warp_backend.py``).
 
-One thread per world. Kernels are generated per (dtype, nlink_max, integrator, frame_skip,
-backward) by :func:`build`: every loop over links is unrolled at code-generation time
-(``wp.static``) over the compile-time ``nlink_max`` and guarded by ``if i < ndof[w]``, so a
-world of any DOF up to ``nlink_max`` runs in the same launch and only does its own work.
+One thread per world. Kernels are generated per (dtype, nlink_max, integrator, backward) by
+:func:`build`, all of one configuration in one Warp module. Every loop over links is
+unrolled at code-generation time (``wp.static``) over the compile-time ``nlink_max`` and
+guarded by ``if i < ndof[w]``, so a world of any DOF up to ``nlink_max`` runs in the same
+launch and only does its own work.
 Unrolled loops are what make ``wp.Tape`` gradients exact: Warp does not differentiate
 loop-carried variables of dynamic (runtime-bounded) loops.
 
@@ -107,15 +108,17 @@ def model_struct(dtype: str, nlink: int):
 
 
 @functools.cache
-def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bool):
+def build(dtype: str, nlink: int, integrator: str, backward: bool):
     """Generate the kernels for one configuration (cached).
 
     Args:
         dtype: ``"float32"`` or ``"float64"``.
         nlink: compile-time link count (``nlink_max`` of the batch).
         integrator: ``"RK4"`` or ``"Euler"``.
-        frame_skip: physics steps fused into one ``step`` launch.
-        backward: whether Warp generates adjoint kernels (needed for ``wp.Tape``).
+        backward: whether Warp generates adjoint kernels (needed for ``wp.Tape``). The
+            forward-only ``step`` fuses ``nsub`` physics steps (a runtime loop); the
+            differentiable one does exactly one physics step per launch (``nsub`` must be
+            1), since Warp does not differentiate loop-carried state of runtime loops.
 
     Returns:
         A namespace with ``Model`` (the struct of model arrays), ``step`` (one environment
@@ -127,7 +130,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         raise ValueError(f"integrator must be 'RK4' or 'Euler', got {integrator!r}")
     N = int(nlink)
     RK4 = integrator == "RK4"
-    FS = int(frame_skip)
+    MODULE = f"casnet_warp_sim_{dtype}_n{N}_{integrator}_{'bwd' if backward else 'fwd'}"
 
     vec2 = wp.types.vector(2, S)
     vec3 = wp.types.vector(3, S)
@@ -865,10 +868,11 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
                 site_out[w, s] = P[k] + R @ off
 
-    @wp.kernel(enable_backward=backward, module="unique")
+    @wp.kernel(enable_backward=backward, module=MODULE)
     def step(
         m: Model,
         vmax: S,
+        nsub: int,
         qpos_in: wp.array2d(dtype=S),
         qvel_in: wp.array2d(dtype=S),
         ctrl_in: wp.array2d(dtype=S),
@@ -880,8 +884,9 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         site_out: wp.array2d(dtype=vec3),
         xpos_out: wp.array2d(dtype=vec3),
     ):
-        """One environment step (frame_skip physics steps) of world tid; padded entries of
-        qpos/qvel/ctrl are ignored and not written (``ctrl_out`` gets the clamped controls)."""
+        """``nsub`` physics steps of world tid (one environment step: ``nsub = frame_skip``)
+        holding the control; padded entries of qpos/qvel/ctrl are ignored and not written
+        (``ctrl_out`` gets the clamped controls)."""
         w = wp.tid()
         n = m.ndof[w]
         q = vecN()
@@ -899,7 +904,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         bad = bad_in[w]
         h = m.timestep[w]
         grav = m.gravity[w]
-        for _s in range(wp.static(FS)):
+        if wp.static(backward):
             if bad == 0:
                 qn, vn = _physics_step(m, w, n, q, qd, tau, grav, h)
                 if _healthy(qn, vn, n, vmax) == 1:
@@ -907,6 +912,15 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                     qd = vn
                 else:
                     bad = 1
+        else:
+            for _s in range(nsub):
+                if bad == 0:
+                    qn, vn = _physics_step(m, w, n, q, qd, tau, grav, h)
+                    if _healthy(qn, vn, n, vmax) == 1:
+                        q = qn
+                        qd = vn
+                    else:
+                        bad = 1
         for i in range(wp.static(N)):
             if i < n:
                 qpos_out[w, i] = q[i]
@@ -914,7 +928,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
         bad_out[w] = bad
         _write_sites(m, w, n, q, site_out, xpos_out)
 
-    @wp.kernel(enable_backward=backward, module="unique")
+    @wp.kernel(enable_backward=backward, module=MODULE)
     def kinematics(
         m: Model,
         qpos: wp.array2d(dtype=S),
@@ -929,7 +943,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 q[i] = qpos[w, i]
         _write_sites(m, w, n, q, site_out, xpos_out)
 
-    @wp.kernel(enable_backward=backward, module="unique")
+    @wp.kernel(enable_backward=backward, module=MODULE)
     def inertia(
         m: Model,
         mass_out: wp.array2d(dtype=S),
@@ -972,7 +986,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 wp.dot(nl, bI @ nl), wp.dot(m.pl_e1[w, i], bc), wp.dot(m.pl_e2[w, i], bc)
             )
 
-    @wp.kernel(enable_backward=backward, module="unique")
+    @wp.kernel(enable_backward=backward, module=MODULE)
     def invweight(m: Model, out: wp.array2d(dtype=S)):
         """diag(M(qpos0)^-1): MuJoCo's dof_invweight0 for hinges, the constraints' scale."""
         w = wp.tid()
@@ -986,7 +1000,7 @@ def build(dtype: str, nlink: int, integrator: str, frame_skip: int, backward: bo
                 x = _chol_solve(L, invd, e, n)
                 out[w, i] = x[i]
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(enable_backward=False, module=MODULE)
     def terms(
         m: Model,
         qpos: wp.array2d(dtype=S),

@@ -5,9 +5,9 @@ sequence and returns the trajectory as torch tensors whose backward pass runs th
 gradients of any state at any step with respect to the controls (all steps), the initial
 state and the per-world morphology parameters (link lengths, damping, gear).
 
-Every environment step is one kernel launch writing its own rows of the trajectory arrays
+Every physics step is one kernel launch writing its own rows of the trajectory arrays
 (nothing needed by the backward pass is overwritten); the adjoint of a launch recomputes the
-step's physics stages from its inputs, so only environment-step states are stored. Link
+step's RK4 stages from its inputs, so only physics-step states are stored. Link
 mass properties and MuJoCo's ``dof_invweight0`` are recomputed from the parameters on the
 tape, so a length gradient includes the capsule's mass and inertia changing with it.
 
@@ -44,20 +44,21 @@ class _Buffers:
 
 
 def _alloc(sim, T: int) -> _Buffers:
-    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, sim.frame_skip, True)
+    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
     S = k.scalar
     nw, n = sim.nworld, sim.nlink_max
+    P = T * sim.frame_skip  # physics steps
 
     def z(shape, dtype=S, grad=True):
         return wp.zeros(shape, dtype=dtype, device=_DEVICE, requires_grad=grad)
 
     return _Buffers(
         ctrl=z((T, nw, sim.nu_max)),
-        qpos=z((T + 1, nw, n)),
-        qvel=z((T + 1, nw, n)),
-        site=z((T + 1, nw, sim.nsite_max), k.vec3),
-        xpos=z((T + 1, nw, n), k.vec3),
-        bad=z((T + 1, nw), int, grad=False),
+        qpos=z((P + 1, nw, n)),
+        qvel=z((P + 1, nw, n)),
+        site=z((P + 1, nw, sim.nsite_max), k.vec3),
+        xpos=z((P + 1, nw, n), k.vec3),
+        bad=z((P + 1, nw), int, grad=False),
         ctrl_scratch=z((nw, sim.nu_max), grad=False),
         params={p: z((nw, n)) for p in PARAMETERS},
         derived={
@@ -71,7 +72,7 @@ def _alloc(sim, T: int) -> _Buffers:
 
 
 def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
-    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, sim.frame_skip, True)
+    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
     d = buf.derived
     m = sim.model_struct(overrides={**buf.params, **d})
     nw, n = sim.nworld, sim.nlink_max
@@ -93,11 +94,12 @@ def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
             outputs=[buf.site[0], buf.xpos[0]],
             device=_DEVICE,
         )
-        for t in range(T):
+        fs = sim.frame_skip
+        for t in range(T * fs):
             wp.launch(
                 k.step,
                 dim=nw,
-                inputs=[m, vmax, buf.qpos[t], buf.qvel[t], buf.ctrl[t], buf.bad[t]],
+                inputs=[m, vmax, 1, buf.qpos[t], buf.qvel[t], buf.ctrl[t // fs], buf.bad[t]],
                 outputs=[
                     buf.qpos[t + 1],
                     buf.qvel[t + 1],
@@ -121,7 +123,7 @@ class _RolloutFn(torch.autograd.Function):
         for name, val in zip(PARAMETERS, (length, damping, gear), strict=True):
             wp.to_torch(buf.params[name]).copy_(val)
         tape = _record(sim, buf, T)
-        bad = wp.to_torch(buf.bad)[T]
+        bad = wp.to_torch(buf.bad)[-1]
         if check and bool(bad.any()):
             names = [r.name for r in sim.robots]
             ws = torch.nonzero(bad).flatten().tolist()
@@ -132,9 +134,10 @@ class _RolloutFn(torch.autograd.Function):
         ctx.sim = sim
         ctx.buf = buf
         ctx.tape = tape
-        qpos = wp.to_torch(buf.qpos)[1:].clone()
-        qvel = wp.to_torch(buf.qvel)[1:].clone()
-        site = wp.to_torch(buf.site)[1:].clone()
+        fs = sim.frame_skip
+        qpos = wp.to_torch(buf.qpos)[fs::fs].clone()
+        qvel = wp.to_torch(buf.qvel)[fs::fs].clone()
+        site = wp.to_torch(buf.site)[fs::fs].clone()
         return qpos, qvel, site
 
     @staticmethod
@@ -146,7 +149,7 @@ class _RolloutFn(torch.autograd.Function):
             seed = wp.to_torch(arr.grad)
             seed.zero_()
             if g is not None:
-                seed[1:].copy_(g)
+                seed[sim.frame_skip :: sim.frame_skip].copy_(g)
         tape.backward()
         mask = sim._qmask
         g_ctrl = wp.to_torch(buf.ctrl.grad).clone()

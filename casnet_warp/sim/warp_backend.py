@@ -128,9 +128,7 @@ class WarpSimulator(Simulator):
         if not self.max_qvel > 0:
             raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
         self.raise_on_bad = bool(raise_on_bad)
-        self._k = _warp_kernels.build(
-            dtype, self.nlink_max, self.integrator, self.frame_skip, False
-        )
+        self._k = _warp_kernels.build(dtype, self.nlink_max, self.integrator, False)
         self._S = self._k.scalar
         self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
 
@@ -266,12 +264,13 @@ class WarpSimulator(Simulator):
             mask = torch.as_tensor(mask, dtype=torch.bool)
             if mask.shape != (self.nworld,):
                 raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
-        valid = self._qmask[mask].to(self._torch_dtype)
+        valid = self._qmask[mask]
         for state, val, name in ((self.qpos, qpos, "qpos"), (self.qvel, qvel, "qvel")):
             if val is None:
                 state[mask] = 0.0
             else:
-                state[mask] = self._rows(val, mask, name, self.nlink_max) * valid
+                rows = self._rows(val, mask, name, self.nlink_max)
+                state[mask] = torch.where(valid, rows, torch.zeros((), dtype=rows.dtype))
         self.ctrl[mask] = 0.0
         self._bad_t[mask] = 0
         self._kinematics()
@@ -294,6 +293,7 @@ class WarpSimulator(Simulator):
         return [
             m,
             self._S(self.max_qvel),
+            self.frame_skip,
             qp,
             qv,
             ci,
@@ -369,7 +369,7 @@ class WarpSimulator(Simulator):
             (M (nworld, nlink_max, nlink_max), qfrc_bias (nworld, nlink_max),
             qacc (nworld, nlink_max)) as torch tensors (copies).
         """
-        k = _warp_kernels.build(self.dtype, self.nlink_max, self.integrator, 1, False)
+        k = self._k
         nw, n = self.nworld, self.nlink_max
         qp = wp.from_torch(
             (
