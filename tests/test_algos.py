@@ -20,6 +20,7 @@ uses action_l2 0.05, polyak 0.9, so that each learns in tens of seconds.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import pytest
@@ -29,7 +30,7 @@ from casnet_warp.algos.common import CheckpointError, Logger, check_env
 from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
-from casnet_warp.algos.toy import ChainReacher, evaluate
+from casnet_warp.algos.toy import STAR_FAMILY, ChainReacher, evaluate
 from kinematics.cascade import CascadeObs
 
 SMALL = {
@@ -268,6 +269,12 @@ def make_sac(seed=0):
     return SAC(env, net_kwargs=SMALL, config=cfg, seed=seed)
 
 
+def make_sac_star(seed=0):
+    env = ChainReacher(STAR_FAMILY, envs_per_robot=2, episode_steps=6)
+    cfg = SACConfig(batch_size=16, learning_starts=24, steps_per_iteration=5)
+    return SAC(env, net_kwargs=SMALL, config=cfg, seed=seed)
+
+
 def make_ddpg(seed=0):
     env = ChainReacher(FAM2, envs_per_robot=2, episode_steps=5, sparse=True)
     cfg = DDPGHERConfig(episode_steps=5, updates_per_episode=3, batch_size=16)
@@ -277,6 +284,7 @@ def make_ddpg(seed=0):
 MAKERS = {
     "ppo": (make_ppo, PPO, 5 * 4),
     "sac": (make_sac, SAC, 5 * 4),
+    "sac_depth2": (make_sac_star, SAC, 5 * 4),
     "ddpg": (make_ddpg, DDPGHER, 5 * 4),
 }
 
@@ -321,8 +329,81 @@ def test_killed_run_resumes_to_same_result(name, tmp_path):
     assert resumed.iteration == ref.iteration
     assert all_equal(ref, resumed)
     # and the resumed run acts like the reference on a new observation
-    obs = ChainReacher(FAM2, envs_per_robot=1).reset(seed=5)
+    obs = make(0).env.reset(seed=5)
     torch.testing.assert_close(ref.predict(obs), resumed.predict(obs), rtol=0, atol=0)
+
+
+class NoStateReacher:
+    """A ChainReacher hiding get_state / set_state (an env that cannot be checkpointed)."""
+
+    autoreset_mode = "same-step"
+
+    def __init__(self, *args, **kwargs):
+        self._env = ChainReacher(*args, **kwargs)
+        self.num_envs = self._env.num_envs
+        self.max_actuators = self._env.max_actuators
+        self.robot_names = self._env.robot_names
+
+    def reset(self, seed=None):
+        return self._env.reset(seed)
+
+    def step(self, actions):
+        return self._env.step(actions)
+
+
+def test_resume_without_env_state_restarts_episodes(tmp_path):
+    def make():
+        env = NoStateReacher(FAM2, envs_per_robot=2, episode_steps=6)
+        return PPO(env, net_kwargs=SMALL, config=PPOConfig(n_steps=5, n_minibatches=2))
+
+    a = make()
+    a.learn(40)
+    a.save(tmp_path)
+    b = PPO.load(tmp_path, env=make().env)
+    assert not b.exact_resume and b.num_steps == 40 and b.iteration == 2
+    assert params_equal(a.policy, b.policy) and optim_equal(a.optimizer, b.optimizer)
+    b.learn(60)
+    assert b.num_steps == 60
+
+
+def test_ddpg_refuses_episodes_shorter_than_configured():
+    env = ChainReacher(FAM2, envs_per_robot=1, episode_steps=3, sparse=True)
+    algo = DDPGHER(env, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=5))
+    with pytest.raises(ValueError, match="episode_steps=5"):
+        algo.learn(10)
+
+
+def test_toy_kinematics_by_hand():
+    env = ChainReacher({"c2": [0.5, 0.4]}, envs_per_robot=1)
+    env.q[0, 0, :2] = torch.tensor([0.3, -1.1])
+    x = 0.5 * math.cos(0.3) + 0.4 * math.cos(0.3 - 1.1)
+    y = 0.5 * math.sin(0.3) + 0.4 * math.sin(0.3 - 1.1)
+    torch.testing.assert_close(env.tip()[0], torch.tensor([x, y]))
+    obs = env._obs()
+    torch.testing.assert_close(env.achieved_goal(obs), env.tip())
+    g = torch.tensor([[0.1, 0.2]])
+    torch.testing.assert_close(env.with_goal(obs, g).external, torch.cat([g, env.tip() - g], 1))
+    # depth 2: arms clockwise from +y at radius 0.1, each pointing outward; tip = centroid
+    star = ChainReacher({"s": [[0.5], [0.3, 0.2], [0.5]]}, envs_per_robot=1, base_radius=0.1)
+    star.q[0, 1, :2] = torch.tensor([0.4, 0.2])
+    tips = []
+    for l, (lengths, qs) in enumerate([([0.5], [0.0]), ([0.3, 0.2], [0.4, 0.2]), ([0.5], [0.0])]):
+        phi = math.pi / 2 - 2 * math.pi * l / 3
+        px, py, ang = 0.1 * math.cos(phi), 0.1 * math.sin(phi), phi
+        for ln, q in zip(lengths, qs, strict=True):
+            ang += q
+            px, py = px + ln * math.cos(ang), py + ln * math.sin(ang)
+        tips.append((px, py))
+    want = torch.tensor([sum(t[0] for t in tips) / 3, sum(t[1] for t in tips) / 3])
+    torch.testing.assert_close(star.tip()[0], want)
+    sobs = star._obs()
+    assert sobs.depth == 2 and sobs.limb.shape == (1, 3, 2) and star.max_actuators == 4
+    torch.testing.assert_close(star.achieved_goal(sobs), star.tip())
+    # actions are in arm-by-arm order: actuator 2 is arm 1's second joint
+    star.reset(seed=0)
+    star.step(torch.tensor([[0.0, 0.0, 1.0, 0.0]]))
+    torch.testing.assert_close(star.q[0, 1, 1], torch.tensor(0.2))
+    assert float(star.q.abs().sum()) == pytest.approx(0.2)
 
 
 # ---------------------------------------------------------------------------------------------
