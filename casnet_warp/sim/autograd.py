@@ -151,11 +151,14 @@ class _RolloutFn(torch.autograd.Function):
             if g is not None:
                 seed[sim.frame_skip :: sim.frame_skip].copy_(g)
         tape.backward()
-        mask = sim._qmask
-        g_ctrl = wp.to_torch(buf.ctrl.grad).clone()
-        g_q0 = wp.to_torch(buf.qpos.grad)[0].clone() * mask
-        g_v0 = wp.to_torch(buf.qvel.grad)[0].clone() * mask
-        g_par = [wp.to_torch(buf.params[p].grad).clone() * mask for p in PARAMETERS]
+        # Padded entries and worlds that went bad (their adjoints may hold NaN from the
+        # non-finite state) get no gradient.
+        ok = wp.to_torch(buf.bad)[-1] == 0
+        mask = sim._qmask & ok[:, None]
+        g_ctrl = torch.where(ok[None, :, None], wp.to_torch(buf.ctrl.grad), 0.0)
+        g_q0 = torch.where(mask, wp.to_torch(buf.qpos.grad)[0], 0.0)
+        g_v0 = torch.where(mask, wp.to_torch(buf.qvel.grad)[0], 0.0)
+        g_par = [torch.where(mask, wp.to_torch(buf.params[p].grad), 0.0) for p in PARAMETERS]
         ctx.tape = None
         ctx.buf = None
         return (None, None, None, g_ctrl, g_q0, g_v0, *g_par)
@@ -185,8 +188,8 @@ def rollout(
             require grad get gradients.
         sites: also return the tip-site trajectory.
         check: raise :class:`~casnet_warp.sim.base.SimulationError` if a world's state
-            became non-finite or exceeded ``sim.max_qvel`` (such a world is frozen at its
-            last good state and gets zero gradients from then on).
+            became non-finite or exceeded ``sim.max_qvel``. With ``check=False`` such a
+            world is frozen at its last good state and all its gradients are zero.
 
     Returns:
         ``(qpos_traj, qvel_traj)``, each (T, nworld, nlink_max): the state after each
