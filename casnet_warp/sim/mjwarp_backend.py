@@ -9,11 +9,12 @@ fields whose array spec starts with ``"*"`` in ``mujoco_warp/_src/types.py`` (bo
 masses, inertias, joint axes and ranges, damping, armature, frictionloss, geom sizes, gears,
 ctrl ranges, the derived ``*_invweight0``, timestep, ...); MuJoCo Warp reads them as
 ``field[worldid % field.shape[0]]``, so a group expands each field that differs between its
-robots to one row per world. Everything else (tree shape, sizes, joint and geom types, which
+robots (see the layout below). Everything else (tree shape, sizes, joint and geom types, which
 joints are limited, contact filters, integrator, solver settings) must be equal, and is
 compared field by field on the models ``mujoco_warp.put_model`` makes. The 18 reachers form 6
 groups (one per link count); the 270 manipulators 3 (one per DOF count); the 19 training
-crawlers 12.
+crawlers 13. (``dof_length`` differs between robots but is read by sleeping alone, which the
+models leave off, so it is not compared.)
 
 Buffers: ``nconmax`` (contact slots per world, pooled over a group's worlds) and ``njmax``
 (constraint rows, per world) are sized per robot by :func:`calibrate_buffers`: ``nconmax`` =
@@ -25,8 +26,15 @@ Warp 10x slower.) Should a step still overflow, the group's buffers grow, the st
 redone from the saved state and a :class:`RuntimeWarning` names the new sizes (set them with
 ``nconmax=``/``njmax=`` to avoid it).
 
+Worlds of a group are laid out robot-interleaved (world j of a group of k robots runs robot
+j % k) when every robot has the same number of worlds, so each expanded field has one row per
+robot and the compiled kernels (some specialise on a field's row count) do not depend on the
+number of worlds; otherwise each world gets its own row.
+
 Speed: each group's ``frame_skip`` physics steps (plus forward kinematics for ``site_xpos``) are
 captured once into a Warp graph (``wp.ScopedCapture``), so a step is one graph launch per group.
+Groups run one after the other on one core: concurrent MuJoCo Warp launches from two threads
+crashed (segfault) on the CPU with constraints present.
 The first construction compiles MuJoCo Warp's kernels (20-30 s on a CPU; a few more seconds per
 new topology); they are cached in ``~/.cache/warp``.
 
@@ -202,28 +210,43 @@ def _contact_pairs(m: mujoco.MjModel) -> np.ndarray:
 
 
 @dataclass
+class _Chunk:
+    """Worlds of a group that share one MuJoCo Warp ``Data`` (one per thread)."""
+
+    worlds: np.ndarray  # (n,) global world indices in the Data's world order
+    geom_xpos0: np.ndarray  # (n, ngeom, 3) MuJoCo C kinematics at qpos0 (for static geoms)
+    geom_xmat0: np.ndarray  # (n, ngeom, 3, 3)
+    data: Any = None
+    graph: Any = None
+    kin_graph: Any = None
+    warm: Any = None  # qacc_warmstart before the step, to redo an overflowed step
+    time: Any = None
+    step_fn: Any = None
+    kin_fn: Any = None
+
+
+@dataclass
 class _Group:
-    worlds: np.ndarray  # (n,) global world indices
-    robots: list[int]  # robot indices in the group
+    """Robots sharing one MuJoCo Warp model (same topology and frame_skip)."""
+
+    robots: list[int]
     frame_skip: int
     nq: int
     nv: int
     nu: int
     site_ids: np.ndarray  # (nsite,) tip site ids (equal for all robots of a group)
-    geom_xpos0: np.ndarray  # (n, ngeom, 3) C kinematics at qpos0, for static geoms
-    geom_xmat0: np.ndarray  # (n, ngeom, 9)
+    model: Any
     nconmax: int
     njmax: int
-    model: Any = None
-    data: Any = None
-    graph: Any = None
-    kin_graph: Any = None
-    warm: Any = None  # saved qacc_warmstart, to redo an overflowed step
-    time: Any = None
+    chunks: list[_Chunk] = dataclasses.field(default_factory=list)
+
+    @property
+    def worlds(self) -> np.ndarray:
+        return np.concatenate([c.worlds for c in self.chunks])
 
 
 class MjWarpSimulator(_PaddedState, Simulator):
-    """MuJoCo Warp: one model + data per group of robots of one topology.
+    """MuJoCo Warp: one model and one ``Data`` per group of robots of one topology.
 
     Args:
         robots: the robots (a mixed list).
@@ -234,7 +257,7 @@ class MjWarpSimulator(_PaddedState, Simulator):
             C, see the module docstring).
         calibration_steps: MuJoCo C steps per calibration trajectory.
         device: Warp device (``"cpu"``; a CUDA device works the same way).
-        graph: capture each group's step in a Warp graph (``False``: launch kernels one by one).
+        graph: capture each chunk's step in a Warp graph (``False``: launch kernels one by one).
 
     Tensors (float32): ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl``
     (nworld, nu_max), ``site_xpos`` (nworld, nsite_max, 3); ``world_robot``, ``nq``, ``nv``,
@@ -286,15 +309,24 @@ class MjWarpSimulator(_PaddedState, Simulator):
             for (_, frame_skip), rs in buckets.items():
                 g = self._make_group(rs, int(frame_skip), models, nconmax, njmax, calibration_steps)
                 self._groups.append(g)
+            self._chunks = [(g, c) for g in self._groups for c in g.chunks]
             self.reset()
 
     # --- construction --------------------------------------------------------------------
     def _make_group(self, rs, frame_skip, models, nconmax, njmax, calibration_steps) -> _Group:
         wp = self._wp
         compiled = self.compiled
-        worlds = np.flatnonzero(np.isin(self._wr, rs))
-        robot_of = self._wr[worlds]
-        c0 = compiled[rs[0]]
+        per_robot = [np.flatnonzero(self._wr == r) for r in rs]
+        counts = {len(w) for w in per_robot}
+        if len(counts) == 1:
+            # Interleave the robots (local world j runs robot rs[j % k]) so that per-robot
+            # parameter rows serve every world through MuJoCo Warp's worldid % rows: the rows,
+            # and with them the compiled kernels, do not depend on the number of worlds.
+            order = np.stack(per_robot, axis=1).reshape(-1)
+            rows_of = list(rs)
+        else:
+            order = np.concatenate(per_robot)  # one parameter row per world
+            rows_of = [int(r) for r in self._wr[order]]
         m = models[rs[0]]
         # Per-world parameters: expand every "*" field in which the group's robots differ.
         for obj_of in (lambda mw: mw, lambda mw: mw.opt):
@@ -303,7 +335,7 @@ class MjWarpSimulator(_PaddedState, Simulator):
                 first = vals[rs[0]]
                 if all(np.array_equal(v, first) for v in vals.values()):
                     continue
-                stacked = np.concatenate([vals[r][:1] for r in robot_of], axis=0)
+                stacked = np.concatenate([vals[r][:1] for r in rows_of], axis=0)
                 dtype = getattr(obj_of(m), name).dtype
                 setattr(obj_of(m), name, wp.array(stacked, dtype=dtype))
         # Overflow is checked after every step; MuJoCo Warp's own printf would only repeat it.
@@ -312,82 +344,94 @@ class MjWarpSimulator(_PaddedState, Simulator):
             cal = [calibrate_buffers(compiled[r], calibration_steps) for r in rs]
             nconmax = max(x[0] for x in cal) if nconmax is None else nconmax
             njmax = max(x[1] for x in cal) if njmax is None else njmax
-        kin = []
-        for r in robot_of:
+        kin = {}
+        for r in rs:
             d = mujoco.MjData(compiled[r].model)
             mujoco.mj_kinematics(compiled[r].model, d)
-            kin.append((d.geom_xpos.copy(), d.geom_xmat.copy()))
+            kin[r] = (d.geom_xpos.astype(np.float32), d.geom_xmat.astype(np.float32))
+        c0 = compiled[rs[0]]
         g = _Group(
-            worlds=worlds,
             robots=list(rs),
             frame_skip=frame_skip,
             nq=c0.nq,
             nv=c0.nv,
             nu=c0.nu,
             site_ids=c0.site_ids,
-            geom_xpos0=np.stack([k[0] for k in kin]).astype(np.float32),
-            geom_xmat0=np.stack([k[1] for k in kin]).astype(np.float32),
+            model=m,
             nconmax=int(nconmax),
             njmax=int(njmax),
-            model=m,
         )
-        self._build_data(g)
+        # One chunk (Data) per group. Several chunks stepped from a thread pool would use both
+        # cores, but concurrent MuJoCo Warp launches on the CPU crash (segfault) with
+        # constraints present (measured with warp 1.19 / mujoco_warp 4.0.0).
+        robot_of = self._wr[order]
+        ch = _Chunk(
+            worlds=order,
+            geom_xpos0=np.stack([kin[r][0] for r in robot_of]),
+            geom_xmat0=np.stack([kin[r][1] for r in robot_of]).reshape(len(order), -1, 3, 3),
+        )
+        self._build_data(g, ch)
+        g.chunks.append(ch)
         return g
 
-    def _build_data(self, g: _Group) -> None:
-        """(Re)allocate a group's Data for its buffer sizes and capture its graphs."""
+    def _build_data(self, g: _Group, ch: _Chunk) -> None:
+        """(Re)allocate a chunk's Data for the group's buffer sizes and capture its graphs."""
         wp, mjw = self._wp, self._mjw
         mjm = self.compiled[g.robots[0]].model
-        g.data = mjw.make_data(mjm, nworld=len(g.worlds), nconmax=g.nconmax, njmax=g.njmax)
-        d = g.data
+        ch.data = mjw.make_data(mjm, nworld=len(ch.worlds), nconmax=g.nconmax, njmax=g.njmax)
+        d = ch.data
         # make_data places static geoms (those welded to the world, e.g. a fixed base's
         # marker) from the first robot only; the physics never moves them.
-        d.geom_xpos.assign(g.geom_xpos0)
-        d.geom_xmat.assign(g.geom_xmat0.reshape(len(g.worlds), -1, 3, 3))
-        g.warm = wp.zeros_like(d.qacc_warmstart)
-        g.time = wp.zeros_like(d.time)
+        d.geom_xpos.assign(ch.geom_xpos0)
+        d.geom_xmat.assign(ch.geom_xmat0)
+        ch.warm = wp.zeros_like(d.qacc_warmstart)
+        ch.time = wp.zeros_like(d.time)
         m = g.model
 
         def step():
             d.overflow.zero_()
-            wp.copy(g.warm, d.qacc_warmstart)
-            wp.copy(g.time, d.time)
+            wp.copy(ch.warm, d.qacc_warmstart)
+            wp.copy(ch.time, d.time)
             for _ in range(g.frame_skip):
                 mjw.step(m, d)
-            mjw.kinematics(m, d)
+            mjw.kinematics(m, d)  # site_xpos at the new state
 
         def kinematics():
             mjw.kinematics(m, d)
 
+        ch.step_fn, ch.kin_fn = step, kinematics
         if self._use_graph:
             step()  # compile outside the capture
             for fn, attr in ((step, "graph"), (kinematics, "kin_graph")):
                 with wp.ScopedCapture(device=self.device) as cap:
                     fn()
-                setattr(g, attr, cap.graph)
-        g._step_fn, g._kin_fn = step, kinematics
+                setattr(ch, attr, cap.graph)
 
     # --- helpers ---------------------------------------------------------------------------
-    def _launch(self, g: _Group, which: str) -> None:
-        if self._use_graph:
-            self._wp.capture_launch(g.graph if which == "step" else g.kin_graph)
-        else:
-            (g._step_fn if which == "step" else g._kin_fn)()
-        self._wp.synchronize_device(self.device)
+    def _launch(self, ch: _Chunk, which: str = "step") -> None:
+        wp = self._wp
+        with wp.ScopedDevice(self.device):
+            if self._use_graph:
+                wp.capture_launch(ch.graph if which == "step" else ch.kin_graph)
+            else:
+                (ch.step_fn if which == "step" else ch.kin_fn)()
+            wp.synchronize_device(self.device)
 
-    def _pull(self, g: _Group, local: np.ndarray) -> None:
+    def _pull(self, g: _Group, ch: _Chunk, local: np.ndarray) -> None:
         if len(local) == 0:
             return
-        d = g.data
-        w = g.worlds[local]
+        d = ch.data
+        w = ch.worlds[local]
         self._qpos[w, : g.nq] = d.qpos.numpy()[local]
         self._qvel[w, : g.nv] = d.qvel.numpy()[local]
         self._site[w, : len(g.site_ids)] = d.site_xpos.numpy()[local][:, g.site_ids]
 
     def _set_rows(self, arr, local: np.ndarray, rows: np.ndarray) -> None:
-        a = arr.numpy().copy() if self.device != "cpu" else arr.numpy()
-        a[local] = rows
-        if self.device != "cpu":
+        if self.device == "cpu":
+            arr.numpy()[local] = rows  # a view of the Warp array
+        else:
+            a = arr.numpy()
+            a[local] = rows
             arr.assign(a)
 
     @property
@@ -402,7 +446,6 @@ class MjWarpSimulator(_PaddedState, Simulator):
 
     # --- interface ---------------------------------------------------------------------------
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        wp = self._wp
         ids = self._mask_ids(mask)
         qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
         qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
@@ -410,74 +453,75 @@ class MjWarpSimulator(_PaddedState, Simulator):
         pos_in_ids[ids] = np.arange(len(ids))
         sel = np.zeros(self.nworld, dtype=bool)
         sel[ids] = True
-        with wp.ScopedDevice(self.device):
-            for g in self._groups:
-                local = np.flatnonzero(sel[g.worlds])
+        with self._wp.ScopedDevice(self.device):
+            for g, ch in self._chunks:
+                local = np.flatnonzero(sel[ch.worlds])
                 if len(local) == 0:
                     continue
-                self._reset_group(g, local)
-                rows = pos_in_ids[g.worlds[local]]
+                self._reset_chunk(g, ch, local)
+                rows = pos_in_ids[ch.worlds[local]]
                 if qp is not None:
-                    self._set_rows(g.data.qpos, local, qp[rows, : g.nq])
+                    self._set_rows(ch.data.qpos, local, qp[rows, : g.nq])
                 if qv is not None:
-                    self._set_rows(g.data.qvel, local, qv[rows, : g.nv])
-                self._launch(g, "kinematics")
-                self._pull(g, local)
+                    self._set_rows(ch.data.qvel, local, qv[rows, : g.nv])
+                self._launch(ch, "kinematics")
+                self._pull(g, ch, local)
         self._ctrl[ids] = 0.0
         self._bad[ids] = False
 
-    def _reset_group(self, g: _Group, local: np.ndarray) -> None:
+    def _reset_chunk(self, g: _Group, ch: _Chunk, local: np.ndarray) -> None:
         wp = self._wp
-        flags = np.zeros(len(g.worlds), dtype=bool)
+        flags = np.zeros(len(ch.worlds), dtype=bool)
         flags[local] = True
-        # qpos = the world's own qpos0 (a per-world model field where robots differ)
-        self._mjw.reset_data(g.model, g.data, reset=wp.array(flags, dtype=wp.bool))
+        # qpos = the world's own qpos0 (a per-robot model field where robots differ)
+        self._mjw.reset_data(g.model, ch.data, reset=wp.array(flags, dtype=wp.bool))
 
     def step(self, ctrl: torch.Tensor) -> None:
         c = self._check_ctrl(ctrl)
         clamped = np.clip(c, self._ctrl_lo, self._ctrl_hi)
+        for g, ch in self._chunks:
+            gc = c[ch.worlds, : g.nu].astype(np.float32)
+            gc[self._bad[ch.worlds]] = 0.0
+            self._set_rows(ch.data.ctrl, slice(None), gc)
+        for _, ch in self._chunks:
+            self._launch(ch)
         with self._wp.ScopedDevice(self.device):
-            for g in self._groups:
-                self._step_group(g, c)
+            for g, ch in self._chunks:
+                self._finish(g, ch, c)
         good = ~self._bad
         self._ctrl[good] = clamped[good]
 
-    def _step_group(self, g: _Group, c: np.ndarray) -> None:
-        d = g.data
-        bad_before = self._bad[g.worlds]
-        gc = c[g.worlds, : g.nu].astype(np.float32)
-        gc[bad_before] = 0.0
-        self._set_rows(d.ctrl, np.arange(len(g.worlds)), gc)
+    def _finish(self, g: _Group, ch: _Chunk, c: np.ndarray) -> None:
+        """Overflow check (grow and redo), bad-world check and copy-out of one chunk."""
         for attempt in range(6):
-            self._launch(g, "step")
-            if not (d.overflow.numpy() & self._overflow_bits).any():
+            if not (ch.data.overflow.numpy() & self._overflow_bits).any():
                 break
             if attempt == 5:
                 raise RuntimeError(
                     f"MuJoCo Warp buffers still overflow at nconmax={g.nconmax}, "
                     f"njmax={g.njmax} for robots {self._names(g)}"
                 )
-            self._grow(g)
-            d = g.data
-            self._set_rows(d.ctrl, np.arange(len(g.worlds)), gc)
-        q = d.qpos.numpy()
-        v = d.qvel.numpy()
+            self._grow(g, ch)
+            gc = c[ch.worlds, : g.nu].astype(np.float32)
+            gc[self._bad[ch.worlds]] = 0.0
+            self._set_rows(ch.data.ctrl, slice(None), gc)
+            self._launch(ch)
+        d = ch.data
+        bad_before = self._bad[ch.worlds]
+        q, v = d.qpos.numpy(), d.qvel.numpy()
         with np.errstate(invalid="ignore"):
             ok = (np.abs(q) < _MAXVAL).all(axis=1) & (np.abs(v) < _MAXVAL).all(axis=1)
-        newly = ~ok & ~bad_before
-        if newly.any():
-            self._bad[g.worlds[newly]] = True
-        frozen = np.flatnonzero(~ok)
-        if len(frozen):
+        self._bad[ch.worlds[~ok]] = True
+        if (~ok).any():
             # keep non-finite numbers out of the shared buffers: park these worlds at their
-            # initial state (they are no longer reported until reset)
-            self._reset_group(g, frozen)
-        self._pull(g, np.flatnonzero(ok & ~bad_before))
+            # initial state (they stay frozen in the tensors and reported until reset)
+            self._reset_chunk(g, ch, np.flatnonzero(~ok))
+        self._pull(g, ch, np.flatnonzero(ok & ~bad_before))
 
-    def _grow(self, g: _Group) -> None:
-        """Enlarge a group's buffers after an overflow and restore the pre-step state."""
-        d = g.data
-        n = len(g.worlds)
+    def _grow(self, g: _Group, ch: _Chunk) -> None:
+        """Enlarge a group's buffers after an overflow and restore the chunk's pre-step state."""
+        d = ch.data
+        n = len(ch.worlds)
         ncand = max(int(d.ncollision.numpy()[0]), int(d.nacon.numpy()[0]))
         nefc = int(d.nefc.numpy().max())
         old = (g.nconmax, g.njmax)
@@ -492,14 +536,13 @@ class MjWarpSimulator(_PaddedState, Simulator):
             RuntimeWarning,
             stacklevel=4,
         )
-        warm = g.warm.numpy().copy()
-        time = g.time.numpy().copy()
+        warm = ch.warm.numpy().copy()
+        time = ch.time.numpy().copy()
         with _quiet(self._wp):
-            self._build_data(g)
-        d = g.data
-        w = g.worlds
-        d.qpos.assign(self._qpos[w, : g.nq].astype(np.float32))
-        d.qvel.assign(self._qvel[w, : g.nv].astype(np.float32))
+            self._build_data(g, ch)
+        d = ch.data
+        d.qpos.assign(self._qpos[ch.worlds, : g.nq].astype(np.float32))
+        d.qvel.assign(self._qvel[ch.worlds, : g.nv].astype(np.float32))
         d.qacc_warmstart.assign(warm)
         d.time.assign(time)
 
