@@ -47,6 +47,9 @@ from .common import (
 
 Reduce = Callable[[torch.Tensor], torch.Tensor]
 
+# bounds on the (state-independent) log-std, as in SB3's SAC
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
 
 @dataclass
 class SACConfig:
@@ -215,6 +218,7 @@ class SAC(Algorithm):
         robot = self._robot_arg(robot, obs.batch_size)
         A = self._width(obs, num_actions)
         mean, log_std = self.actor(self.normalizer.normalize(obs), robot, A)
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         mask = action_mask(obs.n_actuators(), A)
         if deterministic:
             return torch.where(mask, torch.tanh(mean), torch.zeros(()))
@@ -272,6 +276,7 @@ class SAC(Algorithm):
         mask_next = action_mask(nxt.n_actuators(), A)
         with torch.no_grad():
             m2, ls2 = self.actor(nxt, robot, A)
+            ls2 = ls2.clamp(LOG_STD_MIN, LOG_STD_MAX)
             a2, lp2 = tanh_gaussian_rsample(m2, ls2, mask_next, self.generator)
             y = sac_target(
                 b["reward"],
@@ -290,6 +295,7 @@ class SAC(Algorithm):
 
         mask = action_mask(obs.n_actuators(), A)
         m, ls = self.actor(obs, robot, A)
+        ls = ls.clamp(LOG_STD_MIN, LOG_STD_MAX)
         a_pi, lp = tanh_gaussian_rsample(m, ls, mask, self.generator)
         self.q1.requires_grad_(False)
         self.q2.requires_grad_(False)
