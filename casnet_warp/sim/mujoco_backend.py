@@ -5,10 +5,12 @@ Worlds are stepped by :class:`mujoco.batch.Batch`, MuJoCo's persistent thread po
 per-simulation state rows: one ``Batch`` per group of robots whose models give ``MjData`` the
 same layout (same sizes) and the same ``frame_skip``, each simulation running on its own robot's
 model (``Batch.set_models``). ``Batch`` is bit-identical to a loop of ``mj_step`` over one
-``MjData`` per world at any thread count; on the 2-core development machine it was as fast as
-``mujoco.rollout`` over a list of models (both 1.1-1.6x a Python thread pool over ``MjData``,
-within the machine's noise of each other) and, unlike ``rollout``, keeps the state in place
-between calls and reports failing simulations one by one.
+``MjData`` per world at any thread count. Measured on the shared 2-core development machine
+(192 worlds of 4-link reachers, RK4, 2 threads, best of 15 runs; medians swing 2x with the
+machine's load): ``Batch`` 143k world-steps/s, ``mujoco.rollout`` over a list of models 140-166k,
+a Python thread pool over ``MjData`` 130k, one thread 112k. ``Batch`` and ``rollout`` are equal
+within that noise; ``Batch`` keeps the state in place between calls (``rollout`` copies it in and
+out and cannot give ``site_xpos`` at the new state) and reports failing simulations one by one.
 
 State is float64 (MuJoCo's ``mjtNum``): ``qpos``, ``qvel``, ``ctrl`` and ``site_xpos`` are
 padded torch tensors over numpy buffers (see :mod:`casnet_warp.sim.base`), refreshed after every
