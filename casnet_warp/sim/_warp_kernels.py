@@ -40,6 +40,27 @@ _MAXIMP = 0.9999
 _MAX_NEWTON = 30
 
 
+# x86 MXCSR: flush denormal results to zero (FTZ, bit 15) and read denormal inputs as zero
+# (DAZ, bit 6) while a step kernel runs, then restore the caller's mode. A damped robot at
+# rest has velocities decaying towards zero; in float32 their products become denormal, and
+# every denormal operation costs ~100 cycles (a manipulator at rest stepped 3x slower than
+# one in motion). The results differ from IEEE gradual underflow only below 1.2e-38.
+_X86 = "\n#if (defined(__x86_64__) || defined(__i386__)) && !defined(__CUDA_ARCH__)\n"
+_FTZ_ON = (
+    _X86 + "unsigned int old = __builtin_ia32_stmxcsr();"
+    " __builtin_ia32_ldmxcsr(old | 0x8040u); return (int)old;\n#else\nreturn 0;\n#endif\n"
+)
+_FTZ_RESTORE = _X86 + "__builtin_ia32_ldmxcsr((unsigned int)old);\n#endif\n"
+
+
+@wp.func_native(_FTZ_ON)
+def _ftz_on() -> int: ...
+
+
+@wp.func_native(_FTZ_RESTORE)
+def _fp_restore(old: int): ...
+
+
 def _scalar(dtype: str):
     if dtype == "float32":
         return wp.float32
@@ -649,9 +670,9 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     @wp.func
     def _solve_constraints(
         M: matNN,
-        a0: vecN,
         fs: vecN,
         n: int,
+        guess: int,
         ls: vecN,
         laref: vecN,
         lD: vecN,
@@ -662,54 +683,62 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         """MuJoCo's soft-constraint problem for joint limits and friction loss, solved exactly.
 
         Minimises, over qacc a, ``0.5 (a - a0)' M (a - a0) + sum of constraint costs`` with
-        ``a0 = M^-1 fs`` (MuJoCo's primal problem; joint rows have unit Jacobians): a limit
+        ``M a0 = fs`` (MuJoCo's primal problem; joint rows have unit Jacobians): a limit
         costs ``0.5 D x^2`` while ``x = s a - aref < 0``, a friction row is Huber-like
-        (``0.5 D x^2`` for ``|D x| < floss``, linear beyond). Newton's method with an exact
-        line search on this convex piecewise-quadratic cost (MuJoCo's algorithm) ends when
-        the minimiser of the current piece lies inside that piece, which certifies the
-        global optimum.
+        (``0.5 D x^2`` for ``|D x| < floss``, linear beyond). The cost is convex and
+        piecewise quadratic; the minimiser of the quadratic piece of an active set that lies
+        inside that piece is the global optimum. The active-set ``guess`` (the previous
+        stage's, as MuJoCo warm-starts from the previous qacc) usually passes that test at
+        once (one factorisation); otherwise Newton's method with an exact line search
+        (MuJoCo's algorithm) runs from there until it does.
 
         Returns:
             (active set, 3 bits per DOF (limit active, friction at +bound, at -bound);
             qacc, the minimiser).
         """
-        a = a0
-        cls = _states(a, n, ls, laref, fD, faref, floss)
-        b = a0
+        cls = guess
+        b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+        a = b
         for _it in range(_MAX_NEWTON):
-            b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
             cb = _states(b, n, ls, laref, fD, faref, floss)
             if cb == cls:
                 return cls, b
-            d = b - a
-            Md = _sym_mul(M, d, n)
-            dMd = wp.dot(d, Md)
-            dMr = wp.dot(Md, a - a0)
-            if dMd <= S(0.0):
-                return cb, b
-            alpha = S(0.0)
-            for _k in range(3 * n + 2):
-                nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
-                mid = alpha + S(1.0)
-                if nb > S(0.0):
-                    mid = alpha + S(0.5) * (nb - alpha)
-                g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
-                root = mid - g / k
-                if nb < S(0.0) or root <= nb:
-                    alpha = wp.max(root, alpha)
-                    break
-                alpha = nb
-            a = a + alpha * d
+            if _it > 0:
+                # Newton step from a (whose active set is cls) to b, the minimiser of its
+                # piece, then the exact line search along it.
+                d = b - a
+                Md = _sym_mul(M, d, n)
+                dMd = wp.dot(d, Md)
+                # d' M (a - a0) = (M d)' a - d' fs since M a0 = fs.
+                dMr = wp.dot(Md, a) - wp.dot(d, fs)
+                if dMd <= S(0.0):
+                    return cb, b
+                alpha = S(0.0)
+                for _k in range(3 * n + 2):
+                    nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
+                    mid = alpha + S(1.0)
+                    if nb > S(0.0):
+                        mid = alpha + S(0.5) * (nb - alpha)
+                    g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
+                    root = mid - g / k
+                    if nb < S(0.0) or root <= nb:
+                        alpha = wp.max(root, alpha)
+                        break
+                    alpha = nb
+                a = a + alpha * d
+            else:
+                # The guess failed: start Newton's method at its piece's minimiser.
+                a = b
             cls = _states(a, n, ls, laref, fD, faref, floss)
-        b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+            b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
         return cls, b
 
     @wp.func
     def _classify(
         M: matNN,
-        a0: vecN,
         fs: vecN,
         n: int,
+        guess: int,
         ls: vecN,
         laref: vecN,
         lD: vecN,
@@ -720,15 +749,15 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         """The active set of :func:`_solve_constraints` alone. Differentiable kernels
         recompute the solution from it by one differentiable solve (``_piece``), so their
         gradients are those of the exact solution and this function needs no adjoint."""
-        cls, b = _solve_constraints(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
+        cls, b = _solve_constraints(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
         return cls
 
     @wp.func_grad(_classify)
     def _adj_classify(
         M: matNN,
-        a0: vecN,
         fs: vecN,
         n: int,
+        guess: int,
         ls: vecN,
         laref: vecN,
         lD: vecN,
@@ -741,8 +770,9 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         pass
 
     @wp.func
-    def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S) -> vecN:
-        """qacc of one world (MuJoCo's forward dynamics for this model class)."""
+    def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int):
+        """qacc of one world (MuJoCo's forward dynamics for this model class) and the active
+        set of its constraint problem (0 without constraints); ``guess``: a warm start."""
         M = matNN()
         C = vecN()
         if m.planar[w] == 1:
@@ -791,6 +821,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                         lD[i] = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
                         laref[i] = -lb * s * qd[i] - lk * imp * dist
         acc = vecN()
+        cls = wp.int32(0)
         if has == 0:
             if wp.static(RK4):
                 L, invd = _chol(M, vecN(), n)
@@ -800,40 +831,44 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 L, invd = _chol(M, h * damp, n)
                 acc = _chol_solve(L, invd, fs, n)
         else:
-            L0, invd0 = _chol(M, vecN(), n)
-            a0 = _chol_solve(L0, invd0, fs, n)
             if wp.static(backward):
-                cls = _classify(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
+                cls = _classify(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
                 acc = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
             else:
                 # The same computation as the differentiable branch (the same _piece call).
-                cls, acc = _solve_constraints(M, a0, fs, n, ls, laref, lD, fD, faref, floss)
+                cls, acc = _solve_constraints(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
             if wp.static(not RK4):
                 # The constraint force comes from the problem with M, the velocity update
                 # from (M + h D) qacc = qfrc_smooth + qfrc_constraint = M qacc_constrained.
                 Le, invde = _chol(M, h * damp, n)
                 acc = _chol_solve(Le, invde, _sym_mul(M, acc, n), n)
-        return acc
+        return acc, cls
 
     @wp.func
-    def _physics_step(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S):
+    def _physics_step(
+        m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int
+    ):
+        """One MuJoCo RK4 or Euler step; returns (qpos, qvel, last active set)."""
+        qn = q
+        vn = qd
+        c = guess
         if wp.static(RK4):
             half = S(0.5) * h
-            a1 = _acc(m, w, n, q, qd, tau, grav, h)
+            a1, c = _acc(m, w, n, q, qd, tau, grav, h, c)
             v2 = qd + half * a1
-            a2 = _acc(m, w, n, q + half * qd, v2, tau, grav, h)
+            a2, c = _acc(m, w, n, q + half * qd, v2, tau, grav, h, c)
             v3 = qd + half * a2
-            a3 = _acc(m, w, n, q + half * v2, v3, tau, grav, h)
+            a3, c = _acc(m, w, n, q + half * v2, v3, tau, grav, h, c)
             v4 = qd + h * a3
-            a4 = _acc(m, w, n, q + h * v3, v4, tau, grav, h)
+            a4, c = _acc(m, w, n, q + h * v3, v4, tau, grav, h, c)
             sixth = h / S(6.0)
             qn = q + sixth * (qd + S(2.0) * v2 + S(2.0) * v3 + v4)
             vn = qd + sixth * (a1 + S(2.0) * a2 + S(2.0) * a3 + a4)
-            return qn, vn
         else:
-            a = _acc(m, w, n, q, qd, tau, grav, h)
+            a, c = _acc(m, w, n, q, qd, tau, grav, h, c)
             vn = qd + h * a
-            return q + h * vn, vn
+            qn = q + h * vn
+        return qn, vn, c
 
     @wp.func
     def _healthy(q: vecN, qd: vecN, n: int, vmax: S) -> int:
@@ -877,17 +912,23 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         qvel_in: wp.array2d(dtype=S),
         ctrl_in: wp.array2d(dtype=S),
         bad_in: wp.array(dtype=int),
+        cls_in: wp.array(dtype=int),
+        sites: int,
         qpos_out: wp.array2d(dtype=S),
         qvel_out: wp.array2d(dtype=S),
         ctrl_out: wp.array2d(dtype=S),
         bad_out: wp.array(dtype=int),
+        cls_out: wp.array(dtype=int),
         site_out: wp.array2d(dtype=vec3),
         xpos_out: wp.array2d(dtype=vec3),
     ):
         """``nsub`` physics steps of world tid (one environment step: ``nsub = frame_skip``)
         holding the control; padded entries of qpos/qvel/ctrl are ignored and not written
-        (``ctrl_out`` gets the clamped controls)."""
+        (``ctrl_out`` gets the clamped controls). ``cls``: the constraint active set, a
+        warm start carried between steps (no effect on the result). Tip sites and link
+        frames are written if ``sites == 1``."""
         w = wp.tid()
+        fp_mode = _ftz_on()
         n = m.ndof[w]
         q = vecN()
         qd = vecN()
@@ -904,21 +945,25 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         bad = bad_in[w]
         h = m.timestep[w]
         grav = m.gravity[w]
+        cls = cls_in[w]
         if wp.static(backward):
+            # One physics step: Warp does not differentiate loop-carried runtime loops.
             if bad == 0:
-                qn, vn = _physics_step(m, w, n, q, qd, tau, grav, h)
+                qn, vn, c = _physics_step(m, w, n, q, qd, tau, grav, h, cls)
                 if _healthy(qn, vn, n, vmax) == 1:
                     q = qn
                     qd = vn
+                    cls = c
                 else:
                     bad = 1
         else:
             for _s in range(nsub):
                 if bad == 0:
-                    qn, vn = _physics_step(m, w, n, q, qd, tau, grav, h)
+                    qn, vn, c = _physics_step(m, w, n, q, qd, tau, grav, h, cls)
                     if _healthy(qn, vn, n, vmax) == 1:
                         q = qn
                         qd = vn
+                        cls = c
                     else:
                         bad = 1
         for i in range(wp.static(N)):
@@ -926,7 +971,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 qpos_out[w, i] = q[i]
                 qvel_out[w, i] = qd[i]
         bad_out[w] = bad
-        _write_sites(m, w, n, q, site_out, xpos_out)
+        cls_out[w] = cls
+        if sites == 1:
+            _write_sites(m, w, n, q, site_out, xpos_out)
+        _fp_restore(fp_mode)
 
     @wp.kernel(enable_backward=backward, module=MODULE)
     def kinematics(
@@ -1025,7 +1073,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             M, C = _terms_planar(m, w, n, q, qd)
         else:
             M, C = _terms(m, w, n, q, qd, grav)
-        acc = _acc(m, w, n, q, qd, vecN(), grav, m.timestep[w])
+        acc, cls = _acc(m, w, n, q, qd, vecN(), grav, m.timestep[w], 0)
         for i in range(wp.static(N)):
             if i < n:
                 C_out[w, i] = C[i]

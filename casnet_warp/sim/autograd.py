@@ -38,6 +38,7 @@ class _Buffers:
     site: wp.array
     xpos: wp.array
     bad: wp.array
+    cls: wp.array
     ctrl_scratch: wp.array
     params: dict[str, wp.array]
     derived: dict[str, wp.array]
@@ -59,6 +60,7 @@ def _alloc(sim, T: int) -> _Buffers:
         site=z((P + 1, nw, sim.nsite_max), k.vec3),
         xpos=z((P + 1, nw, n), k.vec3),
         bad=z((P + 1, nw), int, grad=False),
+        cls=z((P + 1, nw), int, grad=False),
         ctrl_scratch=z((nw, sim.nu_max), grad=False),
         params={p: z((nw, n)) for p in PARAMETERS},
         derived={
@@ -99,12 +101,23 @@ def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
             wp.launch(
                 k.step,
                 dim=nw,
-                inputs=[m, vmax, 1, buf.qpos[t], buf.qvel[t], buf.ctrl[t // fs], buf.bad[t]],
+                inputs=[
+                    m,
+                    vmax,
+                    1,
+                    buf.qpos[t],
+                    buf.qvel[t],
+                    buf.ctrl[t // fs],
+                    buf.bad[t],
+                    buf.cls[t],
+                    1 if (t + 1) % fs == 0 else 0,
+                ],
                 outputs=[
                     buf.qpos[t + 1],
                     buf.qvel[t + 1],
                     buf.ctrl_scratch,
                     buf.bad[t + 1],
+                    buf.cls[t + 1],
                     buf.site[t + 1],
                     buf.xpos[t + 1],
                 ],

@@ -163,6 +163,7 @@ class WarpSimulator(Simulator):
         self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
         self._ctrl = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
         self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
+        self._cls = wp.zeros(nw, dtype=int, device=_DEVICE)  # constraint warm start
         self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
         self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
         self.qpos = wp.to_torch(self._qpos)
@@ -273,6 +274,7 @@ class WarpSimulator(Simulator):
                 state[mask] = torch.where(valid, rows, torch.zeros((), dtype=rows.dtype))
         self.ctrl[mask] = 0.0
         self._bad_t[mask] = 0
+        wp.to_torch(self._cls)[mask] = 0
         self._kinematics()
 
     def _kinematics(self) -> None:
@@ -287,8 +289,9 @@ class WarpSimulator(Simulator):
     # ------------------------------------------------------------------ stepping
     def _step_args(self, lo: int, hi: int) -> list:
         m = self.model_struct(lo=lo, hi=hi)
-        qp, qv, ci, co, b = (
-            x[lo:hi] for x in (self._qpos, self._qvel, self._ctrl_in, self._ctrl, self._bad)
+        qp, qv, ci, co, b, c = (
+            x[lo:hi]
+            for x in (self._qpos, self._qvel, self._ctrl_in, self._ctrl, self._bad, self._cls)
         )
         return [
             m,
@@ -298,10 +301,13 @@ class WarpSimulator(Simulator):
             qv,
             ci,
             b,
+            c,
+            1,
             qp,
             qv,
             co,
             b,
+            c,
             self._site[lo:hi],
             self._xpos[lo:hi],
         ]
