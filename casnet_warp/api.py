@@ -22,9 +22,10 @@ Library code never prints: long work reports through ``progress_fn(Progress)``, 
 turns into tqdm bars.
 
 Resume: ``train(cfg, resume=True)`` continues from ``<run>/checkpoint`` (weights, optimiser,
-RNG states, normaliser, counters and, through :class:`ResumableEnv`, the environment's exact
-state), so a run stopped at any checkpoint and resumed ends with the same weights as one that
-never stopped. Rows of progress.csv logged after the checkpoint are dropped on resume (those
+RNG states, normaliser, counters and the environment's exact state through
+``FamilyVecEnv.get_state``), so a run stopped at any checkpoint and resumed ends with the same
+weights as one that never stopped (bit for bit on the contact-free reacher and manipulator
+backends). Rows of progress.csv logged after the checkpoint are dropped on resume (those
 iterations run again).
 
 Evaluation robots (``evaluate(run, robots)``): registered names, a split of the run's family
@@ -81,7 +82,6 @@ __all__ = [
     "RobotEval",
     "EvalResults",
     "ComparisonRow",
-    "ResumableEnv",
     "train",
     "evaluate",
     "evaluate_random",
@@ -91,6 +91,7 @@ __all__ = [
     "make_env",
     "resolve_robots",
     "write_eval",
+    "read_eval",
     "write_baseline_run",
     "reward_upper_bound",
 ]
@@ -156,97 +157,6 @@ def make_env(
         family=config.family,
         device=device or config.device,
     )
-
-
-def _pack_rng(g: np.random.Generator) -> torch.Tensor:
-    st = g.bit_generator.state
-    if st.get("bit_generator") != "PCG64":
-        raise ValueError(f"cannot save the state of a {st.get('bit_generator')} generator")
-    raw = (
-        int(st["state"]["state"]).to_bytes(16, "little")
-        + int(st["state"]["inc"]).to_bytes(16, "little")
-        + int(st["has_uint32"]).to_bytes(4, "little")
-        + int(st["uinteger"]).to_bytes(4, "little")
-    )
-    return torch.frombuffer(bytearray(raw), dtype=torch.uint8).clone()
-
-
-def _unpack_rng(t: torch.Tensor) -> np.random.Generator:
-    raw = bytes(t.to(torch.uint8).tolist())
-    g = np.random.Generator(np.random.PCG64())
-    g.bit_generator.state = {
-        "bit_generator": "PCG64",
-        "state": {
-            "state": int.from_bytes(raw[:16], "little"),
-            "inc": int.from_bytes(raw[16:32], "little"),
-        },
-        "has_uint32": int.from_bytes(raw[32:36], "little"),
-        "uinteger": int.from_bytes(raw[36:40], "little"),
-    }
-    return g
-
-
-class ResumableEnv:
-    """A :class:`casnet_warp.envs.FamilyVecEnv` with ``get_state`` / ``set_state``, so that
-    checkpoints hold the environment too and a resumed run continues bit for bit.
-
-    The state is what a family vector env's future depends on: the simulator's ``qpos`` /
-    ``qvel`` (the whole physical state of these hinge chains; the backends keep no solver warm
-    start between steps that changes results), goals, episode step counters and returns, and
-    every world's random generator (PCG64, 40 bytes each). Everything else is forwarded to the
-    wrapped env. Where the env implements ``get_state`` itself, that is used instead.
-    """
-
-    def __init__(self, env):
-        self._env = env
-
-    def __getattr__(self, name: str):
-        return getattr(self._env, name)
-
-    @property
-    def unwrapped(self):
-        return self._env
-
-    def get_state(self) -> dict[str, torch.Tensor]:
-        e = self._env
-        if hasattr(e, "get_state"):
-            return e.get_state()
-        if e.rngs is None:
-            raise RuntimeError("the env has not been reset: nothing to save")
-        return {
-            "qpos": e.sim.qpos.detach().cpu().clone(),
-            "qvel": e.sim.qvel.detach().cpu().clone(),
-            "goal": e.goal.detach().cpu().clone(),
-            "elapsed": e.elapsed.clone(),
-            "episode_return": e.episode_return.clone(),
-            "rng": torch.stack([_pack_rng(g) for g in e.rngs]),
-        }
-
-    def set_state(self, state: dict[str, torch.Tensor]) -> None:
-        e = self._env
-        if hasattr(e, "set_state"):
-            e.set_state(state)
-            return
-        need = ("qpos", "qvel", "goal", "elapsed", "episode_return", "rng")
-        missing = [k for k in need if k not in state]
-        if missing:
-            raise ValueError(f"saved env state lacks {missing}")
-        for k, ref in (("qpos", e.sim.qpos), ("qvel", e.sim.qvel), ("goal", e.goal),
-                       ("elapsed", e.elapsed), ("episode_return", e.episode_return)):
-            if tuple(state[k].shape) != tuple(ref.shape):
-                raise ValueError(
-                    f"saved env state {k!r} has shape {tuple(state[k].shape)}, this env "
-                    f"{tuple(ref.shape)}"
-                )
-        if state["rng"].shape[0] != e.num_envs:
-            raise ValueError(f"saved env state holds {state['rng'].shape[0]} world generators "
-                             f"for {e.num_envs} worlds")
-        e.rngs = [_unpack_rng(row) for row in state["rng"]]
-        e.sim.reset(mask=None, qpos=state["qpos"].clone(), qvel=state["qvel"].clone())
-        e.goal.copy_(state["goal"].to(e.goal.dtype))
-        e.elapsed.copy_(state["elapsed"])
-        e.episode_return.copy_(state["episode_return"])
-        e._last_obs = e._observe()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -475,7 +385,7 @@ def train(
     _write_run_config(run_dir, cfg)
 
     with _torch_threads(cfg.threads):
-        env = ResumableEnv(make_env(cfg, cfg.robots, cfg.worlds_per_robot))
+        env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
         logger = None
         try:
             resume_step = None
@@ -989,6 +899,49 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
            "robots": merged}
     _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
     return path
+
+
+def read_eval(run_dir: str | os.PathLike) -> EvalResults:
+    """``<run>/eval.json`` back as EvalResults, with labels and DOV groups re-derived from the
+    run's config (registered robots of its family; other names are ``"custom"``)."""
+    from robots import registry
+
+    run = Path(run_dir)
+    cfg = load_run_config(run)
+    path = run / "eval.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
+    try:
+        doc = json.loads(path.read_text())
+        entries = doc["robots"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path} is not a valid eval.json: {exc}") from None
+    fam = registry.family(cfg.family)
+    train = set(cfg.robots or ())
+    out, episodes = [], 0
+    for e in entries:
+        name = e["robot"]
+        if name in train:
+            split = "train"
+        elif name in fam:
+            split = "ood" if fam.get(name).tags.get("ood") else "test"
+        else:
+            split = "custom"
+        returns = np.asarray(e["returns"], dtype=np.float64)
+        episodes = max(episodes, len(returns))
+        succ = e.get("successes")
+        out.append(
+            RobotEval(
+                robot=name,
+                split=split,
+                group=e.get("group"),
+                returns=returns,
+                successes=None if succ is None else np.asarray(succ, dtype=np.float64),
+                dov_distance=e.get("dov_distance"),
+                dof=int(fam.get(name).dof) if name in fam else 0,
+            )
+        )
+    return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)
 
 
 def _write_representations(run_dir: str | os.PathLike, results: EvalResults) -> Path:

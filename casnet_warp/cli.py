@@ -8,7 +8,7 @@ import importlib
 import sys
 
 # Subcommand modules, in the order `casnet-warp --help` lists them.
-COMMANDS = ["robots"]
+COMMANDS = ["quickstart", "train", "eval", "report", "robots"]
 
 
 def build_parser() -> argparse.ArgumentParser:

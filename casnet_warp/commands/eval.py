@@ -1,0 +1,113 @@
+"""``casnet-warp eval``: evaluate a trained run zero-shot on robots it never saw.
+
+    casnet-warp eval RUN --split test|train|ood|ROBOT|FILE ... [--episodes N] [--seed S]
+                         [--random] [--no-save] [--stochastic]
+    casnet-warp eval RUN Reacher-v21 my_arm.xml          # robots may also follow RUN
+
+Robots: a split of the run's family (``train``, ``test``, ``ood``), registered names, or paths
+to a user's MJCF/URDF robot file (read with ``robots.io.load_robot``); default: ``test``. The
+results are merged into ``RUN/eval.json`` (so ``casnet-warp report`` shows them) unless
+``--no-save``. ``--random`` also runs the random-policy baseline on the same episodes and adds
+its return and the normalised score to the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a trained run on robots (names, splits, MJCF/URDF files)",
+        description="Evaluate a trained run zero-shot on registered robots, a split of its "
+        "family, or a user's MJCF/URDF robot file.",
+    )
+    p.add_argument("run", metavar="RUN", help="run directory written by `casnet-warp train`")
+    p.add_argument("robots", nargs="*", metavar="ROBOT",
+                   help="robots to evaluate (names, splits or files); also via --split")
+    p.add_argument("--split", nargs="+", metavar="SPLIT|ROBOT", default=None,
+                   help="train, test, ood, robot names or robot files (default: test)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per robot (default 10)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="episode seed (default: the run's eval_seed)")
+    p.add_argument("--random", action="store_true",
+                   help="also evaluate the random policy on the same episodes")
+    p.add_argument("--stochastic", action="store_true",
+                   help="sample actions instead of taking the mean")
+    p.add_argument("--no-save", action="store_true", help="do not merge into RUN/eval.json")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+    return p
+
+
+def format_table(rows: list[list[str]], header: list[str], right: set[int]) -> str:
+    """A plain-text table with aligned columns (``right``: right-aligned column indices)."""
+    widths = [max(len(header[i]), *(len(r[i]) for r in rows)) if rows else len(header[i])
+              for i in range(len(header))]
+
+    def line(cells):
+        return "  ".join(c.rjust(w) if i in right else c.ljust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths, strict=True))).rstrip()
+
+    sep = "  ".join("-" * w for w in widths)
+    return "\n".join([line(header), sep, *(line(r) for r in rows)])
+
+
+def _fmt(x: float | None, spec: str = ".1f") -> str:
+    return "" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def results_table(results, random_results=None, best=None) -> str:
+    """Per-robot table: robot, split, DOF, return mean +- std, [random, score], DOV distance."""
+    from casnet_warp.api import compare_with_random
+
+    header = ["robot", "split", "DOF", f"{results.method} return"]
+    cmp = None
+    if random_results is not None:
+        header += ["random return", "score %"]
+        cmp = {c.robot: c for c in compare_with_random(results, random_results, best)}
+    header.append("DOV dist.")
+    rows = []
+    for r in results.robots:
+        row = [r.robot, r.split, str(r.dof or ""), f"{r.mean:.1f} +- {r.std:.1f}"]
+        if cmp is not None:
+            c = cmp[r.robot]
+            row += [_fmt(c.random_mean), _fmt(c.score, ".0f")]
+        row.append(_fmt(r.dov_distance, ".3f"))
+        rows.append(row)
+    right = set(range(2, len(header)))
+    return format_table(rows, header, right)
+
+
+def run(args: argparse.Namespace) -> int:
+    from casnet_warp.api import evaluate, evaluate_random, load_run_config, reward_upper_bound
+    from casnet_warp.commands.train import ProgressBars
+
+    targets = list(args.robots) + list(args.split or [])
+    if not targets:
+        targets = ["test"]
+    cfg = load_run_config(args.run)
+    seed = cfg.eval_seed if args.seed is None else args.seed
+    bars = ProgressBars(enabled=not args.no_progress)
+    try:
+        res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,
+                       deterministic=not args.stochastic, save=not args.no_save,
+                       progress_fn=bars)
+        rnd = None
+        if args.random:
+            rnd = evaluate_random(args.run, targets, episodes=args.episodes, seed=seed,
+                                  progress_fn=bars)
+    finally:
+        bars.close()
+    print(f"{res.method} ({cfg.algo}, seed {cfg.seed}) on {len(res.robots)} robots, "
+          f"{res.episodes} episodes each, episode seed {seed}")
+    print(results_table(res, rnd, reward_upper_bound(cfg)))
+    if rnd is not None and reward_upper_bound(cfg) is not None:
+        print(f"score = 100 (R - R_random) / (R_max - R_random), R_max = "
+              f"{reward_upper_bound(cfg):g} (the reward's upper bound)")
+    if not args.no_save:
+        print(f"results merged into {args.run}/eval.json", file=sys.stderr)
+    return 0
