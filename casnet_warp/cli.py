@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
     except (ValueError, FileNotFoundError, KeyError) as exc:  # user errors: no traceback
         # KeyError's str() adds quotes around its message; show the message itself.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
