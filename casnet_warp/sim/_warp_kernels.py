@@ -226,6 +226,35 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         return x
 
     @wp.func
+    def _spd_solve(A: matNN, dq: vecN, b: vecN, n: int) -> vecN:
+        """x = (A + diag(dq))^-1 b for a symmetric positive-definite A (lower triangle)."""
+        L, invd = _chol(A, dq, n)
+        return _chol_solve(L, invd, b, n)
+
+    @wp.func_grad(_spd_solve)
+    def _adj_spd_solve(A: matNN, dq: vecN, b: vecN, n: int, adj_ret: vecN):
+        # The adjoint of a linear solve, instead of differentiating the factorisation
+        # operation by operation (about half the cost): with H = A + diag(dq), x = H^-1 b
+        # and y = H^-1 adj_x, adj_b = y and adj_H = -y x' (symmetrised onto the lower
+        # triangle that A is read from).
+        L, invd = _chol(A, dq, n)
+        x = _chol_solve(L, invd, b, n)
+        y = _chol_solve(L, invd, adj_ret, n)
+        gA = matNN()
+        gd = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                gd[i] = -y[i] * x[i]
+                for j in range(wp.static(i + 1)):
+                    if wp.static(i == j):
+                        gA[i, i] = -y[i] * x[i]
+                    else:
+                        gA[i, j] = -(y[i] * x[j] + y[j] * x[i])
+        wp.adjoint[A] += gA
+        wp.adjoint[dq] += gd
+        wp.adjoint[b] += y
+
+    @wp.func
     def _sym_mul(A: matNN, x: vecN, n: int) -> vecN:
         """A x for a symmetric A given by its lower triangle."""
         y = vecN()
@@ -595,8 +624,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                         r = r + fD[i] * faref[i]
                 dq[i] = d
                 rhs[i] = r
-        L, invd = _chol(M, dq, n)
-        return _chol_solve(L, invd, rhs, n)
+        return _spd_solve(M, dq, rhs, n)
 
     @wp.func
     def _dphi(
@@ -824,12 +852,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         cls = wp.int32(0)
         if has == 0:
             if wp.static(RK4):
-                L, invd = _chol(M, vecN(), n)
-                acc = _chol_solve(L, invd, fs, n)
+                acc = _spd_solve(M, vecN(), fs, n)
             else:
                 # MuJoCo's Euler integrates damping implicitly: (M + h D) qacc = qfrc_smooth.
-                L, invd = _chol(M, h * damp, n)
-                acc = _chol_solve(L, invd, fs, n)
+                acc = _spd_solve(M, h * damp, fs, n)
         else:
             if wp.static(backward):
                 cls = _classify(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
@@ -840,8 +866,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             if wp.static(not RK4):
                 # The constraint force comes from the problem with M, the velocity update
                 # from (M + h D) qacc = qfrc_smooth + qfrc_constraint = M qacc_constrained.
-                Le, invde = _chol(M, h * damp, n)
-                acc = _chol_solve(Le, invde, _sym_mul(M, acc, n), n)
+                acc = _spd_solve(M, h * damp, _sym_mul(M, acc, n), n)
         return acc, cls
 
     @wp.func
@@ -1085,6 +1110,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     funcs = types.SimpleNamespace(
         chol=_chol,
         chol_solve=_chol_solve,
+        spd_solve=_spd_solve,
         classify=_classify,
         solve_constraints=_solve_constraints,
         piece=_piece,
