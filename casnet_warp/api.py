@@ -245,16 +245,17 @@ def _algo_class(algo: str) -> type:
     raise ConfigError(f"algo: unknown algorithm {algo!r}")
 
 
-def _check_algo_device(cls: type, device: str) -> dict:
-    """Keyword arguments that put ``cls`` on ``device``; a clear error where it cannot."""
+def _device_kwargs(fn: Callable, device: str, what: str) -> dict:
+    """``{"device": device}`` where ``fn`` (an algorithm's constructor or ``load``) takes a
+    device; a clear error where it does not and the device is not the CPU."""
     check_device(device)
-    if "device" in inspect.signature(cls.__init__).parameters:
+    if "device" in inspect.signature(fn).parameters:
         return {"device": device}
     if device != "cpu":
         raise ConfigError(
-            f"device: {device!r} exists here, but {cls.__name__} (casnet_warp.algos) keeps its "
-            "networks, buffers and random generators on the CPU (it takes no device argument "
-            "yet); use --device cpu"
+            f"device: {device!r} exists here, but {what} (casnet_warp.algos) keeps its networks, "
+            "buffers and random generators on the CPU (it takes no device argument yet); use "
+            "--device cpu"
         )
     return {}
 
@@ -292,10 +293,10 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     return TrainConfig.load(run / "config.json")
 
 
-def load_algorithm(run_dir: str | os.PathLike, env=None):
-    """The trained algorithm of a run (from ``<run>/checkpoint``), for ``predict`` (no env) or
-    to continue training on ``env``. Raises CheckpointError (a ValueError) with the reason if
-    the checkpoint is missing, corrupted or does not fit."""
+def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
+    """The trained algorithm of a run (from ``<run>/checkpoint``) on ``device``, for
+    ``predict`` (no env) or to continue training on ``env``. Raises CheckpointError (a
+    ValueError) with the reason if the checkpoint is missing, corrupted or does not fit."""
     from casnet_warp.algos.common import MANIFEST, CheckpointError
 
     run = Path(run_dir)
@@ -307,7 +308,8 @@ def load_algorithm(run_dir: str | os.PathLike, env=None):
             "reach its first checkpoint"
         )
     with _global_rng_preserved():
-        return _algo_class(cfg.algo).load(ckpt, env=env)
+        cls = _algo_class(cfg.algo)
+        return cls.load(ckpt, env=env, **_device_kwargs(cls.load, device, f"{cls.__name__}.load"))
 
 
 def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
@@ -365,7 +367,8 @@ def train(
 
     cfg = config.resolved()
     algo_cls = _algo_class(cfg.algo)
-    device_kw = _check_algo_device(algo_cls, cfg.device)
+    device_kw = _device_kwargs(algo_cls.__init__, cfg.device, algo_cls.__name__)
+    load_kw = _device_kwargs(algo_cls.load, cfg.device, f"{algo_cls.__name__}.load")
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
     has_ckpt = (ckpt / MANIFEST).is_file()
@@ -396,7 +399,7 @@ def train(
                 resume_step = int(manifest.get("counters", {}).get("num_steps", 0))
             logger = _logger_class()(run_dir, cfg.log_formats, resume_step)
             if resume and has_ckpt:
-                algo = algo_cls.load(ckpt, env=env, logger=logger)
+                algo = algo_cls.load(ckpt, env=env, logger=logger, **load_kw)
             else:
                 algo = algo_cls(
                     env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, logger, **device_kw
@@ -759,8 +762,7 @@ def evaluate(
         raise ValueError(f"seed must be >= 0, got {seed}")
     run = Path(run_dir)
     cfg = load_run_config(run)
-    algo = load_algorithm(run)
-    _check_algo_device(type(algo), device)
+    algo = load_algorithm(run, device=device)
     targets = resolve_robots(robots, cfg)
     spec = algo.spec
     _check_can_act(cfg, spec, targets)
@@ -778,7 +780,7 @@ def evaluate(
             _, near = _nearest_training(robot, train, cfg.family)
             rid = names.index(near) if near in names else 0
         ids += [rid] * episodes
-    robot_ids = torch.tensor(ids, dtype=torch.long)
+    robot_ids = torch.tensor(ids, dtype=torch.long, device=device)
 
     with _torch_threads(cfg.threads):
         env = make_env(cfg, [r for r, _ in targets], episodes, device=device)
@@ -975,7 +977,6 @@ def write_baseline_run(
         "name": name,
         "method": results.method,
         "family": config.family,
-        "seed": int(results.seed),
         "policy": name,
         "train_robots": list(config.robots or ()),
         "eval_episodes": results.episodes,
