@@ -380,3 +380,26 @@ def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
     (run / CHECKPOINT_DIR / "checkpoint.json").write_text("{ not json")
     with pytest.raises(CheckpointError, match="not valid JSON"):
         evaluate(run, ["Reacher-v21"], episodes=1)
+
+
+@pytest.mark.parametrize(
+    ("family", "algo", "extra"),
+    [
+        ("crawler", "sac", dict(robots=("Quadruped-v10", "Hexapod-v26"), task={"max_steps": 15},
+                                hparams={"learning_starts": 20, "steps_per_iteration": 10,
+                                         "batch_size": 32})),
+        ("manipulator", "ddpg_her", dict(robots=("Manipulator-v5-00",), task={"max_steps": 10},
+                                         hparams={"episode_steps": 10, "batch_size": 16,
+                                                  "updates_per_episode": 2})),
+    ],
+)
+def test_other_families_and_algorithms(tmp_path, family, algo, extra):
+    run = train(TrainConfig(family=family, algo=algo, out=str(tmp_path / family), backend="mujoco",
+                            worlds_per_robot=2, total_steps=80, eval_episodes=1,
+                            eval_splits=("train",), log_formats=("csv",), **extra))
+    data = load_run(run)
+    assert (data.config["algo"], data.config["family"]) == (algo, family)
+    assert [r.robot for r in data.eval.results] == list(extra["robots"])
+    assert data.progress["time/steps"][-1] >= 80
+    # Manipulators report success (sparse goal reward); the others do not.
+    assert all((r.successes is not None) == (family == "manipulator") for r in data.eval.results)
