@@ -84,6 +84,9 @@ def model_struct(dtype: str, nlink: int):
         link_root: wp.array2d(dtype=int)
         link_limb: wp.array2d(dtype=int)
         frame_rot: wp.array2d(dtype=mat33)
+        frame_qk: wp.array2d(dtype=mat33)
+        frame_qk2: wp.array2d(dtype=mat33)
+        frame_axis: wp.array2d(dtype=vec3)
         root_pos: wp.array2d(dtype=vec3)
         axis: wp.array2d(dtype=vec3)
         direction: wp.array2d(dtype=vec3)
@@ -272,9 +275,15 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
 
     # ------------------------------------------------------------------ kinematics & dynamics
     @wp.func
-    def _rodrigues(axis: vec3, angle: S) -> mat33:
-        K = wp.skew(axis)
-        return wp.identity(n=3, dtype=S) + wp.sin(angle) * K + (S(1.0) - wp.cos(angle)) * (K @ K)
+    def _local_rot(m: Model, w: int, i: int, angle: S) -> mat33:
+        """Link frame relative to its parent: ``Q Rot(axis, angle)`` by Rodrigues' formula,
+        ``Q + sin(angle) Q K + (1 - cos(angle)) Q K^2`` with K = skew(axis), from the
+        precomputed Q, Q K and Q K^2 (``frame_rot``, ``frame_qk``, ``frame_qk2``)."""
+        return (
+            m.frame_rot[w, i]
+            + wp.sin(angle) * m.frame_qk[w, i]
+            + (S(1.0) - wp.cos(angle)) * m.frame_qk2[w, i]
+        )
 
     @wp.func
     def _terms(m: Model, w: int, n: int, q: vecN, qd: vecN, grav: vec3):
@@ -300,10 +309,11 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         av = vec3()
         for i in range(wp.static(N)):
             if i < n:
-                Q = m.frame_rot[w, i]
-                B = Q
+                Lr = _local_rot(m, w, i, q[i])
+                ax = m.frame_axis[w, i]
                 if m.link_root[w, i] == 1:
                     p = m.root_pos[w, i]
+                    R = Lr
                     vw = vec3()
                     vv = vec3()
                     aw = vec3()
@@ -311,10 +321,8 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 else:
                     if wp.static(i > 0):
                         p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
-                    B = R @ Q
-                ax_l = m.axis[w, i]
-                ax = B @ ax_l
-                R = B @ _rodrigues(ax_l, q[i])
+                    ax = R @ ax
+                    R = R @ Lr
                 sl = wp.cross(p, ax)
                 # velocity and velocity-product acceleration (qdd = 0)
                 ua = ax * qd[i]
@@ -531,15 +539,14 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         RZ = matN3()
         for i in range(wp.static(N)):
             if i < n:
-                Q = m.frame_rot[w, i]
-                B = Q
+                Lr = _local_rot(m, w, i, q[i])
                 if m.link_root[w, i] == 1:
                     p = m.root_pos[w, i]
+                    R = Lr
                 else:
                     if wp.static(i > 0):
                         p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
-                    B = R @ Q
-                R = B @ _rodrigues(m.axis[w, i], q[i])
+                    R = R @ Lr
                 P[i] = p
                 RX[i] = R[0]
                 RY[i] = R[1]

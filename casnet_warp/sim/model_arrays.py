@@ -66,6 +66,11 @@ class ModelArrays:
         frame_rot: (nworld, nlink_max, 3, 3) rotation of the link frame (before the joint
             turns) relative to its parent link frame; for a limb's first link, relative to
             the world (fixed base: ``base_quat * link.quat``).
+        frame_qk, frame_qk2: (nworld, nlink_max, 3, 3) ``frame_rot @ K`` and
+            ``frame_rot @ K @ K`` with K the cross-product matrix of the joint axis (the
+            joint rotation by Rodrigues' formula without a matrix product per step).
+        frame_axis: (nworld, nlink_max, 3) ``frame_rot @ axis``: the joint axis in the parent
+            frame (in the world for a limb's first link).
         root_pos: (nworld, nlink_max, 3) world position of a limb's attachment point (valid
             where ``link_root``).
         axis: (nworld, nlink_max, 3) joint axis in the link frame.
@@ -289,6 +294,13 @@ def compile_model(
         a["gravity"][ri] = o.gravity
         a["lim_k"][ri], a["lim_b"][ri], a["fr_b"][ri] = reference_constants(o.timestep)
 
+    ax = a["axis"]
+    K = np.zeros((nr, n, 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -ax[..., 2], ax[..., 1], -ax[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = ax[..., 2], -ax[..., 1], ax[..., 0]
+    a["frame_qk"] = a["frame_rot"] @ K
+    a["frame_qk2"] = a["frame_qk"] @ K
+    a["frame_axis"] = np.einsum("rnij,rnj->rni", a["frame_rot"], ax)
     per_world = {k: np.ascontiguousarray(v[wr]) for k, v in a.items()}
     return ModelArrays(
         robots=robots,

@@ -63,7 +63,7 @@ _INT_FIELDS = ("link_root", "link_limb", "capsule", "limited", "act_index", "sit
 _PLANAR_FLOAT = ("pl_sign",)
 _PLANAR_VEC2 = ("pl_dir", "pl_root", "pl_grav")
 _PLANAR_VEC3 = ("pl_e1", "pl_e2", "pl_n")
-_VEC3_FIELDS = ("root_pos", "axis", "direction", "com", "gravity")
+_VEC3_FIELDS = ("root_pos", "axis", "direction", "com", "gravity", "frame_axis")
 # Model-array name -> struct field name where they differ.
 _STRUCT_NAME = {"mass": "mass_in", "com": "com_in"}
 #: Arrays computed from the parameters by the set-up kernels.
@@ -149,7 +149,8 @@ class WarpSimulator(Simulator):
             self._wp[name] = wp.array(a[name], dtype=self._k.vec3)
         for name in _VEC3_FIELDS:
             self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._k.vec3)
-        self._wp["frame_rot"] = wp.array(a["frame_rot"], dtype=self._k.mat33, device=_DEVICE)
+        for name in ("frame_rot", "frame_qk", "frame_qk2"):
+            self._wp[name] = wp.array(a[name], dtype=self._k.mat33, device=_DEVICE)
         self._wp["inertia_in"] = wp.array(a["inertia"], dtype=self._k.vec6, device=_DEVICE)
         self._wp["body_mass"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
         self._wp["body_com"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
