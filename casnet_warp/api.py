@@ -58,6 +58,7 @@ import os
 import random
 import tempfile
 import time
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,6 +105,8 @@ EVAL_VERSION = 1
 #: Steps between representation samples of one evaluation episode (a 300-step reacher
 #: episode gives 6 states per episode).
 REPRESENTATION_EVERY = 50
+#: Extra SeedSequence word that separates the random policy's stream from the env's goals.
+RANDOM_POLICY_STREAM = 0x52414E44
 #: At most this many representation rows are saved (t-SNE stays quick in the report).
 MAX_REPRESENTATION_ROWS = 2000
 
@@ -846,16 +849,27 @@ def evaluate_random(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
     targets = resolve_robots(robots, cfg)
-    g = torch.Generator().manual_seed(int(seed) + 7919)
     with _torch_threads(cfg.threads):
         env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
         try:
-            lo = env.ctrl_low.to(torch.float32)
-            hi = env.ctrl_high.to(torch.float32)
+            lo = env.ctrl_low.numpy()
+            hi = env.ctrl_high.numpy()
+            nu = [int(n) for n in env.nu]
+            # One generator per world, keyed like the env's (seed, robot, replica), so a
+            # robot's random episodes do not depend on which robots share the batch.
+            rngs = [
+                np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+                    [int(seed), zlib.crc32(robot.name.encode()), k, RANDOM_POLICY_STREAM])))
+                for robot, _ in targets
+                for k in range(episodes)
+            ]
 
             def act(obs):
-                u = torch.rand(lo.shape, generator=g)
-                return lo + (hi - lo) * u
+                a = np.zeros(lo.shape)
+                for w, g in enumerate(rngs):
+                    n = nu[w]
+                    a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
+                return torch.from_numpy(a).to(torch.float32)
 
             rets, succ, _ = _run_episodes(env, act, seed, "baseline", progress_fn)
         finally:

@@ -292,6 +292,10 @@ def test_random_baseline_same_episodes_and_save_merges(run_dir):
     assert rnd.method == "Random" and rnd.names() == ["Reacher-v21", "Reacher-v60"]
     again = evaluate_random(run_dir, ["Reacher-v21", "Reacher-v60"], episodes=3, seed=5)
     np.testing.assert_array_equal(rnd["Reacher-v60"].returns, again["Reacher-v60"].returns)
+    # A robot's random episodes do not depend on which robots share the batch.
+    alone = evaluate_random(run_dir, ["Reacher-v21"], episodes=3, seed=5)
+    np.testing.assert_array_equal(alone["Reacher-v21"].returns, rnd["Reacher-v21"].returns)
+    assert len(set(rnd["Reacher-v21"].returns.tolist())) == 3  # different goals per episode
     pol = evaluate(run_dir, ["Reacher-v21", "Reacher-v60"], episodes=3, seed=5, save=True)
     rows = compare_with_random(pol, rnd, best=0.0)
     for row in rows:

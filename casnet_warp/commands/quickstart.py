@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         write_baseline_run,
     )
     from casnet_warp.commands import report as report_cmd
-    from casnet_warp.commands.train import ProgressBars
+    from casnet_warp.commands.train import ProgressBars, interrupted_message
 
     t0 = time.perf_counter()
     cfg = quickstart_config(args)
@@ -167,6 +167,10 @@ def run(args: argparse.Namespace) -> int:
         names = [r.robot for r in res.robots]
         rnd = evaluate_random(run_dir, names, episodes=args.episodes,
                               seed=cfg.eval_seed, progress_fn=bars)
+    except KeyboardInterrupt:
+        bars.close()
+        print(interrupted_message(cfg.out, "quickstart"), file=sys.stderr)
+        return 130
     finally:
         bars.close()
     resolved = cfg.resolved()

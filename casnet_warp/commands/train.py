@@ -164,6 +164,12 @@ def config_from_args(args: argparse.Namespace, base=None):
     return base.replace(**changes)
 
 
+def interrupted_message(out: str, command: str) -> str:
+    """What to tell a user who pressed Ctrl-C: the last checkpoint survives."""
+    return (f"casnet-warp {command}: interrupted; {out} keeps its last checkpoint, continue "
+            f"with: casnet-warp {command} --out {out} --resume")
+
+
 def print_eval_summary(results, file=None) -> None:
     """Mean return per split, e.g. ``test  10 robots  -69.0 +- 18.6``."""
     import numpy as np
@@ -186,6 +192,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         run_dir = train(cfg, resume=args.resume, progress_fn=bars)
+    except KeyboardInterrupt:
+        bars.close()
+        print(interrupted_message(cfg.out, "train"), file=sys.stderr)
+        return 130
     finally:
         bars.close()
     wall = time.perf_counter() - t0
