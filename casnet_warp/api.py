@@ -983,7 +983,11 @@ def write_baseline_run(
     out_dir: str | os.PathLike, results: EvalResults, config: TrainConfig
 ) -> Path:
     """A run directory holding only a baseline's evaluation (config.json + eval.json), so the
-    report compares it like any other run (e.g. ``<run>/baselines/random``)."""
+    report compares it like any other run (e.g. ``<run>/baselines/random``).
+
+    The entries carry no ``dov_distance``: a policy that learned nothing does not transfer,
+    so the report's transfer-vs-distance analysis (which would only show that robots with more
+    links earn less) leaves it out."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = results.method.lower()
@@ -997,7 +1001,8 @@ def write_baseline_run(
         "eval_seed": results.seed,
     }
     _atomic_write(out / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
-    write_eval(out, results, merge=False)
+    plain = [dataclasses.replace(r, dov_distance=None) for r in results.robots]
+    write_eval(out, dataclasses.replace(results, robots=plain), merge=False)
     return out
 
 

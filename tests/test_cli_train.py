@@ -124,6 +124,8 @@ def test_quickstart_smoke(tmp_path, capsys):
     random_run = load_run(out / "baselines" / "random")
     assert random_run.method == "Random"
     assert {r.robot for r in random_run.eval.results} == {r.robot for r in run_data.eval.results}
+    assert random_run.eval.dov_distance == {}  # left out of the transfer analysis
+    assert set(run_data.eval.dov_distance) == {r.robot for r in run_data.eval.results}
 
 
 @pytest.mark.parametrize(
