@@ -275,15 +275,11 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
 
     # ------------------------------------------------------------------ kinematics & dynamics
     @wp.func
-    def _local_rot(m: Model, w: int, i: int, angle: S) -> mat33:
+    def _local_rot(Q: mat33, QK: mat33, QK2: mat33, angle: S) -> mat33:
         """Link frame relative to its parent: ``Q Rot(axis, angle)`` by Rodrigues' formula,
         ``Q + sin(angle) Q K + (1 - cos(angle)) Q K^2`` with K = skew(axis), from the
         precomputed Q, Q K and Q K^2 (``frame_rot``, ``frame_qk``, ``frame_qk2``)."""
-        return (
-            m.frame_rot[w, i]
-            + wp.sin(angle) * m.frame_qk[w, i]
-            + (S(1.0) - wp.cos(angle)) * m.frame_qk2[w, i]
-        )
+        return Q + wp.sin(angle) * QK + (S(1.0) - wp.cos(angle)) * QK2
 
     @wp.func
     def _terms(m: Model, w: int, n: int, q: vecN, qd: vecN, grav: vec3):
@@ -292,6 +288,19 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         Returns:
             (M (N, N) lower triangle, C (N,)) of the world's leading n DOF.
         """
+        armature = m.armature
+        body_com = m.body_com
+        body_inertia = m.body_inertia
+        body_mass = m.body_mass
+        direction = m.direction
+        frame_axis = m.frame_axis
+        frame_qk = m.frame_qk
+        frame_qk2 = m.frame_qk2
+        frame_rot = m.frame_rot
+        length = m.length
+        link_limb = m.link_limb
+        link_root = m.link_root
+        root_pos = m.root_pos
         SA = matN3()  # motion subspace, angular part: world joint axis
         SL = matN3()  # linear part: p x axis
         FA = matN3()  # RNEA body forces, then subtree sums (angular, about the origin)
@@ -309,10 +318,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         av = vec3()
         for i in range(wp.static(N)):
             if i < n:
-                Lr = _local_rot(m, w, i, q[i])
-                ax = m.frame_axis[w, i]
-                if m.link_root[w, i] == 1:
-                    p = m.root_pos[w, i]
+                Lr = _local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
+                ax = frame_axis[w, i]
+                if link_root[w, i] == 1:
+                    p = root_pos[w, i]
                     R = Lr
                     vw = vec3()
                     vv = vec3()
@@ -320,7 +329,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                     av = -grav
                 else:
                     if wp.static(i > 0):
-                        p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
+                        p = p + R @ (length[w, i - 1] * direction[w, i - 1])
                     ax = R @ ax
                     R = R @ Lr
                 sl = wp.cross(p, ax)
@@ -332,10 +341,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 aw = aw + wp.cross(vw, ua)
                 av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
                 # body inertia about the world origin
-                mass = m.body_mass[w, i]
-                c = p + R @ m.body_com[w, i]
+                mass = body_mass[w, i]
+                c = p + R @ body_com[w, i]
                 h = mass * c
-                Io = R @ m.body_inertia[w, i] @ wp.transpose(R) + mass * (
+                Io = R @ body_inertia[w, i] @ wp.transpose(R) + mass * (
                     wp.dot(c, c) * wp.identity(n=3, dtype=S) - wp.outer(c, c)
                 )
                 # f = I a + v x* (I v)
@@ -367,7 +376,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 child = wp.int32(0)
                 if wp.static(i + 1 < N):
                     if i + 1 < n:
-                        child = 1 - m.link_root[w, i + 1]
+                        child = 1 - link_root[w, i + 1]
                 fa_i = FA[i]
                 fl_i = FL[i]
                 cm_i = CM[i]
@@ -389,10 +398,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 C[i] = wp.dot(sa, fa_i) + wp.dot(sl, fl_i)
                 fa = ci_i @ sa + wp.cross(ch_i, sl)
                 fl = cm_i * sl - wp.cross(ch_i, sa)
-                M[i, i] = wp.dot(sa, fa) + wp.dot(sl, fl) + m.armature[w, i]
-                limb = m.link_limb[w, i]
+                M[i, i] = wp.dot(sa, fa) + wp.dot(sl, fl) + armature[w, i]
+                limb = link_limb[w, i]
                 for j in range(wp.static(i)):
-                    if m.link_limb[w, j] == limb:
+                    if link_limb[w, j] == limb:
                         M[i, j] = wp.dot(SA[j], fa) + wp.dot(SL[j], fl)
         return M, C
 
@@ -402,6 +411,17 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         so spatial vectors reduce to (angular about n, in-plane linear) and each link's
         orientation to one angle. Exact for such chains (out-of-plane forces are taken by
         the joints and never reach qacc); about 5x fewer operations than the 3-D path."""
+        armature = m.armature
+        body_mass = m.body_mass
+        body_planar = m.body_planar
+        length = m.length
+        link_limb = m.link_limb
+        link_root = m.link_root
+        pl_dir = m.pl_dir
+        pl_grav = m.pl_grav
+        pl_root = m.pl_root
+        pl_sign = m.pl_sign
+
         SW = vecN()
         SX = vecN()
         SY = vecN()
@@ -412,7 +432,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         CHX = vecN()
         CHY = vecN()
         CI = vecN()
-        g = m.pl_grav[w]
+        g = pl_grav[w]
         phi = S(0.0)
         cp = S(1.0)
         sp = S(0.0)
@@ -426,8 +446,8 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         ay = S(0.0)
         for i in range(wp.static(N)):
             if i < n:
-                if m.link_root[w, i] == 1:
-                    r = m.pl_root[w, i]
+                if link_root[w, i] == 1:
+                    r = pl_root[w, i]
                     px = r[0]
                     py = r[1]
                     phi = S(0.0)
@@ -439,17 +459,17 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                     ay = -g[1]
                 else:
                     if wp.static(i > 0):
-                        d = m.length[w, i - 1] * m.pl_dir[w, i - 1]
+                        d = length[w, i - 1] * pl_dir[w, i - 1]
                         px = px + cp * d[0] - sp * d[1]
                         py = py + sp * d[0] + cp * d[1]
-                sg = m.pl_sign[w, i]
+                sg = pl_sign[w, i]
                 phi = phi + sg * q[i]
                 cp = wp.cos(phi)
                 sp = wp.sin(phi)
-                bp = m.body_planar[w, i]  # (I about n through the com, com in the plane)
+                bp = body_planar[w, i]  # (I about n through the com, com in the plane)
                 cx = px + cp * bp[1] - sp * bp[2]
                 cy = py + sp * bp[1] + cp * bp[2]
-                mass = m.body_mass[w, i]
+                mass = body_mass[w, i]
                 hx = mass * cx
                 hy = mass * cy
                 io = bp[0] + mass * (cx * cx + cy * cy)
@@ -491,7 +511,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 child = wp.int32(0)
                 if wp.static(i + 1 < N):
                     if i + 1 < n:
-                        child = 1 - m.link_root[w, i + 1]
+                        child = 1 - link_root[w, i + 1]
                 fw_i = FW[i]
                 fx_i = FX[i]
                 fy_i = FY[i]
@@ -521,16 +541,23 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 fw = ci_i * sw + hx_i * sy - hy_i * sx
                 fx = cm_i * sx - sw * hy_i
                 fy = cm_i * sy + sw * hx_i
-                M[i, i] = sw * fw + sx * fx + sy * fy + m.armature[w, i]
-                limb = m.link_limb[w, i]
+                M[i, i] = sw * fw + sx * fx + sy * fy + armature[w, i]
+                limb = link_limb[w, i]
                 for j in range(wp.static(i)):
-                    if m.link_limb[w, j] == limb:
+                    if link_limb[w, j] == limb:
                         M[i, j] = SW[j] * fw + SX[j] * fx + SY[j] * fy
         return M, C
 
     @wp.func
     def _frames(m: Model, w: int, n: int, q: vecN):
         """Link frame origins (rows of the returned matrix) and the tip sites' positions."""
+        direction = m.direction
+        frame_qk = m.frame_qk
+        frame_qk2 = m.frame_qk2
+        frame_rot = m.frame_rot
+        length = m.length
+        link_root = m.link_root
+        root_pos = m.root_pos
         R = wp.identity(n=3, dtype=S)
         p = vec3()
         P = matN3()
@@ -539,13 +566,13 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         RZ = matN3()
         for i in range(wp.static(N)):
             if i < n:
-                Lr = _local_rot(m, w, i, q[i])
-                if m.link_root[w, i] == 1:
-                    p = m.root_pos[w, i]
+                Lr = _local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
+                if link_root[w, i] == 1:
+                    p = root_pos[w, i]
                     R = Lr
                 else:
                     if wp.static(i > 0):
-                        p = p + R @ (m.length[w, i - 1] * m.direction[w, i - 1])
+                        p = p + R @ (length[w, i - 1] * direction[w, i - 1])
                     R = R @ Lr
                 P[i] = p
                 RX[i] = R[0]
@@ -808,9 +835,19 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int):
         """qacc of one world (MuJoCo's forward dynamics for this model class) and the active
         set of its constraint problem (0 without constraints); ``guess``: a warm start."""
+        damping = m.damping
+        fr_b = m.fr_b
+        frictionloss = m.frictionloss
+        invweight0 = m.invweight0
+        lim_b = m.lim_b
+        lim_k = m.lim_k
+        limited = m.limited
+        planar = m.planar
+        range_hi = m.range_hi
+        range_lo = m.range_lo
         M = matNN()
         C = vecN()
-        if m.planar[w] == 1:
+        if planar[w] == 1:
             M, C = _terms_planar(m, w, n, q, qd)
         else:
             M, C = _terms(m, w, n, q, qd, grav)
@@ -823,24 +860,24 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         floss = vecN()
         damp = vecN()
         has = wp.int32(0)
-        lk = m.lim_k[w]
-        lb = m.lim_b[w]
-        fb = m.fr_b[w]
+        lk = lim_k[w]
+        lb = lim_b[w]
+        fb = fr_b[w]
         for i in range(wp.static(N)):
             if i < n:
-                dmp = m.damping[w, i]
+                dmp = damping[w, i]
                 damp[i] = dmp
                 fs[i] = tau[i] - dmp * qd[i] - C[i]
-                iw = m.invweight0[w, i]
-                fl = m.frictionloss[w, i]
+                iw = invweight0[w, i]
+                fl = frictionloss[w, i]
                 if fl > S(0.0):
                     has = 1
                     floss[i] = fl
                     fD[i] = S(1.0) / wp.max(S(_MINVAL), S(FR_RSCALE) * iw)
                     faref[i] = -fb * qd[i]
-                if m.limited[w, i] == 1:
-                    dlo = q[i] - m.range_lo[w, i]
-                    dhi = m.range_hi[w, i] - q[i]
+                if limited[w, i] == 1:
+                    dlo = q[i] - range_lo[w, i]
+                    dhi = range_hi[w, i] - q[i]
                     s = S(0.0)
                     dist = S(0.0)
                     if dlo < S(0.0):
@@ -922,6 +959,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         site_out: wp.array2d(dtype=vec3),
         xpos_out: wp.array2d(dtype=vec3),
     ):
+        direction = m.direction
+        length = m.length
+        site_link = m.site_link
+        site_offset = m.site_offset
         P, RX, RY, RZ = _frames(m, w, n, q)
         for i in range(wp.static(N)):
             if i < n:
@@ -929,9 +970,9 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         for s in range(wp.static(N)):
             k = -1
             if s < site_out.shape[1]:
-                k = m.site_link[w, s]
+                k = site_link[w, s]
             if k >= 0:
-                off = (m.length[w, k] + m.site_offset[w, s]) * m.direction[w, k]
+                off = (length[w, k] + site_offset[w, s]) * direction[w, k]
                 R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
                 site_out[w, s] = P[k] + R @ off
 
@@ -960,8 +1001,15 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         warm start carried between steps (no effect on the result). Tip sites and link
         frames are written if ``sites == 1``."""
         w = wp.tid()
+        act_index = m.act_index
+        ctrl_hi = m.ctrl_hi
+        ctrl_lo = m.ctrl_lo
+        gear = m.gear
+        gravity = m.gravity
+        ndof = m.ndof
+        timestep = m.timestep
         fp_mode = _ftz_on()
-        n = m.ndof[w]
+        n = ndof[w]
         q = vecN()
         qd = vecN()
         tau = vecN()
@@ -969,14 +1017,14 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             if i < n:
                 q[i] = qpos_in[w, i]
                 qd[i] = qvel_in[w, i]
-                k = m.act_index[w, i]
+                k = act_index[w, i]
                 if k >= 0:
-                    u = wp.clamp(ctrl_in[w, k], m.ctrl_lo[w, i], m.ctrl_hi[w, i])
+                    u = wp.clamp(ctrl_in[w, k], ctrl_lo[w, i], ctrl_hi[w, i])
                     ctrl_out[w, k] = u
-                    tau[i] = m.gear[w, i] * u
+                    tau[i] = gear[w, i] * u
         bad = bad_in[w]
-        h = m.timestep[w]
-        grav = m.gravity[w]
+        h = timestep[w]
+        grav = gravity[w]
         cls = cls_in[w]
         if wp.static(backward):
             # One physics step: Warp does not differentiate loop-carried runtime loops.
@@ -1016,7 +1064,8 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         xpos_out: wp.array2d(dtype=vec3),
     ):
         w = wp.tid()
-        n = m.ndof[w]
+        ndof = m.ndof
+        n = ndof[w]
         q = vecN()
         for i in range(wp.static(N)):
             if i < n:
@@ -1034,16 +1083,28 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         """Link mass properties: from the capsule at the current length (MuJoCo's capsule
         formula, as robots.model.capsule_inertial) or the explicit ones (held fixed)."""
         w, i = wp.tid()
-        if i < m.ndof[w]:
-            d = m.direction[w, i]
-            v = m.inertia_in[w, i]
-            bm = m.mass_in[w, i]
-            bc = m.com_in[w, i]
+        capsule = m.capsule
+        com_in = m.com_in
+        density = m.density
+        direction = m.direction
+        inertia_in = m.inertia_in
+        length = m.length
+        mass_in = m.mass_in
+        ndof = m.ndof
+        pl_e1 = m.pl_e1
+        pl_e2 = m.pl_e2
+        pl_n = m.pl_n
+        radius = m.radius
+        if i < ndof[w]:
+            d = direction[w, i]
+            v = inertia_in[w, i]
+            bm = mass_in[w, i]
+            bc = com_in[w, i]
             bI = mat33(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2])
-            if m.capsule[w, i] == 1:
-                r = m.radius[w, i]
-                hh = S(0.5) * m.length[w, i]
-                rho = m.density[w, i]
+            if capsule[w, i] == 1:
+                r = radius[w, i]
+                hh = S(0.5) * length[w, i]
+                rho = density[w, i]
                 pi = S(PI)
                 m_cyl = rho * pi * r * r * S(2.0) * hh
                 m_sph = rho * S(C_4_3) * pi * r * r * r
@@ -1061,16 +1122,17 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             inertia_out[w, i] = bI
             # Planar worlds: inertia about the plane normal through the com, and the com in
             # the plane coordinates of the link at q = 0.
-            nl = m.pl_n[w, i]
+            nl = pl_n[w, i]
             planar_out[w, i] = vec3(
-                wp.dot(nl, bI @ nl), wp.dot(m.pl_e1[w, i], bc), wp.dot(m.pl_e2[w, i], bc)
+                wp.dot(nl, bI @ nl), wp.dot(pl_e1[w, i], bc), wp.dot(pl_e2[w, i], bc)
             )
 
     @wp.kernel(enable_backward=backward, module=MODULE)
     def invweight(m: Model, out: wp.array2d(dtype=S)):
         """diag(M(qpos0)^-1): MuJoCo's dof_invweight0 for hinges, the constraints' scale."""
         w = wp.tid()
-        n = m.ndof[w]
+        ndof = m.ndof
+        n = ndof[w]
         M, C = _terms(m, w, n, vecN(), vecN(), vec3())
         L, invd = _chol(M, vecN(), n)
         for i in range(wp.static(N)):
@@ -1091,21 +1153,25 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     ):
         """Mass matrix (full), bias forces and qacc at zero control (for tests)."""
         w = wp.tid()
-        n = m.ndof[w]
+        gravity = m.gravity
+        ndof = m.ndof
+        planar = m.planar
+        timestep = m.timestep
+        n = ndof[w]
         q = vecN()
         qd = vecN()
         for i in range(wp.static(N)):
             if i < n:
                 q[i] = qpos[w, i]
                 qd[i] = qvel[w, i]
-        grav = m.gravity[w]
+        grav = gravity[w]
         M = matNN()
         C = vecN()
-        if m.planar[w] == 1:
+        if planar[w] == 1:
             M, C = _terms_planar(m, w, n, q, qd)
         else:
             M, C = _terms(m, w, n, q, qd, grav)
-        acc, cls = _acc(m, w, n, q, qd, vecN(), grav, m.timestep[w], 0)
+        acc, cls = _acc(m, w, n, q, qd, vecN(), grav, timestep[w], 0)
         for i in range(wp.static(N)):
             if i < n:
                 C_out[w, i] = C[i]
