@@ -84,13 +84,14 @@ def results_table(results, random_results=None, best=None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import evaluate, evaluate_random, load_run_config, reward_upper_bound
-    from casnet_warp.commands.train import ProgressBars
+    from casnet_warp.commands.train import ProgressBars, quiet_backends
 
     targets = list(args.robots) + list(args.split or [])
     if not targets:
         targets = ["test"]
     cfg = load_run_config(args.run)
     seed = cfg.eval_seed if args.seed is None else args.seed
+    quiet_backends()
     bars = ProgressBars(enabled=not args.no_progress)
     try:
         res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,

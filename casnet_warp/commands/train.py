@@ -40,8 +40,8 @@ class ProgressBars:
 
         bar = self.bars.get(p.phase)
         if bar is None or bar.total != p.total or p.done < bar.n:
-            if bar is not None:
-                bar.close()
+            # One bar at a time: a phase that ends early (a time limit) leaves its bar open.
+            self.close()
             unit = "step" if p.phase == "train" else "env step"
             bar = tqdm(total=p.total, desc=LABELS.get(p.phase, p.phase), unit=unit,
                        unit_scale=p.phase == "train", file=self.file, dynamic_ncols=True,
@@ -59,6 +59,18 @@ class ProgressBars:
         for bar in self.bars.values():
             bar.close()
         self.bars = {}
+
+
+def quiet_backends() -> None:
+    """Keep Warp's informational log (initialisation banner, one line per kernel module
+    loaded) off the command's output; warnings still show. Warp 1.19 reads
+    ``wp.config.log_level`` (its older ``quiet`` flag no longer exists)."""
+    try:
+        import warp as wp
+    except ImportError:  # pragma: no cover - warp is a dependency
+        return
+    wp.config.log_level = max(int(getattr(wp.config, "log_level", 0)),
+                              int(getattr(wp, "LOG_WARNING", 30)))
 
 
 def parse_assignments(items: list[str] | None, what: str = "--set") -> dict:
@@ -188,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import read_eval, train
 
     cfg = config_from_args(args)
+    quiet_backends()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
     try:
