@@ -15,6 +15,7 @@ in :mod:`casnet_warp.sim.base`. Gradients: :func:`casnet_warp.sim.autograd.rollo
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -38,6 +39,10 @@ _DEVICE = "cpu"
 #: Below this many worlds per thread a second thread costs more than it saves (measured,
 #: docs/sim.md).
 MIN_WORLDS_PER_THREAD = 64
+#: With several threads, the batch is cut into this many chunks per thread, taken by the
+#: threads in turn: a thread that the OS deschedules (a shared machine) then delays only its
+#: current chunk instead of half of the step.
+CHUNKS_PER_THREAD = 4
 
 # Model-struct fields that are float arrays of per-world data (cast to the sim's dtype).
 _FLOAT_FIELDS = (
@@ -85,8 +90,9 @@ class WarpSimulator(Simulator):
             non-finite, is frozen at its last good state and reported by :meth:`bad_worlds`.
         raise_on_bad: raise :class:`~casnet_warp.sim.base.SimulationError` from ``step`` as
             soon as a world goes bad (otherwise call :meth:`check`).
-        nthread: CPU threads that step the batch (worlds split in contiguous chunks; Warp
-            releases the GIL). Default: 2 (or the CPU count if smaller) when there are at
+        nthread: CPU threads that step the batch (Warp releases the GIL while a kernel runs;
+            the worlds are cut into ``CHUNKS_PER_THREAD`` contiguous chunks per thread that
+            the threads take in turn). Default: 2 (or the CPU count if smaller) when there are at
             least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1.
         capture: replay each chunk's step launch from a captured Warp CPU graph.
         planar: use the planar dynamics where all of a robot's joint axes are parallel
@@ -191,8 +197,10 @@ class WarpSimulator(Simulator):
             nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
         nthread = max(1, min(int(nthread), nw))
         self.nthread = nthread
-        bounds = np.linspace(0, nw, nthread + 1).round().astype(int)
-        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nthread)]
+        nchunk = 1 if nthread == 1 else min(nthread * CHUNKS_PER_THREAD, nw)
+        bounds = np.linspace(0, nw, nchunk + 1).round().astype(int)
+        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nchunk)]
+        self._chunk_lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=nthread - 1) if nthread > 1 else None
         self._capture = bool(capture)
         self._graphs: list | None = None
@@ -320,6 +328,14 @@ class WarpSimulator(Simulator):
         lo, hi = self._chunks[i]
         wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
 
+    def _work(self, todo) -> None:
+        while True:
+            with self._chunk_lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            self._launch_chunk(i)
+
     def _capture_graphs(self) -> None:
         graphs = []
         for i, (lo, hi) in enumerate(self._chunks):
@@ -348,8 +364,9 @@ class WarpSimulator(Simulator):
         if self._pool is None:
             self._launch_chunk(0)
         else:
-            futures = [self._pool.submit(self._launch_chunk, i) for i in range(1, self.nthread)]
-            self._launch_chunk(0)
+            todo = iter(range(len(self._chunks)))
+            futures = [self._pool.submit(self._work, todo) for _ in range(1, self.nthread)]
+            self._work(todo)
             for f in futures:
                 f.result()
         if self.raise_on_bad:
@@ -436,4 +453,4 @@ class WarpSimulator(Simulator):
             pool.shutdown(wait=False)
 
 
-__all__ = ["DERIVED", "MIN_WORLDS_PER_THREAD", "WarpSimulator"]
+__all__ = ["CHUNKS_PER_THREAD", "DERIVED", "MIN_WORLDS_PER_THREAD", "WarpSimulator"]
