@@ -48,10 +48,8 @@ vector; Expert, HCP-E and HCP-I cannot act for more actuators than they were bui
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import inspect
-import io
 import json
 import math
 import os
@@ -166,52 +164,12 @@ def make_env(
 # Logging
 
 
-def _logger_class():
+def _logger(run_dir: Path, formats, resume_step: int | None):
+    """The algorithms' Logger: progress.csv with ``time/steps`` and wall time; on resume, the
+    rows logged up to the checkpoint are kept and appended to."""
     from casnet_warp.algos.common import Logger
 
-    class RunLogger(Logger):
-        """The algorithms' Logger plus the run-directory contract's ``time/steps`` column and
-        wall time; on resume, keeps the rows logged up to the checkpoint."""
-
-        def __init__(self, run_dir, formats, resume_step: int | None = None):
-            super().__init__(run_dir, formats)
-            self.t0 = time.perf_counter()
-            self.elapsed_offset = 0.0
-            if resume_step is not None and "csv" in self.formats and self.csv_path.exists():
-                self._truncate(resume_step)
-
-        def _truncate(self, step: int) -> None:
-            with open(self.csv_path, newline="") as f:
-                reader = csv.DictReader(f)
-                header = list(reader.fieldnames or [])
-                rows = [r for r in reader if _num(r.get("step")) <= step]
-            if not header:
-                return
-            buf = io.StringIO()
-            w = csv.DictWriter(buf, fieldnames=header)
-            w.writeheader()
-            w.writerows(rows)
-            _atomic_write(self.csv_path, buf.getvalue().encode())
-            self.keys = header
-            if rows and "time/elapsed_s" in header:
-                self.elapsed_offset = _num(rows[-1].get("time/elapsed_s"), 0.0)
-
-        def dump(self, step: int) -> None:
-            if self.pending:
-                self.pending["time/steps"] = float(step)
-                self.pending["time/elapsed_s"] = (
-                    self.elapsed_offset + time.perf_counter() - self.t0
-                )
-            super().dump(step)
-
-    return RunLogger
-
-
-def _num(s, default: float = math.inf) -> float:
-    try:
-        return float(s)
-    except (TypeError, ValueError):
-        return default
+    return Logger(run_dir, formats, resume_step=resume_step)
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -400,7 +358,7 @@ def train(
 
                 manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
                 resume_step = int(manifest.get("counters", {}).get("num_steps", 0))
-            logger = _logger_class()(run_dir, cfg.log_formats, resume_step)
+            logger = _logger(run_dir, cfg.log_formats, resume_step)
             if resume and has_ckpt:
                 algo = algo_cls.load(ckpt, env=env, logger=logger, **load_kw)
             else:
@@ -619,27 +577,6 @@ def _nearest_training(
     return best
 
 
-@contextlib.contextmanager
-def _action_width(algo, width: int) -> Iterator[None]:
-    """Let ``algo.predict`` emit ``width`` actions for robots with more actuators than it was
-    trained with (CASNET has one decoder step per link, so any width works)."""
-    spec = algo.spec
-    if width > spec.max_actuators:
-        algo.spec = dataclasses.replace(spec, max_actuators=width)
-    try:
-        yield
-    finally:
-        algo.spec = spec
-
-
-def _actor(algo):
-    for name in ("policy", "actor"):
-        net = getattr(algo, name, None)
-        if isinstance(net, torch.nn.Module):
-            return net
-    return None
-
-
 def _check_can_act(cfg: TrainConfig, spec, targets: Sequence[tuple[Any, str]]) -> None:
     if cfg.policy == "casnet":
         return
@@ -789,21 +726,17 @@ def evaluate(
         env = make_env(cfg, [r for r, _ in targets], episodes, device=device)
         try:
             width = env.max_actuators
-            actor = _actor(algo)
 
             def act(obs):
-                with _action_width(algo, width):
-                    a = algo.predict(obs, deterministic=deterministic, robot=robot_ids)
-                return a[:, :width]
+                return algo.predict(
+                    obs, deterministic=deterministic, robot=robot_ids, num_actions=width
+                )
 
             represent = None
-            if representations and actor is not None and hasattr(actor, "represent"):
-                probe = actor.represent(algo.normalizer.normalize(env.reset(seed=seed)), robot_ids)
-                if "robot" in probe:
+            if representations and cfg.policy in ("casnet", "hcp_i"):
 
-                    def represent(obs):
-                        rep = actor.represent(algo.normalizer.normalize(obs), robot_ids)
-                        return rep["robot"]
+                def represent(obs):
+                    return algo.represent(obs, robot_ids)["robot"]
 
             with _global_rng_preserved():
                 rets, succ, reps = _run_episodes(env, act, seed, "eval", progress_fn, represent)

@@ -44,11 +44,13 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import os
 import random
 import secrets
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -146,6 +148,42 @@ def robot_ids(env_robot_names: Sequence[str]) -> tuple[tuple[str, ...], torch.Te
     return tuple(names), ids
 
 
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``torch.device(device)``, checked to exist here: ValueError naming the device when it
+    is not a device, or is a CUDA device on a machine where CUDA is not available (or has
+    fewer devices than its index)."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device {device!r} is not a torch device ({exc})") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device {str(device)!r} was asked for, but CUDA is not available on this "
+                "machine (torch.cuda.is_available() is False); use device 'cpu'"
+            )
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"device {str(device)!r} does not exist; this machine has "
+                f"{torch.cuda.device_count()} CUDA device(s)"
+            )
+    elif dev.type != "cpu":
+        raise ValueError(f"device {str(device)!r} is not supported; use 'cpu' or 'cuda[:N]'")
+    return dev
+
+
+def to_device(x: Any, device: torch.device) -> Any:
+    """``x`` (a tensor, a CascadeObs, or a dict / tuple / list of them) on ``device``; other
+    values unchanged."""
+    if torch.is_tensor(x) or isinstance(x, CascadeObs):
+        return x.to(device)
+    if isinstance(x, dict):
+        return {k: to_device(v, device) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return type(x)(to_device(v, device) for v in x)
+    return x
+
+
 # ----------------------------------------------------------------------------------------------
 # Observation helpers
 
@@ -188,19 +226,22 @@ def obs_clone(obs: CascadeObs) -> CascadeObs:
 class RunningMeanStd:
     """Running mean / variance over the leading dimension (parallel Welford, float64)."""
 
-    def __init__(self, shape: tuple[int, ...], eps: float = 1e-4):
-        self.mean = torch.zeros(shape, dtype=torch.float64)
-        self.var = torch.ones(shape, dtype=torch.float64)
-        self.count = torch.tensor(eps, dtype=torch.float64)
+    def __init__(
+        self, shape: tuple[int, ...], eps: float = 1e-4, device: str | torch.device = "cpu"
+    ):
+        self.device = torch.device(device)
+        self.mean = torch.zeros(shape, dtype=torch.float64, device=self.device)
+        self.var = torch.ones(shape, dtype=torch.float64, device=self.device)
+        self.count = torch.tensor(eps, dtype=torch.float64, device=self.device)
 
     def update(self, x: torch.Tensor) -> None:
         """x: (N, *shape)."""
         if x.shape[0] == 0:
             return
-        x = x.detach().to(torch.float64)
+        x = x.detach().to(device=self.device, dtype=torch.float64)
         b_mean = x.mean(0)
         b_var = x.var(0, unbiased=False)
-        n = torch.tensor(float(x.shape[0]), dtype=torch.float64)
+        n = torch.tensor(float(x.shape[0]), dtype=torch.float64, device=self.device)
         delta = b_mean - self.mean
         tot = self.count + n
         self.mean = self.mean + delta * n / tot
@@ -212,9 +253,9 @@ class RunningMeanStd:
         return {f"{prefix}mean": self.mean, f"{prefix}var": self.var, f"{prefix}count": self.count}
 
     def load(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
-        self.mean = tensors[f"{prefix}mean"].clone()
-        self.var = tensors[f"{prefix}var"].clone()
-        self.count = tensors[f"{prefix}count"].clone()
+        self.mean = tensors[f"{prefix}mean"].to(self.device, copy=True)
+        self.var = tensors[f"{prefix}var"].to(self.device, copy=True)
+        self.count = tensors[f"{prefix}count"].to(self.device, copy=True)
 
 
 class CascadeNormalizer:
@@ -223,17 +264,24 @@ class CascadeNormalizer:
     padding is set to zero. Statistics are shared across robots (one feature means the same
     thing for every robot of a family)."""
 
-    def __init__(self, spec: ObsSpec, clip: float = 10.0, eps: float = 1e-8):
+    def __init__(
+        self,
+        spec: ObsSpec,
+        clip: float = 10.0,
+        eps: float = 1e-8,
+        device: str | torch.device = "cpu",
+    ):
         self.clip, self.eps = clip, eps
-        self.link = RunningMeanStd((spec.link_dim,))
-        self.limb = RunningMeanStd((spec.limb_dim,))
-        self.external = RunningMeanStd((spec.ext_dim,))
+        self.link = RunningMeanStd((spec.link_dim,), device=device)
+        self.limb = RunningMeanStd((spec.limb_dim,), device=device)
+        self.external = RunningMeanStd((spec.ext_dim,), device=device)
 
     @staticmethod
     def _masks(obs: CascadeObs) -> tuple[torch.Tensor, torch.Tensor]:
         B, L, K, _ = obs.link.shape
-        link_real = torch.arange(K)[None, None] < obs.n_links[..., None]
-        limb_real = torch.arange(L)[None] < obs.n_limbs[:, None]
+        dev = obs.n_links.device
+        link_real = torch.arange(K, device=dev)[None, None] < obs.n_links[..., None]
+        limb_real = torch.arange(L, device=dev)[None] < obs.n_limbs[:, None]
         return link_real, limb_real
 
     def update(self, obs: CascadeObs) -> None:
@@ -251,7 +299,7 @@ class CascadeNormalizer:
 
     def normalize(self, obs: CascadeObs) -> CascadeObs:
         link_real, limb_real = self._masks(obs)
-        zero = torch.zeros((), dtype=obs.link.dtype)
+        zero = torch.zeros((), dtype=obs.link.dtype, device=obs.link.device)
         link = torch.where(link_real[..., None], self._norm(obs.link, self.link), zero)
         limb = torch.where(limb_real[..., None], self._norm(obs.limb, self.limb), zero)
         ext = self._norm(obs.external, self.external)
@@ -317,23 +365,26 @@ class ReplayBuffer:
     ``final_obs`` for rows whose episode ended), terminated, robot id.
     """
 
-    def __init__(self, capacity: int, action_dim: int):
+    def __init__(self, capacity: int, action_dim: int, device: str | torch.device = "cpu"):
         if capacity < 1:
             raise ValueError(f"replay buffer capacity must be >= 1, got {capacity}")
         self.capacity, self.action_dim = int(capacity), int(action_dim)
+        self.device = torch.device(device)
         self.pos, self.size = 0, 0
         self.data: dict[str, torch.Tensor] = {}
         self.depth = 1
 
     def _alloc(self, obs: CascadeObs) -> None:
-        c = self.capacity
+        c, dev = self.capacity, self.device
         for pre in ("obs/", "next_obs/"):
             for f, t in obs_tensors(obs).items():
-                self.data[pre + f] = torch.zeros((c,) + tuple(t.shape[1:]), dtype=t.dtype)
-        self.data["actions"] = torch.zeros(c, self.action_dim)
-        self.data["reward"] = torch.zeros(c)
-        self.data["terminated"] = torch.zeros(c, dtype=torch.bool)
-        self.data["robot"] = torch.zeros(c, dtype=torch.long)
+                self.data[pre + f] = torch.zeros(
+                    (c,) + tuple(t.shape[1:]), dtype=t.dtype, device=dev
+                )
+        self.data["actions"] = torch.zeros(c, self.action_dim, device=dev)
+        self.data["reward"] = torch.zeros(c, device=dev)
+        self.data["terminated"] = torch.zeros(c, dtype=torch.bool, device=dev)
+        self.data["robot"] = torch.zeros(c, dtype=torch.long, device=dev)
         self.depth = obs.depth
 
     def add(
@@ -347,22 +398,24 @@ class ReplayBuffer:
     ) -> None:
         if not self.data:
             self._alloc(obs)
-        n = obs.batch_size
-        idx = (self.pos + torch.arange(n)) % self.capacity
+        n, dev = obs.batch_size, self.device
+        idx = (self.pos + torch.arange(n, device=dev)) % self.capacity
         for pre, o in (("obs/", obs), ("next_obs/", next_obs)):
             for f, t in obs_tensors(o).items():
-                self.data[pre + f][idx] = t.detach().to(self.data[pre + f].dtype)
-        self.data["actions"][idx] = actions.detach().float()
-        self.data["reward"][idx] = reward.detach().float()
-        self.data["terminated"][idx] = terminated.detach().bool()
-        self.data["robot"][idx] = robot
+                self.data[pre + f][idx] = t.detach().to(dev, self.data[pre + f].dtype)
+        self.data["actions"][idx] = actions.detach().to(dev, torch.float32)
+        self.data["reward"][idx] = reward.detach().to(dev, torch.float32)
+        self.data["terminated"][idx] = terminated.detach().to(dev, torch.bool)
+        self.data["robot"][idx] = robot.to(dev)
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, Any]:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(0, self.size, (batch_size,), generator=generator)
+        idx = torch.randint(
+            0, self.size, (batch_size,), generator=generator, device=generator.device
+        ).to(self.device)
         get = {k: v[idx] for k, v in self.data.items()}
         return {
             "obs": obs_from_tensors({f: get["obs/" + f] for f in OBS_FIELDS}, self.depth),
@@ -388,8 +441,10 @@ class ReplayBuffer:
         self.data = {}
         for k, v in t.items():
             if k.startswith("data/"):
-                full = torch.zeros((self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype)
-                full[: v.shape[0]] = v
+                full = torch.zeros(
+                    (self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype, device=self.device
+                )
+                full[: v.shape[0]] = v.to(self.device)
                 self.data[k[5:]] = full
 
 
@@ -401,15 +456,17 @@ class EpisodeTracker:
     """Running per-env episode returns and lengths; summaries per robot."""
 
     def __init__(self, num_envs: int, env_robot: torch.Tensor, robot_names: Sequence[str]):
-        self.ret = torch.zeros(num_envs, dtype=torch.float64)
-        self.len = torch.zeros(num_envs, dtype=torch.long)
+        self.device = env_robot.device
+        self.ret = torch.zeros(num_envs, dtype=torch.float64, device=self.device)
+        self.len = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.env_robot = env_robot
         self.robot_names = list(robot_names)
         self.done_returns: list[tuple[int, float, int]] = []
 
     def step(self, reward: torch.Tensor, done: torch.Tensor) -> None:
-        self.ret += reward.detach().to(torch.float64)
+        self.ret += reward.detach().to(self.device, torch.float64)
         self.len += 1
+        done = done.to(self.device)
         for b in done.nonzero().flatten().tolist():
             self.done_returns.append((int(self.env_robot[b]), float(self.ret[b]), int(self.len[b])))
         self.ret = torch.where(done, torch.zeros_like(self.ret), self.ret)
@@ -435,8 +492,8 @@ class EpisodeTracker:
         return {f"{prefix}ret": self.ret, f"{prefix}len": self.len}
 
     def load(self, t: dict[str, torch.Tensor], prefix: str = "episodes/") -> None:
-        self.ret = t[f"{prefix}ret"].clone()
-        self.len = t[f"{prefix}len"].clone()
+        self.ret = t[f"{prefix}ret"].to(self.device, copy=True)
+        self.len = t[f"{prefix}len"].to(self.device, copy=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -446,9 +503,22 @@ class EpisodeTracker:
 class Logger:
     """Namespaced scalar logger (``logger.record("train/approx_kl", x)``) writing one CSV row
     per ``dump(step)`` to ``<log_dir>/progress.csv`` and, if asked, TensorBoard events. It never
-    prints; ``latest`` holds the last dumped values for the CLI to show."""
+    prints; ``latest`` holds the last dumped values for the CLI to show.
 
-    def __init__(self, log_dir: str | os.PathLike, formats: Sequence[str] = ("csv", "tensorboard")):
+    Every dumped row also carries ``time/steps`` (the step given to ``dump``) and
+    ``time/elapsed_s`` (wall time of the run). A new logger (``resume_step=None``) starts a new
+    progress.csv. With ``resume_step`` (the step count of the checkpoint a run resumes from), an
+    existing progress.csv is kept up to that step and appended to: rows logged after the
+    checkpoint are dropped (the resumed run logs them again), and the elapsed time continues
+    from the last kept row.
+    """
+
+    def __init__(
+        self,
+        log_dir: str | os.PathLike,
+        formats: Sequence[str] = ("csv", "tensorboard"),
+        resume_step: int | None = None,
+    ):
         unknown = set(formats) - {"csv", "tensorboard"}
         if unknown:
             raise ValueError(f"unknown logger formats {sorted(unknown)}; use 'csv', 'tensorboard'")
@@ -460,6 +530,26 @@ class Logger:
         self.csv_path = self.dir / "progress.csv"
         self.keys: list[str] = []
         self._tb = None
+        self.t0 = time.perf_counter()
+        self.elapsed_offset = 0.0
+        if resume_step is not None and "csv" in self.formats and self.csv_path.exists():
+            self._keep_rows_up_to(int(resume_step))
+
+    def _keep_rows_up_to(self, step: int) -> None:
+        with open(self.csv_path, newline="") as f:
+            reader = csv.DictReader(f)
+            header = list(reader.fieldnames or [])
+            rows = [r for r in reader if _as_float(r.get("step"), math.inf) <= step]
+        if not header:
+            return
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=header)
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write_bytes(self.csv_path, buf.getvalue().encode())
+        self.keys = header
+        if rows and "time/elapsed_s" in header:
+            self.elapsed_offset = _as_float(rows[-1].get("time/elapsed_s"), 0.0)
 
     def record(self, key: str, value: float) -> None:
         self.pending[key] = float(value)
@@ -471,6 +561,8 @@ class Logger:
     def dump(self, step: int) -> None:
         if not self.pending:
             return
+        self.pending["time/steps"] = float(step)
+        self.pending["time/elapsed_s"] = self.elapsed_offset + time.perf_counter() - self.t0
         row = {"step": step, **self.pending}
         if "csv" in self.formats:
             self._write_csv(row)
@@ -508,17 +600,25 @@ class Logger:
             self._tb = None
 
 
+def _as_float(s: Any, default: float) -> float:
+    try:
+        return float(s)
+    except (TypeError, ValueError):
+        return default
+
+
 # ----------------------------------------------------------------------------------------------
 # Seeding
 
 
-def seed_everything(seed: int) -> torch.Generator:
-    """Seed Python, NumPy and torch's global RNG; return a fresh torch.Generator for the
-    algorithm's own sampling (actions, minibatches), seeded from ``seed``."""
+def seed_everything(seed: int, device: str | torch.device = "cpu") -> torch.Generator:
+    """Seed Python, NumPy and torch's global RNG; return a fresh torch.Generator on ``device``
+    for the algorithm's own sampling (actions, minibatches), seeded from ``seed``. (CPU and
+    CUDA generators draw different streams from one seed: runs are reproducible per device.)"""
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
-    return torch.Generator().manual_seed(seed + 1)
+    return torch.Generator(device=torch.device(device)).manual_seed(seed + 1)
 
 
 def rng_tensors(generator: torch.Generator, prefix: str = "rng/") -> dict[str, torch.Tensor]:
@@ -536,8 +636,12 @@ def rng_json() -> dict:
 
 def restore_rng(
     generator: torch.Generator, tensors: dict, meta: dict, prefix: str = "rng/"
-) -> None:
-    generator.set_state(tensors[f"{prefix}algo"])
+) -> bool:
+    """Restore the saved RNG states; returns False when the algorithm's generator was saved on
+    another kind of device (its state does not transfer; the caller reseeds it)."""
+    same = meta.get("generator_device", "cpu") == generator.device.type
+    if same:
+        generator.set_state(tensors[f"{prefix}algo"].cpu())
     torch.set_rng_state(tensors[f"{prefix}torch"])
     if "python" in meta:
         v, s, g = meta["python"]
@@ -545,6 +649,7 @@ def restore_rng(
     if "numpy" in meta:
         name, keys, pos, has_gauss, cached = meta["numpy"]
         np.random.set_state((name, np.array(keys, dtype=np.uint32), pos, has_gauss, cached))
+    return same
 
 
 # ----------------------------------------------------------------------------------------------
@@ -772,8 +877,9 @@ def config_from_json(cls: type, d: dict) -> Any:
 class Algorithm:
     """Common machinery: env/robot bookkeeping, the ``learn`` loop, ``save``/``load``.
 
-    Subclasses set ``algo_name`` and ``Config`` and implement ``_build(net_cfgs)``,
-    ``_iteration() -> metrics``, ``predict``, and list their state in ``_modules``,
+    Subclasses set ``algo_name``, ``Config`` and ``actor_name`` (the attribute holding the
+    policy network) and implement ``_build(net_cfgs)``, ``_iteration() -> metrics``,
+    ``_predict``, and list their state in ``_modules``,
     ``_optimizers``, ``_extra_tensors`` / ``_load_extra`` and ``_buffer_tensors`` /
     ``_load_buffer``.
 
@@ -782,11 +888,19 @@ class Algorithm:
     ``total_steps`` stops where the uninterrupted one would. Checkpoints are written every
     ``checkpoint_every`` iterations before the callback runs; ``callback(step, metrics)`` may
     return False to stop.
+
+    Device: networks, optimizer state, buffers, normaliser, episode statistics and the
+    sampling generator live on ``device``. Observations from the env are moved there; actions
+    go back to the env's device (``env.device``, else the CPU) before ``env.step``. Networks
+    are initialised on the CPU (from the seeded global generator) and then moved, so the
+    initial weights do not depend on the device. Checkpoints hold CPU tensors; ``load`` maps
+    them to the device it is given.
     """
 
     algo_name = ""
     Config: type = object
     goal_env = False
+    actor_name = "policy"
 
     def __init__(
         self,
@@ -796,9 +910,11 @@ class Algorithm:
         config: Any = None,
         seed: int = 0,
         logger: Logger | None = None,
+        device: str | torch.device = "cpu",
         _spec: ObsSpec | None = None,
         _net_cfgs: dict | None = None,
     ):
+        self.device = resolve_device(device)
         self.config = config if config is not None else self.Config()
         if not isinstance(self.config, self.Config):
             raise TypeError(f"config must be a {self.Config.__name__}")
@@ -807,21 +923,22 @@ class Algorithm:
         self.seed = int(seed)
         self.logger = logger
         self.env = env
-        self.generator = seed_everything(self.seed)
+        self.generator = seed_everything(self.seed, self.device)
         self.num_steps = 0
         self.iteration = 0
         self.exact_resume = True
         if env is not None:
             check_env(env, goal=self.goal_env)
-            names, self.env_robot = robot_ids(env.robot_names)
+            names, env_robot = robot_ids(env.robot_names)
+            self.env_robot = env_robot.to(self.device)
             obs = env.reset(seed=self.seed)
             spec = ObsSpec.from_obs(obs, env.max_actuators, names)
-            self._last_obs = obs
+            self._last_obs = obs.to(self.device)
         else:
             if _spec is None:
                 raise ValueError("an algorithm needs an env (or a checkpoint's spec)")
             spec = _spec
-            self.env_robot = torch.zeros(0, dtype=torch.long)
+            self.env_robot = torch.zeros(0, dtype=torch.long, device=self.device)
             self._last_obs = None
         self.spec = spec
         self._build(_net_cfgs)
@@ -859,6 +976,14 @@ class Algorithm:
     def _load_buffer(self, tensors: dict[str, torch.Tensor]) -> None:
         pass
 
+    def _predict(
+        self, obs: CascadeObs, deterministic: bool, robot: torch.Tensor | None, width: int
+    ) -> torch.Tensor:
+        """Actions (B, width) for raw observations already on ``self.device``."""
+        raise NotImplementedError
+
+    # -- public inference ----------------------------------------------------------------------
+    @torch.no_grad()
     def predict(
         self,
         obs: CascadeObs,
@@ -866,10 +991,59 @@ class Algorithm:
         robot: torch.Tensor | None = None,
         num_actions: int | None = None,
     ) -> torch.Tensor:
-        """Actions (B, A) in [-1, 1] for raw observations; ``A = num_actions`` or the training
-        width (widened for bigger robots); ``robot`` ids for per-robot networks (default: the
-        training env's, when ``obs`` has its batch size)."""
-        raise NotImplementedError
+        """Actions (B, A) in [-1, 1] for raw observations, on the device of ``obs``.
+
+        ``A = num_actions`` if given, else the training width widened to the largest robot of
+        ``obs``: CASNET acts for robots with more actuators than it was trained on (one decoder
+        step per link); an MLP baseline cannot grow and raises ValueError for such a robot
+        (its actions beyond its width, if ``num_actions`` asks for them, are zero). ``robot``
+        ids (B,) for per-robot networks (default: the training env's, when ``obs`` has its
+        batch size)."""
+        out_device = obs.link.device
+        obs = obs.to(self.device)
+        n_max = int(obs.n_actuators().max()) if obs.batch_size else 0
+        width = int(num_actions) if num_actions is not None else max(self.spec.max_actuators, n_max)
+        if n_max > width:
+            raise ValueError(
+                f"num_actions={width} is fewer than the {n_max} actuators of a robot in obs"
+            )
+        net_width = max(width, self.spec.max_actuators)
+        if self.arch != "casnet":
+            if n_max > self.spec.max_actuators:
+                raise ValueError(
+                    f"the {self.arch} policy was built for at most {self.spec.max_actuators} "
+                    f"actuators and cannot act for a robot with {n_max} (a zero-padded MLP "
+                    "cannot grow; CASNET can)"
+                )
+            net_width = self.spec.max_actuators
+        a = self._predict(obs, deterministic, self._robot_arg(robot, obs.batch_size), net_width)
+        if a.shape[1] < width:
+            a = torch.cat([a, a.new_zeros(a.shape[0], width - a.shape[1])], dim=1)
+        return a[:, :width].to(out_device)
+
+    @torch.no_grad()
+    def represent(
+        self, obs: CascadeObs, robot: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """The actor's representation of raw observations (normalised as for acting), on the
+        device of ``obs``: for CASNET ``robot`` (B, H_robot), the robot-level representation,
+        ``link_hidden`` (B, L, K, H1), the per-link hidden states, ``limb_code`` (B, L, H1),
+        ``summary`` and ``meta`` (and ``limb_hidden`` (B, L, H2) for depth 2). HCP-I gives
+        its learned per-robot embedding as ``robot`` (B, E) (and its flat input ``flat``).
+        Raises ValueError for the Expert and HCP-E baselines, which learn no robot
+        representation."""
+        if self.arch not in ("casnet", "hcp_i"):
+            raise ValueError(
+                f"represent needs a CASNET (or HCP-I) policy; this {self.algo_name} uses the "
+                f"{self.arch!r} MLP baseline, which learns no robot or per-link representation"
+            )
+        out_device = obs.link.device
+        obs = obs.to(self.device)
+        actor = getattr(self, self.actor_name)
+        rep = actor.represent(
+            self.normalizer.normalize(obs), self._robot_arg(robot, obs.batch_size)
+        )
+        return {k: v.to(out_device) for k, v in rep.items()}
 
     # -- helpers -------------------------------------------------------------------------------
     def _make(self, role: str, net_cfgs: dict | None, name: str, **defaults) -> nn.Module:
@@ -881,28 +1055,38 @@ class Algorithm:
             return build_network(net_cfgs[name])
         kwargs = {**defaults, **self.net_kwargs.get(role, {})}
         maker = {"policy": make_policy, "value": make_value, "q": make_q}[role]
-        return maker(self.arch, self.spec, **kwargs)
+        # built on the CPU (seeded global generator), then moved: same weights on any device
+        return maker(self.arch, self.spec, **kwargs).to(self.device)
 
     def _require_env(self) -> FamilyVecEnv:
         if self.env is None:
             raise ValueError("this algorithm was loaded without an env: pass one to train")
         return self.env
 
-    def _step_env(self, actions: torch.Tensor):
-        env = self._require_env()
-        return check_step(env, env.step(actions), env.num_envs)
+    def _env_device(self) -> torch.device:
+        d = getattr(self.env, "device", None)
+        return torch.device(d) if d is not None else torch.device("cpu")
 
-    def _width(self, obs: CascadeObs, num_actions: int | None) -> int:
-        """Action width for ``predict``: ``num_actions``, else the training width, widened to
-        the largest robot of ``obs`` (zero-shot on robots with more actuators)."""
-        if num_actions is not None:
-            return int(num_actions)
-        n = int(obs.n_actuators().max()) if obs.batch_size else 0
-        return max(self.spec.max_actuators, n)
+    def _to_env(self, x: Any) -> Any:
+        return to_device(x, self._env_device())
+
+    def _from_env(self, x: Any) -> Any:
+        return to_device(x, self.device)
+
+    def _reset_env(self, seed: int | None = None) -> CascadeObs:
+        return self._require_env().reset(seed=seed).to(self.device)
+
+    def _step_env(self, actions: torch.Tensor):
+        """``env.step`` with actions moved to the env's device; everything it returns (obs,
+        reward, flags, tensors and observations in info) moved to ``self.device``."""
+        env = self._require_env()
+        out = check_step(env, env.step(self._to_env(actions)), env.num_envs)
+        obs, rew, term, trunc, info = out
+        return obs.to(self.device), *self._from_env((rew, term, trunc)), self._from_env(info)
 
     def _robot_arg(self, robot: torch.Tensor | None, B: int) -> torch.Tensor | None:
         if robot is not None:
-            return torch.as_tensor(robot, dtype=torch.long)
+            return torch.as_tensor(robot, dtype=torch.long).to(self.device)
         if self.env is not None and B == self.env.num_envs:
             return self.env_robot
         return None
@@ -947,6 +1131,7 @@ class Algorithm:
             tensors.update(t)
             optim_meta[name] = meta
         tensors.update(rng_tensors(self.generator))
+        rng_meta = {**rng_json(), "generator_device": self.generator.device.type}
         tensors.update(self._extra_tensors())
         env_state = False
         if self.env is not None and hasattr(self.env, "get_state"):
@@ -968,7 +1153,7 @@ class Algorithm:
                 n: network_config(m, roles[n]) for n, m in self._modules().items() if n in roles
             },
             "optimizers": optim_meta,
-            "rng": rng_json(),
+            "rng": rng_meta,
             "counters": {"num_steps": self.num_steps, "iteration": self.iteration},
             "env_state": env_state,
             "env_robot_names": list(self.env.robot_names) if self.env is not None else [],
@@ -987,10 +1172,15 @@ class Algorithm:
         directory: str | os.PathLike,
         env: FamilyVecEnv | None = None,
         logger: Logger | None = None,
+        device: str | torch.device = "cpu",
     ):
-        """Rebuild an algorithm from ``directory`` and resume it on ``env`` (or, without an
-        env, for ``predict`` only). Raises CheckpointError if the checkpoint is corrupted, was
-        written by another algorithm, or does not fit ``env``."""
+        """Rebuild an algorithm from ``directory`` on ``device`` and resume it on ``env`` (or,
+        without an env, for ``predict`` only). A checkpoint written on one device loads on any
+        other; across device kinds (CPU <-> CUDA) the sampling generator cannot carry its state
+        over and is reseeded, so the resume is then not bit-exact (``exact_resume`` False).
+        Raises CheckpointError if the checkpoint is corrupted, was written by another
+        algorithm, or does not fit ``env``; ValueError for a device that does not exist."""
+        dev = resolve_device(device)
         manifest, parts = load_checkpoint(directory, ("model", "buffer"))
         if manifest.get("algo") != cls.algo_name:
             raise CheckpointError(
@@ -1020,6 +1210,7 @@ class Algorithm:
             cfg,
             manifest["seed"],
             logger,
+            device=dev,
             _spec=saved_spec,
             _net_cfgs=net_cfgs,
         )
@@ -1041,10 +1232,14 @@ class Algorithm:
                 raise CheckpointError(f"checkpoint has no state for optimizer {name!r}")
             load_optimizer(opt, t, manifest["optimizers"][name], f"optim/{name}/", name)
         try:
-            restore_rng(algo.generator, t, manifest.get("rng", {}))
+            same_rng = restore_rng(algo.generator, t, manifest.get("rng", {}))
             algo._load_extra(t)
         except KeyError as exc:
             raise CheckpointError(f"checkpoint {directory} lacks {exc}") from None
+        if not same_rng:
+            it = int(manifest["counters"]["iteration"])
+            algo.generator.manual_seed(algo.seed + 1 + 1000003 * (it + 1))
+            algo.exact_resume = False
         if "buffer" in parts:
             algo._load_buffer(parts["buffer"])
         algo.num_steps = int(manifest["counters"]["num_steps"])
@@ -1055,10 +1250,10 @@ class Algorithm:
                 env.set_state(env_t)
                 algo._last_obs = obs_from_tensors(
                     {f: t[f"last_obs/{f}"] for f in OBS_FIELDS}, manifest["last_obs_depth"]
-                )
+                ).to(algo.device)
             else:
                 # the env cannot be put back where it was: start fresh episodes
-                algo._last_obs = env.reset(seed=algo.seed + 1000003 * (algo.iteration + 1))
+                algo._last_obs = algo._reset_env(seed=algo.seed + 1000003 * (algo.iteration + 1))
                 algo.exact_resume = False
                 algo._on_env_reset()
         return algo

@@ -120,6 +120,7 @@ class DDPGHER(Algorithm):
     algo_name = "ddpg_her"
     Config = DDPGHERConfig
     goal_env = True
+    actor_name = "actor"
 
     def _build(self, net_cfgs):
         cfg = self.config
@@ -130,7 +131,7 @@ class DDPGHER(Algorithm):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
         self.normalizer = (
-            CascadeNormalizer(self.spec, cfg.obs_clip)
+            CascadeNormalizer(self.spec, cfg.obs_clip, device=self.device)
             if cfg.normalize_obs
             else IdentityNormalizer()
         )
@@ -139,9 +140,10 @@ class DDPGHER(Algorithm):
             cfg.buffer_episodes,
             cfg.episode_steps,
             self.spec.max_actuators,
-            env.with_goal if env is not None else _no_env,
-            env.compute_reward if env is not None else _no_env,
+            self._env_fn("with_goal") if env is not None else _no_env,
+            self._env_fn("compute_reward") if env is not None else _no_env,
             cfg.replay_k,
+            device=self.device,
         )
         self.n_updates = 0
 
@@ -172,6 +174,16 @@ class DDPGHER(Algorithm):
     def _load_buffer(self, t):
         self.buffer.load(t)
 
+    def _env_fn(self, name: str) -> Callable:
+        """The env's goal function ``name`` on algorithm-device tensors: arguments moved to the
+        env's device, the result moved back."""
+        fn = getattr(self.env, name)
+
+        def call(*args):
+            return self._from_env(fn(*self._to_env(args)))
+
+        return call
+
     def _reduce(self, robot):
         if self.config.per_robot_loss:
             return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
@@ -181,14 +193,11 @@ class DDPGHER(Algorithm):
         A = self.spec.max_actuators if A is None else A
         mean, _ = net(obs_n, robot, A)
         mask = action_mask(obs_n.n_actuators(), A)
-        return torch.where(mask, torch.tanh(mean), torch.zeros(())), mask
+        return torch.where(mask, torch.tanh(mean), mean.new_zeros(())), mask
 
-    @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+    def _predict(self, obs, deterministic, robot, A):
         """Deterministic actions tanh(mu(s)) (B, A); ``deterministic=False`` adds the
         exploration noise."""
-        robot = self._robot_arg(robot, obs.batch_size)
-        A = self._width(obs, num_actions)
         a, mask = self._act(self.actor, self.normalizer.normalize(obs), robot, A)
         if deterministic:
             return a
@@ -197,23 +206,27 @@ class DDPGHER(Algorithm):
     def _explore(self, a, mask):
         cfg = self.config
         g = self.generator
-        a = (a + cfg.noise_eps * torch.randn(a.shape, generator=g)).clamp(-1.0, 1.0)
-        rnd = torch.rand(a.shape, generator=g) * 2.0 - 1.0
-        use = torch.rand(a.shape[0], generator=g) < cfg.random_eps
+        dev = a.device
+        a = (a + cfg.noise_eps * torch.randn(a.shape, generator=g, device=dev)).clamp(-1.0, 1.0)
+        rnd = torch.rand(a.shape, generator=g, device=dev) * 2.0 - 1.0
+        use = torch.rand(a.shape[0], generator=g, device=dev) < cfg.random_eps
         a = torch.where(use[:, None], rnd, a)
-        return torch.where(mask, a, torch.zeros(()))
+        return torch.where(mask, a, a.new_zeros(()))
 
     def _collect_episode(self) -> dict[str, float]:
         cfg = self.config
         env = self._require_env()
         T = cfg.episode_steps
-        obs = env.reset()
+        obs = self._reset_env()
         robot = self.env_robot
-        obs_seq, ag_seq, act_seq, term_seq = [obs], [env.achieved_goal(obs)], [], []
-        goal = env.desired_goal(obs)
+        achieved_goal = self._env_fn("achieved_goal")
+        with_goal = self._env_fn("with_goal")
+        obs_seq, ag_seq, act_seq, term_seq = [obs], [achieved_goal(obs)], [], []
+        goal = self._env_fn("desired_goal")(obs)
         success = None
         for t in range(T):
-            act = self.predict(obs, deterministic=False, robot=robot)
+            with torch.no_grad():
+                act = self._predict(obs, False, robot, self.spec.max_actuators)
             nxt, rew, term, trunc, info = self._step_env(act)
             done = term.bool() | trunc.bool()
             if bool(done.any()):
@@ -226,7 +239,7 @@ class DDPGHER(Algorithm):
             else:
                 nxt_true = nxt
             obs_seq.append(nxt_true)
-            ag_seq.append(env.achieved_goal(nxt_true))
+            ag_seq.append(achieved_goal(nxt_true))
             act_seq.append(act)
             term_seq.append(term.bool())
             if "is_success" in info:
@@ -247,12 +260,12 @@ class DDPGHER(Algorithm):
             flat = [o for o in obs_seq]
             for o, a in zip(flat, ag_seq, strict=True):
                 self.normalizer.update(o)
-                self.normalizer.update(env.with_goal(o, a))
+                self.normalizer.update(with_goal(o, a))
         self.num_steps += T * env.num_envs
         out = {}
         if success is not None:
             out["rollout/success_rate"] = float(success.float().mean())
-        final_r = env.compute_reward(ag[:, -1], goal, {"robot": robot})
+        final_r = self._env_fn("compute_reward")(ag[:, -1], goal, {"robot": robot})
         out["rollout/final_reward"] = float(final_r.mean())
         return out
 

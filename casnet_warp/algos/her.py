@@ -35,6 +35,8 @@ class HerReplayBuffer:
         with_goal: ``(obs, goal (N, G)) -> obs`` (the env's).
         compute_reward: ``(achieved (N, G), desired (N, G), info) -> (N,)`` (the env's).
         replay_k: ratio of relabelled to original goals (k = 4 in the paper's table).
+        device: where the storage lives (``with_goal`` / ``compute_reward`` receive and must
+            return tensors on it).
     """
 
     def __init__(
@@ -45,6 +47,7 @@ class HerReplayBuffer:
         with_goal: Callable[[CascadeObs, torch.Tensor], CascadeObs],
         compute_reward: Callable[[torch.Tensor, torch.Tensor, dict], torch.Tensor],
         replay_k: int = 4,
+        device: str | torch.device = "cpu",
     ):
         if capacity < 1 or episode_steps < 1:
             raise ValueError("HER buffer needs capacity >= 1 and episode_steps >= 1")
@@ -53,19 +56,22 @@ class HerReplayBuffer:
         self.capacity, self.T, self.action_dim = int(capacity), int(episode_steps), int(action_dim)
         self.with_goal, self.compute_reward = with_goal, compute_reward
         self.replay_k = replay_k
+        self.device = torch.device(device)
         self.future_p = 1.0 - 1.0 / (1.0 + replay_k)
         self.pos, self.size, self.depth = 0, 0, 1
         self.data: dict[str, torch.Tensor] = {}
 
     def _alloc(self, obs_seq: CascadeObs, goal_dim: int) -> None:
-        c, T = self.capacity, self.T
+        c, T, dev = self.capacity, self.T, self.device
         for f, t in obs_tensors(obs_seq).items():  # (N, T+1, ...)
-            self.data["obs/" + f] = torch.zeros((c, T + 1) + tuple(t.shape[2:]), dtype=t.dtype)
-        self.data["ag"] = torch.zeros(c, T + 1, goal_dim)
-        self.data["g"] = torch.zeros(c, goal_dim)
-        self.data["actions"] = torch.zeros(c, T, self.action_dim)
-        self.data["terminated"] = torch.zeros(c, T, dtype=torch.bool)
-        self.data["robot"] = torch.zeros(c, dtype=torch.long)
+            self.data["obs/" + f] = torch.zeros(
+                (c, T + 1) + tuple(t.shape[2:]), dtype=t.dtype, device=dev
+            )
+        self.data["ag"] = torch.zeros(c, T + 1, goal_dim, device=dev)
+        self.data["g"] = torch.zeros(c, goal_dim, device=dev)
+        self.data["actions"] = torch.zeros(c, T, self.action_dim, device=dev)
+        self.data["terminated"] = torch.zeros(c, T, dtype=torch.bool, device=dev)
+        self.data["robot"] = torch.zeros(c, dtype=torch.long, device=dev)
         self.depth = obs_seq.depth
 
     def add_episodes(
@@ -95,14 +101,15 @@ class HerReplayBuffer:
             )
         if not self.data:
             self._alloc(obs_seq, goal.shape[-1])
-        idx = (self.pos + torch.arange(N)) % self.capacity
+        dev = self.device
+        idx = (self.pos + torch.arange(N, device=dev)) % self.capacity
         for f, t in obs_tensors(obs_seq).items():
-            self.data["obs/" + f][idx] = t.to(self.data["obs/" + f].dtype)
-        self.data["ag"][idx] = achieved.float()
-        self.data["g"][idx] = goal.float()
-        self.data["actions"][idx] = actions.float()
-        self.data["terminated"][idx] = terminated.bool()
-        self.data["robot"][idx] = robot
+            self.data["obs/" + f][idx] = t.to(dev, self.data["obs/" + f].dtype)
+        self.data["ag"][idx] = achieved.to(dev, torch.float32)
+        self.data["g"][idx] = goal.to(dev, torch.float32)
+        self.data["actions"][idx] = actions.to(dev, torch.float32)
+        self.data["terminated"][idx] = terminated.to(dev, torch.bool)
+        self.data["robot"][idx] = robot.to(dev)
         self.pos = int((self.pos + N) % self.capacity)
         self.size = min(self.size + N, self.capacity)
 
@@ -130,16 +137,22 @@ class HerReplayBuffer:
         """
         if self.size == 0:
             raise ValueError("cannot sample from an empty HER buffer")
-        n, T = batch_size, self.T
+        n, T, dev = batch_size, self.T, self.device
+        # draws on the generator's device (the same stream as the algorithm's other sampling)
+        gdev = generator.device if generator is not None else dev
         if ep is None:
-            ep = torch.randint(0, self.size, (n,), generator=generator)
+            ep = torch.randint(0, self.size, (n,), generator=generator, device=gdev)
         if t is None:
-            t = torch.randint(0, T, (n,), generator=generator)
+            t = torch.randint(0, T, (n,), generator=generator, device=gdev)
+        ep, t = ep.to(dev), t.to(dev)
         if her_mask is None:
-            her_mask = torch.rand(n, generator=generator) < self.future_p
+            her_mask = torch.rand(n, generator=generator, device=gdev) < self.future_p
+        her_mask = her_mask.to(dev)
         if future_t is None:
-            offset = (torch.rand(n, generator=generator) * (T - t).float()).long()
+            u = torch.rand(n, generator=generator, device=gdev).to(dev)
+            offset = (u * (T - t).float()).long()
             future_t = t + 1 + offset.clamp_max(T - 1 - t)
+        future_t = future_t.to(dev)
         g = torch.where(her_mask[:, None], self.data["ag"][ep, future_t], self.data["g"][ep])
         robot = self.data["robot"][ep]
         reward = self.compute_reward(self.data["ag"][ep, t + 1], g, {"robot": robot})
@@ -167,6 +180,8 @@ class HerReplayBuffer:
         self.data = {}
         for k, v in t.items():
             if k.startswith("data/"):
-                full = torch.zeros((self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype)
-                full[: v.shape[0]] = v
+                full = torch.zeros(
+                    (self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype, device=self.device
+                )
+                full[: v.shape[0]] = v.to(self.device)
                 self.data[k[5:]] = full

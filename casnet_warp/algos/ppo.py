@@ -173,7 +173,7 @@ class PPO(Algorithm):
         params = list(self.policy.parameters()) + list(self.value.parameters())
         self.optimizer = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
         self.normalizer = (
-            CascadeNormalizer(self.spec, self.config.obs_clip)
+            CascadeNormalizer(self.spec, self.config.obs_clip, device=self.device)
             if self.config.normalize_obs
             else IdentityNormalizer()
         )
@@ -204,12 +204,9 @@ class PPO(Algorithm):
             return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
         return torch.mean
 
-    @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+    def _predict(self, obs, deterministic, robot, A):
         """Actions (B, A) in [-1, 1] for raw observations (normaliser frozen): the Gaussian
         mean (clipped) or a sample."""
-        robot = self._robot_arg(robot, obs.batch_size)
-        A = self._width(obs, num_actions)
         obs_n = self.normalizer.normalize(obs)
         mean, log_std = self.policy(obs_n, robot, A)
         if deterministic:
@@ -259,7 +256,7 @@ class PPO(Algorithm):
                 term, trunc = term.bool(), trunc.bool()
                 # bootstrap a time-limit end from the true last observation of the episode;
                 # a terminated one is never bootstrapped (its value is unused)
-                fval = torch.zeros(B)
+                fval = torch.zeros(B, device=self.device)
                 if bool(trunc.any()):
                     idx = trunc.nonzero().squeeze(-1)
                     fo = self.normalizer.normalize(info["final_obs"].index(idx))
@@ -307,7 +304,7 @@ class PPO(Algorithm):
         self.policy.train()
         stop = False
         for _ in range(cfg.n_epochs):
-            perm = torch.randperm(N, generator=self.generator)
+            perm = torch.randperm(N, generator=self.generator, device=self.device)
             for start in range(0, N - mb + 1, mb):
                 idx = perm[start : start + mb]
                 o = obs.index(idx)

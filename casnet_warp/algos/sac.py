@@ -142,6 +142,7 @@ class SAC(Algorithm):
 
     algo_name = "sac"
     Config = SACConfig
+    actor_name = "actor"
 
     def _build(self, net_cfgs):
         cfg = self.config
@@ -150,15 +151,15 @@ class SAC(Algorithm):
         self.q2 = self._make("q", net_cfgs, "q2")
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
-        self.temperature = _Temperature(cfg.alpha)
+        self.temperature = _Temperature(cfg.alpha).to(self.device)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.critic_opt = torch.optim.Adam(
             list(self.q1.parameters()) + list(self.q2.parameters()), lr=cfg.lr
         )
         self.alpha_opt = torch.optim.Adam(self.temperature.parameters(), lr=cfg.lr)
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.spec.max_actuators)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.spec.max_actuators, self.device)
         self.normalizer = (
-            CascadeNormalizer(self.spec, cfg.obs_clip)
+            CascadeNormalizer(self.spec, cfg.obs_clip, device=self.device)
             if cfg.normalize_obs
             else IdentityNormalizer()
         )
@@ -212,22 +213,20 @@ class SAC(Algorithm):
             return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
         return torch.mean
 
-    @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
+    def _predict(self, obs, deterministic, robot, A):
         """Actions (B, A) in (-1, 1): tanh(mean) or a sample."""
-        robot = self._robot_arg(robot, obs.batch_size)
-        A = self._width(obs, num_actions)
         mean, log_std = self.actor(self.normalizer.normalize(obs), robot, A)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         mask = action_mask(obs.n_actuators(), A)
         if deterministic:
-            return torch.where(mask, torch.tanh(mean), torch.zeros(()))
+            return torch.where(mask, torch.tanh(mean), mean.new_zeros(()))
         return tanh_gaussian_rsample(mean, log_std, mask, self.generator)[0]
 
     def _random_actions(self, obs) -> torch.Tensor:
         A = self.spec.max_actuators
-        a = torch.rand(obs.batch_size, A, generator=self.generator) * 2.0 - 1.0
-        return torch.where(action_mask(obs.n_actuators(), A), a, torch.zeros(()))
+        a = torch.rand(obs.batch_size, A, generator=self.generator, device=self.device)
+        a = a * 2.0 - 1.0
+        return torch.where(action_mask(obs.n_actuators(), A), a, a.new_zeros(()))
 
     def _iteration(self):
         cfg = self.config
@@ -239,7 +238,8 @@ class SAC(Algorithm):
             if len(self.buffer) < cfg.learning_starts:
                 act = self._random_actions(obs)
             else:
-                act = self.predict(obs, deterministic=False, robot=self.env_robot)
+                with torch.no_grad():
+                    act = self._predict(obs, False, self.env_robot, self.spec.max_actuators)
             nxt, rew, term, trunc, info = self._step_env(act)
             term, trunc = term.bool(), trunc.bool()
             done = term | trunc

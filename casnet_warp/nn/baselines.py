@@ -75,7 +75,7 @@ def flat_observation(
         parts.append((torch.arange(A, device=n.device)[None] < n[:, None]).to(link.dtype))
     if spec.limb_dim:
         limb_real = torch.arange(L, device=obs.n_limbs.device)[None] < obs.n_limbs[:, None]
-        limb = torch.where(limb_real[..., None], obs.limb, torch.zeros((), dtype=obs.limb.dtype))
+        limb = torch.where(limb_real[..., None], obs.limb, obs.limb.new_zeros(()))
         if L < spec.max_limbs:
             limb = torch.cat([limb, limb.new_zeros(B, spec.max_limbs - L, spec.limb_dim)], 1)
         parts.append(limb.reshape(B, -1).to(link.dtype))
