@@ -410,7 +410,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         """:func:`_terms` for a planar world: every joint axis is +-n (the plane's normal),
         so spatial vectors reduce to (angular about n, in-plane linear) and each link's
         orientation to one angle. Exact for such chains (out-of-plane forces are taken by
-        the joints and never reach qacc); about 5x fewer operations than the 3-D path."""
+        the joints and never reach qacc); about 3x faster than the 3-D path."""
         armature = m.armature
         body_mass = m.body_mass
         body_planar = m.body_planar
@@ -831,7 +831,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         # The active set is piecewise constant: no gradient.
         pass
 
-    @wp.func
+    @wp.func(inline=True)
     def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int):
         """qacc of one world (MuJoCo's forward dynamics for this model class) and the active
         set of its constraint problem (0 without constraints); ``guess``: a warm start."""
@@ -913,7 +913,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 acc = _spd_solve(M, h * damp, _sym_mul(M, acc, n), n)
         return acc, cls
 
-    @wp.func
+    @wp.func(inline=True)
     def _physics_step(
         m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int
     ):
