@@ -282,25 +282,31 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         return Q + wp.sin(angle) * QK + (S(1.0) - wp.cos(angle)) * QK2
 
     @wp.func
-    def _terms(m: Model, w: int, n: int, q: vecN, qd: vecN, grav: vec3):
+    def _terms(
+        w: int,
+        n: int,
+        q: vecN,
+        qd: vecN,
+        grav: vec3,
+        armature: wp.array2d(dtype=S),
+        body_com: wp.array2d(dtype=vec3),
+        body_inertia: wp.array2d(dtype=mat33),
+        body_mass: wp.array2d(dtype=S),
+        direction: wp.array2d(dtype=vec3),
+        frame_axis: wp.array2d(dtype=vec3),
+        frame_qk: wp.array2d(dtype=mat33),
+        frame_qk2: wp.array2d(dtype=mat33),
+        frame_rot: wp.array2d(dtype=mat33),
+        length: wp.array2d(dtype=S),
+        link_limb: wp.array2d(dtype=int),
+        link_root: wp.array2d(dtype=int),
+        root_pos: wp.array2d(dtype=vec3),
+    ):
         """Mass matrix (lower triangle, armature included) and bias forces C(q, qd).
 
         Returns:
             (M (N, N) lower triangle, C (N,)) of the world's leading n DOF.
         """
-        armature = m.armature
-        body_com = m.body_com
-        body_inertia = m.body_inertia
-        body_mass = m.body_mass
-        direction = m.direction
-        frame_axis = m.frame_axis
-        frame_qk = m.frame_qk
-        frame_qk2 = m.frame_qk2
-        frame_rot = m.frame_rot
-        length = m.length
-        link_limb = m.link_limb
-        link_root = m.link_root
-        root_pos = m.root_pos
         SA = matN3()  # motion subspace, angular part: world joint axis
         SL = matN3()  # linear part: p x axis
         FA = matN3()  # RNEA body forces, then subtree sums (angular, about the origin)
@@ -406,21 +412,26 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         return M, C
 
     @wp.func
-    def _terms_planar(m: Model, w: int, n: int, q: vecN, qd: vecN):
+    def _terms_planar(
+        w: int,
+        n: int,
+        q: vecN,
+        qd: vecN,
+        armature: wp.array2d(dtype=S),
+        body_mass: wp.array2d(dtype=S),
+        body_planar: wp.array2d(dtype=vec3),
+        length: wp.array2d(dtype=S),
+        link_limb: wp.array2d(dtype=int),
+        link_root: wp.array2d(dtype=int),
+        pl_dir: wp.array2d(dtype=vec2),
+        pl_grav: wp.array(dtype=vec2),
+        pl_root: wp.array2d(dtype=vec2),
+        pl_sign: wp.array2d(dtype=S),
+    ):
         """:func:`_terms` for a planar world: every joint axis is +-n (the plane's normal),
         so spatial vectors reduce to (angular about n, in-plane linear) and each link's
         orientation to one angle. Exact for such chains (out-of-plane forces are taken by
         the joints and never reach qacc); about 3x faster than the 3-D path."""
-        armature = m.armature
-        body_mass = m.body_mass
-        body_planar = m.body_planar
-        length = m.length
-        link_limb = m.link_limb
-        link_root = m.link_root
-        pl_dir = m.pl_dir
-        pl_grav = m.pl_grav
-        pl_root = m.pl_root
-        pl_sign = m.pl_sign
 
         SW = vecN()
         SX = vecN()
@@ -848,9 +859,43 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         M = matNN()
         C = vecN()
         if planar[w] == 1:
-            M, C = _terms_planar(m, w, n, q, qd)
+            M, C = _terms_planar(
+                w,
+                n,
+                q,
+                qd,
+                m.armature,
+                m.body_mass,
+                m.body_planar,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.pl_dir,
+                m.pl_grav,
+                m.pl_root,
+                m.pl_sign,
+            )
         else:
-            M, C = _terms(m, w, n, q, qd, grav)
+            M, C = _terms(
+                w,
+                n,
+                q,
+                qd,
+                grav,
+                m.armature,
+                m.body_com,
+                m.body_inertia,
+                m.body_mass,
+                m.direction,
+                m.frame_axis,
+                m.frame_qk,
+                m.frame_qk2,
+                m.frame_rot,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.root_pos,
+            )
         fs = vecN()
         ls = vecN()
         laref = vecN()
@@ -1133,7 +1178,26 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         w = wp.tid()
         ndof = m.ndof
         n = ndof[w]
-        M, C = _terms(m, w, n, vecN(), vecN(), vec3())
+        M, C = _terms(
+            w,
+            n,
+            vecN(),
+            vecN(),
+            vec3(),
+            m.armature,
+            m.body_com,
+            m.body_inertia,
+            m.body_mass,
+            m.direction,
+            m.frame_axis,
+            m.frame_qk,
+            m.frame_qk2,
+            m.frame_rot,
+            m.length,
+            m.link_limb,
+            m.link_root,
+            m.root_pos,
+        )
         L, invd = _chol(M, vecN(), n)
         for i in range(wp.static(N)):
             if i < n:
@@ -1168,9 +1232,43 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         M = matNN()
         C = vecN()
         if planar[w] == 1:
-            M, C = _terms_planar(m, w, n, q, qd)
+            M, C = _terms_planar(
+                w,
+                n,
+                q,
+                qd,
+                m.armature,
+                m.body_mass,
+                m.body_planar,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.pl_dir,
+                m.pl_grav,
+                m.pl_root,
+                m.pl_sign,
+            )
         else:
-            M, C = _terms(m, w, n, q, qd, grav)
+            M, C = _terms(
+                w,
+                n,
+                q,
+                qd,
+                grav,
+                m.armature,
+                m.body_com,
+                m.body_inertia,
+                m.body_mass,
+                m.direction,
+                m.frame_axis,
+                m.frame_qk,
+                m.frame_qk2,
+                m.frame_rot,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.root_pos,
+            )
         acc, cls = _acc(m, w, n, q, qd, vecN(), grav, timestep[w], 0)
         for i in range(wp.static(N)):
             if i < n:
