@@ -165,6 +165,11 @@ def test_rollout_forward_equals_step():
     T = 15
     ctrl, q0, v0 = inputs(sim, T)[:3]
     qpos, qvel, site = rollout(sim, ctrl, q0, v0, sites=True)
+    # With the parameters passed explicitly (recomputed on the tape) the trajectory is the
+    # same as with the simulator's own model.
+    params = {p: sim.params[p].clone() for p in ("length", "damping", "gear")}
+    qpos_p, _ = rollout(sim, ctrl, q0, v0, params)
+    np.testing.assert_allclose(qpos_p.numpy(), qpos.numpy(), rtol=0, atol=1e-12)
     sim.reset(qpos=q0, qvel=v0)
     for t in range(T):
         sim.step(ctrl[t])

@@ -44,7 +44,7 @@ class _Buffers:
     derived: dict[str, wp.array]
 
 
-def _alloc(sim, T: int) -> _Buffers:
+def _alloc(sim, T: int, own_params: bool) -> _Buffers:
     k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
     S = k.scalar
     nw, n = sim.nworld, sim.nlink_max
@@ -62,14 +62,16 @@ def _alloc(sim, T: int) -> _Buffers:
         bad=z((P + 1, nw), int, grad=False),
         cls=z((P + 1, nw), int, grad=False),
         ctrl_scratch=z((nw, sim.nu_max), grad=False),
-        params={p: z((nw, n)) for p in PARAMETERS},
+        params={p: z((nw, n)) for p in PARAMETERS} if own_params else {},
         derived={
             "body_mass": z((nw, n)),
             "body_com": z((nw, n), k.vec3),
             "body_inertia": z((nw, n), k.mat33),
             "body_planar": z((nw, n), k.vec3),
             "invweight0": z((nw, n)),
-        },
+        }
+        if own_params
+        else {},
     )
 
 
@@ -81,21 +83,16 @@ def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
     vmax = k.scalar(sim.max_qvel)
     tape = wp.Tape()
     with tape:
-        wp.launch(
-            k.inertia,
-            dim=(nw, n),
-            inputs=[m],
-            outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
-            device=_DEVICE,
-        )
-        wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
-        wp.launch(
-            k.kinematics,
-            dim=nw,
-            inputs=[m, buf.qpos[0]],
-            outputs=[buf.site[0], buf.xpos[0]],
-            device=_DEVICE,
-        )
+        if buf.params:
+            # The model quantities that depend on the parameters, on the tape.
+            wp.launch(
+                k.inertia,
+                dim=(nw, n),
+                inputs=[m],
+                outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
+                device=_DEVICE,
+            )
+            wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
         fs = sim.frame_skip
         for t in range(T * fs):
             wp.launch(
@@ -128,13 +125,14 @@ def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
 
 class _RolloutFn(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, sim, T, check, ctrl_seq, qpos0, qvel0, length, damping, gear):
-        buf = _alloc(sim, T)
+    def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, length, damping, gear):
+        buf = _alloc(sim, T, own_params)
         wp.to_torch(buf.ctrl).copy_(ctrl_seq)
         wp.to_torch(buf.qpos)[0].copy_(qpos0 * sim._qmask)
         wp.to_torch(buf.qvel)[0].copy_(qvel0 * sim._qmask)
-        for name, val in zip(PARAMETERS, (length, damping, gear), strict=True):
-            wp.to_torch(buf.params[name]).copy_(val)
+        if own_params:
+            for name, val in zip(PARAMETERS, (length, damping, gear), strict=True):
+                wp.to_torch(buf.params[name]).copy_(val)
         tape = _record(sim, buf, T)
         bad = wp.to_torch(buf.bad)[-1]
         if check and bool(bad.any()):
@@ -171,10 +169,13 @@ class _RolloutFn(torch.autograd.Function):
         g_ctrl = torch.where(ok[None, :, None], wp.to_torch(buf.ctrl.grad), 0.0)
         g_q0 = torch.where(mask, wp.to_torch(buf.qpos.grad)[0], 0.0)
         g_v0 = torch.where(mask, wp.to_torch(buf.qvel.grad)[0], 0.0)
-        g_par = [torch.where(mask, wp.to_torch(buf.params[p].grad), 0.0) for p in PARAMETERS]
+        if buf.params:
+            g_par = [torch.where(mask, wp.to_torch(buf.params[p].grad), 0.0) for p in PARAMETERS]
+        else:
+            g_par = [None] * len(PARAMETERS)
         ctx.tape = None
         ctx.buf = None
-        return (None, None, None, g_ctrl, g_q0, g_v0, *g_par)
+        return (None, None, None, None, g_ctrl, g_q0, g_v0, *g_par)
 
 
 def rollout(
@@ -197,8 +198,9 @@ def rollout(
         ctrl_seq: (T, nworld, nu_max) controls (clamped to the ctrlrange in the step).
         qpos0, qvel0: (nworld, nlink_max) initial state (default: the simulator's current).
         params: optional per-world parameters, each (nworld, nlink_max): ``"length"``,
-            ``"damping"``, ``"gear"`` (defaults: the simulator's current ones). Tensors that
-            require grad get gradients.
+            ``"damping"``, ``"gear"`` (missing ones: the simulator's current values). Tensors
+            that require grad get gradients. ``None`` (default): the simulator's model as it
+            is, without parameter gradients (and without recomputing the model on the tape).
         sites: also return the tip-site trajectory.
         check: raise :class:`~casnet_warp.sim.base.SimulationError` if a world's state
             became non-finite or exceeded ``sim.max_qvel``. With ``check=False`` such a
@@ -227,12 +229,15 @@ def rollout(
 
     qpos0 = state(qpos0, sim.qpos, "qpos0")
     qvel0 = state(qvel0, sim.qvel, "qvel0")
+    own_params = params is not None
     params = dict(params or {})
     unknown = set(params) - set(PARAMETERS)
     if unknown:
         raise ValueError(f"unknown parameters {sorted(unknown)}: allowed {', '.join(PARAMETERS)}")
     pvals = [state(params.get(p), sim.params[p], p) for p in PARAMETERS]
-    qpos, qvel, site = _RolloutFn.apply(sim, T, check, ctrl_seq.to(dt), qpos0, qvel0, *pvals)
+    qpos, qvel, site = _RolloutFn.apply(
+        sim, T, check, own_params, ctrl_seq.to(dt), qpos0, qvel0, *pvals
+    )
     if sites:
         return qpos, qvel, site
     return qpos, qvel
