@@ -194,6 +194,12 @@ class SHAC(Algorithm):
 
     # -- construction ----------------------------------------------------------------------
     def __init__(self, env, *args, **kwargs):
+        device = kwargs.get("device", args[5] if len(args) > 5 else "cpu")
+        if torch.device(device).type != "cpu":
+            raise ValueError(
+                f"{type(self).__name__} runs on the CPU only (the differentiable Warp backend "
+                f"and its rollout tensors live there), got device {str(device)!r}"
+            )
         config = kwargs.get("config", args[2] if len(args) > 2 else None)
         cfg = config if config is not None else self.Config()
         if env is not None and not isinstance(env, DiffEnv):
@@ -282,21 +288,18 @@ class SHAC(Algorithm):
             u = mean + torch.exp(log_std.expand_as(mean)) * noise
         return torch.where(mask, torch.tanh(u), torch.zeros((), dtype=u.dtype))
 
-    @torch.no_grad()
-    def predict(self, obs, deterministic=True, robot=None, num_actions=None):
-        """Actions (B, A) in (-1, 1) for raw observations (normaliser frozen): ``tanh`` of
-        the Gaussian mean, or of a sample."""
-        robot = self._robot_arg(robot, obs.batch_size)
-        A = self._width(obs, num_actions)
+    def _predict(self, obs, deterministic, robot, width):
+        """Actions (B, width) in (-1, 1) for raw observations (normaliser frozen): ``tanh``
+        of the Gaussian mean, or of a sample."""
         dtype = next(self.policy.parameters()).dtype
         obs_n = self.normalizer.normalize(_obs_to(obs, dtype))
-        mean, log_std = self.policy(obs_n, robot, A)
+        mean, log_std = self.policy(obs_n, robot, width)
         u = mean
         if not deterministic:
-            mask = action_mask(obs.n_actuators(), A)
+            mask = action_mask(obs.n_actuators(), width)
             noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype)
             u = torch.where(mask, mean + torch.exp(log_std.expand_as(mean)) * noise, 0.0)
-        return torch.tanh(u)
+        return torch.tanh(u).to(torch.float32)
 
     # -- learning ------------------------------------------------------------------------------
     def learn(self, total_steps, callback=None, checkpoint_dir: str | os.PathLike | None = None,
