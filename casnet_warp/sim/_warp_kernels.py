@@ -17,7 +17,7 @@ world origin, ``(angular, linear)``):
 * mass matrix: composite-rigid-body algorithm, plus armature on the diagonal;
 * ``qacc = M^-1 (gear * clamp(ctrl) - damping * qd - C + qfrc_constraint)`` by Cholesky;
 * joint limits and friction loss: MuJoCo's soft-constraint model (default ``solref`` and
-  ``solimp``) solved exactly, see :func:`_classify` and ``docs/sim.md``;
+  ``solimp``) solved exactly, see :func:`_solve_constraints` and ``docs/sim.md``;
 * MuJoCo's RK4 (4 stages, everything recomputed per stage) or its semi-implicit Euler with
   implicit joint damping ``(M + h D) qacc = ...``.
 """
@@ -35,8 +35,8 @@ _MINVAL = 1.0e-15
 _MINIMP = 0.0001
 _MAXIMP = 0.9999
 
-#: Most Newton iterations of the constraint solve (MuJoCo's default is 100; the exact line
-#: search here needs a handful, see docs/sim.md).
+#: Safety cap on the Newton iterations of the constraint solve (MuJoCo's default is 100); the
+#: loop ends as soon as the optimality certificate holds.
 _MAX_NEWTON = 30
 
 

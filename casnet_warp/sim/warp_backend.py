@@ -36,8 +36,8 @@ from robots.model import Robot
 
 _DEVICE = "cpu"
 
-#: Below this many worlds per thread a second thread costs more than it saves (measured,
-#: docs/sim.md).
+#: Below this many worlds per thread the hand-off to a second thread (tens of microseconds per
+#: step) outweighs what it saves (a world-step costs about a microsecond).
 MIN_WORLDS_PER_THREAD = 64
 #: With several threads, the batch is cut into this many chunks per thread, taken by the
 #: threads in turn: a thread that the OS deschedules (a shared machine) then delays only its
