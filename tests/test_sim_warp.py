@@ -4,7 +4,7 @@ Every simulator here pads to ``NLINK`` links so that the tests share compiled ke
 (float64 RK4 and Euler, float32 RK4). Tolerances (see docs/sim.md for why):
 
 * no joint limits and no friction loss, float64: qpos within 1e-9 rad of MuJoCo at every
-  step (measured ~1e-14; the brief's bound is 1e-4);
+  step (measured ~1e-14; the acceptance bound is 1e-4);
 * full models (limits and friction loss), float64: within 1e-4 rad with MuJoCo's default
   solver settings (measured <= 3e-6: MuJoCo stops its Newton solver at tolerance 1e-8 and
   chaotic chains amplify that), and within 1e-9 once MuJoCo's solver tolerance is tightened
