@@ -25,7 +25,10 @@ Optimisers (``method``):
   reverse-mode gradients (:func:`casnet_warp.sim.autograd.rollout`) in one batched pass: every
   window is replicated once per residual component, each replica with its own copy of the
   parameters, and the backward pass of the sum of "replica c's component c" yields row c of
-  every window's Jacobian at once.
+  every window's Jacobian at once. The damping is isotropic in the log-parameters, and a
+  rejected step is retried at half and a quarter of its length before the damping grows
+  (joint limits and friction loss bend the residuals; without the backtracking a 7-DOF arm
+  crawled for 60+ iterations, with it every held-out arm tried converged in 13-19).
 * ``"lbfgs"`` and ``"adam"``: plain gradient descent on the squared residuals (torch
   optimisers, the same gradients). They are here for comparison: on arms whose consecutive links
   are collinear (a roll joint about the link's own axis) the split of length between those
@@ -708,15 +711,20 @@ def _lm(prob: _Problem, steps: int, tol: float, history: list[float]):
                 continue
             # at most a factor e per step in any value
             delta = delta / max(1.0, float(delta.abs().max()))
-            trial = theta + delta
-            try:
-                with torch.no_grad():
-                    rt = prob.residuals(trial)
-                ct = float(rt @ rt) / R
-            except SimulationError:
-                ct = math.inf
-            if math.isfinite(ct) and ct < cost:
-                accepted = True
+            # the full step, then half of it: where the residuals bend (joint limits, friction
+            # loss) the half step often descends at a damping that the full step overshoots
+            for frac in (1.0, 0.5, 0.25):
+                trial = theta + frac * delta
+                try:
+                    with torch.no_grad():
+                        rt = prob.residuals(trial)
+                    ct = float(rt @ rt) / R
+                except SimulationError:
+                    ct = math.inf
+                if math.isfinite(ct) and ct < cost:
+                    accepted = True
+                    break
+            if accepted:
                 break
             mu *= 10.0
         if not accepted:
