@@ -76,6 +76,7 @@ __all__ = [
     "TRAJECTORY_FORMAT",
     "IdentificationResult",
     "Trajectory",
+    "add_noise",
     "evaluate_with_morphology",
     "excitation",
     "identify",
@@ -342,6 +343,24 @@ def load_trajectory(path: str | os.PathLike) -> Trajectory:
         )
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+def add_noise(traj: Trajectory, qpos_std: float = 1e-3, qvel_std: float = 1e-2,
+              site_std: float = 1e-3, seed: int = 0) -> Trajectory:
+    """``traj`` with independent Gaussian sensor noise on ``qpos`` (rad), ``qvel`` (rad/s)
+    and ``site_xpos`` (m); the controls stay exact (they are commanded)."""
+    g = torch.Generator().manual_seed(int(seed))
+
+    def noisy(x, std):
+        if x is None or std == 0:
+            return x
+        return x + std * torch.randn(x.shape, generator=g, dtype=x.dtype)
+
+    meta = {**traj.meta, "noise": {"qpos": qpos_std, "qvel": qvel_std, "site": site_std,
+                                   "seed": seed}}
+    return dataclasses.replace(traj, qpos=noisy(traj.qpos, qpos_std),
+                               qvel=noisy(traj.qvel, qvel_std),
+                               site_xpos=noisy(traj.site_xpos, site_std), meta=meta)
 
 
 def excitation(robot: Robot, n_steps: int, dt: float, seed: int = 0, amplitude: float = 0.9,
@@ -948,7 +967,6 @@ def evaluate_with_morphology(
     from casnet_warp.envs import FamilyVecEnv
     from kinematics.features import ObsBuilder
 
-    policy = act if act is not None else (lambda o: algo.predict(o))
     out = {}
     for label, rob in morphologies.items():
         if rob.dof != true_robot.dof or len(rob.limbs) != len(true_robot.limbs):
@@ -963,6 +981,11 @@ def evaluate_with_morphology(
             goal = env.goal if builder.features.needs_goal else None
             return builder.build(env.sim.qpos, env.sim.qvel, goal=goal,
                                  site_xpos=env.sim.site_xpos)
+
+        def policy(o, env=env):
+            if act is not None:
+                return act(o)
+            return algo.predict(o, num_actions=env.max_actuators)
 
         env.reset(seed=seed)
         obs = observe()

@@ -22,9 +22,10 @@ follows it by Polyak averaging. Gradients are clipped to a global norm (``max_gr
 Defaults follow the SHAC paper's code (Ant/Humanoid configs): horizon 32, gamma 0.99, lambda
 0.95, Adam betas (0.7, 0.95), gradient norm 1.0, 16 critic iterations over 4 minibatches,
 target critic ``alpha = 0.2`` (the weight kept by the old target in
-``target <- alpha target + (1 - alpha) critic``), running observation normalisation, linear
-learning-rate decay, actor log-std initialised to -1. The learning rates (actor 2e-3, critic
-1e-3) were chosen on the reacher family here (benchmarks/model_based.py).
+``target <- alpha target + (1 - alpha) critic``), running observation normalisation, actor
+log-std initialised to -1. Chosen here on the reachers (benchmarks/model_based.py): critic
+learning rate 1e-3 (actor 2e-3 as SHAC's) and a constant learning rate (SHAC decays it
+linearly; ``lr_schedule="linear"`` does that).
 
 APG
 ---
@@ -87,8 +88,8 @@ class SHACConfig:
     """Adam learning rate of the policy."""
     critic_lr: float = 1e-3
     """Adam learning rate of the critic."""
-    lr_schedule: str = "linear"
-    """"linear" (decay to 0 at learn's total_steps) or "constant"."""
+    lr_schedule: str = "constant"
+    """"constant" or "linear" (decay to 0 at learn's total_steps, as SHAC's code does)."""
     betas: tuple[float, float] = (0.7, 0.95)
     """Adam betas (SHAC's)."""
     max_grad_norm: float = 1.0
