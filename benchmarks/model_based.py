@@ -5,6 +5,7 @@ identified morphology. Prints tables and ratios, writes a plot and a JSON of eve
     python benchmarks/model_based.py                 # default run: about 4-5 min on 2 cores
     python benchmarks/model_based.py --quick         # smoke run: well under a minute
     python benchmarks/model_based.py --part identify --identify all   # identification table
+    python benchmarks/model_based.py --part ablation  # joint data only; L-BFGS / Adam vs LM
 
 Part 1 (``rl``). One CASNET policy for the training reachers ``--robots`` (default Reacher-v10,
 -v20, -v30, ``--worlds`` worlds each, the paper's task: 300 steps, reward -distance -
@@ -44,6 +45,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+# the checkout this script lives in, ahead of whatever copy is installed
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 DEFAULT_ROBOTS = ["Reacher-v10", "Reacher-v20", "Reacher-v30"]
 DEFAULT_IDENTIFY = ["Reacher-v11", "Reacher-v21", "Reacher-v31", "Manipulator-v5-80"]
 
@@ -51,7 +55,9 @@ DEFAULT_IDENTIFY = ["Reacher-v11", "Reacher-v21", "Reacher-v31", "Manipulator-v5
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="smoke run (tiny budgets)")
-    p.add_argument("--part", choices=("all", "rl", "identify"), default="all")
+    p.add_argument("--part", choices=("all", "rl", "identify", "ablation"), default="all",
+                   help="all = rl + identify; ablation: what joint data alone and gradient "
+                   "descent give (about 4 min)")
     p.add_argument("--robots", default=",".join(DEFAULT_ROBOTS))
     p.add_argument("--worlds", type=int, default=24, help="training worlds per robot")
     p.add_argument("--eval-worlds", type=int, default=8, help="evaluation worlds per robot")
@@ -63,11 +69,12 @@ def parse_args(argv=None):
     p.add_argument("--identify", default=",".join(DEFAULT_IDENTIFY),
                    help="held-out robots to identify, comma-separated, or 'all' (every test "
                    "reacher and 5 test manipulators of each DOF)")
-    p.add_argument("--identify-steps", type=int, default=60, help="LM iterations at most")
+    p.add_argument("--identify-steps", type=int, default=100, help="LM iterations at most")
     p.add_argument("--noise", type=float, nargs=3, default=(1e-3, 1e-2, 1e-3),
                    metavar=("QPOS", "QVEL", "SITE"),
                    help="sensor-noise std of the noisy identification rows (rad, rad/s, m)")
-    p.add_argument("--out", default="benchmarks/results/model_based",
+    p.add_argument("--clean-only", action="store_true", help="no noisy identification rows")
+    p.add_argument("--out", default="runs/benchmarks/model_based",
                    help="folder for the plot and the JSON")
     a = p.parse_args(argv)
     if a.quick:
@@ -268,7 +275,10 @@ def part_identify(args, log, shac=None):
         true = registry.get(name)
         clean = record_trajectory(true, seconds=1.0, seed=100 + i)
         start = perturb_robot(true, 0.25, seed=200 + i)
-        for label, traj in (("clean", clean), ("noisy", add_noise(clean, seed=300 + i, **noise))):
+        datasets = [("clean", clean)]
+        if not args.clean_only:
+            datasets.append(("noisy", add_noise(clean, seed=300 + i, **noise)))
+        for label, traj in datasets:
             res = identify(start, traj, steps=args.identify_steps)
             err = {k: float(v.max()) for k, v in res.errors(true).items()}
             rows.append({"robot": name, "dof": true.dof, "data": label,
@@ -304,6 +314,40 @@ def part_identify(args, log, shac=None):
     return out
 
 
+def part_ablation(args, log):
+    """Identification without tip sites (joint data only) and with L-BFGS instead of LM."""
+    from casnet_warp.identify import identify, perturb_robot, record_trajectory
+    from robots import registry
+
+    rows = []
+    log("")
+    log("ablations (1 s of MuJoCo C data, start 25 % off; max relative error over links)")
+    log(f"{'robot':18s} {'fit':24s} {'length %':>9s} {'damping %':>9s} {'gear %':>9s} "
+        f"{'loss':>9s} {'evals':>6s} {'s':>6s}")
+    cases = [
+        ("Reacher-v21", "LM, joint data only", dict(method="lm", steps=100, sites=False,
+                                                    check_identifiable=False)),
+        ("Reacher-v21", "LM, with tip sites", dict(method="lm", steps=100)),
+        ("Manipulator-v6-85", "LM, joint data only", dict(method="lm", steps=100, sites=False,
+                                                          check_identifiable=False)),
+        ("Manipulator-v6-85", "LM, with tip sites", dict(method="lm", steps=100)),
+        ("Manipulator-v6-85", "L-BFGS, with tip sites", dict(method="lbfgs", steps=60)),
+        ("Manipulator-v6-85", "Adam, with tip sites", dict(method="adam", steps=1500, lr=0.01)),
+    ]
+    for name, label, kw in cases:
+        true = registry.get(name)
+        traj = record_trajectory(true, seconds=1.0, seed=100)
+        res = identify(perturb_robot(true, 0.25, seed=200), traj, **kw)
+        err = {k: float(v.max()) for k, v in res.errors(true).items()}
+        rows.append({"robot": name, "fit": label, **{f"{k}_err": v for k, v in err.items()},
+                     "loss_final": res.loss_final, "evaluations": res.evaluations,
+                     "wall_s": res.wall_s})
+        log(f"{name:18s} {label:24s} {100 * err['length']:9.2g} {100 * err['damping']:9.2g} "
+            f"{100 * err['gear']:9.2g} {res.loss_final:9.1e} {res.evaluations:6d} "
+            f"{res.wall_s:6.1f}")
+    return rows
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(1)
@@ -326,6 +370,8 @@ def main(argv=None) -> int:
         shac = algos["shac"]
     if args.part in ("all", "identify"):
         results["identify"] = part_identify(args, log, shac)
+    if args.part == "ablation":
+        results["ablation"] = part_ablation(args, log)
     results["total_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(
         results, indent=1, default=lambda o: None if isinstance(o, float) and

@@ -819,6 +819,7 @@ def identify(
     lr: float | None = None,
     tol: float = 1e-6,
     name: str | None = None,
+    check_identifiable: bool = True,
 ) -> IdentificationResult:
     """Recover per-link parameters of ``topology_robot`` from a recorded trajectory.
 
@@ -839,6 +840,8 @@ def identify(
         lr: learning rate of ``"adam"`` (default 0.01) / ``"lbfgs"`` (default 1).
         tol: stop when the relative decrease of the loss stays below this.
         name: name of the identified robot (default: ``"<topology name>-identified"``).
+        check_identifiable: refuse to identify lengths without tip sites (``False`` runs the
+            fit anyway, to measure what joint data alone give).
 
     Returns:
         An :class:`IdentificationResult`.
@@ -863,7 +866,7 @@ def identify(
     use_sites = traj.site_xpos is not None if sites is None else bool(sites)
     if use_sites and traj.site_xpos is None:
         raise ValueError("sites=True but the trajectory has no site_xpos")
-    if "length" in keys and not use_sites:
+    if "length" in keys and not use_sites and check_identifiable:
         raise ValueError(
             "link lengths are not identifiable from joint data alone (their inertia is small "
             "next to the armature; see docs/model_based.md): record the tip sites "
