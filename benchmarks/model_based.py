@@ -315,8 +315,9 @@ def part_identify(args, log, shac=None):
 
 
 def part_ablation(args, log):
-    """Identification without tip sites (joint data only) and with L-BFGS instead of LM."""
-    from casnet_warp.identify import identify, perturb_robot, record_trajectory
+    """Identification without tip sites (joint data only), with sensor noise, and with
+    L-BFGS / Adam instead of LM."""
+    from casnet_warp.identify import add_noise, identify, perturb_robot, record_trajectory
     from robots import registry
 
     rows = []
@@ -324,10 +325,12 @@ def part_ablation(args, log):
     log("ablations (1 s of MuJoCo C data, start 25 % off; max relative error over links)")
     log(f"{'robot':18s} {'fit':24s} {'length %':>9s} {'damping %':>9s} {'gear %':>9s} "
         f"{'loss':>9s} {'evals':>6s} {'s':>6s}")
+    joint_only = dict(method="lm", steps=100, sites=False, check_identifiable=False)
     cases = [
-        ("Reacher-v21", "LM, joint data only", dict(method="lm", steps=100, sites=False,
-                                                    check_identifiable=False)),
+        ("Reacher-v21", "LM, joint data only", joint_only),
         ("Reacher-v21", "LM, with tip sites", dict(method="lm", steps=100)),
+        ("Reacher-v21", "LM, joint only, noisy", {**joint_only, "noisy": True}),
+        ("Reacher-v21", "LM, with sites, noisy", dict(method="lm", steps=100, noisy=True)),
         ("Manipulator-v6-85", "LM, joint data only", dict(method="lm", steps=100, sites=False,
                                                           check_identifiable=False)),
         ("Manipulator-v6-85", "LM, with tip sites", dict(method="lm", steps=100)),
@@ -336,7 +339,10 @@ def part_ablation(args, log):
     ]
     for name, label, kw in cases:
         true = registry.get(name)
+        kw = dict(kw)
         traj = record_trajectory(true, seconds=1.0, seed=100)
+        if kw.pop("noisy", False):
+            traj = add_noise(traj, *args.noise, seed=300)
         res = identify(perturb_robot(true, 0.25, seed=200), traj, **kw)
         err = {k: float(v.max()) for k, v in res.errors(true).items()}
         rows.append({"robot": name, "fit": label, **{f"{k}_err": v for k, v in err.items()},

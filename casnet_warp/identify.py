@@ -25,10 +25,11 @@ Optimisers (``method``):
   reverse-mode gradients (:func:`casnet_warp.sim.autograd.rollout`) in one batched pass: every
   window is replicated once per residual component, each replica with its own copy of the
   parameters, and the backward pass of the sum of "replica c's component c" yields row c of
-  every window's Jacobian at once. The damping is isotropic in the log-parameters, and a
-  rejected step is retried at half and a quarter of its length before the damping grows
-  (joint limits and friction loss bend the residuals; without the backtracking a 7-DOF arm
-  crawled for 60+ iterations, with it every held-out arm tried converged in 13-19).
+  every window's Jacobian at once. The damping is isotropic in the log-parameters, each step
+  carries a geodesic acceleration (Transtrum & Sethna's correction for curved valleys, one
+  extra forward pass), and a rejected step is retried at half and a quarter of its length
+  before the damping grows. Without these a 7-DOF arm crawled for 100+ iterations; with them
+  the held-out arms tried converge in 17-35 (docs/model_based.md).
 * ``"lbfgs"`` and ``"adam"``: plain gradient descent on the squared residuals (torch
   optimisers, the same gradients). They are here for comparison: on arms whose consecutive links
   are collinear (a roll joint about the link's own axis) the split of length between those
@@ -36,11 +37,12 @@ Optimisers (``method``):
   that L-BFGS and Adam crawl along for thousands of evaluations (docs/model_based.md has the
   numbers).
 
-Identifiability (measured, docs/model_based.md). Joint data alone determine damping and gear,
-but not link lengths where the links' inertia is small next to the motor armature (a reacher's
-links weigh 30 g against an armature of 1 kg m^2: a 2 % length error changes its accelerations
-by ~1e-5): lengths need the tip-site positions, which fix them through the kinematics. A
-length identification without recorded sites is refused with a message. Friction loss and
+Identifiability (measured, docs/model_based.md). Joint data alone determine damping and gear
+well, but link lengths only weakly where the links' inertia is small next to the motor
+armature (a reacher's links weigh 30 g against an armature of 1 kg m^2: a 2 % length error
+changes its accelerations by ~1e-5): exact data still give them, noisy data do not. The
+tip-site positions fix them through the kinematics, so a length identification without
+recorded sites is refused unless ``check_identifiable=False``. Friction loss and
 armature are taken from the topology robot (the differentiable rollout exposes gradients for
 ``length``, ``damping`` and ``gear`` only). A robot read from an MJCF/URDF file carries explicit
 mass properties, which stay fixed while its lengths change (kinematic identification only).
@@ -99,6 +101,10 @@ _META_KEY = "casnet_warp"
 MIN_SCALE = 1e-3
 #: Most worlds simulated by one Jacobian pass (larger problems are split into chunks).
 MAX_JACOBIAN_WORLDS = 4096
+#: Finite-difference step (a fraction of the LM step) and acceptance ratio of the geodesic
+#: acceleration.
+GEODESIC_H = 0.1
+GEODESIC_ALPHA = 0.75
 
 
 # ----------------------------------------------------------------------------------------------
@@ -728,6 +734,18 @@ def _lm(prob: _Problem, steps: int, tol: float, history: list[float]):
             except RuntimeError:
                 mu *= 10.0
                 continue
+            # geodesic acceleration (Transtrum & Sethna 2012): the residuals' second
+            # directional derivative along the step (one extra forward pass) bends the step
+            # along curved valleys; kept where it is small next to the step (their test)
+            try:
+                with torch.no_grad():
+                    rh = prob.residuals(theta + GEODESIC_H * delta)
+                rvv = (2.0 / GEODESIC_H) * ((rh - r) / GEODESIC_H - J @ delta)
+                acc = -torch.linalg.solve(A + mu * D, J.T @ rvv)
+                if 2.0 * float(acc.norm()) <= GEODESIC_ALPHA * float(delta.norm()):
+                    delta = delta + 0.5 * acc
+            except (RuntimeError, SimulationError):
+                pass
             # at most a factor e per step in any value
             delta = delta / max(1.0, float(delta.abs().max()))
             # the full step, then half of it: where the residuals bend (joint limits, friction
@@ -868,9 +886,10 @@ def identify(
         raise ValueError("sites=True but the trajectory has no site_xpos")
     if "length" in keys and not use_sites and check_identifiable:
         raise ValueError(
-            "link lengths are not identifiable from joint data alone (their inertia is small "
-            "next to the armature; see docs/model_based.md): record the tip sites "
-            "(site_xpos) or drop 'length' from params"
+            "link lengths are practically not identifiable from joint data alone: their "
+            "inertia is small next to the armature, so exact data determine them but sensor "
+            "noise does not (docs/model_based.md); record the tip sites (site_xpos), drop "
+            "'length' from params, or pass check_identifiable=False to fit them anyway"
         )
     if "gear" in keys and any(lk.actuator is None for lk in topology_robot.links):
         raise ValueError("'gear' needs an actuator on every joint (the robot has passive joints)")
@@ -893,18 +912,16 @@ def identify(
     else:
         theta, J, r, it, converged = _gradient_descent(prob, method, steps, lr, tol, history)
     values = prob.values(theta)
-    # relative standard errors: d p / p = d theta
+    # relative standard errors (d p / p = d theta) from s^2 (J^T J)^-1; a direction the data
+    # do not see (eigenvalue below round-off) has unbounded variance
     R, P = J.shape
     s2 = float(r @ r) / max(R - P, 1)
-    try:
-        cov = torch.linalg.pinv(J.T @ J, hermitian=True) * s2
-        se = torch.sqrt(torch.diag(cov).clamp_min(0.0))
-    except RuntimeError:
-        se = torch.full((P,), math.inf, dtype=torch.float64)
-    sv = torch.linalg.svdvals(J)
-    if sv.numel() and float(sv[-1]) <= float(sv[0]) * 1e-13:
-        # a direction the data do not see: its standard error is unbounded
-        se = torch.where(torch.isfinite(se), se, torch.full_like(se, math.inf))
+    lam, V = torch.linalg.eigh(J.T @ J)
+    thr = 1e-13 * float(lam.abs().max()) if lam.numel() else 0.0
+    inv = torch.where(lam > thr, 1.0 / lam.clamp_min(1e-300), torch.full_like(lam, math.inf))
+    w = V * V
+    var = torch.where(w > 1e-24, w * inv[None, :], torch.zeros_like(w)).sum(1)
+    se = torch.sqrt(torch.where(torch.isinf(var), var, var * s2))
     se = se.reshape(len(keys), prob.n).numpy()
     std_error = {k: se[i] for i, k in enumerate(keys)}
     ident = with_params(topology_robot, name=name or f"{topology_robot.name}-identified",

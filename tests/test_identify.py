@@ -15,6 +15,7 @@ import torch
 
 from casnet_warp.identify import (
     Trajectory,
+    add_noise,
     evaluate_with_morphology,
     identify,
     load_trajectory,
@@ -74,12 +75,19 @@ def test_identifies_held_out_manipulator_from_one_second():
 def test_lengths_need_sites_and_topology_must_match():
     true = registry.get("Reacher-v10")
     traj = record_trajectory(true, seconds=0.2, sites=False)
-    with pytest.raises(ValueError, match="not identifiable from joint data"):
+    with pytest.raises(ValueError, match="not identifiable from joint data alone"):
         identify(true, traj)
     # damping and gear alone are fine without sites
     res = identify(perturb_robot(true, 0.25, params=("damping", "gear")), traj,
                    params=("damping", "gear"), steps=6)
     assert res.errors(true)["damping"].max() < 1e-6
+    # on noisy data the errors are of the size of the reported standard errors
+    noisy = add_noise(traj, seed=1)
+    res = identify(perturb_robot(true, 0.25, params=("damping", "gear")), noisy,
+                   params=("damping", "gear"), steps=10)
+    for k, e in res.errors(true).items():
+        assert np.all(np.isfinite(res.std_error[k])) and np.all(res.std_error[k] > 0), k
+        assert np.all(e < 4 * res.std_error[k] + 1e-9), (k, e, res.std_error[k])
     with pytest.raises(ValueError, match="joints"):
         identify(registry.get("Reacher-v20"), traj, params=("damping",))
     with pytest.raises(ValueError, match="params"):
