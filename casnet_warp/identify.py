@@ -45,7 +45,10 @@ tip-site positions fix them through the kinematics, so a length identification w
 recorded sites is refused unless ``check_identifiable=False``. Friction loss and
 armature are taken from the topology robot (the differentiable rollout exposes gradients for
 ``length``, ``damping`` and ``gear`` only). A robot read from an MJCF/URDF file carries explicit
-mass properties, which stay fixed while its lengths change (kinematic identification only).
+mass properties; where they are exactly a capsule's (files written by this project), the fit
+recomputes them from the length (:func:`capsule_links`), otherwise they stay fixed while the
+lengths change (kinematic identification only: the length split between collinear links is
+then unobservable).
 
 Trajectory files are safetensors (``qpos``, ``qvel``, ``ctrl``, optional ``site_xpos``) with the
 JSON description (robot, timestep, frame_skip, integrator, gravity) in the header's metadata
@@ -79,6 +82,7 @@ __all__ = [
     "IdentificationResult",
     "Trajectory",
     "add_noise",
+    "capsule_links",
     "evaluate_with_morphology",
     "excitation",
     "identify",
@@ -539,6 +543,39 @@ class IdentificationResult:
         }
 
 
+def capsule_links(robot: Robot, rtol: float = 1e-6) -> tuple[Robot, int]:
+    """``robot`` with every explicit link inertial that is exactly its capsule's (at some
+    density) replaced by that density, so the link's mass follows its length again.
+
+    Robot files hold explicit mass properties (the readers return them), which would keep a
+    link's mass fixed while identification changes its length; the project's writers emit the
+    capsule's own values, which this recognises. Returns the robot and how many links changed.
+    """
+    from robots.model import capsule_inertial
+
+    n = 0
+    limbs = []
+    for limb in robot.limbs:
+        links = []
+        for lk in limb.links:
+            ine = lk.inertial
+            if ine is not None:
+                unit = capsule_inertial(lk.length, lk.radius, 1.0, lk.direction)
+                rho = ine.mass / unit.mass
+                ref = capsule_inertial(lk.length, lk.radius, rho, lk.direction)
+                scale = max(abs(x) for x in ref.inertia)
+                same = (np.allclose(ine.com, ref.com, rtol=rtol, atol=rtol * lk.length)
+                        and np.allclose(ine.inertia, ref.inertia, rtol=rtol, atol=rtol * scale))
+                if same:
+                    lk = dataclasses.replace(lk, inertial=None, density=float(rho))
+                    n += 1
+            links.append(lk)
+        limbs.append(dataclasses.replace(limb, links=tuple(links)))
+    if not n:
+        return robot, 0
+    return robot.replace(limbs=tuple(limbs), tags=dict(robot.tags)), n
+
+
 def _check_topology(robot: Robot, traj: Trajectory) -> None:
     if robot.base.floating or robot.options.ground:
         raise ValueError(
@@ -838,6 +875,7 @@ def identify(
     tol: float = 1e-6,
     name: str | None = None,
     check_identifiable: bool = True,
+    capsule_mass: bool = True,
 ) -> IdentificationResult:
     """Recover per-link parameters of ``topology_robot`` from a recorded trajectory.
 
@@ -860,6 +898,9 @@ def identify(
         name: name of the identified robot (default: ``"<topology name>-identified"``).
         check_identifiable: refuse to identify lengths without tip sites (``False`` runs the
             fit anyway, to measure what joint data alone give).
+        capsule_mass: links whose explicit mass properties are their capsule's (robot files)
+            get them from the length during the fit (:func:`capsule_links`); ``False`` keeps
+            explicit mass properties fixed.
 
     Returns:
         An :class:`IdentificationResult`.
@@ -898,6 +939,8 @@ def identify(
         if not np.all(np.isfinite(init_vals[k])) or not np.all(init_vals[k] > 0):
             raise ValueError(f"init {k} must be finite and > 0 (the fit scales it), got "
                              f"{init_vals[k].tolist()}")
+    if capsule_mass:
+        topology_robot, _ = capsule_links(topology_robot)
     o = topology_robot.options
     sim_robot = topology_robot.replace(options=dataclasses.replace(
         o, timestep=traj.timestep, frame_skip=traj.frame_skip, integrator=traj.integrator,

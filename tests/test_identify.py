@@ -7,6 +7,7 @@ within 2 % too); the measured errors are far smaller (docs/model_based.md).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -16,6 +17,7 @@ import torch
 from casnet_warp.identify import (
     Trajectory,
     add_noise,
+    capsule_links,
     evaluate_with_morphology,
     identify,
     load_trajectory,
@@ -139,6 +141,25 @@ def test_cli_identify_smoke(tmp_path, capsys):
     assert main(["identify", str(tmp_path / "nope.safetensors"), "--topology",
                  "Reacher-v10"]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_robot_files_get_capsule_masses_back(tmp_path):
+    from robots.io import load_robot, save_robot
+
+    true = registry.get("Manipulator-v5-81")
+    back = load_robot(save_robot(true, tmp_path / "arm.xml"))
+    assert all(lk.inertial is not None for lk in back.links)  # readers: explicit inertials
+    caps, n = capsule_links(back)
+    assert n == true.dof
+    for a, b in zip(caps.links, true.links, strict=True):
+        assert a.inertial is None and a.density == pytest.approx(b.density, rel=1e-9)
+        longer = dataclasses.replace(a, length=2 * a.length).mass_properties()
+        want = dataclasses.replace(b, length=2 * b.length).mass_properties()
+        assert longer.mass == pytest.approx(want.mass, rel=1e-9)  # mass follows the length
+    odd = dataclasses.replace(back.links[0], inertial=dataclasses.replace(
+        back.links[0].inertial, mass=2 * back.links[0].inertial.mass))
+    limb = dataclasses.replace(back.limbs[0], links=(odd,) + back.limbs[0].links[1:])
+    assert capsule_links(back.replace(limbs=(limb,)))[1] == true.dof - 1
 
 
 def test_evaluate_with_morphology_uses_candidate_features_only():
