@@ -203,6 +203,10 @@ def _algo_class(algo: str) -> type:
         from casnet_warp.algos.ddpg_her import DDPGHER
 
         return DDPGHER
+    if algo in ("shac", "apg"):
+        from casnet_warp.algos.shac import APG, SHAC
+
+        return SHAC if algo == "shac" else APG
     raise ConfigError(f"algo: unknown algorithm {algo!r}")
 
 

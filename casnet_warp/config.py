@@ -52,7 +52,12 @@ __all__ = [
     "check_device",
 ]
 
-ALGOS = ("ppo", "sac", "ddpg_her")
+ALGOS = ("ppo", "sac", "ddpg_her", "shac", "apg")
+#: Model-based algorithms: they differentiate through the simulator, so they need the
+#: differentiable ``warp`` backend and the CPU.
+DIFF_ALGOS = ("shac", "apg")
+#: Families the differentiable backend steps (crawlers: floating base and contact).
+DIFF_FAMILIES = ("reacher", "manipulator")
 POLICIES = ("casnet", "expert", "hcp_e", "hcp_i")
 BACKENDS = ("warp", "mjwarp", "mujoco")
 SPLITS = ("train", "test", "ood")
@@ -93,7 +98,18 @@ def algo_config_class(algo: str) -> type:
         from casnet_warp.algos.ddpg_her import DDPGHERConfig
 
         return DDPGHERConfig
+    if algo in DIFF_ALGOS:
+        from casnet_warp.algos.shac import APGConfig, SHACConfig
+
+        return SHACConfig if algo == "shac" else APGConfig
     raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
+
+
+#: Budget of the model-based algorithms as a fraction of PPO's paper budget on the same robots:
+#: measured with ``python benchmarks/model_based.py`` (docs/model_based.md), SHAC reaches PPO's
+#: final reacher return with 525x fewer env steps and APG with 28x, so a tenth of PPO's budget
+#: leaves both a wide margin.
+DIFF_BUDGET_FRACTION = 0.1
 
 
 def paper_total_steps(algo: str, n_robots: int, episode_steps: int) -> int:
@@ -104,6 +120,9 @@ def paper_total_steps(algo: str, n_robots: int, episode_steps: int) -> int:
         return 200_000
     if algo == "ddpg_her":
         return 625_000
+    if algo in DIFF_ALGOS:
+        ppo = PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
+        return max(1, int(ppo * DIFF_BUDGET_FRACTION))
     raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
 
 
@@ -332,6 +351,23 @@ class TrainConfig:
                 f"algo: {algo!r} needs a goal-conditioned family ({', '.join(GOAL_FAMILIES)}); "
                 f"family {self.family!r} has no goals to relabel"
             )
+        if algo in DIFF_ALGOS:
+            if self.family not in DIFF_FAMILIES:
+                errors.append(
+                    f"algo: {algo!r} trains through the differentiable warp backend, which "
+                    f"steps the {' and '.join(DIFF_FAMILIES)} families; family "
+                    f"{self.family!r} is not among them (use --algo sac or ppo)"
+                )
+            if self.backend not in (None, "warp"):
+                errors.append(
+                    f"backend: {algo!r} needs the differentiable 'warp' backend, got "
+                    f"{self.backend!r} (mjwarp and mujoco have no gradients)"
+                )
+            if _DEVICE_RE.match(self.device) and self.device != "cpu":
+                errors.append(
+                    f"device: {algo!r} runs on the CPU only (the Warp rollout tensors live "
+                    f"there), got {self.device!r}"
+                )
         if self.policy not in POLICIES:
             errors.append(
                 f"policy: unknown architecture {self.policy!r}; choose from {', '.join(POLICIES)}"

@@ -237,3 +237,61 @@ def test_shac_save_load_resumes_exactly(tmp_path):
     obs = reacher_env(2, 5).reset(seed=1)
     assert alone.predict(obs).shape == (4, 2)
     assert np.isfinite(alone.predict(obs).numpy()).all()
+
+
+def test_cli_trains_and_resumes_shac_and_apg_runs(tmp_path, capsys):
+    """``casnet-warp train --algo shac|apg``: a run directory like any other algorithm's
+    (config, progress, checkpoint, evaluation), resumable to a larger budget; the resumed run
+    ends where one uninterrupted run of the same budget ends."""
+    import json
+
+    from casnet_warp import cli
+    from casnet_warp.api import load_algorithm, read_eval
+
+    def train(out, steps, algo="shac", resume=False):
+        argv = ["train", "--algo", algo, "--robots", "Reacher-v20", "--worlds", "2",
+                "--steps", str(steps), "--out", str(out), "--no-progress", "--episodes", "2",
+                "--eval-splits", "train", "--task", "max_steps=8"]
+        if algo == "shac":
+            argv += ["--set", "horizon=4", "--set", "critic_iterations=2"]
+        rc = cli.main(argv + (["--resume"] if resume else []))
+        assert rc == 0, capsys.readouterr().err
+        return out
+
+    for algo in ("shac", "apg"):
+        run = train(tmp_path / algo, 16, algo)
+        cfg = json.loads((run / "config.json").read_text())
+        assert cfg["algo"] == algo and cfg["total_steps"] == 16
+        res = read_eval(run)
+        assert [r.robot for r in res.robots] == ["Reacher-v20"]
+        assert np.isfinite(res.robots[0].returns).all()
+    whole = train(tmp_path / "whole", 32)
+    split = train(tmp_path / "shac", 32, resume=True)
+    a, b = load_algorithm(whole), load_algorithm(split)
+    assert a.num_steps == b.num_steps == 32
+    for p, q in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(
+    "overrides, needle",
+    [
+        ({"family": "crawler"}, "family 'crawler'"),
+        ({"backend": "mujoco"}, "needs the differentiable 'warp' backend"),
+        ({"device": "cuda"}, "runs on the CPU only"),
+    ],
+)
+def test_config_refuses_model_based_runs_it_cannot_do(overrides, needle):
+    from casnet_warp.config import ConfigError, TrainConfig
+
+    with pytest.raises(ConfigError, match=needle):
+        TrainConfig(algo="shac", **overrides).validate()
+
+
+def test_model_based_budget_default_is_a_tenth_of_ppos():
+    from casnet_warp.config import TrainConfig
+
+    ppo = TrainConfig(algo="ppo").resolved().total_steps
+    assert TrainConfig(algo="shac").resolved().total_steps == ppo // 10
+    apg = TrainConfig(algo="apg").resolved()
+    assert apg.total_steps == ppo // 10 and apg.hparams["critic"] is False

@@ -118,7 +118,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--family", help="reacher (default), crawler or manipulator")
     p.add_argument("--robots", nargs="+", metavar="ROBOT",
                    help="training robots (default: the family's training split)")
-    p.add_argument("--algo", help="ppo, sac or ddpg_her (default: the paper's for the family)")
+    p.add_argument("--algo", help="ppo, sac, ddpg_her, or the model-based shac and apg "
+                   "(through the differentiable warp backend); default: the paper's for the "
+                   "family")
     p.add_argument("--policy", help="casnet (default), expert, hcp_e or hcp_i")
     p.add_argument("--out", help="run directory, e.g. runs/NAME (default runs/casnet)")
     p.add_argument("--name", help="run name in reports (default: the directory name)")
