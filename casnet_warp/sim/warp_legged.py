@@ -1,0 +1,518 @@
+"""The warp backend for floating-base legged robots (the crawlers): torso on MuJoCo's free
+joint, hinge legs, smooth differentiable ground contact.
+
+:class:`LeggedWarpSimulator` steps a mixed batch of crawlers (quadrupeds and hexapods, any
+leg DOF up to 3) on the CPU, one Warp thread per world, with MuJoCo's semantics for what
+:func:`robots.mjcf.to_mjcf` writes (free joint conventions, RK4, gravity, armature, damping,
+gear, control clamping, joint limits and friction loss as MuJoCo's soft constraints) except
+the ground contact, which is a smooth penalty model instead of MuJoCo's constraint solver
+(``docs/sim.md``, "Floating base and ground contact", gives the equations, the parameters
+derived from MuJoCo's default ``solref`` and the measured gap to MuJoCo C).
+
+State layout (:mod:`casnet_warp.sim.base`): ``qpos`` (nworld, 7 + nh_max) =
+``[x, y, z, qw, qx, qy, qz, hinges...]``, ``qvel`` (nworld, 6 + nh_max) = ``[linear velocity
+of the torso origin (world frame), angular velocity (torso frame), hinge rates...]``, both
+exactly MuJoCo's ``qpos``/``qvel`` of the same MJCF. Gradients:
+:func:`casnet_warp.sim.autograd.rollout` (parameters ``damping`` and ``gear``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import warp as wp
+
+from casnet_warp.sim import _warp_legged
+from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
+from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
+from robots.model import Robot, quat_to_mat
+
+_DEVICE = "cpu"
+
+#: Parameters of a legged simulator that rollouts can differentiate (per world, per hinge).
+LEGGED_PARAMETERS = ("damping", "gear")
+#: Length scale (m) of the softplus onset of the contact penetration: half of MuJoCo's default
+#: ``solimp`` width (1 mm), over which MuJoCo's own impedance ramps up.
+CONTACT_SOFTNESS = 5.0e-4
+_K = _warp_legged.K
+
+
+def _quat_mul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def contact_constants(timestep: float) -> tuple[float, float]:
+    """(k, b) of the contact's reference dynamics ``zdd = -k pen - b zd`` (1/s^2, 1/s).
+
+    MuJoCo's contact row with ``solref = (timeconst, dampratio)`` and impedance ``imp`` drives
+    the constrained acceleration towards ``imp (-B v - K imp r)`` with ``K = 1 / (dmax^2
+    timeconst^2 dampratio^2)``, ``B = 2 / (dmax timeconst)``; for a deep contact
+    (``imp = dmax``) that is ``k = K dmax^2 = 1 / (timeconst dampratio)^2`` and ``b = B dmax
+    = 2 / timeconst``: a critically damped spring of natural frequency ``1 / timeconst``.
+    ``timeconst = max(solref[0], 2 timestep)`` (MuJoCo's refsafe).
+    """
+    tc = max(SOLREF[0], 2.0 * timestep)
+    return 1.0 / (tc * SOLREF[1]) ** 2, 2.0 / tc
+
+
+def is_legged(robot: Robot) -> bool:
+    """Whether ``robot`` is a floating-base robot that this backend simulates."""
+    return bool(robot.base.floating)
+
+
+def _check(robot: Robot, nleg: int) -> None:
+    if not robot.base.floating:
+        raise ValueError(f"{robot.name}: the legged warp simulator needs a floating base")
+    if robot.base.inertial is None:
+        raise ValueError(f"{robot.name}: the floating torso needs explicit mass properties")
+    if robot.options.integrator != "RK4":
+        raise ValueError(
+            f"{robot.name}: the legged warp simulator integrates with RK4 only, "
+            f"got {robot.options.integrator}"
+        )
+    if len(robot.limbs) > nleg:
+        raise ValueError(f"{robot.name} has {len(robot.limbs)} legs, more than nleg_max={nleg}")
+    for limb in robot.limbs:
+        if len(limb.links) > _K:
+            raise ValueError(
+                f"{robot.name}: leg {limb.name} has {len(limb.links)} links, at most {_K} "
+                "are supported"
+            )
+
+
+class LeggedWarpSimulator(Simulator):
+    """Batched floating-base simulator with smooth ground contact on Warp kernels (CPU).
+
+    Args:
+        robots: distinct floating-base robots (crawlers; RK4, one frame_skip for all).
+        worlds_per_robot: worlds of each robot (int or one per robot), robot-major.
+        dtype: ``"float32"`` (default) or ``"float64"``.
+        nleg_max: compile for this many legs (default: the largest robot's); batches with the
+            same value share compiled kernels.
+        max_qvel: a world whose |qvel| exceeds this bound, or whose state becomes non-finite,
+            is frozen and reported by :meth:`bad_worlds`.
+        raise_on_bad: raise from ``step`` as soon as a world goes bad.
+        capture: replay the step launch from a captured Warp CPU graph.
+
+    Attributes (besides :class:`~casnet_warp.sim.base.Simulator`'s):
+        params: dict of (nworld, nh_max) tensors ``damping`` and ``gear`` (hinge order);
+            edit in place (no derived quantities depend on them) or use :meth:`set_params`.
+        timestep: (nworld,) physics timestep; frame_skip: physics steps per ``step``.
+        nh_max: most hinges of a world; nq_max = 7 + nh_max, nv_max = 6 + nh_max.
+    """
+
+    legged = True
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        worlds_per_robot: int | Sequence[int] = 1,
+        *,
+        dtype: str = "float32",
+        nleg_max: int | None = None,
+        max_qvel: float = DEFAULT_MAX_QVEL,
+        raise_on_bad: bool = False,
+        capture: bool = True,
+        nthread: int | None = None,
+    ):
+        del nthread  # one thread: the legged kernels are not chunked (yet)
+        wp.config.quiet = True
+        wp.init()
+        self.robots = list(robots)
+        if not self.robots:
+            raise ValueError("need at least one robot")
+        nleg = max(len(r.limbs) for r in self.robots) if nleg_max is None else int(nleg_max)
+        for r in self.robots:
+            _check(r, nleg)
+        skips = {r.options.frame_skip for r in self.robots}
+        if len(skips) > 1:
+            raise ValueError(
+                "all robots of one warp simulator must use the same frame_skip, got "
+                + ", ".join(f"{r.name}: {r.options.frame_skip}" for r in self.robots)
+            )
+        world_robot = expand_worlds(self.robots, worlds_per_robot)
+        self.nworld = nw = len(world_robot)
+        self.nleg_max = nleg
+        self.dtype = dtype
+        self.frame_skip = int(self.robots[0].options.frame_skip)
+        self.integrator = "RK4"
+        self.max_qvel = float(max_qvel)
+        if not self.max_qvel > 0:
+            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
+        self.raise_on_bad = bool(raise_on_bad)
+        self._k = _warp_legged.build(dtype, nleg, False)
+        self._S = self._k.scalar
+        self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
+        self.nh_max = max(r.dof for r in self.robots)
+        self.nq_max = 7 + self.nh_max
+        self.nv_max = 6 + self.nh_max
+        self.nu_max = max(max(r.nu for r in self.robots), 1)
+        self.nsite_max = nleg
+
+        arrays = self._compile(world_robot)
+        self._wp: dict[str, wp.array] = {}
+        vec3, S = self._k.vec3, self._S
+        mat33 = wp.types.matrix((3, 3), S)
+        for name, val in arrays.items():
+            if val.dtype.kind == "i":
+                self._wp[name] = wp.array(val.astype(np.int32), dtype=int, device=_DEVICE)
+            elif val.ndim >= 2 and val.shape[-2:] == (3, 3):
+                self._wp[name] = wp.array(val, dtype=mat33, device=_DEVICE)
+            elif val.shape[-1:] == (3,) and name in _VEC3:
+                self._wp[name] = wp.array(val, dtype=vec3, device=_DEVICE)
+            else:
+                self._wp[name] = wp.array(val, dtype=S, device=_DEVICE)
+        self._wp["invweight0"] = wp.zeros((nw, _K * nleg), dtype=S, device=_DEVICE)
+
+        self._qpos = wp.zeros((nw, self.nq_max), dtype=S, device=_DEVICE)
+        self._qvel = wp.zeros((nw, self.nv_max), dtype=S, device=_DEVICE)
+        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
+        self._ctrl = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
+        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
+        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)
+        self._site = wp.zeros((nw, self.nsite_max), dtype=vec3, device=_DEVICE)
+        self.qpos = wp.to_torch(self._qpos)
+        self.qvel = wp.to_torch(self._qvel)
+        self.ctrl = wp.to_torch(self._ctrl)
+        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
+        self._bad_t = wp.to_torch(self._bad)
+        self.site_xpos = wp.to_torch(self._site)
+        self.params = {k: wp.to_torch(self._wp[k]) for k in LEGGED_PARAMETERS}
+        self.timestep = wp.to_torch(self._wp["timestep"])
+
+        self.world_robot = torch.as_tensor(world_robot, dtype=torch.long)
+        nh = torch.as_tensor([self.robots[i].dof for i in world_robot], dtype=torch.long)
+        self.nh = nh
+        self.nq = nh + 7
+        self.nv = nh + 6
+        self.nu = torch.as_tensor([self.robots[i].nu for i in world_robot], dtype=torch.long)
+        self.nsite = torch.as_tensor(
+            [len(self.robots[i].limbs) for i in world_robot], dtype=torch.long
+        )
+        self._hmask = torch.arange(self.nh_max)[None, :] < nh[:, None]
+        self._qmask = torch.arange(self.nq_max)[None, :] < self.nq[:, None]
+        self._vmask = torch.arange(self.nv_max)[None, :] < self.nv[:, None]
+        self._qpos0 = torch.zeros((nw, self.nq_max), dtype=self._torch_dtype)
+        for w, i in enumerate(world_robot):
+            self._qpos0[w, :3] = torch.as_tensor(self.robots[i].base.pos)
+            self._qpos0[w, 3] = 1.0
+        self._model = self.model_struct()
+        self._capture = bool(capture)
+        self._graph = None
+        self._invweight()
+        self._model = self.model_struct()
+        self.reset()
+
+    # ------------------------------------------------------------------ model
+    def _compile(self, world_robot: list[int]) -> dict[str, np.ndarray]:
+        nw, nl = len(world_robot), self.nleg_max
+        ns = nl * _K
+        f = lambda *s: np.zeros((nw, *s), dtype=np.float64)  # noqa: E731
+        i_ = lambda *s: np.zeros((nw, *s), dtype=np.int64)  # noqa: E731
+        a = {
+            "nh": i_(),
+            "leg_n": i_(nl),
+            "slot_dof": np.full((nw, ns), -1, dtype=np.int64),
+            "frame_pos": f(ns, 3),
+            "frame_rot": np.tile(np.eye(3), (nw, ns, 1, 1)),
+            "frame_qk": f(ns, 3, 3),
+            "frame_qk2": f(ns, 3, 3),
+            "frame_axis": f(ns, 3),
+            "seg": f(ns, 3),
+            "radius": f(ns),
+            "body_mass": f(ns),
+            "body_com": f(ns, 3),
+            "body_inertia": f(ns, 3, 3),
+            "armature": f(ns),
+            "frictionloss": f(ns),
+            "limited": i_(ns),
+            "range_lo": f(ns),
+            "range_hi": f(ns),
+            "act_index": np.full((nw, ns), -1, dtype=np.int64),
+            "ctrl_lo": f(ns),
+            "ctrl_hi": f(ns),
+            "c_mass": f(ns),
+            "damping": f(self.nh_max),
+            "gear": f(self.nh_max),
+            "torso_mass": f(),
+            "torso_com": f(3),
+            "torso_inertia": f(3, 3),
+            "torso_radius": f(),
+            "torso_c_mass": f(),
+            "site_slot": np.full((nw, nl), -1, dtype=np.int64),
+            "site_offset": f(nl, 3),
+            "timestep": f(),
+            "gravity": f(3),
+            "lim_k": f(),
+            "lim_b": f(),
+            "fr_b": f(),
+            "c_k": f(),
+            "c_b": f(),
+            "c_mu": f(),
+            "c_soft": f(),
+            "c_enable": i_(),
+        }
+        from robots.mjcf import LINK_FRICTION
+
+        for w, ri in enumerate(world_robot):
+            r = self.robots[ri]
+            base = r.base
+            total = base.inertial.mass + sum(lk.mass_properties().mass for lk in r.links)
+            a["nh"][w] = r.dof
+            d = 0
+            u = 0
+            for li, limb in enumerate(r.limbs):
+                a["leg_n"][w, li] = len(limb.links)
+                for k, link in enumerate(limb.links):
+                    s = li * _K + k
+                    a["slot_dof"][w, s] = d
+                    if k == 0:
+                        a["frame_pos"][w, s] = limb.base_pos
+                        q = _quat_mul(limb.base_quat, link.quat)
+                    else:
+                        a["frame_pos"][w, s] = limb.links[k - 1].end
+                        q = link.quat
+                    Q = quat_to_mat(q)
+                    ax = np.asarray(link.joint.axis, dtype=np.float64)
+                    Kx = _skew(ax)
+                    a["frame_rot"][w, s] = Q
+                    a["frame_qk"][w, s] = Q @ Kx
+                    a["frame_qk2"][w, s] = Q @ Kx @ Kx
+                    a["frame_axis"][w, s] = Q @ ax
+                    a["seg"][w, s] = link.end
+                    a["radius"][w, s] = link.radius
+                    mp = link.mass_properties()
+                    a["body_mass"][w, s] = mp.mass
+                    a["body_com"][w, s] = mp.com
+                    a["body_inertia"][w, s] = mp.matrix()
+                    j = link.joint
+                    a["armature"][w, s] = j.armature
+                    a["frictionloss"][w, s] = j.frictionloss
+                    a["limited"][w, s] = int(j.limited)
+                    if j.range is not None:
+                        a["range_lo"][w, s], a["range_hi"][w, s] = j.range
+                    a["damping"][w, d] = j.damping
+                    if link.actuator is not None:
+                        a["act_index"][w, s] = u
+                        a["gear"][w, d] = link.actuator.gear
+                        a["ctrl_lo"][w, s], a["ctrl_hi"][w, s] = link.actuator.ctrlrange
+                        u += 1
+                    a["c_mass"][w, s] = total / len(r.limbs)
+                    d += 1
+                last = limb.links[-1]
+                a["site_slot"][w, li] = li * _K + len(limb.links) - 1
+                a["site_offset"][w, li] = (last.length + limb.tip_offset) * np.asarray(
+                    last.direction, dtype=np.float64
+                )
+            a["torso_mass"][w] = base.inertial.mass
+            a["torso_com"][w] = base.inertial.com
+            a["torso_inertia"][w] = base.inertial.matrix()
+            a["torso_radius"][w] = base.radius
+            a["torso_c_mass"][w] = total
+            o = r.options
+            a["timestep"][w] = o.timestep
+            a["gravity"][w] = o.gravity
+            a["lim_k"][w], a["lim_b"][w], a["fr_b"][w] = reference_constants(o.timestep)
+            a["c_k"][w], a["c_b"][w] = contact_constants(o.timestep)
+            # MuJoCo combines two geoms' sliding friction by the maximum.
+            a["c_mu"][w] = LINK_FRICTION[0]
+            a["c_soft"][w] = CONTACT_SOFTNESS
+            a["c_enable"][w] = int(o.ground)
+        return a
+
+    def model_struct(self, overrides: dict[str, wp.array] | None = None):
+        """The Warp model struct, with some arrays replaced (rollout parameters)."""
+        m = self._k.Model()
+        arrays = dict(self._wp)
+        if overrides:
+            arrays.update(overrides)
+        for name in _FIELDS:
+            setattr(m, name, arrays[name])
+        return m
+
+    def _invweight(self) -> None:
+        """MuJoCo's dof_invweight0 of the hinges: diag(M(qpos0)^-1) (slot order)."""
+        M, _ = self.dynamics_terms(self._qpos0, torch.zeros(self.nworld, self.nv_max))
+        iw = np.zeros((self.nworld, _K * self.nleg_max))
+        sd = self._wp["slot_dof"].numpy()
+        for w in range(self.nworld):
+            n = int(self.nv[w])
+            Minv = np.linalg.inv(M[w, :n, :n].double().numpy())
+            for s in range(sd.shape[1]):
+                if sd[w, s] >= 0:
+                    iw[w, s] = Minv[6 + sd[w, s], 6 + sd[w, s]]
+        self._wp["invweight0"].assign(iw.astype(np.float32 if self.dtype == "float32" else
+                                                np.float64))
+
+    def set_params(self, **values) -> None:
+        """Set per-world ``damping`` / ``gear`` (scalar or broadcastable to (nworld, nh_max))."""
+        for k, v in values.items():
+            if k not in LEGGED_PARAMETERS:
+                raise ValueError(
+                    f"unknown parameter {k!r}: allowed {', '.join(LEGGED_PARAMETERS)}"
+                )
+            t = torch.broadcast_to(
+                torch.as_tensor(v, dtype=self._torch_dtype), (self.nworld, self.nh_max)
+            )
+            if not torch.isfinite(t[self._hmask]).all():
+                raise ValueError(f"parameter {k!r} must be finite")
+            if k == "damping" and not (t[self._hmask] >= 0).all():
+                raise ValueError("parameter 'damping' must be >= 0")
+            self.params[k][self._hmask] = t[self._hmask]
+
+    def update_model(self) -> None:
+        """Nothing derives from the parameters here (kept for interface parity)."""
+
+    # ------------------------------------------------------------------ state
+    def initial_qpos(self) -> torch.Tensor:
+        """(nworld, nq_max) each robot's initial state: torso at ``base.pos``, zero hinges."""
+        return self._qpos0.clone()
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        if mask is None:
+            mask = torch.ones(self.nworld, dtype=torch.bool)
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool)
+            if mask.shape != (self.nworld,):
+                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
+        nm = int(mask.sum())
+        for state, val, name, width, valid, default in (
+            (self.qpos, qpos, "qpos", self.nq_max, self._qmask, self._qpos0),
+            (self.qvel, qvel, "qvel", self.nv_max, self._vmask, None),
+        ):
+            if val is None:
+                state[mask] = 0.0 if default is None else default[mask]
+                continue
+            t = torch.as_tensor(val, dtype=self._torch_dtype)
+            if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
+                raise ValueError(
+                    f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}), "
+                    f"got {tuple(t.shape)}"
+                )
+            if t.shape[0] == self.nworld and nm != self.nworld:
+                t = t[mask]
+            state[mask] = torch.where(valid[mask], t, torch.zeros((), dtype=t.dtype))
+        self.ctrl[mask] = 0.0
+        self._bad_t[mask] = 0
+        wp.to_torch(self._cls)[mask] = 0
+        self._sites()
+
+    def _sites(self) -> None:
+        wp.launch(self._k.sites, dim=self.nworld, inputs=[self._model, self._qpos],
+                  outputs=[self._site], device=_DEVICE)
+
+    # ------------------------------------------------------------------ stepping
+    def _step_args(self) -> list:
+        return [self._model, self._S(self.max_qvel), self.frame_skip, self._qpos, self._qvel,
+                self._ctrl_in, self._bad, self._cls, 1, self._qpos, self._qvel, self._ctrl,
+                self._bad, self._cls, self._site]
+
+    def step(self, ctrl: torch.Tensor) -> None:
+        """Advance every world by ``frame_skip`` physics steps holding ``ctrl`` (nworld,
+        nu_max), clamped to each actuator's ctrlrange."""
+        ctrl = torch.as_tensor(ctrl)
+        if ctrl.shape != (self.nworld, self.nu_max):
+            raise ValueError(
+                f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
+            )
+        self._ctrl_in_t.copy_(ctrl)
+        if self._capture:
+            if self._graph is None:
+                wp.load_module(self._k.step.module, device=_DEVICE)
+                with wp.ScopedCapture(device=_DEVICE) as cap:
+                    wp.launch(self._k.step, dim=self.nworld, inputs=self._step_args(),
+                              device=_DEVICE)
+                self._graph = cap.graph
+            wp.capture_launch(self._graph)
+        else:
+            wp.launch(self._k.step, dim=self.nworld, inputs=self._step_args(), device=_DEVICE)
+        if self.raise_on_bad:
+            self.check()
+
+    # ------------------------------------------------------------------ health
+    def bad_worlds(self) -> list[tuple[int, str]]:
+        idx = torch.nonzero(self._bad_t).flatten().tolist()
+        return [(int(w), self.robots[int(self.world_robot[w])].name) for w in idx]
+
+    def check(self) -> None:
+        """Raise :class:`SimulationError` naming every bad world."""
+        bad = self.bad_worlds()
+        if bad:
+            raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
+
+    # ------------------------------------------------------------------ tests and tools
+    def dynamics_terms(self, qpos=None, qvel=None, contact: bool = False):
+        """Mass matrix and zero-control ``qfrc_smooth`` at the given (or current) state.
+
+        Returns:
+            (M (nworld, nv_max, nv_max), f (nworld, nv_max)) torch copies; ``f = -qfrc_bias
+            - damping qd`` (plus the contact forces if ``contact``), MuJoCo's dof order.
+        """
+        def arr(x, default):
+            t = default if x is None else torch.as_tensor(x, dtype=self._torch_dtype)
+            return wp.from_torch(t.to(self._torch_dtype).contiguous())
+
+        qp = arr(qpos, self.qpos)
+        qv = arr(qvel, self.qvel)
+        M = wp.zeros((self.nworld, self.nv_max, self.nv_max), dtype=self._S)
+        f = wp.zeros((self.nworld, self.nv_max), dtype=self._S)
+        wp.launch(self._k.terms, dim=self.nworld, inputs=[self._model, qp, qv, int(contact)],
+                  outputs=[M, f], device=_DEVICE)
+        return wp.to_torch(M).clone(), wp.to_torch(f).clone()
+
+    def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
+        """Timing hook for benchmarks (see ``WarpSimulator.forward_backward``)."""
+        from casnet_warp.sim.autograd import rollout
+
+        fwd, bwd = [], []
+        for _ in range(max(1, int(repeats))):
+            c = ctrl_seq.detach().clone().requires_grad_(True)
+            t0 = time.perf_counter()
+            qpos, _ = rollout(self, c)
+            t1 = time.perf_counter()
+            qpos[-1].pow(2).sum().backward()
+            t2 = time.perf_counter()
+            fwd.append(t1 - t0)
+            bwd.append(t2 - t1)
+        return {
+            "forward_s": float(np.median(fwd)),
+            "backward_s": float(np.median(bwd)),
+            "world_steps": int(ctrl_seq.shape[0]) * self.frame_skip * self.nworld,
+        }
+
+    def close(self) -> None:
+        self._graph = None
+
+
+_VEC3 = ("frame_pos", "frame_axis", "seg", "body_com", "torso_com", "site_offset", "gravity")
+_FIELDS = (
+    "nh", "leg_n", "slot_dof", "frame_pos", "frame_rot", "frame_qk", "frame_qk2",
+    "frame_axis", "seg", "radius", "body_mass", "body_com", "body_inertia", "armature",
+    "frictionloss", "limited", "range_lo", "range_hi", "act_index", "ctrl_lo", "ctrl_hi",
+    "invweight0", "c_mass", "damping", "gear", "torso_mass", "torso_com", "torso_inertia",
+    "torso_radius", "torso_c_mass", "site_slot", "site_offset", "timestep", "gravity",
+    "lim_k", "lim_b", "fr_b", "c_k", "c_b", "c_mu", "c_soft", "c_enable",
+)
+
+__all__ = [
+    "CONTACT_SOFTNESS",
+    "LEGGED_PARAMETERS",
+    "LeggedWarpSimulator",
+    "contact_constants",
+    "is_legged",
+]
+
