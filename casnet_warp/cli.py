@@ -9,7 +9,7 @@ import os
 import sys
 
 # Subcommand modules, in the order `casnet-warp --help` lists them.
-COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify"]
+COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify", "experiment"]
 
 
 def build_parser() -> argparse.ArgumentParser:

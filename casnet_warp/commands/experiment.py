@@ -1,0 +1,76 @@
+"""``casnet-warp experiment``: reproduce one of the paper's experiments with one command.
+
+    casnet-warp experiment NAME [--out results/NAME] [--seeds 1 2 3] [--jobs 2] [--smoke]
+                           [--budget-scale X]
+    casnet-warp experiment --list
+
+NAME: ``reachers``, ``crawlers``, ``manipulators``, ``new-dof``, ``dov-sweep``. Rerunning the
+same command continues a study: finished jobs are skipped, an interrupted training job resumes
+from its checkpoint. Progress lines go to stderr and ``<out>/log.txt``; the results
+(results.csv, table.md, plots, meta.json) to ``--out``.
+
+This is the one place where the ``casnet_warp`` package reaches up into ``experiments`` (the
+layer above it): the CLI is the shared entry point, so the import is made inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "experiment",
+        help="reproduce one of the paper's experiments (reachers, crawlers, manipulators, "
+        "new-dof, dov-sweep)",
+        description="Run (or continue) one of the paper's studies: train every method and "
+        "seed, evaluate zero-shot, write results.csv, table.md (the paper's format, with its "
+        "numbers beside ours), plots and meta.json.",
+    )
+    p.add_argument("name", nargs="?", help="study name (see --list)")
+    p.add_argument("--list", action="store_true", help="list the studies and their budgets")
+    p.add_argument("--out", default=None, help="output directory (default results/NAME)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3],
+                   help="training seeds (default 1 2 3, the paper's)")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="worker processes, one core each (default 2)")
+    p.add_argument("--smoke", action="store_true",
+                   help="a few robots and tiny budgets (seconds; what the tests run)")
+    p.add_argument("--budget-scale", type=float, default=1.0,
+                   help="multiply every training budget (default 1; 2 gives the reacher study "
+                   "the paper's 3 M steps)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    import experiments
+    from casnet_warp.commands.train import quiet_backends
+
+    if args.list:
+        for name, what, budget in experiments.describe():
+            print(f"{name:<13} {what}  [{budget}]")
+        return 0
+    if not args.name:
+        raise ValueError("give a study name (casnet-warp experiment --list shows them)")
+    quiet_backends()
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    try:
+        out = experiments.run(args.name, out=args.out, seeds=args.seeds, smoke=args.smoke,
+                              jobs=args.jobs, budget_scale=args.budget_scale,
+                              progress=progress, argv=sys.argv)
+    except KeyboardInterrupt:
+        print("interrupted; rerun the same command to continue (finished jobs are kept, "
+              "training resumes from its last checkpoint)", file=sys.stderr)
+        return 130
+    except RuntimeError as exc:
+        print(f"casnet-warp experiment: {exc}", file=sys.stderr)
+        return 1
+    print((out / "table.md").read_text())
+    return 0

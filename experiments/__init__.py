@@ -1,0 +1,83 @@
+"""Reproductions of the CASNET paper's experiments, one command each.
+
+    >>> import experiments
+    >>> experiments.run("reachers", out="results/reachers", seeds=(1, 2, 3))   # -> Path
+    >>> experiments.run("dov-sweep", smoke=True, out="/tmp/sweep")              # seconds
+
+Studies (:mod:`experiments.studies`): ``reachers``, ``crawlers``, ``manipulators``,
+``new-dof``, ``dov-sweep``. Each is a list of jobs run in a pool of worker processes
+(:mod:`experiments.core`); finished jobs are skipped on a rerun and an interrupted training job
+resumes from its checkpoint, so rerunning the same command continues a study. The results
+(results.csv, table.md, plots, meta.json, log.txt) are written by the command itself.
+
+Layering: ``robots -> kinematics -> casnet_warp -> analysis -> experiments``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from experiments.core import Context, fmt_s, run_jobs
+from experiments.studies import STUDIES, default_out, describe
+
+__all__ = ["run", "STUDIES", "describe", "names"]
+
+
+def names() -> list[str]:
+    return list(STUDIES)
+
+
+def run(
+    name: str,
+    out: str | Path | None = None,
+    seeds: Sequence[int] = (1, 2, 3),
+    smoke: bool = False,
+    jobs: int = 2,
+    budget_scale: float = 1.0,
+    progress: Callable[[str], None] | None = None,
+    argv: Sequence[str] | None = None,
+) -> Path:
+    """Run (or continue) study ``name``; returns its output directory.
+
+    Args:
+        name: one of :func:`names`.
+        out: output directory (default ``results/<name>``).
+        seeds: training seeds (the paper: 1, 2, 3).
+        smoke: a few robots and tiny budgets (seconds; the test suite runs this).
+        jobs: worker processes (2 on the 2-core development machine).
+        budget_scale: multiply every training budget (2.0 gives the reacher study the paper's
+            3 M steps).
+        progress: called with each progress line (the log lines of ``<out>/log.txt``).
+        argv: the command line to record in meta.json (default ``sys.argv``).
+
+    Raises:
+        ValueError: unknown study or bad arguments.
+        RuntimeError: some jobs failed (the others are kept; rerun to retry).
+    """
+    if name not in STUDIES:
+        raise ValueError(f"unknown study {name!r}; choose from {', '.join(STUDIES)}")
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"seeds must be distinct integers >= 0, got {list(seeds)}")
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    if not (budget_scale > 0):
+        raise ValueError(f"budget_scale must be > 0, got {budget_scale}")
+    study = STUDIES[name]
+    ctx = Context(name=name, out=Path(out) if out is not None else default_out(name),
+                  seeds=seeds, smoke=bool(smoke), jobs=int(jobs),
+                  budget_scale=float(budget_scale), progress=progress,
+                  argv=list(argv) if argv is not None else [])
+    t0 = time.perf_counter()
+    ctx.log(f"study {name}: seeds {list(seeds)}, {'smoke, ' if smoke else ''}"
+            f"{jobs} workers, budget scale {budget_scale:g}, output {ctx.out}")
+    job_list = study.jobs(ctx)
+    results = run_jobs(ctx, job_list)
+    summary = study.report(ctx, job_list, results)
+    from experiments.report import write_meta
+
+    write_meta(ctx, job_list, results, t0, {"summary": summary})
+    ctx.log(f"study {name} finished in {fmt_s(time.perf_counter() - t0)}: {ctx.out}/table.md")
+    return ctx.out

@@ -1,0 +1,63 @@
+"""Training budgets of the studies (env steps summed over worlds, so runs are reproducible) and
+the measured throughput they were sized with.
+
+Throughput: steps per second of one training job while a second job runs beside it (the
+``--jobs 2`` setting) on the shared 2-core development machine, measured on 2026-12-13 with
+``TrainConfig(..., time_limit_s=60-90)`` runs of each method (steps/s after the warm-up; the
+``profile`` jobs of each study re-measure it and write it to meta.json):
+
+============  ==========================  ======  =======  ===========================
+family        robots x worlds             CASNET  HCP-I    Expert (batched test robots)
+============  ==========================  ======  =======  ===========================
+reacher       5 x 8 (Expert 10 x 8)       2,190   9,670    14,900
+crawler       19 x 2 (Expert 37 x 2)      154     810      280
+manipulator   240 x 1 (Expert 30 x 1)     8,350   (est.)   1,000
+============  ==========================  ======  =======  ===========================
+
+Projected wall time of each full study with 2 workers (3 seeds, longest jobs first; the
+evaluation adds a few minutes): reachers 2 M steps CASNET/HCP-I, 400 k per robot Expert:
+about 33 min; crawlers 300 k steps (1.5x the paper's 200 k), Expert 300k/19 per robot:
+about 1 h 50 min; manipulators 10 M steps (16x the paper's 625 k, which is 2.6 k steps per
+training robot), Expert the same steps per robot: about 1 h 25 min.
+
+Expert = one MLP per test robot (``casnet_warp.nn.baselines``: no parameter shared), all test
+robots of a seed trained in one batched run with the same steps per robot as CASNET gets per
+training robot.
+"""
+
+from __future__ import annotations
+
+__all__ = ["RATES", "BUDGETS", "estimate_s"]
+
+#: (family, policy) -> measured steps/s with two jobs side by side (module docstring).
+RATES: dict[tuple[str, str], float] = {
+    ("reacher", "casnet"): 2190.0,
+    ("reacher", "hcp_i"): 9670.0,
+    ("reacher", "expert"): 14900.0,
+    ("crawler", "casnet"): 154.0,
+    ("crawler", "hcp_i"): 810.0,
+    ("crawler", "expert"): 280.0,
+    ("manipulator", "casnet"): 8350.0,
+    ("manipulator", "hcp_i"): 12000.0,
+    ("manipulator", "expert"): 1000.0,
+}
+
+#: Full-study settings per family: total steps of CASNET/HCP-I, worlds per robot, eval
+#: episodes per robot.
+BUDGETS: dict[str, dict] = {
+    "reacher": {"steps": 2_000_000, "worlds": 8, "episodes": 20},
+    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10},
+    "manipulator": {"steps": 10_000_000, "worlds": 1, "episodes": 10},
+}
+
+#: Smoke settings: a few robots, a tiny budget.
+SMOKE: dict[str, dict] = {
+    "reacher": {"steps": 1200, "worlds": 2, "episodes": 2},
+    "crawler": {"steps": 300, "worlds": 1, "episodes": 1},
+    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2},
+}
+
+
+def estimate_s(family: str, policy: str, steps: int) -> float:
+    """Seconds a job of ``steps`` env steps should take (for scheduling and the ETA)."""
+    return float(steps) / RATES.get((family, policy), 1000.0) + 20.0

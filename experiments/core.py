@@ -1,0 +1,313 @@
+"""The study runner: a study is a list of jobs; jobs run in a pool of worker processes, each
+finished job leaves ``<out>/jobs/<key>.json`` and is skipped on a rerun.
+
+Layout of a study's output directory::
+
+    <out>/runs/<key>/       run directories of the training jobs (api.train's contract;
+                            interrupted jobs resume from their checkpoint)
+    <out>/jobs/<key>.json   one per finished job: its evaluation results and timings
+    <out>/log.txt           progress lines (also sent to the progress callback)
+    <out>/results.csv, table.md, *.png, meta.json   written by the study's report step
+
+Jobs are plain data (:class:`Job`: a kind, JSON-able parameters, dependencies), so the worker
+processes (``spawn``: Warp and torch do not survive ``fork`` reliably) get them by value, and
+a job's parameters are what ``meta.json`` records. A job may depend on others (a retraining on
+its base run); the scheduler starts a job when its dependencies are done, longest first.
+
+Progress from the workers (training steps, returns) travels through a queue to the parent,
+which writes it to ``log.txt`` and hands it to ``progress`` (the CLI prints it; the library
+does not).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import platform
+import queue
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
+           "write_json", "fmt_s"]
+
+ProgressFn = Callable[[str], None]
+
+
+@dataclass
+class Job:
+    """One unit of work of a study.
+
+    Attributes:
+        key: unique name inside the study, e.g. ``"casnet-s1"``; the run directory is
+            ``<out>/runs/<key>`` and the result ``<out>/jobs/<key>.json``.
+        kind: ``"train_eval"``, ``"random"``, ``"retrain"`` or ``"eval"`` (see
+            :mod:`experiments.jobs`).
+        params: JSON-able parameters of that kind.
+        deps: keys of jobs that must finish first.
+        cost_s: estimated seconds on one core of the development machine (scheduling order
+            and the ETA; from the measured throughput in :mod:`experiments.budgets`).
+        label: short description for the log.
+    """
+
+    key: str
+    kind: str
+    params: dict
+    deps: tuple[str, ...] = ()
+    cost_s: float = 60.0
+    label: str = ""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class Context:
+    """Where and how a study runs (the arguments of :func:`experiments.run`)."""
+
+    name: str
+    out: Path
+    seeds: tuple[int, ...]
+    smoke: bool = False
+    jobs: int = 2
+    budget_scale: float = 1.0
+    progress: ProgressFn | None = None
+    argv: list[str] = field(default_factory=list)
+
+    def log(self, msg: str) -> None:
+        line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {msg}"
+        self.out.mkdir(parents=True, exist_ok=True)
+        with open(self.out / "log.txt", "a") as f:
+            f.write(line + "\n")
+        if self.progress is not None:
+            self.progress(line)
+
+    def run_dir(self, key: str) -> Path:
+        return self.out / "runs" / key
+
+
+def fmt_s(s: float) -> str:
+    """Seconds as ``1h02m``, ``3m05s`` or ``12s``."""
+    s = max(0.0, float(s))
+    if s >= 3600:
+        return f"{int(s // 3600)}h{int(s % 3600 // 60):02d}m"
+    if s >= 60:
+        return f"{int(s // 60)}m{int(s % 60):02d}s"
+    return f"{s:.0f}s"
+
+
+def write_json(path: Path, doc: Any) -> Path:
+    """Write JSON atomically (a job killed mid-write leaves no half file behind)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def job_path(out: Path, key: str) -> Path:
+    return out / "jobs" / f"{key}.json"
+
+
+def read_job(out: Path, key: str) -> dict | None:
+    """The result of a finished job, or None if it has not finished."""
+    p = job_path(out, key)
+    if not p.is_file():
+        return None
+    try:
+        doc = json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return None
+    return doc if doc.get("status") == "done" else None
+
+
+def versions() -> dict[str, str]:
+    """Versions of the packages the results depend on."""
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for pkg in ("casnet-warp", "torch", "warp-lang", "mujoco", "mujoco-warp", "numpy",
+                "pytorch-kinematics", "gymnasium"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def git_commit(repo: Path | None = None) -> str | None:
+    """The repository's HEAD commit (with ``+dirty`` when tracked files differ), or None."""
+    root = repo or Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], check=True,
+                              capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], check=True, capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
+# ----------------------------------------------------------------------------------------------
+# Worker side
+
+
+def _worker_init() -> None:
+    # One core per job: the networks are small and the simulators single-threaded, so two jobs
+    # fill the two cores; more threads per job only contend (casnet_warp.config, threads).
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # already set in this process
+        pass
+    try:
+        import warp as wp
+
+        wp.config.log_level = max(int(getattr(wp.config, "log_level", 0)),
+                                  int(getattr(wp, "LOG_WARNING", 30)))
+    except ImportError:  # pragma: no cover - warp is a dependency
+        pass
+
+
+def _execute(job: dict, out: str, q: Any) -> dict:
+    """Run one job in a worker process; returns its result document (also written to disk)."""
+    from experiments import jobs as job_kinds
+
+    _worker_init()
+    outp = Path(out)
+    t0 = time.perf_counter()
+
+    def note(msg: str) -> None:
+        if q is not None:
+            try:
+                q.put_nowait(f"  {job['key']}: {msg}")
+            except Exception:  # noqa: BLE001 - a full or closed queue must not stop training
+                pass
+
+    result = job_kinds.KINDS[job["kind"]](job, outp, note)
+    doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
+           "wall_s": time.perf_counter() - t0, **result}
+    write_json(job_path(outp, job["key"]), doc)
+    return doc
+
+
+# ----------------------------------------------------------------------------------------------
+# Parent side
+
+
+def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
+    """Run every job not yet finished, ``ctx.jobs`` at a time; returns key -> result.
+
+    Raises RuntimeError naming the failed jobs (after letting the others finish)."""
+    keys = [j.key for j in job_list]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"duplicate job keys: {sorted({k for k in keys if keys.count(k) > 1})}")
+    by_key = {j.key: j for j in job_list}
+    for j in job_list:
+        missing = [d for d in j.deps if d not in by_key]
+        if missing:
+            raise ValueError(f"job {j.key} depends on unknown jobs {missing}")
+    results: dict[str, dict] = {}
+    for j in job_list:
+        r = read_job(ctx.out, j.key)
+        if r is not None:
+            results[j.key] = r
+    n = len(job_list)
+    todo = [j for j in job_list if j.key not in results]
+    if results:
+        ctx.log(f"{len(results)}/{n} jobs already finished, skipped: {', '.join(results)}")
+    if not todo:
+        return results
+    total_cost = sum(j.cost_s for j in todo)
+    ctx.log(f"running {len(todo)} jobs with {ctx.jobs} workers; estimated "
+            f"{fmt_s(total_cost / max(1, min(ctx.jobs, len(todo))))}")
+    t_start = time.perf_counter()
+    failed: dict[str, str] = {}
+    pending = sorted(todo, key=lambda j: -j.cost_s)
+    running: dict[cf.Future, tuple[Job, float]] = {}
+    done_cost = est_done = 0.0
+    started = len(results)
+    mpctx = mp.get_context("spawn")
+    with mpctx.Manager() as manager:
+        q = manager.Queue()
+        with cf.ProcessPoolExecutor(max_workers=ctx.jobs, mp_context=mpctx) as pool:
+            while pending or running:
+                ready = [j for j in pending if all(d in results for d in j.deps)]
+                blocked = [j for j in pending if any(d in failed for d in j.deps)]
+                for j in blocked:
+                    pending.remove(j)
+                    failed[j.key] = "a job it depends on failed"
+                for j in ready:
+                    if len(running) >= ctx.jobs:
+                        break
+                    pending.remove(j)
+                    fut = pool.submit(_execute, j.to_dict(), str(ctx.out), q)
+                    running[fut] = (j, time.perf_counter())
+                    started += 1
+                    ctx.log(f"[job {started}/{n}] start {j.key}: {j.label or j.kind} "
+                            f"(estimated {fmt_s(j.cost_s)})")
+                if not running:
+                    if pending:  # nothing ready and nothing running: unmet dependencies
+                        for j in pending:
+                            failed[j.key] = "dependencies never finished"
+                        pending = []
+                    break
+                finished, _ = cf.wait(list(running), timeout=1.0,
+                                      return_when=cf.FIRST_COMPLETED)
+                _drain(q, ctx)
+                for fut in finished:
+                    j, t0 = running.pop(fut)
+                    dt = time.perf_counter() - t0
+                    try:
+                        results[j.key] = {**fut.result(), "_ran_now": True}
+                    except Exception as exc:  # noqa: BLE001 - report every failure at the end
+                        failed[j.key] = f"{type(exc).__name__}: {exc}"
+                        ctx.log(f"FAILED {j.key} after {fmt_s(dt)}: {failed[j.key]}")
+                        continue
+                    done_cost += j.cost_s
+                    est_done += dt
+                    left = sum(x.cost_s for x in pending) + sum(
+                        max(0.0, x.cost_s - (time.perf_counter() - t)) for x, t in
+                        running.values())
+                    speed = est_done / done_cost if done_cost else 1.0
+                    eta = left * speed / max(1, min(ctx.jobs, len(pending) + len(running)))
+                    ctx.log(f"[{len(results)}/{n} done] {j.key} in {fmt_s(dt)}; elapsed "
+                            f"{fmt_s(time.perf_counter() - t_start)}, ETA {fmt_s(eta)}")
+            _drain(q, ctx)
+    if failed:
+        raise RuntimeError("jobs failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
+    return results
+
+
+def _drain(q: Any, ctx: Context) -> None:
+    while True:
+        try:
+            msg = q.get_nowait()
+        except (queue.Empty, EOFError, OSError):
+            return
+        ctx.log(msg)
+
+
+def command_line(argv: Sequence[str] | None = None) -> str:
+    """The command as typed (``casnet-warp experiment ...``), for meta.json."""
+    import shlex
+
+    args = list(sys.argv if argv is None else argv)
+    if args and Path(args[0]).name in ("casnet-warp", "cli.py", "__main__.py"):
+        args[0] = "casnet-warp"
+    return " ".join(shlex.quote(a) for a in args)

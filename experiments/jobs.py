@@ -1,0 +1,282 @@
+"""What a job does, by kind. Each function runs in a worker process and returns the JSON-able
+part of the job's result document (``experiments.core`` adds status, key, params, wall time).
+
+Kinds:
+
+- ``train_eval``: ``casnet_warp.api.train`` (resumed from the run directory's checkpoint when
+  one is there), then evaluation on the study's robot lists.
+- ``random``: the random policy (``casnet_warp.api.evaluate_random``) on the same episodes.
+- ``eval``: evaluate the run of a finished job (or of another study) on more robots.
+- ``retrain``: continue a trained CASNET on other robots (the new-DOF study): the networks and
+  the observation normaliser of the base run, a fresh optimiser, a new run directory.
+- ``link``: take a finished job of another study (same configuration) instead of training
+  again.
+- ``profile``: where the time of a few training iterations goes (:mod:`experiments.timing`).
+
+Robot lists (``"robots"`` in an evaluation entry) hold registered names, split names, or
+``{"widened": {"family", "percent", "n", "seed"[, "max_dof"]}}`` for robots drawn by
+:func:`robots.ood.widened` (the first ``n`` with at most ``max_dof`` DOF).
+``"per_dof_episodes": N`` splits the robots by DOF and gives each
+DOF N episodes in all (at least one per robot), the paper's "100 episodes per DOF".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+__all__ = ["KINDS", "resolve_robot_list"]
+
+Note = Callable[[str], None]
+#: Seconds between progress lines of a training job.
+NOTE_EVERY_S = 60.0
+
+
+def resolve_robot_list(items: list) -> list:
+    """Names and split names as they are; widened-robot specs as Robot objects."""
+    from robots.ood import widened
+
+    out: list = []
+    for it in items:
+        if isinstance(it, dict) and "widened" in it:
+            w = it["widened"]
+            n, cap = int(w["n"]), w.get("max_dof")
+            k = n
+            while True:
+                # A longer list starts with the shorter one, so the first n that pass the DOF
+                # cap do not depend on how many were drawn.
+                rs = widened(w["family"], float(w["percent"]), k, int(w["seed"]))
+                keep = [r for r in rs if cap is None or r.dof <= int(cap)]
+                if len(keep) >= n or k > 100 * n:
+                    break
+                k *= 2
+            out += keep[:n]
+        else:
+            out.append(it)
+    return out
+
+
+def _progress(note: Note, what: str) -> Callable:
+    last = [0.0]
+    t0 = time.perf_counter()
+
+    def fn(p) -> None:
+        now = time.perf_counter()
+        if p.phase != "train" or (now - last[0] < NOTE_EVERY_S and p.done < p.total):
+            return
+        last[0] = now
+        ret = (p.metrics or {}).get("rollout/ep_return_mean")
+        succ = (p.metrics or {}).get("rollout/success_rate")
+        extra = f", return {ret:.1f}" if ret is not None else ""
+        extra += f", success {succ:.2f}" if succ is not None else ""
+        rate = p.done / max(now - t0, 1e-9)
+        note(f"{what} {p.done:,}/{p.total:,} steps ({100 * p.done / max(p.total, 1):.0f}%)"
+             f"{extra}, {rate:,.0f} steps/s in this session")
+
+    return fn
+
+
+def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None) -> dict:
+    """Evaluate ``run_dir`` (or the random policy of ``random_cfg``) on each entry; returns
+    tag -> EvalResults dict (robots of all calls of the entry concatenated)."""
+    from casnet_warp.api import evaluate, evaluate_random
+
+    out = {}
+    for e in entries:
+        robots = resolve_robot_list(list(e["robots"]))
+        groups: list[tuple[list, int]]
+        if e.get("per_dof_episodes"):
+            from robots import registry
+
+            def dof(r):
+                return r.dof if not isinstance(r, str) else registry.get(r).dof
+
+            by: dict[int, list] = {}
+            for r in robots:
+                by.setdefault(dof(r), []).append(r)
+            groups = [(rs, max(1, math.ceil(int(e["per_dof_episodes"]) / len(rs))))
+                      for _, rs in sorted(by.items())]
+        else:
+            groups = [(robots, int(e["episodes"]))]
+        merged = None
+        for rs, episodes in groups:
+            if random_cfg is not None:
+                res = evaluate_random(random_cfg, rs, episodes=episodes, seed=int(e["seed"]))
+            else:
+                res = evaluate(run_dir, rs, episodes=episodes, seed=int(e["seed"]))
+            d = res.to_dict()
+            d["episodes_per_robot"] = {r["robot"]: episodes for r in d["robots"]}
+            if merged is None:
+                merged = d
+            else:
+                merged["robots"] += d["robots"]
+                merged["episodes_per_robot"].update(d["episodes_per_robot"])
+        out[e["tag"]] = merged
+        note(f"evaluated {e['tag']}: {len(robots)} robots")
+    return out
+
+
+def _train_eval(job: dict, out: Path, note: Note) -> dict:
+    from casnet_warp.api import train
+    from casnet_warp.config import TrainConfig
+
+    p = job["params"]
+    run_dir = out / "runs" / job["key"]
+    cfg = TrainConfig.from_dict({**p["config"], "out": str(run_dir)})
+    resumed_from = _checkpoint_step(run_dir)
+    if resumed_from is not None:
+        note(f"resuming from its checkpoint at step {resumed_from:,}")
+    t0 = time.perf_counter()
+    train(cfg.replace(eval_splits=()), resume=True, progress_fn=_progress(note, "train"))
+    train_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    evals = _evaluate(run_dir, p.get("eval", []), note)
+    return {"run_dir": str(run_dir), "train_s": train_s, "eval_s": time.perf_counter() - t1,
+            "steps": _checkpoint_step(run_dir), "resumed_from": resumed_from, "evals": evals,
+            "train_wall_total_s": _progress_elapsed(run_dir)}
+
+
+def _checkpoint_step(run_dir: Path) -> int | None:
+    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.api import CHECKPOINT_DIR
+
+    m = run_dir / CHECKPOINT_DIR / MANIFEST
+    if not m.is_file():
+        return None
+    try:
+        return int(json.loads(m.read_text())["counters"]["num_steps"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _progress_elapsed(run_dir: Path) -> float | None:
+    """Training wall time summed over sessions (progress.csv's last time/elapsed_s)."""
+    import csv
+
+    p = run_dir / "progress.csv"
+    if not p.is_file():
+        return None
+    with open(p, newline="") as f:
+        rows = list(csv.DictReader(f))
+    try:
+        return float(rows[-1]["time/elapsed_s"]) if rows else None
+    except (KeyError, ValueError):
+        return None
+
+
+def _random(job: dict, out: Path, note: Note) -> dict:
+    from casnet_warp.config import TrainConfig
+
+    p = job["params"]
+    cfg = TrainConfig.from_dict({**p["config"], "out": str(out / "runs" / job["key"])})
+    t0 = time.perf_counter()
+    evals = _evaluate(Path(cfg.out), p["eval"], note, random_cfg=cfg)
+    return {"eval_s": time.perf_counter() - t0, "evals": evals}
+
+
+def _dep_run_dir(out: Path, key: str) -> Path:
+    from experiments.core import read_job
+
+    doc = read_job(out, key)
+    if doc is None or not doc.get("run_dir"):
+        raise RuntimeError(f"job {key} has not finished (no run directory to use)")
+    return Path(doc["run_dir"])
+
+
+def _eval(job: dict, out: Path, note: Note) -> dict:
+    p = job["params"]
+    run_dir = _dep_run_dir(out, p["run_job"])
+    t0 = time.perf_counter()
+    evals = _evaluate(run_dir, p["eval"], note)
+    return {"run_dir": str(run_dir), "eval_s": time.perf_counter() - t0, "evals": evals}
+
+
+def _link(job: dict, out: Path, note: Note) -> dict:
+    src = Path(job["params"]["source"])
+    doc = json.loads(src.read_text())
+    if doc.get("status") != "done":
+        raise RuntimeError(f"{src} is not a finished job")
+    note(f"reusing {src} (same configuration, trained by another study)")
+    keep = {k: v for k, v in doc.items() if k not in ("status", "key", "kind", "params", "wall_s")}
+    return {**keep, "linked_from": str(src)}
+
+
+def _retrain(job: dict, out: Path, note: Note) -> dict:
+    """Continue the base run's CASNET on ``params["robots"]`` for ``params["steps"]`` steps."""
+    import torch
+
+    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.api import CHECKPOINT_DIR, Progress, load_algorithm, load_run_config
+    from casnet_warp.api import make_env as api_make_env
+
+    p = job["params"]
+    base = _dep_run_dir(out, p["base_job"])
+    run_dir = out / "runs" / job["key"]
+    base_cfg = load_run_config(base)
+    if base_cfg.policy != "casnet":
+        raise ValueError(f"retraining needs a CASNET run; {base} holds {base_cfg.method}")
+    robots = tuple(p["robots"])
+    cfg = base_cfg.replace(robots=robots, out=str(run_dir), total_steps=int(p["steps"]),
+                           worlds_per_robot=int(p["worlds"]), eval_splits=(), time_limit_s=None)
+    ckpt = run_dir / CHECKPOINT_DIR
+    t0 = time.perf_counter()
+    resumed_from = _checkpoint_step(run_dir)
+    torch.set_num_threads(cfg.threads)
+    env = api_make_env(cfg, robots, cfg.worlds_per_robot)
+    try:
+        if (ckpt / MANIFEST).is_file():
+            note(f"resuming the retraining at step {resumed_from:,}")
+            algo = load_algorithm(run_dir, env=env)
+        else:
+            from casnet_warp.algos.ppo import PPO
+
+            if base_cfg.algo != "ppo":
+                raise ValueError("retraining is implemented for PPO runs")
+            old = load_algorithm(base)
+            torch.manual_seed(cfg.seed)
+            algo = PPO(env, "casnet", cfg.net, cfg.algo_config(), cfg.seed, None)
+            algo.policy.load_state_dict(old.policy.state_dict())
+            algo.value.load_state_dict(old.value.state_dict())
+            algo.normalizer.load(old.normalizer.state())
+            run_dir.mkdir(parents=True, exist_ok=True)
+            cfg.resolved().save(run_dir / "config.json")
+        prog = _progress(note, "retrain")
+        algo.learn(int(p["steps"]),
+                   callback=lambda s, m: prog(Progress("train", s, int(p["steps"]), m)),
+                   checkpoint_dir=ckpt, checkpoint_every=cfg.checkpoint_every)
+        algo.save(ckpt)
+    finally:
+        env.close()
+    train_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    evals = _evaluate(run_dir, p["eval"], note)
+    return {"run_dir": str(run_dir), "base_run": str(base), "train_s": train_s,
+            "eval_s": time.perf_counter() - t1, "steps": _checkpoint_step(run_dir),
+            "steps_asked": int(p["steps"]), "resumed_from": resumed_from, "evals": evals}
+
+
+def _profile(job: dict, out: Path, note: Note) -> dict:
+    from experiments.timing import profile_training
+
+    p = job["params"]
+    tmp = out / "runs" / job["key"]
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    res = profile_training(p["config"], iterations=int(p["iterations"]))
+    note(f"profiled {res['iterations']} iterations: " + ", ".join(
+        f"{k} {v:.0%}" for k, v in res["fractions"].items()))
+    return {"breakdown": res}
+
+
+KINDS: dict[str, Callable[[dict, Path, Note], dict]] = {
+    "train_eval": _train_eval,
+    "random": _random,
+    "eval": _eval,
+    "retrain": _retrain,
+    "link": _link,
+    "profile": _profile,
+}

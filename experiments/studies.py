@@ -1,0 +1,649 @@
+"""The five studies of the paper's experiments section, each a list of jobs and a report step.
+
+- ``reachers``: PPO; CASNET and HCP-I trained on the 5 training reachers, Expert = one MLP per
+  test reacher trained on that robot alone; zero-shot on the 10 test reachers (Table
+  "Performance comparison: Reacher domain").
+- ``crawlers``: SAC; 19 training crawlers, 37 test crawlers, rows grouped by DOV group
+  (Hexapod-v1x ... Quadruped-v5x) as the paper's crawler table.
+- ``manipulators``: DDPG+HER; 240 training arms, success ratio per DOF group (5x, 6x, 7x) on
+  the 30 held-out arms.
+- ``new-dof``: CASNET on the three 6-DOF reachers zero-shot, then retrained on Reacher-v60
+  alone with 1.5 % of the original training steps; change on the 15 earlier reachers
+  (retraining loss), all as percent of expert performance (0 % = random policy).
+- ``dov-sweep``: reacher DOV limits widened 0-100 % in 25 % steps, 30 new robots per step,
+  100 episodes per DOF; CASNET vs HCP-I as percent of expert performance.
+
+Budgets and the throughput they were sized with: :mod:`experiments.budgets`. The new-DOF and
+DOV-sweep studies reuse the reachers study's finished runs when it sits beside them
+(``<out>/../reachers``) with the same configuration (``link`` jobs), else train their own.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from experiments import budgets, paper
+from experiments.core import Context, Job, fmt_s, read_job
+from experiments.report import (
+    bar_png,
+    eval_rows,
+    fmt_stat,
+    row_stats,
+    same_ranking,
+    write_csv,
+)
+
+__all__ = ["STUDIES", "Study"]
+
+METHOD = {"casnet": "CASNET", "hcp_i": "HCP-I", "expert": "Expert"}
+EVAL_SEED = 12345
+#: DOV-sweep levels (percent widening of the training limits) and robots per level.
+SWEEP_LEVELS = (0.0, 25.0, 50.0, 75.0, 100.0)
+SWEEP_ROBOTS = 30
+SWEEP_EPISODES_PER_DOF = 100
+SWEEP_SEED = 2024
+#: Retraining budget of the new-DOF study, percent of the base run's steps (the paper's 1.5 %).
+RETRAIN_PCT = paper.RETRAINING_DATA_PCT
+RETRAIN_ROBOT = "Reacher-v60"
+
+
+@dataclass
+class Setup:
+    """Sizes of one family's runs in a study (full or smoke)."""
+
+    family: str
+    train: list[str]
+    test: list[str]
+    ood: list[str]
+    steps: int
+    worlds: int
+    episodes: int
+    task: dict
+    hparams: dict
+    checkpoint_every: int
+
+    def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
+        return {
+            "family": self.family, "policy": policy, "seed": int(seed), "robots": list(robots),
+            "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
+            "hparams": dict(self.hparams), "checkpoint_every": self.checkpoint_every,
+            "log_formats": ["csv"], "eval_splits": [], "save_representations": False,
+            "eval_seed": EVAL_SEED,
+        }
+
+
+def setup(family: str, ctx: Context) -> Setup:
+    from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
+    from robots import registry
+
+    full = budgets.SMOKE[family] if ctx.smoke else budgets.BUDGETS[family]
+    steps = max(1, int(round(full["steps"] * ctx.budget_scale)))
+    names = {s: registry.names(family, s) for s in ("train", "test", "ood")}
+    task: dict = {}
+    hp: dict = {}
+    if family == "reacher":
+        hp = dict(QUICKSTART_HPARAMS)
+        ckpt = 20
+    elif family == "crawler":
+        ckpt = 50
+    else:
+        ckpt = 200
+    if ctx.smoke:
+        ckpt = 1
+        if family == "reacher":
+            names = {"train": ["Reacher-v10", "Reacher-v20"],
+                     "test": ["Reacher-v11", "Reacher-v21"], "ood": ["Reacher-v60"]}
+            task, hp = {"max_steps": 30}, {**hp, "n_steps": 30}
+        elif family == "crawler":
+            names = {"train": ["Quadruped-v10", "Hexapod-v16"],
+                     "test": ["Quadruped-v12", "Hexapod-v12"], "ood": []}
+            task = {"max_steps": 20}
+            hp = {"learning_starts": 8, "batch_size": 8, "steps_per_iteration": 5}
+        else:
+            names = {"train": ["Manipulator-v5-00", "Manipulator-v7-00"],
+                     "test": ["Manipulator-v5-80", "Manipulator-v7-80"], "ood": []}
+            task = {"max_steps": 10}
+            hp = {"episode_steps": 10, "updates_per_episode": 2, "batch_size": 16}
+    return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
+                 full["episodes"], task, hp, ckpt)
+
+
+def _ev(tag: str, robots: list, episodes: int) -> dict:
+    return {"tag": tag, "robots": list(robots), "episodes": int(episodes), "seed": EVAL_SEED}
+
+
+def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str], steps: int,
+               evals: list[dict], key: str | None = None, reuse: str | None = None) -> Job:
+    key = key or f"{policy}-s{seed}"
+    cfg = su.config(policy, seed, robots, steps)
+    job = Job(key, "train_eval", {"config": cfg, "eval": evals},
+              cost_s=budgets.estimate_s(su.family, policy, steps),
+              label=f"{METHOD[policy]} seed {seed}, {len(robots)} {su.family}s, {steps:,} steps")
+    if reuse:
+        src = ctx.out.parent / reuse
+        doc = read_job(src, key)
+        if doc is not None and doc.get("params") == job.params:
+            return Job(key, "link", {"source": str(src / "jobs" / f"{key}.json")}, cost_s=1.0,
+                       label=f"{job.label} (from {reuse})")
+    return job
+
+
+def _profile_jobs(ctx: Context, su: Setup, policies: list[tuple[str, list[str], int]]) -> list:
+    """One ``profile`` job per method (seed 1): where a training iteration's time goes."""
+    out = []
+    for policy, robots, steps in policies:
+        cfg = su.config(policy, ctx.seeds[0], robots, steps)
+        out.append(Job(f"profile-{policy}", "profile",
+                       {"config": cfg, "iterations": 1 if ctx.smoke else 3}, cost_s=30.0,
+                       label=f"time breakdown of {METHOD[policy]}"))
+    return out
+
+
+def _breakdowns(results: Mapping[str, dict]) -> dict:
+    return {k.removeprefix("profile-"): r["breakdown"] for k, r in results.items()
+            if k.startswith("profile-") and "breakdown" in r}
+
+
+def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
+    if not bd:
+        return []
+    from experiments.timing import PARTS
+
+    lines = ["", "**Where the training time goes** (a few iterations of each method, "
+             "`experiments/timing.py`; share of wall time):", "",
+             "| method | env steps/s | " + " | ".join(PARTS) + " |",
+             "|---|---:|" + "---:|" * len(PARTS)]
+    for pol, b in bd.items():
+        lines.append(f"| {METHOD.get(pol, pol)} | {b['steps_per_s']:,.0f} | "
+                     + " | ".join(f"{100 * b['fractions'][p]:.0f} %" for p in PARTS) + " |")
+    return lines
+
+
+def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None) -> list[str]:
+    from experiments.core import command_line
+
+    lines = [f"# {title}", "",
+             f"Written by `{command_line(ctx.argv or None)}` (seeds "
+             f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
+             "`meta.json` has the package versions, commit and wall time of every job, "
+             "`log.txt` the progress, `results.csv` every (method, seed, robot).", "",
+             f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} worlds per "
+             f"robot), Expert the same steps per robot; {su.episodes} evaluation episodes per "
+             f"robot (seed {EVAL_SEED}, the same goals for every method)."]
+    return lines + (extra or [])
+
+
+# ----------------------------------------------------------------------------------------------
+# Study objects
+
+
+@dataclass
+class Study:
+    name: str
+    summary: str
+    budget: str
+    jobs: Callable[[Context], list[Job]]
+    report: Callable[[Context, list[Job], dict[str, dict]], dict]
+
+
+def _comparison_jobs(ctx: Context, su: Setup, test_tags: bool = True) -> list[Job]:
+    jobs: list[Job] = []
+    per_robot = su.steps / max(1, len(su.train))
+    exp_steps = max(1, int(round(per_robot * len(su.test))))
+    for seed in ctx.seeds:
+        evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
+        if su.ood:
+            evals_c.append(_ev("ood", su.ood, su.episodes))
+        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps, evals_c))
+        jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c[:2]))
+        jobs.append(_train_job(ctx, su, "expert", seed, su.test, exp_steps,
+                               [_ev("test", su.test, su.episodes)]))
+    tags = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
+    if su.ood:
+        tags.append(_ev("ood", su.ood, su.episodes))
+    jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
+                                         "eval": tags}, cost_s=30.0,
+                    label="random policy on the same episodes"))
+    jobs += _profile_jobs(ctx, su, [("casnet", su.train, su.steps), ("hcp_i", su.train, su.steps),
+                                    ("expert", su.test, exp_steps)])
+    return jobs
+
+
+def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
+    rows = []
+    for key, r in results.items():
+        if "evals" not in r:
+            continue
+        if key == "random" or key.startswith("random"):
+            method, seed = "Random", None
+        else:
+            pol, _, s = key.rpartition("-s")
+            method = METHOD.get(pol.split("-")[0], pol)
+            seed = int(s) if s.isdigit() else None
+        for tag, ev in r["evals"].items():
+            split = tag if tag in ("train", "test", "ood") else None
+            rows += eval_rows(ctx.name, method, seed, tag, ev, split)
+    return rows
+
+
+def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
+                 paper_rows: Mapping[str, Mapping[str, tuple[float, float]]], value: str,
+                 decimals: int, label: str) -> tuple[list[str], dict]:
+    methods = ["Expert", "CASNET", "HCP-I"]
+    stats, totals = {}, {}
+    for m in methods + ["Random"]:
+        sel = [r for r in rows if r["method"] == m and r["tag"] == "test"]
+        stats[m], totals[m] = row_stats(sel, row_key, value, order)
+    lines = [f"| {label} | Expert | CASNET | HCP-I | Random | paper Expert | paper CASNET | "
+             "paper HCP-I | agrees? (ranking of the three) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    agree = {}
+    for name in order + ["Cumulative"]:
+        ours = {m: (totals[m] if name == "Cumulative" else stats[m].get(name)) for m in methods}
+        rnd = totals["Random"] if name == "Cumulative" else stats["Random"].get(name)
+        pp = paper_rows.get(name, {})
+        verdict = same_ranking({m: (s.mean if s is not None else None) for m, s in ours.items()},
+                               {m: v[0] for m, v in pp.items()}, decimals) if pp else ""
+        agree[name] = verdict
+        nm = f"**{name}**" if name == "Cumulative" else name
+        lines.append(f"| {nm} | " + " | ".join(fmt_stat(ours[m], decimals) for m in methods)
+                     + f" | {fmt_stat(rnd, decimals)} | "
+                     + " | ".join(fmt_stat(pp.get(m), decimals) for m in methods)
+                     + f" | {verdict} |")
+    return lines, {"stats": stats, "totals": totals, "agrees": agree}
+
+
+def _write_common(ctx: Context, rows: list[dict], md: list[str]) -> None:
+    write_csv(ctx.out / "results.csv", rows)
+    (ctx.out / "table.md").write_text("\n".join(md) + "\n")
+
+
+# -- reachers ------------------------------------------------------------------------------------
+
+
+def _reachers_jobs(ctx: Context) -> list[Job]:
+    return _comparison_jobs(ctx, setup("reacher", ctx))
+
+
+def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
+    su = setup("reacher", ctx)
+    rows = _rows(ctx, results)
+    order = [r for r in paper.REACHERS if r != "Cumulative" and r in su.test] or su.test
+    table, info = _paper_table(ctx, rows, "robot", order, paper.REACHERS, "mean_return", 1,
+                               "Robot")
+    md = _header(ctx, "Reachers (PPO): CASNET vs HCP-I vs Expert, zero-shot on the test "
+                 "reachers", su)
+    md += ["", "Average return ± std over seeds of each seed's mean return (the paper's "
+           "format; Expert: one MLP per test robot trained on that robot alone; CASNET and "
+           "HCP-I never saw these robots; the reward scale is ours, so compare rankings, not "
+           "values):", ""] + table
+    # CASNET on its training robots and the 6-DOF reachers (no HCP-I: it cannot act for 6).
+    extra = []
+    for tag in ("train", "ood"):
+        sel = [r for r in rows if r["tag"] == tag and r["method"] in ("CASNET", "HCP-I",
+                                                                       "Random")]
+        if not sel:
+            continue
+        st = {m: row_stats([r for r in sel if r["method"] == m], "robot")[0]
+              for m in ("CASNET", "HCP-I", "Random")}
+        names = sorted({r["robot"] for r in sel})
+        extra += ["", f"{'Training' if tag == 'train' else '6-DOF (never seen)'} reachers:", "",
+                  "| Robot | CASNET | HCP-I | Random |", "|---|---:|---:|---:|"]
+        extra += [f"| {n} | " + " | ".join(fmt_stat(st[m].get(n)) for m in st) + " |"
+                  for n in names]
+    md += extra + _breakdown_md(_breakdowns(results)) + ["", "![](returns.png)"]
+    _write_common(ctx, rows, md)
+    (ctx.out / "returns.png").write_bytes(bar_png(
+        order, ["Expert", "CASNET", "HCP-I", "Random"], info["stats"], "average return",
+        "Test reachers (zero-shot for CASNET and HCP-I)"))
+    return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
+
+
+# -- crawlers / manipulators ------------------------------------------------------------------
+
+
+def _group_order(family: str, names: list[str]) -> list[str]:
+    from robots import registry
+
+    groups = []
+    for n in names:
+        g = registry.get(n).tags.get("dov_group")
+        if g not in groups:
+            groups.append(g)
+    ref = list(paper.CRAWLERS if family == "crawler" else paper.MANIPULATORS)
+    return sorted(groups, key=lambda g: ref.index(g) if g in ref else len(ref))
+
+
+def _grouped_report(family: str, title: str, value: str, decimals: int, paper_rows: dict):
+    def report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
+        su = setup(family, ctx)
+        rows = _rows(ctx, results)
+        order = _group_order(family, su.test)
+        table, info = _paper_table(ctx, rows, "group", order, paper_rows, value, decimals,
+                                   "Group")
+        what = "success ratio" if value == "success_ratio" else "average return"
+        md = _header(ctx, title, su)
+        md += ["", f"{what.capitalize()} ± std per DOV group over the (robot, seed) means of "
+               "its test robots (Expert: one MLP per test robot trained on it alone):", ""]
+        md += table + _breakdown_md(_breakdowns(results)) + ["", "![](groups.png)"]
+        _write_common(ctx, rows, md)
+        (ctx.out / "groups.png").write_bytes(bar_png(
+            order, ["Expert", "CASNET", "HCP-I", "Random"], info["stats"], what,
+            f"Test {family}s by DOV group"))
+        return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
+
+    return report
+
+
+def _crawlers_jobs(ctx: Context) -> list[Job]:
+    return _comparison_jobs(ctx, setup("crawler", ctx))
+
+
+def _manipulators_jobs(ctx: Context) -> list[Job]:
+    return _comparison_jobs(ctx, setup("manipulator", ctx))
+
+
+# -- percent of expert ------------------------------------------------------------------------
+
+
+def _score(r: float, rnd: float, exp: float) -> float:
+    if exp == rnd:
+        return float("nan")
+    return 100.0 * (r - rnd) / (exp - rnd)
+
+
+def _means(ev: Mapping) -> dict[str, float]:
+    return {r["robot"]: float(np.mean(r["returns"])) for r in ev["robots"]}
+
+
+# -- new DOF ----------------------------------------------------------------------------------
+
+
+def _retrain_robot(su: Setup) -> str:
+    return RETRAIN_ROBOT if RETRAIN_ROBOT in su.ood else su.ood[0]
+
+
+def _new_dof_jobs(ctx: Context) -> list[Job]:
+    su = setup("reacher", ctx)
+    jobs: list[Job] = []
+    per_robot = su.steps / max(1, len(su.train))
+    retrain_steps = max(1, int(round(su.steps * RETRAIN_PCT / 100.0)))
+    robot = _retrain_robot(su)
+    all_evals = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes),
+                 _ev("ood", su.ood, su.episodes)]
+    for seed in ctx.seeds:
+        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps, all_evals,
+                               reuse="reachers"))
+        jobs.append(_train_job(ctx, su, "expert", seed, su.test,
+                               max(1, int(round(per_robot * len(su.test)))),
+                               [_ev("test", su.test, su.episodes)], reuse="reachers"))
+        more = su.train + su.ood
+        jobs.append(_train_job(ctx, su, "expert", seed, more,
+                               max(1, int(round(per_robot * len(more)))),
+                               [_ev("train", su.train, su.episodes),
+                                _ev("ood", su.ood, su.episodes)], key=f"expert-more-s{seed}"))
+        jobs.append(Job(f"retrain-s{seed}", "retrain",
+                        {"base_job": f"casnet-s{seed}", "robots": [robot],
+                         "steps": retrain_steps, "worlds": su.worlds, "eval": all_evals},
+                        deps=(f"casnet-s{seed}",),
+                        cost_s=budgets.estimate_s("reacher", "casnet", retrain_steps) + 30,
+                        label=f"retrain CASNET seed {seed} on {robot}, {retrain_steps:,} steps "
+                              f"({RETRAIN_PCT:g} % of {su.steps:,})"))
+    jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
+                                         "eval": all_evals}, cost_s=30.0,
+                    label="random policy on the same episodes"))
+    return jobs
+
+
+def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
+    from analysis.transfer import retraining_loss
+
+    su = setup("reacher", ctx)
+    rnd = {}
+    for ev in results["random"]["evals"].values():
+        rnd.update(_means(ev))
+    earlier = su.train + su.test
+    per_seed = []
+    rows = []
+    for seed in ctx.seeds:
+        exp = {}
+        for k in (f"expert-s{seed}", f"expert-more-s{seed}"):
+            for ev in results[k]["evals"].values():
+                exp.update(_means(ev))
+        before, after = {}, {}
+        for ev in results[f"casnet-s{seed}"]["evals"].values():
+            before.update(_means(ev))
+        for ev in results[f"retrain-s{seed}"]["evals"].values():
+            after.update(_means(ev))
+        for n in earlier + su.ood:
+            group = "6-DOF" if n in su.ood else ("train" if n in su.train else "test")
+            rows.append({"study": ctx.name, "seed": seed, "robot": n, "group": group,
+                         "random_return": rnd[n], "expert_return": exp[n],
+                         "casnet_before_return": before[n], "casnet_after_return": after[n],
+                         "score_before_pct": _score(before[n], rnd[n], exp[n]),
+                         "score_after_pct": _score(after[n], rnd[n], exp[n])})
+        loss, _ = retraining_loss([before[n] for n in earlier], [after[n] for n in earlier],
+                                  [rnd[n] for n in earlier], [exp[n] for n in earlier])
+        per_seed.append(loss)
+    cols = ["study", "seed", "robot", "group", "random_return", "expert_return",
+            "casnet_before_return", "casnet_after_return", "score_before_pct",
+            "score_after_pct"]
+    write_csv(ctx.out / "results.csv", rows, cols)
+
+    def stat(name: str, col: str):
+        from analysis.tables import mean_std
+
+        return mean_std([r[col] for r in rows if r["robot"] == name])
+
+    retrain_steps = max(1, int(round(su.steps * RETRAIN_PCT / 100.0)))
+    md = _header(ctx, "New DOF count: CASNET on 6-DOF reachers, zero-shot and after "
+                 "retraining on one of them", su)
+    md += ["", f"Retraining: {retrain_steps:,} env steps ({RETRAIN_PCT:g} % of the "
+           f"{su.steps:,} training steps) on {_retrain_robot(su)}"
+           " alone, starting from the CASNET policy of each seed (fresh Adam state). Score = "
+           "100 (R - R_random) / (R_expert - R_random): 100 % = an Expert MLP trained on that "
+           "robot alone, 0 % = random actions; mean ± std over seeds.", "",
+           "| Robot | zero-shot score % | after retraining % | change (points) |",
+           "|---|---:|---:|---:|"]
+    for n in su.ood:
+        b, a = stat(n, "score_before_pct"), stat(n, "score_after_pct")
+        md.append(f"| {n}{' (retrained on)' if n == _retrain_robot(su) else ''} | {fmt_stat(b)} | "
+                  f"{fmt_stat(a)} | {a.mean - b.mean:+.1f} |")
+    for grp in ("train", "test"):
+        names = su.train if grp == "train" else su.test
+        b = float(np.mean([stat(n, "score_before_pct").mean for n in names]))
+        a = float(np.mean([stat(n, "score_after_pct").mean for n in names]))
+        md.append(f"| mean of the {len(names)} {grp} reachers | {b:.1f} | {a:.1f} | "
+                  f"{a - b:+.1f} |")
+    loss_m, loss_s = float(np.mean(per_seed)), float(np.std(per_seed))
+    ood_gain = float(np.mean([stat(n, "score_after_pct").mean - stat(n, "score_before_pct").mean
+                              for n in su.ood]))
+    verdict_loss = "yes" if abs(loss_m) < 5.0 else "no"
+    md += ["", "| claim | paper | ours | agrees? |", "|---|---|---|---|",
+           f"| retraining loss on the earlier robots (score points) | "
+           f"{paper.RETRAINING_LOSS_PCT} % | {loss_m:.2f} ± {loss_s:.2f} | {verdict_loss} "
+           "(small: < 5 points) |",
+           f"| retraining improves the 6-DOF reachers | yes (figure) | {ood_gain:+.1f} points |"
+           f" {'yes' if ood_gain > 0 else 'no'} |",
+           f"| retraining data | {paper.RETRAINING_DATA_PCT} % | {RETRAIN_PCT:g} % | by "
+           "construction |", "", "![](new_dof.png)"]
+    (ctx.out / "table.md").write_text("\n".join(md) + "\n")
+    from analysis.tables import Stat
+
+    st = {"zero-shot": {n: stat(n, "score_before_pct") for n in su.ood},
+          "retrained": {n: stat(n, "score_after_pct") for n in su.ood}}
+    st = {k: {n: Stat(v.mean, v.std, v.n) for n, v in d.items()} for k, d in st.items()}
+    (ctx.out / "new_dof.png").write_bytes(bar_png(su.ood, ["zero-shot", "retrained"], st,
+                                                  "% of expert (0 % = random)",
+                                                  "CASNET on 6-DOF reachers"))
+    return {"retraining_loss_pct": loss_m, "retraining_loss_std": loss_s,
+            "ood_gain_points": ood_gain}
+
+
+# -- DOV sweep --------------------------------------------------------------------------------
+
+
+def _sweep_levels(ctx: Context) -> tuple[tuple[float, ...], int, int]:
+    if ctx.smoke:
+        return (0.0, 50.0), 2, 2
+    return SWEEP_LEVELS, SWEEP_ROBOTS, SWEEP_EPISODES_PER_DOF
+
+
+def _sweep_entries(ctx: Context) -> list[dict]:
+    from robots import registry
+
+    levels, n, per_dof = _sweep_levels(ctx)
+    # HCP-I cannot act for more actuators than its training robots had (the smoke run trains
+    # on 1- and 2-DOF reachers only; the full one on 1-5 DOF, all that widened() draws).
+    cap = max(registry.get(r).dof for r in setup("reacher", ctx).train)
+    return [{"tag": f"w{lv:g}", "robots": [{"widened": {"family": "reacher", "percent": lv,
+                                                        "n": n, "seed": SWEEP_SEED + i,
+                                                        "max_dof": cap}}],
+             "per_dof_episodes": per_dof, "seed": EVAL_SEED} for i, lv in enumerate(levels)]
+
+
+def _dov_sweep_jobs(ctx: Context) -> list[Job]:
+    su = setup("reacher", ctx)
+    jobs: list[Job] = []
+    per_robot = su.steps / max(1, len(su.train))
+    entries = _sweep_entries(ctx)
+    evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
+    for seed in ctx.seeds:
+        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps,
+                               evals_c + ([_ev("ood", su.ood, su.episodes)] if su.ood else []),
+                               reuse="reachers"))
+        jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c,
+                               reuse="reachers"))
+        jobs.append(_train_job(ctx, su, "expert", seed, su.test,
+                               max(1, int(round(per_robot * len(su.test)))),
+                               [_ev("test", su.test, su.episodes)], reuse="reachers"))
+        for pol in ("casnet", "hcp_i"):
+            jobs.append(Job(f"sweep-{pol}-s{seed}", "eval",
+                            {"run_job": f"{pol}-s{seed}", "eval": entries},
+                            deps=(f"{pol}-s{seed}",), cost_s=60.0 * len(entries),
+                            label=f"{METHOD[pol]} seed {seed} on the widened reachers"))
+    jobs.append(Job("random-sweep", "random",
+                    {"config": su.config("casnet", 1, su.train, 1), "eval": entries},
+                    cost_s=30.0 * len(entries), label="random policy on the widened reachers"))
+    return jobs
+
+
+def _ci(summ: Mapping, method: str, i: int) -> str:
+    if method not in summ:
+        return "—"
+    s = summ[method]
+    return f"{s.mean[i]:.1f} [{s.ci_low[i]:.1f}, {s.ci_high[i]:.1f}]"
+
+
+def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
+    from analysis.plots import sweep_png
+    from analysis.transfer import sweep_summary
+
+    su = setup("reacher", ctx)
+    levels, n_robots, per_dof = _sweep_levels(ctx)
+    rnd = results["random-sweep"]["evals"]
+    rows = []
+    scores: dict[str, dict[float, list[float]]] = {"CASNET": {}, "HCP-I": {}}
+    for seed in ctx.seeds:
+        exp_by_dof: dict[int, list[float]] = {}
+        for r in results[f"expert-s{seed}"]["evals"]["test"]["robots"]:
+            exp_by_dof.setdefault(int(r["dof"]), []).append(float(np.mean(r["returns"])))
+        for pol in ("casnet", "hcp_i"):
+            evs = results[f"sweep-{pol}-s{seed}"]["evals"]
+            for lv in levels:
+                tag = f"w{lv:g}"
+                rr = {r["robot"]: r for r in rnd[tag]["robots"]}
+                by_dof: dict[int, list[tuple[float, float]]] = {}
+                for r in evs[tag]["robots"]:
+                    m = float(np.mean(r["returns"]))
+                    mr = float(np.mean(rr[r["robot"]]["returns"]))
+                    by_dof.setdefault(int(r["dof"]), []).append((m, mr))
+                    rows.append({"study": ctx.name, "method": METHOD[pol], "seed": seed,
+                                 "level_pct": lv, "robot": r["robot"], "dof": int(r["dof"]),
+                                 "episodes": len(r["returns"]), "mean_return": m,
+                                 "random_return": mr})
+                for dof, vals in sorted(by_dof.items()):
+                    if dof not in exp_by_dof:
+                        continue
+                    e = float(np.mean(exp_by_dof[dof]))
+                    m = float(np.mean([v[0] for v in vals]))
+                    mr = float(np.mean([v[1] for v in vals]))
+                    s = _score(m, mr, e)
+                    if math.isfinite(s):
+                        scores[METHOD[pol]].setdefault(lv, []).append(s)
+    cols = ["study", "method", "seed", "level_pct", "robot", "dof", "episodes", "mean_return",
+            "random_return"]
+    write_csv(ctx.out / "results.csv", rows, cols)
+    summ = {m: sweep_summary(v) for m, v in scores.items() if v}
+    md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on reachers drawn from widened limits",
+                 su)
+    md += ["", f"Levels: the reacher DOV limits widened by {', '.join(f'{lv:g}' for lv in levels)}"
+           f" % (`robots.ood.widened`), {n_robots} new robots per level, {per_dof} episodes "
+           "per DOF. Score per (seed, DOF) = 100 (R - R_random) / (R_expert - R_random) with R "
+           "and R_random averaged over that level's robots of that DOF (random policy on the "
+           "same episodes) and R_expert the mean Expert return on the test reachers of that DOF "
+           "(experts cannot be trained on unregistered robots through `train`, and 150 of them "
+           "would not fit the budget). Mean over (seed, DOF) with a 95 % bootstrap interval.",
+           "", "| widening % | CASNET score % | HCP-I score % | CASNET - HCP-I |",
+           "|---:|---:|---:|---:|"]
+    gaps = []
+    for i, lv in enumerate(levels):
+        c = summ["CASNET"].mean[i] if "CASNET" in summ else float("nan")
+        h = summ["HCP-I"].mean[i] if "HCP-I" in summ else float("nan")
+        gaps.append(float(c - h))
+        md.append(f"| {lv:g} | {_ci(summ, 'CASNET', i)} | {_ci(summ, 'HCP-I', i)} | "
+                  f"{c - h:+.1f} |")
+    better = bool(all(g > 0 for g in gaps))
+    growing = bool(len(gaps) > 1 and gaps[-1] > gaps[0])
+    md += ["", "| claim (paper, figure \"Performance on robots drawn from outside the training "
+           "domain\") | ours | agrees? |", "|---|---|---|",
+           "| CASNET better than HCP-I at every widening | gaps "
+           f"{', '.join(f'{g:+.1f}' for g in gaps)} | {'yes' if better else 'no'} |",
+           f"| the gap grows with the widening | {gaps[0]:+.1f} at {levels[0]:g} %, "
+           f"{gaps[-1]:+.1f} at {levels[-1]:g} % | {'yes' if growing else 'no'} |",
+           "", "![](sweep.png)"]
+    (ctx.out / "table.md").write_text("\n".join(md) + "\n")
+    if summ:
+        (ctx.out / "sweep.png").write_bytes(sweep_png(
+            summ, xlabel="DOV limit widening over training (%)",
+            ylabel="% of expert (0 % = random)", title="Reachers from widened DOV limits"))
+    return {"gaps": gaps, "casnet_better_everywhere": better, "gap_grows": growing}
+
+
+STUDIES: dict[str, Study] = {
+    "reachers": Study("reachers", "PPO: CASNET vs HCP-I vs Expert on the 10 test reachers",
+                      "<= 1 h on 2 cores (projected 33 min)", _reachers_jobs, _reachers_report),
+    "crawlers": Study("crawlers", "SAC: 19 training, 37 test crawlers, by DOV group",
+                      "<= 4 h (projected 1 h 50 min)", _crawlers_jobs,
+                      _grouped_report("crawler", "Crawlers (SAC): CASNET vs HCP-I vs Expert by "
+                                      "DOV group", "mean_return", 1, paper.CRAWLERS)),
+    "manipulators": Study("manipulators", "DDPG+HER: success ratio per DOF group (5x, 6x, 7x)",
+                          "<= 4 h (projected 1 h 25 min)", _manipulators_jobs,
+                          _grouped_report("manipulator", "Manipulators (DDPG+HER): success "
+                                          "ratio by DOF group", "success_ratio", 2,
+                                          paper.MANIPULATORS)),
+    "new-dof": Study("new-dof", "CASNET on 6-DOF reachers zero-shot and after 1.5 % retraining",
+                     "<= 4 h (projected 45 min; 5 min with the reachers study done)",
+                     _new_dof_jobs, _new_dof_report),
+    "dov-sweep": Study("dov-sweep", "reacher DOV limits widened 0-100 %: CASNET vs HCP-I",
+                       "<= 4 h (projected 40 min; 10 min with the reachers study done)",
+                       _dov_sweep_jobs, _dov_sweep_report),
+}
+
+
+def default_out(name: str) -> Path:
+    return Path("results") / name
+
+
+def describe() -> list[tuple[str, str, str]]:
+    """(name, what, budget) per study, for ``casnet-warp experiment --list``."""
+    return [(s.name, s.summary, s.budget) for s in STUDIES.values()]
+
+
+def summary_line(ctx: Context, wall: float) -> str:
+    return f"{ctx.name}: finished in {fmt_s(wall)}; results in {ctx.out}"

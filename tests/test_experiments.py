@@ -1,0 +1,251 @@
+"""The five studies end to end in their smoke versions (a few robots, tiny budgets, one seed,
+one worker), the files they write, skipping finished jobs and resuming an interrupted one.
+
+Reference values are recomputed here from the lowest-level data (results.csv, the job files'
+episode returns, a direct call of the random policy, an uninterrupted run), not read from the
+tables the studies write."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import experiments
+from casnet_warp.api import evaluate_random, train
+from casnet_warp.config import TrainConfig
+
+CSV_COLUMNS = ["study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
+               "mean_return", "std_return", "success_ratio", "dov_distance"]
+
+
+def _csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _cell(md: str, row: str, col: int) -> tuple[float, float]:
+    """(mean, std) of a markdown table cell "m ± s" (col 0 = first column after the name)."""
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] == row:
+            m = re.match(r"^(-?[\d.]+) ± ([\d.]+)$", cells[col + 1].strip("*"))
+            assert m, f"no 'mean ± std' in row {row}, column {col}: {cells}"
+            return float(m.group(1)), float(m.group(2))
+    raise AssertionError(f"no row {row!r} in the table")
+
+
+def _meta(out: Path) -> dict:
+    return json.loads((out / "meta.json").read_text())
+
+
+def _check_common(out: Path, n_jobs: int) -> dict:
+    for f in ("results.csv", "table.md", "meta.json", "log.txt"):
+        assert (out / f).is_file(), f
+    pngs = list(out.glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    meta = _meta(out)
+    for k in ("command", "seeds", "versions", "git_commit", "wall_s", "jobs", "invocations"):
+        assert k in meta, k
+    assert meta["seeds"] == [1] and meta["smoke"] is True
+    assert {"torch", "warp-lang", "mujoco", "casnet-warp"} <= set(meta["versions"])
+    assert len(meta["jobs"]) == n_jobs
+    assert all(j["wall_s"] is not None and j["wall_s"] >= 0 for j in meta["jobs"].values())
+    assert meta["wall_s"] > 0
+    return meta
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory) -> Path:
+    """All studies side by side, as under results/ (new-dof and dov-sweep reuse reachers)."""
+    return tmp_path_factory.mktemp("results")
+
+
+@pytest.fixture(scope="module")
+def reachers(base) -> Path:
+    return experiments.run("reachers", out=base / "reachers", seeds=(1,), smoke=True, jobs=1)
+
+
+def test_list_and_bad_names(capsys):
+    from casnet_warp.cli import main
+
+    assert main(["experiment", "--list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("reachers", "crawlers", "manipulators", "new-dof", "dov-sweep"):
+        assert re.search(rf"^{name}\s", out, re.M), name
+    with pytest.raises(ValueError, match="unknown study 'reacher'.*reachers"):
+        experiments.run("reacher", smoke=True)
+    with pytest.raises(ValueError, match="seeds must be distinct"):
+        experiments.run("reachers", seeds=(1, 1), smoke=True)
+
+
+def test_reachers_smoke_files_and_values(reachers):
+    out = reachers
+    meta = _check_common(out, n_jobs=7)
+    rows = _csv(out / "results.csv")
+    assert list(rows[0]) == CSV_COLUMNS
+    assert all(math.isfinite(float(r["mean_return"])) for r in rows)
+    methods = {(r["method"], r["tag"]) for r in rows}
+    assert {("CASNET", "test"), ("HCP-I", "test"), ("Expert", "test"), ("Random", "test"),
+            ("CASNET", "ood")} <= methods
+    md = (out / "table.md").read_text()
+    test_robots = ["Reacher-v11", "Reacher-v21"]
+    # Every cell equals mean +- std (over the one seed: 0) of that robot's mean return in the
+    # CSV, which in turn is the mean of the job file's episode returns.
+    job = json.loads((out / "jobs" / "casnet-s1.json").read_text())
+    for col, method in enumerate(["Expert", "CASNET", "HCP-I", "Random"]):
+        means = []
+        for robot in test_robots:
+            (r,) = [x for x in rows if x["method"] == method and x["tag"] == "test"
+                    and x["robot"] == robot]
+            m, s = _cell(md, robot, col)
+            assert m == pytest.approx(float(r["mean_return"]), abs=0.051) and s == 0.0
+            means.append(float(r["mean_return"]))
+            if method == "CASNET":
+                (e,) = [x for x in job["evals"]["test"]["robots"] if x["robot"] == robot]
+                assert len(e["returns"]) == 2
+                assert float(r["mean_return"]) == pytest.approx(np.mean(e["returns"]), rel=1e-5)
+        # Cumulative by hand: mean of the rows, sqrt(mean(std^2) + var(means)) with std 0.
+        cm, cs = _cell(md, "**Cumulative**", col)
+        assert cm == pytest.approx(np.mean(means), abs=0.051)
+        assert cs == pytest.approx(np.std(means), abs=0.051)
+    # The random baseline is what evaluate_random gives for those robots and episodes.
+    cfg = TrainConfig(**{k: v for k, v in job["params"]["config"].items()})
+    direct = evaluate_random(cfg.replace(out=str(out / "x")), test_robots, episodes=2,
+                             seed=12345)
+    for robot in test_robots:
+        (r,) = [x for x in rows if x["method"] == "Random" and x["tag"] == "test"
+                and x["robot"] == robot]
+        assert float(r["mean_return"]) == pytest.approx(direct[robot].mean, rel=1e-5)
+    # The Expert trained on the test robots themselves, CASNET and HCP-I on the others.
+    expert_cfg = json.loads((out / "runs" / "expert-s1" / "config.json").read_text())
+    assert expert_cfg["robots"] == test_robots and expert_cfg["policy"] == "expert"
+    assert json.loads((out / "runs" / "hcp_i-s1" / "config.json").read_text())["robots"] == [
+        "Reacher-v10", "Reacher-v20"]
+    # Time breakdown: parts add up to the measured total.
+    bd = meta["summary"]["breakdown"]
+    assert set(bd) == {"casnet", "hcp_i", "expert"}
+    for b in bd.values():
+        assert sum(b["seconds"].values()) == pytest.approx(b["total_s"], rel=1e-6)
+        assert b["steps"] > 0 and b["seconds"]["backward"] > 0 and b["seconds"]["sim"] > 0
+    assert "[job 1/7] start" in (out / "log.txt").read_text()
+
+
+def test_rerun_skips_finished_jobs(reachers):
+    before = _meta(reachers)["invocations"]
+    first = before[0]
+    t = experiments.run("reachers", out=reachers, seeds=(1,), smoke=True, jobs=1)
+    meta = _meta(t)
+    last = meta["invocations"][-1]
+    assert len(meta["invocations"]) == len(before) + 1
+    assert last["ran"] == [] and len(last["skipped"]) == 7
+    assert last["wall_s"] < first["wall_s"] / 2
+    assert "7/7 jobs already finished" in (reachers / "log.txt").read_text()
+
+
+def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
+    """A CASNET job stopped after a checkpoint half way (its run directory trained to half the
+    budget, as a killed job leaves it) continues from there and ends where the uninterrupted
+    job ended (exact resume on the Warp reachers)."""
+    job = json.loads((reachers / "jobs" / "casnet-s1.json").read_text())
+    full = job["params"]["config"]["total_steps"]
+    out = tmp_path / "reachers"
+    run_dir = out / "runs" / "casnet-s1"
+    cfg = TrainConfig(**{**job["params"]["config"], "out": str(run_dir)})
+    train(cfg.replace(total_steps=full // 2))
+    experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=1)
+    again = json.loads((out / "jobs" / "casnet-s1.json").read_text())
+    assert again["resumed_from"] == full // 2 and again["steps"] == full
+    assert "resuming from its checkpoint at step 600" in (out / "log.txt").read_text()
+    steps = [float(r["time/steps"]) for r in _csv(run_dir / "progress.csv")]
+    assert steps == sorted(set(steps)) and steps[-1] == full
+    for tag in ("test", "train", "ood"):
+        a = {r["robot"]: r["returns"] for r in job["evals"][tag]["robots"]}
+        b = {r["robot"]: r["returns"] for r in again["evals"][tag]["robots"]}
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_allclose(b[k], a[k], rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize(("name", "groups", "value"), [
+    ("crawlers", ["Hexapod-v1x", "Quadruped-v1x"], "mean_return"),
+    ("manipulators", ["Manipulator-v5x", "Manipulator-v7x"], "success_ratio"),
+])
+def test_grouped_studies_smoke(base, name, groups, value):
+    out = experiments.run(name, out=base / name, seeds=(1,), smoke=True, jobs=1)
+    _check_common(out, n_jobs=7)
+    rows = _csv(out / "results.csv")
+    assert list(rows[0]) == CSV_COLUMNS
+    assert all(math.isfinite(float(r[value])) for r in rows)
+    if value == "success_ratio":
+        assert all(0.0 <= float(r[value]) <= 1.0 for r in rows)
+    md = (out / "table.md").read_text()
+    for col, method in enumerate(["Expert", "CASNET", "HCP-I"]):
+        for g in groups:
+            sel = [float(r[value]) for r in rows
+                   if r["method"] == method and r["tag"] == "test" and r["group"] == g]
+            assert len(sel) == 1  # smoke: one test robot per group, one seed
+            m, s = _cell(md, g, col)
+            assert m == pytest.approx(sel[0], abs=0.006 if value == "success_ratio" else 0.051)
+            assert s == 0.0
+    assert "paper Expert" in md and "**Cumulative**" in md
+
+
+def test_new_dof_smoke(base, reachers):
+    out = experiments.run("new-dof", out=base / "new-dof", seeds=(1,), smoke=True, jobs=1)
+    meta = _check_common(out, n_jobs=5)
+    # The base CASNET and the test-robot experts come from the reachers study beside it.
+    assert meta["jobs"]["casnet-s1"]["linked_from"].endswith("reachers/jobs/casnet-s1.json")
+    rows = _csv(out / "results.csv")
+    assert {r["robot"] for r in rows} == {"Reacher-v10", "Reacher-v20", "Reacher-v11",
+                                          "Reacher-v21", "Reacher-v60"}
+    for r in rows:
+        rnd, exp = float(r["random_return"]), float(r["expert_return"])
+        for before_after in ("before", "after"):
+            ret = float(r[f"casnet_{before_after}_return"])
+            assert float(r[f"score_{before_after}_pct"]) == pytest.approx(
+                100 * (ret - rnd) / (exp - rnd), rel=1e-4, abs=1e-3)
+    # Before = the reachers study's CASNET on the same episodes.
+    base_job = json.loads((reachers / "jobs" / "casnet-s1.json").read_text())
+    v60 = [x for x in base_job["evals"]["ood"]["robots"] if x["robot"] == "Reacher-v60"][0]
+    (r60,) = [r for r in rows if r["robot"] == "Reacher-v60"]
+    assert float(r60["casnet_before_return"]) == pytest.approx(np.mean(v60["returns"]), rel=1e-5)
+    # Retraining ran on Reacher-v60 alone for ~1.5 % of the steps and changed the policy.
+    rj = json.loads((out / "jobs" / "retrain-s1.json").read_text())
+    assert json.loads((out / "runs" / "retrain-s1" / "config.json").read_text())["robots"] == [
+        "Reacher-v60"]
+    assert rj["steps"] >= rj["steps_asked"] == round(0.015 * 1200)
+    assert float(r60["casnet_after_return"]) != float(r60["casnet_before_return"])
+    md = (out / "table.md").read_text()
+    assert "Reacher-v60 (retrained on)" in md and "1.27 %" in md
+    earlier = [r for r in rows if r["robot"] != "Reacher-v60"]
+    loss = np.mean([float(r["score_before_pct"]) - float(r["score_after_pct"]) for r in earlier])
+    assert meta["summary"]["retraining_loss_pct"] == pytest.approx(loss, rel=1e-4, abs=1e-3)
+
+
+def test_dov_sweep_smoke(base, reachers):
+    out = experiments.run("dov-sweep", out=base / "dov-sweep", seeds=(1,), smoke=True, jobs=1)
+    meta = _check_common(out, n_jobs=6)
+    rows = _csv(out / "results.csv")
+    assert {float(r["level_pct"]) for r in rows} == {0.0, 50.0}
+    for method in ("CASNET", "HCP-I"):
+        for lv in (0.0, 50.0):
+            sel = [r for r in rows if r["method"] == method and float(r["level_pct"]) == lv]
+            assert len(sel) == 2 and all(int(r["dof"]) <= 2 for r in sel)
+            assert all(math.isfinite(float(r["mean_return"])) for r in sel)
+    # The robots of each level are the first ones robots.ood.widened draws with <= 2 DOF.
+    from robots.ood import widened
+
+    for i, lv in enumerate((0.0, 50.0)):
+        names = [r["robot"] for r in rows if float(r["level_pct"]) == lv
+                 and r["method"] == "CASNET"]
+        drawn = [r.name for r in widened("reacher", lv, 64, 2024 + i) if r.dof <= 2][:2]
+        assert sorted(names) == sorted(drawn)
+    md = (out / "table.md").read_text()
+    assert re.search(r"^\| 0 \|", md, re.M) and re.search(r"^\| 50 \|", md, re.M)
+    assert len(meta["summary"]["gaps"]) == 2
