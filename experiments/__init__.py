@@ -22,11 +22,23 @@ from pathlib import Path
 from experiments.core import Context, fmt_s, run_jobs
 from experiments.studies import STUDIES, default_out, describe
 
-__all__ = ["run", "STUDIES", "describe", "names"]
+__all__ = ["run", "STUDIES", "describe", "names", "projected_s"]
 
 
 def names() -> list[str]:
     return list(STUDIES)
+
+
+def projected_s(name: str, seeds: Sequence[int] = (1, 2, 3), jobs: int = 2,
+                budget_scale: float = 1.0, out: str | Path | None = None) -> float:
+    """Projected wall time (s) of a full study from the measured throughput
+    (:mod:`experiments.budgets`) and the scheduler, assuming nothing is finished yet (and, for
+    new-dof and dov-sweep, no reachers study beside ``out`` to reuse)."""
+    from experiments.core import simulate_schedule
+
+    ctx = Context(name=name, out=Path(out) if out is not None else Path("/nonexistent") / name,
+                  seeds=tuple(seeds), jobs=jobs, budget_scale=budget_scale)
+    return simulate_schedule(STUDIES[name].jobs(ctx), jobs)
 
 
 def run(

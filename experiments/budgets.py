@@ -11,14 +11,19 @@ family        robots x worlds             CASNET  HCP-I    Expert (batched test 
 ============  ==========================  ======  =======  ===========================
 reacher       5 x 8 (Expert 10 x 8)       2,190   9,670    14,900
 crawler       19 x 2 (Expert 37 x 2)      154     810      280
-manipulator   240 x 1 (Expert 30 x 1)     8,350   (est.)   1,000
+manipulator   240 x 1 (Expert 30 x 1)     8,350   18,700   1,000
 ============  ==========================  ======  =======  ===========================
 
-Projected wall time of each full study with 2 workers (3 seeds, longest jobs first; the
-evaluation adds a few minutes): reachers 2 M steps CASNET/HCP-I, 400 k per robot Expert:
-about 33 min; crawlers 300 k steps (1.5x the paper's 200 k), Expert 300k/19 per robot:
-about 1 h 50 min; manipulators 10 M steps (16x the paper's 625 k, which is 2.6 k steps per
-training robot), Expert the same steps per robot: about 1 h 25 min.
+Projected wall time of each full study with 2 workers (3 seeds; :func:`experiments.projected_s`
+simulates the scheduler on these rates plus the evaluation, ``casnet-warp experiment --list``
+prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Expert
+300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 07 min
+(300 k steps = 1.5x the paper's 200 k), manipulators 1 h 22 min (10 M steps = 16x the paper's
+625 k, which is 2.6 k steps per training arm), new-dof 31 min and dov-sweep 35 min when they
+train their own runs (a few minutes when the reachers study beside them is done). These rates
+were measured with the two jobs alone on the machine; with a third busy process on the two
+cores the profile jobs ran 1.6-1.8x slower, so a study launched beside other work takes up to
+that much longer (the reachers study about 50 min).
 
 Expert = one MLP per test robot (``casnet_warp.nn.baselines``: no parameter shared), all test
 robots of a seed trained in one batched run with the same steps per robot as CASNET gets per
@@ -27,7 +32,7 @@ training robot.
 
 from __future__ import annotations
 
-__all__ = ["RATES", "BUDGETS", "estimate_s"]
+__all__ = ["RATES", "EVAL_RATES", "BUDGETS", "estimate_s", "eval_estimate_s"]
 
 #: (family, policy) -> measured steps/s with two jobs side by side (module docstring).
 RATES: dict[tuple[str, str], float] = {
@@ -38,14 +43,27 @@ RATES: dict[tuple[str, str], float] = {
     ("crawler", "hcp_i"): 810.0,
     ("crawler", "expert"): 280.0,
     ("manipulator", "casnet"): 8350.0,
-    ("manipulator", "hcp_i"): 12000.0,
+    ("manipulator", "hcp_i"): 18700.0,
     ("manipulator", "expert"): 1000.0,
+}
+
+#: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
+#: episode, all robots in one vector env; measured alone on the same machine: CASNET on the 18
+#: reachers x 20 episodes 4,770/s, on 19 test crawlers x 4 episodes 1,110/s, HCP-I 2,540/s;
+#: the random policy on the reachers 48,800/s). "random" = the random policy.
+EVAL_RATES: dict[tuple[str, str], float] = {
+    ("reacher", "casnet"): 4700.0, ("reacher", "hcp_i"): 12000.0,
+    ("reacher", "expert"): 12000.0, ("reacher", "random"): 45000.0,
+    ("crawler", "casnet"): 1100.0, ("crawler", "hcp_i"): 2500.0,
+    ("crawler", "expert"): 2500.0, ("crawler", "random"): 5000.0,
+    ("manipulator", "casnet"): 4000.0, ("manipulator", "hcp_i"): 10000.0,
+    ("manipulator", "expert"): 10000.0, ("manipulator", "random"): 30000.0,
 }
 
 #: Full-study settings per family: total steps of CASNET/HCP-I, worlds per robot, eval
 #: episodes per robot.
 BUDGETS: dict[str, dict] = {
-    "reacher": {"steps": 2_000_000, "worlds": 8, "episodes": 20},
+    "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20},
     "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10},
     "manipulator": {"steps": 10_000_000, "worlds": 1, "episodes": 10},
 }
@@ -59,5 +77,11 @@ SMOKE: dict[str, dict] = {
 
 
 def estimate_s(family: str, policy: str, steps: int) -> float:
-    """Seconds a job of ``steps`` env steps should take (for scheduling and the ETA)."""
+    """Seconds a training of ``steps`` env steps should take (for scheduling and the ETA)."""
     return float(steps) / RATES.get((family, policy), 1000.0) + 20.0
+
+
+def eval_estimate_s(family: str, policy: str, episode_steps: int) -> float:
+    """Seconds the evaluation of ``episode_steps`` env steps (robots x episodes x episode
+    length) should take."""
+    return float(episode_steps) / EVAL_RATES.get((family, policy), 2000.0) + 5.0

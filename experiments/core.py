@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
-           "write_json", "fmt_s"]
+           "write_json", "fmt_s", "simulate_schedule"]
 
 ProgressFn = Callable[[str], None]
 
@@ -301,6 +301,28 @@ def _drain(q: Any, ctx: Context) -> None:
         except (queue.Empty, EOFError, OSError):
             return
         ctx.log(msg)
+
+
+def simulate_schedule(job_list: Sequence[Job], workers: int) -> float:
+    """Wall time of ``job_list`` from the jobs' ``cost_s`` under the scheduler of
+    :func:`run_jobs` (longest ready job first, ``workers`` at a time, dependencies respected)."""
+    pending = sorted(job_list, key=lambda j: -j.cost_s)
+    finish: dict[str, float] = {}
+    free = [0.0] * max(1, workers)
+    while pending:
+        ready = [j for j in pending if all(d in finish for d in j.deps)]
+        if not ready:
+            raise ValueError("jobs with unmet dependencies: " + ", ".join(j.key for j in pending))
+        free.sort()
+        t = free[0]
+        # the longest job whose dependencies are done by the time a worker is free
+        now = [j for j in ready if all(finish[d] <= t for d in j.deps)]
+        j = now[0] if now else min(ready, key=lambda j: max(finish[d] for d in j.deps))
+        start = max([t] + [finish[d] for d in j.deps])
+        finish[j.key] = start + j.cost_s
+        free[0] = finish[j.key]
+        pending.remove(j)
+    return max(finish.values()) if finish else 0.0
 
 
 def command_line(argv: Sequence[str] | None = None) -> str:

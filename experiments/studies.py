@@ -122,7 +122,8 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
     key = key or f"{policy}-s{seed}"
     cfg = su.config(policy, seed, robots, steps)
     job = Job(key, "train_eval", {"config": cfg, "eval": evals},
-              cost_s=budgets.estimate_s(su.family, policy, steps),
+              cost_s=budgets.estimate_s(su.family, policy, steps)
+              + _eval_cost(su, policy, evals),
               label=f"{METHOD[policy]} seed {seed}, {len(robots)} {su.family}s, {steps:,} steps")
     if reuse:
         src = ctx.out.parent / reuse
@@ -131,6 +132,21 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
             return Job(key, "link", {"source": str(src / "jobs" / f"{key}.json")}, cost_s=1.0,
                        label=f"{job.label} (from {reuse})")
     return job
+
+
+def _eval_cost(su: Setup, policy: str, evals: list[dict]) -> float:
+    """Estimated seconds of evaluating ``evals`` (widened-robot entries: 5 DOFs x their
+    episodes per DOF)."""
+    from casnet_warp.envs.tasks import make_task
+
+    T = make_task(su.family, **su.task).max_steps
+    steps = 0
+    for e in evals:
+        if e.get("per_dof_episodes"):
+            steps += 5 * int(e["per_dof_episodes"]) * T
+        else:
+            steps += len(e["robots"]) * int(e["episodes"]) * T
+    return budgets.eval_estimate_s(su.family, policy, steps)
 
 
 def _profile_jobs(ctx: Context, su: Setup, policies: list[tuple[str, list[str], int]]) -> list:
@@ -207,7 +223,7 @@ def _comparison_jobs(ctx: Context, su: Setup, test_tags: bool = True) -> list[Jo
     if su.ood:
         tags.append(_ev("ood", su.ood, su.episodes))
     jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
-                                         "eval": tags}, cost_s=30.0,
+                                         "eval": tags}, cost_s=_eval_cost(su, "random", tags),
                     label="random policy on the same episodes"))
     jobs += _profile_jobs(ctx, su, [("casnet", su.train, su.steps), ("hcp_i", su.train, su.steps),
                                     ("expert", su.test, exp_steps)])
@@ -281,7 +297,8 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
     md += ["", "Average return ± std over seeds of each seed's mean return (the paper's "
            "format; Expert: one MLP per test robot trained on that robot alone; CASNET and "
            "HCP-I never saw these robots; the reward scale is ours, so compare rankings, not "
-           "values):", ""] + table
+           "values; Random: one run of the random policy, no training seed, so ± 0):", ""]
+    md += table
     # CASNET on its training robots and the 6-DOF reachers (no HCP-I: it cannot act for 6).
     extra = []
     for tag in ("train", "ood"):
@@ -391,11 +408,13 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
                         {"base_job": f"casnet-s{seed}", "robots": [robot],
                          "steps": retrain_steps, "worlds": su.worlds, "eval": all_evals},
                         deps=(f"casnet-s{seed}",),
-                        cost_s=budgets.estimate_s("reacher", "casnet", retrain_steps) + 30,
+                        cost_s=budgets.estimate_s("reacher", "casnet", retrain_steps)
+                        + _eval_cost(su, "casnet", all_evals),
                         label=f"retrain CASNET seed {seed} on {robot}, {retrain_steps:,} steps "
                               f"({RETRAIN_PCT:g} % of {su.steps:,})"))
     jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
-                                         "eval": all_evals}, cost_s=30.0,
+                                         "eval": all_evals},
+                    cost_s=_eval_cost(su, "random", all_evals),
                     label="random policy on the same episodes"))
     return jobs
 
@@ -525,11 +544,12 @@ def _dov_sweep_jobs(ctx: Context) -> list[Job]:
         for pol in ("casnet", "hcp_i"):
             jobs.append(Job(f"sweep-{pol}-s{seed}", "eval",
                             {"run_job": f"{pol}-s{seed}", "eval": entries},
-                            deps=(f"{pol}-s{seed}",), cost_s=60.0 * len(entries),
+                            deps=(f"{pol}-s{seed}",), cost_s=_eval_cost(su, pol, entries),
                             label=f"{METHOD[pol]} seed {seed} on the widened reachers"))
     jobs.append(Job("random-sweep", "random",
                     {"config": su.config("casnet", 1, su.train, 1), "eval": entries},
-                    cost_s=30.0 * len(entries), label="random policy on the widened reachers"))
+                    cost_s=_eval_cost(su, "random", entries),
+                    label="random policy on the widened reachers"))
     return jobs
 
 
@@ -617,21 +637,21 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
 
 STUDIES: dict[str, Study] = {
     "reachers": Study("reachers", "PPO: CASNET vs HCP-I vs Expert on the 10 test reachers",
-                      "<= 1 h on 2 cores (projected 33 min)", _reachers_jobs, _reachers_report),
+                      "<= 1 h", _reachers_jobs, _reachers_report),
     "crawlers": Study("crawlers", "SAC: 19 training, 37 test crawlers, by DOV group",
-                      "<= 4 h (projected 1 h 50 min)", _crawlers_jobs,
+                      "<= 4 h", _crawlers_jobs,
                       _grouped_report("crawler", "Crawlers (SAC): CASNET vs HCP-I vs Expert by "
                                       "DOV group", "mean_return", 1, paper.CRAWLERS)),
     "manipulators": Study("manipulators", "DDPG+HER: success ratio per DOF group (5x, 6x, 7x)",
-                          "<= 4 h (projected 1 h 25 min)", _manipulators_jobs,
+                          "<= 4 h", _manipulators_jobs,
                           _grouped_report("manipulator", "Manipulators (DDPG+HER): success "
                                           "ratio by DOF group", "success_ratio", 2,
                                           paper.MANIPULATORS)),
     "new-dof": Study("new-dof", "CASNET on 6-DOF reachers zero-shot and after 1.5 % retraining",
-                     "<= 4 h (projected 45 min; 5 min with the reachers study done)",
+                     "<= 4 h",
                      _new_dof_jobs, _new_dof_report),
     "dov-sweep": Study("dov-sweep", "reacher DOV limits widened 0-100 %: CASNET vs HCP-I",
-                       "<= 4 h (projected 40 min; 10 min with the reachers study done)",
+                       "<= 4 h",
                        _dov_sweep_jobs, _dov_sweep_report),
 }
 
@@ -641,8 +661,16 @@ def default_out(name: str) -> Path:
 
 
 def describe() -> list[tuple[str, str, str]]:
-    """(name, what, budget) per study, for ``casnet-warp experiment --list``."""
-    return [(s.name, s.summary, s.budget) for s in STUDIES.values()]
+    """(name, what, budget and projected wall time) per study, for ``casnet-warp experiment
+    --list`` (projection: seeds 1-3, 2 workers, measured throughput, nothing reused)."""
+    from experiments.core import simulate_schedule
+
+    out = []
+    for s in STUDIES.values():
+        ctx = Context(name=s.name, out=Path("/nonexistent") / s.name, seeds=(1, 2, 3))
+        t = simulate_schedule(s.jobs(ctx), 2)
+        out.append((s.name, s.summary, f"budget {s.budget}, projected {fmt_s(t)}"))
+    return out
 
 
 def summary_line(ctx: Context, wall: float) -> str:
