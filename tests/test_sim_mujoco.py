@@ -203,8 +203,8 @@ def test_make_simulator_backends():
     assert isinstance(make_simulator([crawler, reacher], 1), MujocoSimulator)  # contact: C
     assert type(make_simulator([reacher], 1)).__name__ == "WarpSimulator"
     assert isinstance(make_simulator([reacher], 1, backend="mujoco", nthread=1), MujocoSimulator)
-    with pytest.raises(ValueError, match="need contact"):
-        make_simulator([crawler], 1, backend="warp")
+    with pytest.raises(ValueError, match="cannot mix floating-base robots"):
+        make_simulator([crawler, reacher], 1, backend="warp")
     with pytest.raises(ValueError, match="unknown backend"):
         make_simulator([reacher], 1, backend="physx")
     assert issubclass(SimulationError, RuntimeError)

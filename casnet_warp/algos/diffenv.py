@@ -1,7 +1,8 @@
-"""Differentiable reacher and manipulator tasks on the Warp backend.
+"""Differentiable reacher, manipulator and crawler tasks on the Warp backend.
 
 :class:`DiffEnv` wraps a :class:`~casnet_warp.envs.vector.FamilyVecEnv` whose simulator is a
-:class:`~casnet_warp.sim.warp_backend.WarpSimulator` and steps it through
+:class:`~casnet_warp.sim.warp_backend.WarpSimulator` (or, for the crawlers, a
+:class:`~casnet_warp.sim.warp_legged.LeggedWarpSimulator`) and steps it through
 :func:`casnet_warp.sim.autograd.rollout`, so that rewards and observations are torch functions
 of the actions: ``reward.backward()`` reaches the actions (and through them a policy) across
 as many steps as the caller keeps the graph for. It is the same task as the wrapped env:
@@ -15,7 +16,12 @@ as many steps as the caller keeps the graph for. It is the same task as the wrap
   :func:`casnet_warp.envs.tasks.reacher_reward` (``-|tip - goal| - w mean(ctrl^2)``); the
   manipulator's sparse success indicator has zero gradient almost everywhere, so the
   differentiable manipulator uses the dense variant ``-|tip - goal| - w mean(ctrl^2)`` in 3-D
-  (``w = dense_ctrl_weight``, 0 by default) and reports success beside it.
+  (``w = dense_ctrl_weight``, 0 by default) and reports success beside it. The crawler's is
+  its task reward (:func:`crawler_diff_reward`: ``forward_weight * torso y velocity +
+  survive_bonus * healthy - ctrl_weight * rms(ctrl)``, the same values as
+  :func:`casnet_warp.envs.tasks.crawler_reward`); its gradient comes from the forward velocity
+  and the control cost (the healthy indicator is piecewise constant), and a crawler episode
+  terminates when the torso drops below the healthy band, as in the wrapped env.
 * **Observations** are built by the wrapped env's :class:`~kinematics.features.ObsBuilder`
   from the differentiable ``qpos``/``qvel``/tip sites, so CASNET gets a
   :class:`~kinematics.cascade.CascadeObs` whose tensors carry the graph.
@@ -33,10 +39,16 @@ from __future__ import annotations
 
 import torch
 
-from casnet_warp.envs.tasks import ManipulatorTask, ReacherTask, reacher_reward
+from casnet_warp.envs.tasks import (
+    CrawlerTask,
+    ManipulatorTask,
+    ReacherTask,
+    _mean_over_actuators,
+    reacher_reward,
+)
 from kinematics.cascade import CascadeObs
 
-__all__ = ["DiffEnv", "REWARDS", "dense_goal_reward"]
+__all__ = ["DiffEnv", "REWARDS", "crawler_diff_reward", "dense_goal_reward"]
 
 #: Reward choices: ``"auto"`` (the task reward where it is differentiable, else ``"dense"``),
 #: ``"task"`` (the family's own reward) and ``"dense"`` (negative goal distance).
@@ -56,11 +68,30 @@ def dense_goal_reward(
     return reacher_reward(tip, goal, ctrl, nu, ctrl_weight)
 
 
+def crawler_diff_reward(
+    y_before: torch.Tensor, y_after: torch.Tensor, z_after: torch.Tensor, ctrl: torch.Tensor,
+    nu: torch.Tensor, dt: torch.Tensor, z_lo: torch.Tensor, z_hi: torch.Tensor,
+    forward_weight: float = 2.0, survive_bonus: float = 1.0, ctrl_weight: float = 0.5,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The crawler task reward (B,) as a differentiable torch function (same arguments and
+    values as :func:`casnet_warp.envs.tasks.crawler_reward`): the forward speed is
+    differentiable through the torso position, the healthy indicator has zero gradient, and
+    the root-mean-square control cost uses ``sqrt(max(mean(ctrl^2), 1e-12))`` so that its
+    gradient at zero control is 0 instead of NaN (values differ by at most 1e-6)."""
+    speed = (y_after - y_before) / dt.to(y_after.dtype)
+    healthy = ((z_after >= z_lo.to(z_after)) & (z_after <= z_hi.to(z_after))).detach()
+    ms = _mean_over_actuators(ctrl * ctrl, nu)
+    rms = torch.sqrt(torch.clamp_min(ms, 1e-12))
+    survive = survive_bonus * healthy.to(speed.dtype)
+    reward = forward_weight * speed + survive - ctrl_weight * rms
+    return reward, {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
+
+
 class DiffEnv:
-    """A differentiable view of a reacher or manipulator :class:`FamilyVecEnv`.
+    """A differentiable view of a reacher, manipulator or crawler :class:`FamilyVecEnv`.
 
     Args:
-        env: a FamilyVecEnv on the ``"warp"`` backend (reacher or manipulator task).
+        env: a FamilyVecEnv on the ``"warp"`` backend (reacher, manipulator or crawler task).
         reward: ``"auto"``, ``"task"`` or ``"dense"`` (see the module docstring); ``"task"``
             is refused for the manipulator (its sparse reward has no gradient).
         dense_ctrl_weight: control-cost weight of the dense manipulator reward.
@@ -75,8 +106,9 @@ class DiffEnv:
 
     def __init__(self, env, reward: str = "auto", dense_ctrl_weight: float = 0.0):
         from casnet_warp.sim.warp_backend import WarpSimulator
+        from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 
-        if not isinstance(getattr(env, "sim", None), WarpSimulator):
+        if not isinstance(getattr(env, "sim", None), WarpSimulator | LeggedWarpSimulator):
             got = type(getattr(env, "sim", None)).__name__
             raise ValueError(
                 f"a differentiable env needs a FamilyVecEnv on the 'warp' backend (the only "
@@ -94,10 +126,14 @@ class DiffEnv:
                     "gradient almost everywhere; use reward='dense' (negative distance)"
                 )
             kind = "dense"
+        elif isinstance(task, CrawlerTask):
+            if reward == "dense":
+                raise ValueError("the crawler task has no goal: use reward='auto' or 'task'")
+            kind = "task"
         else:
             raise ValueError(
-                f"no differentiable version of the {env.family!r} task (reacher and "
-                "manipulator only: the crawlers need contact, which the warp backend lacks)"
+                f"no differentiable version of the {env.family!r} task (reacher, manipulator "
+                "and crawler only)"
             )
         self.env = env
         self.sim = env.sim
@@ -216,22 +252,34 @@ class DiffEnv:
         c = ctrl
         if self._nu_sim != c.shape[1]:
             c = torch.nn.functional.pad(c, (0, self._nu_sim - c.shape[1]))
-        qp, qv, st = rollout(sim, c[None], q0, v0, sites=True)
-        q, v, site = qp[0], qv[0], st[0]
-        reward, terms = self._reward(site, ctrl)
         B = self.num_envs
-        terminated = torch.zeros(B, dtype=torch.bool)
+        crawler = isinstance(self.task, CrawlerTask)
+        # A crawler world the simulator freezes ends its episode (as in the wrapped env).
+        qp, qv, st = rollout(sim, c[None], q0, v0, sites=True, check=not crawler)
+        q, v, site = qp[0], qv[0], st[0]
+        bad = torch.zeros(B, dtype=torch.bool)
+        if crawler:
+            bad = sim.rollout_bad.clone()
+            reward, terms = crawler_diff_reward(
+                q0[:, 1], q[:, 1], q[:, 2], ctrl, self.nu, env.dt, env._z_lo, env._z_hi,
+                self.task.forward_weight, self.task.survive_bonus, self.task.ctrl_weight,
+            )
+            terminated = (q[:, 2].detach() < env._z_lo.to(q.dtype)) | bad
+            reward = torch.where(bad, torch.zeros((), dtype=reward.dtype), reward)
+        else:
+            reward, terms = self._reward(site, ctrl)
+            terminated = torch.zeros(B, dtype=torch.bool)
         env.elapsed += 1
-        truncated = env.elapsed >= self.task.max_steps
+        truncated = (env.elapsed >= self.task.max_steps) & ~terminated
         env.episode_return += reward.detach().to(torch.float64)
         info: dict = {k: t.detach() for k, t in terms.items()}
-        info["sim_error"] = torch.zeros(B, dtype=torch.bool)
+        info["sim_error"] = bad
         info["episode_return"] = env.episode_return.to(env.dtype)
         info["episode_length"] = env.elapsed.clone()
         # the wrapped env reads and resets the simulator's state
         sim.reset(qpos=q.detach(), qvel=v.detach())
         obs = self._build(q, v, site)
-        done = truncated
+        done = terminated | truncated
         if bool(done.any()):
             info["final_obs"] = obs
             info["_final_obs"] = done.clone()

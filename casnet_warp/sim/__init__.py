@@ -2,8 +2,10 @@
 
 Backends (see the Physics section of the design notes):
 
-* ``"warp"``: the project's own Warp kernels (:mod:`casnet_warp.sim.warp_backend`), fixed-base
-  robots without contact, differentiable.
+* ``"warp"``: the project's own Warp kernels, differentiable: fixed-base robots without contact
+  (:mod:`casnet_warp.sim.warp_backend`) and floating-base legged robots with smooth ground
+  contact, the crawlers (:mod:`casnet_warp.sim.warp_legged`; a penalty contact model, not
+  MuJoCo's constraint solver: docs/sim.md gives the measured gap).
 * ``"mjwarp"``: MuJoCo Warp (:mod:`casnet_warp.sim.mjwarp_backend`), every family including the
   crawlers with ground contact; float32, not differentiable.
 * ``"mujoco"``: MuJoCo C on all cores (:mod:`casnet_warp.sim.mujoco_backend`), every family;
@@ -67,11 +69,24 @@ def make_simulator(
     if backend == "auto":
         backend = "mujoco" if any(has_contact(r) for r in robots) else "warp"
     if backend == "warp":
+        floating = [r.name for r in robots if r.base.floating]
+        if floating:
+            fixed = [r.name for r in robots if not r.base.floating]
+            if fixed:
+                raise ValueError(
+                    "the warp backend cannot mix floating-base robots "
+                    f"({', '.join(floating[:3])}) and fixed-base robots ({', '.join(fixed[:3])}) "
+                    "in one simulator: make one simulator per kind"
+                )
+            from casnet_warp.sim.warp_legged import LeggedWarpSimulator
+
+            return LeggedWarpSimulator(robots, worlds_per_robot, **kw)
         contact = [r.name for r in robots if has_contact(r)]
         if contact:
             raise ValueError(
-                f"the warp backend simulates fixed-base robots without contact; "
-                f"{', '.join(contact[:5])} need contact: use backend='mujoco' or 'mjwarp'"
+                f"the warp backend simulates fixed-base robots without contact and floating-"
+                f"base robots with ground contact; {', '.join(contact[:5])} have a fixed base "
+                "and a ground plane: use backend='mujoco' or 'mjwarp'"
             )
         from casnet_warp.sim.warp_backend import WarpSimulator
 

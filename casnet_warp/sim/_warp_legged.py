@@ -274,15 +274,19 @@ def build(dtype: str, nleg: int, backward: bool):
             -wb * (jx * vx + jy * vy),
         )
 
-    # ------------------------------------------------------------------ dynamics
     @wp.func
-    def _dyn(m: Model, w: int, x: vecQ, v: vecV, tau: vecS, contact: int):
-        """Mass matrix blocks and smooth forces of world w at (x, v) (slot order).
+    def _leg(
+        m: Model, w: int, l: int, nl: int, x: vecQ, v: vecV, tau: vecS, R0: mat33, p0: vec3,
+        V0w: vec3, V0v: vec3, A0w: vec3, A0v: vec3, contact: int,
+    ):
+        """Recursive Newton-Euler and composite inertias of leg l (nl links) on the torso.
 
         Returns:
-            (M00 (6, 6), M0h (NS, 6) rows ``S_root' Ic_s S_s``, Mhh (NS, 3) row s holds
-            ``M[s, l K + j]`` for j <= k (armature included), f0 (6,) and fh (NS,):
-            ``qfrc_smooth = tau - damping qd - C + J' f_contact``).
+            (subtree wrench (angular, linear) about the origin, composite mass, first moment
+            and rotational inertia about the origin of the whole leg; the leg's hinge block
+            (rows k: M[k, j] for j <= k, armature and implicit friction included), its
+            torso coupling rows ``S_root' Ic_k S_k`` (3, 6), its smooth forces (3,), and the
+            implicit friction's additions to the torso block (6, 6) and force (6,)).
         """
         armature = m.armature
         body_com = m.body_com
@@ -295,10 +299,132 @@ def build(dtype: str, nleg: int, backward: bool):
         frame_qk = m.frame_qk
         frame_qk2 = m.frame_qk2
         frame_rot = m.frame_rot
-        leg_n = m.leg_n
         radius = m.radius
         seg = m.seg
         slot_dof = m.slot_dof
+        kc = m.c_k[w]
+        bc = m.c_b[w]
+        mu = m.c_mu[w]
+        soft = m.c_soft[w]
+        eye = wp.identity(n=3, dtype=S)
+        R = R0
+        p = p0
+        vw = V0w
+        vv = V0v
+        aw = A0w
+        av = A0v
+        LA = mat33()
+        LL = mat33()
+        FA = mat33()
+        FL = mat33()
+        CM = vec3()
+        CH = mat33()
+        CX = mat33()
+        CY = mat33()
+        CZ = mat33()
+        Cl = mat33()
+        Cr = mat63()
+        C00 = mat66()
+        g0 = vec6()
+        gl = vec3()
+        base = l * K
+        for k in range(wp.static(K)):
+            if k < nl:
+                s = base + k
+                Lr = _local_rot(frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s], x[7 + s])
+                p = p + R @ frame_pos[w, s]
+                ax = R @ frame_axis[w, s]
+                R = R @ Lr
+                sl = wp.cross(p, ax)
+                LA[k] = ax
+                LL[k] = sl
+                qd = v[6 + s]
+                ua = ax * qd
+                ul = sl * qd
+                vw = vw + ua
+                vv = vv + ul
+                aw = aw + wp.cross(vw, ua)
+                av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
+                mass = body_mass[w, s]
+                c = p + R @ body_com[w, s]
+                h = mass * c
+                Io = R @ body_inertia[w, s] @ wp.transpose(R) + mass * (
+                    wp.dot(c, c) * eye - wp.outer(c, c)
+                )
+                iva = Io @ vw + wp.cross(h, vv)
+                ivl = mass * vv - wp.cross(h, vw)
+                fa = Io @ aw + wp.cross(h, av) + wp.cross(vw, iva) + wp.cross(vv, ivl)
+                fl = mass * av - wp.cross(h, aw) + wp.cross(vw, ivl)
+                if contact == 1:
+                    r = radius[w, s]
+                    mc = c_mass[w, s]
+                    ta, tl, d00, dr, dl, dg0, dgl = _contact_terms(
+                        p, r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA, LL
+                    )
+                    tb, tbl, e00, er, el, eg0, egl = _contact_terms(
+                        p + R @ seg[w, s], r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA, LL
+                    )
+                    fa = fa - ta - tb
+                    fl = fl - tl - tbl
+                    C00 = C00 + d00 + e00
+                    Cr = Cr + dr + er
+                    Cl = Cl + dl + el
+                    g0 = g0 + dg0 + eg0
+                    gl = gl + dgl + egl
+                FA[k] = fa
+                FL[k] = fl
+                CM[k] = mass
+                CH[k] = h
+                CX[k] = Io[0]
+                CY[k] = Io[1]
+                CZ[k] = Io[2]
+        tfa = vec3()
+        tfl = vec3()
+        tm = S(0.0)
+        th = vec3()
+        tI = mat33()
+        MH = mat33()
+        U = mat36()
+        f3 = vec3()
+        for kk in range(wp.static(K)):
+            k = wp.static(K - 1 - kk)
+            if k < nl:
+                s = base + k
+                tfa = tfa + FA[k]
+                tfl = tfl + FL[k]
+                tm = tm + CM[k]
+                th = th + CH[k]
+                tI = tI + wp.matrix_from_rows(CX[k], CY[k], CZ[k])
+                sa = LA[k]
+                sl = LL[k]
+                d = slot_dof[w, s]
+                f3[k] = gl[k] + tau[s] - damping[w, d] * v[6 + s] - (
+                    wp.dot(sa, tfa) + wp.dot(sl, tfl)
+                )
+                fa = tI @ sa + wp.cross(th, sl)
+                fl = tm * sl - wp.cross(th, sa)
+                row = vec3()
+                for j in range(wp.static(K)):
+                    if wp.static(j < k):
+                        row[j] = wp.dot(LA[j], fa) + wp.dot(LL[j], fl) + Cl[k, j]
+                    elif wp.static(j == k):
+                        row[j] = wp.dot(sa, fa) + wp.dot(sl, fl) + armature[w, s] + Cl[k, k]
+                MH[k] = row
+                crk = vec6()
+                for i in range(wp.static(6)):
+                    crk[i] = Cr[i, k]
+                U[k] = _root_t(R0, p0, fa, fl) + crk
+        return tfa, tfl, tm, th, tI, MH, U, f3, C00, g0
+
+    @wp.func
+    def _dyn(m: Model, w: int, x: vecQ, v: vecV, tau: vecS, contact: int):
+        """Mass matrix blocks and smooth forces of world w at (x, v) (slot order).
+
+        Returns:
+            (M00 (6, 6), M0h (NS, 6) rows ``S_root' Ic_s S_s``, Mhh (NS, 3) row s holds
+            ``M[s, l K + j]`` for j <= k (armature included), f0 (6,) and fh (NS,):
+            ``qfrc_smooth = tau - damping qd - C + J' f_contact``).
+        """
         kc = m.c_k[w]
         bc = m.c_b[w]
         mu = m.c_mu[w]
@@ -337,127 +463,27 @@ def build(dtype: str, nleg: int, backward: bool):
         CH0 = h0
         CI0 = I0
 
-        SA = matS3()
-        SL = matS3()
-        FA = matS3()
-        FL = matS3()
         M0h = matS6()
         Mhh = matS3()
         fh = vecS()
         for l in range(wp.static(NL)):
-            nl = leg_n[w, l]
+            nl = m.leg_n[w, l]
             if nl > 0:
-                R = R0
-                p = p0
-                vw = V0w
-                vv = V0v
-                aw = A0w
-                av = A0v
-                CMl = vecS()
-                CHl = matS3()
-                CXl = matS3()
-                CYl = matS3()
-                CZl = matS3()
-                Cl = mat33()
-                Cr = mat63()
-                LA = mat33()
-                LL = mat33()
-                gl = vec3()
+                tfa, tfl, tm, th, tI, MH, U, f3, d00, dg0 = _leg(
+                    m, w, l, nl, x, v, tau, R0, p0, V0w, V0v, A0w, A0v, contact
+                )
                 for k in range(wp.static(K)):
                     s = wp.static(l * K + k)
-                    if k < nl:
-                        Lr = _local_rot(frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s],
-                                        x[7 + s])
-                        p = p + R @ frame_pos[w, s]
-                        ax = R @ frame_axis[w, s]
-                        R = R @ Lr
-                        sl = wp.cross(p, ax)
-                        SA[s] = ax
-                        SL[s] = sl
-                        qd = v[6 + s]
-                        ua = ax * qd
-                        ul = sl * qd
-                        vw = vw + ua
-                        vv = vv + ul
-                        aw = aw + wp.cross(vw, ua)
-                        av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
-                        mass = body_mass[w, s]
-                        c = p + R @ body_com[w, s]
-                        h = mass * c
-                        Io = R @ body_inertia[w, s] @ wp.transpose(R) + mass * (
-                            wp.dot(c, c) * eye - wp.outer(c, c)
-                        )
-                        iva = Io @ vw + wp.cross(h, vv)
-                        ivl = mass * vv - wp.cross(h, vw)
-                        fa = Io @ aw + wp.cross(h, av) + wp.cross(vw, iva) + wp.cross(vv, ivl)
-                        fl = mass * av - wp.cross(h, aw) + wp.cross(vw, ivl)
-                        LA[k] = ax
-                        LL[k] = sl
-                        if contact == 1:
-                            r = radius[w, s]
-                            mc = c_mass[w, s]
-                            ta, tl, d00, dr, dl, dg0, dgl = _contact_terms(
-                                p, r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA, LL
-                            )
-                            tb, tbl, e00, er, el, eg0, egl = _contact_terms(
-                                p + R @ seg[w, s], r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA,
-                                LL,
-                            )
-                            fa = fa - ta - tb
-                            fl = fl - tl - tbl
-                            C00 = C00 + d00 + e00
-                            Cr = Cr + dr + er
-                            Cl = Cl + dl + el
-                            g0 = g0 + dg0 + eg0
-                            gl = gl + dgl + egl
-                        FA[s] = fa
-                        FL[s] = fl
-                        CMl[s] = mass
-                        CHl[s] = h
-                        CXl[s] = Io[0]
-                        CYl[s] = Io[1]
-                        CZl[s] = Io[2]
-                tfa = vec3()
-                tfl = vec3()
-                tm = S(0.0)
-                th = vec3()
-                tI = mat33()
-                for kk in range(wp.static(K)):
-                    k = wp.static(K - 1 - kk)
-                    s = wp.static(l * K + k)
-                    if k < nl:
-                        tfa = tfa + FA[s]
-                        tfl = tfl + FL[s]
-                        tm = tm + CMl[s]
-                        th = th + CHl[s]
-                        tI = tI + wp.matrix_from_rows(CXl[s], CYl[s], CZl[s])
-                        sa = SA[s]
-                        sl = SL[s]
-                        d = slot_dof[w, s]
-                        fh[s] = gl[k] + tau[s] - damping[w, d] * v[6 + s] - (
-                            wp.dot(sa, tfa) + wp.dot(sl, tfl)
-                        )
-                        fa = tI @ sa + wp.cross(th, sl)
-                        fl = tm * sl - wp.cross(th, sa)
-                        row = vec3()
-                        for j in range(wp.static(K)):
-                            if wp.static(j < k):
-                                sj = wp.static(l * K + j)
-                                row[j] = wp.dot(SA[sj], fa) + wp.dot(SL[sj], fl) + Cl[k, j]
-                            elif wp.static(j == k):
-                                row[j] = wp.dot(sa, fa) + wp.dot(sl, fl) + armature[w, s] + Cl[
-                                    k, k
-                                ]
-                        Mhh[s] = row
-                        crk = vec6()
-                        for i in range(wp.static(6)):
-                            crk[i] = Cr[i, k]
-                        M0h[s] = _root_t(R0, p0, fa, fl) + crk
+                    Mhh[s] = MH[k]
+                    M0h[s] = U[k]
+                    fh[s] = f3[k]
                 F0a = F0a + tfa
                 F0l = F0l + tfl
                 CM0 = CM0 + tm
                 CH0 = CH0 + th
                 CI0 = CI0 + tI
+                C00 = C00 + d00
+                g0 = g0 + dg0
         f0 = g0 - _root_t(R0, p0, F0a, F0l)
         M00 = mat66()
         for j in range(wp.static(6)):

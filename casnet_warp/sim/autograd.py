@@ -194,7 +194,10 @@ def rollout(
     changed.
 
     Args:
-        sim: a :class:`~casnet_warp.sim.warp_backend.WarpSimulator`.
+        sim: a :class:`~casnet_warp.sim.warp_backend.WarpSimulator` or a
+            :class:`~casnet_warp.sim.warp_legged.LeggedWarpSimulator` (floating base: qpos
+            (nworld, nq_max), qvel (nworld, nv_max), parameters ``damping`` and ``gear`` of
+            shape (nworld, nh_max); see :func:`~casnet_warp.sim.warp_legged.rollout_legged`).
         ctrl_seq: (T, nworld, nu_max) controls (clamped to the ctrlrange in the step).
         qpos0, qvel0: (nworld, nlink_max) initial state (default: the simulator's current).
         params: optional per-world parameters, each (nworld, nlink_max): ``"length"``,
@@ -210,6 +213,10 @@ def rollout(
         ``(qpos_traj, qvel_traj)``, each (T, nworld, nlink_max): the state after each
         environment step; with ``sites=True`` also ``site_traj`` (T, nworld, nsite_max, 3).
     """
+    if getattr(sim, "legged", False):
+        from casnet_warp.sim.warp_legged import rollout_legged
+
+        return rollout_legged(sim, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
     dt = sim._torch_dtype
     ctrl_seq = torch.as_tensor(ctrl_seq)
     if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):

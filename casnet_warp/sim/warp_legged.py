@@ -113,6 +113,7 @@ class LeggedWarpSimulator(Simulator):
             edit in place (no derived quantities depend on them) or use :meth:`set_params`.
         timestep: (nworld,) physics timestep; frame_skip: physics steps per ``step``.
         nh_max: most hinges of a world; nq_max = 7 + nh_max, nv_max = 6 + nh_max.
+        rollout_bad: (nworld,) bool, the worlds the last differentiable rollout froze.
     """
 
     legged = True
@@ -215,6 +216,7 @@ class LeggedWarpSimulator(Simulator):
         self._graph = None
         self._invweight()
         self._model = self.model_struct()
+        self.rollout_bad = torch.zeros(nw, dtype=torch.bool)
         self.reset()
 
     # ------------------------------------------------------------------ model
@@ -516,3 +518,139 @@ __all__ = [
     "is_legged",
 ]
 
+
+
+# ---------------------------------------------------------------------- differentiable rollouts
+class _LeggedRolloutFn(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, damping, gear):
+        k = _warp_legged.build(sim.dtype, sim.nleg_max, True)
+        S = k.scalar
+        nw = sim.nworld
+        fs = sim.frame_skip
+        P = T * fs
+
+        def z(shape, dtype=S, grad=True):
+            return wp.zeros(shape, dtype=dtype, device=_DEVICE, requires_grad=grad)
+
+        ctrl = z((T, nw, sim.nu_max))
+        qpos = z((P + 1, nw, sim.nq_max))
+        qvel = z((P + 1, nw, sim.nv_max))
+        site = z((P + 1, nw, sim.nsite_max), k.vec3)
+        bad = z((P + 1, nw), int, grad=False)
+        cls = z((P + 1, nw), wp.vec3i, grad=False)
+        scratch = z((nw, sim.nu_max), grad=False)
+        params = {}
+        if own_params:
+            params = {p: z((nw, sim.nh_max)) for p in LEGGED_PARAMETERS}
+            for name, val in zip(LEGGED_PARAMETERS, (damping, gear), strict=True):
+                wp.to_torch(params[name]).copy_(val)
+        wp.to_torch(ctrl).copy_(ctrl_seq)
+        wp.to_torch(qpos)[0].copy_(qpos0 * sim._qmask)
+        wp.to_torch(qvel)[0].copy_(qvel0 * sim._vmask)
+        m = sim.model_struct(overrides=params)
+        vmax = S(sim.max_qvel)
+        tape = wp.Tape()
+        with tape:
+            for t in range(P):
+                wp.launch(
+                    k.step,
+                    dim=nw,
+                    inputs=[m, vmax, 1, qpos[t], qvel[t], ctrl[t // fs], bad[t], cls[t],
+                            1 if (t + 1) % fs == 0 else 0],
+                    outputs=[qpos[t + 1], qvel[t + 1], scratch, bad[t + 1], cls[t + 1],
+                             site[t + 1]],
+                    device=_DEVICE,
+                )
+        b = wp.to_torch(bad)[-1]
+        # Which worlds this rollout froze (check=False callers read it: DiffEnv).
+        sim.rollout_bad = b.clone().bool()
+        if check and bool(b.any()):
+            ws = torch.nonzero(b).flatten().tolist()
+            raise SimulationError(
+                [(w, sim.robots[int(sim.world_robot[w])].name) for w in ws],
+                what=f"non-finite state or |qvel| > {sim.max_qvel:g} in a rollout",
+            )
+        ctx.sim = sim
+        ctx.bufs = (ctrl, qpos, qvel, site, bad, params)
+        ctx.tape = tape
+        return (
+            wp.to_torch(qpos)[fs::fs].clone(),
+            wp.to_torch(qvel)[fs::fs].clone(),
+            wp.to_torch(site)[fs::fs].clone(),
+        )
+
+    @staticmethod
+    def backward(ctx, g_qpos, g_qvel, g_site):
+        if ctx.tape is None:
+            raise RuntimeError("rollout backward called twice (the Warp tape is released)")
+        sim = ctx.sim
+        ctrl, qpos, qvel, site, bad, params = ctx.bufs
+        fs = sim.frame_skip
+        for arr, g in ((qpos, g_qpos), (qvel, g_qvel), (site, g_site)):
+            seed = wp.to_torch(arr.grad)
+            seed.zero_()
+            if g is not None:
+                seed[fs::fs].copy_(g)
+        ctx.tape.backward()
+        ok = wp.to_torch(bad)[-1] == 0
+        g_ctrl = torch.where(ok[None, :, None], wp.to_torch(ctrl.grad), 0.0)
+        g_q0 = torch.where(sim._qmask & ok[:, None], wp.to_torch(qpos.grad)[0], 0.0)
+        g_v0 = torch.where(sim._vmask & ok[:, None], wp.to_torch(qvel.grad)[0], 0.0)
+        hm = sim._hmask & ok[:, None]
+        if params:
+            g_par = [torch.where(hm, wp.to_torch(params[p].grad), 0.0) for p in LEGGED_PARAMETERS]
+        else:
+            g_par = [None, None]
+        ctx.tape = None
+        ctx.bufs = None
+        return (None, None, None, None, g_ctrl, g_q0, g_v0, *g_par)
+
+
+def rollout_legged(
+    sim: LeggedWarpSimulator,
+    ctrl_seq: torch.Tensor,
+    qpos0: torch.Tensor | None = None,
+    qvel0: torch.Tensor | None = None,
+    params: dict[str, torch.Tensor] | None = None,
+    *,
+    sites: bool = False,
+    check: bool = True,
+):
+    """Differentiable rollout of a :class:`LeggedWarpSimulator` (called by
+    :func:`casnet_warp.sim.autograd.rollout`, which documents the arguments); ``qpos0``
+    (nworld, nq_max), ``qvel0`` (nworld, nv_max), ``params`` ``damping``/``gear``
+    (nworld, nh_max)."""
+    dt = sim._torch_dtype
+    ctrl_seq = torch.as_tensor(ctrl_seq)
+    if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):
+        raise ValueError(
+            f"ctrl_seq must have shape (T, {sim.nworld}, {sim.nu_max}), got {tuple(ctrl_seq.shape)}"
+        )
+    T = int(ctrl_seq.shape[0])
+    if T < 1:
+        raise ValueError("ctrl_seq must hold at least one step")
+
+    def state(x, default, name, width):
+        t = default.detach().clone() if x is None else torch.as_tensor(x)
+        if tuple(t.shape) != (sim.nworld, width):
+            raise ValueError(f"{name} must have shape {(sim.nworld, width)}, got {tuple(t.shape)}")
+        return t.to(dt)
+
+    qpos0 = state(qpos0, sim.qpos, "qpos0", sim.nq_max)
+    qvel0 = state(qvel0, sim.qvel, "qvel0", sim.nv_max)
+    own = params is not None
+    params = dict(params or {})
+    unknown = set(params) - set(LEGGED_PARAMETERS)
+    if unknown:
+        raise ValueError(
+            f"unknown parameters {sorted(unknown)} for a legged simulator: allowed "
+            f"{', '.join(LEGGED_PARAMETERS)}"
+        )
+    pv = [state(params.get(p), sim.params[p], p, sim.nh_max) for p in LEGGED_PARAMETERS]
+    qpos, qvel, site = _LeggedRolloutFn.apply(
+        sim, T, check, own, ctrl_seq.to(dt), qpos0, qvel0, *pv
+    )
+    if sites:
+        return qpos, qvel, site
+    return qpos, qvel
