@@ -41,8 +41,8 @@ _MINIMP = 0.0001
 _MAXIMP = 0.9999
 #: Links per leg the kernels are built for (coxa, femur, tibia).
 K = 3
-#: Cap on the active-set iterations of the joint-constraint solve per stage.
-_MAX_ACTIVE = 12
+#: Safety cap on the Newton iterations of the joint-constraint solve (as ``_warp_kernels``).
+_MAX_ACTIVE = 30
 
 
 def _scalar(dtype: str):
@@ -124,11 +124,10 @@ def build(dtype: str, nleg: int, backward: bool):
         and the Warp types.
 
     The joint-constraint solve: MuJoCo's cost (a limit row ``0.5 D x^2`` while active, a
-    friction row Huber-like) is convex and piecewise quadratic in ``qacc``; starting from the
-    previous stage's active set, the minimiser of the current piece is computed, and the set
-    is replaced by the one that minimiser implies until they agree (then the minimiser is the
-    global optimum). Differentiable kernels recompute the solution of the final set by one
-    differentiable solve (the set itself has no gradient).
+    friction row Huber-like) is convex and piecewise quadratic in ``qacc``; it is minimised
+    exactly as in ``_warp_kernels`` (warm-started active set, certificate, Newton with an
+    exact line search). Differentiable kernels recompute the solution of the final active
+    set by one differentiable solve (the set itself has no gradient).
     """
     S = _scalar(dtype)
     NL = int(nleg)
@@ -162,6 +161,11 @@ def build(dtype: str, nleg: int, backward: bool):
     FR_STIFF = IMP_DMAX / (1.0 - IMP_DMAX)
 
     Model = model_struct(dtype, NL)
+    # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
+    # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
+    # loop does not replay its loop-carried variables (the gradients would be wrong).
+    # (The solver's iteration loops, 30 and 3 NS + 2 > NQ + 1, stay dynamic: no gradient.)
+    wp.set_module_options({"max_unroll": NQ + 1}, module=MODULE)
 
     # ------------------------------------------------------------------ small helpers
     @wp.func
@@ -631,23 +635,125 @@ def build(dtype: str, nleg: int, backward: bool):
         return cl, cp, cm
 
     @wp.func
+    def _mmul(M00: mat66, M0h: matS6, Mhh: matS3, d0: vec6, dh: vecS):
+        """M d for the block-arrow mass matrix (its torso and hinge parts)."""
+        r0 = M00 @ d0
+        rh = vecS()
+        for s in range(wp.static(NS)):
+            r0 = r0 + M0h[s] * dh[s]
+            k = wp.static(s % K)
+            acc = wp.dot(M0h[s], d0)
+            for j in range(wp.static(K)):
+                sj = wp.static(s - k + j)
+                if wp.static(j <= k):
+                    acc = acc + Mhh[s][j] * dh[sj]
+                else:
+                    acc = acc + Mhh[sj][k] * dh[sj]
+            rh[s] = acc
+        return r0, rh
+
+    @wp.func
+    def _dphi(
+        alpha: S, dMd: S, dMr: S, a: vecS, d: vecS, ls: vecS, laref: vecS, lD: vecS, fD: vecS,
+        faref: vecS, floss: vecS,
+    ):
+        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
+        g = dMr + alpha * dMd
+        k = dMd
+        for i in range(wp.static(NS)):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                x = ls[i] * a[i] - laref[i] + alpha * dl
+                if x < S(0.0):
+                    g = g + dl * lD[i] * x
+                    k = k + dl * dl * lD[i]
+            if fD[i] > S(0.0):
+                x = a[i] - faref[i] + alpha * d[i]
+                f = fD[i] * x
+                if f >= floss[i]:
+                    g = g + d[i] * floss[i]
+                elif f <= -floss[i]:
+                    g = g - d[i] * floss[i]
+                else:
+                    g = g + d[i] * f
+                    k = k + d[i] * d[i] * fD[i]
+        return g, k
+
+    @wp.func
+    def _next_break(
+        alpha: S, a: vecS, d: vecS, ls: vecS, laref: vecS, fD: vecS, faref: vecS, floss: vecS
+    ) -> S:
+        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
+        best = S(-1.0)
+        for i in range(wp.static(NS)):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                if dl != S(0.0):
+                    t = -(ls[i] * a[i] - laref[i]) / dl
+                    if t > alpha and (best < S(0.0) or t < best):
+                        best = t
+            if fD[i] > S(0.0) and d[i] != S(0.0):
+                x0 = a[i] - faref[i]
+                rf = floss[i] / fD[i]
+                t1 = (rf - x0) / d[i]
+                t2 = (-rf - x0) / d[i]
+                if t1 > alpha and (best < S(0.0) or t1 < best):
+                    best = t1
+                if t2 > alpha and (best < S(0.0) or t2 < best):
+                    best = t2
+        return best
+
+    @wp.func
     def _active(
         m: Model, w: int, M00: mat66, M0h: matS6, Mhh: matS3, f0: vec6, fh: vecS,
         g: wp.vec3i, ls: vecS, laref: vecS, lD: vecS, fD: vecS, faref: vecS, floss: vecS,
     ) -> wp.vec3i:
-        """The active set of the joint-constraint problem (see :func:`build`)."""
+        """The active set of the joint-constraint problem, solved exactly as
+        ``_warp_kernels._solve_constraints`` does (the guess's piece minimiser if it is
+        certified, else Newton's method with an exact line search along the
+        piecewise-quadratic cost until the certificate holds)."""
         cl = g[0]
         cp = g[1]
         cm = g[2]
+        dq, rhs = _piece_terms(cl, cp, cm, fh, ls, laref, lD, fD, faref, floss)
+        b0, bh = _solve(m, w, M00, M0h, Mhh, f0, rhs, dq)
+        a0 = b0
+        ah = bh
         for _it in range(_MAX_ACTIVE):
-            dq, rhs = _piece_terms(cl, cp, cm, fh, ls, laref, lD, fD, faref, floss)
-            a0, ah = _solve(m, w, M00, M0h, Mhh, f0, rhs, dq)
-            nl, np_, nm = _states(ah, ls, laref, fD, faref, floss)
+            nl, np_, nm = _states(bh, ls, laref, fD, faref, floss)
             if nl == cl and np_ == cp and nm == cm:
                 break
-            cl = nl
-            cp = np_
-            cm = nm
+            if _it > 0:
+                d0 = b0 - a0
+                dh = bh - ah
+                m0, mh = _mmul(M00, M0h, Mhh, d0, dh)
+                dMd = wp.dot(d0, m0) + wp.dot(dh, mh)
+                dMr = wp.dot(m0, a0) + wp.dot(mh, ah) - wp.dot(d0, f0) - wp.dot(dh, fh)
+                if dMd <= S(0.0):
+                    cl = nl
+                    cp = np_
+                    cm = nm
+                    break
+                alpha = S(0.0)
+                for _k in range(3 * NS + 2):
+                    nb = _next_break(alpha, ah, dh, ls, laref, fD, faref, floss)
+                    mid = alpha + S(1.0)
+                    if nb > S(0.0):
+                        mid = alpha + S(0.5) * (nb - alpha)
+                    gg, kk = _dphi(mid, dMd, dMr, ah, dh, ls, laref, lD, fD, faref, floss)
+                    root = mid - gg / kk
+                    if nb < S(0.0) or root <= nb:
+                        alpha = wp.max(root, alpha)
+                        break
+                    alpha = nb
+                a0 = a0 + alpha * d0
+                ah = ah + alpha * dh
+            else:
+                a0 = b0
+                ah = bh
+            cl, cp, cm = _states(ah, ls, laref, fD, faref, floss)
+            dq, rhs = _piece_terms(cl, cp, cm, fh, ls, laref, lD, fD, faref, floss)
+            b0, bh = _solve(m, w, M00, M0h, Mhh, f0, rhs, dq)
         return wp.vec3i(cl, cp, cm)
 
     @wp.func_grad(_active)

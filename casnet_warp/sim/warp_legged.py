@@ -171,9 +171,9 @@ class LeggedWarpSimulator(Simulator):
         for name, val in arrays.items():
             if val.dtype.kind == "i":
                 self._wp[name] = wp.array(val.astype(np.int32), dtype=int, device=_DEVICE)
-            elif val.ndim >= 2 and val.shape[-2:] == (3, 3):
+            elif name in _MAT33:
                 self._wp[name] = wp.array(val, dtype=mat33, device=_DEVICE)
-            elif val.shape[-1:] == (3,) and name in _VEC3:
+            elif name in _VEC3:
                 self._wp[name] = wp.array(val, dtype=vec3, device=_DEVICE)
             else:
                 self._wp[name] = wp.array(val, dtype=S, device=_DEVICE)
@@ -500,6 +500,7 @@ class LeggedWarpSimulator(Simulator):
         self._graph = None
 
 
+_MAT33 = ("frame_rot", "frame_qk", "frame_qk2", "body_inertia", "torso_inertia")
 _VEC3 = ("frame_pos", "frame_axis", "seg", "body_com", "torso_com", "site_offset", "gravity")
 _FIELDS = (
     "nh", "leg_n", "slot_dof", "frame_pos", "frame_rot", "frame_qk", "frame_qk2",
