@@ -246,48 +246,61 @@ def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
     with mpctx.Manager() as manager:
         q = manager.Queue()
         with cf.ProcessPoolExecutor(max_workers=ctx.jobs, mp_context=mpctx) as pool:
-            while pending or running:
-                ready = [j for j in pending if all(d in results for d in j.deps)]
-                blocked = [j for j in pending if any(d in failed for d in j.deps)]
-                for j in blocked:
-                    pending.remove(j)
-                    failed[j.key] = "a job it depends on failed"
-                for j in ready:
-                    if len(running) >= ctx.jobs:
+            try:
+                while pending or running:
+                    ready = [j for j in pending if all(d in results for d in j.deps)]
+                    blocked = [j for j in pending if any(d in failed for d in j.deps)]
+                    for j in blocked:
+                        pending.remove(j)
+                        failed[j.key] = "a job it depends on failed"
+                    for j in ready:
+                        if len(running) >= ctx.jobs:
+                            break
+                        pending.remove(j)
+                        fut = pool.submit(_execute, j.to_dict(), str(ctx.out), q)
+                        running[fut] = (j, time.perf_counter())
+                        started += 1
+                        ctx.log(f"[job {started}/{n}] start {j.key}: {j.label or j.kind} "
+                                f"(estimated {fmt_s(j.cost_s)})")
+                    if not running:
+                        if pending:  # nothing ready and nothing running: unmet dependencies
+                            for j in pending:
+                                failed[j.key] = "dependencies never finished"
+                            pending = []
                         break
-                    pending.remove(j)
-                    fut = pool.submit(_execute, j.to_dict(), str(ctx.out), q)
-                    running[fut] = (j, time.perf_counter())
-                    started += 1
-                    ctx.log(f"[job {started}/{n}] start {j.key}: {j.label or j.kind} "
-                            f"(estimated {fmt_s(j.cost_s)})")
-                if not running:
-                    if pending:  # nothing ready and nothing running: unmet dependencies
-                        for j in pending:
-                            failed[j.key] = "dependencies never finished"
-                        pending = []
-                    break
-                finished, _ = cf.wait(list(running), timeout=1.0,
-                                      return_when=cf.FIRST_COMPLETED)
-                _drain(q, ctx)
-                for fut in finished:
-                    j, t0 = running.pop(fut)
-                    dt = time.perf_counter() - t0
-                    try:
-                        results[j.key] = {**fut.result(), "_ran_now": True}
-                    except Exception as exc:  # noqa: BLE001 - report every failure at the end
-                        failed[j.key] = f"{type(exc).__name__}: {exc}"
-                        ctx.log(f"FAILED {j.key} after {fmt_s(dt)}: {failed[j.key]}")
-                        continue
-                    done_cost += j.cost_s
-                    est_done += dt
-                    left = sum(x.cost_s for x in pending) + sum(
-                        max(0.0, x.cost_s - (time.perf_counter() - t)) for x, t in
-                        running.values())
-                    speed = est_done / done_cost if done_cost else 1.0
-                    eta = left * speed / max(1, min(ctx.jobs, len(pending) + len(running)))
-                    ctx.log(f"[{len(results)}/{n} done] {j.key} in {fmt_s(dt)}; elapsed "
-                            f"{fmt_s(time.perf_counter() - t_start)}, ETA {fmt_s(eta)}")
+                    finished, _ = cf.wait(list(running), timeout=1.0,
+                                          return_when=cf.FIRST_COMPLETED)
+                    _drain(q, ctx)
+                    for fut in finished:
+                        j, t0 = running.pop(fut)
+                        dt = time.perf_counter() - t0
+                        try:
+                            results[j.key] = {**fut.result(), "_ran_now": True}
+                        except Exception as exc:  # noqa: BLE001 - report every failure at the end
+                            failed[j.key] = f"{type(exc).__name__}: {exc}"
+                            ctx.log(f"FAILED {j.key} after {fmt_s(dt)}: {failed[j.key]}")
+                            continue
+                        done_cost += j.cost_s
+                        est_done += dt
+                        left = sum(x.cost_s for x in pending) + sum(
+                            max(0.0, x.cost_s - (time.perf_counter() - t)) for x, t in
+                            running.values())
+                        speed = est_done / done_cost if done_cost else 1.0
+                        eta = left * speed / max(1, min(ctx.jobs, len(pending) + len(running)))
+                        ctx.log(f"[{len(results)}/{n} done] {j.key} in {fmt_s(dt)}; elapsed "
+                                f"{fmt_s(time.perf_counter() - t_start)}, ETA {fmt_s(eta)}")
+            except BaseException:
+                # Ctrl-C, SIGTERM (the CLI turns it into KeyboardInterrupt) or an error here:
+                # stop the running jobs now rather than wait for them (the executor's exit
+                # would); their checkpoints are crash-safe, so a rerun resumes them.
+                ctx.log(f"interrupted: stopping {len(running)} running jobs "
+                        f"({', '.join(j.key for j, _ in running.values())}); rerun the same "
+                        "command to resume them")
+                # ProcessPoolExecutor has no public way to kill its workers.
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
             _drain(q, ctx)
     if failed:
         raise RuntimeError("jobs failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))

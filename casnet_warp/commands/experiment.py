@@ -16,6 +16,7 @@ layer above it): the CLI is the shared entry point, so the import is made inside
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 
@@ -56,6 +57,11 @@ def run(args: argparse.Namespace) -> int:
     if not args.name:
         raise ValueError("give a study name (casnet-warp experiment --list shows them)")
     quiet_backends()
+
+    def stop(signum, frame):  # `kill PID` stops the study like Ctrl-C (workers included)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
 
     def progress(line: str) -> None:
         if not args.quiet:
