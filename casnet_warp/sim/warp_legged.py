@@ -209,7 +209,7 @@ class LeggedWarpSimulator(Simulator):
         self._vmask = torch.arange(self.nv_max)[None, :] < self.nv[:, None]
         self._qpos0 = torch.zeros((nw, self.nq_max), dtype=self._torch_dtype)
         for w, i in enumerate(world_robot):
-            self._qpos0[w, :3] = torch.as_tensor(self.robots[i].base.pos)
+            self._qpos0[w, :3] = torch.as_tensor(self.robots[i].base.pos, dtype=torch.float64)
             self._qpos0[w, 3] = 1.0
         self._model = self.model_struct()
         self._capture = bool(capture)
