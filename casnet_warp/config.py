@@ -56,8 +56,9 @@ ALGOS = ("ppo", "sac", "ddpg_her", "shac", "apg")
 #: Model-based algorithms: they differentiate through the simulator, so they need the
 #: differentiable ``warp`` backend and the CPU.
 DIFF_ALGOS = ("shac", "apg")
-#: Families the differentiable backend steps (crawlers: floating base and contact).
-DIFF_FAMILIES = ("reacher", "manipulator")
+#: Families the differentiable backend steps (crawlers: the legged warp simulator, smooth
+#: ground contact).
+DIFF_FAMILIES = ("reacher", "manipulator", "crawler")
 POLICIES = ("casnet", "expert", "hcp_e", "hcp_i")
 BACKENDS = ("warp", "mjwarp", "mujoco")
 SPLITS = ("train", "test", "ood")
@@ -428,6 +429,8 @@ class TrainConfig:
 
         robots = tuple(self.robots) if self.robots else tuple(registry.names(self.family, "train"))
         algo = self.algo or default_algo(self.family)
+        # model-based runs differentiate through the simulator: warp for every family
+        backend = self.backend or ("warp" if algo in DIFF_ALGOS else None)
         cls = algo_config_class(algo)
         hp = dataclasses.asdict(cls(**_hparam_values(cls, self.hparams)))
         task = make_task(self.family, **self.task)
@@ -438,6 +441,7 @@ class TrainConfig:
             self,
             robots=robots,
             algo=algo,
+            backend=backend,
             total_steps=int(total),
             hparams=_json_value(hp),
             name=self.run_name,

@@ -276,7 +276,6 @@ def test_cli_trains_and_resumes_shac_and_apg_runs(tmp_path, capsys):
 @pytest.mark.parametrize(
     "overrides, needle",
     [
-        ({"family": "crawler"}, "family 'crawler'"),
         ({"backend": "mujoco"}, "needs the differentiable 'warp' backend"),
         ({"device": "cuda"}, "runs on the CPU only"),
     ],
@@ -286,6 +285,15 @@ def test_config_refuses_model_based_runs_it_cannot_do(overrides, needle):
 
     with pytest.raises(ConfigError, match=needle):
         TrainConfig(algo="shac", **overrides).validate()
+
+
+def test_config_runs_model_based_crawlers_on_the_warp_backend():
+    from casnet_warp.config import ConfigError, TrainConfig
+
+    assert TrainConfig(algo="shac", family="crawler").resolved().backend == "warp"
+    assert TrainConfig(algo="ppo", family="crawler").resolved().backend is None
+    with pytest.raises(ConfigError, match="needs the differentiable 'warp' backend"):
+        TrainConfig(algo="apg", family="crawler", backend="mujoco").validate()
 
 
 def test_model_based_budget_default_is_a_tenth_of_ppos():
