@@ -11,8 +11,8 @@ the 270, 10 per DOF count), (c) the 19 training crawlers; each robot gets the sa
 worlds, all backends the robot's own options (RK4, its timestep and frame_skip) and MJCF.
 
 The last column is the warp backend's differentiable rollout: (forward + backward) time over
-forward time, from ``WarpSimulator.forward_backward`` (n/a where the hook or the backend is
-missing, and for crawlers, which the warp backend does not simulate).
+forward time, from ``WarpSimulator.forward_backward`` (``LeggedWarpSimulator.forward_backward``
+for the crawlers; n/a where the hook or the backend is missing).
 """
 
 from __future__ import annotations
@@ -51,13 +51,12 @@ def family_robots(name: str):
 def make(backend: str, robots, wpr: int):
     """The simulator, or a string saying why there is none."""
     if backend == "warp":
-        if any(r.base.floating or r.options.ground for r in robots):
-            return "n/a (no contact in warp yet)"
         try:
-            from casnet_warp.sim.warp_backend import WarpSimulator
+            from casnet_warp.sim import make_simulator
         except ImportError as exc:
             return f"n/a (import failed: {exc})"
-        return WarpSimulator(robots, wpr)
+        # crawlers: the legged simulator (floating base, smooth contact)
+        return make_simulator(robots, wpr, backend="warp")
     if backend == "mjwarp":
         from casnet_warp.sim.mjwarp_backend import MjWarpSimulator
 
