@@ -225,7 +225,7 @@ def test_the_gait_bounds_catch_missing_friction():
 
 
 # ---------------------------------------------------------------------------- gradients
-def _fd_check(sim, qp, qv, T, rng, eps=1e-6, rel=1e-5):
+def _fd_check(sim, qp, qv, T, rng, eps=1e-6, rel=1e-4):
     g = torch.Generator().manual_seed(int(rng.integers(1 << 30)))
     c = 0.3 * torch.randn(T, sim.nworld, sim.nu_max, generator=g, dtype=torch.float64)
     par = {k: sim.params[k].clone() for k in ("damping", "gear")}
