@@ -4,9 +4,9 @@ and ground contact"): the scenarios of tests/test_sim_warp_legged.py, 2 s each.
     python benchmarks/legged_vs_mujoco.py                  # the three test robots
     python benchmarks/legged_vs_mujoco.py --robots Quadruped-v10 Hexapod-v26
 
-Prints one markdown table per scenario (float64, one world per robot, all robots in one
-mixed batch): torso height, tilt (angle between the torso up axes), heading and position
-differences, and the free-fall error of the drop before MuJoCo's first contact.
+Prints one markdown table per scenario (float64 unless ``--dtype float32``, one world per
+robot, all robots in one mixed batch): torso height, tilt (angle between the torso up axes),
+heading and position differences, and the free-fall error of the drop before MuJoCo's first contact.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", nargs="+",
                     default=["Quadruped-v10", "Hexapod-v10", "Hexapod-v53"])
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--no-friction", action="store_true",
                     help="zero the ground friction of the warp model (a deliberate bug)")
     args = ap.parse_args(argv)
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
     from robots import registry
 
     wp.config.quiet = True
-    sim = LeggedWarpSimulator([registry.get(n) for n in args.robots], 1, dtype="float64",
+    sim = LeggedWarpSimulator([registry.get(n) for n in args.robots], 1, dtype=args.dtype,
                               nleg_max=6)
     if args.no_friction:
         sim._wp["c_mu"].zero_()
