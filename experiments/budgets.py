@@ -10,24 +10,31 @@ Throughput: steps per second of one training job while a second job runs beside 
 family        robots x worlds             CASNET  HCP-I    Expert (batched test robots)
 ============  ==========================  ======  =======  ===========================
 reacher       5 x 8 (Expert 10 x 8)       2,190   9,670    14,900
-crawler       19 x 2 (Expert 37 x 2)      154     810      280
-manipulator   240 x 1 (Expert 30 x 1)     8,350   18,700   1,000
+crawler       19 x 2 (Expert 37 x 2)      154     810      237 (280 at batch 256)
+manipulator   240 x 1 (Expert 30 x 1)     8,350   18,700   425 (1,000 at batch 64)
 ============  ==========================  ======  =======  ===========================
 
 Projected wall time of each full study with 2 workers (3 seeds; :func:`experiments.projected_s`
 simulates the scheduler on these rates plus the evaluation, ``casnet-warp experiment --list``
 prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Expert
-300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 07 min
-(300 k steps = 1.5x the paper's 200 k), manipulators 1 h 22 min (10 M steps = 16x the paper's
+300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 14 min
+(300 k steps = 1.5x the paper's 200 k), manipulators 2 h 01 min (10 M steps = 16x the paper's
 625 k, which is 2.6 k steps per training arm), new-dof 31 min and dov-sweep 35 min when they
 train their own runs (a few minutes when the reachers study beside them is done). These rates
-were measured with the two jobs alone on the machine; with a third busy process on the two
-cores the profile jobs ran 1.6-1.8x slower, so a study launched beside other work takes up to
-that much longer (the reachers study about 50 min).
+were measured with the two jobs alone on the machine; beside other work they drop (the first
+full reachers run, launched while other studies and tests shared the two cores, trained CASNET
+at 1,210 steps/s instead of 2,190), and a study takes up to that much longer.
 
 Expert = one MLP per test robot (``casnet_warp.nn.baselines``: no parameter shared), all test
 robots of a seed trained in one batched run with the same steps per robot as CASNET gets per
-training robot.
+training robot. With PPO (reachers) that is the same as training each alone: a minibatch holds
+the same samples per robot either way. With SAC and DDPG+HER one replay batch feeds all
+experts, so the paper's batch (256, 64) would give each of the 37 crawler / 30 manipulator
+experts 7 / 2 samples per gradient step; the Expert runs use ``expert_batch_per_robot`` = 64
+samples per robot instead (batch 2,368 and 1,920): the paper's batch for the manipulator
+experts, a quarter of it for the crawler experts, whose full 256 per robot (batch 9,472) ran
+3.3x slower in ``experiments.timing`` (131 vs 427 steps/s, 2,368: 362) and would not fit the 4 h
+budget. The Expert throughputs in the table are scaled by those measured ratios.
 """
 
 from __future__ import annotations
@@ -41,10 +48,10 @@ RATES: dict[tuple[str, str], float] = {
     ("reacher", "expert"): 14900.0,
     ("crawler", "casnet"): 154.0,
     ("crawler", "hcp_i"): 810.0,
-    ("crawler", "expert"): 280.0,
+    ("crawler", "expert"): 237.0,
     ("manipulator", "casnet"): 8350.0,
     ("manipulator", "hcp_i"): 18700.0,
-    ("manipulator", "expert"): 1000.0,
+    ("manipulator", "expert"): 425.0,
 }
 
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
@@ -64,15 +71,16 @@ EVAL_RATES: dict[tuple[str, str], float] = {
 #: episodes per robot.
 BUDGETS: dict[str, dict] = {
     "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20},
-    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10},
-    "manipulator": {"steps": 10_000_000, "worlds": 1, "episodes": 10},
+    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64},
+    "manipulator": {"steps": 10_000_000, "worlds": 1, "episodes": 10,
+                    "expert_batch_per_robot": 64},
 }
 
 #: Smoke settings: a few robots, a tiny budget.
 SMOKE: dict[str, dict] = {
     "reacher": {"steps": 1200, "worlds": 2, "episodes": 2},
-    "crawler": {"steps": 300, "worlds": 1, "episodes": 1},
-    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2},
+    "crawler": {"steps": 300, "worlds": 1, "episodes": 1, "expert_batch_per_robot": 8},
+    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2, "expert_batch_per_robot": 8},
 }
 
 

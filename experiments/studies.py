@@ -66,12 +66,21 @@ class Setup:
     task: dict
     hparams: dict
     checkpoint_every: int
+    #: Off-policy Experts (SAC, DDPG+HER): replay samples per robot in each gradient step.
+    #: All experts of a seed train in one run on one replay batch; a batch of the paper's size
+    #: would leave each of the 30-37 experts a handful of samples, so the batch grows with
+    #: the number of robots (module docstring of experiments.budgets). None: no change (PPO's
+    #: minibatches already hold the same samples per robot as a run on that robot alone).
+    expert_batch_per_robot: int | None = None
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
+        hp = dict(self.hparams)
+        if policy == "expert" and self.expert_batch_per_robot:
+            hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
         return {
             "family": self.family, "policy": policy, "seed": int(seed), "robots": list(robots),
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
-            "hparams": dict(self.hparams), "checkpoint_every": self.checkpoint_every,
+            "hparams": hp, "checkpoint_every": self.checkpoint_every,
             "log_formats": ["csv"], "eval_splits": [], "save_representations": False,
             "eval_seed": EVAL_SEED,
         }
@@ -110,7 +119,7 @@ def setup(family: str, ctx: Context) -> Setup:
             task = {"max_steps": 10}
             hp = {"episode_steps": 10, "updates_per_episode": 2, "batch_size": 16}
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
-                 full["episodes"], task, hp, ckpt)
+                 full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"))
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:

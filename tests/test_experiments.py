@@ -194,6 +194,12 @@ def test_grouped_studies_smoke(base, name, groups, value):
             assert m == pytest.approx(sel[0], abs=0.006 if value == "success_ratio" else 0.051)
             assert s == 0.0
     assert "paper Expert" in md and "**Cumulative**" in md
+    # One replay batch feeds all experts: it holds expert_batch_per_robot (smoke: 8) per robot.
+    cfg = json.loads((out / "runs" / "expert-s1" / "config.json").read_text())
+    assert cfg["policy"] == "expert" and len(cfg["robots"]) == 2
+    assert cfg["hparams"]["batch_size"] == 8 * 2
+    casnet_hp = json.loads((out / "runs" / "casnet-s1" / "config.json").read_text())["hparams"]
+    assert casnet_hp["batch_size"] == (8 if name == "crawlers" else 16)  # the smoke batch
 
 
 def test_new_dof_smoke(base, reachers):
@@ -249,3 +255,42 @@ def test_dov_sweep_smoke(base, reachers):
     md = (out / "table.md").read_text()
     assert re.search(r"^\| 0 \|", md, re.M) and re.search(r"^\| 50 \|", md, re.M)
     assert len(meta["summary"]["gaps"]) == 2
+
+
+def test_killed_study_stops_its_workers_and_resumes(tmp_path):
+    """SIGTERM to a running `casnet-warp experiment` (as `kill PID` sends it) ends the command
+    and its worker processes; rerunning the command resumes the interrupted training jobs from
+    their checkpoints."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "r"
+    args = [sys.executable, "-m", "casnet_warp.cli", "experiment", "reachers", "--smoke",
+            "--seeds", "1", "--jobs", "2", "--budget-scale", "4", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    manifests = [out / "runs" / k / "checkpoint" / "checkpoint.json"
+                 for k in ("casnet-s1", "hcp_i-s1", "expert-s1")]
+    t0 = time.time()
+    while not any(m.is_file() for m in manifests) and time.time() - t0 < 120:
+        assert proc.poll() is None, "the study ended before any checkpoint"
+        time.sleep(0.2)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                              text=True).stdout.split()
+    assert children, "the study runs its jobs in worker processes"
+    os.kill(proc.pid, signal.SIGTERM)
+    assert proc.wait(timeout=30) == 130
+    time.sleep(1.0)
+    alive = [c for c in children if subprocess.run(["ps", "-p", c, "-o", "stat="],
+                                                   capture_output=True, text=True).stdout.strip()
+             not in ("", "Z")]
+    assert not alive, f"worker processes {alive} survived the SIGTERM"
+    assert "interrupted: stopping" in (out / "log.txt").read_text()
+    killed = [m.parent.parent.name for m in manifests if m.is_file()]
+    experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=1, budget_scale=4)
+    for key in killed:
+        doc = json.loads((out / "jobs" / f"{key}.json").read_text())
+        assert doc["resumed_from"] is not None and 0 < doc["resumed_from"] < doc["steps"]
+        assert doc["steps"] >= doc["params"]["config"]["total_steps"]
