@@ -216,7 +216,7 @@ class Study:
     report: Callable[[Context, list[Job], dict[str, dict]], dict]
 
 
-def _comparison_jobs(ctx: Context, su: Setup, test_tags: bool = True) -> list[Job]:
+def _comparison_jobs(ctx: Context, su: Setup) -> list[Job]:
     jobs: list[Job] = []
     per_robot = su.steps / max(1, len(su.train))
     exp_steps = max(1, int(round(per_robot * len(su.test))))
