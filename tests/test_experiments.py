@@ -277,16 +277,23 @@ def test_killed_study_stops_its_workers_and_resumes(tmp_path):
     while not any(m.is_file() for m in manifests) and time.time() - t0 < 120:
         assert proc.poll() is None, "the study ended before any checkpoint"
         time.sleep(0.2)
-    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
-                              text=True).stdout.split()
-    assert children, "the study runs its jobs in worker processes"
+    ps = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(proc.pid)],
+                        capture_output=True, text=True).stdout.splitlines()
+    # The job workers and the queue manager; the resource tracker leaves by itself.
+    workers = [line.split()[0] for line in ps if "multiprocessing.spawn" in line]
+    assert workers, f"the study runs its jobs in worker processes: {ps}"
     os.kill(proc.pid, signal.SIGTERM)
     assert proc.wait(timeout=30) == 130
-    time.sleep(1.0)
-    alive = [c for c in children if subprocess.run(["ps", "-p", c, "-o", "stat="],
-                                                   capture_output=True, text=True).stdout.strip()
-             not in ("", "Z")]
-    assert not alive, f"worker processes {alive} survived the SIGTERM"
+
+    def alive() -> list[str]:
+        return [w for w in workers if subprocess.run(["ps", "-p", w, "-o", "stat="],
+                                                     capture_output=True, text=True
+                                                     ).stdout.strip() not in ("", "Z")]
+
+    t1 = time.time()
+    while alive() and time.time() - t1 < 10:
+        time.sleep(0.2)
+    assert not alive(), f"worker processes {alive()} survived the SIGTERM"
     assert "interrupted: stopping" in (out / "log.txt").read_text()
     killed = [m.parent.parent.name for m in manifests if m.is_file()]
     experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=1, budget_scale=4)
