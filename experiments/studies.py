@@ -77,13 +77,18 @@ class Setup:
         hp = dict(self.hparams)
         if policy == "expert" and self.expert_batch_per_robot:
             hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
-        return {
+        cfg = {
             "family": self.family, "policy": policy, "seed": int(seed), "robots": list(robots),
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
             "hparams": hp, "checkpoint_every": self.checkpoint_every,
             "log_formats": ["csv"], "eval_splits": [], "save_representations": False,
             "eval_seed": EVAL_SEED,
         }
+        if self.family == "crawler":
+            # Pinned: the crawler budget was sized on MuJoCo C (the crawlers' default today;
+            # the differentiable legged Warp backend is another, slower-to-compile engine).
+            cfg["backend"] = "mujoco"
+        return cfg
 
 
 def setup(family: str, ctx: Context) -> Setup:
