@@ -496,11 +496,17 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     loss_m, loss_s = float(np.mean(per_seed)), float(np.std(per_seed))
     ood_gain = float(np.mean([stat(n, "score_after_pct").mean - stat(n, "score_before_pct").mean
                               for n in su.ood]))
-    verdict_loss = "yes" if abs(loss_m) < 5.0 else "no"
+    # The paper gives one number; ours has a spread over seeds: agreement = the paper's value
+    # inside ours +- 2 std over seeds.
+    lo, hi = loss_m - 2 * loss_s, loss_m + 2 * loss_s
+    if lo <= paper.RETRAINING_LOSS_PCT <= hi:
+        verdict_loss = f"yes: {paper.RETRAINING_LOSS_PCT} lies in ours ± 2 std [{lo:.2f}, {hi:.2f}]"
+    else:
+        side = "larger" if lo > paper.RETRAINING_LOSS_PCT else "smaller"
+        verdict_loss = f"no: ours is {side} (± 2 std [{lo:.2f}, {hi:.2f}])"
     md += ["", "| claim | paper | ours | agrees? |", "|---|---|---|---|",
-           f"| retraining loss on the earlier robots (score points) | "
-           f"{paper.RETRAINING_LOSS_PCT} % | {loss_m:.2f} ± {loss_s:.2f} | {verdict_loss} "
-           "(small: < 5 points) |",
+           f"| retraining loss on the earlier robots (score points, mean ± std over seeds) | "
+           f"{paper.RETRAINING_LOSS_PCT} % | {loss_m:.2f} ± {loss_s:.2f} | {verdict_loss} |",
            f"| retraining improves the 6-DOF reachers | yes (figure) | {ood_gain:+.1f} points |"
            f" {'yes' if ood_gain > 0 else 'no'} |",
            f"| retraining data | {paper.RETRAINING_DATA_PCT} % | {RETRAIN_PCT:g} % | by "
@@ -583,6 +589,7 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
     rnd = results["random-sweep"]["evals"]
     rows = []
     scores: dict[str, dict[float, list[float]]] = {"CASNET": {}, "HCP-I": {}}
+    keyed: dict[str, dict[tuple, float]] = {"CASNET": {}, "HCP-I": {}}
     for seed in ctx.seeds:
         exp_by_dof: dict[int, list[float]] = {}
         for r in results[f"expert-s{seed}"]["evals"]["test"]["robots"]:
@@ -610,6 +617,7 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
                     s = _score(m, mr, e)
                     if math.isfinite(s):
                         scores[METHOD[pol]].setdefault(lv, []).append(s)
+                        keyed[METHOD[pol]][(seed, lv, dof)] = s
     cols = ["study", "method", "seed", "level_pct", "robot", "dof", "episodes", "mean_return",
             "random_return"]
     write_csv(ctx.out / "results.csv", rows, cols)
@@ -633,13 +641,31 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
         md.append(f"| {lv:g} | {_ci(summ, 'CASNET', i)} | {_ci(summ, 'HCP-I', i)} | "
                   f"{c - h:+.1f} |")
     better = bool(all(g > 0 for g in gaps))
-    growing = bool(len(gaps) > 1 and gaps[-1] > gaps[0])
+    # Does the gap grow? Slope of the paired (seed, level, DOF) gap against the widening, with
+    # a bootstrap interval (analysis.transfer.gap_trend): "yes" only if the interval is > 0.
+    from analysis.transfer import gap_trend
+
+    pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
+    trend = None
+    if len({k[1] for k in pairs}) >= 2 and len(pairs) >= 3:
+        trend = gap_trend([k[1] for k in pairs], [keyed["CASNET"][k] for k in pairs],
+                          [keyed["HCP-I"][k] for k in pairs], method_a="CASNET",
+                          method_b="HCP-I")
+    if trend is None:
+        growing, grow_txt, grow_verdict = False, "too few points for a slope", "n/a"
+    else:
+        growing = bool(trend.ci_low > 0)
+        per25 = 25.0 * trend.slope
+        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % interval "
+                    f"[{25 * trend.ci_low:+.1f}, {25 * trend.ci_high:+.1f}] ({trend.n} paired "
+                    "(seed, level, DOF) scores)")
+        grow_verdict = ("yes" if growing else "no: it shrinks" if trend.ci_high < 0
+                        else "no: flat within the interval")
     md += ["", "| claim (paper, figure \"Performance on robots drawn from outside the training "
            "domain\") | ours | agrees? |", "|---|---|---|",
            "| CASNET better than HCP-I at every widening | gaps "
            f"{', '.join(f'{g:+.1f}' for g in gaps)} | {'yes' if better else 'no'} |",
-           f"| the gap grows with the widening | {gaps[0]:+.1f} at {levels[0]:g} %, "
-           f"{gaps[-1]:+.1f} at {levels[-1]:g} % | {'yes' if growing else 'no'} |",
+           f"| the gap grows with the widening | {grow_txt} | {grow_verdict} |",
            "", "![](sweep.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
     if summ:
