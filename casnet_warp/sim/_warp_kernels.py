@@ -39,6 +39,13 @@ _MAXIMP = 0.9999
 #: loop ends as soon as the optimality certificate holds.
 _MAX_NEWTON = 30
 
+# MuJoCo's solimp as getimpedance clamps it, and the friction-loss row's R / invweight0
+# (``R = (1 - dmin) / dmin * invweight0``); shared with ``_warp_legged``. Constants as Python
+# floats wrapped in S(...) keep full float64 precision.
+_IMP_DMIN = float(min(max(SOLIMP[0], _MINIMP), _MAXIMP))
+_IMP_DMAX = float(min(max(SOLIMP[1], _MINIMP), _MAXIMP))
+_FR_RSCALE = (1.0 - _IMP_DMIN) / _IMP_DMIN
+
 
 # x86 MXCSR: flush denormal results to zero (FTZ, bit 15) and read denormal inputs as zero
 # (DAZ, bit 6) while a step kernel runs, then restore the caller's mode. A damped robot at
@@ -132,6 +139,157 @@ def model_struct(dtype: str, nlink: int):
 
 
 @functools.cache
+def constraint_funcs(dtype: str, n: int):
+    """The joint-constraint functions shared by :func:`build` and ``_warp_legged.build``, for
+    constraint vectors of ``n`` slots (cached per (dtype, n)).
+
+    Returns:
+        A namespace with ``impedance(dist)`` (MuJoCo's getimpedance for the default solimp)
+        and ``line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)`` (the exact
+        line search of the Newton step ``d`` from ``a`` on the piecewise-quadratic cost;
+        vectors of length ``n``, loops over the runtime count ``n``), with its helpers
+        ``dphi`` and ``next_break``.
+
+    The limit rows are ``ls`` (sign; 0: inactive slot), ``laref``, ``lD``; the friction rows
+    ``fD`` (0: none), ``faref``, ``floss``. Neither kernel differentiates these functions
+    (the active set has no gradient), so their loops may stay dynamic.
+    """
+    S = _scalar(dtype)
+    vecN = wp.types.vector(n, S)
+    IMP_DMIN = _IMP_DMIN
+    IMP_DMAX = _IMP_DMAX
+    IMP_WIDTH = float(SOLIMP[2])
+    IMP_MID = float(SOLIMP[3])
+    IMP_POW = float(SOLIMP[4])
+    IMP_FLAT = SOLIMP[0] == SOLIMP[1] or SOLIMP[2] <= _MINVAL
+    IMP_A = 1.0 / IMP_MID ** (IMP_POW - 1.0)
+    IMP_B = 1.0 / (1.0 - IMP_MID) ** (IMP_POW - 1.0)
+    IMP_SPAN = IMP_DMAX - IMP_DMIN
+    IMP_FLATV = 0.5 * (IMP_DMIN + IMP_DMAX)
+
+    @wp.func
+    def _impedance(dist: S) -> S:
+        """MuJoCo's getimpedance for solimp at |dist| (margin 0)."""
+        if wp.static(IMP_FLAT):
+            return S(IMP_FLATV)
+        x = wp.abs(dist) / S(IMP_WIDTH)
+        if x >= S(1.0):
+            return S(IMP_DMAX)
+        y = S(0.0)
+        if wp.static(IMP_POW == 1.0):
+            y = x
+        else:
+            if x <= S(IMP_MID):
+                y = S(IMP_A) * wp.pow(x, S(IMP_POW))
+            else:
+                y = S(1.0) - S(IMP_B) * wp.pow(S(1.0) - x, S(IMP_POW))
+        return S(IMP_DMIN) + y * S(IMP_SPAN)
+
+    @wp.func
+    def _dphi(
+        alpha: S,
+        dMd: S,
+        dMr: S,
+        a: vecN,
+        d: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ):
+        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
+        g = dMr + alpha * dMd
+        k = dMd
+        for i in range(n):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                x = ls[i] * a[i] - laref[i] + alpha * dl
+                if x < S(0.0):
+                    g = g + dl * lD[i] * x
+                    k = k + dl * dl * lD[i]
+            if fD[i] > S(0.0):
+                x = a[i] - faref[i] + alpha * d[i]
+                f = fD[i] * x
+                if f >= floss[i]:
+                    g = g + d[i] * floss[i]
+                elif f <= -floss[i]:
+                    g = g - d[i] * floss[i]
+                else:
+                    g = g + d[i] * f
+                    k = k + d[i] * d[i] * fD[i]
+        return g, k
+
+    @wp.func
+    def _next_break(
+        alpha: S,
+        a: vecN,
+        d: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> S:
+        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
+        best = S(-1.0)
+        for i in range(n):
+            if ls[i] != S(0.0):
+                dl = ls[i] * d[i]
+                if dl != S(0.0):
+                    t = -(ls[i] * a[i] - laref[i]) / dl
+                    if t > alpha and (best < S(0.0) or t < best):
+                        best = t
+            if fD[i] > S(0.0) and d[i] != S(0.0):
+                x0 = a[i] - faref[i]
+                rf = floss[i] / fD[i]
+                t1 = (rf - x0) / d[i]
+                t2 = (-rf - x0) / d[i]
+                if t1 > alpha and (best < S(0.0) or t1 < best):
+                    best = t1
+                if t2 > alpha and (best < S(0.0) or t2 < best):
+                    best = t2
+        return best
+
+    @wp.func
+    def _line_search(
+        dMd: S,
+        dMr: S,
+        a: vecN,
+        d: vecN,
+        n: int,
+        ls: vecN,
+        laref: vecN,
+        lD: vecN,
+        fD: vecN,
+        faref: vecN,
+        floss: vecN,
+    ) -> S:
+        """Exact minimiser alpha >= 0 of the cost along a + alpha d: walk the breakpoints
+        until the piece holding the root of the derivative (at most 3 n breakpoints)."""
+        alpha = S(0.0)
+        for _k in range(3 * n + 2):
+            nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
+            mid = alpha + S(1.0)
+            if nb > S(0.0):
+                mid = alpha + S(0.5) * (nb - alpha)
+            g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
+            root = mid - g / k
+            if nb < S(0.0) or root <= nb:
+                alpha = wp.max(root, alpha)
+                break
+            alpha = nb
+        return alpha
+
+    return types.SimpleNamespace(
+        impedance=_impedance, dphi=_dphi, next_break=_next_break, line_search=_line_search
+    )
+
+
+@functools.cache
 def build(dtype: str, nlink: int, integrator: str, backward: bool):
     """Generate the kernels for one configuration (cached).
 
@@ -164,18 +322,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     matNN = wp.types.matrix((N, N), S)
     matN3 = wp.types.matrix((N, 3), S)
 
-    IMP_DMIN = float(min(max(SOLIMP[0], _MINIMP), _MAXIMP))
-    IMP_DMAX = float(min(max(SOLIMP[1], _MINIMP), _MAXIMP))
-    IMP_WIDTH = float(SOLIMP[2])
-    IMP_MID = float(SOLIMP[3])
-    IMP_POW = float(SOLIMP[4])
-    IMP_FLAT = SOLIMP[0] == SOLIMP[1] or SOLIMP[2] <= _MINVAL
-    # Constants as Python floats wrapped in S(...) keep full float64 precision.
-    IMP_A = 1.0 / IMP_MID ** (IMP_POW - 1.0)
-    IMP_B = 1.0 / (1.0 - IMP_MID) ** (IMP_POW - 1.0)
-    IMP_SPAN = IMP_DMAX - IMP_DMIN
-    IMP_FLATV = 0.5 * (IMP_DMIN + IMP_DMAX)
-    FR_RSCALE = (1.0 - IMP_DMIN) / IMP_DMIN
+    FR_RSCALE = _FR_RSCALE
     PI = math.pi
     C_4_3 = 4.0 / 3.0
     C_2_5 = 2.0 / 5.0
@@ -183,6 +330,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     C_83_320 = 83.0 / 320.0
 
     Model = model_struct(dtype, N)
+    # The constraint solve's impedance and exact line search (shared with _warp_legged).
+    _cf = constraint_funcs(dtype, N)
+    _impedance = _cf.impedance
+    _line_search = _cf.line_search
 
     # ------------------------------------------------------------------ linear algebra
     @wp.func
@@ -593,24 +744,6 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
 
     # ------------------------------------------------------------------ constraints
     @wp.func
-    def _impedance(dist: S) -> S:
-        """MuJoCo's getimpedance for solimp at |dist| (margin 0)."""
-        if wp.static(IMP_FLAT):
-            return S(IMP_FLATV)
-        x = wp.abs(dist) / S(IMP_WIDTH)
-        if x >= S(1.0):
-            return S(IMP_DMAX)
-        y = S(0.0)
-        if wp.static(IMP_POW == 1.0):
-            y = x
-        else:
-            if x <= S(IMP_MID):
-                y = S(IMP_A) * wp.pow(x, S(IMP_POW))
-            else:
-                y = S(1.0) - S(IMP_B) * wp.pow(S(1.0) - x, S(IMP_POW))
-        return S(IMP_DMIN) + y * S(IMP_SPAN)
-
-    @wp.func
     def _states(
         a: vecN,
         n: int,
@@ -672,75 +805,6 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         return _spd_solve(M, dq, rhs, n)
 
     @wp.func
-    def _dphi(
-        alpha: S,
-        dMd: S,
-        dMr: S,
-        a: vecN,
-        d: vecN,
-        n: int,
-        ls: vecN,
-        laref: vecN,
-        lD: vecN,
-        fD: vecN,
-        faref: vecN,
-        floss: vecN,
-    ):
-        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
-        g = dMr + alpha * dMd
-        k = dMd
-        for i in range(n):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                x = ls[i] * a[i] - laref[i] + alpha * dl
-                if x < S(0.0):
-                    g = g + dl * lD[i] * x
-                    k = k + dl * dl * lD[i]
-            if fD[i] > S(0.0):
-                x = a[i] - faref[i] + alpha * d[i]
-                f = fD[i] * x
-                if f >= floss[i]:
-                    g = g + d[i] * floss[i]
-                elif f <= -floss[i]:
-                    g = g - d[i] * floss[i]
-                else:
-                    g = g + d[i] * f
-                    k = k + d[i] * d[i] * fD[i]
-        return g, k
-
-    @wp.func
-    def _next_break(
-        alpha: S,
-        a: vecN,
-        d: vecN,
-        n: int,
-        ls: vecN,
-        laref: vecN,
-        fD: vecN,
-        faref: vecN,
-        floss: vecN,
-    ) -> S:
-        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
-        best = S(-1.0)
-        for i in range(n):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                if dl != S(0.0):
-                    t = -(ls[i] * a[i] - laref[i]) / dl
-                    if t > alpha and (best < S(0.0) or t < best):
-                        best = t
-            if fD[i] > S(0.0) and d[i] != S(0.0):
-                x0 = a[i] - faref[i]
-                rf = floss[i] / fD[i]
-                t1 = (rf - x0) / d[i]
-                t2 = (-rf - x0) / d[i]
-                if t1 > alpha and (best < S(0.0) or t1 < best):
-                    best = t1
-                if t2 > alpha and (best < S(0.0) or t2 < best):
-                    best = t2
-        return best
-
-    @wp.func
     def _solve_constraints(
         M: matNN,
         fs: vecN,
@@ -786,18 +850,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 dMr = wp.dot(Md, a) - wp.dot(d, fs)
                 if dMd <= S(0.0):
                     return cb, b
-                alpha = S(0.0)
-                for _k in range(3 * n + 2):
-                    nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
-                    mid = alpha + S(1.0)
-                    if nb > S(0.0):
-                        mid = alpha + S(0.5) * (nb - alpha)
-                    g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
-                    root = mid - g / k
-                    if nb < S(0.0) or root <= nb:
-                        alpha = wp.max(root, alpha)
-                        break
-                    alpha = nb
+                alpha = _line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
                 a = a + alpha * d
             else:
                 # The guess failed: start Newton's method at its piece's minimiser.

@@ -33,24 +33,19 @@ import types
 
 import warp as wp
 
-from casnet_warp.sim._warp_kernels import _fp_restore, _ftz_on
-from casnet_warp.sim.model_arrays import SOLIMP
+from casnet_warp.sim._warp_kernels import (
+    _FR_RSCALE,
+    _IMP_DMAX,
+    _MAX_NEWTON,
+    _MINVAL,
+    _fp_restore,
+    _ftz_on,
+    _scalar,
+    constraint_funcs,
+)
 
-_MINVAL = 1.0e-15
-_MINIMP = 0.0001
-_MAXIMP = 0.9999
 #: Links per leg the kernels are built for (coxa, femur, tibia).
 K = 3
-#: Safety cap on the Newton iterations of the joint-constraint solve (as ``_warp_kernels``).
-_MAX_ACTIVE = 30
-
-
-def _scalar(dtype: str):
-    if dtype == "float32":
-        return wp.float32
-    if dtype == "float64":
-        return wp.float64
-    raise ValueError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
 
 
 @functools.cache
@@ -148,23 +143,21 @@ def build(dtype: str, nleg: int, backward: bool):
     matS3 = wp.types.matrix((NS, 3), S)
     matS6 = wp.types.matrix((NS, 6), S)
 
-    IMP_DMIN = float(min(max(SOLIMP[0], _MINIMP), _MAXIMP))
-    IMP_DMAX = float(min(max(SOLIMP[1], _MINIMP), _MAXIMP))
-    IMP_WIDTH = float(SOLIMP[2])
-    IMP_MID = float(SOLIMP[3])
-    IMP_POW = float(SOLIMP[4])
-    IMP_A = 1.0 / IMP_MID ** (IMP_POW - 1.0)
-    IMP_B = 1.0 / (1.0 - IMP_MID) ** (IMP_POW - 1.0)
-    IMP_SPAN = IMP_DMAX - IMP_DMIN
-    FR_RSCALE = (1.0 - IMP_DMIN) / IMP_DMIN
+    FR_RSCALE = _FR_RSCALE
     # MuJoCo's D / m of a deep contact row: imp / (1 - imp) at imp = dmax.
-    FR_STIFF = IMP_DMAX / (1.0 - IMP_DMAX)
+    FR_STIFF = _IMP_DMAX / (1.0 - _IMP_DMAX)
 
     Model = model_struct(dtype, NL)
+    # The impedance and the exact line search of the constraint solve, as the fixed-base
+    # kernels use them (their loops run over NS at run time: the solve has no gradient).
+    _cf = constraint_funcs(dtype, NS)
+    _impedance = _cf.impedance
+    _line_search = _cf.line_search
     # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
     # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
     # loop does not replay its loop-carried variables (the gradients would be wrong).
-    # (The solver's iteration loops, 30 and 3 NS + 2 > NQ + 1, stay dynamic: no gradient.)
+    # (The solver's iteration loops and the shared line search's loops over the slots,
+    # runtime counts, stay dynamic: the active set has no gradient.)
     wp.set_module_options({"max_unroll": NQ + 1}, module=MODULE)
 
     # ------------------------------------------------------------------ small helpers
@@ -577,18 +570,6 @@ def build(dtype: str, nleg: int, backward: bool):
         return a0, ah
 
     @wp.func
-    def _impedance(dist: S) -> S:
-        x = wp.abs(dist) / S(IMP_WIDTH)
-        if x >= S(1.0):
-            return S(IMP_DMAX)
-        yv = S(0.0)
-        if x <= S(IMP_MID):
-            yv = S(IMP_A) * wp.pow(x, S(IMP_POW))
-        else:
-            yv = S(1.0) - S(IMP_B) * wp.pow(S(1.0) - x, S(IMP_POW))
-        return S(IMP_DMIN) + yv * S(IMP_SPAN)
-
-    @wp.func
     def _piece_terms(
         cl: int, cp: int, cm: int, fh: vecS, ls: vecS, laref: vecS, lD: vecS, fD: vecS,
         faref: vecS, floss: vecS,
@@ -653,57 +634,6 @@ def build(dtype: str, nleg: int, backward: bool):
         return r0, rh
 
     @wp.func
-    def _dphi(
-        alpha: S, dMd: S, dMr: S, a: vecS, d: vecS, ls: vecS, laref: vecS, lD: vecS, fD: vecS,
-        faref: vecS, floss: vecS,
-    ):
-        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
-        g = dMr + alpha * dMd
-        k = dMd
-        for i in range(wp.static(NS)):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                x = ls[i] * a[i] - laref[i] + alpha * dl
-                if x < S(0.0):
-                    g = g + dl * lD[i] * x
-                    k = k + dl * dl * lD[i]
-            if fD[i] > S(0.0):
-                x = a[i] - faref[i] + alpha * d[i]
-                f = fD[i] * x
-                if f >= floss[i]:
-                    g = g + d[i] * floss[i]
-                elif f <= -floss[i]:
-                    g = g - d[i] * floss[i]
-                else:
-                    g = g + d[i] * f
-                    k = k + d[i] * d[i] * fD[i]
-        return g, k
-
-    @wp.func
-    def _next_break(
-        alpha: S, a: vecS, d: vecS, ls: vecS, laref: vecS, fD: vecS, faref: vecS, floss: vecS
-    ) -> S:
-        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
-        best = S(-1.0)
-        for i in range(wp.static(NS)):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                if dl != S(0.0):
-                    t = -(ls[i] * a[i] - laref[i]) / dl
-                    if t > alpha and (best < S(0.0) or t < best):
-                        best = t
-            if fD[i] > S(0.0) and d[i] != S(0.0):
-                x0 = a[i] - faref[i]
-                rf = floss[i] / fD[i]
-                t1 = (rf - x0) / d[i]
-                t2 = (-rf - x0) / d[i]
-                if t1 > alpha and (best < S(0.0) or t1 < best):
-                    best = t1
-                if t2 > alpha and (best < S(0.0) or t2 < best):
-                    best = t2
-        return best
-
-    @wp.func
     def _active(
         m: Model, w: int, M00: mat66, M0h: matS6, Mhh: matS3, f0: vec6, fh: vecS,
         g: wp.vec3i, ls: vecS, laref: vecS, lD: vecS, fD: vecS, faref: vecS, floss: vecS,
@@ -719,7 +649,7 @@ def build(dtype: str, nleg: int, backward: bool):
         b0, bh = _solve(m, w, M00, M0h, Mhh, f0, rhs, dq)
         a0 = b0
         ah = bh
-        for _it in range(_MAX_ACTIVE):
+        for _it in range(_MAX_NEWTON):
             nl, np_, nm = _states(bh, ls, laref, fD, faref, floss)
             if nl == cl and np_ == cp and nm == cm:
                 break
@@ -734,18 +664,7 @@ def build(dtype: str, nleg: int, backward: bool):
                     cp = np_
                     cm = nm
                     break
-                alpha = S(0.0)
-                for _k in range(3 * NS + 2):
-                    nb = _next_break(alpha, ah, dh, ls, laref, fD, faref, floss)
-                    mid = alpha + S(1.0)
-                    if nb > S(0.0):
-                        mid = alpha + S(0.5) * (nb - alpha)
-                    gg, kk = _dphi(mid, dMd, dMr, ah, dh, ls, laref, lD, fD, faref, floss)
-                    root = mid - gg / kk
-                    if nb < S(0.0) or root <= nb:
-                        alpha = wp.max(root, alpha)
-                        break
-                    alpha = nb
+                alpha = _line_search(dMd, dMr, ah, dh, NS, ls, laref, lD, fD, faref, floss)
                 a0 = a0 + alpha * d0
                 ah = ah + alpha * dh
             else:

@@ -18,8 +18,10 @@ control clamping has zero gradient outside the control range, as in any clamp.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import warp as wp
 
@@ -178,6 +180,55 @@ class _RolloutFn(torch.autograd.Function):
         return (None, None, None, None, g_ctrl, g_q0, g_v0, *g_par)
 
 
+def _check_ctrl_seq(sim, ctrl_seq) -> tuple[torch.Tensor, int]:
+    """``ctrl_seq`` as a tensor of shape (T, nworld, nu_max) and its T >= 1, or a clear error."""
+    ctrl_seq = torch.as_tensor(ctrl_seq)
+    if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):
+        raise ValueError(
+            f"ctrl_seq must have shape (T, {sim.nworld}, {sim.nu_max}), got {tuple(ctrl_seq.shape)}"
+        )
+    T = int(ctrl_seq.shape[0])
+    if T < 1:
+        raise ValueError("ctrl_seq must hold at least one step")
+    return ctrl_seq, T
+
+
+def _initial(x, default: torch.Tensor, name: str, shape: tuple[int, int], dt) -> torch.Tensor:
+    """An initial state or parameter ``x`` of ``shape`` in dtype ``dt`` (``None``: a copy of
+    ``default``), or a clear error naming ``name``."""
+    t = default.detach().clone() if x is None else torch.as_tensor(x)
+    if tuple(t.shape) != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {tuple(t.shape)}")
+    return t.to(dt)
+
+
+def time_forward_backward(sim, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
+    """Timing hook for benchmarks (``WarpSimulator.forward_backward`` and
+    ``LeggedWarpSimulator.forward_backward``): a differentiable rollout of ``ctrl_seq``
+    (T, nworld, nu_max) from the simulator's current state and its backward pass (loss: sum
+    of the final qpos^2).
+
+    Returns:
+        dict with median ``forward_s`` and ``backward_s`` over ``repeats`` runs and
+        ``world_steps`` (T * frame_skip * nworld physics world-steps per run).
+    """
+    fwd, bwd = [], []
+    for _ in range(max(1, int(repeats))):
+        c = ctrl_seq.detach().clone().requires_grad_(True)
+        t0 = time.perf_counter()
+        qpos, _ = rollout(sim, c)
+        t1 = time.perf_counter()
+        qpos[-1].pow(2).sum().backward()
+        t2 = time.perf_counter()
+        fwd.append(t1 - t0)
+        bwd.append(t2 - t1)
+    return {
+        "forward_s": float(np.median(fwd)),
+        "backward_s": float(np.median(bwd)),
+        "world_steps": int(ctrl_seq.shape[0]) * sim.frame_skip * sim.nworld,
+    }
+
+
 def rollout(
     sim,
     ctrl_seq: torch.Tensor,
@@ -218,21 +269,11 @@ def rollout(
 
         return rollout_legged(sim, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
     dt = sim._torch_dtype
-    ctrl_seq = torch.as_tensor(ctrl_seq)
-    if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):
-        raise ValueError(
-            f"ctrl_seq must have shape (T, {sim.nworld}, {sim.nu_max}), got {tuple(ctrl_seq.shape)}"
-        )
-    T = int(ctrl_seq.shape[0])
-    if T < 1:
-        raise ValueError("ctrl_seq must hold at least one step")
+    ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
     shape = (sim.nworld, sim.nlink_max)
 
     def state(x, default, name):
-        t = default.detach().clone() if x is None else torch.as_tensor(x)
-        if tuple(t.shape) != shape:
-            raise ValueError(f"{name} must have shape {shape}, got {tuple(t.shape)}")
-        return t.to(dt)
+        return _initial(x, default, name, shape, dt)
 
     qpos0 = state(qpos0, sim.qpos, "qpos0")
     qvel0 = state(qvel0, sim.qvel, "qvel0")
@@ -250,4 +291,4 @@ def rollout(
     return qpos, qvel
 
 
-__all__ = ["rollout"]
+__all__ = ["rollout", "time_forward_backward"]

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robots.mjcf import quat_mul
 from robots.model import Robot, quat_to_mat
 
 #: MuJoCo's default ``solref`` (time constant, damping ratio) of joint limits and friction loss.
@@ -37,17 +38,6 @@ DEFAULT_MAX_QVEL = 1.0e4
 
 #: Largest number of links (hinge DOF) per world the kernels are built for.
 MAX_LINKS = 16
-
-
-def _quat_mul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
 
 
 @dataclass
@@ -258,7 +248,7 @@ def compile_model(
                 if k == 0:
                     a["link_root"][ri, i] = 1
                     a["root_pos"][ri, i] = base + np.asarray(limb.base_pos, dtype=np.float64)
-                    a["frame_rot"][ri, i] = quat_to_mat(_quat_mul(limb.base_quat, link.quat))
+                    a["frame_rot"][ri, i] = quat_to_mat(quat_mul(limb.base_quat, link.quat))
                 else:
                     a["frame_rot"][ri, i] = quat_to_mat(link.quat)
                 a["link_limb"][ri, i] = li

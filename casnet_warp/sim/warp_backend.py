@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -418,25 +417,12 @@ class WarpSimulator(Simulator):
 
         Returns:
             dict with median ``forward_s`` and ``backward_s`` over ``repeats`` runs and
-            ``world_steps`` (T * frame_skip * nworld physics world-steps per run).
+            ``world_steps`` (T * frame_skip * nworld physics world-steps per run);
+            :func:`casnet_warp.sim.autograd.time_forward_backward`.
         """
-        from casnet_warp.sim.autograd import rollout
+        from casnet_warp.sim.autograd import time_forward_backward
 
-        fwd, bwd = [], []
-        for _ in range(max(1, int(repeats))):
-            c = ctrl_seq.detach().clone().requires_grad_(True)
-            t0 = time.perf_counter()
-            qpos, _ = rollout(self, c)
-            t1 = time.perf_counter()
-            qpos[-1].pow(2).sum().backward()
-            t2 = time.perf_counter()
-            fwd.append(t1 - t0)
-            bwd.append(t2 - t1)
-        return {
-            "forward_s": float(np.median(fwd)),
-            "backward_s": float(np.median(bwd)),
-            "world_steps": int(ctrl_seq.shape[0]) * self.frame_skip * self.nworld,
-        }
+        return time_forward_backward(self, ctrl_seq, repeats)
 
     def close(self) -> None:
         if self._pool is not None:

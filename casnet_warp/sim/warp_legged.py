@@ -18,7 +18,6 @@ exactly MuJoCo's ``qpos``/``qvel`` of the same MJCF. Gradients:
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,8 +25,10 @@ import torch
 import warp as wp
 
 from casnet_warp.sim import _warp_legged
+from casnet_warp.sim.autograd import _check_ctrl_seq, _initial, time_forward_backward
 from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
+from robots.mjcf import quat_mul
 from robots.model import Robot, quat_to_mat
 
 _DEVICE = "cpu"
@@ -38,17 +39,6 @@ LEGGED_PARAMETERS = ("damping", "gear")
 #: ``solimp`` width (1 mm), over which MuJoCo's own impedance ramps up.
 CONTACT_SOFTNESS = 5.0e-4
 _K = _warp_legged.K
-
-
-def _quat_mul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -284,7 +274,7 @@ class LeggedWarpSimulator(Simulator):
                     a["slot_dof"][w, s] = d
                     if k == 0:
                         a["frame_pos"][w, s] = limb.base_pos
-                        q = _quat_mul(limb.base_quat, link.quat)
+                        q = quat_mul(limb.base_quat, link.quat)
                     else:
                         a["frame_pos"][w, s] = limb.links[k - 1].end
                         q = link.quat
@@ -478,23 +468,7 @@ class LeggedWarpSimulator(Simulator):
 
     def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
         """Timing hook for benchmarks (see ``WarpSimulator.forward_backward``)."""
-        from casnet_warp.sim.autograd import rollout
-
-        fwd, bwd = [], []
-        for _ in range(max(1, int(repeats))):
-            c = ctrl_seq.detach().clone().requires_grad_(True)
-            t0 = time.perf_counter()
-            qpos, _ = rollout(self, c)
-            t1 = time.perf_counter()
-            qpos[-1].pow(2).sum().backward()
-            t2 = time.perf_counter()
-            fwd.append(t1 - t0)
-            bwd.append(t2 - t1)
-        return {
-            "forward_s": float(np.median(fwd)),
-            "backward_s": float(np.median(bwd)),
-            "world_steps": int(ctrl_seq.shape[0]) * self.frame_skip * self.nworld,
-        }
+        return time_forward_backward(self, ctrl_seq, repeats)
 
     def close(self) -> None:
         self._graph = None
@@ -623,20 +597,10 @@ def rollout_legged(
     (nworld, nq_max), ``qvel0`` (nworld, nv_max), ``params`` ``damping``/``gear``
     (nworld, nh_max)."""
     dt = sim._torch_dtype
-    ctrl_seq = torch.as_tensor(ctrl_seq)
-    if ctrl_seq.ndim != 3 or ctrl_seq.shape[1:] != (sim.nworld, sim.nu_max):
-        raise ValueError(
-            f"ctrl_seq must have shape (T, {sim.nworld}, {sim.nu_max}), got {tuple(ctrl_seq.shape)}"
-        )
-    T = int(ctrl_seq.shape[0])
-    if T < 1:
-        raise ValueError("ctrl_seq must hold at least one step")
+    ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
 
     def state(x, default, name, width):
-        t = default.detach().clone() if x is None else torch.as_tensor(x)
-        if tuple(t.shape) != (sim.nworld, width):
-            raise ValueError(f"{name} must have shape {(sim.nworld, width)}, got {tuple(t.shape)}")
-        return t.to(dt)
+        return _initial(x, default, name, (sim.nworld, width), dt)
 
     qpos0 = state(qpos0, sim.qpos, "qpos0", sim.nq_max)
     qvel0 = state(qvel0, sim.qvel, "qvel0", sim.nv_max)
