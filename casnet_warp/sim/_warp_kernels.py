@@ -144,15 +144,17 @@ def constraint_funcs(dtype: str, n: int):
     constraint vectors of ``n`` slots (cached per (dtype, n)).
 
     Returns:
-        A namespace with ``impedance(dist)`` (MuJoCo's getimpedance for the default solimp)
-        and ``line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)`` (the exact
-        line search of the Newton step ``d`` from ``a`` on the piecewise-quadratic cost;
+        A namespace with ``impedance(dist)`` (MuJoCo's getimpedance for the default solimp),
+        ``joint_rows`` (one hinge's limit and friction-loss rows) and
+        ``line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)`` (the exact line
+        search of the Newton step ``d`` from ``a`` on the piecewise-quadratic cost;
         vectors of length ``n``, loops over the runtime count ``n``), with its helpers
         ``dphi`` and ``next_break``.
 
     The limit rows are ``ls`` (sign; 0: inactive slot), ``laref``, ``lD``; the friction rows
-    ``fD`` (0: none), ``faref``, ``floss``. Neither kernel differentiates these functions
-    (the active set has no gradient), so their loops may stay dynamic.
+    ``fD`` (0: none), ``faref``, ``floss``. The line search runs only inside the active-set
+    search, which has no gradient, so its loops over ``n`` may stay dynamic (the
+    differentiable ``impedance`` and ``joint_rows`` have no loops).
     """
     S = _scalar(dtype)
     vecN = wp.types.vector(n, S)
@@ -184,6 +186,49 @@ def constraint_funcs(dtype: str, n: int):
             else:
                 y = S(1.0) - S(IMP_B) * wp.pow(S(1.0) - x, S(IMP_POW))
         return S(IMP_DMIN) + y * S(IMP_SPAN)
+
+    @wp.func
+    def _joint_rows(
+        q: S, qd: S, iw: S, fl: S, limited: int, lo: S, hi: S, lk: S, lb: S, fb: S
+    ):
+        """MuJoCo's limit and friction-loss rows of one hinge at (q, qd): ``iw`` its
+        dof_invweight0, ``fl`` its friction loss, ``(lo, hi)`` its range if ``limited``,
+        ``lk, lb`` the limit's and ``fb`` the friction row's reference dynamics.
+
+        Returns:
+            (1 if a row is present else 0, ls, laref, lD, fD, faref, floss), zeros for an
+            absent row.
+        """
+        has = wp.int32(0)
+        ls = S(0.0)
+        laref = S(0.0)
+        lD = S(0.0)
+        fD = S(0.0)
+        faref = S(0.0)
+        floss = S(0.0)
+        if fl > S(0.0):
+            has = 1
+            floss = fl
+            fD = S(1.0) / wp.max(S(_MINVAL), S(_FR_RSCALE) * iw)
+            faref = -fb * qd
+        if limited == 1:
+            dlo = q - lo
+            dhi = hi - q
+            s = S(0.0)
+            dist = S(0.0)
+            if dlo < S(0.0):
+                s = S(1.0)
+                dist = dlo
+            elif dhi < S(0.0):
+                s = S(-1.0)
+                dist = dhi
+            if s != S(0.0):
+                has = 1
+                imp = _impedance(dist)
+                ls = s
+                lD = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
+                laref = -lb * s * qd - lk * imp * dist
+        return has, ls, laref, lD, fD, faref, floss
 
     @wp.func
     def _dphi(
@@ -285,7 +330,11 @@ def constraint_funcs(dtype: str, n: int):
         return alpha
 
     return types.SimpleNamespace(
-        impedance=_impedance, dphi=_dphi, next_break=_next_break, line_search=_line_search
+        impedance=_impedance,
+        joint_rows=_joint_rows,
+        dphi=_dphi,
+        next_break=_next_break,
+        line_search=_line_search,
     )
 
 
@@ -322,7 +371,6 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     matNN = wp.types.matrix((N, N), S)
     matN3 = wp.types.matrix((N, 3), S)
 
-    FR_RSCALE = _FR_RSCALE
     PI = math.pi
     C_4_3 = 4.0 / 3.0
     C_2_5 = 2.0 / 5.0
@@ -333,6 +381,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     # The constraint solve's impedance and exact line search (shared with _warp_legged).
     _cf = constraint_funcs(dtype, N)
     _impedance = _cf.impedance
+    _joint_rows = _cf.joint_rows
     _line_search = _cf.line_search
 
     # ------------------------------------------------------------------ linear algebra
@@ -966,30 +1015,17 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 dmp = damping[w, i]
                 damp[i] = dmp
                 fs[i] = tau[i] - dmp * qd[i] - C[i]
-                iw = invweight0[w, i]
-                fl = frictionloss[w, i]
-                if fl > S(0.0):
-                    has = 1
-                    floss[i] = fl
-                    fD[i] = S(1.0) / wp.max(S(_MINVAL), S(FR_RSCALE) * iw)
-                    faref[i] = -fb * qd[i]
-                if limited[w, i] == 1:
-                    dlo = q[i] - range_lo[w, i]
-                    dhi = range_hi[w, i] - q[i]
-                    s = S(0.0)
-                    dist = S(0.0)
-                    if dlo < S(0.0):
-                        s = S(1.0)
-                        dist = dlo
-                    elif dhi < S(0.0):
-                        s = S(-1.0)
-                        dist = dhi
-                    if s != S(0.0):
-                        has = 1
-                        imp = _impedance(dist)
-                        ls[i] = s
-                        lD[i] = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
-                        laref[i] = -lb * s * qd[i] - lk * imp * dist
+                rh, rs, rla, rlD, rfD, rfa, rfl = _joint_rows(
+                    q[i], qd[i], invweight0[w, i], frictionloss[w, i], limited[w, i],
+                    range_lo[w, i], range_hi[w, i], lk, lb, fb,
+                )
+                has = has | rh
+                ls[i] = rs
+                laref[i] = rla
+                lD[i] = rlD
+                fD[i] = rfD
+                faref[i] = rfa
+                floss[i] = rfl
         acc = vecN()
         cls = wp.int32(0)
         if has == 0:

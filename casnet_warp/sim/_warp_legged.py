@@ -34,10 +34,8 @@ import types
 import warp as wp
 
 from casnet_warp.sim._warp_kernels import (
-    _FR_RSCALE,
     _IMP_DMAX,
     _MAX_NEWTON,
-    _MINVAL,
     _fp_restore,
     _ftz_on,
     _scalar,
@@ -143,7 +141,6 @@ def build(dtype: str, nleg: int, backward: bool):
     matS3 = wp.types.matrix((NS, 3), S)
     matS6 = wp.types.matrix((NS, 6), S)
 
-    FR_RSCALE = _FR_RSCALE
     # MuJoCo's D / m of a deep contact row: imp / (1 - imp) at imp = dmax.
     FR_STIFF = _IMP_DMAX / (1.0 - _IMP_DMAX)
 
@@ -151,7 +148,7 @@ def build(dtype: str, nleg: int, backward: bool):
     # The impedance and the exact line search of the constraint solve, as the fixed-base
     # kernels use them (their loops run over NS at run time: the solve has no gradient).
     _cf = constraint_funcs(dtype, NS)
-    _impedance = _cf.impedance
+    _joint_rows = _cf.joint_rows
     _line_search = _cf.line_search
     # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
     # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
@@ -706,31 +703,17 @@ def build(dtype: str, nleg: int, backward: bool):
         for s in range(wp.static(NS)):
             iw = invweight0[w, s]
             if iw > S(0.0):
-                qd = v[6 + s]
-                q = x[7 + s]
-                fl = frictionloss[w, s]
-                if fl > S(0.0):
-                    has = 1
-                    floss[s] = fl
-                    fD[s] = S(1.0) / wp.max(S(_MINVAL), S(FR_RSCALE) * iw)
-                    faref[s] = -fb * qd
-                if limited[w, s] == 1:
-                    dlo = q - range_lo[w, s]
-                    dhi = range_hi[w, s] - q
-                    sg = S(0.0)
-                    dist = S(0.0)
-                    if dlo < S(0.0):
-                        sg = S(1.0)
-                        dist = dlo
-                    elif dhi < S(0.0):
-                        sg = S(-1.0)
-                        dist = dhi
-                    if sg != S(0.0):
-                        has = 1
-                        imp = _impedance(dist)
-                        ls[s] = sg
-                        lD[s] = S(1.0) / wp.max(S(_MINVAL), (S(1.0) - imp) / imp * iw)
-                        laref[s] = -lb * sg * qd - lk * imp * dist
+                rh, rs, rla, rlD, rfD, rfa, rfl = _joint_rows(
+                    x[7 + s], v[6 + s], iw, frictionloss[w, s], limited[w, s],
+                    range_lo[w, s], range_hi[w, s], lk, lb, fb,
+                )
+                has = has | rh
+                ls[s] = rs
+                laref[s] = rla
+                lD[s] = rlD
+                fD[s] = rfD
+                faref[s] = rfa
+                floss[s] = rfl
         cls = wp.vec3i(0, 0, 0)
         if has == 1:
             cls = _active(m, w, M00, M0h, Mhh, f0, fh, guess, ls, laref, lD, fD, faref, floss)
@@ -841,6 +824,30 @@ def build(dtype: str, nleg: int, backward: bool):
                 site_out[w, l] = p + R @ site_offset[w, l]
 
     @wp.func
+    def _gather_q(m: Model, w: int, qpos: wp.array2d(dtype=S)) -> vecQ:
+        """World w's qpos row (MuJoCo's dof order) in slot order."""
+        x = vecQ()
+        for i in range(wp.static(7)):
+            x[i] = qpos[w, i]
+        for s in range(wp.static(NS)):
+            d = m.slot_dof[w, s]
+            if d >= 0:
+                x[7 + s] = qpos[w, 7 + d]
+        return x
+
+    @wp.func
+    def _gather_v(m: Model, w: int, qvel: wp.array2d(dtype=S)) -> vecV:
+        """World w's qvel row (MuJoCo's dof order) in slot order."""
+        v = vecV()
+        for i in range(wp.static(6)):
+            v[i] = qvel[w, i]
+        for s in range(wp.static(NS)):
+            d = m.slot_dof[w, s]
+            if d >= 0:
+                v[6 + s] = qvel[w, 6 + d]
+        return v
+
+    @wp.func
     def _load(
         m: Model, w: int, qpos_in: wp.array2d(dtype=S), qvel_in: wp.array2d(dtype=S),
         ctrl_in: wp.array2d(dtype=S), ctrl_out: wp.array2d(dtype=S),
@@ -850,18 +857,12 @@ def build(dtype: str, nleg: int, backward: bool):
         ctrl_lo = m.ctrl_lo
         gear = m.gear
         slot_dof = m.slot_dof
-        x = vecQ()
-        v = vecV()
+        x = _gather_q(m, w, qpos_in)
+        v = _gather_v(m, w, qvel_in)
         tau = vecS()
-        for i in range(wp.static(7)):
-            x[i] = qpos_in[w, i]
-        for i in range(wp.static(6)):
-            v[i] = qvel_in[w, i]
         for s in range(wp.static(NS)):
             d = slot_dof[w, s]
             if d >= 0:
-                x[7 + s] = qpos_in[w, 7 + d]
-                v[6 + s] = qvel_in[w, 6 + d]
                 k = act_index[w, s]
                 if k >= 0:
                     u = wp.clamp(ctrl_in[w, k], ctrl_lo[w, s], ctrl_hi[w, s])
@@ -933,14 +934,7 @@ def build(dtype: str, nleg: int, backward: bool):
     @wp.kernel(enable_backward=False, module=MODULE)
     def sites(m: Model, qpos: wp.array2d(dtype=S), site_out: wp.array2d(dtype=vec3)):
         w = wp.tid()
-        x = vecQ()
-        for i in range(wp.static(7)):
-            x[i] = qpos[w, i]
-        for s in range(wp.static(NS)):
-            d = m.slot_dof[w, s]
-            if d >= 0:
-                x[7 + s] = qpos[w, 7 + d]
-        _write_sites(m, w, x, site_out)
+        _write_sites(m, w, _gather_q(m, w, qpos), site_out)
 
     @wp.kernel(enable_backward=False, module=MODULE)
     def terms(
@@ -955,17 +949,8 @@ def build(dtype: str, nleg: int, backward: bool):
         at zero control (``-qfrc_bias - damping qd`` plus contact forces if ``contact``)."""
         w = wp.tid()
         slot_dof = m.slot_dof
-        x = vecQ()
-        v = vecV()
-        for i in range(wp.static(7)):
-            x[i] = qpos[w, i]
-        for i in range(wp.static(6)):
-            v[i] = qvel[w, i]
-        for s in range(wp.static(NS)):
-            d = slot_dof[w, s]
-            if d >= 0:
-                x[7 + s] = qpos[w, 7 + d]
-                v[6 + s] = qvel[w, 6 + d]
+        x = _gather_q(m, w, qpos)
+        v = _gather_v(m, w, qvel)
         M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, vecS(), contact)
         for i in range(wp.static(6)):
             f_out[w, i] = f0[i]
