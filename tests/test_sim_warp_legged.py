@@ -284,6 +284,24 @@ def test_gradients_in_steady_contact_match_finite_differences(sim):
     _fd_check(sim, qp, qv, 4, rng)
 
 
+def test_gradients_from_rest_are_finite_and_match_finite_differences(sim):
+    # exactly zero velocities (a robot started at rest; a symmetric one keeps a zero angular
+    # velocity): the quaternion integration's |w| must not put 0/0 on the tape
+    # (standing after settling, so that no foot makes or breaks contact during the check)
+    rng = np.random.default_rng(5)
+    sim.reset()
+    for _ in range(20):
+        sim.step(torch.zeros(sim.nworld, sim.nu_max, dtype=torch.float64))
+    qp = sim.qpos.clone()
+    qv = torch.zeros_like(sim.qvel)
+    _fd_check(sim, qp, qv, 3, rng)
+    c = torch.zeros(3, sim.nworld, sim.nu_max, dtype=torch.float64)
+    v0 = qv.clone().requires_grad_()
+    qpos, qvel = rollout(sim, c, qp, v0)
+    (qpos[-1].sum() + qvel[-1].sum()).backward()
+    assert torch.isfinite(v0.grad).all(), v0.grad
+
+
 def test_rollout_integrates_the_same_trajectory_as_step(sim):
     rng = np.random.default_rng(4)
     qp, qv = random_airborne(sim, rng, lift=0.05, speed=0.3)

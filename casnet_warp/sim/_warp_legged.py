@@ -731,12 +731,19 @@ def build(dtype: str, nleg: int, backward: bool):
         wx = v[3]
         wy = v[4]
         wz = v[5]
-        nw = wp.sqrt(wx * wx + wy * wy + wz * wz)
-        half = S(0.5) * h * nw
-        sc = S(0.5) * h
-        if nw > S(1.0e-12):
+        # Rotation by the half angle |w| h / 2. Near |w| = 0 a Taylor series replaces sin/cos
+        # and the norm: the derivative of sqrt at 0 is infinite, and its product with the zero
+        # derivative of sin(half) / |w| would put 0 * inf = NaN on the tape (a robot at rest).
+        # Below the threshold the series' next term is < 1e-30 relative: the same numbers.
+        nw2 = wx * wx + wy * wy + wz * wz
+        half2 = S(0.25) * h * h * nw2
+        sc = S(0.5) * h * (S(1.0) - half2 / S(6.0) + half2 * half2 / S(120.0))
+        rw = S(1.0) - half2 / S(2.0) + half2 * half2 / S(24.0)
+        if half2 > S(1.0e-10):
+            nw = wp.sqrt(nw2)
+            half = S(0.5) * h * nw
             sc = wp.sin(half) / nw
-        rw = wp.cos(half)
+            rw = wp.cos(half)
         rx = wx * sc
         ry = wy * sc
         rz = wz * sc
