@@ -329,6 +329,34 @@ def test_goal_is_reachable_fingertip_of_a_configuration():
         assert np.all(q >= lo) and np.all(q <= hi)
 
 
+def test_manipulator_task_is_solvable_by_joint_pd_control():
+    """Reference controller: PD on the joint angles towards the goal's configuration, within
+    the actuators' [-1, 1] control range, brings the fingertip inside the success radius in
+    most of the 50-step episodes (so a learner's zero success is the learner's, not the
+    task's); doing nothing never succeeds."""
+    names = ["Manipulator-v5-00", "Manipulator-v6-00", "Manipulator-v7-00"]
+    env = FamilyVecEnv(names, 8)
+    goals = {}
+    initial_rows = env._initial_rows
+
+    def capture(ids):
+        q, v, g = initial_rows(ids)
+        goals["q"] = g.clone()
+        return q, v, g
+
+    env._initial_rows = capture
+    for gains, lo, hi in (((5.0, 0.5), 0.75, 1.0), ((0.0, 0.0), 0.0, 0.0)):
+        env.reset(seed=0)
+        qg = goals["q"]
+        for _ in range(env.task.max_steps):
+            q, v = env.sim.qpos.to(torch.float64), env.sim.qvel.to(torch.float64)
+            u = (gains[0] * (qg - q) - gains[1] * v)[:, : env.max_actuators].clamp(-1, 1)
+            _, reward, _, _, info = env.step(u.to(torch.float32))
+        success = float((reward > 0).double().mean())
+        assert lo <= success <= hi, (gains, success)
+        assert torch.equal(info["is_success"].bool(), reward > 0)
+
+
 def test_sb3_ppo_smoke():
     from stable_baselines3 import PPO
 
