@@ -142,10 +142,21 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
     if reuse:
         src = ctx.out.parent / reuse
         doc = read_job(src, key)
-        if doc is not None and doc.get("params") == job.params:
+        # Only while the run itself is there: a copy of the results without the (untracked)
+        # run directories holds the job records but no policy to evaluate or retrain.
+        if doc is not None and doc.get("params") == job.params and _has_checkpoint(doc):
             return Job(key, "link", {"source": str(src / "jobs" / f"{key}.json")}, cost_s=1.0,
                        label=f"{job.label} (from {reuse})")
     return job
+
+
+def _has_checkpoint(doc: Mapping) -> bool:
+    """Whether a finished job's run directory still holds its final checkpoint."""
+    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.api import CHECKPOINT_DIR
+
+    run_dir = doc.get("run_dir")
+    return bool(run_dir) and (Path(run_dir) / CHECKPOINT_DIR / MANIFEST).is_file()
 
 
 def _eval_cost(su: Setup, policy: str, evals: list[dict]) -> float:

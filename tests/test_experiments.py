@@ -234,6 +234,25 @@ def test_new_dof_smoke(base, reachers):
     assert meta["summary"]["retraining_loss_pct"] == pytest.approx(loss, rel=1e-4, abs=1e-3)
 
 
+def test_results_without_their_runs_are_not_reused(reachers, tmp_path):
+    """A copy of the reachers results without the run directories (a clone of the repository:
+    runs/ is not tracked) has job records but no policies: new-dof trains its own base CASNET
+    and retrains it instead of failing on a missing checkpoint."""
+    import shutil
+
+    shutil.copytree(reachers / "jobs", tmp_path / "reachers" / "jobs")
+    for doc_path in (tmp_path / "reachers" / "jobs").glob("*.json"):
+        doc = json.loads(doc_path.read_text())
+        if doc.get("run_dir"):
+            doc["run_dir"] = str(tmp_path / "reachers" / "runs" / doc["key"])  # not there
+            doc_path.write_text(json.dumps(doc))
+    out = experiments.run("new-dof", out=tmp_path / "new-dof", seeds=(1,), smoke=True, jobs=1)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["jobs"]["casnet-s1"]["linked_from"] is None
+    assert meta["jobs"]["casnet-s1"]["kind"] == "train_eval"
+    assert meta["jobs"]["retrain-s1"]["steps"] > 0
+
+
 def test_dov_sweep_smoke(base, reachers):
     out = experiments.run("dov-sweep", out=base / "dov-sweep", seeds=(1,), smoke=True, jobs=1)
     meta = _check_common(out, n_jobs=6)
