@@ -417,6 +417,8 @@ class RobotEval:
         dov_distance: DOV distance to the nearest training robot (None if undefined).
         nearest_train: that training robot's name.
         dof: the robot's number of actuated joints.
+        final_distances: (episodes,) distance of the fingertip to the goal (m) at the
+            episode's end (goal tasks), else None: how close a policy came when it failed.
     """
 
     robot: str
@@ -427,6 +429,7 @@ class RobotEval:
     dov_distance: float | None = None
     nearest_train: str | None = None
     dof: int = 0
+    final_distances: np.ndarray | None = None
 
     @property
     def mean(self) -> float:
@@ -440,6 +443,8 @@ class RobotEval:
         d = dataclasses.asdict(self)
         d["returns"] = [float(x) for x in self.returns]
         d["successes"] = None if self.successes is None else [float(x) for x in self.successes]
+        d["final_distances"] = (None if self.final_distances is None
+                                else [float(x) for x in self.final_distances])
         return d
 
 
@@ -601,15 +606,18 @@ def _run_episodes(
     phase: str,
     progress_fn: ProgressFn | None,
     represent: Callable | None = None,
-) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]]]:
-    """One episode per world. Returns returns (B,), successes (B,) or None, and the
-    representation samples [(world ids (n,), rows (n, D))]."""
+) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
+           np.ndarray | None]:
+    """One episode per world. Returns returns (B,), successes (B,) or None, the
+    representation samples [(world ids (n,), rows (n, D))] and, for goal tasks, the final
+    distances to the goal (B,) (else None)."""
     obs = env.reset(seed=seed)
     B = env.num_envs
     T = int(env.task.max_steps)
     ret = torch.zeros(B, dtype=torch.float64)
     done = torch.zeros(B, dtype=torch.bool)
     success = torch.zeros(B, dtype=torch.float64)
+    final_dist = torch.zeros(B, dtype=torch.float64)
     has_success = False
     reps: list[tuple[np.ndarray, np.ndarray]] = []
     t = 0
@@ -630,11 +638,15 @@ def _run_episodes(
                 has_success = True
                 s = info["is_success"].detach().cpu().double()
                 success = torch.where(ended, s, success)
+                if "distance" in info:
+                    dist = info["distance"].detach().cpu().double()
+                    final_dist = torch.where(ended, dist, final_dist)
             done |= ended
             t += 1
             if progress_fn is not None:
                 progress_fn(Progress(phase, t, T))
-    return ret.numpy(), (success.numpy() if has_success else None), reps
+    return (ret.numpy(), (success.numpy() if has_success else None), reps,
+            (final_dist.numpy() if has_success else None))
 
 
 def _results(
@@ -645,6 +657,7 @@ def _results(
     seed: int,
     returns: np.ndarray,
     successes: np.ndarray | None,
+    distances: np.ndarray | None = None,
 ) -> EvalResults:
     from robots import registry
 
@@ -665,6 +678,7 @@ def _results(
                 dov_distance=d,
                 nearest_train=near,
                 dof=int(robot.dof),
+                final_distances=None if distances is None else distances[sl].copy(),
             )
         )
     return EvalResults(method, out, episodes, seed)
@@ -743,10 +757,11 @@ def evaluate(
                     return algo.represent(obs, robot_ids)["robot"]
 
             with _global_rng_preserved():
-                rets, succ, reps = _run_episodes(env, act, seed, "eval", progress_fn, represent)
+                rets, succ, reps, dist = _run_episodes(env, act, seed, "eval", progress_fn,
+                                                       represent)
         finally:
             env.close()
-    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ)
+    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist)
     if reps:
         world_robot = [r.name for r, _ in targets for _ in range(episodes)]
         group = {r.name: _dov_group(r) for r, _ in targets}
@@ -808,10 +823,10 @@ def evaluate_random(
                     a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
                 return torch.from_numpy(a).to(torch.float32)
 
-            rets, succ, _ = _run_episodes(env, act, seed, "baseline", progress_fn)
+            rets, succ, _, dist = _run_episodes(env, act, seed, "baseline", progress_fn)
         finally:
             env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ)
+    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -822,6 +837,8 @@ def _eval_entry(r: RobotEval) -> dict:
     e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
     if r.successes is not None:
         e["successes"] = [float(x) for x in r.successes]
+    if r.final_distances is not None:
+        e["final_distances"] = [float(x) for x in r.final_distances]
     if r.split in ("train", "test"):
         e["split"] = r.split
     if r.group is not None:
@@ -883,6 +900,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
         returns = np.asarray(e["returns"], dtype=np.float64)
         episodes = max(episodes, len(returns))
         succ = e.get("successes")
+        dist = e.get("final_distances")
         out.append(
             RobotEval(
                 robot=name,
@@ -892,6 +910,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 successes=None if succ is None else np.asarray(succ, dtype=np.float64),
                 dov_distance=e.get("dov_distance"),
                 dof=int(fam.get(name).dof) if name in fam else 0,
+                final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
             )
         )
     return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)

@@ -11,15 +11,17 @@ family        robots x worlds             CASNET  HCP-I    Expert (batched test 
 ============  ==========================  ======  =======  ===========================
 reacher       5 x 8 (Expert 10 x 8)       2,190   9,670    14,900
 crawler       19 x 2 (Expert 37 x 2)      154     810      237 (280 at batch 256)
-manipulator   240 x 1 (Expert 30 x 1)     8,350   18,700   425 (1,000 at batch 64)
+manipulator   240 x 1 (Expert 30 x 1)     480     1,000    500 (see below)
 ============  ==========================  ======  =======  ===========================
 
 Projected wall time of each full study with 2 workers (3 seeds; :func:`experiments.projected_s`
 simulates the scheduler on these rates plus the evaluation, ``casnet-warp experiment --list``
 prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Expert
 300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 14 min
-(300 k steps = 1.5x the paper's 200 k), manipulators 2 h 01 min (10 M steps = 16x the paper's
-625 k, which is 2.6 k steps per training arm), new-dof 31 min and dov-sweep 35 min when they
+(300 k steps = 1.5x the paper's 200 k), manipulators: the paper's 625 k steps (2.6 k steps per
+training arm) with 2.5 gradient steps per episode collected (``MANIPULATOR_HPARAMS`` in
+``experiments.studies``; the rates of this row were measured on 2026-12-14 for CASNET with
+another study beside it, HCP-I and Expert estimated from their cheaper networks), new-dof 31 min and dov-sweep 35 min when they
 train their own runs (a few minutes when the reachers study beside them is done). These rates
 were measured with the two jobs alone on the machine; beside other work they drop (the first
 full reachers run, launched while other studies and tests shared the two cores, trained CASNET
@@ -49,9 +51,9 @@ RATES: dict[tuple[str, str], float] = {
     ("crawler", "casnet"): 154.0,
     ("crawler", "hcp_i"): 810.0,
     ("crawler", "expert"): 237.0,
-    ("manipulator", "casnet"): 8350.0,
-    ("manipulator", "hcp_i"): 18700.0,
-    ("manipulator", "expert"): 425.0,
+    ("manipulator", "casnet"): 480.0,
+    ("manipulator", "hcp_i"): 1000.0,
+    ("manipulator", "expert"): 500.0,
 }
 
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
@@ -72,7 +74,7 @@ EVAL_RATES: dict[tuple[str, str], float] = {
 BUDGETS: dict[str, dict] = {
     "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20},
     "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64},
-    "manipulator": {"steps": 10_000_000, "worlds": 1, "episodes": 10,
+    "manipulator": {"steps": 625_000, "worlds": 1, "episodes": 10,
                     "expert_batch_per_robot": 64},
 }
 

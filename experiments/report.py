@@ -24,7 +24,7 @@ __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "ba
            "write_meta", "ranking", "same_ranking"]
 
 CSV_COLUMNS = ("study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
-               "mean_return", "std_return", "success_ratio", "dov_distance")
+               "mean_return", "std_return", "success_ratio", "final_distance", "dov_distance")
 
 
 def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
@@ -34,6 +34,7 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
     for r in ev["robots"]:
         ret = np.asarray(r["returns"], dtype=np.float64)
         succ = r.get("successes")
+        dist = r.get("final_distances")
         out.append({
             "study": study, "method": method, "seed": "" if seed is None else int(seed),
             "tag": tag, "robot": r["robot"], "split": split or r.get("split") or "",
@@ -41,6 +42,7 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
             "episodes": int(ret.size), "mean_return": float(ret.mean()),
             "std_return": float(ret.std()),
             "success_ratio": "" if succ is None else float(np.mean(succ)),
+            "final_distance": "" if dist is None else float(np.mean(dist)),
             "dov_distance": "" if r.get("dov_distance") is None else float(r["dov_distance"]),
         })
     return out

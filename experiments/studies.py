@@ -91,6 +91,16 @@ class Setup:
         return cfg
 
 
+#: The manipulator study's DDPG+HER settings (a documented deviation; see ``setup``): 2.5
+#: gradient steps per episode collected (a 240-arm vector episode: 600 steps), the target
+#: networks soft-updated every 40 steps (the paper's cycle), learning rates 1e-3, a weaker
+#: action penalty and batch 128.
+MANIPULATOR_HPARAMS: dict = {
+    "lr_actor": 1e-3, "lr_critic": 1e-3, "action_l2": 0.05, "batch_size": 128,
+    "updates_per_world_episode": 2.5, "target_update_every": 40,
+}
+
+
 def setup(family: str, ctx: Context) -> Setup:
     from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
     from robots import registry
@@ -106,7 +116,11 @@ def setup(family: str, ctx: Context) -> Setup:
     elif family == "crawler":
         ckpt = 50
     else:
-        ckpt = 200
+        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): with lr 1e-4,
+        # action_l2 1 and 40 updates per vector episode no method learned (docs/experiments.md,
+        # "Manipulators: what we changed and why").
+        hp = dict(MANIPULATOR_HPARAMS)
+        ckpt = 10
     if ctx.smoke:
         ckpt = 1
         if family == "reacher":
@@ -122,7 +136,8 @@ def setup(family: str, ctx: Context) -> Setup:
             names = {"train": ["Manipulator-v5-00", "Manipulator-v7-00"],
                      "test": ["Manipulator-v5-80", "Manipulator-v7-80"], "ood": []}
             task = {"max_steps": 10}
-            hp = {"episode_steps": 10, "updates_per_episode": 2, "batch_size": 16}
+            hp = {**hp, "episode_steps": 10, "updates_per_world_episode": 1.0,
+                  "batch_size": 16}
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"))
 
@@ -372,7 +387,8 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         md = _header(ctx, title, su)
         md += ["", f"{what.capitalize()} ± std per DOV group over the (robot, seed) means of "
                "its test robots (Expert: one MLP per test robot trained on it alone):", ""]
-        md += table + _breakdown_md(_breakdowns(results)) + ["", "![](groups.png)"]
+        md += table + _distance_md(rows, order) + _breakdown_md(_breakdowns(results))
+        md += ["", "![](groups.png)"]
         _write_common(ctx, rows, md)
         (ctx.out / "groups.png").write_bytes(bar_png(
             order, ["Expert", "CASNET", "HCP-I", "Random"], info["stats"], what,
@@ -380,6 +396,31 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
 
     return report
+
+
+def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
+    """Goal tasks: the fingertip's mean distance to the goal at the episode's end (m) per DOV
+    group, on the test robots and (CASNET, HCP-I) the training robots: it shows how close a
+    policy comes where the success ratio is 0."""
+    have = [r for r in rows if r.get("final_distance") not in ("", None)]
+    if not have:
+        return []
+    methods = ["Expert", "CASNET", "HCP-I", "Random"]
+    out = ["", "Final distance of the fingertip to the goal (m; mean ± std over the (robot, seed) "
+           "means; success means < 0.05 m at the last step):", "",
+           "| Group | split | " + " | ".join(methods) + " |",
+           "|---|---|" + "---:|" * len(methods)]
+    for tag in ("test", "train"):
+        st = {m: row_stats([r for r in have if r["method"] == m and r["tag"] == tag], "group",
+                           "final_distance", order) for m in methods}
+        if not any(s[0] for s in st.values()):
+            continue
+        for name in order + ["Cumulative"]:
+            cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
+                     for m in methods]
+            nm = f"**{name}**" if name == "Cumulative" else name
+            out.append(f"| {nm} | {tag} | " + " | ".join(cells) + " |")
+    return out
 
 
 def _crawlers_jobs(ctx: Context) -> list[Job]:

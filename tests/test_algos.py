@@ -366,6 +366,29 @@ def test_resume_without_env_state_restarts_episodes(tmp_path):
     assert b.num_steps == 60
 
 
+def test_ddpg_updates_scale_with_worlds_and_target_updates_follow_their_schedule(monkeypatch):
+    # 2 robots x 3 worlds = 6 envs: 1.5 updates per world-episode -> 9 per vector episode; the
+    # target networks move after updates 4 and 8 and after the last (9th) of each episode.
+    import casnet_warp.algos.ddpg_her as mod
+
+    env = ChainReacher(FAM2, envs_per_robot=3, episode_steps=4, sparse=True)
+    cfg = DDPGHERConfig(episode_steps=4, batch_size=8, updates_per_world_episode=1.5,
+                        target_update_every=4)
+    algo = DDPGHER(env, net_kwargs=SMALL, config=cfg, seed=0)
+    assert algo.updates_per_vector_episode() == 9
+    calls = []
+    real = mod.polyak_update
+    monkeypatch.setattr(mod, "polyak_update",
+                        lambda src, dst, tau: (calls.append(algo.n_updates), real(src, dst, tau)))
+    algo.learn(2 * 4 * env.num_envs)
+    assert algo.n_updates == 18
+    # two networks (actor, critic) per soft update
+    assert calls == [4, 4, 8, 8, 9, 9, 13, 13, 17, 17, 18, 18]
+    # default: the paper's fixed count per vector episode, whatever the number of worlds
+    plain = DDPGHER(env, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=4), seed=0)
+    assert plain.updates_per_vector_episode() == 40
+
+
 def test_ddpg_refuses_episodes_shorter_than_configured():
     env = ChainReacher(FAM2, envs_per_robot=1, episode_steps=3, sparse=True)
     algo = DDPGHER(env, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=5))

@@ -407,3 +407,15 @@ def test_other_families_and_algorithms(tmp_path, family, algo, extra):
     assert data.progress["time/steps"][-1] >= 80
     # Manipulators report success (sparse goal reward); the others do not.
     assert all((r.successes is not None) == (family == "manipulator") for r in data.eval.results)
+    # ... and the fingertip's final distance to the goal, consistent with the success flag
+    # (success = closer than the task's 0.05 m at the last step), also in eval.json.
+    raw = json.loads((run / "eval.json").read_text())["robots"]
+    assert all(("final_distances" in e) == (family == "manipulator") for e in raw)
+    if family == "manipulator":
+        ev = evaluate(run, ["Manipulator-v5-00"], episodes=3, seed=4)
+        (r,) = ev.robots
+        assert r.final_distances.shape == r.returns.shape == (3,)
+        assert np.all(r.final_distances > 0) and np.all(r.final_distances < 3.0)
+        np.testing.assert_array_equal(r.successes, (r.final_distances < 0.05).astype(float))
+        rnd = evaluate_random(run, ["Manipulator-v5-00"], episodes=3, seed=4).robots[0]
+        assert rnd.final_distances.shape == (3,) and np.all(rnd.final_distances > 0)

@@ -21,7 +21,8 @@ from casnet_warp.api import evaluate_random, train
 from casnet_warp.config import TrainConfig
 
 CSV_COLUMNS = ["study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
-               "mean_return", "std_return", "success_ratio", "dov_distance"]
+               "mean_return", "std_return", "success_ratio", "final_distance",
+               "dov_distance"]
 
 
 def _csv(path: Path) -> list[dict]:
@@ -194,6 +195,17 @@ def test_grouped_studies_smoke(base, name, groups, value):
             assert m == pytest.approx(sel[0], abs=0.006 if value == "success_ratio" else 0.051)
             assert s == 0.0
     assert "paper Expert" in md and "**Cumulative**" in md
+    # Goal tasks also report how close each policy came (m); the others leave it empty.
+    dists = [r["final_distance"] for r in rows]
+    if value == "success_ratio":
+        assert all(0.0 < float(d) < 3.0 for d in dists)
+        assert "Final distance of the fingertip" in md
+        sel = [float(r["final_distance"]) for r in rows if r["method"] == "CASNET"
+               and r["tag"] == "test" and r["group"] == groups[0]]
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {groups[0]} | test |"))
+        assert float(line.split("|")[4].split("±")[0]) == pytest.approx(sel[0], abs=6e-4)
+    else:
+        assert all(d == "" for d in dists) and "Final distance" not in md
     # One replay batch feeds all experts: it holds expert_batch_per_robot (smoke: 8) per robot.
     cfg = json.loads((out / "runs" / "expert-s1" / "config.json").read_text())
     assert cfg["policy"] == "expert" and len(cfg["robots"]) == 2

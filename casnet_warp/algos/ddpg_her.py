@@ -60,7 +60,16 @@ class DDPGHERConfig:
     episode_steps: int = 50
     """Steps per episode (paper)."""
     updates_per_episode: int = 40
-    """Gradient steps after each (vector) episode (paper)."""
+    """Gradient steps after each vector episode (paper), however many worlds it holds; see
+    ``updates_per_world_episode``."""
+    updates_per_world_episode: float | None = None
+    """If set, the gradient steps after each vector episode are
+    ``max(1, round(updates_per_world_episode * num_envs))`` instead of ``updates_per_episode``:
+    the update-to-data ratio then stays the same for any number of worlds (a 240-arm vector
+    env collects 240 episodes per vector episode)."""
+    target_update_every: int | None = None
+    """Soft-update the target networks after every this many gradient steps; None: once after
+    each vector episode's updates (paper, HER convention)."""
     replay_k: int = 4
     """HER future-goal ratio (paper)."""
     buffer_episodes: int = 20_000
@@ -269,6 +278,15 @@ class DDPGHER(Algorithm):
         out["rollout/final_reward"] = float(final_r.mean())
         return out
 
+    def updates_per_vector_episode(self) -> int:
+        """Gradient steps after each vector episode (``updates_per_episode``, or
+        ``updates_per_world_episode`` times the env's worlds)."""
+        cfg = self.config
+        if cfg.updates_per_world_episode is None:
+            return int(cfg.updates_per_episode)
+        n_envs = self.env.num_envs if self.env is not None else 1
+        return max(1, int(round(cfg.updates_per_world_episode * n_envs)))
+
     def _update(self) -> dict[str, float]:
         cfg = self.config
         b = self.buffer.sample(cfg.batch_size, self.generator)
@@ -312,13 +330,16 @@ class DDPGHER(Algorithm):
         t0 = time.perf_counter()
         out: dict[str, float] = {}
         stats: dict[str, list[float]] = {}
+        n_up = self.updates_per_vector_episode()
+        every = cfg.target_update_every or n_up
         for _ in range(cfg.episodes_per_iteration):
             out.update(self._collect_episode())
-            for _ in range(cfg.updates_per_episode):
+            for i in range(n_up):
                 for k, v in self._update().items():
                     stats.setdefault(k, []).append(v)
-            polyak_update(self.actor, self.actor_target, 1.0 - cfg.polyak)
-            polyak_update(self.critic, self.critic_target, 1.0 - cfg.polyak)
+                if (i + 1) % every == 0 or i + 1 == n_up:
+                    polyak_update(self.actor, self.actor_target, 1.0 - cfg.polyak)
+                    polyak_update(self.critic, self.critic_target, 1.0 - cfg.polyak)
         out.update({f"train/{k}": sum(v) / len(v) for k, v in stats.items()})
         out["time/iteration_s"] = time.perf_counter() - t0
         return out
