@@ -419,3 +419,8 @@ def test_other_families_and_algorithms(tmp_path, family, algo, extra):
         np.testing.assert_array_equal(r.successes, (r.final_distances < 0.05).astype(float))
         rnd = evaluate_random(run, ["Manipulator-v5-00"], episodes=3, seed=4).robots[0]
         assert rnd.final_distances.shape == (3,) and np.all(rnd.final_distances > 0)
+        from casnet_warp.commands.eval import results_table
+
+        table = results_table(ev).splitlines()
+        assert "success" in table[0] and "final dist. (m)" in table[0]
+        assert f"{r.final_distances.mean():.3f}" in table[2]

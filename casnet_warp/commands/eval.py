@@ -61,7 +61,8 @@ def _fmt(x: float | None, spec: str = ".1f") -> str:
 
 
 def results_table(results, random_results=None, best=None) -> str:
-    """Per-robot table: robot, split, DOF, return mean +- std, [random, score], DOV distance."""
+    """Per-robot table: robot, split, DOF, return mean +- std, [random, score], [goal tasks:
+    success ratio, final distance to the goal], DOV distance."""
     from casnet_warp.api import compare_with_random
 
     header = ["robot", "split", "DOF", f"{results.method} return"]
@@ -69,6 +70,9 @@ def results_table(results, random_results=None, best=None) -> str:
     if random_results is not None:
         header += ["random return", "score %"]
         cmp = {c.robot: c for c in compare_with_random(results, random_results, best)}
+    goal = any(r.successes is not None for r in results.robots)
+    if goal:
+        header += ["success", "final dist. (m)"]
     header.append("DOV dist.")
     rows = []
     for r in results.robots:
@@ -76,6 +80,10 @@ def results_table(results, random_results=None, best=None) -> str:
         if cmp is not None:
             c = cmp[r.robot]
             row += [_fmt(c.random_mean), _fmt(c.score, ".0f")]
+        if goal:
+            succ = None if r.successes is None else float(r.successes.mean())
+            dist = None if r.final_distances is None else float(r.final_distances.mean())
+            row += [_fmt(succ, ".2f"), _fmt(dist, ".3f")]
         row.append(_fmt(r.dov_distance, ".3f"))
         rows.append(row)
     right = set(range(2, len(header)))
