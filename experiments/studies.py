@@ -228,7 +228,8 @@ def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None)
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
              "`meta.json` has the package versions, commit and wall time of every job, "
              "`log.txt` the progress, `results.csv` every (method, seed, robot).", "",
-             f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} worlds per "
+             f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
+             f"world{'' if su.worlds == 1 else 's'} per "
              f"robot), Expert the same steps per robot; {su.episodes} evaluation episodes per "
              f"robot (seed {EVAL_SEED}, the same goals for every method)."]
     return lines + (extra or [])
