@@ -53,7 +53,7 @@ RATES: dict[tuple[str, str], float] = {
     ("crawler", "expert"): 237.0,
     ("manipulator", "casnet"): 480.0,
     ("manipulator", "hcp_i"): 1000.0,
-    ("manipulator", "expert"): 500.0,
+    ("manipulator", "expert"): 60.0,
 }
 
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
@@ -75,14 +75,15 @@ BUDGETS: dict[str, dict] = {
     "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20},
     "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64},
     "manipulator": {"steps": 625_000, "worlds": 1, "episodes": 10,
-                    "expert_batch_per_robot": 64},
+                    "expert_batch_per_robot": 64, "expert_same_updates": True},
 }
 
 #: Smoke settings: a few robots, a tiny budget.
 SMOKE: dict[str, dict] = {
     "reacher": {"steps": 1200, "worlds": 2, "episodes": 2},
     "crawler": {"steps": 300, "worlds": 1, "episodes": 1, "expert_batch_per_robot": 8},
-    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2, "expert_batch_per_robot": 8},
+    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2, "expert_batch_per_robot": 8,
+                    "expert_same_updates": True},
 }
 
 

@@ -72,11 +72,19 @@ class Setup:
     #: the number of robots (module docstring of experiments.budgets). None: no change (PPO's
     #: minibatches already hold the same samples per robot as a run on that robot alone).
     expert_batch_per_robot: int | None = None
+    #: Off-policy Experts whose gradient steps scale with the episodes collected
+    #: (``updates_per_world_episode``): scale that ratio by (training robots / expert robots)
+    #: so that the Experts, which get the same steps per robot as CASNET per training robot
+    #: (hence fewer episodes in all), make as many gradient steps as CASNET and HCP-I.
+    expert_same_updates: bool = False
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
         hp = dict(self.hparams)
         if policy == "expert" and self.expert_batch_per_robot:
             hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
+        if policy == "expert" and self.expert_same_updates and hp.get("updates_per_world_episode"):
+            hp["updates_per_world_episode"] = (
+                float(hp["updates_per_world_episode"]) * len(self.train) / max(1, len(robots)))
         cfg = {
             "family": self.family, "policy": policy, "seed": int(seed), "robots": list(robots),
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
@@ -139,7 +147,8 @@ def setup(family: str, ctx: Context) -> Setup:
             hp = {**hp, "episode_steps": 10, "updates_per_world_episode": 1.0,
                   "batch_size": 16}
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
-                 full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"))
+                 full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
+                 bool(full.get("expert_same_updates")))
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:
