@@ -945,9 +945,19 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         pass
 
     @wp.func(inline=True)
-    def _mass_bias(m: Model, w: int, n: int, q: vecN, qd: vecN, grav: vec3):
-        """Mass matrix and bias forces of world ``w`` (the planar or the general recursion)."""
+    def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int):
+        """qacc of one world (MuJoCo's forward dynamics for this model class) and the active
+        set of its constraint problem (0 without constraints); ``guess``: a warm start."""
+        damping = m.damping
+        fr_b = m.fr_b
+        frictionloss = m.frictionloss
+        invweight0 = m.invweight0
+        lim_b = m.lim_b
+        lim_k = m.lim_k
+        limited = m.limited
         planar = m.planar
+        range_hi = m.range_hi
+        range_lo = m.range_lo
         M = matNN()
         C = vecN()
         if planar[w] == 1:
@@ -988,22 +998,6 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 m.link_root,
                 m.root_pos,
             )
-        return M, C
-
-    @wp.func(inline=True)
-    def _acc(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN, grav: vec3, h: S, guess: int):
-        """qacc of one world (MuJoCo's forward dynamics for this model class) and the active
-        set of its constraint problem (0 without constraints); ``guess``: a warm start."""
-        damping = m.damping
-        fr_b = m.fr_b
-        frictionloss = m.frictionloss
-        invweight0 = m.invweight0
-        lim_b = m.lim_b
-        lim_k = m.lim_k
-        limited = m.limited
-        range_hi = m.range_hi
-        range_lo = m.range_lo
-        M, C = _mass_bias(m, w, n, q, qd, grav)
         fs = vecN()
         ls = vecN()
         laref = vecN()
@@ -1314,6 +1308,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         w = wp.tid()
         gravity = m.gravity
         ndof = m.ndof
+        planar = m.planar
         timestep = m.timestep
         n = ndof[w]
         q = vecN()
@@ -1323,7 +1318,46 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 q[i] = qpos[w, i]
                 qd[i] = qvel[w, i]
         grav = gravity[w]
-        M, C = _mass_bias(m, w, n, q, qd, grav)
+        M = matNN()
+        C = vecN()
+        if planar[w] == 1:
+            M, C = _terms_planar(
+                w,
+                n,
+                q,
+                qd,
+                m.armature,
+                m.body_mass,
+                m.body_planar,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.pl_dir,
+                m.pl_grav,
+                m.pl_root,
+                m.pl_sign,
+            )
+        else:
+            M, C = _terms(
+                w,
+                n,
+                q,
+                qd,
+                grav,
+                m.armature,
+                m.body_com,
+                m.body_inertia,
+                m.body_mass,
+                m.direction,
+                m.frame_axis,
+                m.frame_qk,
+                m.frame_qk2,
+                m.frame_rot,
+                m.length,
+                m.link_limb,
+                m.link_root,
+                m.root_pos,
+            )
         acc, cls = _acc(m, w, n, q, qd, vecN(), grav, timestep[w], 0)
         for i in range(wp.static(N)):
             if i < n:
