@@ -11,7 +11,7 @@ family        robots x worlds             CASNET  HCP-I    Expert (batched test 
 ============  ==========================  ======  =======  ===========================
 reacher       5 x 8 (Expert 10 x 8)       2,190   9,670    14,900
 crawler       19 x 2 (Expert 37 x 2)      154     810      237 (280 at batch 256)
-manipulator   240 x 1 (Expert 30 x 1)     480     1,000    500 (see below)
+manipulator   240 x 1 (Expert 30 x 1)     480     1,000    60 (see below)
 ============  ==========================  ======  =======  ===========================
 
 Projected wall time of each full study with 2 workers (3 seeds; :func:`experiments.projected_s`
@@ -20,10 +20,11 @@ prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Ex
 300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 14 min
 (300 k steps = 1.5x the paper's 200 k), manipulators: the paper's 625 k steps (2.6 k steps per
 training arm) with 2.5 gradient steps per episode collected (``MANIPULATOR_HPARAMS`` in
-``experiments.studies``; the rates of this row were measured on 2026-12-14 for CASNET with
-another study beside it, HCP-I and Expert estimated from their cheaper networks), new-dof 31 min and dov-sweep 35 min when they
-train their own runs (a few minutes when the reachers study beside them is done). These rates
-were measured with the two jobs alone on the machine; beside other work they drop (the first
+``experiments.studies``; rates of this row measured on 2026-12-14 beside another study:
+CASNET 250-280, HCP-I ~1,700, Expert 51 with 20 gradient steps per episode, two jobs at
+once; the table lists the values used for scheduling), new-dof 31 min and dov-sweep 35 min
+when they train their own runs (a few minutes when the reachers study beside them is done).
+These rates were measured with the two jobs alone on the machine; beside other work they drop (the first
 full reachers run, launched while other studies and tests shared the two cores, trained CASNET
 at 1,210 steps/s instead of 2,190), and a study takes up to that much longer.
 
