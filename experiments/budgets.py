@@ -16,16 +16,16 @@ manipulator   240 x 1 (Expert 30 x 1)     480     1,000    60 (see below)
 
 Projected wall time of each full study with 2 workers (3 seeds; :func:`experiments.projected_s`
 simulates the scheduler on these rates plus the evaluation, ``casnet-warp experiment --list``
-prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Expert
-300 k steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 14 min
-(300 k steps = 1.5x the paper's 200 k), manipulators 1 h 29 min: the paper's 625 k steps (2.6 k steps per
+prints it): reachers 30 min (CASNET/HCP-I 1.5 M steps = half the paper's 3 M, Expert 300 k
+steps per robot; the three 16-min CASNET jobs set the pace), crawlers 2 h 14 min (300 k steps =
+1.5x the paper's 200 k), manipulators 1 h 29 min: the paper's 625 k steps (2.6 k steps per
 training arm) with 2.5 gradient steps per episode collected (``MANIPULATOR_HPARAMS`` in
-``experiments.studies``; rates of this row measured on 2026-12-14 beside another study:
-CASNET 250-280, HCP-I ~1,700, Expert 51 with 20 gradient steps per episode, two jobs at
-once; the table lists the values used for scheduling), new-dof 31 min and dov-sweep 35 min
-when they train their own runs (a few minutes when the reachers study beside them is done).
-These rates were measured with the two jobs alone on the machine; beside other work they drop
-(the first full reachers run, launched while other studies and tests shared the two cores, trained CASNET
+``experiments.studies``; rates of this row measured on 2026-12-14 beside another study: CASNET
+250-280, HCP-I ~1,700, Expert 51 with 20 gradient steps per episode, two jobs at once; the
+table lists the values used for scheduling), new-dof 31 min and dov-sweep 35 min when they
+train their own runs (a few minutes when the reachers study beside them is done). These rates
+were measured with the two jobs alone on the machine; beside other work they drop (the first
+full reachers run, launched while other studies and tests shared the two cores, trained CASNET
 at 1,210 steps/s instead of 2,190), and a study takes up to that much longer.
 
 Expert = one MLP per test robot (``casnet_warp.nn.baselines``: no parameter shared), all test
