@@ -306,12 +306,15 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
             )
             _sub(lb, "joint", **jattrs)
             _inertial_el(lb, link.mass_properties())
+            if link.length > 0:
+                shape = {"type": "capsule", "fromto": _v((0.0, 0.0, 0.0, *link.end))}
+            else:  # MuJoCo refuses a zero-length fromto; the capsule is then a sphere
+                shape = {"type": "sphere", "pos": "0 0 0"}
             _sub(
                 lb,
                 "geom",
                 name=f"{link.name}_geom",
-                type="capsule",
-                fromto=_v((0.0, 0.0, 0.0, *link.end)),
+                **shape,
                 size=_f(link.radius),
                 **_geom_contact(ground),
             )
@@ -557,6 +560,46 @@ def _unit(v) -> tuple[float, float, float]:
     return tuple(float(x) for x in v)  # type: ignore[return-value]
 
 
+#: Disabled ``<option><flag>``s with an exact equivalent in the model (what they switch off is
+#: read as absent: no gravity, no limits, no friction loss, no damping; contacts only matter
+#: with a ground plane, which is refused with them).
+_HARMLESS_DISABLE = ("gravity", "limit", "frictionloss", "damper", "spring", "passive",
+                     "contact", "constraint", "equality", "warmstart", "sensor", "midphase",
+                     "refsafe", "filterparent", "eulerdamp", "nativeccd", "island")
+_TIP_NAMES = ("tip", "tool", "tcp", "ee", "end_effector", "grasp", "pinch", "fingertip", "foot")
+
+
+def _trans(p) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, 3] = np.asarray(p, dtype=np.float64)
+    return t
+
+
+def _body_T(model, b: int) -> np.ndarray:
+    """Body b's frame in its parent's frame, (4, 4)."""
+    t = np.eye(4)
+    t[:3, :3] = quat_to_mat(tuple(float(x) for x in model.body_quat[b]))
+    t[:3, 3] = model.body_pos[b]
+    return t
+
+
+class _VLink:
+    """A link as the model sees it: one hinge body with the jointless bodies below it fused
+    in; frame at the joint. ``T`` (4, 4): the frame in its parent link's (or the base's)
+    frame; ``geoms``: (geom id, rot (3, 3), pos (3,), owner body); ``sites``: (site id, rot,
+    pos); ``fused``: (body id, T in this frame); ``kids``: the next links."""
+
+    def __init__(self, body: int, joint: int | None, t: np.ndarray):
+        self.body = body
+        self.joint = joint
+        self.T = t
+        self.inertial: Inertial | None = None
+        self.geoms: list = []
+        self.sites: list = []
+        self.fused: list = []
+        self.kids: list[_VLink] = []
+
+
 class _MjcfReader:
     def __init__(self, src: _Source, model):
         import mujoco
@@ -635,7 +678,7 @@ class _MjcfReader:
         counts = {
             "tendons": m.ntendon, "equality constraints": m.neq, "explicit contact pairs":
             m.npair, "flexible bodies": m.nflex, "skins": m.nskin, "meshes": m.nmesh,
-            "height fields": m.nhfield, "engine plugins": m.nplugin, "mocap bodies": m.nmocap,
+            "height fields": m.nhfield, "engine plugins": m.nplugin,
         }
         for what, n in counts.items():
             if n:
@@ -644,12 +687,19 @@ class _MjcfReader:
         if int(m.opt.integrator) not in integ:
             name = mj.mjtIntegrator(int(m.opt.integrator)).name
             self._option_error(f"integrator {name}: only RK4 and Euler are supported")
+        self.disabled: set[str] = set()
         if m.opt.disableflags:
             flags = [n.replace("mjDSBL_", "").lower()
                      for n, f in mj.mjtDisableBit.__members__.items()
                      if n != "mjNDISABLE" and m.opt.disableflags & int(f)]
-            self._option_error(f"disabled flags {flags}: the model always simulates "
-                               "everything (limits, friction loss, contacts, ...)")
+            euler = int(m.opt.integrator) == int(mj.mjtIntegrator.mjINT_EULER)
+            bad = [f for f in flags if f not in _HARMLESS_DISABLE
+                   or (f == "eulerdamp" and euler)]
+            if bad:
+                self._option_error(f"disabled flags {bad}: the model cannot switch these off "
+                                   "(it always simulates limits, friction loss, actuation, "
+                                   "control clamping, ...)")
+            self.disabled = set(flags)
         allowed_enable = int(mj.mjtEnableBit.mjENBL_ENERGY)
         if m.opt.enableflags & ~allowed_enable:
             flags = [n.replace("mjENBL_", "").lower()
@@ -667,59 +717,98 @@ class _MjcfReader:
         self.src.error(el, message)
 
     # --- structure ----------------------------------------------------------------------
+    def subtree(self, b: int) -> list[int]:
+        out, stack = [], [b]
+        while stack:
+            c = stack.pop()
+            out.append(c)
+            stack.extend(self.children(c))
+        return out
+
+    def robot_roots(self, roots: list[int]) -> list[int]:
+        """The world's child bodies that make up the robot; the others (targets, objects,
+        tables: no actuated joint below them, or no joint at all when nothing is actuated) are
+        scene objects, skipped with a note."""
+        m = self.m
+        actuated = {int(m.actuator_trnid[a, 0]) for a in range(m.nu)
+                    if int(m.actuator_trntype[a]) == int(self.mj.mjtTrn.mjTRN_JOINT)}
+
+        def has(b, test):
+            return any(test(c) for c in self.subtree(b))
+
+        act = [b for b in roots if has(b, lambda c: any(j in actuated for j in self.joints(c)))]
+        robot = act or [b for b in roots if has(b, lambda c: m.body_jntnum[c] > 0)]
+        scene = [b for b in roots if b not in robot]
+        if scene:
+            self.notes.append("scene objects skipped (not part of the robot): " + ", ".join(
+                repr(self.body_name(b)) for b in scene))
+        return robot
+
     def read(self, path: Path) -> Robot:
         from robots.model import ValidationError
 
         m, mj = self.m, self.mj
+        self.notes: list[str] = []
         self.check_model()
-        ground = self.read_world()
-        roots = self.children(0)
+        roots = self.robot_roots(self.children(0))
+        if not roots:
+            self.src.error(None, "no robot found: the world has no moving body")
         free_t = int(mj.mjtJoint.mjJNT_FREE)
         hinge_t = int(mj.mjtJoint.mjJNT_HINGE)
-        moving = [b for b in roots if m.body_jntnum[b] > 0 or self.children(b)]
-        for b in roots:
-            if b not in moving:
-                self.fail_body(b, "a static body beside the robot is not supported")
-        if not moving:
-            self.src.error(None, "no robot found: the world has no moving body")
+        floating = len(roots) == 1 and self.joint_types(roots[0]) == [free_t]
+        ground = self.read_world(floating)
         base_rot = np.eye(3)
         base_body = 0
-        if len(moving) == 1 and self.joint_types(moving[0]) == [free_t]:
-            base_body = moving[0]
-            base = self.read_floating_base(base_body, ground)
-            limb_roots = self.children(base_body)
-        elif len(moving) == 1 and self.joint_types(moving[0]) == []:
-            base_body = moving[0]
-            base, base_rot = self.read_fixed_base(base_body, ground)
-            limb_roots = self.children(base_body)
+        base_v = _VLink(0, None, np.eye(4))
+        if floating:
+            base_body = roots[0]
+            base_v = _VLink(base_body, None, np.eye(4))
+            self.collect(base_body, np.eye(4), base_v)
+            base = self.read_floating_base(base_v, ground)
+        elif len(roots) == 1 and self.joint_types(roots[0]) == []:
+            base_body = roots[0]
+            base_v = _VLink(base_body, None, np.eye(4))
+            self.collect(base_body, np.eye(4), base_v)
+            base, base_rot = self.read_fixed_base(base_v, ground)
         else:
-            for b in moving:
-                if self.joint_types(b) != [hinge_t]:
+            for b in roots:
+                types = self.joint_types(b)
+                if types and types[0] != hinge_t:
+                    self.check_joints(b)
                     self.fail_body(b, "the world holds several bodies: expected one robot, "
                                       "either a base body or hinge-jointed limbs")
+                if not types:
+                    self.fail_body(b, "the world holds several robot bodies: expected one "
+                                      "robot, either a base body or hinge-jointed limbs")
             base = Base(floating=False, pos=(0.0, 0.0, 0.0))
-            limb_roots = moving
-        if not limb_roots:
+            base_v.kids = [self.make_vlink(b, _body_T(m, b)) for b in roots]
+        if not base_v.kids:
             self.fail_body(base_body, "the base has no limbs")
-        for b in limb_roots:
-            if not self.joints(b):
-                self.fail_body(b, "a body without a joint on the base is not supported: the "
-                                  "base is one body and every limb starts with a hinge")
         act_of = self.read_actuators()
         limbs = []
-        for k, b in enumerate(limb_roots):
-            limbs.append(self.read_limb(b, k, len(limb_roots), base, base_body, base_rot,
+        for k, v in enumerate(base_v.kids):
+            limbs.append(self.read_limb(v, k, len(base_v.kids), base, base_v, base_rot,
                                         ground, act_of))
         custom = self.read_custom()
+        gravity = tuple(float(x) for x in m.opt.gravity)
+        if "gravity" in self.disabled:
+            gravity = (0.0, 0.0, 0.0)
+        if self.disabled:
+            self.notes.append(f"disabled option flags {sorted(self.disabled)}: read as the "
+                              "equivalent model (no gravity / no limits / no friction loss / "
+                              "no damping as they say; the model has no other contacts)")
         options = SimOptions(
             timestep=float(m.opt.timestep),
             integrator="RK4" if int(m.opt.integrator) == int(mj.mjtIntegrator.mjINT_RK4)
             else "Euler",
             frame_skip=custom["frame_skip"],
-            gravity=tuple(float(x) for x in m.opt.gravity),
+            gravity=gravity,
             ground=ground,
         )
         name = self.src.root.get("model") or path.stem
+        tags = dict(custom["tags"])
+        if self.notes:
+            tags["import_notes"] = list(tags.get("import_notes", [])) + self.notes
         try:
             return Robot(
                 name=name,
@@ -728,7 +817,7 @@ class _MjcfReader:
                 base=base,
                 options=options,
                 split=custom["split"],
-                tags=custom["tags"],
+                tags=tags,
             )
         except ValidationError as exc:
             self.src.error(None, f"the file's values are outside the model's ranges: {exc}")
@@ -737,25 +826,81 @@ class _MjcfReader:
     def joint_types(self, b: int) -> list[int]:
         return [int(self.m.jnt_type[j]) for j in self.joints(b)]
 
-    def read_world(self) -> bool:
+    def check_joints(self, b: int) -> None:
+        """Fail unless body b has exactly one hinge joint."""
+        mj = self.mj
+        if self.joint_types(b) == [int(mj.mjtJoint.mjJNT_HINGE)]:
+            return
+        if not self.joints(b):
+            self.fail_body(b, "a body without a joint inside a limb is not supported "
+                              "(every link is driven by exactly one hinge)")
+        for j in self.joints(b):
+            if int(self.m.jnt_type[j]) != int(mj.mjtJoint.mjJNT_HINGE):
+                jt = mj.mjtJoint(int(self.m.jnt_type[j])).name.replace("mjJNT_", "").lower()
+                self.fail("joint", j, f"{jt} joints are not supported (only hinge)",
+                          owner_body=b)
+        self.fail_body(b, "more than one joint in a body is not supported")
+
+    def collect(self, b: int, t: np.ndarray, into: _VLink) -> None:
+        """Put body b's mass, geoms and sites into ``into`` (b's frame is ``t`` (4, 4) in
+        into's frame), with every jointless body below it fused in the same way (MuJoCo's
+        ``fusestatic``); jointed bodies below become ``into.kids``."""
+        m = self.m
+        if m.body_mass[b] > 0:
+            part = _rotated(_inertial_from_body(m, b), t[:3, :3], t[:3, 3])
+            into.inertial = part if into.inertial is None else _merge_inertial(into.inertial,
+                                                                                part)
+        for g in self.geoms(b):
+            rot = t[:3, :3] @ quat_to_mat(tuple(m.geom_quat[g]))
+            into.geoms.append((g, rot, t[:3, :3] @ m.geom_pos[g] + t[:3, 3], b))
+        for s in self.sites(b):
+            rot = t[:3, :3] @ quat_to_mat(tuple(m.site_quat[s]))
+            into.sites.append((s, rot, t[:3, :3] @ m.site_pos[s] + t[:3, 3]))
+        for c in self.children(b):
+            tc = t @ _body_T(m, c)
+            if m.body_jntnum[c] == 0:
+                into.fused.append((c, tc))
+                self.collect(c, tc, into)
+            else:
+                into.kids.append(self.make_vlink(c, tc))
+
+    def make_vlink(self, b: int, t_parent: np.ndarray) -> _VLink:
+        """The link of body b (one hinge), its frame at the joint: a joint offset from the body
+        origin moves the link frame there (the body rotates about that point)."""
+        self.check_joints(b)
+        j = self.joints(b)[0]
+        p = np.array(self.m.jnt_pos[j], dtype=np.float64)
+        v = _VLink(b, j, t_parent @ _trans(p))
+        self.collect(b, _trans(-p), v)
+        return v
+
+    def read_world(self, floating: bool) -> bool:
         m, mj = self.m, self.mj
         ground = False
+        skipped = []
         for g in self.geoms(0):
             if not self.colliding(g):
                 continue
-            if int(m.geom_type[g]) != int(mj.mjtGeom.mjGEOM_PLANE):
-                self.fail("geom", g, "a colliding world geom other than a ground plane is not "
-                                     "supported", owner_body=None)
             z = quat_to_mat(tuple(m.geom_quat[g]))[:, 2]
-            if abs(m.geom_pos[g][2]) > _TOL or np.abs(z - [0, 0, 1]).max() > _TOL:
-                self.fail("geom", g, "the ground plane must be horizontal at z = 0")
-            if ground:
-                self.fail("geom", g, "more than one ground plane")
+            plane = int(m.geom_type[g]) == int(mj.mjtGeom.mjGEOM_PLANE)
+            level = abs(m.geom_pos[g][2]) <= _TOL and np.abs(z - [0, 0, 1]).max() <= _TOL
+            if not (floating and plane and level) or ground:
+                skipped.append(self.name(mj.mjtObj.mjOBJ_GEOM, g) or f"geom#{g}")
+                continue
             ground = True
+        if skipped:
+            why = ("the model's fixed-base robots have no contacts" if not floating else
+                   "the model's only world geometry is one ground plane at z = 0")
+            self.notes.append(f"world geometry skipped ({why}): "
+                              + ", ".join(repr(x) for x in skipped))
+        if ground and "contact" in self.disabled | ({"constraint"} & self.disabled):
+            self._option_error("contacts are disabled but the robot stands on a ground "
+                               "plane: not supported")
         return ground
 
-    def read_floating_base(self, b: int, ground: bool) -> Base:
+    def read_floating_base(self, v: _VLink, ground: bool) -> Base:
         m = self.m
+        b = v.body
         if _clean_quat(m.body_quat[b]) != IDENTITY_QUAT:
             self.fail_body(b, "a rotated floating torso is not supported: the model's torso "
                               "frame starts aligned with the world")
@@ -765,36 +910,39 @@ class _MjcfReader:
                 np.any(m.dof_frictionloss[d:d + 6]):
             self.fail("joint", j, "damping, armature or friction loss on the free joint is "
                                   "not supported", owner_body=b)
-        radius = self.base_radius(b, ground, floating=True)
+        radius = self.base_radius(v, ground, floating=True)
         return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
-                    inertial=_inertial_from_body(m, b))
+                    inertial=v.inertial)
 
-    def read_fixed_base(self, b: int, ground: bool):
+    def read_fixed_base(self, v: _VLink, ground: bool):
         m = self.m
-        rot = quat_to_mat(tuple(m.body_quat[b]))
-        radius = self.base_radius(b, ground, floating=False)
-        inertial = _inertial_from_body(m, b) if m.body_mass[b] > 0 else None
+        rot = quat_to_mat(tuple(m.body_quat[v.body]))
+        radius = self.base_radius(v, ground, floating=False)
+        inertial = v.inertial
         if inertial is not None and not np.all(np.abs(rot - np.eye(3)) < 1e-15):
             inertial = _rotated(inertial, rot)
-        base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
-                    inertial=inertial)
+        base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[v.body]),
+                    radius=radius, inertial=inertial)
         return base, rot
 
-    def base_radius(self, b: int, ground: bool, floating: bool) -> float:
+    def base_radius(self, v: _VLink, ground: bool, floating: bool) -> float:
         m, mj = self.m, self.mj
         radius = None
-        for g in self.geoms(b):
+        dropped = []
+        for g, _, p, _ in v.geoms:
             is_sphere = int(m.geom_type[g]) == int(mj.mjtGeom.mjGEOM_SPHERE)
-            centred = np.abs(m.geom_pos[g]).max() < _TOL
+            centred = np.abs(p).max() < _TOL
             if is_sphere and centred and radius is None:
                 radius = float(m.geom_size[g][0])
             elif ground and self.colliding(g):
-                self.fail("geom", g, "a colliding base geom other than one sphere at the base "
-                                     "origin is not supported", owner_body=b)
+                dropped.append(self.name(mj.mjtObj.mjOBJ_GEOM, g) or f"geom#{g}")
+        if dropped:
+            self.notes.append("torso collision geoms not simulated (the model's torso is one "
+                              "sphere at its origin): " + ", ".join(repr(x) for x in dropped))
         if radius is None:
             if ground and floating:
-                self.fail_body(b, "with a ground plane the torso needs a sphere geom at its "
-                                  "origin (the model's torso shape)")
+                self.fail_body(v.body, "with a ground plane the torso needs a sphere geom at "
+                                       "its origin (the model's torso shape)")
             radius = Base.radius
         return radius
 
@@ -840,51 +988,32 @@ class _MjcfReader:
             out[jname] = (a, Actuator(gear=gear, ctrlrange=(lo, hi)))
         return out
 
-    def read_limb(self, root: int, k: int, n_limbs: int, base: Base, base_body: int,
+    def read_limb(self, root: _VLink, k: int, n_limbs: int, base: Base, base_v: _VLink,
                   base_rot: np.ndarray, ground: bool, act_of) -> Limb:
         m, mj = self.m, self.mj
         chain = [root]
-        tip_body = None
         while True:
-            b = chain[-1]
-            if self.joint_types(b) != [int(mj.mjtJoint.mjJNT_HINGE)]:
-                if not self.joints(b):
-                    self.fail_body(b, "a body without a joint inside a limb is not supported "
-                                      "(every link is driven by exactly one hinge)")
-                if len(self.joints(b)) > 1:
-                    self.fail_body(b, "more than one joint in a body is not supported")
-                jt = mj.mjtJoint(self.joint_types(b)[0]).name.replace("mjJNT_", "").lower()
-                self.fail("joint", self.joints(b)[0], f"{jt} joints are not supported (only "
-                                                      "hinge)", owner_body=b)
-            kids = self.children(b)
-            moving = [c for c in kids if m.body_jntnum[c] > 0 or self.children(c)]
-            static = [c for c in kids if c not in moving]
-            if len(moving) > 1:
-                self.fail_body(b, f"the chain branches here (child bodies "
-                                  f"{[self.body_name(c) for c in moving]}): a limb is a serial "
-                                  "chain")
-            if moving:
-                if static:
-                    self.fail_body(static[0], "a body without a joint inside a limb is not "
-                                              "supported")
-                chain.append(moving[0])
-                continue
-            if len(static) > 1:
-                self.fail_body(static[1], "more than one jointless body at the end of a limb")
-            tip_body = static[0] if static else None
-            break
+            v = chain[-1]
+            if len(v.kids) > 1:
+                self.fail_body(v.body, f"the chain branches here (child bodies "
+                                       f"{[self.body_name(c.body) for c in v.kids]}): a limb "
+                                       "is a serial chain")
+            if not v.kids:
+                break
+            chain.append(v.kids[0])
         last = chain[-1]
-        # The tip: a site named "*_tip", else the only site, else a jointless end body.
-        sites = self.sites(last)
-        tip_site = None
-        named = [s for s in sites if (self.name(mj.mjtObj.mjOBJ_SITE, s) or "").endswith("_tip")]
+        # The tip: a site named "*_tip", else the only site, else the farthest jointless body
+        # fused into the last link, else a site named like a tool frame.
+        sites = last.sites
+        tip = None
+        named = [s for s in sites if (self.name(mj.mjtObj.mjOBJ_SITE, s[0]) or "").endswith("_tip")]
         if named:
-            tip_site = named[0]
+            tip = named[0]
         elif len(sites) == 1:
-            tip_site = sites[0]
+            tip = sites[0]
         limb_name = None
-        if tip_site is not None:
-            sname = self.name(mj.mjtObj.mjOBJ_SITE, tip_site) or ""
+        if tip is not None:
+            sname = self.name(mj.mjtObj.mjOBJ_SITE, tip[0]) or ""
             if sname.endswith("_tip") and len(sname) > 4:
                 limb_name = sname[:-4]
         if limb_name is None:
@@ -892,43 +1021,45 @@ class _MjcfReader:
                 limb_name = "arm"
             else:
                 limb_name = f"leg{k + 1}" if base.floating else f"limb{k + 1}"
+            taken = {self.body_name(b) for b in range(m.nbody)}
+            while limb_name in taken:  # a body of that name (dm_control's reacher: 'arm')
+                limb_name += "_limb"
         tip_point = None
-        if tip_site is not None:
+        if tip is not None:
             # Only the position: the model's tip frame has its link's orientation.
-            tip_point = np.array(m.site_pos[tip_site], dtype=np.float64)
-        elif tip_body is not None:
-            tip_point = np.array(m.body_pos[tip_body], dtype=np.float64)
+            tip_point = np.array(tip[2], dtype=np.float64)
+        elif last.fused:
+            tip_point = np.array(max(last.fused, key=lambda bt: np.linalg.norm(bt[1][:3, 3]))[1]
+                                 [:3, 3], dtype=np.float64)
+        else:
+            tools = [s for s in sites if any(p in (self.name(mj.mjtObj.mjOBJ_SITE, s[0]) or "")
+                                             .lower() for p in _TIP_NAMES)]
+            if tools:
+                tip_point = np.array(tools[0][2], dtype=np.float64)
 
         links: list[Link] = []
-        for i, b in enumerate(chain):
-            j = self.joints(b)[0]
+        last_offset = 0.0
+        for i, v in enumerate(chain):
+            j = v.joint
             jname = self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}"
-            joint = self.read_joint(j, b)
+            joint = self.read_joint(j, v.body)
             if i + 1 < len(chain):
-                end = np.array(m.body_pos[chain[i + 1]], dtype=np.float64)
-                tip_offset = None
+                end = np.array(chain[i + 1].T[:3, 3], dtype=np.float64)
             else:
-                end, tip_offset = self.last_link_end(b, tip_point, ground)
+                end, last_offset = self.last_link_end(v, tip_point, ground)
             length = float(np.linalg.norm(end))
+            direction = (1.0, 0.0, 0.0) if length < 1e-9 else _unit(end / length)
             if length < 1e-9:
-                self.fail_body(chain[i + 1] if i + 1 < len(chain) else b,
-                               "zero link length (two joints at the same point) is not "
-                               "supported")
-            direction = _unit(end / length)
-            radius = self.link_radius(b, end, ground)
-            inertial = _inertial_from_body(m, b)
-            if i + 1 == len(chain) and tip_body is not None:
-                tb = tip_body
-                if m.body_mass[tb] > 0:
-                    part = _rotated(_inertial_from_body(m, tb),
-                                    quat_to_mat(tuple(m.body_quat[tb])), m.body_pos[tb])
-                    inertial = _merge_inertial(inertial, part)
-                for g in self.geoms(tb):
-                    if ground and self.colliding(g):
-                        self.fail("geom", g, "a colliding geom on the limb's end body is not "
-                                             "supported", owner_body=tb)
-            quat = tuple(float(x) for x in m.body_quat[b])
-            name = self.name(mj.mjtObj.mjOBJ_BODY, b) or f"{limb_name}_link{i}"
+                length = 0.0
+            radius = self.link_radius(v, end, ground)
+            if v.inertial is None:
+                self.fail_body(v.body, "the link has no mass")
+            quat = mat_to_quat(v.T[:3, :3]) if np.abs(v.T[:3, :3] - np.eye(3)).max() > 0 \
+                else IDENTITY_QUAT
+            if i > 0 and np.abs(v.T[:3, :3] - quat_to_mat(tuple(m.body_quat[v.body]))).max() \
+                    < 1e-15:
+                quat = tuple(float(x) for x in m.body_quat[v.body])  # as written, exactly
+            name = self.name(mj.mjtObj.mjOBJ_BODY, v.body) or f"{limb_name}_link{i}"
             act = act_of.get(jname)
             links.append(Link(
                 name=name,
@@ -938,18 +1069,22 @@ class _MjcfReader:
                 direction=direction,
                 quat=_clean_quat(quat),
                 radius=radius,
-                inertial=inertial,
+                inertial=v.inertial,
             ))
-            if i + 1 == len(chain):
-                last_offset = tip_offset
         # Limb frame: position on the base; orientation split by a "<limb>_mount" site if any.
-        pos0 = base_rot @ np.asarray(m.body_pos[root], dtype=np.float64)
-        q0 = quat_mul(mat_to_quat(base_rot), tuple(links[0].quat))
+        pos0 = base_rot @ np.asarray(root.T[:3, 3], dtype=np.float64)
+        q_root = tuple(float(x) for x in m.body_quat[root.body]) if np.abs(
+            root.T[:3, :3] - quat_to_mat(tuple(m.body_quat[root.body]))).max() < 1e-15 \
+            else mat_to_quat(root.T[:3, :3])
+        q0 = quat_mul(mat_to_quat(base_rot), q_root)
         base_quat: tuple[float, ...] = IDENTITY_QUAT
-        for s in self.sites(base_body) if base_body else []:
+        for s, srot, spos in base_v.sites:
             if self.name(mj.mjtObj.mjOBJ_SITE, s) == f"{limb_name}_mount" and \
-                    np.abs(m.site_pos[s] - m.body_pos[root]).max() < _TOL:
-                base_quat = _clean_quat(quat_mul(mat_to_quat(base_rot), tuple(m.site_quat[s])))
+                    np.abs(spos - root.T[:3, 3]).max() < _TOL:
+                sq = tuple(float(x) for x in m.site_quat[s])
+                if np.abs(srot - quat_to_mat(sq)).max() > 1e-15:  # on a fused body
+                    sq = mat_to_quat(srot)
+                base_quat = _clean_quat(quat_mul(mat_to_quat(base_rot), sq))
         first_quat = _clean_quat(quat_mul(_quat_conj(base_quat), q0))
         links[0] = dataclasses.replace(links[0], quat=first_quat)
         return Limb(
@@ -962,54 +1097,65 @@ class _MjcfReader:
 
     def read_joint(self, j: int, b: int) -> Joint:
         m = self.m
-        if np.abs(m.jnt_pos[j]).max() > _TOL:
-            self.fail("joint", j, f"the joint is offset from its body's origin by "
-                                  f"{m.jnt_pos[j].tolist()}: the model puts each hinge at its "
-                                  "link frame origin (move the body instead)", owner_body=b)
         if m.qpos0[m.jnt_qposadr[j]] != 0:
             self.fail("joint", j, "a joint reference angle (ref) other than 0 is not "
                                   "supported", owner_body=b)
         if m.jnt_stiffness[j] or (hasattr(m, "jnt_stiffnesspoly")
                                    and np.any(m.jnt_stiffnesspoly[j])):
-            self.fail("joint", j, "joint stiffness (springs) is not supported", owner_body=b)
+            if not {"spring", "passive"} & self.disabled:
+                self.fail("joint", j, "joint stiffness (springs) is not supported",
+                          owner_body=b)
         d = m.jnt_dofadr[j]
         if hasattr(m, "dof_dampingpoly") and np.any(m.dof_dampingpoly[d]):
             self.fail("joint", j, "nonlinear damping is not supported", owner_body=b)
         if hasattr(m, "jnt_actfrclimited") and m.jnt_actfrclimited[j]:
             self.fail("joint", j, "actuatorfrcrange is not supported", owner_body=b)
         rng = None
-        if m.jnt_limited[j]:
+        no_limit = {"limit", "constraint"} & self.disabled
+        if m.jnt_limited[j] and not no_limit:
             lo, hi = (float(x) for x in m.jnt_range[j])
             rng = (lo, hi)
+        damping = float(m.dof_damping[d])
+        if {"damper", "passive"} & self.disabled:
+            damping = 0.0
+        friction = float(m.dof_frictionloss[d])
+        if {"frictionloss", "constraint"} & self.disabled:
+            friction = 0.0
         return Joint(
             axis=_unit(m.jnt_axis[j]),
             range=rng,
-            damping=float(m.dof_damping[d]),
-            frictionloss=float(m.dof_frictionloss[d]),
+            damping=damping,
+            frictionloss=friction,
             armature=float(m.dof_armature[d]),
         )
 
-    def capsule(self, b: int):
-        """(geom id, start, end) of the first capsule/cylinder geom of body b, or None."""
+    def capsule(self, v: _VLink):
+        """(geom id, start, end) of the link's first capsule/cylinder geom (its own body's
+        first), in the link frame, or None."""
         m, mj = self.m, self.mj
-        for g in self.geoms(b):
+        for g, rot, p, _ in v.geoms:
             if int(m.geom_type[g]) in (int(mj.mjtGeom.mjGEOM_CAPSULE),
                                        int(mj.mjtGeom.mjGEOM_CYLINDER)):
-                axis = quat_to_mat(tuple(m.geom_quat[g]))[:, 2]
-                p = np.asarray(m.geom_pos[g], dtype=np.float64)
+                axis = rot[:, 2]
+                p = np.asarray(p, dtype=np.float64)
                 a, c = p - axis * m.geom_size[g][1], p + axis * m.geom_size[g][1]
                 if np.linalg.norm(a) > np.linalg.norm(c):
                     a, c = c, a
                 return g, a, c
         return None
 
-    def last_link_end(self, b: int, tip_point, ground: bool):
+    def last_link_end(self, v: _VLink, tip_point, ground: bool):
         """(end of the last link (3,), tip_offset)."""
-        cap = self.capsule(b)
+        cap = self.capsule(v)
         if tip_point is None:
             if cap is None:
-                self.fail_body(b, "cannot tell the length of the last link: give it a tip "
-                                  "site or a capsule geom")
+                if ground or v.inertial is None:
+                    self.fail_body(v.body, "cannot tell the length of the last link: give it "
+                                           "a tip site or a capsule geom")
+                self.notes.append(f"body {self.body_name(v.body)!r} ends its limb without a "
+                                  "tip site or capsule: the end effector is put at its centre "
+                                  "of mass")
+                return np.asarray(v.inertial.com, dtype=np.float64), 0.0
             return cap[2], 0.0
         tip_len = float(np.linalg.norm(tip_point))
         if cap is not None and tip_len > 0:
@@ -1019,19 +1165,29 @@ class _MjcfReader:
             if collinear and np.dot(end, tip_point) > 0 and end_len <= tip_len + _TOL:
                 return end, max(0.0, tip_len - end_len)
             if ground:
-                self.fail_body(b, "the tip site is not on the extension of the last link's "
-                                  "capsule: the model puts the end effector on the link's line")
+                self.fail_body(v.body, "the tip site is not on the extension of the last "
+                                       "link's capsule: the model puts the end effector on "
+                                       "the link's line")
         return tip_point, 0.0
 
-    def link_radius(self, b: int, end: np.ndarray, ground: bool) -> float:
+    def link_radius(self, v: _VLink, end: np.ndarray, ground: bool) -> float:
         m, mj = self.m, self.mj
-        cap = self.capsule(b)
+        cap = self.capsule(v)
+        b = v.body
         if ground:
-            for g in self.geoms(b):
+            dropped = []
+            for g, _, _, owner in v.geoms:
                 if self.colliding(g) and (cap is None or g != cap[0]):
+                    if owner != b:
+                        dropped.append(self.name(mj.mjtObj.mjOBJ_GEOM, g) or f"geom#{g}")
+                        continue
                     self.fail("geom", g, "with a ground plane only one colliding capsule per "
                                          "link is supported (the model's link shape)",
                               owner_body=b)
+            if dropped:
+                self.notes.append(f"collision geoms of bodies fused into link "
+                                  f"{self.body_name(b)!r} not simulated: "
+                                  + ", ".join(repr(x) for x in dropped))
             if cap is None:
                 self.fail_body(b, "with a ground plane every link needs a capsule geom")
             g, start, stop = cap
@@ -1045,6 +1201,10 @@ class _MjcfReader:
                                      "end: the model's link shape is that capsule",
                           owner_body=b)
         if cap is None:
+            for g, _, p, _ in v.geoms:
+                if int(m.geom_type[g]) == int(mj.mjtGeom.mjGEOM_SPHERE) and \
+                        np.abs(p).max() < _TOL:
+                    return float(m.geom_size[g][0])
             return Link.radius
         return float(m.geom_size[cap[0]][0])
 

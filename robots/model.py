@@ -14,7 +14,8 @@ Geometry conventions (all lengths in metres, angles in radians):
   base frame rotated by ``Link.quat``; link ``i + 1``'s frame sits at the end of link ``i``,
   i.e. at ``links[i].length * links[i].direction`` in link ``i``'s frame, rotated by
   ``links[i + 1].quat``.
-* The link's geometry is a capsule of ``Link.radius`` from the frame origin to its end.
+* The link's geometry is a capsule of ``Link.radius`` from the frame origin to its end (a
+  sphere for a zero-length link: consecutive joints at one point, as in a spherical wrist).
 * The limb's end effector (fingertip / foot) is a site at ``length + tip_offset`` along the
   last link's direction.
 * Inertial properties are explicit (mass, centre of mass and full inertia tensor about the
@@ -222,7 +223,8 @@ class Link:
 
     Attributes:
         name: unique within the robot.
-        length: distance from this joint to the next one (or to the limb end), m (> 0).
+        length: distance from this joint to the next one (or to the limb end), m (>= 0; 0 for
+            two joints at one point, e.g. a spherical wrist, where ``direction`` is arbitrary).
         joint: the hinge at the link's origin.
         actuator: the motor on the joint, or ``None`` for a passive joint.
         direction: unit vector along which the link extends, in the link frame.
@@ -246,7 +248,7 @@ class Link:
         path = path or f"link {self.name!r}"
         if not self.name:
             raise ValidationError(f"{path}.name", self.name, "a non-empty string")
-        _check_range(f"{path}.length", self.length, 0.0, math.inf, lo_open=True)
+        _check_range(f"{path}.length", self.length, 0.0, math.inf)
         _check_range(f"{path}.radius", self.radius, 0.0, math.inf, lo_open=True)
         _check_range(f"{path}.density", self.density, 0.0, math.inf, lo_open=True)
         _check_unit(f"{path}.direction", self.direction, 3)

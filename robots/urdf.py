@@ -275,6 +275,42 @@ __all__ = ["NS", "VELOCITY_LIMIT", "from_urdf", "to_urdf"]
 
 _MOVING = ("revolute", "continuous")
 _TOL = 1e-9
+#: kg/m^3 for ``inertia_from_geometry`` (MuJoCo's default geom density: water).
+GEOMETRY_DENSITY = 1000.0
+#: Parts of link names that mark a tool frame / flange / foot: the end-effector candidates.
+TIP_NAMES = ("tool", "tcp", "ee_link", "end_effector", "eef", "flange", "grasp", "foot",
+             "toe", "fingertip")
+
+
+def _short(names, n: int = 6) -> str:
+    names = list(names)
+    more = f", ... ({len(names)} in all)" if len(names) > n else ""
+    return ", ".join(repr(x) for x in names[:n]) + more
+
+
+def _primitive_inertial(g, density: float) -> Inertial | None:
+    """Mass properties of a URDF box / cylinder / sphere about its own frame (MuJoCo's
+    formulas for those geoms), ``None`` for a mesh or nothing."""
+    if g is None:
+        return None
+    if g.box is not None:
+        x, y, z = (float(v) for v in g.box.size)
+        m = density * x * y * z
+        d = (m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12)
+    elif g.cylinder is not None:
+        r, h = float(g.cylinder.radius), float(g.cylinder.length)
+        m = density * math.pi * r * r * h
+        it = m * (3 * r * r + h * h) / 12
+        d = (it, it, m * r * r / 2)
+    elif g.sphere is not None:
+        r = float(g.sphere.radius)
+        m = density * 4.0 / 3.0 * math.pi * r**3
+        d = (0.4 * m * r * r,) * 3
+    else:
+        return None
+    if m <= 0:
+        return None
+    return Inertial(mass=m, com=(0.0, 0.0, 0.0), inertia=(d[0], d[1], d[2], 0.0, 0.0, 0.0))
 
 
 def _floats(text: str | None, n: int, what: str, fail) -> tuple[float, ...]:
@@ -288,13 +324,18 @@ def _floats(text: str | None, n: int, what: str, fail) -> tuple[float, ...]:
 
 
 class _UrdfReader:
-    def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool):
+    def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool,
+                 inertia_from_geometry: bool = False, fixed_joints: tuple[str, ...] = ()):
         self.path = path
         self.root = root
         self.strict = strict
         self.floating_arg = floating
+        self.from_geometry = inertia_from_geometry
+        self.fixed_joints = tuple(fixed_joints)
         self.link_el: dict[str, etree._Element] = {}
         self.joint_el: dict[str, etree._Element] = {}
+        self.notes: list[str] = []
+        self.tips: dict[str, str] = {}
 
     def error(self, el: etree._Element | None, message: str):
         if el is None:
@@ -319,6 +360,16 @@ class _UrdfReader:
                     if isinstance(shape.tag, str) and shape.tag == "capsule":
                         # Not URDF; read as the cylinder of the same radius and length.
                         shape.tag = "cylinder"
+        known = {el.get("name") for el in self.root.findall("joint")}
+        unknown = [n for n in self.fixed_joints if n not in known]
+        if unknown:
+            self.error(self.root, f"fixed_joints names joints that do not exist: {unknown}")
+        meshes = sorted({el.get("name") for el in self.root.findall("link")
+                         if el.find(".//geometry/mesh") is not None})
+        if meshes:
+            self.notes.append(
+                f"mesh geometry of {len(meshes)} links not read ({_short(meshes)}): the "
+                "dynamics use the links' <inertial>s; the link shape is the model's capsule")
         for el in self.root.findall("joint"):
             name = el.get("name")
             if not name:
@@ -329,10 +380,18 @@ class _UrdfReader:
             jtype = el.get("type")
             if jtype is None:
                 self.error(el, "<joint> without a type")
+            if name in self.fixed_joints:
+                # Read as fixed at its zero position: the user's choice (a gripper's fingers).
+                el.set("type", "fixed")
+                for sub in el.findall("mimic"):
+                    el.remove(sub)
+                jtype = "fixed"
             if jtype not in _MOVING + ("fixed", "floating"):
                 allowed = ", ".join(_MOVING + ("fixed",))
                 self.error(el, f"unsupported joint type {jtype!r}: the model has hinge joints "
-                               f"only (URDF {allowed}; 'floating' only from the world link)")
+                               f"only (URDF {allowed}; 'floating' only from the world link; "
+                               f"fixed_joints=[{name!r}] / --fix-joint {name} reads it as "
+                               "fixed at 0)")
             for side in ("parent", "child"):
                 sub = el.find(side)
                 if sub is None or not sub.get("link"):
@@ -341,7 +400,11 @@ class _UrdfReader:
                     self.error(sub, f"<{side}> names link {sub.get('link')!r}, which does not "
                                     "exist")
             if el.find("mimic") is not None:
-                self.error(el.find("mimic"), "mimic joints are not supported")
+                self.error(el.find("mimic"), f"joint {name!r} mimics joint "
+                                             f"{el.find('mimic').get('joint')!r}: mimic joints "
+                                             "are not supported (coupled joints need an "
+                                             f"equality constraint); fixed_joints=[{name!r}] "
+                                             f"/ --fix-joint {name} reads it as fixed at 0")
             if jtype in _MOVING:
                 axis = el.find("axis")
                 if axis is None:
@@ -498,23 +561,27 @@ class _UrdfReader:
             base_pos = np.asarray(ext["base_pos"], dtype=np.float64)
         floating = bool(floating)
 
-        base_inertial = self.inertial(base_link, required=floating)
+        self.fuse(base_link)
+        self.check_masses(base_link, floating)
+        base_inertial = self.body_inertial(base_link)
         if base_inertial is not None and not floating:
             base_inertial = _rotated(base_inertial, base_rot)
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
                     radius=self.base_radius(base_link, floating), inertial=base_inertial)
 
-        limb_joints = [j for j in self.child_joints[base_link] if j.type != "fixed"
-                       or not self.ignorable_leaf(j)]
-        for j in limb_joints:
-            if j.type not in _MOVING:
-                self.error(self.joint_el[j.name], f"a {j.type} joint on the base is not "
-                                                  "supported: limbs start with a revolute or "
-                                                  "continuous joint")
+        limb_joints = self.moving_from[base_link]
         if not limb_joints:
-            self.error(self.link_el[base_link], "the base has no limbs")
-        limbs = [self.read_limb(j, k, len(limb_joints), floating, base_rot, ext, trans)
-                 for k, j in enumerate(limb_joints)]
+            self.error(self.link_el[base_link], "the base has no limbs: no revolute or "
+                                                "continuous joint below it")
+        limbs = [self.read_limb(j, t, k, len(limb_joints), floating, base_rot, ext, trans)
+                 for k, (j, t) in enumerate(limb_joints)]
+        tags = dict(ext.get("tags", {}))
+        if self.tips:
+            tags["tip_links"] = dict(self.tips)
+            self.notes.append("end effectors at the fixed links " + ", ".join(
+                f"{v!r} (limb {k!r})" for k, v in self.tips.items()))
+        if self.notes:
+            tags["import_notes"] = list(tags.get("import_notes", [])) + self.notes
         try:
             return Robot(
                 name=self.root.get("name"),
@@ -523,11 +590,104 @@ class _UrdfReader:
                 base=base,
                 options=options,
                 split=ext.get("split"),
-                tags=ext.get("tags", {}),
+                tags=tags,
             )
         except ValidationError as exc:
             raise RobotFileError(self.path, f"the file's values are outside the model's "
                                             f"ranges: {exc}") from None
+
+    # --- fixed joints -------------------------------------------------------------------
+    def fuse(self, base_link: str) -> None:
+        """Group links into rigid bodies as MuJoCo's compiler does with ``fusestatic``: the
+        base and each child of a revolute/continuous joint start a body; a link below a fixed
+        joint belongs to its parent's body.
+
+        Sets ``body_of[link] = (body link, T (4, 4) from the body frame to the link frame)``,
+        ``fused[body] = [(link, T)]`` (the body link first) and ``moving_from[body] =
+        [(joint, T (4, 4) from the body frame to the joint frame)]`` in document order.
+        """
+        self.body_of: dict[str, tuple[str, np.ndarray]] = {base_link: (base_link, np.eye(4))}
+        self.fused: dict[str, list[tuple[str, np.ndarray]]] = {base_link: [(base_link,
+                                                                             np.eye(4))]}
+        self.moving_from: dict[str, list] = {base_link: []}
+        stack = [base_link]
+        while stack:
+            link = stack.pop()
+            body, t = self.body_of[link]
+            for j in self.child_joints[link]:
+                tj = t @ self.origin(j)
+                if j.type in _MOVING:
+                    self.body_of[j.child] = (j.child, np.eye(4))
+                    self.fused[j.child] = [(j.child, np.eye(4))]
+                    self.moving_from[j.child] = []
+                    self.moving_from[body].append((j, tj))
+                elif j.type == "fixed":
+                    self.body_of[j.child] = (body, tj)
+                    self.fused[body].append((j.child, tj))
+                else:
+                    self.error(self.joint_el[j.name], f"a {j.type} joint inside the robot is "
+                                                      "not supported")
+            # Depth first in document order, so limbs keep the file's order.
+            stack.extend(reversed([j.child for j in self.child_joints[link]]))
+        order = {n: i for i, n in enumerate(self.link_el)}
+        for body in self.moving_from:
+            self.moving_from[body].sort(key=lambda jt: order[jt[0].child])
+
+    def link_inertial(self, name: str) -> Inertial | None:
+        """The link's own mass properties in its frame: its <inertial>, or, for a link without
+        one and ``inertia_from_geometry``, the estimate from its primitives."""
+        lk = self.links[name]
+        if lk.inertial is None and self.from_geometry:
+            return self.geometry_inertial(name)
+        return self.inertial(name, required=False)
+
+    def body_inertial(self, body: str) -> Inertial | None:
+        """Mass properties of a body (its link and every link fused into it), in its frame."""
+        out = None
+        for name, t in self.fused[body]:
+            part = self.link_inertial(name)
+            if part is None:
+                continue
+            part = _rotated(part, t[:3, :3], t[:3, 3])
+            out = part if out is None else _merge_inertial(out, part)
+        return out
+
+    def check_masses(self, base_link: str, floating: bool) -> None:
+        bodies = [b for b in self.fused if b != base_link or floating]
+        massless = [b for b in bodies if self.body_inertial(b) is None]
+        if not massless:
+            return
+        without = [n for b in massless for n, _ in self.fused[b]
+                   if self.links[n].inertial is None]
+        hint = ("give them an <inertial>, or estimate it from their collision/visual "
+                "primitives with inertia_from_geometry=True (--inertia-from-geometry)")
+        if self.from_geometry:
+            hint = ("their geometry has no box, cylinder or sphere to estimate it from "
+                    "(meshes are not read): give them an <inertial>")
+        self.error(self.link_el[massless[0]],
+                   f"{len(massless)} moving links have no mass: {_short(massless)} (without "
+                   f"<inertial>: {_short(without) if without else 'none'}); {hint}")
+
+    def geometry_inertial(self, name: str) -> Inertial | None:
+        """Mass properties of a link from its collision primitives (else its visual ones) at
+        density :data:`GEOMETRY_DENSITY`, with MuJoCo's formulas for box, cylinder and sphere
+        geoms; ``None`` when it has none (meshes are not read)."""
+        lk = self.links[name]
+        for kind, items in (("collision", lk.collisions), ("visual", lk.visuals)):
+            out = None
+            for c in items:
+                part = _primitive_inertial(c.geometry, GEOMETRY_DENSITY)
+                if part is None:
+                    continue
+                t = np.eye(4) if c.origin is None else np.asarray(c.origin, dtype=np.float64)
+                part = _rotated(part, t[:3, :3], t[:3, 3])
+                out = part if out is None else _merge_inertial(out, part)
+            if out is not None:
+                self.notes.append(f"link {name!r}: inertia estimated from its {kind} "
+                                  f"primitives at {GEOMETRY_DENSITY:g} kg/m^3 "
+                                  f"(mass {out.mass:.4g} kg)")
+                return out
+        return None
 
     def check_acyclic(self, root: str) -> None:
         seen = {root}
@@ -558,14 +718,6 @@ class _UrdfReader:
                                                                        dtype=np.float64)
         return _rotated(_inertial_of(float(lk.inertial.mass), (0.0, 0.0, 0.0), full),
                         t[:3, :3], t[:3, 3])
-
-    def ignorable_leaf(self, j) -> bool:
-        """A fixed joint to a massless link without children or collision geometry: a marker
-        frame (sensor, camera) that carries no physics."""
-        lk = self.links[j.child]
-        return (j.type == "fixed" and not self.child_joints[j.child]
-                and self.inertial(j.child, required=False) is None
-                and (not self.ground or not lk.collisions))
 
     def collisions(self, name: str):
         """[(kind, radius, start (3,), end (3,))] of the link's collision shapes."""
@@ -604,89 +756,62 @@ class _UrdfReader:
             radius = Base.radius
         return radius
 
-    def read_limb(self, first, k: int, n_limbs: int, floating: bool, base_rot: np.ndarray,
-                  ext: dict, trans: dict[str, float]) -> Limb:
-        chain = [first]
-        tip_joint = None
+    def read_limb(self, first, t_first: np.ndarray, k: int, n_limbs: int, floating: bool,
+                  base_rot: np.ndarray, ext: dict, trans: dict[str, float]) -> Limb:
+        # chain: (joint, T from the previous body's frame to the joint frame)
+        chain = [(first, t_first)]
         while True:
-            link = chain[-1].child
-            kids = [j for j in self.child_joints[link]]
-            moving = [j for j in kids if j.type in _MOVING]
-            fixed = [j for j in kids if j.type == "fixed"]
-            other = [j for j in kids if j.type not in _MOVING + ("fixed",)]
-            if other:
-                self.error(self.joint_el[other[0].name], f"a {other[0].type} joint inside a "
-                                                         "limb is not supported")
+            body = chain[-1][0].child
+            moving = self.moving_from[body]
             if len(moving) > 1:
-                self.error(self.link_el[link], f"the chain branches here (joints "
-                                               f"{[j.name for j in moving]}): a limb is a "
+                self.error(self.link_el[body], f"the chain branches here (joints "
+                                               f"{[j.name for j, _ in moving]}): a limb is a "
                                                "serial chain")
-            for j in fixed:
-                if self.child_joints[j.child]:
-                    self.error(self.joint_el[j.name], "a fixed joint inside a limb is not "
-                                                      "supported (only to an end link)")
-            if moving:
-                for j in fixed:
-                    if not self.ignorable_leaf(j):
-                        self.error(self.joint_el[j.name], "a fixed link with mass or collision "
-                                                          "geometry in the middle of a limb is "
-                                                          "not supported")
-                chain.append(moving[0])
-                continue
-            named = [j for j in fixed if j.child.endswith("_tip")]
-            candidates = named or [j for j in fixed if not self.ignorable_leaf(j)] or fixed
-            if len(candidates) > 1:
-                self.error(self.link_el[link], f"several end links {[j.child for j in fixed]}: "
-                                               "cannot tell which is the limb's tip")
-            tip_joint = candidates[0] if candidates else None
-            for j in fixed:
-                if j is not tip_joint and not self.ignorable_leaf(j):
-                    self.error(self.joint_el[j.name], "a second fixed end link with mass or "
-                                                      "collision geometry is not supported")
-            break
+            if not moving:
+                break
+            chain.append(moving[0])
+        last = chain[-1][0].child
+        tip = self.tip_frame(last)
         limb_name = None
-        if tip_joint is not None and tip_joint.child.endswith("_tip") and len(tip_joint.child) > 4:
-            limb_name = tip_joint.child[:-4]
+        if tip is not None and tip[0].endswith("_tip") and len(tip[0]) > 4 and \
+                tip[0][:-4] not in self.links:
+            limb_name = tip[0][:-4]
         if limb_name is None:
             if n_limbs == 1 and not floating:
                 limb_name = "arm"
             else:
                 limb_name = f"leg{k + 1}" if floating else f"limb{k + 1}"
-        tip_point = None
-        if tip_joint is not None:
-            tip_point = self.origin(tip_joint)[:3, 3].copy()
+            while limb_name in self.links:
+                limb_name += "_limb"
+        tip_point = None if tip is None else tip[1][:3, 3].copy()
+        if tip is not None and tip[0] != f"{limb_name}_tip":
+            self.tips[limb_name] = tip[0]
 
         links: list[Link] = []
         last_offset = 0.0
-        for i, j in enumerate(chain):
-            jel = self.joint_el[j.name]
+        for i, (j, t) in enumerate(chain):
             if i + 1 < len(chain):
-                end = self.origin(chain[i + 1])[:3, 3].copy()
+                end = chain[i + 1][1][:3, 3].copy()
             else:
                 end, last_offset = self.last_link_end(j.child, tip_point)
             length = float(np.linalg.norm(end))
+            # Below a micrometre two joints share a point (spherical wrists): length 0.
+            direction = (1.0, 0.0, 0.0) if length < 1e-9 else _unit(end / length)
             if length < 1e-9:
-                self.error(self.joint_el[chain[i + 1].name] if i + 1 < len(chain) else jel,
-                           "zero link length (two joints at the same point) is not supported")
-            inertial = self.inertial(j.child, required=True)
-            if i + 1 == len(chain) and tip_joint is not None:
-                part = self.inertial(tip_joint.child, required=False)
-                if part is not None:
-                    t = self.origin(tip_joint)
-                    inertial = _merge_inertial(inertial, _rotated(part, t[:3, :3], t[:3, 3]))
+                length = 0.0
+            inertial = self.body_inertial(j.child)
             links.append(Link(
                 name=j.child,
                 length=length,
                 joint=self.read_joint(j, ext),
                 actuator=self.read_actuator(j, ext, trans),
-                direction=_unit(end / length),
-                quat=_quat_of(self.origin(j)[:3, :3]),
+                direction=direction,
+                quat=_quat_of(t[:3, :3]),
                 radius=self.link_radius(j.child, end),
                 inertial=inertial,
             ))
-        t0 = self.origin(first)
-        pos0 = base_rot @ t0[:3, 3]
-        q0 = mat_to_quat(base_rot @ t0[:3, :3])
+        pos0 = base_rot @ t_first[:3, 3]
+        q0 = mat_to_quat(base_rot @ t_first[:3, :3])
         base_quat = ext["limbs"].get(limb_name, IDENTITY_QUAT)
         base_quat = tuple(float(x) for x in base_quat)
         first_quat = quat_mul((base_quat[0], -base_quat[1], -base_quat[2], -base_quat[3]), q0)
@@ -699,17 +824,42 @@ class _UrdfReader:
             tip_offset=float(last_offset),
         )
 
+    def tip_frame(self, body: str) -> tuple[str, np.ndarray] | None:
+        """(link, T) of the end effector among the links fixed to a limb's last body: a link
+        named ``"*_tip"``, else one named like a tool frame (:data:`TIP_NAMES`), else the
+        fixed leaf link farthest from the joint; ``None`` when nothing is fixed to it."""
+        cands = self.fused[body][1:]
+        if not cands:
+            return None
+
+        def rank(item):
+            name, t = item
+            low = name.lower()
+            score = 2 if low.endswith("_tip") else 1 if any(
+                p in low for p in TIP_NAMES) else 0
+            leaf = not self.child_joints[name]
+            return (score, leaf, float(np.linalg.norm(t[:3, 3])))
+
+        return max(cands, key=rank)
+
     def read_joint(self, j, ext: dict) -> Joint:
         el = self.joint_el[j.name]
         axis = (1.0, 0.0, 0.0) if j.axis is None else _unit(j.axis)
         rng = None
         if j.type == "revolute":
-            if j.limit is None or j.limit.lower is None or j.limit.upper is None:
+            if j.limit is None:
                 self.error(el, "a revolute joint needs <limit lower=... upper=...> (use "
                                "'continuous' for an unlimited joint)")
-            rng = (float(j.limit.lower), float(j.limit.upper))
-            if not rng[0] < rng[1]:
-                self.error(el, f"joint range {rng} is empty: lower must be below upper")
+            # URDF's defaults are 0; equal limits mean "no limit" to MuJoCo's URDF loader too.
+            lo = 0.0 if j.limit.lower is None else float(j.limit.lower)
+            hi = 0.0 if j.limit.upper is None else float(j.limit.upper)
+            if lo > hi:
+                self.error(el, f"joint range {(lo, hi)} is empty: lower must be below upper")
+            if lo == hi:
+                self.notes.append(f"joint {j.name!r}: equal lower and upper limits ({lo:g}): "
+                                  "read as unlimited, as MuJoCo does")
+            else:
+                rng = (lo, hi)
         dyn = j.dynamics
         damping = float(dyn.damping) if dyn is not None and dyn.damping is not None else 0.0
         friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
@@ -744,10 +894,16 @@ class _UrdfReader:
     def last_link_end(self, name: str, tip_point):
         cyl = self.cylinder(name)
         if tip_point is None:
-            if cyl is None:
+            if cyl is not None:
+                return cyl[2], 0.0
+            if self.ground:
                 self.error(self.link_el[name], "cannot tell the length of the last link: give "
                                                "it a fixed tip link or a cylinder collision")
-            return cyl[2], 0.0
+            mp = self.body_inertial(name)
+            com = np.zeros(3) if mp is None else np.asarray(mp.com, dtype=np.float64)
+            self.notes.append(f"link {name!r} ends its limb without a fixed tip link: the end "
+                              "effector is put at its centre of mass")
+            return com, 0.0
         tip_len = float(np.linalg.norm(tip_point))
         if cyl is not None and tip_len > 0:
             end = cyl[2]
@@ -782,7 +938,14 @@ def _quat_of(rot: np.ndarray) -> tuple[float, float, float, float]:
     return q
 
 
-def from_urdf(path: str | Path, *, floating: bool | None = None, strict: bool = True) -> Robot:
+def from_urdf(
+    path: str | Path,
+    *,
+    floating: bool | None = None,
+    strict: bool = True,
+    inertia_from_geometry: bool = False,
+    fixed_joints: tuple[str, ...] | list[str] = (),
+) -> Robot:
     """Read a user's URDF file into the morphology model.
 
     Supported: a tree whose root is the base (or a ``world`` link joined to the base by a
@@ -825,4 +988,5 @@ def from_urdf(path: str | Path, *, floating: bool | None = None, strict: bool = 
     """
     path = Path(path)
     root = read_xml(path)
-    return _UrdfReader(path, root, floating, strict).read()
+    return _UrdfReader(path, root, floating, strict, inertia_from_geometry,
+                       tuple(fixed_joints)).read()

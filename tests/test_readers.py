@@ -389,17 +389,6 @@ UNSUPPORTED_MJCF = {
                               '<joint name="b"/><geom size="0.01"/></body>'),
         "", "", r"<body name='l1'>.*branches",
     ),
-    "jointless body inside a limb": (
-        ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><geom size="0.01"/>'
-                              '<body name="l3"><joint name="b"/><geom size="0.01"/></body>'
-                              '</body>'),
-        "", "", r"<body name='l2'>.*without a joint",
-    ),
-    "joint offset": (
-        ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="off" pos="0.02 0 0"/>'
-                              '<geom size="0.01"/></body>'),
-        "", "", r"<joint name='off'>.*offset from its body",
-    ),
     "tendon": (
         ARM_BODY.format(inner=""),
         '<tendon><fixed name="tf"><joint joint="j1" coef="1"/></fixed></tendon>', "",
@@ -419,9 +408,9 @@ UNSUPPORTED_MJCF = {
         ARM_BODY.format(inner=""), "", '<option integrator="implicitfast"/>',
         r"<option>.*integrator mjINT_IMPLICITFAST",
     ),
-    "disabled limits": (
-        ARM_BODY.format(inner=""), "", '<option><flag limit="disable"/></option>',
-        r"disabled flags \['limit'\]",
+    "disabled control clamping": (
+        ARM_BODY.format(inner=""), "", '<option><flag clampctrl="disable"/></option>',
+        r"disabled flags \['clampctrl'\]",
     ),
     "position servo": (
         ARM_BODY.format(inner=""),
@@ -432,10 +421,6 @@ UNSUPPORTED_MJCF = {
         ARM_BODY.format(inner=""),
         '<actuator><motor name="free_motor" joint="j1" ctrllimited="false"/></actuator>', "",
         r"<motor name='free_motor'>.*not limited",
-    ),
-    "static body beside the robot": (
-        ARM_BODY.format(inner="") + '<body name="target" pos="1 0 0"><geom size="0.01"/></body>',
-        "", "", r"<body name='target'>.*static body",
     ),
     "joint stiffness": (
         ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="spring" '
