@@ -50,13 +50,18 @@ def format_of(path: str | Path) -> str:
     )
 
 
-def load_robot(path: str | Path) -> Robot:
+def load_robot(path: str | Path, **options: Any) -> Robot:
     """Read a robot file (MJCF or URDF, by suffix) into the morphology model.
+
+    ``options`` go to the reader: for URDF those of :func:`robots.urdf.from_urdf`
+    (``floating``, ``strict``, ``inertia_from_geometry``, ``fixed_joints``); MJCF takes
+    ``inertia_from_geometry`` (no effect: MuJoCo already infers the mass of a body without
+    ``<inertial>`` from its geoms) and none of the others.
 
     Raises:
         FileNotFoundError: no such file.
         ValueError: unknown suffix, or the file is malformed / unsafe / not representable
-            (:class:`robots.xmlsafe.RobotFileError`).
+            (:class:`robots.xmlsafe.RobotFileError`), or an option the format does not take.
     """
     fmt = format_of(path)
     if not Path(path).is_file():
@@ -64,10 +69,14 @@ def load_robot(path: str | Path) -> Robot:
     if fmt == "mjcf":
         from robots.mjcf import from_mjcf
 
+        other = sorted(k for k, v in options.items() if k != "inertia_from_geometry"
+                       and v not in (None, (), [], False))
+        if other:
+            raise ValueError(f"options {other} apply to URDF files only, not to {path}")
         return from_mjcf(path)
     from robots.urdf import from_urdf
 
-    return from_urdf(path)
+    return from_urdf(path, **options)
 
 
 def robot_to_string(robot: Robot, format: str) -> str:

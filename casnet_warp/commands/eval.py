@@ -3,12 +3,18 @@
     casnet-warp eval RUN --split test|train|ood|ROBOT|FILE ... [--episodes N] [--seed S]
                          [--random] [--no-save] [--stochastic]
     casnet-warp eval RUN Reacher-v21 my_arm.xml          # robots may also follow RUN
+    casnet-warp eval RUN --robots ur5.urdf panda.urdf --fix-joint panda_finger_joint1 ...
 
 Robots: a split of the run's family (``train``, ``test``, ``ood``), registered names, or paths
 to a user's MJCF/URDF robot file (read with ``robots.io.load_robot``); default: ``test``. The
 results are merged into ``RUN/eval.json`` (so ``casnet-warp report`` shows them) unless
 ``--no-save``. ``--random`` also runs the random-policy baseline on the same episodes and adds
 its return and the normalised score to the table.
+
+Robot files are read here with the reader options (``--inertia-from-geometry``,
+``--fix-joint``, ``--floating``, as for ``robots show``). A robot that cannot be placed in the
+run's family's DOV space (e.g. a legged robot for a manipulator run) gets no DOV distance and a
+line that says why.
 """
 
 from __future__ import annotations
@@ -30,6 +36,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="robots to evaluate (names, splits or files); also via --split")
     p.add_argument("--split", nargs="+", metavar="SPLIT|ROBOT", default=None,
                    help="train, test, ood, robot names or robot files (default: test)")
+    p.add_argument("--robots", nargs="+", metavar="ROBOT", default=None, dest="robot_list",
+                   help="robots to evaluate: names or MJCF/URDF files (same as positional)")
+    from casnet_warp.commands.robots import add_reader_options
+
+    add_reader_options(p)
     p.add_argument("--episodes", type=int, default=10, help="episodes per robot (default 10)")
     p.add_argument("--seed", type=int, default=None,
                    help="episode seed (default: the run's eval_seed)")
@@ -90,13 +101,41 @@ def results_table(results, random_results=None, best=None) -> str:
     return format_table(rows, header, right)
 
 
+def dov_notes(results, robots, family: str) -> list[str]:
+    """Why a robot file has no DOV distance to the run's family (one line each)."""
+    from robots.dov import dov_vector
+
+    by_name = {r.name: r for r in robots}
+    out = []
+    for r in results.robots:
+        if r.dov_distance is not None or r.robot not in by_name:
+            continue
+        try:
+            dov_vector(by_name[r.robot], family=family)
+            why = "no training robot to compare with"
+        except (ValueError, KeyError, TypeError) as exc:
+            why = str(exc)
+        out.append(f"DOV distance of {r.robot} to the {family} family: not defined ({why})")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import evaluate, evaluate_random, load_run_config, reward_upper_bound
     from casnet_warp.commands.train import ProgressBars, quiet_backends
 
-    targets = list(args.robots) + list(args.split or [])
+    from casnet_warp.api import _looks_like_path
+    from casnet_warp.commands.robots import reader_options
+    from robots.io import load_robot
+
+    targets = list(args.robots) + list(args.robot_list or []) + list(args.split or [])
     if not targets:
         targets = ["test"]
+    opts = reader_options(args)
+    files = [t for t in targets if _looks_like_path(t)]
+    if opts and not files:
+        raise ValueError("--inertia-from-geometry / --fix-joint / --floating apply to robot "
+                         "files, and no robot file was given")
+    targets = [load_robot(t, **opts) if _looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     seed = cfg.eval_seed if args.seed is None else args.seed
     quiet_backends()
@@ -114,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{res.method} ({cfg.algo}, seed {cfg.seed}) on {len(res.robots)} robots, "
           f"{res.episodes} episodes each, episode seed {seed}")
     print(results_table(res, rnd, reward_upper_bound(cfg)))
+    for line in dov_notes(res, [t for t in targets if not isinstance(t, str)], cfg.family):
+        print(line)
     if rnd is not None and reward_upper_bound(cfg) is not None:
         print(f"score = 100 (R - R_random) / (R_max - R_random), R_max = "
               f"{reward_upper_bound(cfg):g} (the reward's upper bound)")

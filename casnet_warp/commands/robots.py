@@ -1,8 +1,9 @@
 """``casnet-warp robots``: list the registered robots, show one, export one as MJCF or URDF.
 
     casnet-warp robots list [--family F] [--split train|test|ood]
-    casnet-warp robots show NAME|FILE
+    casnet-warp robots show NAME|FILE [--inertia-from-geometry] [--fix-joint J] [--floating]
     casnet-warp robots export NAME|FILE --format mjcf|urdf -o PATH
+    casnet-warp robots survey PATH...   # which robot files under PATH load, vs MuJoCo
 
 NAME is a registered robot (``Reacher-v21``); FILE a ``.xml``/``.mjcf``/``.urdf`` robot file,
 read with :func:`robots.io.load_robot`. Bad names, files or options raise ``ValueError`` /
@@ -40,13 +41,25 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
     p = actions.add_parser("show", help="a robot's limbs, links, joints and actuators")
     p.add_argument("robot", metavar="NAME|FILE", help="registered name or robot file")
+    add_reader_options(p)
     p.set_defaults(func=cmd_show)
 
     p = actions.add_parser("export", help="write a robot as MJCF or URDF")
     p.add_argument("robot", metavar="NAME|FILE", help="registered name or robot file")
     p.add_argument("--format", help="mjcf or urdf (default: from the output suffix)")
     p.add_argument("-o", "--output", required=True, help="output file")
+    add_reader_options(p)
     p.set_defaults(func=cmd_export)
+
+    p = actions.add_parser("survey", help="which robot files under PATHs load (kinematics "
+                                          "checked against MuJoCo's compile)")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="robot files or folders")
+    p.add_argument("--floating", action="store_true",
+                   help="read URDF bases as floating (legged robots)")
+    p.add_argument("--inertia-from-geometry", action="store_true",
+                   help="estimate missing URDF inertials from collision/visual primitives")
+    p.add_argument("-v", "--verbose", action="store_true", help="also print import notes")
+    p.set_defaults(func=cmd_survey)
 
     def no_action(args: argparse.Namespace) -> int:
         parser.print_help(sys.stderr)
@@ -59,13 +72,40 @@ def add_parser(sub) -> argparse.ArgumentParser:
 # --- resolving a robot ---------------------------------------------------------------------------
 
 
-def resolve_robot(ref: str) -> Robot:
-    """A registered robot by name, or the robot in a file (by path or robot-file suffix)."""
+def add_reader_options(p: argparse.ArgumentParser) -> None:
+    """The robot-file reader options (``reader_options(args)`` collects them)."""
+    p.add_argument("--inertia-from-geometry", action="store_true",
+                   help="URDF links without <inertial>: estimate mass and inertia from their "
+                        "collision (else visual) boxes, cylinders and spheres at 1000 kg/m^3")
+    p.add_argument("--fix-joint", action="append", default=[], metavar="JOINT",
+                   help="URDF: read this joint as fixed at 0 (e.g. gripper fingers); repeat")
+    p.add_argument("--floating", action="store_true",
+                   help="URDF: the base floats (legged robots; URDF has no free joint)")
+
+
+def reader_options(args: argparse.Namespace) -> dict:
+    """Keyword arguments of :func:`robots.io.load_robot` from the reader options."""
+    opts: dict = {}
+    if getattr(args, "inertia_from_geometry", False):
+        opts["inertia_from_geometry"] = True
+    if getattr(args, "fix_joint", None):
+        opts["fixed_joints"] = tuple(args.fix_joint)
+    if getattr(args, "floating", False):
+        opts["floating"] = True
+    return opts
+
+
+def resolve_robot(ref: str, **options) -> Robot:
+    """A registered robot by name, or the robot in a file (by path or robot-file suffix);
+    ``options`` go to :func:`robots.io.load_robot`."""
     from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES, load_robot
 
     path = Path(ref)
     if path.suffix.lower() in MJCF_SUFFIXES + URDF_SUFFIXES or path.is_file():
-        return load_robot(path)
+        return load_robot(path, **options)
+    if options:
+        raise ValueError(f"{', '.join('--' + k.replace('_', '-') for k in options)} apply to "
+                         f"robot files only, not to the registered robot {ref!r}")
     from robots import registry
 
     try:
@@ -175,8 +215,11 @@ def describe_robot(robot: Robot) -> str:
     lines.append("  ranges in rad (span in deg: " + ", ".join(
         "-" if math.isinf(lk.joint.span) else _g(math.degrees(lk.joint.span))
         for lk in robot.links) + ")")
-    if robot.tags:
-        lines.append("  tags: " + ", ".join(f"{k}={v!r}" for k, v in sorted(robot.tags.items())))
+    tags = {k: v for k, v in robot.tags.items() if k != "import_notes"}
+    if tags:
+        lines.append("  tags: " + ", ".join(f"{k}={v!r}" for k, v in sorted(tags.items())))
+    for note in robot.tags.get("import_notes", []):
+        lines.append(f"  note: {note}")
     dov = _dov_line(robot)
     if dov is not None:
         lines.append("  " + dov)
@@ -184,7 +227,36 @@ def describe_robot(robot: Robot) -> str:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    print(describe_robot(resolve_robot(args.robot)))
+    print(describe_robot(resolve_robot(args.robot, **reader_options(args))))
+    return 0
+
+
+def cmd_survey(args: argparse.Namespace) -> int:
+    from robots.corpus import survey
+
+    entries = survey(args.paths, floating=True if args.floating else None,
+                     inertia_from_geometry=args.inertia_from_geometry)
+    if not entries:
+        raise ValueError(f"no .urdf / .xml robot files under {args.paths}")
+    rows = []
+    for e in entries:
+        if e.status == "loads":
+            kin = (f"{e.kinematics_error:.1e}" if e.kinematics_error is not None
+                   else "MuJoCo: " + e.reference_error[:60])
+            what = f"DOF {e.dof}, limbs {list(e.limbs)}"
+        else:
+            kin, what = "-", e.reason.split(": ", 1)[-1]
+        rows.append([e.path, e.status, what, kin])
+        if args.verbose:
+            rows += [["", "", "note: " + n, ""] for n in e.notes]
+    print(_table(["file", "status", "robot / reason", "kinematics vs MuJoCo (m)"], rows,
+                 right=set()))
+    n_ok = sum(e.status == "loads" for e in entries)
+    worst = max((e.kinematics_error for e in entries if e.kinematics_error is not None),
+                default=None)
+    print(f"{n_ok} of {len(entries)} files load, {len(entries) - n_ok} refused"
+          + (f"; largest kinematics difference to MuJoCo {worst:.1e} m" if worst is not None
+             else ""))
     return 0
 
 

@@ -1,0 +1,163 @@
+"""Published robot files: which load, which are refused and why, checked against MuJoCo.
+
+:func:`survey` reads every ``.urdf`` / ``.xml`` file under the given paths with
+:func:`robots.io.load_robot` and, for each one that loads, measures how far our forward
+kinematics (:func:`robots.model.forward_kinematics`) is from MuJoCo's own compile of the same
+file (:func:`mujoco_reference`: MuJoCo's URDF loader for URDF, MuJoCo's MJCF compiler for
+MJCF), over random configurations: every link frame (MuJoCo's joint anchor ``xanchor``) and,
+for URDF, each limb's end effector against the body MuJoCo makes of the chosen tool frame.
+``casnet-warp robots survey PATH...`` prints the result (docs/robots.md quotes it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robots.model import Robot, forward_kinematics
+
+
+@dataclass
+class SurveyEntry:
+    """One file: ``status`` is ``"loads"`` or ``"refused"``; ``reason`` the refusal message;
+    ``kinematics_error`` the largest distance (m) to MuJoCo's compile (``None``: not loaded,
+    or MuJoCo itself could not compile it, ``reference_error`` says why)."""
+
+    path: str
+    status: str
+    dof: int = 0
+    limbs: tuple[int, ...] = ()
+    reason: str = ""
+    kinematics_error: float | None = None
+    reference_error: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def robot_files(paths) -> list[Path]:
+    """Every ``.urdf`` / ``.xml`` file under ``paths`` (files or folders), sorted; MJCF files
+    that only hold parts (no ``<worldbody>``, e.g. dm_control's ``common/``) are left out."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        files = [p] if p.is_file() else sorted(
+            f for f in p.rglob("*") if f.suffix.lower() in (".urdf", ".xml"))
+        for f in files:
+            if f.suffix.lower() == ".xml" and b"<worldbody" not in f.read_bytes():
+                continue
+            out.append(f)
+    return out
+
+
+def mujoco_reference(path: str | Path):
+    """MuJoCo's compile of a robot file (``mujoco.MjModel``), opening no other file.
+
+    URDF: MuJoCo's URDF loader after removing visuals and mesh collisions (the meshes are not
+    at hand), with ``fusestatic="false"`` (fixed tool frames stay bodies, by name) and
+    ``balanceinertia="true"`` (some published files have tensors MuJoCo refuses; kinematics do
+    not depend on them). MJCF: the file as :func:`robots.mjcf.from_mjcf` compiles it."""
+    import mujoco
+    from lxml import etree
+
+    from robots.io import format_of
+    from robots.xmlsafe import read_xml
+
+    if format_of(path) == "mjcf":
+        from robots.mjcf import _Source
+
+        return mujoco.MjModel.from_xml_string(_Source(Path(path)).compile_text())
+    root = read_xml(path)
+    for el in list(root.iter("visual")) + list(root.iter("gazebo")) + list(
+            root.iter("transmission")):
+        el.getparent().remove(el)
+    for el in list(root.iter("collision")):
+        if el.find(".//mesh") is not None:
+            el.getparent().remove(el)
+    mj = etree.SubElement(root, "mujoco")
+    etree.SubElement(mj, "compiler", fusestatic="false", discardvisual="true",
+                     balanceinertia="true")
+    return mujoco.MjModel.from_xml_string(etree.tostring(root, encoding="unicode"))
+
+
+def random_configurations(robot: Robot, n: int, seed: int = 0) -> list[np.ndarray]:
+    """``n`` hinge configurations (dof,) uniform in the joint ranges ([-pi, pi) unlimited)."""
+    rng = np.random.default_rng(seed)
+    lo = np.array([lk.joint.range[0] if lk.joint.limited else -np.pi for lk in robot.links])
+    hi = np.array([lk.joint.range[1] if lk.joint.limited else np.pi for lk in robot.links])
+    return [lo + (hi - lo) * rng.random(robot.dof) for _ in range(n)]
+
+
+def kinematics_error(robot: Robot, model, qpos_list) -> float:
+    """Largest distance (m) between our link frames / tool frames and MuJoCo's over
+    ``qpos_list``. MuJoCo's joints are found by the name of the body they move (our link
+    name); a fixed base sits where the file puts it in both."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    jnt: list[int] = []
+    hinges = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    for lk in robot.links:
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, lk.name)
+        if b >= 0 and model.body_jntnum[b] == 1:
+            jnt.append(int(model.body_jntadr[b]))
+            continue
+        # An unnamed MJCF body (the reader names it "<limb>_link<i>"): the next hinge in
+        # MuJoCo's depth-first order after the previous link's.
+        later = [j for j in hinges if not jnt or j > jnt[-1]]
+        if not later:
+            raise ValueError(f"MuJoCo's model has no joint for link {lk.name!r}")
+        jnt.append(later[0])
+    tips = {}
+    for limb, link in dict(robot.tags.get("tip_links", {})).items():
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
+        if b >= 0:
+            tips[limb] = b
+    err = 0.0
+    for q in qpos_list:
+        data.qpos[:] = model.qpos0
+        data.qpos[[model.jnt_qposadr[j] for j in jnt]] = q
+        mujoco.mj_kinematics(model, data)
+        base_pos = robot.base.pos
+        fk = forward_kinematics(robot, np.asarray(q), base_pos=base_pos)
+        for lk, j in zip(robot.links, jnt, strict=True):
+            err = max(err, float(np.linalg.norm(fk[lk.name][0] - data.xanchor[j])))
+        for limb in robot.limbs:
+            if limb.name in tips:
+                p = data.xpos[tips[limb.name]]
+                err = max(err, float(np.linalg.norm(fk[limb.tip_site][0] - p)))
+    return err
+
+
+def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool = False,
+           configurations: int = 5) -> list[SurveyEntry]:
+    """Load every robot file under ``paths`` (see :func:`robot_files`); see the module
+    docstring. ``floating`` / ``inertia_from_geometry`` are passed to the URDF reader."""
+    from robots.io import format_of, load_robot
+
+    out = []
+    for f in robot_files(paths):
+        kw = {}
+        if format_of(f) == "urdf":
+            kw = {"floating": floating, "inertia_from_geometry": inertia_from_geometry,
+                  "strict": False}
+        try:
+            robot = load_robot(f, **kw)
+        except (ValueError, OSError) as exc:
+            out.append(SurveyEntry(str(f), "refused", reason=str(exc)))
+            continue
+        e = SurveyEntry(str(f), "loads", dof=robot.dof,
+                        limbs=tuple(len(lb.links) for lb in robot.limbs),
+                        notes=list(robot.tags.get("import_notes", [])))
+        try:
+            model = mujoco_reference(f)
+        except ValueError as exc:
+            e.reference_error = str(exc).strip().splitlines()[0]
+        else:
+            e.kinematics_error = kinematics_error(
+                robot, model, random_configurations(robot, configurations))
+        out.append(e)
+    return out
+
+
+__all__ = ["SurveyEntry", "kinematics_error", "mujoco_reference", "random_configurations",
+           "robot_files", "survey"]
