@@ -120,11 +120,15 @@ def dov_notes(results, robots, family: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casnet_warp.api import evaluate, evaluate_random, load_run_config, reward_upper_bound
-    from casnet_warp.commands.train import ProgressBars, quiet_backends
-
-    from casnet_warp.api import _looks_like_path
+    from casnet_warp.api import (
+        _looks_like_path,
+        evaluate,
+        evaluate_random,
+        load_run_config,
+        reward_upper_bound,
+    )
     from casnet_warp.commands.robots import reader_options
+    from casnet_warp.commands.train import ProgressBars, quiet_backends
     from robots.io import load_robot
 
     targets = list(args.robots) + list(args.robot_list or []) + list(args.split or [])
