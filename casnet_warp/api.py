@@ -559,6 +559,17 @@ def resolve_robots(
             out.append(_Target(robot, label(robot)))
         else:
             raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
+    from robots.dov import dov_vector
+
+    for t in out:
+        if t.split != "custom":
+            continue
+        try:  # a user's robot must fit the family's layout (one arm for reacher/manipulator)
+            dov_vector(t.robot, family=config.family)
+        except ValueError as exc:
+            raise ValueError(
+                f"robot {t.robot.name!r} cannot be placed in the {config.family} family, so a "
+                f"{config.family} policy cannot act for it: {exc}") from None
     seen: dict[str, _Target] = {}
     for t in out:
         prev = seen.get(t.robot.name)

@@ -49,13 +49,16 @@ def robot_files(paths) -> list[Path]:
     return out
 
 
-def mujoco_reference(path: str | Path):
+def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
+                     fixed_joints: tuple[str, ...] = (), inertiafromgeom: str | None = None):
     """MuJoCo's compile of a robot file (``mujoco.MjModel``), opening no other file.
 
     URDF: MuJoCo's URDF loader after removing visuals and mesh collisions (the meshes are not
     at hand), with ``fusestatic="false"`` (fixed tool frames stay bodies, by name) and
     ``balanceinertia="true"`` (some published files have tensors MuJoCo refuses; kinematics do
-    not depend on them). MJCF: the file as :func:`robots.mjcf.from_mjcf` compiles it."""
+    not depend on them; ``balanceinertia=False`` for dynamics); ``fixed_joints`` become
+    ``fixed`` joints, as the reader's option of that name does; ``inertiafromgeom`` sets that
+    compiler attribute. MJCF: the file as :func:`robots.mjcf.from_mjcf` compiles it."""
     import mujoco
     from lxml import etree
 
@@ -73,9 +76,16 @@ def mujoco_reference(path: str | Path):
     for el in list(root.iter("collision")):
         if el.find(".//mesh") is not None:
             el.getparent().remove(el)
+    for el in root.iter("joint"):
+        if el.get("name") in fixed_joints:
+            el.set("type", "fixed")
+            for sub in el.findall("mimic"):
+                el.remove(sub)
     mj = etree.SubElement(root, "mujoco")
-    etree.SubElement(mj, "compiler", fusestatic="false", discardvisual="true",
-                     balanceinertia="true")
+    comp = etree.SubElement(mj, "compiler", fusestatic="false", discardvisual="true",
+                            balanceinertia="true" if balanceinertia else "false")
+    if inertiafromgeom is not None:
+        comp.set("inertiafromgeom", inertiafromgeom)
     return mujoco.MjModel.from_xml_string(etree.tostring(root, encoding="unicode"))
 
 
@@ -94,6 +104,32 @@ def kinematics_error(robot: Robot, model, qpos_list) -> float:
     import mujoco
 
     data = mujoco.MjData(model)
+    jnt = joint_ids(robot, model)
+    tips = {}
+    for limb, link in dict(robot.tags.get("tip_links", {})).items():
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
+        if b >= 0:
+            tips[limb] = b
+    err = 0.0
+    for q in qpos_list:
+        data.qpos[:] = model.qpos0
+        data.qpos[[model.jnt_qposadr[j] for j in jnt]] = q
+        mujoco.mj_kinematics(model, data)
+        fk = forward_kinematics(robot, np.asarray(q))
+        for lk, j in zip(robot.links, jnt, strict=True):
+            err = max(err, float(np.linalg.norm(fk[lk.name][0] - data.xanchor[j])))
+        for limb in robot.limbs:
+            if limb.name in tips:
+                p = data.xpos[tips[limb.name]]
+                err = max(err, float(np.linalg.norm(fk[limb.tip_site][0] - p)))
+    return err
+
+
+def joint_ids(robot: Robot, model) -> list[int]:
+    """MuJoCo's joint id for each of our links (``robot.links`` order): the joint of the body
+    named like the link, else (an unnamed MJCF body) the next hinge in MuJoCo's order."""
+    import mujoco
+
     jnt: list[int] = []
     hinges = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
     for lk in robot.links:
@@ -107,25 +143,7 @@ def kinematics_error(robot: Robot, model, qpos_list) -> float:
         if not later:
             raise ValueError(f"MuJoCo's model has no joint for link {lk.name!r}")
         jnt.append(later[0])
-    tips = {}
-    for limb, link in dict(robot.tags.get("tip_links", {})).items():
-        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
-        if b >= 0:
-            tips[limb] = b
-    err = 0.0
-    for q in qpos_list:
-        data.qpos[:] = model.qpos0
-        data.qpos[[model.jnt_qposadr[j] for j in jnt]] = q
-        mujoco.mj_kinematics(model, data)
-        base_pos = robot.base.pos
-        fk = forward_kinematics(robot, np.asarray(q), base_pos=base_pos)
-        for lk, j in zip(robot.links, jnt, strict=True):
-            err = max(err, float(np.linalg.norm(fk[lk.name][0] - data.xanchor[j])))
-        for limb in robot.limbs:
-            if limb.name in tips:
-                p = data.xpos[tips[limb.name]]
-                err = max(err, float(np.linalg.norm(fk[limb.tip_site][0] - p)))
-    return err
+    return jnt
 
 
 def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool = False,
@@ -159,5 +177,5 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
     return out
 
 
-__all__ = ["SurveyEntry", "kinematics_error", "mujoco_reference", "random_configurations",
-           "robot_files", "survey"]
+__all__ = ["SurveyEntry", "joint_ids", "kinematics_error", "mujoco_reference",
+           "random_configurations", "robot_files", "survey"]

@@ -275,6 +275,11 @@ __all__ = ["NS", "VELOCITY_LIMIT", "from_urdf", "to_urdf"]
 
 _MOVING = ("revolute", "continuous")
 _TOL = 1e-9
+#: Simulation options of a URDF without the casnet extension (URDF says nothing about
+#: simulation): MuJoCo's defaults, which its URDF loader gives such a file (timestep 0.002 s,
+#: semi-implicit Euler), so ``to_mjcf(from_urdf(f))`` simulates like MuJoCo's compile of ``f``.
+#: (The families' 0.01 s RK4 makes stiff published arms with light wrists blow up.)
+PLAIN_URDF_OPTIONS = SimOptions(timestep=0.002, integrator="Euler")
 #: kg/m^3 for ``inertia_from_geometry`` (MuJoCo's default geom density: water).
 GEOMETRY_DENSITY = 1000.0
 #: Parts of link names that mark a tool frame / flange / foot: the end-effector candidates.
@@ -521,7 +526,7 @@ class _UrdfReader:
         if len(roots) != 1:
             self.error(self.root, f"expected one root link, found {roots}")
         self.check_acyclic(roots[0])
-        options = ext.get("options", SimOptions())
+        options = ext.get("options", PLAIN_URDF_OPTIONS)
         self.ground = options.ground
 
         root = roots[0]
@@ -964,7 +969,7 @@ def from_urdf(
     ``casnet`` extension (see the module docstring): armature 0; an actuator on every joint with
     ``<limit effort>`` > 0, as ``gear = effort``, ``ctrlrange = (-1, 1)``, or, with a
     ``<transmission>`` of reduction r, ``gear = r``, ``ctrlrange = +-effort / r``; options are
-    :class:`~robots.model.SimOptions` defaults, the family ``"custom"``. Velocity limits are
+    :data:`PLAIN_URDF_OPTIONS` (MuJoCo's defaults), the family ``"custom"``. Velocity limits are
     not represented (the model has none) and are dropped; the tip frame's own orientation is
     dropped (the model's tip frame is its link's). Geometry is only read from ``<collision>``;
     no mesh or other referenced file is ever opened.

@@ -1,0 +1,392 @@
+"""Published robot files (tests/data/real, gymnasium's MuJoCo assets) against MuJoCo's compile.
+
+The reference is always MuJoCo itself: its URDF loader for URDF (after removing the meshes that
+are not at hand), its MJCF compiler for MJCF (``robots.corpus.mujoco_reference``). Checked:
+which files load and which are refused (with file, line and element), kinematics of every link
+frame and tool frame within 1e-6 m, ``to_mjcf(read(file))`` simulating like the original over
+300 steps (qpos within 1e-6), inertia from geometry against MuJoCo's ``inertiafromgeom``, the
+Warp backend and the observation features on arms with zero-length links, and a zero-shot
+evaluation of a manipulator policy on imported industrial arms.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from robots.corpus import (
+    joint_ids,
+    kinematics_error,
+    mujoco_reference,
+    random_configurations,
+    survey,
+)
+from robots.io import load_robot
+from robots.mjcf import to_mjcf
+from robots.model import forward_kinematics
+from robots.urdf import from_urdf
+from robots.xmlsafe import RobotFileError
+
+REAL = Path(__file__).parent / "data" / "real"
+ERD = REAL / "example-robot-data"
+DMC = REAL / "dm_control"
+GYM = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets"
+PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
+
+#: Files that load (name -> (DOF, links per limb)).
+LOADS = {
+    "bolt.urdf": (6, [3, 3]),
+    "kinova.urdf": (6, [6]),
+    "solo12.urdf": (12, [3, 3, 3, 3]),
+    "ur10_robot.urdf": (6, [6]),
+    "ur5_robot.urdf": (6, [6]),
+    "xarm7.urdf": (7, [7]),
+    "acrobot.xml": (2, [2]),
+    "pendulum.xml": (1, [1]),
+    "ant.xml": (8, [2, 2, 2, 2]),
+    "pusher.xml": (7, [7]),
+    "pusher_v5.xml": (7, [7]),
+    "reacher.xml": (2, [2]),
+}
+#: Files refused, with the element the message must name (file:line: <element>: reason).
+REFUSED = {
+    "panda.urdf": r"panda\.urdf:\d+: <joint name='panda_finger_joint1'>: unsupported joint "
+                  r"type 'prismatic'.*--fix-joint panda_finger_joint1",
+    "half_cheetah.xml": r"half_cheetah\.xml:\d+: <joint name='rootx'>: slide joints",
+    "hopper.xml": r"hopper\.xml:\d+: <joint name='rootx'>: slide joints",
+    "walker2d.xml": r"walker2d\.xml:\d+: <joint name='rootx'>: slide joints",
+    "walker2d_v5.xml": r"walker2d_v5\.xml:\d+: <joint name='rootx'>: slide joints",
+    "humanoid.xml": r"humanoid\.xml:\d+: <fixed name='left_hipknee'>: tendons",
+    "humanoidstandup.xml": r"humanoidstandup\.xml:\d+: <fixed name='left_hipknee'>: tendons",
+    "inverted_pendulum.xml": r"inverted_pendulum\.xml:\d+: <joint name='slider'>: slide",
+    "inverted_double_pendulum.xml": r"inverted_double_pendulum\.xml:\d+: <joint "
+                                    r"name='slider'>: slide",
+    "point.xml": r"point\.xml:\d+: <joint name='ballx'>: slide",
+    "swimmer.xml": r"swimmer\.xml:\d+: <option>: fluid forces",
+}
+
+
+@pytest.fixture(scope="module")
+def corpus():
+    return {Path(e.path).name: e for e in survey([REAL, GYM])}
+
+
+def test_corpus_loads_or_refuses_with_the_element(corpus):
+    assert set(corpus) == set(LOADS) | set(REFUSED)
+    for name, (dof, limbs) in LOADS.items():
+        e = corpus[name]
+        assert e.status == "loads", (name, e.reason)
+        assert (e.dof, list(e.limbs)) == (dof, limbs), name
+        # Every link frame and chosen tool frame where MuJoCo's compile puts it.
+        assert e.kinematics_error is not None and e.kinematics_error < 1e-6, name
+    for name, pattern in REFUSED.items():
+        e = corpus[name]
+        assert e.status == "refused", name
+        assert re.search(pattern, e.reason), (name, e.reason)
+
+
+def test_fixed_joints_fuse_tool_frames_and_masses_like_mujoco():
+    robot = from_urdf(ERD / "ur5_robot.urdf")
+    # The tool flange of the UR description is the end effector, where MuJoCo puts it.
+    assert robot.tags["tip_links"] == {"arm": "ee_link"}
+    model = mujoco_reference(ERD / "ur5_robot.urdf", balanceinertia=False)
+    assert kinematics_error(robot, model, random_configurations(robot, 20, seed=3)) < 1e-9
+    # Masses: the fixed links (base, ee_link, tool0) fused into their parents as MuJoCo's
+    # fusestatic does; the moving mass equals MuJoCo's.
+    first = model.jnt_bodyid[joint_ids(robot, model)[0]]
+    moving = model.body_subtreemass[first]
+    ours = sum(lk.mass_properties().mass for lk in robot.links)
+    assert abs(moving - ours) < 1e-12
+
+
+def test_panda_loads_with_its_fingers_fixed_and_has_zero_length_links():
+    robot = from_urdf(ERD / "panda.urdf", fixed_joints=PANDA_FINGERS)
+    assert robot.dof == 7
+    assert [lk.length for lk in robot.links].count(0.0) == 2  # joints 1-2 and 5-6 coincide
+    assert robot.tags["tip_links"] == {"arm": "panda_hand_tcp"}
+    model = mujoco_reference(ERD / "panda.urdf", fixed_joints=PANDA_FINGERS)
+    assert kinematics_error(robot, model, random_configurations(robot, 20)) < 1e-9
+
+
+def _trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
+    """Max |qpos| difference between MuJoCo on the original file and on to_mjcf(read(file))
+    under the same random joint torques, contacts off (the model's fixed-base robots have
+    none)."""
+    kw = {"fixed_joints": fixed} if path.suffix == ".urdf" else {}
+    robot = load_robot(path, **kw)
+    ref = mujoco_reference(path, balanceinertia=False, fixed_joints=fixed)
+    # A plain URDF gets MuJoCo's default options, as from MuJoCo's URDF loader.
+    integ = "RK4" if ref.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 else "Euler"
+    assert (robot.options.timestep, robot.options.integrator) == (ref.opt.timestep, integ)
+    ref.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    jr = joint_ids(robot, ref)
+    qa = [ref.jnt_qposadr[j] for j in jr]
+    va = [ref.jnt_dofadr[j] for j in jr]
+    dr, do = mujoco.MjData(ref), mujoco.MjData(ours)
+    rng = np.random.default_rng(0)
+    q0 = random_configurations(robot, 1, seed=1)[0]
+    dr.qpos[qa] = q0
+    do.qpos[:] = q0
+    err = 0.0
+    for _ in range(steps):
+        tau = rng.normal(0.0, 2.0, robot.dof)
+        dr.qfrc_applied[va] = tau
+        do.qfrc_applied[:] = tau
+        mujoco.mj_step(ref, dr)
+        mujoco.mj_step(ours, do)
+        err = max(err, float(np.abs(dr.qpos[qa] - do.qpos).max()))
+    assert np.abs(do.qpos - q0).max() > 0.05  # it moved
+    return err
+
+
+@pytest.mark.parametrize(
+    ("path", "fixed"),
+    [
+        (ERD / "ur5_robot.urdf", ()),
+        (ERD / "ur10_robot.urdf", ()),
+        (ERD / "kinova.urdf", ()),
+        (ERD / "xarm7.urdf", ()),
+        (ERD / "panda.urdf", PANDA_FINGERS),
+        (GYM / "reacher.xml", ()),
+        (GYM / "pusher.xml", ()),
+        (DMC / "acrobot.xml", ()),
+        (DMC / "pendulum.xml", ()),
+    ],
+    ids=lambda x: x.name if isinstance(x, Path) else "",
+)
+def test_written_mjcf_simulates_like_the_original(path, fixed):
+    assert _trajectory_error(path, fixed) < 1e-6
+
+
+def test_scene_objects_and_jointless_bodies(corpus):
+    reacher = load_robot(GYM / "reacher.xml")
+    assert any("'target'" in n and "scene objects skipped" in n
+               for n in reacher.tags["import_notes"])
+    pusher = load_robot(GYM / "pusher.xml")
+    notes = " ".join(pusher.tags["import_notes"])
+    assert "'object', 'goal'" in notes and "'table'" in notes
+    ant = load_robot(GYM / "ant.xml")
+    assert ant.base.floating and ant.options.ground
+    # The hip bodies (no joint) are fused into the torso: its mass is MuJoCo's torso + hips.
+    m = mujoco_reference(GYM / "ant.xml")
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    hips = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in
+            ("front_left_leg", "front_right_leg", "back_leg", "right_back_leg")]
+    assert abs(ant.base.inertial.mass - m.body_mass[torso] - m.body_mass[hips].sum()) < 1e-12
+
+
+def test_joint_offset_and_jointless_link_body_match_mujoco(tmp_path):
+    xml = """<mujoco model="offsets">
+  <worldbody>
+    <body name="base">
+      <body name="l1" pos="0 0 0.1" euler="0.3 0 0.2">
+        <joint name="j1" axis="0 1 0" pos="0 0 0.05" range="-1 1"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+        <body name="spacer" pos="0.2 0 0" euler="0 0.5 0">
+          <geom type="box" size="0.02 0.02 0.02"/>
+          <body name="l2" pos="0.05 0 0">
+            <joint name="j2" axis="1 0 1"/>
+            <geom type="capsule" fromto="0 0 0 0 0.15 0" size="0.02"/>
+            <site name="arm_tip" pos="0 0.17 0"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="j1" gear="3" ctrlrange="-1 1"/></actuator>
+</mujoco>
+"""
+    path = tmp_path / "offsets.xml"
+    path.write_text(xml)
+    robot = load_robot(path)
+    model = mujoco_reference(path)
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-12
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "arm_tip")
+    for q in random_configurations(robot, 5, seed=2):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        assert np.abs(forward_kinematics(robot, q)["arm_tip"][0] - data.site_xpos[site]).max() \
+            < 1e-12
+    assert _trajectory_error(path) < 1e-9
+
+
+NO_INERTIA = """<robot name="boxes">
+  <link name="base"/>
+  <joint name="j1" type="revolute">
+    <parent link="base"/><child link="a"/><axis xyz="0 0 1"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/><limit lower="-2" upper="2" effort="10" velocity="1"/>
+  </joint>
+  <link name="a">
+    <collision><origin xyz="0.1 0 0" rpy="0 1.5707963 0"/>
+      <geometry><cylinder radius="0.03" length="0.2"/></geometry></collision>
+  </link>
+  <joint name="j2" type="continuous">
+    <parent link="a"/><child link="b"/><axis xyz="0 1 0"/><origin xyz="0.2 0 0"/>
+    <limit effort="5" velocity="1"/>
+  </joint>
+  <link name="b">
+    <collision><origin xyz="0.05 0.01 0" rpy="0.2 0.1 0.3"/>
+      <geometry><box size="0.1 0.04 0.03"/></geometry></collision>
+    <collision><origin xyz="0.1 0 0"/><geometry><sphere radius="0.025"/></geometry></collision>
+  </link>
+  <joint name="tool" type="fixed"><parent link="b"/><child link="tool0"/>
+    <origin xyz="0.12 0 0"/></joint>
+  <link name="tool0"/>
+</robot>
+"""
+
+
+def test_missing_inertials_error_and_inertia_from_geometry(tmp_path):
+    path = tmp_path / "boxes.urdf"
+    path.write_text(NO_INERTIA)
+    with pytest.raises(RobotFileError, match=r"boxes\.urdf:\d+: <link name='a'>: 2 moving "
+                                             r"links have no mass: 'a', 'b'.*"
+                                             r"--inertia-from-geometry"):
+        from_urdf(path)
+    robot = from_urdf(path, inertia_from_geometry=True)
+    ref = mujoco_reference(path, inertiafromgeom="true", balanceinertia=False)
+    for lk in robot.links:
+        b = mujoco.mj_name2id(ref, mujoco.mjtObj.mjOBJ_BODY, lk.name)
+        mp = lk.mass_properties()
+        assert abs(mp.mass - ref.body_mass[b]) < 1e-12 * ref.body_mass[b]
+        np.testing.assert_allclose(mp.com, ref.body_ipos[b], atol=1e-12)
+        r = np.zeros(9)
+        mujoco.mju_quat2Mat(r, ref.body_iquat[b])
+        r = r.reshape(3, 3)
+        full = r @ np.diag(ref.body_inertia[b]) @ r.T
+        np.testing.assert_allclose(mp.matrix(), full, atol=1e-12 * np.abs(full).max())
+    assert any("estimated from its collision primitives" in n
+               for n in robot.tags["import_notes"])
+
+
+def test_mimic_joint_refused_by_name(tmp_path):
+    text = NO_INERTIA.replace(
+        '<limit effort="5" velocity="1"/>',
+        '<limit effort="5" velocity="1"/><mimic joint="j1" multiplier="2"/>')
+    path = tmp_path / "mimic.urdf"
+    path.write_text(text)
+    with pytest.raises(RobotFileError, match=r"mimic\.urdf:\d+: <mimic>: joint 'j2' mimics "
+                                             r"joint 'j1': mimic joints are not supported"):
+        from_urdf(path, inertia_from_geometry=True)
+    robot = from_urdf(path, inertia_from_geometry=True, fixed_joints=["j2"])
+    assert robot.dof == 1
+
+
+def test_cli_show_with_reader_options(tmp_path):
+    path = tmp_path / "boxes.urdf"
+    path.write_text(NO_INERTIA)
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]))
+    cmd = [sys.executable, "-m", "casnet_warp.cli", "robots", "show", str(path)]
+    bad = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "have no mass" in bad.stderr
+    ok = subprocess.run(cmd + ["--inertia-from-geometry"], capture_output=True, text=True,
+                        env=env)
+    assert ok.returncode == 0, ok.stderr
+    assert "note: link 'a': inertia estimated" in ok.stdout
+
+
+def test_warp_backend_and_features_on_imported_arms():
+    from casnet_warp.sim.warp_backend import WarpSimulator
+    from kinematics.chains import FamilyKinematics
+
+    arms = [load_robot(ERD / "ur5_robot.urdf"),
+            load_robot(ERD / "panda.urdf", fixed_joints=PANDA_FINGERS)]
+    # Features: the compiled batched kinematics and pytorch-kinematics agree with ours, zero-
+    # length links included (1e-6 m: pytorch-kinematics builds its chain offsets in float32,
+    # ~2e-8 m here; tests/test_kinematics.py accepts 1e-5 m against MuJoCo).
+    fk = FamilyKinematics(arms, [0, 1], dtype=torch.float64)
+    q = [random_configurations(r, 1, seed=5)[0] for r in arms]
+    qpos = torch.zeros(2, 7, dtype=torch.float64)
+    for w, qq in enumerate(q):
+        qpos[w, : len(qq)] = torch.as_tensor(qq)
+    for res in (fk.forward(qpos), fk.forward_pk(qpos)):
+        for w, r in enumerate(arms):
+            ref = forward_kinematics(r, q[w])
+            for k, lk in enumerate(r.limbs[0].links):
+                np.testing.assert_allclose(res.link_pos[w, 0, k].numpy(), ref[lk.name][0],
+                                           atol=1e-6)
+            np.testing.assert_allclose(res.tip_pos[w, 0].numpy(), ref["arm_tip"][0], atol=1e-6)
+    # The Warp simulator against MuJoCo C on to_mjcf of the same robots (as tests/test_sim_warp
+    # does for the families), gravity, limits and damping from the files.
+    sim = WarpSimulator(arms, 1, dtype="float64", nlink_max=7)
+    rng = np.random.default_rng(0)
+    q0 = torch.zeros(2, 7, dtype=torch.float64)
+    for w in range(2):
+        q0[w, : arms[w].dof] = torch.as_tensor(random_configurations(arms[w], 1, seed=w)[0])
+    v0 = torch.zeros_like(q0)
+    ctrl = rng.uniform(-0.2, 0.2, (100, 2, sim.nu_max))
+    sim.reset(qpos=q0, qvel=v0)
+    ours = []
+    for t in range(ctrl.shape[0]):
+        sim.step(torch.as_tensor(ctrl[t]))
+        ours.append(sim.qpos.double().numpy().copy())
+    assert sim.bad_worlds() == []
+    for w, r in enumerate(arms):
+        m = mujoco.MjModel.from_xml_string(to_mjcf(r))
+        d = mujoco.MjData(m)
+        d.qpos[:] = q0[w, : r.dof].numpy()
+        err = 0.0
+        for t in range(ctrl.shape[0]):
+            d.ctrl[:] = ctrl[t, w, : m.nu]
+            for _ in range(r.options.frame_skip):
+                mujoco.mj_step(m, d)
+            err = max(err, float(np.abs(ours[t][w, : r.dof] - d.qpos).max()))
+        assert err < 1e-4, (r.name, err)
+
+
+@pytest.fixture(scope="module")
+def manipulator_run(tmp_path_factory):
+    from casnet_warp import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("runs") / "manip"
+    return train(TrainConfig(
+        family="manipulator", algo="ddpg_her", out=str(out), backend="mujoco",
+        worlds_per_robot=1, robots=("Manipulator-v6-00",), total_steps=20, eval_episodes=1,
+        eval_splits=("train",), log_formats=("csv",), task={"max_steps": 10},
+        hparams={"episode_steps": 10, "batch_size": 16, "updates_per_episode": 1}))
+
+
+def test_zero_shot_manipulator_policy_on_imported_industrial_arms(manipulator_run):
+    from casnet_warp import evaluate
+
+    ev = evaluate(manipulator_run, [str(ERD / "ur5_robot.urdf"), str(ERD / "xarm7.urdf")],
+                  episodes=2, seed=1)
+    assert [(r.robot, r.split, r.dof) for r in ev.robots] == [("ur5", "custom", 6),
+                                                               ("UF_ROBOT", "custom", 7)]
+    for r, f in zip(ev.robots, ("ur5_robot.urdf", "xarm7.urdf"), strict=True):
+        # Goals in the arm's own workspace (a configuration within its joint ranges): the
+        # final distance is at most the reach of the arm from its base to its tool frame.
+        robot = load_robot(ERD / f)
+        reach = sum(lk.length for lk in robot.links) + robot.limbs[0].tip_offset
+        assert np.all(r.final_distances > 0) and np.all(r.final_distances < 2 * reach)
+        assert r.dov_distance is not None and r.dov_distance > 0
+        assert r.nearest_train == "Manipulator-v6-00"
+
+
+def test_cli_eval_robots_flag_and_dov_message(manipulator_run):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]))
+    cmd = [sys.executable, "-m", "casnet_warp.cli", "eval", str(manipulator_run), "--robots",
+           str(ERD / "panda.urdf"), "--fix-joint", PANDA_FINGERS[0], "--fix-joint",
+           PANDA_FINGERS[1], "--episodes", "1", "--no-save", "--no-progress"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    row = next(ln for ln in out.stdout.splitlines() if ln.startswith("panda "))
+    assert "custom" in row and re.search(r"\d+\.\d{3}$", row)  # the DOV distance column
+    # A legged robot cannot be placed among single-arm manipulators: a clear message.
+    cmd = [sys.executable, "-m", "casnet_warp.cli", "eval", str(manipulator_run), "--robots",
+           str(ERD / "solo12.urdf"), "--episodes", "1", "--no-save", "--no-progress"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert out.returncode == 2
+    assert "robot 'solo' cannot be placed in the manipulator family, so a manipulator policy " \
+           "cannot act for it: robot 'solo': a manipulator has one limb, got 4" in out.stderr
