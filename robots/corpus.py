@@ -50,7 +50,8 @@ def robot_files(paths) -> list[Path]:
 
 
 def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
-                     fixed_joints: tuple[str, ...] = (), inertiafromgeom: str | None = None):
+                     fixed_joints: tuple[str, ...] = (), inertiafromgeom: str | None = None,
+                     kinematics_only: bool = False):
     """MuJoCo's compile of a robot file (``mujoco.MjModel``), opening no other file.
 
     URDF: MuJoCo's URDF loader after removing visuals and mesh collisions (the meshes are not
@@ -58,7 +59,9 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     ``balanceinertia="true"`` (some published files have tensors MuJoCo refuses; kinematics do
     not depend on them; ``balanceinertia=False`` for dynamics); ``fixed_joints`` become
     ``fixed`` joints, as the reader's option of that name does; ``inertiafromgeom`` sets that
-    compiler attribute. MJCF: the file as :func:`robots.mjcf.from_mjcf` compiles it."""
+    compiler attribute; ``kinematics_only`` replaces every URDF ``<inertial>`` by a unit one
+    (for files whose tensors MuJoCo refuses even balanced: kinematics do not use them). MJCF:
+    the file as :func:`robots.mjcf.from_mjcf` compiles it."""
     import mujoco
     from lxml import etree
 
@@ -76,6 +79,14 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     for el in list(root.iter("collision")):
         if el.find(".//mesh") is not None:
             el.getparent().remove(el)
+    if kinematics_only:
+        for el in list(root.iter("inertial")):
+            el.getparent().remove(el)
+        for link in root.iter("link"):
+            inertial = etree.SubElement(link, "inertial")
+            etree.SubElement(inertial, "mass", value="1")
+            etree.SubElement(inertial, "inertia", ixx="0.001", iyy="0.001", izz="0.001",
+                             ixy="0", ixz="0", iyz="0")
     for el in root.iter("joint"):
         if el.get("name") in fixed_joints:
             el.set("type", "fixed")
@@ -170,9 +181,14 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
             model = mujoco_reference(f)
         except ValueError as exc:
             e.reference_error = str(exc).strip().splitlines()[0]
-        else:
-            e.kinematics_error = kinematics_error(
-                robot, model, random_configurations(robot, configurations))
+            if format_of(f) != "urdf":
+                out.append(e)
+                continue
+            # MuJoCo refuses some published inertia tensors (not positive definite): compare
+            # the kinematics with unit inertials instead.
+            model = mujoco_reference(f, kinematics_only=True)
+        e.kinematics_error = kinematics_error(
+            robot, model, random_configurations(robot, configurations))
         out.append(e)
     return out
 

@@ -294,6 +294,10 @@ def test_cli_show_with_reader_options(tmp_path):
                         env=env)
     assert ok.returncode == 0, ok.stderr
     assert "note: link 'a': inertia estimated" in ok.stdout
+    survey_cmd = [sys.executable, "-m", "casnet_warp.cli", "robots", "survey", str(DMC)]
+    out = subprocess.run(survey_cmd, capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].startswith("2 of 2 files load, 0 refused")
 
 
 def test_warp_backend_and_features_on_imported_arms():

@@ -241,8 +241,9 @@ def cmd_survey(args: argparse.Namespace) -> int:
     rows = []
     for e in entries:
         if e.status == "loads":
-            kin = (f"{e.kinematics_error:.1e}" if e.kinematics_error is not None
-                   else "MuJoCo: " + e.reference_error[:60])
+            kin = "-" if e.kinematics_error is None else f"{e.kinematics_error:.1e}"
+            if e.reference_error:
+                kin += " (MuJoCo refuses the file's inertias: " + e.reference_error[:50] + ")"
             what = f"DOF {e.dof}, limbs {list(e.limbs)}"
         else:
             kin, what = "-", e.reason.split(": ", 1)[-1]
