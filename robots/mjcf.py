@@ -359,7 +359,6 @@ __all__ = [
 
 #: Elements the morphology model cannot represent: tag -> reason.
 _UNSUPPORTED_TAGS = {
-    "mesh": "mesh assets are not supported (link geometry is a capsule)",
     "hfield": "height fields are not supported (the ground is a plane)",
     "skin": "skins are not supported",
     "flex": "flexible bodies are not supported",
@@ -376,6 +375,7 @@ _UNSUPPORTED_CHILDREN = {
     "equality": "equality constraints are not supported",
 }
 _MAX_INCLUDE_DEPTH = 8
+_PLACEHOLDER_MESH = "0 0 0 0.01 0 0 0 0.01 0 0 0 0.01"
 _TOL = 1e-9
 
 
@@ -461,7 +461,7 @@ class _Source:
                 self.error(el, "explicit contact pairs are not supported")
             if tag in _UNSUPPORTED_TAGS:
                 self.error(el, _UNSUPPORTED_TAGS[tag])
-            if tag == "geom" and el.get("type") in ("mesh", "hfield", "sdf"):
+            if tag == "geom" and el.get("type") in ("hfield", "sdf"):
                 self.error(el, f"geom type {el.get('type')!r} is not supported")
 
     def compile_text(self) -> str:
@@ -469,6 +469,16 @@ class _Source:
         replaced by flat builtin ones, so compiling reads no file."""
         root = etree.fromstring(etree.tostring(self.root))
         for el in _elements(root):
+            parent = el.getparent()
+            if _tag(el) == "mesh" and parent is not None and _tag(parent) == "asset":
+                # A placeholder instead of the file (never read): a small tetrahedron, so mesh
+                # geoms compile; bodies whose mass would come from it are refused by the reader.
+                name = el.get("name") or Path(el.get("file", "mesh")).stem
+                for a in list(el.attrib):
+                    if a != "class":
+                        del el.attrib[a]
+                el.set("name", name)
+                el.set("vertex", _PLACEHOLDER_MESH)
             if _tag(el) == "texture" and any(a.startswith("file") for a in el.attrib):
                 for a in [a for a in el.attrib if a.startswith("file")]:
                     del el.attrib[a]
@@ -677,7 +687,7 @@ class _MjcfReader:
         m, mj = self.m, self.mj
         counts = {
             "tendons": m.ntendon, "equality constraints": m.neq, "explicit contact pairs":
-            m.npair, "flexible bodies": m.nflex, "skins": m.nskin, "meshes": m.nmesh,
+            m.npair, "flexible bodies": m.nflex, "skins": m.nskin,
             "height fields": m.nhfield, "engine plugins": m.nplugin,
         }
         for what, n in counts.items():
@@ -711,6 +721,31 @@ class _MjcfReader:
         if np.any(m.body_gravcomp):
             b = int(np.flatnonzero(m.body_gravcomp)[0])
             self.fail_body(b, "gravity compensation is not supported")
+
+    def check_meshes(self, bodies: list[int]) -> None:
+        """Mesh files are never read (compile_text puts placeholders in): fine for bodies with
+        an explicit <inertial>; a body whose mass MuJoCo would infer from a mesh is refused."""
+        m, mj = self.m, self.mj
+        if not m.nmesh:
+            return
+        comp = [e for e in _elements(self.src.root) if _tag(e) == "compiler"]
+        from_geom = next((e.get("inertiafromgeom") for e in reversed(comp)
+                          if e.get("inertiafromgeom") is not None), "auto")
+        mesh_t = int(mj.mjtGeom.mjGEOM_MESH)
+        for b in bodies:
+            meshes = [g for g in self.geoms(b) if int(m.geom_type[g]) == mesh_t]
+            if not meshes or from_geom == "false" or m.body_weldid[b] == 0:  # 0: static
+                continue
+            el = self.body_el.get(b)
+            explicit = el is not None and any(
+                isinstance(c.tag, str) and _tag(c) == "inertial" for c in el)
+            if from_geom == "true" or not explicit:
+                self.fail_body(b, "the body's mass and inertia would come from its mesh geoms, "
+                                  "and mesh files are not read: give the body an <inertial>")
+        names = [self.name(mj.mjtObj.mjOBJ_MESH, i) or f"mesh#{i}" for i in range(m.nmesh)]
+        self.notes.append(f"{m.nmesh} mesh files not read ({', '.join(map(repr, names[:6]))}"
+                          f"{', ...' if len(names) > 6 else ''}): the dynamics use the bodies' "
+                          "<inertial>s, the link shapes are the model's capsules")
 
     def _option_error(self, message: str):
         el = next((e for e in _elements(self.src.root) if _tag(e) == "option"), None)
@@ -753,6 +788,7 @@ class _MjcfReader:
         roots = self.robot_roots(self.children(0))
         if not roots:
             self.src.error(None, "no robot found: the world has no moving body")
+        self.check_meshes([c for r in roots for c in self.subtree(r)])
         free_t = int(mj.mjtJoint.mjJNT_FREE)
         hinge_t = int(mj.mjtJoint.mjJNT_HINGE)
         floating = len(roots) == 1 and self.joint_types(roots[0]) == [free_t]
@@ -1269,7 +1305,8 @@ def from_mjcf(path: str | Path) -> Robot:
     Refused, each with an error naming the element (tag, name, file and line) and the reason:
     slide/ball joints, several joints in one body, branching limbs, jointless bodies inside a
     limb, joints offset from their body, joint ``ref``/stiffness, tendons, equality
-    constraints, explicit contact pairs, meshes, height fields, flex/skin/composite, plugins,
+    constraints, explicit contact pairs, bodies whose mass would come from mesh geoms, height
+    fields, flex/skin/composite, plugins,
     other integrators than RK4/Euler, disabled option flags, fluid forces, actuators that are
     not plain torque motors on hinges or have no ``ctrlrange``.
 
@@ -1277,7 +1314,9 @@ def from_mjcf(path: str | Path) -> Robot:
     network). ``<include>`` is expanded here, only for files inside the robot file's folder;
     any other file reference (textures included) must stay inside the folder too, and none of
     those files is opened: textures are visual only and compiled as flat placeholders, meshes
-    and height fields are refused. MuJoCo compiles the resulting string, so it opens no file.
+    as small placeholder tetrahedra (the dynamics use the bodies' explicit ``<inertial>``s; a
+    body whose mass would come from a mesh is refused; a note names the meshes), height
+    fields are refused. MuJoCo compiles the resulting string, so it opens no file.
 
     Raises:
         FileNotFoundError: no such file.

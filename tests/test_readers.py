@@ -399,10 +399,11 @@ UNSUPPORTED_MJCF = {
         '<equality><joint name="eq" joint1="j1"/></equality>', "",
         r"<joint name='eq'>.*equality constraints",
     ),
-    "mesh": (
-        ARM_BODY.format(inner=""),
+    "mass from a mesh": (
+        ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="a"/>'
+                              '<geom type="mesh" mesh="m"/></body>'),
         '<asset><mesh name="m" file="part.stl"/></asset>', "",
-        r"<mesh name='m'>.*mesh assets are not supported",
+        r"<body name='l2'>.*mass and inertia would come from its mesh geoms",
     ),
     "implicit integrator": (
         ARM_BODY.format(inner=""), "", '<option integrator="implicitfast"/>',

@@ -394,3 +394,57 @@ def test_cli_eval_robots_flag_and_dov_message(manipulator_run):
     assert out.returncode == 2
     assert "robot 'solo' cannot be placed in the manipulator family, so a manipulator policy " \
            "cannot act for it: robot 'solo': a manipulator has one limb, got 4" in out.stderr
+
+
+MESH_ARM = """<mujoco model="mesh_arm">
+  <compiler meshdir="meshes"/>
+  <asset><mesh name="upper" file="cube.obj" scale="0.05 0.05 0.2"/><mesh file="cube.obj"/></asset>
+  <worldbody>
+    <body name="base">
+      <geom type="mesh" mesh="cube" contype="0" conaffinity="0"/>
+      <body name="l1" pos="0 0 0.1">
+        <joint name="j1" axis="0 0 1"/>
+        <inertial pos="0 0 0.1" mass="1.5" diaginertia="0.02 0.02 0.003"/>
+        <geom type="mesh" mesh="upper"/>
+        <body name="l2" pos="0 0 0.2" euler="0 1 0">
+          <joint name="j2" axis="0 1 0" range="-2 2"/>
+          <inertial pos="0.1 0 0" quat="0.9 0.1 0.3 0" mass="0.7" diaginertia="0.004 0.003 0.002"/>
+          <geom type="mesh" mesh="upper" pos="0.1 0 0"/>
+          <site name="arm_tip" pos="0.2 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+CUBE_OBJ = "\n".join(
+    [f"v {x} {y} {z}" for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
+    + ["f 1 3 2", "f 2 3 4", "f 5 6 7", "f 6 8 7", "f 1 2 5", "f 2 6 5", "f 3 7 4", "f 4 7 8",
+       "f 1 5 3", "f 3 5 7", "f 2 4 6", "f 4 8 6"]) + "\n"
+
+
+def test_mjcf_meshes_are_not_read_and_not_needed_with_inertials(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "cube.obj").write_text(CUBE_OBJ)
+    path = tmp_path / "mesh_arm.xml"
+    path.write_text(MESH_ARM)
+    robot = load_robot(path)
+    assert any("2 mesh files not read ('upper', 'cube')" in n
+               for n in robot.tags["import_notes"])
+    # The original, meshes read by MuJoCo itself, simulates like the model written back.
+    original = mujoco.MjModel.from_xml_path(str(path))
+    original.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    assert kinematics_error(robot, original, random_configurations(robot, 10)) < 1e-12
+    do, dr = mujoco.MjData(ours), mujoco.MjData(original)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        tau = rng.normal(0.0, 1.0, 2)
+        do.qfrc_applied[:] = dr.qfrc_applied[:] = tau
+        mujoco.mj_step(ours, do)
+        mujoco.mj_step(original, dr)
+    assert np.abs(do.qpos - dr.qpos).max() < 1e-9 and np.abs(do.qpos).max() > 0.1
+    # A mesh file outside the folder is refused before anything is read.
+    path.write_text(MESH_ARM.replace('meshdir="meshes"', 'meshdir="../elsewhere"'))
+    with pytest.raises(RobotFileError, match="leaves the robot file's folder"):
+        load_robot(path)
