@@ -11,10 +11,7 @@ evaluation of a manipulator policy on imported industrial arms.
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium
@@ -283,21 +280,25 @@ def test_mimic_joint_refused_by_name(tmp_path):
     assert robot.dof == 1
 
 
-def test_cli_show_with_reader_options(tmp_path):
+def _cli(capsys, *argv: str) -> tuple[int, str, str]:
+    from casnet_warp import cli
+
+    rc = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_show_with_reader_options(tmp_path, capsys):
     path = tmp_path / "boxes.urdf"
     path.write_text(NO_INERTIA)
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]))
-    cmd = [sys.executable, "-m", "casnet_warp.cli", "robots", "show", str(path)]
-    bad = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    assert bad.returncode == 2 and "have no mass" in bad.stderr
-    ok = subprocess.run(cmd + ["--inertia-from-geometry"], capture_output=True, text=True,
-                        env=env)
-    assert ok.returncode == 0, ok.stderr
-    assert "note: link 'a': inertia estimated" in ok.stdout
-    survey_cmd = [sys.executable, "-m", "casnet_warp.cli", "robots", "survey", str(DMC)]
-    out = subprocess.run(survey_cmd, capture_output=True, text=True, env=env)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1].startswith("2 of 2 files load, 0 refused")
+    rc, _, err = _cli(capsys, "robots", "show", str(path))
+    assert rc == 2 and "have no mass" in err
+    rc, out, err = _cli(capsys, "robots", "show", str(path), "--inertia-from-geometry")
+    assert rc == 0, err
+    assert "note: link 'a': inertia estimated" in out
+    rc, out, err = _cli(capsys, "robots", "survey", str(DMC))
+    assert rc == 0, err
+    assert out.strip().splitlines()[-1].startswith("2 of 2 files load, 0 refused")
 
 
 def test_warp_backend_and_features_on_imported_arms():
@@ -378,22 +379,20 @@ def test_zero_shot_manipulator_policy_on_imported_industrial_arms(manipulator_ru
         assert r.nearest_train == "Manipulator-v6-00"
 
 
-def test_cli_eval_robots_flag_and_dov_message(manipulator_run):
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]))
-    cmd = [sys.executable, "-m", "casnet_warp.cli", "eval", str(manipulator_run), "--robots",
-           str(ERD / "panda.urdf"), "--fix-joint", PANDA_FINGERS[0], "--fix-joint",
-           PANDA_FINGERS[1], "--episodes", "1", "--no-save", "--no-progress"]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    assert out.returncode == 0, out.stderr
-    row = next(ln for ln in out.stdout.splitlines() if ln.startswith("panda "))
+def test_cli_eval_robots_flag_and_dov_message(manipulator_run, capsys):
+    rc, out, err = _cli(capsys, "eval", str(manipulator_run), "--robots",
+                        str(ERD / "panda.urdf"), "--fix-joint", PANDA_FINGERS[0], "--fix-joint",
+                        PANDA_FINGERS[1], "--episodes", "1", "--no-save", "--no-progress")
+    assert rc == 0, err
+    row = next(ln for ln in out.splitlines() if ln.startswith("panda "))
     assert "custom" in row and re.search(r"\d+\.\d{3}$", row)  # the DOV distance column
     # A legged robot cannot be placed among single-arm manipulators: a clear message.
-    cmd = [sys.executable, "-m", "casnet_warp.cli", "eval", str(manipulator_run), "--robots",
-           str(ERD / "solo12.urdf"), "--episodes", "1", "--no-save", "--no-progress"]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    assert out.returncode == 2
+    rc, out, err = _cli(capsys, "eval", str(manipulator_run), "--robots",
+                        str(ERD / "solo12.urdf"), "--episodes", "1", "--no-save",
+                        "--no-progress")
+    assert rc == 2
     assert "robot 'solo' cannot be placed in the manipulator family, so a manipulator policy " \
-           "cannot act for it: robot 'solo': a manipulator has one limb, got 4" in out.stderr
+           "cannot act for it: robot 'solo': a manipulator has one limb, got 4" in err
 
 
 MESH_ARM = """<mujoco model="mesh_arm">
