@@ -1275,9 +1275,15 @@ def from_mjcf(path: str | Path) -> Robot:
 
     Supported: a serial arm (fixed base: a jointless base body, or hinge-jointed bodies straight
     on the world) or a legged robot (one torso body with a free joint), every limb a chain of
-    bodies each with exactly one hinge joint at the body origin; motors (or ``general``
-    actuators with a fixed gain and no bias) on those joints, with ``ctrlrange``; an optional
-    horizontal ground plane at z = 0. Everything MuJoCo resolves is taken from the compiled
+    bodies each with exactly one hinge joint (a joint offset from its body origin moves the
+    link frame to the joint); bodies without a joint are fused into their parent (mass and
+    inertia combined, as MuJoCo's ``fusestatic``); motors (or ``general`` actuators with a
+    fixed gain and no bias) on those joints, with ``ctrlrange``; an optional horizontal ground
+    plane at z = 0 under a floating robot. The world's other children that carry no actuated
+    joint (targets, objects) and other world geometry (tables, a floor under a fixed base) are
+    scene objects: skipped, named in ``tags["import_notes"]``, as are disabled option flags
+    that have an exact equivalent (no gravity, no limits, ...). Everything MuJoCo resolves is
+    taken from the compiled
     model (``<default>`` classes, ``euler``/``axisangle``/``xyaxes`` orientations, ``angle``
     units, ``<frame>``, inertia inferred from geoms): body masses and inertias come from
     ``body_mass/ipos/inertia/iquat`` as full tensors in the body frame (so every link gets an
@@ -1285,7 +1291,8 @@ def from_mjcf(path: str | Path) -> Robot:
 
     Mapping: link length and direction = the vector to the child body; for the last link, to
     the end of its capsule/cylinder geom, the limb's tip (a site named ``"<limb>_tip"``, the
-    body's only site, or a jointless end body, whose mass is merged into the link) lying
+    body's only site, or the farthest jointless body fused into it, else a site named like a
+    tool frame; without any, the link's centre of mass) lying
     ``tip_offset`` beyond it (a tip site's own orientation is dropped: the model's tip frame is
     its link's); ``Link.quat`` = the body's orientation; joint
     axis/range/damping/frictionloss/armature from the compiled joint. A hinge without an
@@ -1303,12 +1310,12 @@ def from_mjcf(path: str | Path) -> Robot:
     (friction, solref, ...) and self-collision settings are not carried over.
 
     Refused, each with an error naming the element (tag, name, file and line) and the reason:
-    slide/ball joints, several joints in one body, branching limbs, jointless bodies inside a
-    limb, joints offset from their body, joint ``ref``/stiffness, tendons, equality
-    constraints, explicit contact pairs, bodies whose mass would come from mesh geoms, height
-    fields, flex/skin/composite, plugins,
-    other integrators than RK4/Euler, disabled option flags, fluid forces, actuators that are
-    not plain torque motors on hinges or have no ``ctrlrange``.
+    slide/ball joints, several joints in one body, branching limbs, joint ``ref``/stiffness,
+    tendons, equality constraints, explicit contact pairs, moving bodies whose mass would come
+    from mesh geoms, height fields, flex/skin/composite, plugins, other integrators than
+    RK4/Euler, disabled option flags without an equivalent (``clampctrl``, ``actuation``, ...),
+    fluid forces, actuators that are not plain torque motors on hinges or have no
+    ``ctrlrange``.
 
     Security: the file is parsed by :mod:`robots.xmlsafe` (no entity declarations, no DTD, no
     network). ``<include>`` is expanded here, only for files inside the robot file's folder;

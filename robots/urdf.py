@@ -955,11 +955,16 @@ def from_urdf(
 
     Supported: a tree whose root is the base (or a ``world`` link joined to the base by a
     ``fixed`` joint, or by a ``floating`` joint for a free torso), each limb a chain of
-    ``revolute`` (limited) or ``continuous`` (unlimited) joints; ``fixed`` joints only to a link
-    at the end of a limb (the tip: preferably named ``"<limb>_tip"``; its mass is merged into
-    the last link) or to massless marker links without collision geometry, which are ignored.
-    ``yourdfpy`` parses the values (origins, axes, limits, dynamics, inertia); the structure,
-    line numbers and extension come from a secure parse (:mod:`robots.xmlsafe`).
+    ``revolute`` (limited) or ``continuous`` (unlimited) joints. ``fixed`` joints anywhere are
+    fused into the parent body as MuJoCo's ``fusestatic`` does (mass, centre of mass and
+    inertia combined, frames composed): base frames, sensor frames, flanges, links between two
+    joints. The end effector is a link fixed to the last moving link (``"*_tip"``, else one
+    named like a tool frame, :data:`TIP_NAMES`, else the farthest; ``tags["tip_links"]``
+    names it when it is not ``"<limb>_tip"``), else the last link's collision cylinder end,
+    else its centre of mass. Joints at one point give zero-length links. Notes on what was
+    skipped or assumed go into ``tags["import_notes"]``. ``yourdfpy`` parses the values
+    (origins, axes, limits, dynamics, inertia); the structure, line numbers and extension come
+    from a secure parse (:mod:`robots.xmlsafe`).
 
     Mapping: a joint's origin is the link frame: its translation is the previous link's end
     (link length and direction), its rotation ``Link.quat``; the last link ends at its
@@ -982,14 +987,20 @@ def from_urdf(
         strict: a ``revolute``/``continuous`` joint without ``<axis>`` is an error (URDF
             silently defaults to ``1 0 0``, which hides mistakes); ``False`` accepts URDF's
             default.
+        inertia_from_geometry: a link without ``<inertial>`` gets mass properties from its
+            collision (else visual) boxes, cylinders and spheres at :data:`GEOMETRY_DENSITY`
+            (MuJoCo's formulas); without it, moving links without mass are an error naming
+            them.
+        fixed_joints: names of joints read as ``fixed`` at position 0 (e.g. a gripper's
+            prismatic or mimic finger joints).
 
     Raises:
         FileNotFoundError: no such file.
         robots.xmlsafe.RobotFileError (a ValueError): malformed or unsafe XML (line and
             column), unsupported joint types (prismatic, planar, floating inside the tree),
-            mimic joints, branching limbs, fixed joints inside a limb, missing axis (strict),
-            missing ``<limit>`` on a revolute joint, missing inertia, values outside the model's
-            ranges.
+            mimic joints (naming both joints), branching limbs, missing axis (strict), missing
+            ``<limit>`` on a revolute joint, moving links without mass (naming them), values
+            outside the model's ranges.
     """
     path = Path(path)
     root = read_xml(path)
