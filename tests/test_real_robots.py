@@ -296,6 +296,11 @@ def test_cli_show_with_reader_options(tmp_path, capsys):
     rc, out, err = _cli(capsys, "robots", "show", str(path), "--inertia-from-geometry")
     assert rc == 0, err
     assert "note: link 'a': inertia estimated" in out
+    out_path = tmp_path / "boxes.xml"
+    rc, _, err = _cli(capsys, "robots", "export", str(path), "--inertia-from-geometry", "-o",
+                      str(out_path))
+    assert rc == 0, err
+    assert mujoco.MjModel.from_xml_path(str(out_path)).nu == 2
     rc, out, err = _cli(capsys, "robots", "survey", str(DMC))
     assert rc == 0, err
     assert out.strip().splitlines()[-1].startswith("2 of 2 files load, 0 refused")

@@ -271,7 +271,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown format {args.format!r}: use one of {', '.join(FORMATS)}")
     out = Path(args.output)
     fmt = args.format or format_of(out)
-    robot = resolve_robot(args.robot)
+    robot = resolve_robot(args.robot, **reader_options(args))
     save_robot(robot, out, fmt)
     print(f"wrote {robot.name} as {fmt.upper()} to {out}")
     return 0
