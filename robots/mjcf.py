@@ -929,7 +929,7 @@ class _MjcfReader:
                    "the model's only world geometry is one ground plane at z = 0")
             self.notes.append(f"world geometry skipped ({why}): "
                               + ", ".join(repr(x) for x in skipped))
-        if ground and "contact" in self.disabled | ({"constraint"} & self.disabled):
+        if ground and {"contact", "constraint"} & self.disabled:
             self._option_error("contacts are disabled but the robot stands on a ground "
                                "plane: not supported")
         return ground

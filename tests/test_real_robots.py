@@ -452,3 +452,14 @@ def test_mjcf_meshes_are_not_read_and_not_needed_with_inertials(tmp_path):
     path.write_text(MESH_ARM.replace('meshdir="meshes"', 'meshdir="../elsewhere"'))
     with pytest.raises(RobotFileError, match="leaves the robot file's folder"):
         load_robot(path)
+
+
+@pytest.mark.parametrize("flag", ["contact", "constraint"])
+def test_disabled_contacts_under_a_legged_robot_are_refused(tmp_path, flag):
+    text = (GYM / "ant.xml").read_text().replace(
+        'integrator="RK4"', f'integrator="RK4"><flag {flag}="disable"/></option><option', 1)
+    path = tmp_path / "ant.xml"
+    path.write_text(text)
+    with pytest.raises(RobotFileError, match=r"ant\.xml:\d+: <option>: contacts are disabled "
+                                             "but the robot stands on a ground plane"):
+        load_robot(path)
