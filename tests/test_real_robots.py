@@ -327,6 +327,23 @@ def test_warp_backend_and_features_on_imported_arms():
                 np.testing.assert_allclose(res.link_pos[w, 0, k].numpy(), ref[lk.name][0],
                                            atol=1e-6)
             np.testing.assert_allclose(res.tip_pos[w, 0].numpy(), ref["arm_tip"][0], atol=1e-6)
+    # The observation layout (the manipulator family's paper features) on these arms.
+    from kinematics.features import ObsBuilder
+
+    builder = ObsBuilder(arms, [0, 1], family="manipulator", dtype=torch.float64)
+    assert builder.features.external == ("goal", "fingertip")
+    goal = torch.tensor([[0.3, 0.2, 0.5], [0.4, -0.1, 0.3]], dtype=torch.float64)
+    obs = builder.build(qpos, torch.zeros_like(qpos), goal=goal)
+    assert obs.n_links.tolist() == [[6], [7]] and obs.n_limbs.tolist() == [1, 1]
+    assert all(bool(torch.isfinite(t).all()) for t in (obs.link, obs.limb, obs.external))
+    for w, r in enumerate(arms):  # external = (goal, fingertip where our kinematics put it)
+        np.testing.assert_allclose(obs.external[w, :3].numpy(), goal[w].numpy())
+        np.testing.assert_allclose(obs.external[w, 3:6].numpy(),
+                                   forward_kinematics(r, q[w])["arm_tip"][0], atol=1e-6)
+        # the link rows: qpos first, then qvel, then the link length (0 for a spherical wrist)
+        np.testing.assert_allclose(obs.link[w, 0, : r.dof, 0].numpy(), q[w], atol=1e-12)
+        np.testing.assert_allclose(obs.link[w, 0, : r.dof, 2].numpy(),
+                                   [lk.length for lk in r.links], atol=1e-12)
     # The Warp simulator against MuJoCo C on to_mjcf of the same robots (as tests/test_sim_warp
     # does for the families), gravity, limits and damping from the files.
     sim = WarpSimulator(arms, 1, dtype="float64", nlink_max=7)
