@@ -220,8 +220,17 @@ def test_bad_input_errors():
 # No padding enters an RNN
 
 
+class _Handle:
+    def __init__(self, undo):
+        self.remove = undo
+
+
 def _record_packed(module):
-    """Forward pre-hooks on every RNN of ``module`` recording what it is fed."""
+    """Record what every RNN cell of ``module`` is fed: forward pre-hooks on the torch RNNs
+    (packed path: the input must be packed data) and a wrapper around the fast GRU's
+    recurrence (``fastrnn._gru_forward``, which receives the gathered steps)."""
+    from casnet_warp.nn import fastrnn
+
     fed = []
 
     def hook(mod, args):
@@ -234,7 +243,18 @@ def _record_packed(module):
         for m in module.modules()
         if isinstance(m, torch.nn.RNNBase)
     ]
-    return fed, handles
+    inner = fastrnn._gru_forward
+
+    def recurrence(xp, *args, **kwargs):
+        fed.append(xp.shape[0])
+        return inner(xp, *args, **kwargs)
+
+    fastrnn._gru_forward = recurrence
+
+    def undo():
+        fastrnn._gru_forward = inner
+
+    return fed, handles + [_Handle(undo)]
 
 
 @pytest.mark.parametrize("depth", [1, 2])

@@ -40,8 +40,9 @@ Actions are laid out as the simulator expects (``Robot.links`` order, limb by li
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -49,6 +50,8 @@ import torch.nn as nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from kinematics.cascade import CascadeObs
+
+from .fastrnn import SeqLayout, gru_supported, layout_for, run_gru
 
 # ----------------------------------------------------------------------------------------------
 # Observation spec and validation
@@ -311,6 +314,36 @@ def run_packed(
     return out, last
 
 
+#: Whether :func:`run_rnn` takes the fast GRU path (``casnet_warp.nn.fastrnn``); the packed
+#: path (``run_packed``) is the reference it is tested against and serves LSTMs and
+#: bidirectional cells.
+FAST_RNN = True
+
+
+def run_rnn(
+    rnn: nn.RNNBase, x: torch.Tensor, lengths: torch.Tensor, layout: SeqLayout | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`run_packed`'s contract (padding never enters a cell, zeros at padding), on the
+    fast GRU path when ``rnn`` is a plain GRU. ``layout`` (of ``lengths`` over x's T steps)
+    can be passed to reuse it between calls over the same robots."""
+    if FAST_RNN and gru_supported(rnn):
+        lay = layout if layout is not None else layout_for(lengths, x.shape[1])
+        return run_gru(rnn, x, lay)
+    return run_packed(rnn, x, lengths)
+
+
+@contextlib.contextmanager
+def packed_reference() -> Iterator[None]:
+    """Within this block every CASNET network runs on the packed reference path."""
+    global FAST_RNN
+    old = FAST_RNN
+    FAST_RNN = False
+    try:
+        yield
+    finally:
+        FAST_RNN = old
+
+
 def _per_level(value: int | Sequence[int], depth: int, name: str) -> tuple[int, ...]:
     if isinstance(value, int):
         return (value,) * depth
@@ -392,13 +425,17 @@ class CascadeEncoder(nn.Module):
                     f"{(B, L, K, self.extra_link_dim)}"
                 )
             x = torch.cat([x, extra_link.to(x.dtype)], dim=-1)
-        seq, last = run_packed(self.link_rnn, x.reshape(B * L, K, -1), obs.n_links.reshape(-1))
+        link_lay = layout_for(obs.n_links, K)
+        seq, last = run_rnn(self.link_rnn, x.reshape(B * L, K, -1), obs.n_links.reshape(-1),
+                            link_lay)
         link_hidden = seq.view(B, L, K, -1)
         limb_code = last.view(B, L, -1)
         rep: dict[str, torch.Tensor] = {"link_hidden": link_hidden, "limb_code": limb_code}
         if self.depth == 2:
             limb_in = torch.cat([limb_code, obs.limb.to(limb_code.dtype)], dim=-1)
-            limb_hidden, robot = run_packed(self.limb_rnn, limb_in, obs.n_limbs)
+            limb_hidden, robot = run_rnn(
+                self.limb_rnn, limb_in, obs.n_limbs, layout_for(obs.n_limbs, L)
+            )
             rep["limb_hidden"] = limb_hidden
             rep["robot"] = robot
             rep["summary"] = torch.cat([robot, obs.external.to(robot.dtype)], dim=-1)
@@ -492,14 +529,19 @@ class CasnetPolicy(nn.Module):
         meta = rep["meta"]
         if self.spec.depth == 2:
             dec_in = torch.cat([meta[:, None].expand(B, L, meta.shape[-1]), rep["limb_hidden"]], -1)
-            upper, _ = run_packed(self.limb_decoder, dec_in, obs.n_limbs)  # (B, L, D2)
+            upper, _ = run_rnn(
+                self.limb_decoder, dec_in, obs.n_limbs, layout_for(obs.n_limbs, L)
+            )  # (B, L, D2)
         else:
             upper = meta[:, None].expand(B, L, meta.shape[-1])
         link_in = torch.cat(
             [upper[:, :, None].expand(B, L, K, upper.shape[-1]), rep["link_hidden"]], -1
         )
-        dec1, _ = run_packed(
-            self.link_decoder, link_in.reshape(B * L, K, -1), obs.n_links.reshape(-1)
+        dec1, _ = run_rnn(
+            self.link_decoder,
+            link_in.reshape(B * L, K, -1),
+            obs.n_links.reshape(-1),
+            layout_for(obs.n_links, K),
         )
         mean_links = self.action_head(dec1).view(B, L, K)
         A = self.spec.max_actuators if num_actions is None else int(num_actions)
@@ -593,6 +635,8 @@ __all__ = [
     "links_to_actions",
     "actions_to_links",
     "run_packed",
+    "run_rnn",
+    "packed_reference",
     "mlp",
     "CascadeEncoder",
     "CasnetPolicy",
