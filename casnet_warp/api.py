@@ -352,7 +352,9 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_run_config(run_dir, cfg)
 
-    with _torch_threads(cfg.threads):
+    # rollouts on one torch thread (the physics takes the other cores); the update phase on
+    # cfg.update_threads() (TrainConfig.threads)
+    with _torch_threads(1):
         env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
         logger = None
         try:
@@ -369,6 +371,7 @@ def train(
                 algo = algo_cls(
                     env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, logger, **device_kw
                 )
+            algo.update_threads = cfg.update_threads()
             t0 = time.perf_counter()
             total = int(cfg.total_steps)
 
@@ -621,7 +624,8 @@ def _run_episodes(
     has_success = False
     reps: list[tuple[np.ndarray, np.ndarray]] = []
     t = 0
-    with torch.no_grad():
+    # inference_mode: no autograd bookkeeping at all (the env is this evaluation's own)
+    with torch.inference_mode():
         while not bool(done.all()):
             if t > T:
                 raise RuntimeError(f"evaluation episodes ran past the task's {T} steps")
@@ -740,7 +744,7 @@ def evaluate(
         ids += [rid] * episodes
     robot_ids = torch.tensor(ids, dtype=torch.long, device=device)
 
-    with _torch_threads(cfg.threads):
+    with _torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device=device)
         try:
             width = env.max_actuators
@@ -801,7 +805,7 @@ def evaluate_random(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
     targets = resolve_robots(robots, cfg)
-    with _torch_threads(cfg.threads):
+    with _torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
         try:
             lo = env.ctrl_low.numpy()

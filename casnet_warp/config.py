@@ -191,11 +191,13 @@ class TrainConfig:
     """Parallel worlds (environments) per training robot; num_envs = worlds x robots."""
     device: str = "cpu"
     """Torch device for networks and observations: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``."""
-    threads: int = 1
-    """Torch CPU threads. 1 by default: the networks are small and the physics runs on its
-    own thread, so more torch threads mostly contend for the cores (measured here on a shared
-    2-core machine: a CASNET forward of 40 reachers took 4.6 ms with 1 thread, 58-170 ms with
-    2)."""
+    threads: int | None = None
+    """Torch CPU threads of the learner's update phase. None (default): all the machine's cores
+    for PPO, whose minibatch updates run the networks on thousands of rows; one for the
+    off-policy and model-based learners, whose updates are small batches interleaved with env
+    steps. Rollouts and evaluation always run torch on one thread: the networks see a few
+    hundred rows per step and the physics takes the other core (more threads there only
+    contend; ``benchmarks/train_throughput.py``). The experiment pool runs each job with 1."""
     out: str = "runs/casnet"
     """Run directory (``runs/<name>``): config.json, progress.csv, TensorBoard events,
     checkpoint/, eval.json, representations.safetensors."""
@@ -381,7 +383,7 @@ class TrainConfig:
             errors.append(f"time_limit_s: must be > 0, got {self.time_limit_s}")
         if self.worlds_per_robot < 1:
             errors.append(f"worlds_per_robot: must be >= 1, got {self.worlds_per_robot}")
-        if self.threads < 1:
+        if self.threads is not None and self.threads < 1:
             errors.append(f"threads: must be >= 1, got {self.threads}")
         if not _DEVICE_RE.match(self.device):
             errors.append(f"device: {self.device!r} is not a device; use 'cpu', 'cuda' or 'cuda:N'")
@@ -449,6 +451,13 @@ class TrainConfig:
             eval_splits=tuple(self.eval_splits),
         )
 
+    def update_threads(self) -> int:
+        """Torch threads of the update phase (``threads``, or its default for the algorithm)."""
+        if self.threads is not None:
+            return int(self.threads)
+        algo = self.algo or default_algo(self.family)
+        return available_cores() if algo == "ppo" else 1
+
     def algo_config(self) -> Any:
         """The algorithm's hyperparameter dataclass instance (paper defaults + ``hparams``)."""
         algo = self.algo or default_algo(self.family)
@@ -476,7 +485,7 @@ _FIELD_TYPES: dict[str, tuple] = {
     "time_limit_s": (int, float, type(None)),
     "worlds_per_robot": (int,),
     "device": (str,),
-    "threads": (int,),
+    "threads": (int, type(None)),
     "out": (str,),
     "name": (str,),
     "backend": (str, type(None)),
@@ -491,6 +500,14 @@ _FIELD_TYPES: dict[str, tuple] = {
     "eval_seed": (int,),
     "save_representations": (bool,),
 }
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 def _type_error(name: str, v: Any) -> str | None:

@@ -225,7 +225,7 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
     ckpt = run_dir / CHECKPOINT_DIR
     t0 = time.perf_counter()
     resumed_from = _checkpoint_step(run_dir)
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(1)  # rollouts; updates: cfg.update_threads()
     env = api_make_env(cfg, robots, cfg.worlds_per_robot)
     try:
         if (ckpt / MANIFEST).is_file():
@@ -244,6 +244,7 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
             algo.normalizer.load(old.normalizer.state())
             run_dir.mkdir(parents=True, exist_ok=True)
             cfg.resolved().save(run_dir / "config.json")
+        algo.update_threads = cfg.update_threads()
         prog = _progress(note, "retrain")
         algo.learn(int(p["steps"]),
                    callback=lambda s, m: prog(Progress("train", s, int(p["steps"]), m)),

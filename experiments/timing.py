@@ -94,10 +94,11 @@ def profile_training(config: dict, iterations: int = 3, warmup: int = 1) -> dict
     from casnet_warp.config import TrainConfig
 
     cfg = TrainConfig.from_dict({**config, "out": "unused"}).resolved()
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(1)  # rollouts; updates: cfg.update_threads()
     env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
     try:
         algo = _algo_cls(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, None)
+        algo.update_threads = cfg.update_threads()
         starts = int(getattr(algo.config, "learning_starts", 0) or 0)
         done = 0
         while done < warmup or algo.num_steps <= starts:

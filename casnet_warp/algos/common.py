@@ -41,6 +41,7 @@ an ignored action needs masking in a batched env.) An env may declare
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -51,7 +52,7 @@ import os
 import random
 import secrets
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -874,6 +875,24 @@ def config_from_json(cls: type, d: dict) -> Any:
 # Algorithm base
 
 
+@contextlib.contextmanager
+def update_threads(n: int | None) -> Iterator[None]:
+    """torch's intra-op thread count set to ``n`` within the block (None: unchanged).
+
+    Batch learners switch between two regimes: rollouts run small networks on a few hundred
+    rows beside the physics (which takes the other core), where more torch threads only
+    contend; updates run the same networks on thousands of rows, where they pay."""
+    if n is None or int(n) == torch.get_num_threads():
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 class Algorithm:
     """Common machinery: env/robot bookkeeping, the ``learn`` loop, ``save``/``load``.
 
@@ -900,6 +919,9 @@ class Algorithm:
     algo_name = ""
     Config: type = object
     goal_env = False
+    #: True when ``_iteration`` applies ``update_threads`` to its update phase itself (PPO:
+    #: rollout on one thread, minibatch updates on ``update_threads``).
+    split_threads = False
     actor_name = "policy"
 
     def __init__(
@@ -927,6 +949,10 @@ class Algorithm:
         self.num_steps = 0
         self.iteration = 0
         self.exact_resume = True
+        #: torch threads of the update phase (``update_threads``); None: leave torch's count
+        #: as it is. Learners whose iteration is one phase (``split_threads = False``) run the
+        #: whole iteration with it.
+        self.update_threads: int | None = None
         if env is not None:
             check_env(env, goal=self.goal_env)
             names, env_robot = robot_ids(env.robot_names)
@@ -1101,7 +1127,11 @@ class Algorithm:
     ):
         self._require_env()
         while self.num_steps < total_steps:
-            metrics = self._iteration()
+            if self.split_threads:
+                metrics = self._iteration()
+            else:
+                with update_threads(self.update_threads):
+                    metrics = self._iteration()
             self.iteration += 1
             metrics["time/num_steps"] = float(self.num_steps)
             metrics["time/iteration"] = float(self.iteration)

@@ -42,6 +42,7 @@ from .common import (
     IdentityNormalizer,
     explained_variance,
     per_robot_mean,
+    update_threads,
 )
 from .gae import bootstrap_values, gae
 
@@ -166,6 +167,7 @@ class PPO(Algorithm):
 
     algo_name = "ppo"
     Config = PPOConfig
+    split_threads = True
 
     def _build(self, net_cfgs):
         self.policy = self._make("policy", net_cfgs, "policy")
@@ -220,7 +222,8 @@ class PPO(Algorithm):
         t0 = time.perf_counter()
         flat_obs, flat = self.collect_rollout()
         rollout_s = time.perf_counter() - t0
-        metrics = self._update(flat_obs, flat)
+        with update_threads(self.update_threads):
+            metrics = self._update(flat_obs, flat)
         metrics["train/explained_variance"] = explained_variance(flat["val"], flat["ret"])
         metrics.update(self.tracker.pop_stats())
         n = flat["act"].shape[0]
