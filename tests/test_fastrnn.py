@@ -68,6 +68,31 @@ def test_fast_gru_equals_packed_gru_outputs_and_gradients(seed):
     assert bool((l2[lengths == 0] == 0).all())
 
 
+def test_static_input_equals_broadcast_input():
+    """A per-sequence input read at every step (the decoders'): fast path with ``static`` equals
+    the packed GRU on the broadcast concatenation, outputs and all gradients, float64."""
+    g = torch.Generator().manual_seed(5)
+    N, T, U, F, H = 23, 5, 3, 4, 6
+    gru = torch.nn.GRU(U + F, H, batch_first=True).double()
+    x = torch.randn(N, T, F, generator=g, dtype=torch.float64, requires_grad=True)
+    st = torch.randn(N, U, generator=g, dtype=torch.float64, requires_grad=True)
+    lengths = torch.randint(0, T + 1, (N,), generator=g)
+    w_out = torch.randn(N, T, H, generator=g, dtype=torch.float64)
+    params = [x, st, *gru.parameters()]
+    full = torch.cat([st[:, None].expand(N, T, U), x], -1)
+    o1, l1 = run_packed(gru, full, lengths)
+    g1 = torch.autograd.grad((o1 * w_out).sum() + l1.sum(), params)
+    o2, l2 = run_rnn(gru, x, lengths, static=st)
+    g2 = torch.autograd.grad((o2 * w_out).sum() + l2.sum(), params)
+    torch.testing.assert_close(o2, o1, rtol=0, atol=1e-12)
+    torch.testing.assert_close(l2, l1, rtol=0, atol=1e-12)
+    for a, b in zip(g1, g2, strict=True):
+        torch.testing.assert_close(b, a, rtol=0, atol=1e-10)
+    with packed_reference():  # the reference path takes the same arguments
+        o3, _ = run_rnn(gru, x, lengths, static=st)
+    torch.testing.assert_close(o3, o1, rtol=0, atol=0)
+
+
 def test_fast_gru_backward_matches_finite_differences():
     g = torch.Generator().manual_seed(3)
     N, T, F, H = 6, 4, 3, 4
@@ -78,9 +103,18 @@ def test_fast_gru_backward_matches_finite_differences():
     w = [p.detach().clone().requires_grad_(True) for p in gru.parameters()]
 
     def f(x, w_ih, w_hh, b_ih, b_hh):
-        return PackedGRU.apply(x, w_ih, w_hh, b_ih, b_hh, lay)
+        return PackedGRU.apply(x, None, w_ih, w_hh, b_ih, b_hh, lay)
 
     assert torch.autograd.gradcheck(f, (x, *w), eps=1e-6, atol=1e-7)
+    # with a per-sequence input in front of x
+    gru2 = torch.nn.GRU(2 + F, H, batch_first=True).double()
+    w2 = [p.detach().clone().requires_grad_(True) for p in gru2.parameters()]
+    st = torch.randn(N, 2, generator=g, dtype=torch.float64, requires_grad=True)
+
+    def f2(x, st, w_ih, w_hh, b_ih, b_hh):
+        return PackedGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
+
+    assert torch.autograd.gradcheck(f2, (x, st, *w2), eps=1e-6, atol=1e-7)
 
 
 def test_inference_path_equals_autograd_path():

@@ -321,14 +321,23 @@ FAST_RNN = True
 
 
 def run_rnn(
-    rnn: nn.RNNBase, x: torch.Tensor, lengths: torch.Tensor, layout: SeqLayout | None = None
+    rnn: nn.RNNBase,
+    x: torch.Tensor,
+    lengths: torch.Tensor,
+    layout: SeqLayout | None = None,
+    static: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`run_packed`'s contract (padding never enters a cell, zeros at padding), on the
     fast GRU path when ``rnn`` is a plain GRU. ``layout`` (of ``lengths`` over x's T steps)
-    can be passed to reuse it between calls over the same robots."""
+    can be passed to reuse it between calls over the same robots. ``static`` (N, U): an input
+    of each sequence that every step reads before its own, i.e. the step input is
+    ``[static[i], x[i, t]]`` (the fast path projects it once per sequence)."""
     if FAST_RNN and gru_supported(rnn):
         lay = layout if layout is not None else layout_for(lengths, x.shape[1])
-        return run_gru(rnn, x, lay)
+        return run_gru(rnn, x, lay, static)
+    if static is not None:
+        N, T = x.shape[:2]
+        x = torch.cat([static[:, None].expand(N, T, static.shape[-1]), x], -1)
     return run_packed(rnn, x, lengths)
 
 
@@ -527,21 +536,21 @@ class CasnetPolicy(nn.Module):
         rep = self.represent(obs)
         B, L, K, _ = obs.link.shape
         meta = rep["meta"]
+        # the decoders' input from the level above is the same at every step of a sequence:
+        # passed as a per-sequence (static) input, not broadcast over the steps
         if self.spec.depth == 2:
-            dec_in = torch.cat([meta[:, None].expand(B, L, meta.shape[-1]), rep["limb_hidden"]], -1)
             upper, _ = run_rnn(
-                self.limb_decoder, dec_in, obs.n_limbs, layout_for(obs.n_limbs, L)
+                self.limb_decoder, rep["limb_hidden"], obs.n_limbs,
+                layout_for(obs.n_limbs, L), static=meta,
             )  # (B, L, D2)
         else:
             upper = meta[:, None].expand(B, L, meta.shape[-1])
-        link_in = torch.cat(
-            [upper[:, :, None].expand(B, L, K, upper.shape[-1]), rep["link_hidden"]], -1
-        )
         dec1, _ = run_rnn(
             self.link_decoder,
-            link_in.reshape(B * L, K, -1),
+            rep["link_hidden"].reshape(B * L, K, -1),
             obs.n_links.reshape(-1),
             layout_for(obs.n_links, K),
+            static=upper.reshape(B * L, -1),
         )
         mean_links = self.action_head(dec1).view(B, L, K)
         A = self.spec.max_actuators if num_actions is None else int(num_actions)

@@ -51,7 +51,7 @@ class SeqLayout:
         last: (N_valid,) long, packed position of each sorted row's last step.
         prev: (P - batch_sizes[0],) long, packed position of each step's previous hidden state
             (steps t >= 1).
-        valid_rows: (N_valid,) long, ``order`` (kept separately so that callers read it plainly).
+        rows: (P,) long, the row (sequence) of each packed step (``gather // T``).
     """
 
     N: int
@@ -63,6 +63,7 @@ class SeqLayout:
     order: torch.Tensor
     last: torch.Tensor
     prev: torch.Tensor
+    rows: torch.Tensor
 
     @property
     def n_valid(self) -> int:
@@ -114,6 +115,7 @@ class SeqLayout:
             order=order.to(device),
             last=last.to(device),
             prev=prev.to(device),
+            rows=(gather // max(T, 1)).to(device),
         )
 
 
@@ -154,24 +156,35 @@ def layout_for(lengths: torch.Tensor, T: int) -> SeqLayout:
     return lay
 
 
-def _gru_forward(xp, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout, keep: bool):
-    """Recurrence over packed inputs ``xp`` (P, F). Returns packed outputs (P, H) and, with
-    ``keep``, what the backward needs: rz (P, 2H) (the r and z gates), n (P, H), gh (P, 3H)
-    (the hidden projections, of which the backward reads the n part)."""
+def _input_projection(xp, static, w_ih, b_ih, lay: SeqLayout):
+    """Every step's input projection at once (P, 3H): ``W_ih [static_row; x_step] + b_ih``.
+
+    A per-sequence ``static`` input (N, U) (the decoders' input from the level above, the same
+    at every step of a sequence) is projected once per sequence, not once per step."""
+    U = 0 if static is None else static.shape[1]
+    gi = torch.addmm(b_ih, xp, w_ih[:, U:].t())
+    if U:
+        gi += (static @ w_ih[:, :U].t()).index_select(0, lay.rows)
+    return gi
+
+
+def _gru_forward(gi, w_hh, b_hh, lay: SeqLayout, keep: bool):
+    """Recurrence over the packed input projections ``gi`` (P, 3H). Returns packed outputs
+    (P, H) and, with ``keep``, what the backward needs: rz (P, 2H) (the r and z gates), n (P, H),
+    gh (P, 3H) (the hidden projections, of which the backward reads the n part)."""
     H = w_hh.shape[1]
-    P = xp.shape[0]
-    gi = torch.addmm(b_ih, xp, w_ih.t())  # (P, 3H): every step's input projection at once
-    out = xp.new_empty(P, H)
+    P = gi.shape[0]
+    out = gi.new_empty(P, H)
     if keep:
-        rz_all = xp.new_empty(P, 2 * H)
-        n_all = xp.new_empty(P, H)
-        gh_all = xp.new_empty(P, 3 * H)
+        rz_all = gi.new_empty(P, 2 * H)
+        n_all = gi.new_empty(P, H)
+        gh_all = gi.new_empty(P, 3 * H)
     else:
         b0 = lay.batch_sizes[0]
-        rz_buf = xp.new_empty(b0, 2 * H)
-        n_buf = xp.new_empty(b0, H)
-        gh_buf = xp.new_empty(b0, 3 * H)
-    tmp = xp.new_empty(lay.batch_sizes[0], H)
+        rz_buf = gi.new_empty(b0, 2 * H)
+        n_buf = gi.new_empty(b0, H)
+        gh_buf = gi.new_empty(b0, 3 * H)
+    tmp = gi.new_empty(lay.batch_sizes[0], H)
     h = None
     for t, b in enumerate(lay.batch_sizes):
         s = lay.offsets[t]
@@ -205,26 +218,30 @@ def _gru_forward(xp, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout, keep: bool):
 class PackedGRU(torch.autograd.Function):
     """Single-layer unidirectional GRU on the valid steps of padded sequences.
 
-    ``apply(x, w_ih, w_hh, b_ih, b_hh, layout)`` with x (N, T, F) returns
-    ``(out (N, T, H), last (N, H))``: per-step hidden states (exact zeros at padding and at
-    rows of length 0) and each row's final hidden state (zero for length 0)."""
+    ``apply(x, static, w_ih, w_hh, b_ih, b_hh, layout)`` with x (N, T, F) and ``static``
+    (N, U) or None (a per-sequence input, read at every step before x: the step input is
+    ``[static, x_t]``) returns ``(out (N, T, H), last (N, H))``: per-step hidden states (exact
+    zeros at padding and at rows of length 0) and each row's final hidden state (zero for
+    length 0)."""
 
     @staticmethod
-    def forward(ctx, x, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout):
+    def forward(ctx, x, static, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout):
         N, T, F = x.shape
         H = w_hh.shape[1]
         xp = x.reshape(N * T, F).index_select(0, lay.gather)
-        outp, rz, n, gh = _gru_forward(xp, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
+        gi = _input_projection(xp, static, w_ih, b_ih, lay)
+        outp, rz, n, gh = _gru_forward(gi, w_hh, b_hh, lay, keep=True)
         out = x.new_zeros(N * T, H).index_copy_(0, lay.gather, outp).view(N, T, H)
         last = x.new_zeros(N, H).index_copy_(0, lay.order, outp.index_select(0, lay.last))
-        ctx.save_for_backward(xp, w_ih, w_hh, outp, rz, n, gh)
+        ctx.save_for_backward(xp, static, w_ih, w_hh, outp, rz, n, gh)
         ctx.lay = lay
         ctx.shape = (N, T, F)
         return out, last
 
     @staticmethod
     def backward(ctx, g_out, g_last):
-        xp, w_ih, w_hh, outp, rz, n, gh = ctx.saved_tensors
+        xp, static, w_ih, w_hh, outp, rz, n, gh = ctx.saved_tensors
+        U = 0 if static is None else static.shape[1]
         lay: SeqLayout = ctx.lay
         N, T, F = ctx.shape
         H = w_hh.shape[1]
@@ -264,12 +281,19 @@ class PackedGRU(torch.autograd.Function):
             if t > 0:  # dL/dh_{t-1}
                 carry = torch.addmm(dh * z[s : s + b], dgi_t[:, : 2 * H], w_rz)
                 carry.addmm_(dghn_t, w_n)
-        need_x, need_wih, need_whh, need_bih, need_bhh = ctx.needs_input_grad[:5]
-        dx = dwih = dwhh = dbih = dbhh = None
+        need_x, need_s, need_wih, need_whh, need_bih, need_bhh = ctx.needs_input_grad[:6]
+        dx = dstatic = dwih = dwhh = dbih = dbhh = None
         if need_x:
-            dx = xp.new_zeros(N * T, F).index_copy_(0, lay.gather, dgi @ w_ih).view(N, T, F)
+            dxp = dgi @ w_ih[:, U:]
+            dx = xp.new_zeros(N * T, F).index_copy_(0, lay.gather, dxp).view(N, T, F)
+        if U and (need_s or need_wih):
+            dsu = xp.new_zeros(N, 3 * H).index_add_(0, lay.rows, dgi)  # per-sequence sums
+            if need_s:
+                dstatic = dsu @ w_ih[:, :U]
         if need_wih:
             dwih = dgi.t() @ xp
+            if U:
+                dwih = torch.cat([dsu.t() @ static, dwih], 1)
         if need_bih or need_bhh:
             sums = dgi.sum(0)
         if need_bih:
@@ -283,7 +307,7 @@ class PackedGRU(torch.autograd.Function):
                 hp = hprev[b0:]
                 dwhh[: 2 * H] = dgi[b0:, : 2 * H].t() @ hp
                 dwhh[2 * H :] = dghn[b0:].t() @ hp
-        return dx, dwih, dwhh, dbih, dbhh, None
+        return dx, dstatic, dwih, dwhh, dbih, dbhh, None
 
 
 def gru_supported(rnn: nn.RNNBase) -> bool:
@@ -300,23 +324,28 @@ def gru_supported(rnn: nn.RNNBase) -> bool:
 
 
 def run_gru(
-    rnn: nn.GRU, x: torch.Tensor, lay: SeqLayout
+    rnn: nn.GRU, x: torch.Tensor, lay: SeqLayout, static: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``rnn`` over padded ``x`` (N, T, F) with layout ``lay``: (out (N, T, H), last (N, H)),
-    as :func:`casnet_warp.nn.casnet.run_packed` returns them."""
+    as :func:`casnet_warp.nn.casnet.run_packed` returns them. With ``static`` (N, U), every
+    step's input is ``[static[i], x[i, t]]`` (``rnn`` takes U + F inputs)."""
     N, T, _ = x.shape
+    if static is not None and static.shape[0] != N:
+        raise ValueError(f"static input has {static.shape[0]} rows, x has {N}")
     if lay.N != N or lay.T != T:
         raise ValueError(f"layout is for ({lay.N}, {lay.T}) sequences, input is ({N}, {T})")
     H = rnn.hidden_size
     if lay.n_valid == 0:
         return x.new_zeros(N, T, H), x.new_zeros(N, H)
     w = (rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0)
-    if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in w)):
-        return PackedGRU.apply(x, *w, lay)
+    grads = x.requires_grad or (static is not None and static.requires_grad)
+    if torch.is_grad_enabled() and (grads or any(p.requires_grad for p in w)):
+        return PackedGRU.apply(x, static, *w, lay)
     # inference: no autograd bookkeeping, nothing kept for a backward
     F = x.shape[-1]
     xp = x.reshape(N * T, F).index_select(0, lay.gather)
-    outp, *_ = _gru_forward(xp, *w, lay, keep=False)
+    gi = _input_projection(xp, static, w[0], w[2], lay)
+    outp, *_ = _gru_forward(gi, w[1], w[3], lay, keep=False)
     out = x.new_zeros(N * T, H).index_copy_(0, lay.gather, outp).view(N, T, H)
     last = x.new_zeros(N, H).index_copy_(0, lay.order, outp.index_select(0, lay.last))
     return out, last
