@@ -184,3 +184,16 @@ def test_casnet_fast_path_equals_packed_path(depth):
         assert len(ga) == len(gb) > 0
         for a, b in zip(ga, gb, strict=True):
             torch.testing.assert_close(a, b, rtol=0, atol=1e-9)
+
+
+def test_count_checks_are_cached_only_for_counts_that_passed():
+    from casnet_warp.nn.casnet import validate_obs
+
+    good = _legged([[2, 2], [3, 3, 3]], L=3)
+    validate_obs(good)
+    validate_obs(good)  # cached: same counts
+    bad = _legged([[2, 2], [3, 3, 3]], L=3)
+    bad.n_links[0, 2] = 1  # a padded limb with a link
+    for _ in range(2):  # a refused layout is never remembered as valid
+        with pytest.raises(ValueError, match="padded limbs 0 links"):
+            validate_obs(bad)

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -147,6 +148,34 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
         raise ValueError(f"CascadeObs.depth must be 1 or 2, got {obs.depth}")
     if B == 0:
         return
+    key = None
+    if B * L <= _VALIDATED_MAX_ROWS:
+        # rollouts and evaluation show the same robots at every step: check their counts once
+        key = (L, K, obs.depth, obs.n_links.cpu().numpy().tobytes(),
+               obs.n_limbs.cpu().numpy().tobytes())
+    if key is None or key not in _VALIDATED:
+        _check_counts(obs)
+        if key is not None:
+            _VALIDATED[key] = None
+            if len(_VALIDATED) > 64:
+                _VALIDATED.popitem(last=False)
+    if spec is not None:
+        got = (F, obs.limb.shape[-1], obs.external.shape[-1], obs.depth)
+        want = (spec.link_dim, spec.limb_dim, spec.ext_dim, spec.depth)
+        if got != want:
+            raise ValueError(
+                f"observation (F_link, F_limb, F_ext, depth) = {got} but the network was built "
+                f"for {want}"
+            )
+
+
+#: Link/limb counts already checked by ``validate_obs`` (small batches only).
+_VALIDATED: OrderedDict[tuple, None] = OrderedDict()
+_VALIDATED_MAX_ROWS = 8192
+
+
+def _check_counts(obs: CascadeObs) -> None:
+    B, L, K, _ = obs.link.shape
     if int(obs.n_links.min()) < 0 or int(obs.n_links.max()) > K:
         raise ValueError(f"CascadeObs.n_links must lie in [0, {K}]")
     if int(obs.n_limbs.min()) < 1 or int(obs.n_limbs.max()) > L:
@@ -160,14 +189,6 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
         )
     if obs.depth == 1 and int(obs.n_limbs.max()) != 1:
         raise ValueError("a depth-1 CascadeObs must have exactly one limb per robot")
-    if spec is not None:
-        got = (F, obs.limb.shape[-1], obs.external.shape[-1], obs.depth)
-        want = (spec.link_dim, spec.limb_dim, spec.ext_dim, spec.depth)
-        if got != want:
-            raise ValueError(
-                f"observation (F_link, F_limb, F_ext, depth) = {got} but the network was built "
-                f"for {want}"
-            )
 
 
 def obs_as(obs: CascadeObs, dtype: torch.dtype) -> CascadeObs:
