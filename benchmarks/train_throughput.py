@@ -12,8 +12,9 @@ settings the studies use (``experiments.studies``), it measures
 - rollout env-steps/s: stochastic policy inference + env step (worlds x vector steps / s);
 - update: gradient steps/s and samples/s at the batch size used (PPO: the minibatches of one
   rollout, samples counted once per epoch; SAC, DDPG+HER: replay minibatches);
-- end to end env-steps/s: ``learn`` for a fixed number of env steps (PPO: whole iterations;
-  off-policy: after the replay holds its first minibatches).
+- end to end env-steps/s: ``learn`` for one whole iteration (PPO: a rollout and its update;
+  SAC: ``steps_per_iteration`` vector steps with their gradient steps; DDPG+HER: a vector
+  episode and its gradient steps), after the replay holds its first minibatches.
 
 and, in the same process, Stable-Baselines3 (PPO, SAC, DDPG+HER through
 ``casnet_warp.envs.sb3``) on one robot of each family, plus SB3 PPO on gymnasium's MuJoCo
@@ -127,8 +128,7 @@ def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int
     from casnet_warp.algos.common import update_threads
 
     cfg, env, algo = build(family, policy, which, quick)
-    if threads is not None:
-        algo.update_threads = int(threads)
+    algo.update_threads = int(threads) if threads is not None else cfg.update_threads()
     B = env.num_envs
     A = algo.spec.max_actuators
     row = {"family": family, "algo": cfg.algo, "policy": policy, "settings": which,
@@ -192,15 +192,12 @@ def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int
             row["samples"] = g * c.batch_size
             e2e_steps = (c.steps_per_iteration * B if cfg.algo == "sac"
                          else c.episode_steps * B * c.episodes_per_iteration)
-        # end to end: whole iterations
-        iters = 1 if quick else 2
+        # end to end: one whole iteration (already warm: the parts above ran first)
         if cfg.algo == "sac":
             algo.config.learning_starts = min(algo.config.learning_starts, len(algo.buffer))
-
-        def e2e():
-            algo.learn(algo.num_steps + iters * e2e_steps)
-
-        row["e2e"] = median_rate(e2e, iters * e2e_steps, max(1, repeats - 1))
+        t0 = time.perf_counter()
+        algo.learn(algo.num_steps + e2e_steps)
+        row["e2e"] = e2e_steps / max(time.perf_counter() - t0, 1e-9)
     finally:
         env.close()
     return row
@@ -305,6 +302,9 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
+    # as casnet_warp.api.train does: rollouts on one torch thread (the physics takes the other
+    # core), updates on ``update_threads``
+    torch.set_num_threads(1)
     from casnet_warp.nn import casnet as casnet_nn
 
     print(f"# train_throughput: {platform.processor() or platform.machine()}, "
