@@ -146,12 +146,13 @@ def normalize_advantages(
     if mode == "robot":
         if robot is None:
             return normalize_advantages(adv, "batch")
-        out = torch.empty_like(adv)
-        for r in torch.unique(robot).tolist():
-            m = robot == r
-            a = adv[m]
-            out[m] = (a - a.mean()) / (a.std(unbiased=False) + eps)
-        return out
+        # per-robot mean and (biased) std by scatter-add: no Python loop over robots
+        n = int(robot.max()) + 1 if robot.numel() else 0
+        counts = torch.bincount(robot, minlength=n).to(adv.dtype).clamp_min(1)
+        mean = adv.new_zeros(n).index_add_(0, robot, adv) / counts
+        dev = adv - mean[robot]
+        var = adv.new_zeros(n).index_add_(0, robot, dev * dev) / counts
+        return dev / (var.sqrt()[robot] + eps)
     raise ValueError(f"normalize_advantage must be 'batch', 'robot' or 'none', got {mode!r}")
 
 
