@@ -42,6 +42,7 @@ from .common import (
     IdentityNormalizer,
     explained_variance,
     per_robot_mean,
+    update_threads,
 )
 from .gae import bootstrap_values, gae
 
@@ -145,12 +146,13 @@ def normalize_advantages(
     if mode == "robot":
         if robot is None:
             return normalize_advantages(adv, "batch")
-        out = torch.empty_like(adv)
-        for r in torch.unique(robot).tolist():
-            m = robot == r
-            a = adv[m]
-            out[m] = (a - a.mean()) / (a.std(unbiased=False) + eps)
-        return out
+        # per-robot mean and (biased) std by scatter-add: no Python loop over robots
+        n = int(robot.max()) + 1 if robot.numel() else 0
+        counts = torch.bincount(robot, minlength=n).to(adv.dtype).clamp_min(1)
+        mean = adv.new_zeros(n).index_add_(0, robot, adv) / counts
+        dev = adv - mean[robot]
+        var = adv.new_zeros(n).index_add_(0, robot, dev * dev) / counts
+        return dev / (var.sqrt()[robot] + eps)
     raise ValueError(f"normalize_advantage must be 'batch', 'robot' or 'none', got {mode!r}")
 
 
@@ -166,6 +168,7 @@ class PPO(Algorithm):
 
     algo_name = "ppo"
     Config = PPOConfig
+    split_threads = True
 
     def _build(self, net_cfgs):
         self.policy = self._make("policy", net_cfgs, "policy")
@@ -220,7 +223,8 @@ class PPO(Algorithm):
         t0 = time.perf_counter()
         flat_obs, flat = self.collect_rollout()
         rollout_s = time.perf_counter() - t0
-        metrics = self._update(flat_obs, flat)
+        with update_threads(self.update_threads):
+            metrics = self._update(flat_obs, flat)
         metrics["train/explained_variance"] = explained_variance(flat["val"], flat["ret"])
         metrics.update(self.tracker.pop_stats())
         n = flat["act"].shape[0]

@@ -40,8 +40,10 @@ Actions are laid out as the simulator expects (``Robot.links`` order, limb by li
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Sequence
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -49,6 +51,8 @@ import torch.nn as nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from kinematics.cascade import CascadeObs
+
+from .fastrnn import SeqLayout, gru_supported, layout_for, run_gru
 
 # ----------------------------------------------------------------------------------------------
 # Observation spec and validation
@@ -144,6 +148,34 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
         raise ValueError(f"CascadeObs.depth must be 1 or 2, got {obs.depth}")
     if B == 0:
         return
+    key = None
+    if B * L <= _VALIDATED_MAX_ROWS:
+        # rollouts and evaluation show the same robots at every step: check their counts once
+        key = (L, K, obs.depth, obs.n_links.cpu().numpy().tobytes(),
+               obs.n_limbs.cpu().numpy().tobytes())
+    if key is None or key not in _VALIDATED:
+        _check_counts(obs)
+        if key is not None:
+            _VALIDATED[key] = None
+            if len(_VALIDATED) > 64:
+                _VALIDATED.popitem(last=False)
+    if spec is not None:
+        got = (F, obs.limb.shape[-1], obs.external.shape[-1], obs.depth)
+        want = (spec.link_dim, spec.limb_dim, spec.ext_dim, spec.depth)
+        if got != want:
+            raise ValueError(
+                f"observation (F_link, F_limb, F_ext, depth) = {got} but the network was built "
+                f"for {want}"
+            )
+
+
+#: Link/limb counts already checked by ``validate_obs`` (small batches only).
+_VALIDATED: OrderedDict[tuple, None] = OrderedDict()
+_VALIDATED_MAX_ROWS = 8192
+
+
+def _check_counts(obs: CascadeObs) -> None:
+    B, L, K, _ = obs.link.shape
     if int(obs.n_links.min()) < 0 or int(obs.n_links.max()) > K:
         raise ValueError(f"CascadeObs.n_links must lie in [0, {K}]")
     if int(obs.n_limbs.min()) < 1 or int(obs.n_limbs.max()) > L:
@@ -157,14 +189,6 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
         )
     if obs.depth == 1 and int(obs.n_limbs.max()) != 1:
         raise ValueError("a depth-1 CascadeObs must have exactly one limb per robot")
-    if spec is not None:
-        got = (F, obs.limb.shape[-1], obs.external.shape[-1], obs.depth)
-        want = (spec.link_dim, spec.limb_dim, spec.ext_dim, spec.depth)
-        if got != want:
-            raise ValueError(
-                f"observation (F_link, F_limb, F_ext, depth) = {got} but the network was built "
-                f"for {want}"
-            )
 
 
 def obs_as(obs: CascadeObs, dtype: torch.dtype) -> CascadeObs:
@@ -311,6 +335,45 @@ def run_packed(
     return out, last
 
 
+#: Whether :func:`run_rnn` takes the fast GRU path (``casnet_warp.nn.fastrnn``); the packed
+#: path (``run_packed``) is the reference it is tested against and serves LSTMs and
+#: bidirectional cells.
+FAST_RNN = True
+
+
+def run_rnn(
+    rnn: nn.RNNBase,
+    x: torch.Tensor,
+    lengths: torch.Tensor,
+    layout: SeqLayout | None = None,
+    static: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`run_packed`'s contract (padding never enters a cell, zeros at padding), on the
+    fast GRU path when ``rnn`` is a plain GRU. ``layout`` (of ``lengths`` over x's T steps)
+    can be passed to reuse it between calls over the same robots. ``static`` (N, U): an input
+    of each sequence that every step reads before its own, i.e. the step input is
+    ``[static[i], x[i, t]]`` (the fast path projects it once per sequence)."""
+    if FAST_RNN and gru_supported(rnn):
+        lay = layout if layout is not None else layout_for(lengths, x.shape[1])
+        return run_gru(rnn, x, lay, static)
+    if static is not None:
+        N, T = x.shape[:2]
+        x = torch.cat([static[:, None].expand(N, T, static.shape[-1]), x], -1)
+    return run_packed(rnn, x, lengths)
+
+
+@contextlib.contextmanager
+def packed_reference() -> Iterator[None]:
+    """Within this block every CASNET network runs on the packed reference path."""
+    global FAST_RNN
+    old = FAST_RNN
+    FAST_RNN = False
+    try:
+        yield
+    finally:
+        FAST_RNN = old
+
+
 def _per_level(value: int | Sequence[int], depth: int, name: str) -> tuple[int, ...]:
     if isinstance(value, int):
         return (value,) * depth
@@ -392,13 +455,17 @@ class CascadeEncoder(nn.Module):
                     f"{(B, L, K, self.extra_link_dim)}"
                 )
             x = torch.cat([x, extra_link.to(x.dtype)], dim=-1)
-        seq, last = run_packed(self.link_rnn, x.reshape(B * L, K, -1), obs.n_links.reshape(-1))
+        link_lay = layout_for(obs.n_links, K)
+        seq, last = run_rnn(self.link_rnn, x.reshape(B * L, K, -1), obs.n_links.reshape(-1),
+                            link_lay)
         link_hidden = seq.view(B, L, K, -1)
         limb_code = last.view(B, L, -1)
         rep: dict[str, torch.Tensor] = {"link_hidden": link_hidden, "limb_code": limb_code}
         if self.depth == 2:
             limb_in = torch.cat([limb_code, obs.limb.to(limb_code.dtype)], dim=-1)
-            limb_hidden, robot = run_packed(self.limb_rnn, limb_in, obs.n_limbs)
+            limb_hidden, robot = run_rnn(
+                self.limb_rnn, limb_in, obs.n_limbs, layout_for(obs.n_limbs, L)
+            )
             rep["limb_hidden"] = limb_hidden
             rep["robot"] = robot
             rep["summary"] = torch.cat([robot, obs.external.to(robot.dtype)], dim=-1)
@@ -490,16 +557,21 @@ class CasnetPolicy(nn.Module):
         rep = self.represent(obs)
         B, L, K, _ = obs.link.shape
         meta = rep["meta"]
+        # the decoders' input from the level above is the same at every step of a sequence:
+        # passed as a per-sequence (static) input, not broadcast over the steps
         if self.spec.depth == 2:
-            dec_in = torch.cat([meta[:, None].expand(B, L, meta.shape[-1]), rep["limb_hidden"]], -1)
-            upper, _ = run_packed(self.limb_decoder, dec_in, obs.n_limbs)  # (B, L, D2)
+            upper, _ = run_rnn(
+                self.limb_decoder, rep["limb_hidden"], obs.n_limbs,
+                layout_for(obs.n_limbs, L), static=meta,
+            )  # (B, L, D2)
         else:
             upper = meta[:, None].expand(B, L, meta.shape[-1])
-        link_in = torch.cat(
-            [upper[:, :, None].expand(B, L, K, upper.shape[-1]), rep["link_hidden"]], -1
-        )
-        dec1, _ = run_packed(
-            self.link_decoder, link_in.reshape(B * L, K, -1), obs.n_links.reshape(-1)
+        dec1, _ = run_rnn(
+            self.link_decoder,
+            rep["link_hidden"].reshape(B * L, K, -1),
+            obs.n_links.reshape(-1),
+            layout_for(obs.n_links, K),
+            static=upper.reshape(B * L, -1),
         )
         mean_links = self.action_head(dec1).view(B, L, K)
         A = self.spec.max_actuators if num_actions is None else int(num_actions)
@@ -593,6 +665,8 @@ __all__ = [
     "links_to_actions",
     "actions_to_links",
     "run_packed",
+    "run_rnn",
+    "packed_reference",
     "mlp",
     "CascadeEncoder",
     "CasnetPolicy",
