@@ -192,12 +192,13 @@ class TrainConfig:
     device: str = "cpu"
     """Torch device for networks and observations: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``."""
     threads: int | None = None
-    """Torch CPU threads of the learner's update phase. None (default): all the machine's cores
-    for PPO, whose minibatch updates run the networks on thousands of rows; one for the
-    off-policy and model-based learners, whose updates are small batches interleaved with env
-    steps. Rollouts and evaluation always run torch on one thread: the networks see a few
-    hundred rows per step and the physics takes the other core (more threads there only
-    contend; ``benchmarks/train_throughput.py``). The experiment pool runs each job with 1."""
+    """Torch CPU threads of the learner's update phase (PPO's minibatch updates; the whole
+    iteration of the off-policy and model-based learners). None (default): 1. Rollouts and
+    evaluation always run torch on one thread: the networks see a few hundred rows per step and
+    the physics takes the other core. Two update threads pay only on an otherwise idle machine:
+    on the shared 2-core machine at load average 5-15 they made PPO-CASNET updates 3.6-6x
+    slower than one thread (OpenMP threads wait for each other when the OS deschedules one;
+    docs/throughput.md). The experiment pool runs each job with 1."""
     out: str = "runs/casnet"
     """Run directory (``runs/<name>``): config.json, progress.csv, TensorBoard events,
     checkpoint/, eval.json, representations.safetensors."""
@@ -453,10 +454,7 @@ class TrainConfig:
 
     def update_threads(self) -> int:
         """Torch threads of the update phase (``threads``, or its default for the algorithm)."""
-        if self.threads is not None:
-            return int(self.threads)
-        algo = self.algo or default_algo(self.family)
-        return available_cores() if algo == "ppo" else 1
+        return int(self.threads) if self.threads is not None else 1
 
     def algo_config(self) -> Any:
         """The algorithm's hyperparameter dataclass instance (paper defaults + ``hparams``)."""

@@ -4,6 +4,8 @@ with two update threads."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 
@@ -74,8 +76,9 @@ def test_off_policy_iteration_runs_on_update_threads(monkeypatch):
 
 
 def test_config_threads_default_and_validation():
-    assert TrainConfig(family="reacher", algo="ppo").update_threads() == available_cores()
+    assert TrainConfig(family="reacher", algo="ppo").update_threads() == 1
     assert TrainConfig(family="crawler", algo="sac").update_threads() == 1
+    assert 1 <= available_cores() <= (os.cpu_count() or 1)
     assert TrainConfig(family="manipulator").update_threads() == 1  # DDPG+HER
     assert TrainConfig(family="reacher", algo="ppo", threads=3).update_threads() == 3
     with pytest.raises(ConfigError, match="threads"):

@@ -102,7 +102,9 @@ def add_training_flags(p: argparse.ArgumentParser) -> None:
                    help="stop learning after this many minutes of wall time")
     p.add_argument("--episodes", type=int, dest="eval_episodes",
                    help="evaluation episodes per robot at the end (default 10)")
-    p.add_argument("--threads", type=int, help="torch CPU threads of the update phase (default: all cores for PPO, 1 for the others; rollouts use 1)")
+    p.add_argument("--threads", type=int,
+                   help="torch CPU threads of the update phase (default 1; rollouts and "
+                   "evaluation always run on 1)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
