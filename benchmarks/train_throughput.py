@@ -301,7 +301,7 @@ def main(argv=None) -> int:
 
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no module-load lines
     # as casnet_warp.api.train does: rollouts on one torch thread (the physics takes the other
     # core), updates on ``update_threads``
     torch.set_num_threads(1)
