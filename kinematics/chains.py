@@ -358,6 +358,10 @@ class FamilyKinematics:
         Returns:
             :class:`FKResult` in the world frame, dtype of this object.
         """
+        if worlds is not None and int(worlds.numel()) == self.nworld and bool(
+            (torch.as_tensor(worlds).cpu() == torch.arange(self.nworld)).all()
+        ):
+            worlds = None  # all worlds in order: the cached full-batch plan is the same plan
         wr = self._robots_of(worlds)
         b = int(wr.numel())
         if qpos.ndim != 2 or qpos.shape[0] != b:
@@ -423,6 +427,10 @@ class FamilyKinematics:
         """The same result through pytorch-kinematics' own ``Chain.forward_kinematics``, one
         call per robot (a second implementation, for tests and for checking the compiled
         path; slower)."""
+        if worlds is not None and int(worlds.numel()) == self.nworld and bool(
+            (torch.as_tensor(worlds).cpu() == torch.arange(self.nworld)).all()
+        ):
+            worlds = None  # all worlds in order: the cached full-batch plan is the same plan
         wr = self._robots_of(worlds)
         b = int(wr.numel())
         qpos = qpos.to(device=self.device, dtype=self.dtype)

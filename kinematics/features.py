@@ -627,6 +627,46 @@ class ObsBuilder:
         rows = torch.arange(b, device=cat.device)[:, None] * width
         return cat.reshape(-1).index_select(0, (rows + index).reshape(-1)).reshape(index.shape)
 
+    def flat_layout(self, world: int = 0) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        """Where the state-dependent link features of world ``world`` sit in its flat
+        observation (:meth:`flatten`), for code that fills flat vectors without building a
+        CascadeObs (the single-robot env).
+
+        Returns:
+            ``{name: (flat positions (n,), source columns (n,))}`` for each of the link
+            features ``qpos``, ``qvel``, ``sin``, ``cos`` (``sincos``'s two halves) the set
+            uses, over the world's real links: ``flat[positions] = f(state[columns])`` with
+            state ``qpos`` (``qvel`` for ``qvel``). External features occupy the first
+            ``ext_dim`` positions in :meth:`external_slices` order; everything else is static
+            or (``link_end``, limb ``tip``) needs forward kinematics and is not listed.
+        """
+        if not 0 <= world < self.nworld:
+            raise ValueError(f"world must be in [0, {self.nworld}), got {world}")
+        e, fl, f = self.ext_dim, self.limb_dim, self.link_dim
+        n_l, n_k = self.max_limbs, self.max_links
+        index = self._flat_index[world, : int(self.flat_dim[world])].cpu()
+        where = {int(c): i for i, c in enumerate(index.tolist())}
+        offsets, s = {}, 0
+        for n in self.features.link:
+            offsets[n] = s
+            s += LINK_FEATURES[n]
+        qcol = self._qcol[world].cpu()
+        vcol = self._vcol[world].cpu()
+        wanted = {"qpos": ("qpos", 0, qcol), "qvel": ("qvel", 0, vcol),
+                  "sin": ("sincos", 0, qcol), "cos": ("sincos", 1, qcol)}
+        out = {}
+        for key, (n, sub, cols) in wanted.items():
+            if n not in offsets:
+                continue
+            pos, src = [], []
+            for j in range(n_l * n_k):
+                if int(cols[j]) < 0:
+                    continue
+                pos.append(where[e + n_l * fl + j * f + offsets[n] + sub])
+                src.append(int(cols[j]))
+            out[key] = (torch.tensor(pos, dtype=torch.long), torch.tensor(src, dtype=torch.long))
+        return out
+
     def external_slices(self) -> dict[str, slice]:
         """Where each external feature sits in ``CascadeObs.external``."""
         out, off = {}, 0

@@ -12,6 +12,19 @@ limb features and its links' features, base to tip), or for goal-conditioned tas
 goal-dependent external columns), ``achieved_goal`` (fingertip, (G,)) and ``desired_goal``
 ((G,)), the layout Stable-Baselines3's HER expects, with a vectorised :meth:`compute_reward`.
 CASNET reads :meth:`cascade_obs` (a one-row CascadeObs).
+
+Speed (``fast=True``, the default): one world needs none of the batched machinery, so
+:meth:`CasnetEnv.step` does the vector env's step for its one row in numpy (control clamping,
+reward, termination, the flat observation written into a template whose static features are
+filled once) and calls the simulator directly; on the ``mujoco`` backend the simulator is
+:class:`~casnet_warp.sim.mujoco_backend.MujocoWorld` (``mj_step`` on one ``MjData``, no thread
+pool; bit-identical to ``MujocoSimulator``). Observations, terminations and truncations equal
+the vector-env path (``fast=False``) exactly; rewards and the info terms are the same float64
+formulas summed in another order, so they can differ in the last bit of a float64 before the
+rounding to float32 (``tests/test_single_fast.py`` checks both paths step by step;
+``benchmarks/single_env.py`` measures them against gymnasium's MuJoCo envs). Feature sets with
+forward-kinematics features (``link_end``, limb ``tip``) build their observation through the
+vector env's ``ObsBuilder`` on the fast path too. Resets go through the vector env.
 """
 
 from __future__ import annotations
@@ -23,11 +36,17 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from casnet_warp.envs.tasks import ManipulatorTask, Task
-from casnet_warp.envs.vector import FamilyVecEnv
+from casnet_warp.envs.tasks import CrawlerTask, ManipulatorTask, ReacherTask, Task
+from casnet_warp.envs.vector import FamilyVecEnv, _default_backend, _resolve
 from kinematics.cascade import CascadeObs
 from kinematics.features import FeatureSet
 from robots.model import Robot
+
+# Features the fast path writes itself (the rest of a flat observation is static).
+_FAST_LINK = {"qpos", "qvel", "sincos", "length", "range", "axis", "axis_local", "damping",
+              "frictionloss", "armature", "gear", "damping_norm", "frictionloss_norm",
+              "gear_norm"}
+_FAST_LIMB = {"base_loc", "base_loc3"}
 
 __all__ = ["CasnetEnv"]
 
@@ -44,6 +63,8 @@ class CasnetEnv(gym.Env):
         goal_conditioned: Dict observations (default: True for goal tasks with a fingertip
             feature, i.e. manipulators).
         render_mode: only ``None`` (no rendering).
+        fast: step the one world directly (see the module docstring); ``False`` steps it
+            through the one-world vector env (the reference the fast path is tested against).
     """
 
     metadata = {"render_modes": []}
@@ -58,12 +79,20 @@ class CasnetEnv(gym.Env):
         family: str | None = None,
         goal_conditioned: bool | None = None,
         render_mode: str | None = None,
+        fast: bool = True,
     ):
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} is not supported (only None)")
         self.render_mode = None
+        sim = None
+        if fast:
+            r = _resolve(robot)
+            if (backend or _default_backend(family or r.family)) == "mujoco":
+                from casnet_warp.sim.mujoco_backend import MujocoWorld
+
+                sim = MujocoWorld(r)
         self._vec = FamilyVecEnv([robot], 1, backend=backend, features=features, task=task,
-                                 family=family, autoreset=False)
+                                 family=family, autoreset=False, sim=sim)
         self.robot = self._vec.robots[0]
         self.task = self._vec.task
         self.builder = self._vec.builder
@@ -102,33 +131,205 @@ class CasnetEnv(gym.Env):
         else:
             self.observation_space = spaces.Box(-np.inf, np.inf, (self.flat_dim,), np.float32)
         self._obs: CascadeObs | None = None
+        self._started = False
+        self.fast = bool(fast)
+        if self.fast:
+            self._compile_fast()
+
+    # --- the fast path ---------------------------------------------------------------------------
+    def _compile_fast(self) -> None:
+        vec, b, sim = self._vec, self.builder, self._vec.sim
+        fs = b.features
+        self._flat_fast = set(fs.link) <= _FAST_LINK and set(fs.limb) <= _FAST_LIMB
+        self._lo = vec.ctrl_low[0, : self.nu].numpy().copy()
+        self._hi = vec.ctrl_high[0, : self.nu].numpy().copy()
+        self._nu_max = vec.max_actuators
+        self._dt = float(vec.dt[0])
+        if isinstance(self.task, CrawlerTask):
+            self._z_lo, self._z_hi = float(vec._z_lo[0]), float(vec._z_hi[0])
+        self._step_row = getattr(sim, "step_row", None)
+        self._ctrl_buf = torch.zeros(1, self._nu_max, dtype=sim.qpos.dtype)
+        self._ctrl_np = self._ctrl_buf.numpy()
+        # numpy views of the simulator's state (its tensors live as long as it does)
+        self._qpos_np = sim.qpos.detach().numpy()
+        self._qvel_np = sim.qvel.detach().numpy()
+        self._site_np = sim.site_xpos.detach().numpy()
+        self._vec_views: tuple = ()
+        if not self._flat_fast:
+            return
+        # Static features from the builder itself; the state-dependent ones are overwritten.
+        nq, nv = sim.qpos.shape[1], sim.qvel.shape[1]
+        z = b.build(torch.zeros(1, nq), torch.zeros(1, nv),
+                    goal=torch.zeros(1, b.goal_dim) if fs.needs_goal else None,
+                    site_xpos=torch.zeros(1, b.max_limbs, 3))
+        self._template = b.flatten(z)[0, : self.flat_dim].numpy().astype(np.float32)
+        self._layout = {k: (p.numpy(), c.numpy()) for k, (p, c) in b.flat_layout(0).items()}
+        sl = b.external_slices()
+        g = b.goal_dim
+        floating = float(self.robot.base.floating)
+        ext = []  # (flat slice, function of (qpos32, qvel32, goal32, tip32))
+        for n, part in sl.items():
+            if n == "goal":
+                ext.append((part, lambda q, v, goal, tip: goal))
+            elif n == "fingertip":
+                ext.append((part, lambda q, v, goal, tip: tip[:g]))
+            elif n == "goal_delta":
+                ext.append((part, lambda q, v, goal, tip: goal - tip[:g]))
+            elif n == "torso_height":
+                ext.append((part, lambda q, v, goal, tip: q[2:3] * np.float32(floating)))
+            elif n == "torso_quat":
+                ext.append((part, lambda q, v, goal, tip: q[3:7] * np.float32(floating)))
+            elif n == "torso_linvel":
+                ext.append((part, lambda q, v, goal, tip: v[0:3] * np.float32(floating)))
+            elif n == "torso_angvel":
+                ext.append((part, lambda q, v, goal, tip: v[3:6] * np.float32(floating)))
+        self._ext_fill = ext
+
+    def _views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """numpy views (goal (G,), elapsed (1,), episode_return (1,)) of the vector env's
+        tensors, renewed when it replaced them (``set_state``)."""
+        vec = self._vec
+        v = self._vec_views
+        if not v or v[0] is not vec.goal or v[1] is not vec.elapsed or \
+                v[2] is not vec.episode_return:
+            v = (vec.goal, vec.elapsed, vec.episode_return, vec.goal.numpy()[0],
+                 vec.elapsed.numpy(), vec.episode_return.numpy())
+            self._vec_views = v
+        return v[3], v[4], v[5]
+
+    def _fast_flat(self) -> np.ndarray:
+        """The flat observation (flat_dim,) float32 of the current state."""
+        if not self._flat_fast:
+            return self._flat_of(self.cascade_obs())
+        q = self._qpos_np[0].astype(np.float32)
+        v = self._qvel_np[0].astype(np.float32)
+        tip = self._site_np[0, 0].astype(np.float32)
+        goal = self._views()[0]
+        flat = self._template.copy()
+        lay = self._layout
+        if "qpos" in lay:
+            p, c = lay["qpos"]
+            flat[p] = q[c]
+        if "sin" in lay:
+            p, c = lay["sin"]
+            flat[p] = np.sin(q[c])
+            p, c = lay["cos"]
+            flat[p] = np.cos(q[c])
+        if "qvel" in lay:
+            p, c = lay["qvel"]
+            flat[p] = v[c]
+        for part, fn in self._ext_fill:
+            flat[part] = fn(q, v, goal, tip)
+        return flat
+
+    def _fast_step(self, a: np.ndarray):
+        task = self.task
+        ctrl = np.minimum(np.maximum(a, self._lo), self._hi)
+        crawler = isinstance(task, CrawlerTask)
+        qpos = self._qpos_np[0]
+        if crawler:
+            y_before = float(qpos[1])
+        if self._step_row is not None:
+            bad = self._step_row(ctrl)
+        else:
+            self._ctrl_np[0, : self.nu] = ctrl
+            self._vec.sim.step(self._ctrl_buf)
+            bad = bool(self._vec.sim.bad_worlds())
+        goal, elapsed, ret = self._views()
+        info: dict[str, Any] = {}
+        nu = self.nu
+        cc = 0.0
+        for x in ctrl.tolist():
+            cc += x * x
+        cc /= nu
+        f32 = np.float32
+        if isinstance(task, ReacherTask):
+            tip = self._site_np[0, 0, :2].astype(np.float64)
+            d = tip - goal.astype(np.float64)
+            dist = float(np.sqrt(d[0] * d[0] + d[1] * d[1]))
+            reward = -dist - task.ctrl_weight * cc
+            terms = {"distance": dist, "ctrl_cost": cc}
+            terminated = False
+        elif crawler:
+            y, z = float(qpos[1]), float(qpos[2])
+            speed = (y - y_before) / self._dt
+            healthy = self._z_lo <= z <= self._z_hi
+            rms = float(np.sqrt(cc))
+            survive = task.survive_bonus * float(healthy)
+            reward = task.forward_weight * speed + survive - task.ctrl_weight * rms
+            terms = {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
+            terminated = z < self._z_lo
+        elif isinstance(task, ManipulatorTask):
+            tip = self._site_np[0, 0, :3].astype(np.float64)
+            d = tip - goal.astype(np.float64)
+            dist = float(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+            reward = float(dist < task.distance_threshold)
+            terms = {"distance": dist}
+            terminated = False
+            info["achieved_goal"] = tip.astype(np.float32)
+            info["desired_goal"] = goal.copy()
+            info["is_success"] = float(f32(reward))
+        else:
+            raise TypeError(f"no step rule for task {type(task).__name__}")
+        if bad:
+            reward = 0.0
+        terminated = bool(terminated or bad)
+        elapsed[0] += 1
+        truncated = bool(elapsed[0] >= task.max_steps) and not terminated
+        ret[0] += reward
+        for k, x in terms.items():
+            info[k] = float(f32(x))
+        info["sim_error"] = bad
+        self._obs = None
+        flat = self._fast_flat()
+        return self._split(flat), float(f32(reward)), terminated, truncated, info
 
     # --- gymnasium API ---------------------------------------------------------------------------
-    def _convert(self, obs: CascadeObs):
+    def _flat_of(self, obs: CascadeObs) -> np.ndarray:
         flat = self.builder.flatten(obs)[0, : self.flat_dim].detach().cpu().numpy()
-        flat = flat.astype(np.float32, copy=True)
+        return flat.astype(np.float32, copy=True)
+
+    def _split(self, flat: np.ndarray):
+        """The observation of the space from a flat vector (its first ext_dim entries are the
+        external features)."""
         if not self.goal_conditioned:
             return flat
-        ext = obs.external[0].detach().cpu().numpy().astype(np.float32)
         return {
-            "observation": flat[self._obs_cols].copy(),
-            "achieved_goal": ext[self._tip].copy(),
-            "desired_goal": ext[self._goal].copy(),
+            "observation": flat[self._obs_cols],
+            "achieved_goal": flat[self._tip].copy(),
+            "desired_goal": flat[self._goal].copy(),
         }
+
+    def _convert(self, obs: CascadeObs):
+        return self._split(self._flat_of(obs))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         if seed is None and self._vec.rngs is None:
             # Unseeded first reset: a seed drawn from gymnasium's fresh generator.
             seed = int(self.np_random.integers(2**63 - 1))
+        if self.fast:
+            # vec.reset without its CascadeObs (built on demand by cascade_obs)
+            if seed is not None:
+                self._vec.seed_worlds(seed)
+            self._vec.reset_worlds(torch.ones(1, dtype=torch.bool))
+            self._obs = None
+            self._started = True
+            self._np_random = self._vec.rngs[0]
+            return self._split(self._fast_flat()), {}
         obs = self._vec.reset(seed=seed)
         # The world's own generator is this env's generator (goals, start noise).
         self._np_random = self._vec.rngs[0]
         self._obs = obs
+        self._started = True
         return self._convert(obs), {}
 
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action)
+        if a.shape == (self.nu,) and a.dtype.kind == "f":
+            a = a.astype(np.float64)
+            if np.isfinite(a).all():
+                return a
         if a.shape != (self.nu,):
             raise ValueError(
                 f"action must have shape ({self.nu},) for {self.robot.name} (one control per "
@@ -145,9 +346,11 @@ class CasnetEnv(gym.Env):
         return a.astype(np.float64)
 
     def step(self, action):
-        if self._obs is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
+        if self.fast:
+            return self._fast_step(a)
         padded = torch.zeros(1, self._vec.max_actuators, dtype=torch.float64)
         padded[0, : self.nu] = torch.from_numpy(a)
         obs, reward, terminated, truncated, info = self._vec.step(padded)
@@ -170,13 +373,20 @@ class CasnetEnv(gym.Env):
     # --- CASNET access ---------------------------------------------------------------------------
     def cascade_obs(self) -> CascadeObs:
         """The current observation in the cascade layout (batch of one)."""
-        if self._obs is None:
+        if not self._started:
             raise RuntimeError("call reset() before cascade_obs()")
+        if self._obs is None:
+            vec = self._vec
+            goal = vec.goal if self.builder.features.needs_goal else None
+            self._obs = self.builder.build(vec.sim.qpos, vec.sim.qvel, goal=goal,
+                                           site_xpos=vec.sim.site_xpos)
         return self._obs
 
     @property
     def vector_env(self) -> FamilyVecEnv:
-        """The one-world vector env underneath."""
+        """The one-world vector env underneath (its simulator, goals, generators, step
+        counters and returns are this env's; on the fast path its ``last_obs`` is not
+        refreshed by :meth:`step`: use :meth:`cascade_obs`)."""
         return self._vec
 
     def close(self) -> None:

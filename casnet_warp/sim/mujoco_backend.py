@@ -40,7 +40,7 @@ from mujoco import batch as mj_batch
 from casnet_warp.sim.base import Simulator, expand_worlds
 from robots.model import Robot
 
-__all__ = ["MujocoSimulator", "RobotModel", "compile_robots", "group_key"]
+__all__ = ["MujocoSimulator", "MujocoWorld", "RobotModel", "compile_robots", "group_key"]
 
 _BAD_WARNINGS = (
     int(mujoco.mjtWarning.mjWARN_BADQPOS),
@@ -395,3 +395,99 @@ class MujocoSimulator(_PaddedState, Simulator):
                 self._bad[g.worlds[local[bad]]] = True
                 local = local[~bad]
             self._pull(g, local)
+
+
+class MujocoWorld(_PaddedState, Simulator):
+    """One world of one robot on MuJoCo C: ``mj_step`` on one ``MjData`` in the calling thread.
+
+    The single-robot gymnasium env's simulator. :class:`MujocoSimulator` hands every call to a
+    ``mujoco.batch.Batch`` thread pool, which costs several times a one-world step of the small
+    models here (measured 0.48 ms against 0.05 ms for a reacher on the loaded development
+    machine, ``benchmarks/single_env.py``). The results are the same bit for bit (a
+    ``Batch`` is a loop of ``mj_step`` over state rows; ``tests/test_single_fast.py``), and so
+    are the semantics: controls clamped by MuJoCo, ``site_xpos`` at the new state, a world
+    whose step raises MuJoCo's bad-state warnings keeps its pre-step state, is frozen and
+    listed by :meth:`bad_worlds` until reset.
+
+    Args:
+        robot: the robot.
+        disable: MJCF option flags to disable (see :func:`compile_robots`).
+        mjcf: optional MJCF text replacing :func:`robots.mjcf.to_mjcf`.
+
+    Tensors (float64, views of numpy buffers refreshed after every ``step``/``reset``):
+    ``qpos`` (1, nq), ``qvel`` (1, nv), ``ctrl`` (1, nu), ``site_xpos`` (1, nsite, 3).
+    """
+
+    def __init__(self, robot: Robot, *, disable: Iterable[str] = (), mjcf: str | None = None):
+        compiled = compile_robots([robot], disable, None if mjcf is None else [mjcf])
+        self._init_layout(compiled, 1, torch.float64)
+        c = compiled[0]
+        self.model = c.model
+        self.data = mujoco.MjData(c.model)
+        self.frame_skip = int(robot.options.frame_skip)
+        self._site_ids = c.site_ids
+        self._lo, self._hi = c.ctrl_lo, c.ctrl_hi
+        self.reset()
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        ids = self._mask_ids(mask)
+        if len(ids) == 0:
+            return
+        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
+        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        if qp is not None:
+            d.qpos[:] = qp[0, : m.nq]
+        if qv is not None:
+            d.qvel[:] = qv[0, : m.nv]
+        self._clear_warnings()
+        # as Batch.forward: MuJoCo's state checks, then the position stages
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_fwdPosition(m, d)
+        self._bad[0] = self._warned()
+        if self._bad[0]:
+            if qp is not None:
+                self._qpos[0] = qp[0]
+            if qv is not None:
+                self._qvel[0] = qv[0]
+        else:
+            self._pull()
+        self._ctrl[0] = 0.0
+
+    def _clear_warnings(self) -> None:
+        w = self.data.warning
+        for i in _BAD_WARNINGS:
+            w[i].number = 0
+
+    def _warned(self) -> bool:
+        w = self.data.warning
+        return any(w[i].number for i in _BAD_WARNINGS)
+
+    def _pull(self) -> None:
+        d = self.data
+        self._qpos[0] = d.qpos
+        self._qvel[0] = d.qvel
+        self._site[0] = d.site_xpos[self._site_ids]
+
+    def step(self, ctrl: torch.Tensor) -> None:
+        self.step_row(self._check_ctrl(ctrl)[0])
+
+    def step_row(self, ctrl: np.ndarray) -> bool:
+        """:meth:`step` for controls already checked: ``ctrl`` (nu,) finite float64. Returns
+        whether the world is bad (frozen) after the step."""
+        if self._bad[0]:
+            return True
+        m, d = self.model, self.data
+        np.clip(ctrl, self._lo, self._hi, out=self._ctrl[0])
+        d.ctrl[:] = ctrl
+        self._clear_warnings()
+        mujoco.mj_step(m, d, self.frame_skip)
+        if self._warned():
+            # MuJoCo reset the data; keep the pre-step state frozen instead (as MujocoSimulator)
+            self._bad[0] = True
+            return True
+        mujoco.mj_kinematics(m, d)
+        self._pull()
+        return False

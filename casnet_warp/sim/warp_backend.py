@@ -177,6 +177,8 @@ class WarpSimulator(Simulator):
         self.ctrl = wp.to_torch(self._ctrl)
         self._ctrl_in_t = wp.to_torch(self._ctrl_in)
         self._bad_t = wp.to_torch(self._bad)
+        self._ctrl_in_np = self._ctrl_in.numpy()
+        self._bad_np = self._bad.numpy()
         self.site_xpos = wp.to_torch(self._site)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
@@ -356,6 +358,19 @@ class WarpSimulator(Simulator):
                 f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
             )
         self._ctrl_in_t.copy_(ctrl)
+        self._launch_step()
+
+    def step_row(self, ctrl: np.ndarray) -> bool:
+        """:meth:`step` of a one-world simulator for controls already checked, without torch:
+        ``ctrl`` (nu,) finite numpy. Returns whether the world is bad (frozen) after the
+        step. Used by the single-robot env."""
+        if self.nworld != 1:
+            raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
+        self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
+        self._launch_step()
+        return bool(self._bad_np[0])
+
+    def _launch_step(self) -> None:
         if self._capture and self._graphs is None:
             # Compile before capturing (loading a module inside a capture is not allowed).
             wp.load_module(self._k.step.module, device=_DEVICE)

@@ -181,6 +181,8 @@ class LeggedWarpSimulator(Simulator):
         self.ctrl = wp.to_torch(self._ctrl)
         self._ctrl_in_t = wp.to_torch(self._ctrl_in)
         self._bad_t = wp.to_torch(self._bad)
+        self._ctrl_in_np = self._ctrl_in.numpy()
+        self._bad_np = self._bad.numpy()
         self.site_xpos = wp.to_torch(self._site)
         self.params = {k: wp.to_torch(self._wp[k]) for k in LEGGED_PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])
@@ -422,6 +424,19 @@ class LeggedWarpSimulator(Simulator):
                 f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
             )
         self._ctrl_in_t.copy_(ctrl)
+        self._launch_step()
+
+    def step_row(self, ctrl: np.ndarray) -> bool:
+        """:meth:`step` of a one-world simulator for controls already checked, without torch:
+        ``ctrl`` (nu,) finite numpy. Returns whether the world is bad (frozen) after the
+        step. Used by the single-robot env."""
+        if self.nworld != 1:
+            raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
+        self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
+        self._launch_step()
+        return bool(self._bad_np[0])
+
+    def _launch_step(self) -> None:
         if self._capture:
             if self._graph is None:
                 wp.load_module(self._k.step.module, device=_DEVICE)
