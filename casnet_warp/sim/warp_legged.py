@@ -18,7 +18,10 @@ exactly MuJoCo's ``qpos``/``qvel`` of the same MJCF. Gradients:
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -28,6 +31,7 @@ from casnet_warp.sim import _warp_legged
 from casnet_warp.sim.autograd import _check_ctrl_seq, _initial, time_forward_backward
 from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
+from casnet_warp.sim.warp_backend import CHUNKS_PER_THREAD, MIN_WORLDS_PER_THREAD
 from robots.mjcf import quat_mul
 from robots.model import Robot, quat_to_mat
 
@@ -96,7 +100,13 @@ class LeggedWarpSimulator(Simulator):
         max_qvel: a world whose |qvel| exceeds this bound, or whose state becomes non-finite,
             is frozen and reported by :meth:`bad_worlds`.
         raise_on_bad: raise from ``step`` as soon as a world goes bad.
-        capture: replay the step launch from a captured Warp CPU graph.
+        capture: replay the step launch from a captured Warp CPU graph (one per chunk).
+        nthread: CPU threads that step the batch: the worlds are cut into
+            ``CHUNKS_PER_THREAD`` contiguous chunks per thread, taken by the threads in turn
+            (Warp releases the GIL while a kernel runs; one Warp thread per world and no
+            cross-world reads, so the result does not depend on the split). Default: 2 (or
+            the CPU count if smaller) with at least ``2 * MIN_WORLDS_PER_THREAD`` worlds,
+            else 1. Differentiable rollouts run on one thread.
 
     Attributes (besides :class:`~casnet_warp.sim.base.Simulator`'s):
         params: dict of (nworld, nh_max) tensors ``damping`` and ``gear`` (hinge order);
@@ -120,7 +130,6 @@ class LeggedWarpSimulator(Simulator):
         capture: bool = True,
         nthread: int | None = None,
     ):
-        del nthread  # one thread: the legged kernels are not chunked (yet)
         wp.config.quiet = True
         wp.init()
         self.robots = list(robots)
@@ -205,9 +214,20 @@ class LeggedWarpSimulator(Simulator):
             self._qpos0[w, 3] = 1.0
         self._model = self.model_struct()
         self._capture = bool(capture)
-        self._graph = None
+        self._graphs: list | None = None
         self._invweight()
         self._model = self.model_struct()
+        if nthread is None:
+            cpus = os.cpu_count() or 1
+            nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
+        self.nthread = max(1, min(int(nthread), nw))
+        nchunk = 1 if self.nthread == 1 else min(self.nthread * CHUNKS_PER_THREAD, nw)
+        bounds = np.linspace(0, nw, nchunk + 1).round().astype(int)
+        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nchunk)]
+        self._chunk_args = [self._step_args(lo, hi) for lo, hi in self._chunks]
+        self._chunk_lock = threading.Lock()
+        self._pool = (ThreadPoolExecutor(max_workers=self.nthread - 1)
+                      if self.nthread > 1 else None)
         self.rollout_bad = torch.zeros(nw, dtype=torch.bool)
         self.reset()
 
@@ -410,10 +430,21 @@ class LeggedWarpSimulator(Simulator):
                   outputs=[self._site], device=_DEVICE)
 
     # ------------------------------------------------------------------ stepping
-    def _step_args(self) -> list:
-        return [self._model, self._S(self.max_qvel), self.frame_skip, self._qpos, self._qvel,
-                self._ctrl_in, self._bad, self._cls, 1, self._qpos, self._qvel, self._ctrl,
-                self._bad, self._cls, self._site]
+    def _step_args(self, lo: int = 0, hi: int | None = None) -> list:
+        """Arguments of the step kernel over worlds [lo, hi) (views of the full arrays)."""
+        hi = self.nworld if hi is None else hi
+        if lo == 0 and hi == self.nworld:
+            m = self._model
+        else:
+            m = self._k.Model()
+            for name in _FIELDS:
+                setattr(m, name, self._wp[name][lo:hi])
+        qp, qv, ci, co, b, c, site = (
+            x[lo:hi] for x in (self._qpos, self._qvel, self._ctrl_in, self._ctrl, self._bad,
+                               self._cls, self._site)
+        )
+        return [m, self._S(self.max_qvel), self.frame_skip, qp, qv, ci, b, c, 1, qp, qv, co,
+                b, c, site]
 
     def step(self, ctrl: torch.Tensor) -> None:
         """Advance every world by ``frame_skip`` physics steps holding ``ctrl`` (nworld,
@@ -437,18 +468,41 @@ class LeggedWarpSimulator(Simulator):
         return bool(self._bad_np[0])
 
     def _launch_step(self) -> None:
-        if self._capture:
-            if self._graph is None:
-                wp.load_module(self._k.step.module, device=_DEVICE)
+        if self._capture and self._graphs is None:
+            # Compile before capturing (loading a module inside a capture is not allowed).
+            wp.load_module(self._k.step.module, device=_DEVICE)
+            graphs = []
+            for i, (lo, hi) in enumerate(self._chunks):
                 with wp.ScopedCapture(device=_DEVICE) as cap:
-                    wp.launch(self._k.step, dim=self.nworld, inputs=self._step_args(),
+                    wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i],
                               device=_DEVICE)
-                self._graph = cap.graph
-            wp.capture_launch(self._graph)
+                graphs.append(cap.graph)
+            self._graphs = graphs
+        if self._pool is None:
+            self._launch_chunk(0)
         else:
-            wp.launch(self._k.step, dim=self.nworld, inputs=self._step_args(), device=_DEVICE)
+            todo = iter(range(len(self._chunks)))
+            futures = [self._pool.submit(self._work, todo) for _ in range(1, self.nthread)]
+            self._work(todo)
+            for f in futures:
+                f.result()
         if self.raise_on_bad:
             self.check()
+
+    def _launch_chunk(self, i: int) -> None:
+        if self._graphs is not None:
+            wp.capture_launch(self._graphs[i])
+            return
+        lo, hi = self._chunks[i]
+        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+
+    def _work(self, todo) -> None:
+        while True:
+            with self._chunk_lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            self._launch_chunk(i)
 
     # ------------------------------------------------------------------ health
     def bad_worlds(self) -> list[tuple[int, str]]:
@@ -486,7 +540,18 @@ class LeggedWarpSimulator(Simulator):
         return time_forward_backward(self, ctrl_seq, repeats)
 
     def close(self) -> None:
-        self._graph = None
+        self._graphs = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            self.nthread = 1
+            self._chunks = [(0, self.nworld)]
+            self._chunk_args = [self._step_args()]
+
+    def __del__(self):
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown(wait=False)
 
 
 _MAT33 = ("frame_rot", "frame_qk", "frame_qk2", "body_inertia", "torso_inertia")
