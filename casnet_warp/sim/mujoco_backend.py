@@ -1,9 +1,10 @@
 """MuJoCo C behind the :class:`~casnet_warp.sim.base.Simulator` interface, on all cores.
 
 Each robot is compiled from its MJCF (:func:`robots.mjcf.to_mjcf`) into its own ``MjModel``.
-Worlds are stepped by :class:`mujoco.batch.Batch`, MuJoCo's persistent thread pool over
-per-simulation state rows: one ``Batch`` per group of robots whose models give ``MjData`` the
-same layout (same sizes) and the same ``frame_skip``, each simulation running on its own robot's
+Worlds are stepped by :class:`mujoco.batch.Batch` over per-simulation state rows: one ``Batch``
+per group of robots whose models give ``MjData`` the same layout (same sizes) and the same
+``frame_skip`` (cut into pieces, one thread each, stepped by a Python thread pool when
+``nthread > 1``: see :class:`MujocoSimulator`), each simulation running on its own robot's
 model (``Batch.set_models``). ``Batch`` is bit-identical to a loop of ``mj_step`` over one
 ``MjData`` per world at any thread count. Measured on the shared 2-core development machine
 (192 worlds of 4-link reachers, RK4, 2 threads, best of 15 runs; medians swing 2x with the
@@ -29,7 +30,9 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -41,6 +44,10 @@ from casnet_warp.sim.base import Simulator, expand_worlds
 from robots.model import Robot
 
 __all__ = ["MujocoSimulator", "MujocoWorld", "RobotModel", "compile_robots", "group_key"]
+
+#: With several threads, the worlds are cut into about this many pieces per thread, taken by
+#: the threads in turn (a thread the OS deschedules on a shared machine then holds up one piece).
+CHUNKS_PER_THREAD = 4
 
 _BAD_WARNINGS = (
     int(mujoco.mjtWarning.mjWARN_BADQPOS),
@@ -271,7 +278,14 @@ class MujocoSimulator(_PaddedState, Simulator):
     Args:
         robots: the robots (a mixed list).
         worlds_per_robot: worlds of each robot (an int for all, or one per robot).
-        nthread: threads of each batch's pool (default ``os.cpu_count()``).
+        nthread: threads stepping the worlds (default ``os.cpu_count()``). With more than
+            one, every group is cut into pieces of at most ``nworld / (nthread *
+            CHUNKS_PER_THREAD)`` worlds, each a one-thread ``Batch``, and ``nthread`` Python
+            threads (``Batch`` releases the GIL) take the pieces in turn, largest first: the
+            crawlers' 12 groups of 2-6 worlds then share one parallel region per step instead
+            of 12 hand-offs to a ``Batch`` pool, each waiting for its slowest world
+            (``benchmarks/crawler_throughput.py``). Results do not depend on it (``Batch`` is
+            bit-identical at any thread count).
         disable: MJCF option flags to disable, e.g. ``("limit", "frictionloss")``.
         mjcf: optional MJCF text per robot replacing :func:`robots.mjcf.to_mjcf`.
 
@@ -299,10 +313,16 @@ class MujocoSimulator(_PaddedState, Simulator):
             c = compiled[r]
             buckets.setdefault((group_key(c.model), c.robot.options.frame_skip), []).append(w)
         self._groups: list[_Group] = []
+        pieces = []
+        piece = max(1, -(-self.nworld // (self.nthread * CHUNKS_PER_THREAD)))
         for (_, frame_skip), worlds in buckets.items():
+            n = 1 if self.nthread == 1 else -(-len(worlds) // piece)
+            pieces += [(frame_skip, p) for p in np.array_split(np.asarray(worlds), n)]
+        pieces.sort(key=lambda fp: -len(fp[1]))  # largest first: the threads finish together
+        for frame_skip, worlds in pieces:
             worlds = np.asarray(worlds, dtype=np.int64)
             models = [compiled[self._wr[w]].model for w in worlds]
-            b = mj_batch.Batch(models[0], nsim=len(worlds), nthread=self.nthread)
+            b = mj_batch.Batch(models[0], nsim=len(worlds), nthread=1)
             b.set_models(models)
             c0 = compiled[self._wr[worlds[0]]]
             sites = np.stack([compiled[self._wr[w]].site_ids for w in worlds])
@@ -322,6 +342,9 @@ class MujocoSimulator(_PaddedState, Simulator):
                     time=b.bind("time"),
                 )
             )
+        self._pool = (ThreadPoolExecutor(max_workers=self.nthread - 1)
+                      if self.nthread > 1 and len(self._groups) > 1 else None)
+        self._lock = threading.Lock()
         self.reset()
 
     @property
@@ -376,25 +399,55 @@ class MujocoSimulator(_PaddedState, Simulator):
     def step(self, ctrl: torch.Tensor) -> None:
         c = self._check_ctrl(ctrl)
         self._ctrl[~self._bad] = np.clip(c, self._ctrl_lo, self._ctrl_hi)[~self._bad]
-        for g in self._groups:
-            local = np.flatnonzero(~self._bad[g.worlds])
-            if len(local) == 0:
-                continue
-            g.ctrl[local] = c[g.worlds[local], : g.nu]
-            warn = g.batch.warning
-            warn[:, _BAD_WARNINGS, 1] = 0
-            failed = np.zeros(0, dtype=np.int64)
-            try:
-                g.batch.step(local, nstep=g.frame_skip, stage=mujoco.mjtStage.mjSTAGE_POS)
-            except mj_batch.SimulationError as exc:
-                failed = np.asarray(exc.ids, dtype=np.int64)
-            bad = warn[local][:, _BAD_WARNINGS, 1].any(axis=1)
-            bad |= np.isin(local, failed)
-            if bad.any():
-                # MuJoCo reset these worlds; keep their pre-step state frozen instead.
-                self._bad[g.worlds[local[bad]]] = True
-                local = local[~bad]
-            self._pull(g, local)
+        if self._pool is None:
+            for g in self._groups:
+                self._step_group(g, c)
+            return
+        todo = iter(self._groups)
+
+        def work() -> None:
+            while True:
+                with self._lock:
+                    g = next(todo, None)
+                if g is None:
+                    return
+                self._step_group(g, c)
+
+        futures = [self._pool.submit(work) for _ in range(1, self.nthread)]
+        work()
+        for f in futures:
+            f.result()
+
+    def _step_group(self, g: _Group, c: np.ndarray) -> None:
+        # Groups own disjoint rows of the padded arrays, so threads may run them at once.
+        local = np.flatnonzero(~self._bad[g.worlds])
+        if len(local) == 0:
+            return
+        g.ctrl[local] = c[g.worlds[local], : g.nu]
+        warn = g.batch.warning
+        warn[:, _BAD_WARNINGS, 1] = 0
+        failed = np.zeros(0, dtype=np.int64)
+        try:
+            g.batch.step(local, nstep=g.frame_skip, stage=mujoco.mjtStage.mjSTAGE_POS)
+        except mj_batch.SimulationError as exc:
+            failed = np.asarray(exc.ids, dtype=np.int64)
+        bad = warn[local][:, _BAD_WARNINGS, 1].any(axis=1)
+        bad |= np.isin(local, failed)
+        if bad.any():
+            # MuJoCo reset these worlds; keep their pre-step state frozen instead.
+            self._bad[g.worlds[local[bad]]] = True
+            local = local[~bad]
+        self._pull(g, local)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self):
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown(wait=False)
 
 
 class MujocoWorld(_PaddedState, Simulator):
