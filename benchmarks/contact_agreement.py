@@ -115,13 +115,16 @@ def main(argv=None) -> int:
                   flush=True)
         results[tb] = {eb: _episodes(run, eb, args.robot, args.episodes, args.eval_seed)
                        for eb in BACKENDS}
+        # the steps trained (less than --steps when --minutes stopped the run)
+        rows = (run / "progress.csv").read_text().strip().splitlines()
+        results[tb]["trained_steps"] = int(float(rows[-1].split(",")[0])) if len(rows) > 1 else 0
         (run / "agreement.json").write_text(json.dumps(results[tb], indent=1) + "\n")
 
-    print(f"# Contact agreement: SAC Expert on {args.robot}, {args.steps} training steps "
+    print(f"# Contact agreement: SAC Expert on {args.robot}, budget {args.steps} training steps "
           f"({args.worlds} worlds), {args.episodes} deterministic episodes (seed "
           f"{args.eval_seed})\n")
-    print("| trained on | evaluated on | return (mean +- sd) | forward part | episode length | "
-          "random policy return | kept (other / own) |")
+    print("| trained on (steps reached) | evaluated on | return (mean +- sd) | forward part | "
+          "episode length | random policy return | kept (other / own) |")
     print("|---|---|---|---|---|---|---|")
     for tb, res in results.items():
         own = float(np.mean(res[tb]["trained"]["returns"]))
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
             t = res[eb]["trained"]
             r = np.asarray(t["returns"])
             kept = f"{np.mean(r) / own * 100:.0f} %" if eb != tb else "-"
-            print(f"| {tb} | {eb} | {np.mean(r):.1f} +- {np.std(r):.1f} | "
+            print(f"| {tb} ({res['trained_steps']}) | {eb} | {np.mean(r):.1f} +- {np.std(r):.1f} | "
                   f"{np.mean(t['forward']):.1f} | {np.mean(t['lengths']):.0f} | "
                   f"{np.mean(res[eb]['random']['returns']):.1f} | {kept} |")
     return 0
