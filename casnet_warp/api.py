@@ -123,12 +123,15 @@ class Progress:
         done: work done so far.
         total: work planned.
         metrics: the last logged metrics (train) or {} (eval).
+        sim_errors: robot name -> episodes whose simulation blew up so far (a blown-up episode
+            ends with the task's failure value, see ``FamilyVecEnv.failure_reward``).
     """
 
     phase: str
     done: int
     total: int
     metrics: dict = field(default_factory=dict)
+    sim_errors: dict = field(default_factory=dict)
 
 
 ProgressFn = Callable[[Progress], None]
@@ -377,7 +380,8 @@ def train(
 
             def callback(step: int, metrics: dict) -> bool:
                 if progress_fn is not None:
-                    progress_fn(Progress("train", int(step), total, dict(metrics)))
+                    progress_fn(Progress("train", int(step), total, dict(metrics),
+                                         sim_errors=dict(algo.sim_errors)))
                 limit = cfg.time_limit_s
                 return not (limit is not None and time.perf_counter() - t0 >= limit)
 
@@ -422,6 +426,9 @@ class RobotEval:
         dof: the robot's number of actuated joints.
         final_distances: (episodes,) distance of the fingertip to the goal (m) at the
             episode's end (goal tasks), else None: how close a policy came when it failed.
+        sim_errors: episodes whose simulation blew up; they are kept in ``returns``, scored
+            with the task's failure value (``FamilyVecEnv.failure_reward`` for every step left:
+            the reward's lower bound for reachers, 0 for manipulators, a fall for crawlers).
     """
 
     robot: str
@@ -433,6 +440,7 @@ class RobotEval:
     nearest_train: str | None = None
     dof: int = 0
     final_distances: np.ndarray | None = None
+    sim_errors: int = 0
 
     @property
     def mean(self) -> float:
@@ -621,10 +629,10 @@ def _run_episodes(
     progress_fn: ProgressFn | None,
     represent: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
-           np.ndarray | None]:
+           np.ndarray | None, np.ndarray]:
     """One episode per world. Returns returns (B,), successes (B,) or None, the
-    representation samples [(world ids (n,), rows (n, D))] and, for goal tasks, the final
-    distances to the goal (B,) (else None)."""
+    representation samples [(world ids (n,), rows (n, D))], for goal tasks the final
+    distances to the goal (B,) (else None), and which episodes blew up (B,) bool."""
     obs = env.reset(seed=seed)
     B = env.num_envs
     T = int(env.task.max_steps)
@@ -633,6 +641,8 @@ def _run_episodes(
     success = torch.zeros(B, dtype=torch.float64)
     final_dist = torch.zeros(B, dtype=torch.float64)
     has_success = False
+    blown = torch.zeros(B, dtype=torch.bool)
+    sim_errors: dict[str, int] = {}
     reps: list[tuple[np.ndarray, np.ndarray]] = []
     t = 0
     # inference_mode: no autograd bookkeeping at all (the env is this evaluation's own)
@@ -649,6 +659,12 @@ def _run_episodes(
             r = r.detach().cpu().double()
             ret += torch.where(done, torch.zeros((), dtype=torch.float64), r)
             ended = (term.cpu() | trunc.cpu()) & ~done
+            if "sim_error" in info:
+                new_bad = info["sim_error"].cpu().bool() & ended
+                for w in new_bad.nonzero().flatten().tolist():
+                    name = env.robot_names[w]
+                    sim_errors[name] = sim_errors.get(name, 0) + 1
+                blown |= new_bad
             if "is_success" in info:
                 has_success = True
                 s = info["is_success"].detach().cpu().double()
@@ -659,9 +675,9 @@ def _run_episodes(
             done |= ended
             t += 1
             if progress_fn is not None:
-                progress_fn(Progress(phase, t, T))
+                progress_fn(Progress(phase, t, T, sim_errors=dict(sim_errors)))
     return (ret.numpy(), (success.numpy() if has_success else None), reps,
-            (final_dist.numpy() if has_success else None))
+            (final_dist.numpy() if has_success else None), blown.numpy())
 
 
 def _results(
@@ -673,6 +689,7 @@ def _results(
     returns: np.ndarray,
     successes: np.ndarray | None,
     distances: np.ndarray | None = None,
+    blown: np.ndarray | None = None,
 ) -> EvalResults:
     from robots import registry
 
@@ -694,6 +711,7 @@ def _results(
                 nearest_train=near,
                 dof=int(robot.dof),
                 final_distances=None if distances is None else distances[sl].copy(),
+                sim_errors=0 if blown is None else int(blown[sl].sum()),
             )
         )
     return EvalResults(method, out, episodes, seed)
@@ -772,11 +790,11 @@ def evaluate(
                     return algo.represent(obs, robot_ids)["robot"]
 
             with _global_rng_preserved():
-                rets, succ, reps, dist = _run_episodes(env, act, seed, "eval", progress_fn,
-                                                       represent)
+                rets, succ, reps, dist, blown = _run_episodes(env, act, seed, "eval",
+                                                              progress_fn, represent)
         finally:
             env.close()
-    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist)
+    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist, blown)
     if reps:
         world_robot = [r.name for r, _ in targets for _ in range(episodes)]
         group = {r.name: _dov_group(r) for r, _ in targets}
@@ -838,10 +856,10 @@ def evaluate_random(
                     a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
                 return torch.from_numpy(a).to(torch.float32)
 
-            rets, succ, _, dist = _run_episodes(env, act, seed, "baseline", progress_fn)
+            rets, succ, _, dist, blown = _run_episodes(env, act, seed, "baseline", progress_fn)
         finally:
             env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist)
+    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist, blown)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -860,6 +878,7 @@ def _eval_entry(r: RobotEval) -> dict:
         e["group"] = r.group
     if r.dov_distance is not None:
         e["dov_distance"] = float(r.dov_distance)
+    e["sim_errors"] = int(r.sim_errors)
     return e
 
 
@@ -926,6 +945,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 dov_distance=e.get("dov_distance"),
                 dof=int(fam.get(name).dof) if name in fam else 0,
                 final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
+                sim_errors=int(e.get("sim_errors", 0)),
             )
         )
     return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)

@@ -78,6 +78,11 @@ NS = "urn:casnet-warp:urdf:1"
 EXT = f"{{{NS}}}"
 #: ``<limit velocity>`` written for every joint (rad/s); the model has no velocity limit.
 VELOCITY_LIMIT = 1000.0
+#: Armature (kg m^2, rotor inertia reflected through the gearbox) of a joint that the file does
+#: not give one (plain URDF cannot): URDF link inertias of small arms are tiny (1e-5 kg m^2), and
+#: without armature a geared motor or joint damping makes the explicit integrators diverge on the
+#: first step. 0.1 is the order of MuJoCo Menagerie's geared arm joints (Franka Panda, UR5e: 0.1).
+DEFAULT_ARMATURE = 0.1
 TRANSMISSION_TYPE = "transmission_interface/SimpleTransmission"
 HARDWARE_INTERFACE = "hardware_interface/EffortJointInterface"
 
@@ -868,7 +873,7 @@ class _UrdfReader:
         dyn = j.dynamics
         damping = float(dyn.damping) if dyn is not None and dyn.damping is not None else 0.0
         friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
-        armature = ext["joints"].get(j.name, {}).get("armature", 0.0)
+        armature = ext["joints"].get(j.name, {}).get("armature", DEFAULT_ARMATURE)
         return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
                      armature=float(armature))
 
@@ -971,10 +976,12 @@ def from_urdf(
     collision cylinder's end with the tip ``tip_offset`` beyond (or, without a cylinder, at the
     tip); ``<dynamics damping friction>`` are damping and frictionloss; inertia is the full
     tensor, rotated into the link frame when ``<inertial><origin rpy>`` is not zero. Without the
-    ``casnet`` extension (see the module docstring): armature 0; an actuator on every joint with
-    ``<limit effort>`` > 0, as ``gear = effort``, ``ctrlrange = (-1, 1)``, or, with a
-    ``<transmission>`` of reduction r, ``gear = r``, ``ctrlrange = +-effort / r``; options are
-    :data:`PLAIN_URDF_OPTIONS` (MuJoCo's defaults), the family ``"custom"``. Velocity limits are
+    ``casnet`` extension (see the module docstring): armature :data:`DEFAULT_ARMATURE` (0.1 kg
+    m^2; URDF has no armature, and without one small arms diverge on the first step); an
+    actuator on every joint with ``<limit effort>`` > 0, as ``gear = effort``,
+    ``ctrlrange = (-1, 1)``, or, with a ``<transmission>`` of reduction r, ``gear = r``,
+    ``ctrlrange = +-effort / r``; options are :data:`PLAIN_URDF_OPTIONS` (MuJoCo's defaults),
+    the family ``"custom"``. Velocity limits are
     not represented (the model has none) and are dropped; the tip frame's own orientation is
     dropped (the model's tip frame is its link's). Geometry is only read from ``<collision>``;
     no mesh or other referenced file is ever opened.

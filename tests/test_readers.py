@@ -25,7 +25,7 @@ from robots.model import (
     quat_to_mat,
     sphere_inertial,
 )
-from robots.urdf import from_urdf
+from robots.urdf import DEFAULT_ARMATURE, from_urdf
 from robots.xmlsafe import RobotFileError
 
 DATA = Path(__file__).parent / "data"
@@ -247,7 +247,7 @@ def test_hand_written_urdf_arm_structure_and_numbers():
     np.testing.assert_allclose(limb.links[2].joint.range, (-2.5, 0.3))
     assert [lk.joint.damping for lk in limb.links] == [2.0, 3.0, 1.5, 0.0, 0.1]
     assert [lk.joint.frictionloss for lk in limb.links] == [0.5, 0.0, 0.2, 0.0, 0.0]
-    assert all(lk.joint.armature == 0.0 for lk in limb.links)
+    assert all(lk.joint.armature == DEFAULT_ARMATURE for lk in limb.links)  # not in URDF
     acts = [(lk.actuator.gear, lk.actuator.ctrlrange) if lk.actuator else None
             for lk in limb.links]
     assert acts == [
@@ -295,6 +295,8 @@ def test_hand_written_urdf_arm_kinematics_and_dynamics_match_the_file():
         np.testing.assert_allclose(ours["tool_tip"][0], ref["tool_tip"][:3, 3], atol=1e-6)
     # Dynamics against MuJoCo's own URDF import of the original file (no actuators there).
     original = mujoco.MjModel.from_xml_string(text)
+    # URDF cannot say armature; ours is the documented default, MuJoCo's import has none.
+    original.dof_armature[:] = DEFAULT_ARMATURE
     rewritten = mujoco.MjModel.from_xml_string(to_mjcf(robot))
     assert_same_dynamics(original, rewritten, robot, rng, with_ctrl=False)
 
@@ -317,6 +319,7 @@ def test_hand_written_urdf_legged_structure_kinematics_and_dynamics():
     original = mujoco.MjModel.from_xml_string((DATA / "legged.urdf").read_text())
     assert original.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
     assert_fk_matches_mujoco(robot, original, rng)
+    original.dof_armature[6:] = DEFAULT_ARMATURE  # hinges only; the free joint has none
     rewritten = mujoco.MjModel.from_xml_string(to_mjcf(robot))
     assert_same_dynamics(original, rewritten, robot, rng, with_ctrl=False)
 

@@ -665,6 +665,34 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, corrupted, or does not match what loads it."""
 
 
+#: ``learn`` stops with :class:`SimulationBlowUpError` once more than this fraction of the
+#: episodes ended so far blew up (and at least :data:`MIN_SIM_ERRORS` did): a learner must not
+#: go on training on, or learn to cause, simulations that diverge.
+MAX_SIM_ERROR_FRACTION = 0.01
+MIN_SIM_ERRORS = 10
+
+
+class SimulationBlowUpError(ValueError):
+    """Too many of a training run's episodes ended with the simulation blowing up.
+
+    Attributes:
+        counts: robot name -> blown-up episodes.
+    """
+
+    def __init__(self, counts: dict[str, int], episodes: int, step: int):
+        self.counts = dict(counts)
+        total = sum(self.counts.values())
+        who = ", ".join(f"{n}: {c}" for n, c in sorted(self.counts.items(),
+                                                       key=lambda kv: (-kv[1], kv[0])))
+        super().__init__(
+            f"training stopped at step {step}: the simulation blew up (non-finite or runaway "
+            f"state) in {total} of the {episodes} episodes ended so far ({who}); more than "
+            f"{MAX_SIM_ERROR_FRACTION:.0%} is refused. The robot file probably gives its joints "
+            "too little armature or damping for the timestep (docs/robots.md); the run "
+            "directory keeps its last checkpoint"
+        )
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers see either the old or the new file, never
     a partial one (temp file in the same folder, fsync, rename)."""
@@ -906,7 +934,9 @@ class Algorithm:
     over envs) reaches ``total_steps``: the count is absolute, so a resumed run given the same
     ``total_steps`` stops where the uninterrupted one would. Checkpoints are written every
     ``checkpoint_every`` iterations before the callback runs; ``callback(step, metrics)`` may
-    return False to stop.
+    return False to stop. Training episodes whose simulation blows up are counted per robot
+    (``sim_errors``); past :data:`MAX_SIM_ERROR_FRACTION` of the episodes ended ``learn`` raises
+    :class:`SimulationBlowUpError` naming the robots (before checkpointing that iteration).
 
     Device: networks, optimizer state, buffers, normaliser, episode statistics and the
     sampling generator live on ``device``. Observations from the env are moved there; actions
@@ -953,6 +983,9 @@ class Algorithm:
         #: as it is. Learners whose iteration is one phase (``split_threads = False``) run the
         #: whole iteration with it.
         self.update_threads: int | None = None
+        #: robot name -> training episodes whose simulation blew up (this process).
+        self.sim_errors: dict[str, int] = {}
+        self.episodes_ended = 0
         if env is not None:
             check_env(env, goal=self.goal_env)
             names, env_robot = robot_ids(env.robot_names)
@@ -1108,7 +1141,22 @@ class Algorithm:
         env = self._require_env()
         out = check_step(env, env.step(self._to_env(actions)), env.num_envs)
         obs, rew, term, trunc, info = out
+        self._count_sim_errors(env, term, trunc, info)
         return obs.to(self.device), *self._from_env((rew, term, trunc)), self._from_env(info)
+
+    def _count_sim_errors(self, env, term, trunc, info: dict) -> None:
+        self.episodes_ended += int((torch.as_tensor(term) | torch.as_tensor(trunc)).sum())
+        bad = info.get("sim_error")
+        if bad is None or not bool(torch.as_tensor(bad).any()):
+            return
+        for w in torch.as_tensor(bad).nonzero().flatten().tolist():
+            name = env.robot_names[w]
+            self.sim_errors[name] = self.sim_errors.get(name, 0) + 1
+
+    def _check_sim_errors(self) -> None:
+        n = sum(self.sim_errors.values())
+        if n >= MIN_SIM_ERRORS and n > MAX_SIM_ERROR_FRACTION * self.episodes_ended:
+            raise SimulationBlowUpError(self.sim_errors, self.episodes_ended, self.num_steps)
 
     def _robot_arg(self, robot: torch.Tensor | None, B: int) -> torch.Tensor | None:
         if robot is not None:
@@ -1132,6 +1180,7 @@ class Algorithm:
             else:
                 with update_threads(self.update_threads):
                     metrics = self._iteration()
+            self._check_sim_errors()
             self.iteration += 1
             metrics["time/num_steps"] = float(self.num_steps)
             metrics["time/iteration"] = float(self.iteration)

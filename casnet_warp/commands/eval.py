@@ -84,6 +84,9 @@ def results_table(results, random_results=None, best=None) -> str:
     goal = any(r.successes is not None for r in results.robots)
     if goal:
         header += ["success", "final dist. (m)"]
+    blown = any(r.sim_errors for r in results.robots)
+    if blown:
+        header.append("blown up")
     header.append("DOV dist.")
     rows = []
     for r in results.robots:
@@ -95,6 +98,8 @@ def results_table(results, random_results=None, best=None) -> str:
             succ = None if r.successes is None else float(r.successes.mean())
             dist = None if r.final_distances is None else float(r.final_distances.mean())
             row += [_fmt(succ, ".2f"), _fmt(dist, ".3f")]
+        if blown:
+            row.append(f"{r.sim_errors}/{len(r.returns)}" if r.sim_errors else "")
         row.append(_fmt(r.dov_distance, ".3f"))
         rows.append(row)
     right = set(range(2, len(header)))
@@ -162,6 +167,13 @@ def run(args: argparse.Namespace) -> int:
     if rnd is not None and reward_upper_bound(cfg) is not None:
         print(f"score = 100 (R - R_random) / (R_max - R_random), R_max = "
               f"{reward_upper_bound(cfg):g} (the reward's upper bound)")
+    blown = [r for r in res.robots if r.sim_errors]
+    if blown:
+        print("warning: the simulation blew up in " + ", ".join(
+            f"{r.sim_errors} of {len(r.returns)} episodes of {r.robot}" for r in blown)
+            + "; those episodes are scored with the task's failure value (every step left at "
+            "the reward's lower bound), not the policy's; check the robot's armature, damping "
+            "and timestep", file=sys.stderr)
     if not args.no_save:
         print(f"results merged into {args.run}/eval.json", file=sys.stderr)
-    return 0
+    return 1 if blown else 0

@@ -32,8 +32,28 @@ class ProgressBars:
         self.enabled = enabled
         self.file = file if file is not None else sys.stderr
         self.bars: dict[str, object] = {}
+        self._sim_errors: dict[str, dict] = {}
+
+    def _warn_sim_errors(self, p) -> None:
+        """One line naming the robots whose simulation blew up, whenever that count grows
+        (shown even without bars: a blown-up world must never pass unnoticed)."""
+        errs = dict(getattr(p, "sim_errors", None) or {})
+        if not errs or errs == self._sim_errors.get(p.phase):
+            return
+        self._sim_errors[p.phase] = errs
+        who = ", ".join(f"{n} ({c} episode{'s' if c != 1 else ''})"
+                        for n, c in sorted(errs.items()))
+        msg = (f"warning: {LABELS.get(p.phase, p.phase)}: the simulation blew up for {who}; "
+               "such episodes end with the task's failure value")
+        if self.enabled:
+            from tqdm import tqdm
+
+            tqdm.write(msg, file=self.file)
+        else:
+            print(msg, file=self.file)
 
     def __call__(self, p) -> None:
+        self._warn_sim_errors(p)
         if not self.enabled:
             return
         from tqdm import tqdm

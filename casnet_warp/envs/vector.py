@@ -158,7 +158,8 @@ class FamilyVecEnv:
     Attributes:
         num_envs, max_actuators, robot_names (per world), robots, world_robot (num_envs,),
         nu (num_envs,), builder (:class:`ObsBuilder`), kinematics (:class:`FamilyKinematics`),
-        task, sim, goal (num_envs, G), elapsed (num_envs,) steps into the episode.
+        task, sim, goal (num_envs, G), elapsed (num_envs,) steps into the episode,
+        failure_reward (num_envs,) the per-step reward a blown-up episode is scored with.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
@@ -231,6 +232,7 @@ class FamilyVecEnv:
         if isinstance(self.task, CrawlerTask):
             band = torch.tensor([healthy_band(r) for r in self.robots], dtype=torch.float64)
             self._z_lo, self._z_hi = band[self.world_robot, 0], band[self.world_robot, 1]
+        self.failure_reward = self._failure_rewards()
         self.goal_dim = self.task.goal_dim
         self.goal = torch.zeros(self.num_envs, self.goal_dim, dtype=dtype)
         self.elapsed = torch.zeros(self.num_envs, dtype=torch.long)
@@ -238,6 +240,23 @@ class FamilyVecEnv:
         self.rngs: list[np.random.Generator] | None = None
         self._last_obs: CascadeObs | None = None
         self._goal_kinematics: FamilyKinematics | None = None
+
+    def _failure_rewards(self) -> torch.Tensor:
+        """(num_envs,) float64 reward per remaining step of an episode whose simulation blew
+        up: the reward's lower bound where the task has one, so that a blow-up never scores
+        better than the worst the robot could do. Reacher: ``-2 R - ctrl_weight * mean(max
+        ctrl^2)`` (tip and goal both lie within the reach R = link lengths + tip offset of the
+        base); manipulator: 0 (no success); crawler: 0 (the episode ends as a fall does)."""
+        out = torch.zeros(len(self.robots), dtype=torch.float64)
+        if isinstance(self.task, ReacherTask):
+            for i, r in enumerate(self.robots):
+                reach = max(sum(lk.length for lk in limb.links) + limb.tip_offset
+                            for limb in r.limbs)
+                c2 = [max(lo * lo, hi * hi) for lk in r.links if lk.actuator is not None
+                      for lo, hi in [lk.actuator.ctrlrange]]
+                ctrl = sum(c2) / len(c2) if c2 else 0.0
+                out[i] = -2.0 * reach - self.task.ctrl_weight * ctrl
+        return out[self.world_robot]
 
     # --- seeding and resets --------------------------------------------------------------------
     def seed_worlds(self, seed: int) -> None:
@@ -347,7 +366,9 @@ class FamilyVecEnv:
             obs (CascadeObs), reward (num_envs,) float32, terminated (num_envs,) bool,
             truncated (num_envs,) bool, info dict of (num_envs, ...) tensors: the reward terms,
             ``episode_return``/``episode_length`` (valid where the episode ended),
-            ``sim_error`` (worlds the simulator froze: terminated), for goal tasks
+            ``sim_error`` (worlds whose simulation blew up: the simulator froze them; they are
+            terminated with :attr:`failure_reward` for every step they had left, robot names
+            in ``robot_names``), for goal tasks
             ``achieved_goal``/``desired_goal``/``is_success`` of this transition, and on
             steps where episodes end ``final_obs``/``_final_obs``.
         """
@@ -383,10 +404,15 @@ class FamilyVecEnv:
             terminated = torch.zeros(self.num_envs, dtype=torch.bool)
             info["achieved_goal"] = tip.to(self.dtype)
             info["desired_goal"] = self.goal.clone()
-            info["is_success"] = reward.to(self.dtype)
         else:
             raise TypeError(f"no step rule for task {type(self.task).__name__}")
-        reward = torch.where(bad, torch.zeros((), dtype=reward.dtype), reward)
+        # A blown-up world ends its episode with the failure reward for every step it had
+        # left (this one included): never a better return than the worst possible episode.
+        left = (self.task.max_steps - self.elapsed).clamp(min=1).to(torch.float64)
+        reward = torch.where(bad, (self.failure_reward * left).to(reward.dtype), reward)
+        if "achieved_goal" in info:
+            info["is_success"] = torch.where(bad, torch.zeros((), dtype=reward.dtype),
+                                             reward).to(self.dtype)
         terminated = terminated | bad
         self.elapsed += 1
         truncated = (self.elapsed >= self.task.max_steps) & ~terminated

@@ -1,0 +1,181 @@
+"""Bad input gets a clear error, never a traceback, a hang or a silent wrong answer (issue 14):
+blown-up simulations, hostile run directories, export targets that are not files, filesystem
+errors, hyperparameters out of range, robot values out of range, run metadata that disagrees
+with the checkpoint, and the ``eval`` command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from casnet_warp import cli
+from casnet_warp.api import evaluate, train
+from casnet_warp.config import TrainConfig
+from robots import registry
+from robots.io import load_robot, robot_to_string
+
+# 5 robots x 2 worlds x 20 steps = 200 env steps per PPO iteration; episodes of 20 steps.
+TINY = dict(
+    worlds_per_robot=2,
+    task={"max_steps": 20},
+    hparams={"n_steps": 20},
+    backend="mujoco",
+    total_steps=400,
+    eval_episodes=2,
+    eval_splits=(),
+    log_formats=("csv",),
+)
+
+
+def cli_run(capsys, *argv: str) -> tuple[int, str, str]:
+    rc = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    return train(TrainConfig(out=str(out), seed=3, **TINY))
+
+
+def no_armature(robot, name: str):
+    """``robot`` renamed, with armature 0 on every joint: the tiny capsule inertias (1e-5 kg m^2)
+    against gear 20 and damping 1 make RK4 at 0.01 s diverge on the first step."""
+    def strip(limb):
+        links = tuple(dataclasses.replace(lk, joint=dataclasses.replace(lk.joint, armature=0.0))
+                      for lk in limb.links)
+        return dataclasses.replace(limb, links=links)
+
+    return robot.replace(name=name, limbs=tuple(strip(lb) for lb in robot.limbs), split=None)
+
+
+def plain_urdf(robot, path: Path) -> Path:
+    """``robot`` written as URDF without the project's extension, as a vendor file would be."""
+    text = re.sub(r"<gazebo>.*?</gazebo>", "", robot_to_string(robot, "urdf"), flags=re.S)
+    assert "casnet" not in text
+    path.write_text(text)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# 1. a blown-up world is never a perfect score
+
+
+def reach(robot) -> float:
+    return max(sum(lk.length for lk in lb.links) + lb.tip_offset for lb in robot.limbs)
+
+
+def test_blown_up_reacher_world_gets_the_reward_lower_bound():
+    from casnet_warp.envs import FamilyVecEnv
+
+    good = registry.get("Reacher-v21")
+    bad = no_armature(good, "Broken-v21")
+    env = FamilyVecEnv([good, bad], 2, backend="mujoco", family="reacher",
+                       task={"max_steps": 20})
+    env.reset(seed=0)
+    g = torch.Generator().manual_seed(0)
+    rewards = []
+    a = torch.rand(env.num_envs, env.max_actuators, generator=g) * 2 - 1
+    _, r, term, trunc, info = env.step(a)
+    # Hand-derived bound: tip and goal lie within the reach R of the base, so the distance is
+    # at most 2R; the control cost is at most the mean of ctrlrange^2 = 1 (ctrl weight 1).
+    worst = -2.0 * reach(good) - 1.0
+    np.testing.assert_array_equal(info["sim_error"].numpy(), [False, False, True, True])
+    assert term[2:].all() and not term[:2].any()
+    np.testing.assert_allclose(r[2:].numpy(), 20 * worst, rtol=1e-6)
+    rewards.append(r[:2])
+    for _ in range(40):
+        a = torch.rand(env.num_envs, env.max_actuators, generator=g) * 2 - 1
+        _, r, _, _, info = env.step(a)
+        rewards.append(r[:2])
+    assert float(torch.cat(rewards).min()) >= worst  # it is a lower bound of the real reward
+
+
+def test_blown_up_manipulator_world_is_no_success():
+    from casnet_warp.envs import FamilyVecEnv
+
+    bad = no_armature(registry.get("Manipulator-v5-00"), "Broken-arm")
+    bad = bad.replace(limbs=tuple(
+        dataclasses.replace(lb, links=tuple(
+            dataclasses.replace(lk, actuator=dataclasses.replace(lk.actuator, gear=1e6))
+            for lk in lb.links)) for lb in bad.limbs))
+    env = FamilyVecEnv([bad], 2, backend="mujoco", family="manipulator",
+                       task={"max_steps": 10, "distance_threshold": 100.0})
+    env.reset(seed=0)
+    for _ in range(3):
+        _, r, term, _, info = env.step(torch.ones(env.num_envs, env.max_actuators))
+        if info["sim_error"].all():
+            break
+    assert info["sim_error"].all() and term.all()
+    # With a 100 m threshold the frozen state counts as reached: still no success, no reward.
+    assert float(r.abs().max()) == 0.0 and float(info["is_success"].max()) == 0.0
+
+
+def test_eval_names_blown_up_robot_and_counts_it(run_dir, tmp_path, capsys):
+    mjcf = tmp_path / "my_arm.xml"  # MJCF says armature="0" explicitly
+    mjcf.write_text(robot_to_string(no_armature(registry.get("Reacher-v21"), "my_arm"), "mjcf"))
+    rc, out, err = cli_run(capsys, "eval", str(run_dir), str(mjcf), "--episodes", "2",
+                           "--no-progress")
+    assert rc == 1
+    assert "my_arm" in err and "blew up" in err and "2 of 2 episodes" in err
+    assert "blown up" in out and "2/2" in out
+    doc = json.loads((run_dir / "eval.json").read_text())
+    (entry,) = [e for e in doc["robots"] if e["robot"] == "my_arm"]
+    assert entry["sim_errors"] == 2
+    worst = -2.0 * reach(registry.get("Reacher-v21")) - 1.0
+    assert max(entry["returns"]) <= 20 * worst * (1 - 1e-6)
+    res = evaluate(run_dir, ["Reacher-v21"], episodes=2)
+    assert res["Reacher-v21"].sim_errors == 0 and res["Reacher-v21"].mean > 20 * worst
+
+
+def test_training_refuses_to_go_on_past_blown_up_worlds():
+    from casnet_warp.algos.common import SimulationBlowUpError
+    from casnet_warp.algos.ppo import PPO, PPOConfig
+    from casnet_warp.envs import FamilyVecEnv
+
+    good = registry.get("Reacher-v10")
+    bad = no_armature(registry.get("Reacher-v21"), "Broken-v21")
+    env = FamilyVecEnv([good, bad], 2, backend="mujoco", family="reacher",
+                       task={"max_steps": 20})
+    algo = PPO(env, "casnet", None, PPOConfig(n_steps=20), seed=0)
+    with pytest.raises(SimulationBlowUpError, match="Broken-v21: 40") as info:
+        algo.learn(400)
+    assert "Reacher-v10" not in str(info.value)
+    assert algo.iteration == 0  # refused before the iteration counted (or was checkpointed)
+
+
+@pytest.mark.parametrize("name", ["Reacher-v21", "Reacher-v60", "Manipulator-v7-03"])
+@pytest.mark.parametrize("backend", ["mujoco", "warp"])
+def test_plain_urdf_arm_does_not_blow_up(name, backend, tmp_path):
+    from casnet_warp.envs import FamilyVecEnv
+
+    robot = load_robot(plain_urdf(registry.get(name), tmp_path / "arm.urdf"))
+    assert all(lk.joint.armature > 0 for lk in robot.links)
+    env = FamilyVecEnv([robot], 2, backend=backend, family=registry.get(name).family)
+    env.reset(seed=0)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(150):
+        a = torch.rand(env.num_envs, env.max_actuators, generator=g) * 2 - 1
+        _, _, _, _, info = env.step(a)
+        assert not info["sim_error"].any()
+
+
+def test_progress_bars_name_blown_up_robots():
+    import io
+
+    from casnet_warp.api import Progress
+    from casnet_warp.commands.train import ProgressBars
+
+    f = io.StringIO()
+    bars = ProgressBars(enabled=False, file=f)
+    bars(Progress("eval", 1, 10))
+    bars(Progress("eval", 2, 10, sim_errors={"my_arm": 3}))
+    bars(Progress("eval", 3, 10, sim_errors={"my_arm": 3}))
+    assert f.getvalue().count("my_arm (3 episodes)") == 1
