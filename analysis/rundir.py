@@ -64,6 +64,7 @@ training code does not need to know the layout.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -77,6 +78,7 @@ from safetensors import safe_open
 from safetensors.numpy import save_file
 
 from analysis.tables import RobotResult
+from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
 
 __all__ = [
     "CONFIG",
@@ -174,6 +176,18 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def _read_json(p: Path, what: str):
+    """A run directory's JSON file, read only if it is a regular file (no symlink, device or
+    FIFO) of at most MAX_JSON_BYTES."""
+    raw = read_regular(p, what, error=RunDirError, max_bytes=MAX_JSON_BYTES)
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RunDirError(f"{p} is not UTF-8 text: {exc}") from None
+    except RecursionError:
+        raise RunDirError(f"{p} is not valid JSON: nested too deeply") from None
+
+
 def read_progress_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read a training log into numeric columns.
 
@@ -182,11 +196,11 @@ def read_progress_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
         any non-numeric text are left out.
     """
     p = Path(path)
+    raw = read_regular(p, "training log", error=RunDirError)
     try:
-        with p.open(newline="") as f:
-            rows = list(csv.reader(f))
-    except OSError as exc:
-        raise RunDirError(f"cannot read training log {p}: {exc}") from exc
+        rows = list(csv.reader(io.StringIO(raw.decode("utf-8"), newline="")))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise RunDirError(f"cannot read training log {p}: {exc}") from None
     if not rows or not any(h.strip() for h in rows[0]):
         raise RunDirError(f"{p}: empty file or no header row")
     header = [h.strip() for h in rows[0]]
@@ -230,9 +244,7 @@ def read_eval_json(path: str | os.PathLike) -> EvalData:
     """Parse and validate eval.json (see the module docstring for the format)."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text())
-    except OSError as exc:
-        raise RunDirError(f"cannot read {p}: {exc}") from exc
+        doc = _read_json(p, "evaluation results")
     except json.JSONDecodeError as exc:
         raise RunDirError(f"{p} is not valid JSON: {exc}") from exc
     if not isinstance(doc, dict):
@@ -334,6 +346,8 @@ def write_eval_json(
 def read_representations(path: str | os.PathLike) -> RepresentationData:
     """Parse representations.safetensors (see the module docstring)."""
     p = Path(path)
+    if os.path.islink(p) or not os.path.isfile(p):
+        read_regular(p, "representations", error=RunDirError)  # raises, saying why
     try:
         with safe_open(str(p), framework="numpy") as f:
             keys = list(f.keys())
@@ -405,10 +419,10 @@ def load_run(path: str | os.PathLike) -> RunData:
     if not root.is_dir():
         raise RunDirError(f"run directory {root} does not exist or is not a directory")
     cfg_path = root / CONFIG
-    if not cfg_path.is_file():
+    if not os.path.lexists(cfg_path):
         raise RunDirError(f"{root} is not a run directory: {CONFIG} is missing")
     try:
-        config = json.loads(cfg_path.read_text())
+        config = _read_json(cfg_path, "run config")
     except json.JSONDecodeError as exc:
         raise RunDirError(f"{cfg_path} is not valid JSON: {exc}") from exc
     if not isinstance(config, dict):
@@ -417,11 +431,12 @@ def load_run(path: str | os.PathLike) -> RunData:
         if key in config and not isinstance(config[key], str):
             raise RunDirError(f"{cfg_path}: {key!r} must be a string")
     name = config.get("name") or root.resolve().name
-    progress = read_progress_csv(root / PROGRESS) if (root / PROGRESS).is_file() else None
-    ev = read_eval_json(root / EVAL) if (root / EVAL).is_file() else None
-    reps = (
-        read_representations(root / REPRESENTATIONS) if (root / REPRESENTATIONS).is_file() else None
-    )
+    def there(name: str) -> bool:  # a symlink or FIFO there is refused by its reader
+        return os.path.lexists(root / name)
+
+    progress = read_progress_csv(root / PROGRESS) if there(PROGRESS) else None
+    ev = read_eval_json(root / EVAL) if there(EVAL) else None
+    reps = read_representations(root / REPRESENTATIONS) if there(REPRESENTATIONS) else None
     method = (ev.method if ev is not None and ev.method else None) or config.get("method") or name
     return RunData(
         path=root,

@@ -253,12 +253,23 @@ def _global_rng_preserved() -> Iterator[None]:
 
 def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The resolved TrainConfig saved in ``<run>/config.json``."""
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
     run = Path(run_dir)
     if not run.is_dir():
         raise FileNotFoundError(f"run directory {run} does not exist")
-    if not (run / "config.json").is_file():
+    path = run / "config.json"
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} is not a run directory: config.json is missing")
-    return TrainConfig.load(run / "config.json")
+    raw = read_regular(path, "run config", error=ConfigError, max_bytes=MAX_JSON_BYTES)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path} is not UTF-8 text: {exc}") from None
+    try:
+        return TrainConfig.from_json(text, ignore=RUN_EXTRA_KEYS)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
@@ -270,7 +281,7 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
     run = Path(run_dir)
     cfg = load_run_config(run)
     ckpt = run / CHECKPOINT_DIR
-    if not (ckpt / MANIFEST).is_file():
+    if not os.path.lexists(ckpt / MANIFEST):
         raise CheckpointError(
             f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
             "reach its first checkpoint"
@@ -339,7 +350,7 @@ def train(
     load_kw = _device_kwargs(algo_cls.load, cfg.device, f"{algo_cls.__name__}.load")
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
-    has_ckpt = (ckpt / MANIFEST).is_file()
+    has_ckpt = os.path.lexists(ckpt / MANIFEST)
     if not resume and (has_ckpt or (run_dir / "config.json").exists()):
         raise ValueError(
             f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
@@ -890,11 +901,12 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
     ``"ood"`` and ``"custom"`` robots carry no split (the contract knows only those two)."""
     path = Path(run_dir) / "eval.json"
     entries: list[dict] = []
-    if merge and path.is_file():
+    if merge and os.path.lexists(path):
         try:
-            old = json.loads(path.read_text())
+            old = _read_json(path, "evaluation results")
             entries = [e for e in old.get("robots", []) if isinstance(e, dict)]
-        except (json.JSONDecodeError, AttributeError):
+        except (json.JSONDecodeError, AttributeError, TypeError, UnicodeDecodeError,
+                RecursionError):
             entries = []
     new = {r.robot: _eval_entry(r) for r in results.robots}
     merged = [new.pop(e.get("robot")) if e.get("robot") in new else e for e in entries]
@@ -908,18 +920,40 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
 def read_eval(run_dir: str | os.PathLike) -> EvalResults:
     """``<run>/eval.json`` back as EvalResults, with labels and DOV groups re-derived from the
     run's config (registered robots of its family; other names are ``"custom"``)."""
-    from robots import registry
-
     run = Path(run_dir)
     cfg = load_run_config(run)
     path = run / "eval.json"
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
     try:
-        doc = json.loads(path.read_text())
+        doc = _read_json(path, "evaluation results")
         entries = doc["robots"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        if not isinstance(entries, list):
+            raise TypeError("'robots' is not a list")
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError,
+            RecursionError) as exc:
         raise ValueError(f"{path} is not a valid eval.json: {exc}") from None
+    try:
+        return _eval_results(doc, entries, cfg)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ValueError(f"{path} is not a valid eval.json: {exc!r}") from None
+
+
+def _read_json(path: Path, what: str) -> Any:
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
+    return json.loads(read_regular(path, what, max_bytes=MAX_JSON_BYTES).decode("utf-8"))
+
+
+def _count(v: Any) -> int:
+    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+        raise ValueError(f"sim_errors must be a non-negative integer, got {v!r}")
+    return v
+
+
+def _eval_results(doc: dict, entries: list, cfg: TrainConfig) -> EvalResults:
+    from robots import registry
+
     fam = registry.family(cfg.family)
     train = set(cfg.robots or ())
     out, episodes = [], 0
@@ -945,7 +979,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 dov_distance=e.get("dov_distance"),
                 dof=int(fam.get(name).dof) if name in fam else 0,
                 final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
-                sim_errors=int(e.get("sim_errors", 0)),
+                sim_errors=_count(e.get("sim_errors", 0)),
             )
         )
     return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)

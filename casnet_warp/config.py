@@ -283,6 +283,8 @@ class TrainConfig:
             d = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"config is not valid JSON: {exc}") from None
+        except RecursionError:
+            raise ConfigError("config is not valid JSON: nested too deeply") from None
         return cls.from_dict(d, ignore=ignore)
 
     def save(self, path: str | os.PathLike) -> Path:

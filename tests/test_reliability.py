@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +180,121 @@ def test_progress_bars_name_blown_up_robots():
     bars(Progress("eval", 2, 10, sim_errors={"my_arm": 3}))
     bars(Progress("eval", 3, 10, sim_errors={"my_arm": 3}))
     assert f.getvalue().count("my_arm (3 episodes)") == 1
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. a hostile run directory reads nothing outside itself and nothing but regular files
+
+
+def finishes(fn, seconds: float = 20.0):
+    """``fn()``'s exception (or None) if it finishes within ``seconds``; else the test fails
+    (a hang is a defect, not a pass)."""
+    import threading
+
+    box: dict = {}
+
+    def target():
+        try:
+            fn()
+        except Exception as exc:  # noqa: BLE001 - handed to the caller
+            box["exc"] = exc
+
+    t = threading.Thread(target=target, daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), f"still running after {seconds} s (hangs)"
+    return box.get("exc")
+
+
+def copy_run(run_dir: Path, tmp_path: Path, name: str = "copy") -> Path:
+    out = tmp_path / name
+    shutil.copytree(run_dir, out)
+    return out
+
+
+def edit_manifest(run: Path, fn) -> Path:
+    mpath = run / "checkpoint" / "checkpoint.json"
+    doc = json.loads(mpath.read_text())
+    fn(doc)
+    mpath.write_text(json.dumps(doc))
+    return mpath
+
+
+@pytest.mark.parametrize("target", ["/dev/zero", "/etc/passwd", "../config.json",
+                                    "sub/model.safetensors", "fifo", "link"])
+def test_manifest_cannot_name_files_outside_or_special(run_dir, tmp_path, target):
+    import os
+
+    from casnet_warp.algos.common import CheckpointError
+
+    run = copy_run(run_dir, tmp_path)
+    ck = run / "checkpoint"
+    model = next(ck.glob("model-*.safetensors"))
+    if target == "fifo":
+        os.mkfifo(ck / "fifo.safetensors")
+        target = "fifo.safetensors"
+    elif target == "link":
+        (ck / "link.safetensors").symlink_to(model)
+        target = "link.safetensors"
+    edit_manifest(run, lambda d: d["files"].update(model=target))
+    exc = finishes(lambda: evaluate(run, ["Reacher-v21"], episodes=1))
+    if exc is None and target == "fifo.safetensors":
+        os.open(ck / target, os.O_WRONLY | os.O_NONBLOCK)
+    assert isinstance(exc, CheckpointError), repr(exc)
+    assert target.split("/")[-1] in str(exc) or target in str(exc)
+    assert re.search(r"not a plain file name|symbolic link|FIFO|not a regular", str(exc))
+
+
+@pytest.mark.parametrize("what", ["config.json", "checkpoint/checkpoint.json", "eval.json"])
+@pytest.mark.parametrize("kind", ["symlink", "fifo", "device"])
+def test_run_files_must_be_regular_files(run_dir, tmp_path, what, kind):
+    import os
+
+    from analysis.rundir import load_run
+    from casnet_warp.api import read_eval
+
+    run = copy_run(run_dir, tmp_path)
+    if what == "eval.json":
+        evaluate(run, ["Reacher-v21"], episodes=1, save=True)
+    p = run / what
+    p.unlink()
+    if kind == "symlink":
+        secret = tmp_path / "secret.json"
+        secret.write_text(json.dumps({"format": "x"}))
+        p.symlink_to(secret)
+    elif kind == "fifo":
+        os.mkfifo(p)
+    else:
+        p.symlink_to("/dev/zero")
+    reader = {"config.json": lambda: evaluate(run, ["Reacher-v21"], episodes=1),
+              "checkpoint/checkpoint.json": lambda: evaluate(run, ["Reacher-v21"], episodes=1),
+              "eval.json": lambda: read_eval(run)}[what]
+    for fn in (reader, lambda: load_run(run)):
+        if what == "checkpoint/checkpoint.json" and fn is not reader:
+            continue
+        exc = finishes(fn)
+        assert isinstance(exc, ValueError), repr(exc)
+        assert what.split("/")[-1] in str(exc)
+        assert re.search(r"symbolic link|FIFO|not a regular|a device", str(exc)), str(exc)
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda d: d.pop("counters"), "'counters' .* is missing"),
+        (lambda d: d["counters"].update(num_steps="12x"), "counters.num_steps must be a non-neg"),
+        (lambda d: d["counters"].update(iteration=-1), "counters.iteration must be a non-neg"),
+        (lambda d: d.pop("arch"), "lacks 'arch'"),
+        (lambda d: d["sha256"].update(model="zz"), "not a SHA-256"),
+    ],
+)
+def test_checkpoint_counter_errors_are_clear(run_dir, tmp_path, edit, needle):
+    from casnet_warp.algos.common import CheckpointError
+
+    run = copy_run(run_dir, tmp_path)
+    edit_manifest(run, edit)
+    with pytest.raises(CheckpointError, match=needle):
+        evaluate(run, ["Reacher-v21"], episodes=1)
+    cfg = TrainConfig.load(run).replace(out=str(run), total_steps=600)
+    with pytest.raises(CheckpointError, match=needle):
+        train(cfg, resume=True)

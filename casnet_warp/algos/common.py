@@ -50,6 +50,7 @@ import json
 import math
 import os
 import random
+import re
 import secrets
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -771,13 +772,19 @@ def load_checkpoint(
 ) -> tuple[dict, dict[str, dict[str, torch.Tensor]]]:
     """Read and verify a checkpoint. Returns (manifest, {part: tensors}); parts absent from
     the checkpoint are left out. Raises CheckpointError with the reason."""
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
     d = Path(directory)
     mpath = d / MANIFEST
-    if not mpath.exists():
+    if d.is_symlink():
+        raise CheckpointError(f"checkpoint folder {d} is a symbolic link: refused")
+    if not os.path.lexists(mpath):
         raise CheckpointError(f"{d} holds no checkpoint ({MANIFEST} not found)")
+    raw = read_regular(mpath, "checkpoint manifest", error=CheckpointError,
+                       max_bytes=MAX_JSON_BYTES)
     try:
-        manifest = json.loads(mpath.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        manifest = json.loads(raw.decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise CheckpointError(f"{mpath} is corrupted (not valid JSON: {exc})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{mpath} is not a casnet-warp checkpoint manifest")
@@ -786,16 +793,17 @@ def load_checkpoint(
             f"{mpath} has checkpoint format version {manifest.get('version')}; this casnet-warp "
             f"reads version {CHECKPOINT_VERSION}"
         )
+    _check_manifest(manifest, mpath)
     out = {}
     for part in parts:
-        fname = manifest.get("files", {}).get(part)
+        fname = manifest["files"].get(part)
         if fname is None:
             continue
         p = d / fname
-        if not p.exists():
+        if not os.path.lexists(p):
             raise CheckpointError(f"checkpoint {d} is incomplete: {fname} is missing")
-        data = p.read_bytes()
-        if _sha256(data) != manifest.get("sha256", {}).get(part):
+        data = read_regular(p, "checkpoint file", error=CheckpointError)
+        if _sha256(data) != manifest["sha256"].get(part):
             raise CheckpointError(
                 f"checkpoint file {p} is corrupted (SHA-256 does not match the manifest)"
             )
@@ -806,6 +814,34 @@ def load_checkpoint(
     if "model" in parts and "model" not in out:
         raise CheckpointError(f"checkpoint {d} lists no model file")
     return manifest, out
+
+
+def _check_manifest(manifest: dict, mpath: Path) -> None:
+    """The manifest's file table and counters are what ``save_checkpoint`` writes: plain file
+    names beside the manifest (never a path to another file), hex digests, non-negative
+    integer counters."""
+    from casnet_warp.safeio import check_plain_name
+
+    files, sums = manifest.get("files"), manifest.get("sha256")
+    if not isinstance(files, dict) or not isinstance(sums, dict):
+        raise CheckpointError(f"{mpath}: 'files' and 'sha256' must be objects")
+    for part, fname in files.items():
+        check_plain_name(fname, f"{mpath}: files.{part}", error=CheckpointError)
+        if not str(fname).endswith(".safetensors"):
+            raise CheckpointError(f"{mpath}: files.{part} {fname!r} is not a .safetensors file")
+        if not isinstance(sums.get(part), str) or not re.fullmatch(r"[0-9a-f]{64}", sums[part]):
+            raise CheckpointError(f"{mpath}: sha256.{part} is not a SHA-256 hex digest")
+    counters = manifest.get("counters")
+    if not isinstance(counters, dict):
+        raise CheckpointError(
+            f"{mpath}: 'counters' (the step and iteration counts) is missing or not an object"
+        )
+    for key in ("num_steps", "iteration"):
+        v = counters.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise CheckpointError(
+                f"{mpath}: counters.{key} must be a non-negative integer, got {v!r}"
+            )
 
 
 def module_tensors(module: nn.Module, prefix: str) -> dict[str, torch.Tensor]:
@@ -1270,7 +1306,14 @@ class Algorithm:
             cfg = config_from_json(cls.Config, manifest["config"])
             saved_spec = ObsSpec.from_dict(manifest["spec"])
             net_cfgs = manifest["networks"]
-        except (KeyError, TypeError, ValueError) as exc:
+            arch, seed = manifest["arch"], manifest["seed"]
+            if not isinstance(arch, str) or not isinstance(seed, int) or isinstance(seed, bool):
+                raise TypeError(f"arch {arch!r} must be a string and seed {seed!r} an integer")
+        except KeyError as exc:
+            raise CheckpointError(
+                f"checkpoint {directory} has a malformed manifest: it lacks {exc}"
+            ) from None
+        except (TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"checkpoint {directory} has a malformed manifest: {exc}"
             ) from None
@@ -1284,10 +1327,10 @@ class Algorithm:
                 )
         algo = cls(
             env,
-            manifest["arch"],
+            arch,
             manifest.get("net_kwargs"),
             cfg,
-            manifest["seed"],
+            seed,
             logger,
             device=dev,
             _spec=saved_spec,
