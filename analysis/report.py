@@ -473,9 +473,9 @@ class ReportPaths:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    from casnet_warp.safeio import atomic_write
+
+    atomic_write(path, text.encode("utf-8"), "report")
 
 
 def write_report(

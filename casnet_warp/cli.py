@@ -43,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"casnet-warp {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a folder that cannot be written: read-only, full, a file in the way
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"casnet-warp {args.command}: error: cannot write or read{where}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

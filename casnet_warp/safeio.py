@@ -7,6 +7,11 @@ blocking (a FIFO would hang a plain ``open``), refuses anything but a regular fi
 as ``/dev/zero`` read forever) and, for the JSON files, anything larger than
 :data:`MAX_JSON_BYTES`; :func:`check_plain_name` refuses file names with a folder part, so a
 manifest can only name files beside it.
+
+Writing: :func:`atomic_write` replaces a regular file (or creates one) through a temporary file
+beside it, removed again if anything fails; it refuses a target that is a symbolic link, a
+device, a FIFO or a directory rather than replace it (as root, replacing ``/dev/full`` would
+delete the device node).
 """
 
 from __future__ import annotations
@@ -15,9 +20,11 @@ import errno
 import os
 import re
 import stat
+import tempfile
 from pathlib import Path
 
-__all__ = ["MAX_JSON_BYTES", "check_plain_name", "read_regular"]
+__all__ = ["MAX_JSON_BYTES", "atomic_write", "check_output_target", "check_plain_name",
+           "read_regular"]
 
 #: JSON files of a run directory (config, eval results, checkpoint manifest) larger than this
 #: are refused: ours are a few kB to a few MB.
@@ -82,3 +89,55 @@ def check_plain_name(name: object, what: str, *, error: type[Exception] = ValueE
     if not isinstance(name, str) or not _PLAIN_NAME.fullmatch(name) or name in (".", ".."):
         raise error(f"{what} {name!r} is not a plain file name beside it: refused")
     return name
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def check_output_target(path: str | os.PathLike, what: str = "output") -> Path:
+    """``path`` if it is absent or a regular file; else ValueError saying what it is."""
+    p = Path(path)
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return p
+    except OSError as exc:
+        raise ValueError(f"cannot write {what} {p}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{what} {p} is {_kind(st.st_mode)}, not a regular file: refused "
+                         "(it would be replaced); give the path of a file to write")
+    return p
+
+
+def atomic_write(path: str | os.PathLike, data: bytes, what: str = "output") -> Path:
+    """Write ``data`` to ``path`` atomically (readers see the old or the new file), creating
+    its folder; refuses a target that is not a regular file (:func:`check_output_target`).
+
+    Raises:
+        ValueError: the target is a symlink, device, FIFO or directory.
+        OSError: the folder cannot be made or written (read-only, full, a file in the way);
+            no temporary file is left behind.
+    """
+    p = check_output_target(path, what)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        raise
+    return p

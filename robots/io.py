@@ -25,6 +25,9 @@ form, within a tolerance:
 from __future__ import annotations
 
 import json
+import os
+import stat
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -95,16 +98,43 @@ def robot_to_string(robot: Robot, format: str) -> str:
 def save_robot(robot: Robot, path: str | Path, format: str | None = None) -> Path:
     """Write ``robot`` to ``path`` as MJCF or URDF (``format`` defaults to the suffix's).
 
-    The file is written atomically (a temporary file beside it, then renamed).
+    The file is written atomically (a temporary file beside it, then renamed; removed again
+    if writing fails). A target that exists and is not a regular file (a symbolic link, a
+    device such as ``/dev/full``, a FIFO, a directory) is refused with a ValueError.
     """
     path = Path(path)
     fmt = format_of(path) if format is None else format
     text = robot_to_string(robot, fmt)
+    _check_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        raise
     return path
+
+
+def _check_target(path: Path) -> None:
+    """Refuse to replace anything but a regular file: as root, replacing ``/dev/full`` would
+    delete the device node; a symbolic link would be replaced, not followed."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if stat.S_ISREG(st.st_mode):
+        return
+    kind = ("a symbolic link" if stat.S_ISLNK(st.st_mode) else
+            "a directory" if stat.S_ISDIR(st.st_mode) else
+            "a FIFO" if stat.S_ISFIFO(st.st_mode) else
+            "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
+            "not a regular file")
+    raise ValueError(f"output {path} is {kind}, not a regular file: refused (it would be "
+                     "replaced); give the path of a file to write")
 
 
 # --- comparison --------------------------------------------------------------------------------

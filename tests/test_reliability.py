@@ -298,3 +298,76 @@ def test_checkpoint_counter_errors_are_clear(run_dir, tmp_path, edit, needle):
     cfg = TrainConfig.load(run).replace(out=str(run), total_steps=600)
     with pytest.raises(CheckpointError, match=needle):
         train(cfg, resume=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. export writes files, it never replaces a device, FIFO, directory or symlink
+# 5. filesystem errors are messages, and leave no temporary file behind
+
+
+def special_targets(tmp_path: Path) -> dict[str, Path]:
+    import os
+    import stat
+
+    out = {}
+    os.mkfifo(tmp_path / "fifo.xml")
+    out["FIFO"] = tmp_path / "fifo.xml"
+    (tmp_path / "real.xml").write_text("keep me")
+    (tmp_path / "link.xml").symlink_to(tmp_path / "real.xml")
+    out["symbolic link"] = tmp_path / "link.xml"
+    (tmp_path / "dir.xml").mkdir()
+    out["directory"] = tmp_path / "dir.xml"
+    try:  # a /dev/full of our own (char device 1, 7): needs root, as the report's case did
+        os.mknod(tmp_path / "full.xml", stat.S_IFCHR | 0o666, os.makedev(1, 7))
+        out["device"] = tmp_path / "full.xml"
+    except (PermissionError, OSError):
+        pass
+    return out
+
+
+def snapshot(p: Path):
+    import os
+
+    st = os.lstat(p)
+    return st.st_mode, st.st_ino, st.st_rdev
+
+
+def test_export_refuses_targets_that_are_not_files(tmp_path, capsys):
+    for kind, target in special_targets(tmp_path).items():
+        before = snapshot(target)
+        rc, _, err = cli_run(capsys, "robots", "export", "Reacher-v21", "--format", "mjcf",
+                             "-o", str(target))
+        assert rc == 2, kind
+        assert f"is a {kind}" in err, err
+        assert "Traceback" not in err
+        assert snapshot(target) == before, kind
+    assert (tmp_path / "real.xml").read_text() == "keep me"
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("argv", [
+    ["robots", "export", "Reacher-v21", "-o", "{f}/arm.xml"],
+    ["train", "--out", "{f}/run", "--steps", "200", "--worlds", "1", "--no-progress"],
+    ["report", "RUN", "-o", "{f}/report.html"],
+])
+def test_paths_under_a_file_are_errors_not_tracebacks(run_dir, tmp_path, capsys, argv):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    argv = [a.replace("{f}", str(f)).replace("RUN", str(run_dir)) for a in argv]
+    rc, _, err = cli_run(capsys, *argv)
+    assert rc == 2 and "Traceback" not in err
+    assert str(f) in err and ("Not a directory" in err or "File exists" in err), err
+
+
+def test_full_disk_during_export_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
+    import errno
+    import os
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    rc, _, err = cli_run(capsys, "robots", "export", "Reacher-v21", "-o",
+                         str(tmp_path / "arm.urdf"))
+    assert rc == 2 and "No space left on device" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
