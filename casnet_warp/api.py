@@ -286,9 +286,58 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
             f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
             "reach its first checkpoint"
         )
+    from casnet_warp.algos.common import load_checkpoint
+
+    manifest, _ = load_checkpoint(ckpt, parts=())
+    _check_config_matches_checkpoint(run, cfg, manifest)
     with _global_rng_preserved():
         cls = _algo_class(cfg.algo)
         return cls.load(ckpt, env=env, **_device_kwargs(cls.load, device, f"{cls.__name__}.load"))
+
+
+def _check_config_matches_checkpoint(run: Path, cfg: TrainConfig, manifest: dict) -> None:
+    """config.json describes the checkpoint beside it: the same algorithm, architecture, seed,
+    training robots and worlds, algorithm hyperparameters. An edited (or swapped) config.json
+    would otherwise relabel the weights (CASNET shown as "Expert") or change the training
+    robots that DOV distances are measured from."""
+    from collections import Counter
+
+    from casnet_warp.algos.common import CheckpointError
+
+    problems = []
+    if manifest.get("algo") != cfg.algo:
+        problems.append(f"algo: config.json says {cfg.algo!r}, the checkpoint was written by "
+                        f"{manifest.get('algo')!r}")
+    if manifest.get("arch") != cfg.policy:
+        problems.append(f"policy: config.json says {cfg.policy!r}, the checkpoint holds "
+                        f"{manifest.get('arch')!r} networks")
+    if manifest.get("seed") != cfg.seed:
+        problems.append(f"seed: config.json says {cfg.seed!r}, the checkpoint "
+                        f"{manifest.get('seed')!r}")
+    names = manifest.get("env_robot_names")
+    if isinstance(names, list) and names and cfg.robots is not None:
+        counts = Counter(str(n) for n in names)
+        want = {r: cfg.worlds_per_robot for r in cfg.robots}
+        if dict(counts) != want:
+            problems.append(
+                f"robots: config.json says {list(cfg.robots)} x {cfg.worlds_per_robot} worlds, "
+                f"the checkpoint was trained on {dict(counts)} (robot: worlds)")
+    saved = manifest.get("config")
+    if isinstance(saved, dict) and cfg.hparams:
+        diff = sorted(k for k in saved if k in cfg.hparams and
+                      _json_same(saved[k]) != _json_same(cfg.hparams[k]))
+        if diff:
+            problems.append("hparams: config.json and the checkpoint differ in " + ", ".join(
+                f"{k} ({cfg.hparams[k]!r} vs {saved[k]!r})" for k in diff))
+    if problems:
+        raise CheckpointError(
+            f"{run}/config.json does not describe the checkpoint beside it (edited, or from "
+            "another run): " + "; ".join(problems)
+        )
+
+
+def _json_same(v: Any) -> Any:
+    return json.loads(json.dumps(v, default=str))
 
 
 def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
@@ -351,18 +400,36 @@ def train(
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
     has_ckpt = os.path.lexists(ckpt / MANIFEST)
-    if not resume and (has_ckpt or (run_dir / "config.json").exists()):
+    if not resume and (has_ckpt or os.path.lexists(run_dir / "eval.json")):
         raise ValueError(
             f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
             "another output directory"
         )
+    manifest = None
     if resume and has_ckpt:
+        from casnet_warp.algos.common import load_checkpoint
+
         saved = load_run_config(run_dir)
         diff = _identity_diff(saved, cfg)
         if diff:
             raise ConfigError(
                 f"cannot resume {run_dir} with a different configuration: " + "; ".join(diff)
             )
+        manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
+        _check_config_matches_checkpoint(run_dir, saved, manifest)
+        done = manifest["counters"]["num_steps"]
+        if cfg.total_steps < done:
+            raise ConfigError(
+                f"total_steps: {run_dir} has already trained {done} env steps, so a budget of "
+                f"{cfg.total_steps} would end before where it is; give more than {done} to "
+                f"train on (or {done} to only finish it)"
+            )
+    elif not resume and os.path.lexists(run_dir / "config.json"):
+        # A run that stopped before its first checkpoint (a crash, a bad hyperparameter):
+        # nothing to keep, so it starts over instead of blocking the rerun.
+        for stale in ("progress.csv",):
+            if os.path.lexists(run_dir / stale):
+                os.unlink(run_dir / stale)
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_run_config(run_dir, cfg)
 
@@ -373,11 +440,8 @@ def train(
         logger = None
         try:
             resume_step = None
-            if resume and has_ckpt:
-                from casnet_warp.algos.common import load_checkpoint
-
-                manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
-                resume_step = int(manifest.get("counters", {}).get("num_steps", 0))
+            if manifest is not None:
+                resume_step = int(manifest["counters"]["num_steps"])
             logger = _logger(run_dir, cfg.log_formats, resume_step)
             if resume and has_ckpt:
                 algo = algo_cls.load(ckpt, env=env, logger=logger, **load_kw)

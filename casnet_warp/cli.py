@@ -28,7 +28,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # argparse ends a nargs="*" positional at the first option, so ``eval RUN --episodes 1
+        # ROBOT`` leaves ROBOT over; a subcommand that takes such a list names it here.
+        dest = getattr(args, "trailing_positionals", None)
+        if dest:
+            setattr(args, dest, [*getattr(args, dest), *(x for x in extra if x[:1] != "-")])
+            extra = [x for x in extra if x[:1] == "-"]
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -543,6 +543,47 @@ def _hparam_values(cls: type, overrides: dict) -> dict:
     return out
 
 
+# Ranges of the algorithms' hyperparameters by field name (the same name means the same thing
+# in every algorithm): (low, low inclusive, high, high inclusive); None: unbounded. A value
+# outside fails at once with this message, not minutes later as a ZeroDivisionError or NaNs.
+_POS_INT = (1, True, None, False)
+_NONNEG = (0, True, None, False)
+_POS = (0, False, None, False)
+_UNIT = (0, True, 1, True)
+_HPARAM_RANGES: dict[str, tuple] = {
+    **dict.fromkeys(
+        ("n_steps", "n_epochs", "n_minibatches", "buffer_size", "batch_size", "train_freq",
+         "gradient_steps", "steps_per_iteration", "episode_steps", "updates_per_episode",
+         "updates_per_world_episode", "target_update_every", "buffer_episodes",
+         "episodes_per_iteration", "critic_iterations", "critic_minibatches"), _POS_INT),
+    **dict.fromkeys(("learning_starts", "replay_k", "horizon", "vf_coef", "ent_coef", "alpha",
+                     "noise_eps", "action_l2"), _NONNEG),
+    **dict.fromkeys(("lr", "lr_actor", "lr_critic", "actor_lr", "critic_lr", "clip_range",
+                     "clip_range_vf", "max_grad_norm", "adam_eps", "obs_clip", "target_kl",
+                     "target_clip", "reward_scale"), _POS),
+    "gamma": (0, False, 1, True),
+    "tau": (0, False, 1, True),
+    "polyak": (0, True, 1, False),
+    **dict.fromkeys(("gae_lambda", "td_lambda", "random_eps", "target_critic_alpha"), _UNIT),
+}
+
+
+def _range_problem(name: str, v: Any) -> str | None:
+    rng = _HPARAM_RANGES.get(name)
+    if rng is None or isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    lo, lo_in, hi, hi_in = rng
+    ok = (lo is None or (v >= lo if lo_in else v > lo)) and (
+        hi is None or (v <= hi if hi_in else v < hi))
+    if ok:
+        return None
+    if hi is None:
+        want = f"{'>=' if lo_in else '>'} {lo}"
+    else:
+        want = f"in {'[' if lo_in else '('}{lo}, {hi}{']' if hi_in else ')'}"
+    return f"hparams.{name}: must be {want}, got {v!r}"
+
+
 def _hparam_problems(algo: str, hparams: dict) -> list[str]:
     cls = algo_config_class(algo)
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -556,7 +597,14 @@ def _hparam_problems(algo: str, hparams: dict) -> list[str]:
             )
             continue
         default = fields[k].default
-        if default is dataclasses.MISSING or default is None or v is None:
+        if v is None:
+            continue
+        if default is dataclasses.MISSING or default is None:
+            if k in _HPARAM_RANGES and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                        or not math.isfinite(v)):
+                errors.append(f"hparams.{k}: expected a number or null, got {v!r}")
+            elif _range_problem(k, v):
+                errors.append(_range_problem(k, v))
             continue
         if isinstance(default, bool):
             ok = isinstance(v, bool)
@@ -575,6 +623,10 @@ def _hparam_problems(algo: str, hparams: dict) -> list[str]:
                 f"hparams.{k}: expected {type(default).__name__} like the default "
                 f"{default!r}, got {v!r}"
             )
+            continue
+        err = _range_problem(k, v)
+        if err:
+            errors.append(err)
     return errors
 
 

@@ -17,7 +17,7 @@ import torch
 
 from casnet_warp import cli
 from casnet_warp.api import evaluate, train
-from casnet_warp.config import TrainConfig
+from casnet_warp.config import ConfigError, TrainConfig
 from robots import registry
 from robots.io import load_robot, robot_to_string
 
@@ -371,3 +371,93 @@ def test_full_disk_during_export_leaves_no_temporary_file(tmp_path, capsys, monk
                          str(tmp_path / "arm.urdf"))
     assert rc == 2 and "No space left on device" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------------------------
+# 11. options may come between RUN and the robot names
+
+
+def test_eval_options_between_run_and_robots(run_dir, capsys):
+    rc, out, err = cli_run(capsys, "eval", str(run_dir), "--episodes", "1", "Reacher-v21",
+                           "Reacher-v12", "--no-save", "--no-progress")
+    assert rc == 0, err
+    assert "Reacher-v21" in out and "Reacher-v12" in out and "1 episodes each" in out
+    with pytest.raises(SystemExit):
+        cli.main(["eval", str(run_dir), "--episodes", "1", "Reacher-v21", "--bogus"])
+    assert "unrecognized arguments: --bogus" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------------
+# 6. hyperparameters are range-checked before anything runs; a crashed start does not block
+
+
+@pytest.mark.parametrize(("family", "setting", "needle"), [
+    ("reacher", "n_steps=0", "hparams.n_steps: must be >= 1, got 0"),
+    ("reacher", "n_minibatches=0", "hparams.n_minibatches: must be >= 1, got 0"),
+    ("reacher", "gamma=5", "hparams.gamma: must be in (0, 1], got 5"),
+    ("reacher", "lr=-0.1", "hparams.lr: must be > 0, got -0.1"),
+    ("reacher", "target_kl=0", "hparams.target_kl: must be > 0, got 0"),
+    ("crawler", "batch_size=0", "hparams.batch_size: must be >= 1, got 0"),
+    ("crawler", "tau=2", "hparams.tau: must be in (0, 1], got 2"),
+    ("manipulator", "polyak=1", "hparams.polyak: must be in [0, 1), got 1"),
+])
+def test_hyperparameters_out_of_range_are_refused_at_once(tmp_path, capsys, family, setting,
+                                                          needle):
+    import time
+
+    out = tmp_path / "r"
+    t0 = time.perf_counter()
+    rc, _, err = cli_run(capsys, "train", "--family", family, "--set", setting, "--out",
+                         str(out), "--steps", "200", "--no-progress")
+    assert rc == 2 and needle in err and "Traceback" not in err, err
+    assert time.perf_counter() - t0 < 10 and not out.exists()
+
+
+def test_run_that_stopped_before_its_first_checkpoint_can_be_rerun(run_dir, tmp_path):
+    crashed = tmp_path / "crashed"
+    crashed.mkdir()
+    shutil.copy(run_dir / "config.json", crashed / "config.json")
+    (crashed / "progress.csv").write_text("step,time/steps\n200,200\n")
+    cfg = TrainConfig.load(run_dir).replace(out=str(crashed), total_steps=200)
+    train(cfg)
+    assert (crashed / "checkpoint" / "checkpoint.json").is_file()
+    assert (crashed / "progress.csv").read_text().count("\n200,") <= 1
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(cfg)  # now it does hold one
+
+
+# ----------------------------------------------------------------------------------------------
+# 10. run metadata agrees with the checkpoint; a resume cannot shrink the budget
+
+
+@pytest.mark.parametrize(("key", "value", "needle"), [
+    ("policy", "expert", "policy: config.json says 'expert', the checkpoint holds 'casnet'"),
+    ("seed", 9, "seed: config.json says 9, the checkpoint 3"),
+    ("robots", ["Reacher-v10", "Reacher-v21", "Reacher-v30", "Reacher-v40", "Reacher-v50"],
+     "robots: config.json says"),
+    ("worlds_per_robot", 4, "robots: config.json says"),
+    ("hparams", {"n_steps": 40}, "n_steps (40 vs 20)"),
+])
+def test_edited_config_json_cannot_relabel_the_checkpoint(run_dir, tmp_path, key, value,
+                                                         needle):
+    from casnet_warp.algos.common import CheckpointError
+
+    run = copy_run(run_dir, tmp_path)
+    doc = json.loads((run / "config.json").read_text())
+    doc[key] = {**doc[key], **value} if isinstance(value, dict) else value
+    doc["out"] = str(run)
+    (run / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match=re.escape(needle)):
+        evaluate(run, ["Reacher-v21"], episodes=1)
+
+
+def test_resume_cannot_shrink_the_budget(run_dir, tmp_path):
+    run = copy_run(run_dir, tmp_path)
+    doc = json.loads((run / "config.json").read_text())
+    doc["out"] = str(run)
+    (run / "config.json").write_text(json.dumps(doc))
+    before = (run / "config.json").read_text()
+    cfg = TrainConfig.load(run).replace(total_steps=200)
+    with pytest.raises(ConfigError, match="has already trained 400 env steps"):
+        train(cfg, resume=True)
+    assert (run / "config.json").read_text() == before

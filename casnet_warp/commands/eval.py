@@ -4,6 +4,7 @@
                          [--random] [--no-save] [--stochastic]
     casnet-warp eval RUN Reacher-v21 my_arm.xml          # robots may also follow RUN
     casnet-warp eval RUN --robots ur5.urdf panda.urdf --fix-joint panda_finger_joint1 ...
+    casnet-warp eval RUN --episodes 1 Reacher-v21        # ... before or after the options
 
 Robots: a split of the run's family (``train``, ``test``, ``ood``), registered names, or paths
 to a user's MJCF/URDF robot file (read with ``robots.io.load_robot``); default: ``test``. The
@@ -15,6 +16,10 @@ Robot files are read here with the reader options (``--inertia-from-geometry``,
 ``--fix-joint``, ``--floating``, as for ``robots show``). A robot that cannot be placed in the
 run's family's DOV space (e.g. a legged robot for a manipulator run) gets no DOV distance and a
 line that says why.
+
+Episodes whose simulation blew up are scored with the task's failure value, counted in the
+table's "blown up" column and in eval.json (``sim_errors``), and named in a warning; the exit
+status is then 1.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="sample actions instead of taking the mean")
     p.add_argument("--no-save", action="store_true", help="do not merge into RUN/eval.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, trailing_positionals="robots")  # robots after options too
     return p
 
 
