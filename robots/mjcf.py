@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -856,7 +857,12 @@ class _MjcfReader:
                 tags=tags,
             )
         except ValidationError as exc:
-            self.src.error(None, f"the file's values are outside the model's ranges: {exc}")
+            msg = f"the file's values are outside the model's ranges: {exc}"
+            for name in reversed(re.findall(r"\('([^']+)'\)", exc.field_path)):
+                for el in self.src.root.iter("body"):  # say which element holds the value
+                    if el.get("name") == name:
+                        self.src.error(el, msg)
+            self.src.error(None, msg)
             raise  # unreachable
 
     def joint_types(self, b: int) -> list[int]:

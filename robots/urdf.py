@@ -41,6 +41,7 @@ import dataclasses
 import io
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -352,6 +353,40 @@ class _UrdfReader:
             raise RobotFileError(self.path, message)
         raise RobotFileError(self.path, f"{describe(el)}: {message}", line=el.sourceline)
 
+    def _element_of(self, exc: Exception):
+        """The first element with an attribute holding the value yourdfpy's message quotes
+        (``could not convert string to float: '1,0'``), so the error can say where."""
+        if isinstance(exc, KeyError) and exc.args and isinstance(exc.args[0], str):
+            # a required attribute is missing: the first element of a kind that has it
+            # elsewhere (or a geometry primitive), without it
+            key = exc.args[0]
+            kinds = {el.tag for el in self.root.iter() if key in el.attrib}
+            kinds |= {"cylinder", "sphere", "box", "capsule", "mesh"}
+            for el in self.root.iter():
+                if el.tag in kinds and key not in el.attrib:
+                    return el
+            return None
+        m = re.search(r"'([^']*)'\s*$", str(exc))
+        if not m or not m.group(1).strip() or "NoneType" in str(exc):
+            # a required child is missing
+            need = {"collision": "geometry", "visual": "geometry", "inertial": "mass",
+                    "joint": "child", "transmission": "joint", "mimic": None}
+            for el in self.root.iter():
+                if not isinstance(el.tag, str):
+                    continue
+                if el.tag == "geometry" and len([c for c in el if isinstance(c.tag, str)]) != 1:
+                    return el
+                child = need.get(el.tag)
+                if child and el.find(child) is None and el.getparent() is not None and (
+                        el.tag != "joint" or el.getparent().tag == "robot"):
+                    return el
+            return None
+        bad = m.group(1)
+        for el in self.root.iter():
+            if isinstance(el.tag, str) and any(bad in v for v in el.attrib.values()):
+                return el
+        return None
+
     # --- XML-level checks ---------------------------------------------------------------
     def check_structure(self) -> None:
         if etree.QName(self.root).localname != "robot" or self.root.tag != "robot":
@@ -517,6 +552,11 @@ class _UrdfReader:
                 load_collision_meshes=False,
             )
         except Exception as exc:  # yourdfpy raises bare exceptions on bad content
+            el = self._element_of(exc)
+            if el is not None:
+                what = (f"attribute {exc.args[0]!r} is missing" if isinstance(exc, KeyError)
+                        else str(exc))
+                self.error(el, f"yourdfpy cannot read the URDF here: {what}")
             raise RobotFileError(self.path, f"yourdfpy cannot read the URDF: {exc}") from None
         self.links = {lk.name: lk for lk in model.robot.links}
         self.joints = {j.name: j for j in model.robot.joints}
@@ -603,8 +643,11 @@ class _UrdfReader:
                 tags=tags,
             )
         except ValidationError as exc:
-            raise RobotFileError(self.path, f"the file's values are outside the model's "
-                                            f"ranges: {exc}") from None
+            msg = f"the file's values are outside the model's ranges: {exc}"
+            for name in reversed(re.findall(r"\('([^']+)'\)", exc.field_path)):
+                if name in self.link_el:  # say which element holds the value
+                    self.error(self.link_el[name], msg)
+            raise RobotFileError(self.path, msg) from None
 
     # --- fixed joints -------------------------------------------------------------------
     def fuse(self, base_link: str) -> None:

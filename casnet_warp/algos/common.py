@@ -1296,6 +1296,22 @@ class Algorithm:
         Raises CheckpointError if the checkpoint is corrupted, was written by another
         algorithm, or does not fit ``env``; ValueError for a device that does not exist."""
         dev = resolve_device(device)
+        try:
+            return cls._load(directory, env, logger, dev)
+        except (CheckpointError, SimulationBlowUpError):
+            raise
+        except (TypeError, KeyError, IndexError, AttributeError, RuntimeError,
+                OverflowError, ValueError) as exc:
+            # A manifest that passed the checks above may still hold values of the wrong
+            # kind deep inside (optimizer groups, RNG states, network configs): a checkpoint
+            # error naming it, not a traceback from torch or random.
+            raise CheckpointError(
+                f"checkpoint {directory} cannot be loaded (malformed manifest or tensors): "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
+
+    @classmethod
+    def _load(cls, directory, env, logger, dev):
         manifest, parts = load_checkpoint(directory, ("model", "buffer"))
         if manifest.get("algo") != cls.algo_name:
             raise CheckpointError(
