@@ -67,28 +67,55 @@ def _line_of(data: bytes, offset: int) -> int:
     return data.count(b"\n", 0, offset) + 1
 
 
+_BOMS = (
+    (b"\x00\x00\xfe\xff", "utf-32-be"), (b"\xff\xfe\x00\x00", "utf-32-le"),
+    (b"\xef\xbb\xbf", "utf-8-sig"), (b"\xfe\xff", "utf-16-be"), (b"\xff\xfe", "utf-16-le"),
+)
+# The XML spec's (appendix F) detection without a byte order mark: how "<?" or "<" looks.
+_NO_BOM = (
+    (b"\x00\x00\x00<", "utf-32-be"), (b"<\x00\x00\x00", "utf-32-le"),
+    (b"\x00<\x00", "utf-16-be"), (b"<\x00", "utf-16-le"),
+)
+
+
+def _scan_text(data: bytes, path: str | Path) -> bytes:
+    """``data`` as UTF-8 for the entity/DTD checks. A UTF-16 or UTF-32 file hides
+    ``<!ENTITY`` from a byte pattern (every other byte is zero), so such files are decoded
+    first (byte order mark, or the XML spec's detection of ``<`` without one)."""
+    codec = next((c for mark, c in _BOMS + _NO_BOM if data.startswith(mark)), None)
+    if codec is None or codec == "utf-8-sig":
+        return data
+    try:
+        return data.decode(codec).encode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RobotFileError(path, f"the file looks like {codec.upper()} but is not valid "
+                                   f"{codec.upper()} text: {exc.reason} at byte {exc.start}"
+                             ) from None
+
+
 def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
     """Parse XML ``data`` (the content of ``path``, used in messages) safely; returns the root.
 
     Raises:
-        RobotFileError: entity declarations, an external DTD, or malformed XML (with line and
-            column).
+        RobotFileError: entity declarations (in any encoding), an external DTD, or malformed
+            XML (with line and column).
     """
-    m = _ENTITY_RE.search(data)
+    scan = _scan_text(data, path)
+    m = _ENTITY_RE.search(scan)
     if m:
         name = m.group(2).decode("utf-8", "replace")
         raise RobotFileError(
             path,
             f"the document declares an XML entity (<!ENTITY {name} ...>): entity declarations "
             "are refused in robot files (they can read other files or expand without bound)",
-            line=_line_of(data, m.start()),
+            line=_line_of(scan, m.start()),
         )
-    m = _DOCTYPE_EXTERNAL_RE.search(data)
+    m = _DOCTYPE_EXTERNAL_RE.search(scan)
     if m:
         raise RobotFileError(
             path,
             "the <!DOCTYPE> refers to an external DTD: external DTDs are refused in robot files",
-            line=_line_of(data, m.start()),
+            line=_line_of(scan, m.start()),
         )
     try:
         root = etree.fromstring(data, parser=_parser())
@@ -100,6 +127,16 @@ def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
         raise RobotFileError(path, f"malformed XML: {msg}", line=line, col=col) from None
     if root is None:
         raise RobotFileError(path, "empty XML document")
+    # Defence in depth for encodings the scan above cannot read (EBCDIC, ...): the parsed
+    # document type may declare no entity either.
+    dtd = root.getroottree().docinfo.internalDTD
+    if dtd is not None and any(True for _ in dtd.iterentities()):
+        name = next(iter(dtd.iterentities())).name
+        raise RobotFileError(
+            path,
+            f"the document declares an XML entity (<!ENTITY {name} ...>): entity declarations "
+            "are refused in robot files (they can read other files or expand without bound)",
+        )
     # Defence in depth: nothing may survive as an unresolved entity reference.
     for el in root.iter():
         if isinstance(el, etree._Entity):

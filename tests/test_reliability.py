@@ -461,3 +461,27 @@ def test_resume_cannot_shrink_the_budget(run_dir, tmp_path):
     with pytest.raises(ConfigError, match="has already trained 400 env steps"):
         train(cfg, resume=True)
     assert (run / "config.json").read_text() == before
+
+
+# ----------------------------------------------------------------------------------------------
+# 4. the entity pre-check reads UTF-16 and UTF-32 files too
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le", "utf-16-be", "utf-32",
+                                      "utf-32-be"])
+@pytest.mark.parametrize("fmt", ["mjcf", "urdf"])
+def test_entities_are_refused_in_every_encoding(encoding, fmt, tmp_path):
+    from robots.xmlsafe import RobotFileError
+
+    text = robot_to_string(registry.get("Reacher-v21"), fmt)
+    root = "<mujoco" if fmt == "mjcf" else "<robot"
+    text = text.replace(root, f'<!DOCTYPE r [<!ENTITY e "0.01">]>\n{root}', 1)
+    text = text.replace('"0.01"', '"&e;"', 2)  # used, as an attacker would
+    path = tmp_path / ("arm.xml" if fmt == "mjcf" else "arm.urdf")
+    path.write_bytes(text.encode(encoding))
+    with pytest.raises(RobotFileError, match=r"declares an XML entity \(<!ENTITY e") as info:
+        load_robot(path)
+    assert str(info.value).startswith(f"{path}:")
+    if encoding in ("utf-16", "utf-32"):  # with a byte order mark: without entity it reads
+        path.write_bytes(robot_to_string(registry.get("Reacher-v21"), fmt).encode(encoding))
+        assert load_robot(path).name == "Reacher-v21"
