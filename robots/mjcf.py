@@ -858,6 +858,12 @@ class _MjcfReader:
             )
         except ValidationError as exc:
             msg = f"the file's values are outside the model's ranges: {exc}"
+            if ".options." in exc.field_path:  # <option>, or the frame skip's <numeric>
+                key = exc.field_path.rsplit(".", 1)[-1]
+                for el in self.src.root.iter("numeric", "option"):
+                    if el.get("name") == CUSTOM_PREFIX + key or (
+                            el.tag == "option" and key in el.attrib):
+                        self.src.error(el, msg)
             for name in reversed(re.findall(r"\('([^']+)'\)", exc.field_path)):
                 for el in self.src.root.iter("body"):  # say which element holds the value
                     if el.get("name") == name:

@@ -360,6 +360,65 @@ class SimOptions:
         _check_vec(f"{path}.gravity", self.gravity, 3)
 
 
+#: Physical plausibility bounds of a robot's values (SI units). Values beyond them are
+#: refused: they are typing errors or hostile input, not robots, and make the simulation
+#: diverge at once (gear 1e30, mass 1e300), make an episode take forever (frame skip 1e9), or
+#: cannot be compiled by MuJoCo (a mass of 1e-300 is below its mjMINVAL = 1e-15).
+LIMITS: dict[str, tuple[float, float]] = {
+    "frame_skip": (1, 1000),
+    "mass": (1e-6, 1e5),            # kg, every link and the base
+    "inertia": (1e-14, 1e5),        # kg m^2, the diagonal of every inertia tensor
+    "length": (0.0, 100.0),         # m, link lengths, radii, tip offsets, positions
+    "density": (0.0, 1e5),          # kg/m^3 (osmium: 22,600)
+    "gear": (0.0, 1e4),             # N m per unit of control
+    "joint": (0.0, 1e4),            # damping, frictionloss, armature
+    "ctrl": (0.0, 1e6),             # |ctrlrange| bounds
+    "gravity": (0.0, 1e3),          # m/s^2, |gravity|
+}
+
+
+def _limit(path: str, value: float, kind: str) -> None:
+    lo, hi = LIMITS[kind]
+    if not lo <= abs(value) <= hi:
+        raise ValidationError(path, value, f"|value| in [{lo:g}, {hi:g}] (robots.model.LIMITS"
+                                           f"[{kind!r}])")
+
+
+def _check_limits(robot: Robot, path: str) -> None:
+    o = robot.options
+    _limit(f"{path}.options.frame_skip", o.frame_skip, "frame_skip")
+    _limit(f"{path}.options.gravity", math.sqrt(sum(g * g for g in o.gravity)), "gravity")
+    b = robot.base
+    for i, x in enumerate(b.pos):
+        _limit(f"{path}.base.pos[{i}]", x, "length")
+    _limit(f"{path}.base.radius", b.radius, "length")
+    for where, inertial in [(f"{path}.base.inertial", b.inertial)] + [
+            (f"{path}.limbs[{i}] ({lb.name!r}).links[{k}] ({lk.name!r}).inertial",
+             lk.mass_properties()) for i, lb in enumerate(robot.limbs)
+            for k, lk in enumerate(lb.links)]:
+        if inertial is None:
+            continue
+        _limit(f"{where}.mass", inertial.mass, "mass")
+        for j in range(3):
+            _limit(f"{where}.inertia[{j}]", inertial.inertia[j], "inertia")
+    for i, lb in enumerate(robot.limbs):
+        lp = f"{path}.limbs[{i}] ({lb.name!r})"
+        _limit(f"{lp}.tip_offset", lb.tip_offset, "length")
+        for j, x in enumerate(lb.base_pos):
+            _limit(f"{lp}.base_pos[{j}]", x, "length")
+        for k, lk in enumerate(lb.links):
+            p = f"{lp}.links[{k}] ({lk.name!r})"
+            _limit(f"{p}.length", lk.length, "length")
+            _limit(f"{p}.radius", lk.radius, "length")
+            _limit(f"{p}.density", lk.density, "density")
+            for key in ("damping", "frictionloss", "armature"):
+                _limit(f"{p}.joint.{key}", getattr(lk.joint, key), "joint")
+            if lk.actuator is not None:
+                _limit(f"{p}.actuator.gear", lk.actuator.gear, "gear")
+                for j in range(2):
+                    _limit(f"{p}.actuator.ctrlrange[{j}]", lk.actuator.ctrlrange[j], "ctrl")
+
+
 @dataclass(frozen=True)
 class Robot:
     """A complete robot: base, limbs and simulation options.
@@ -402,6 +461,7 @@ class Robot:
                 if n in names:
                     raise ValidationError(f"{path}: name", n, "names unique within the robot")
                 names.add(n)
+        _check_limits(self, path)
 
     # --- convenience -------------------------------------------------------------------
     @property

@@ -334,6 +334,13 @@ def _floats(text: str | None, n: int, what: str, fail) -> tuple[float, ...]:
     return vals
 
 
+def _float_or_none(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
 class _UrdfReader:
     def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool,
                  inertia_from_geometry: bool = False, fixed_joints: tuple[str, ...] = ()):
@@ -352,6 +359,20 @@ class _UrdfReader:
         if el is None:
             raise RobotFileError(self.path, message)
         raise RobotFileError(self.path, f"{describe(el)}: {message}", line=el.sourceline)
+
+    def check_geometry_values(self) -> None:
+        """Sizes of geometry primitives (collision and visual) are finite and not negative
+        (zero is left to the readers: a zero-length link may carry a zero-length cylinder)."""
+        keys = {"cylinder": ("radius", "length"), "sphere": ("radius",), "capsule":
+                ("radius", "length"), "box": ("size",)}
+        for el in self.root.iter(*keys):
+            for key in keys[el.tag]:
+                text = el.get(key)
+                if text is None:
+                    continue
+                vals = [_float_or_none(t) for t in text.split()]
+                if not vals or any(v is None or not (math.isfinite(v) and v >= 0) for v in vals):
+                    self.error(el, f"{key}={text!r}: sizes must be finite numbers >= 0")
 
     def _element_of(self, exc: Exception):
         """The first element with an attribute holding the value yourdfpy's message quotes
@@ -538,6 +559,7 @@ class _UrdfReader:
     # --- model --------------------------------------------------------------------------
     def read(self) -> Robot:
         self.check_structure()
+        self.check_geometry_values()
         ext = self.extension()
         trans = self.transmissions()
         clean = etree.fromstring(etree.tostring(self.root))

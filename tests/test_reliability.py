@@ -485,3 +485,35 @@ def test_entities_are_refused_in_every_encoding(encoding, fmt, tmp_path):
     if encoding in ("utf-16", "utf-32"):  # with a byte order mark: without entity it reads
         path.write_bytes(robot_to_string(registry.get("Reacher-v21"), fmt).encode(encoding))
         assert load_robot(path).name == "Reacher-v21"
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. robot values are bounded
+
+
+@pytest.mark.parametrize(("fmt", "old", "new", "needle"), [
+    ("mjcf", 'name="casnet_frame_skip" data="2"', 'name="casnet_frame_skip" data="1000000000"',
+     "frame_skip = 1000000000"),
+    ("mjcf", 'gear="20.0"', 'gear="1e30"', "actuator.gear = 1e+30"),
+    ("urdf", '<mass value="0.032463124087094536"/>', '<mass value="1e300"/>', "mass = 1e+300"),
+    ("urdf", '<mass value="0.032463124087094536"/>', '<mass value="1e-300"/>', "mass = 1e-300"),
+    ("urdf", 'length="0.09"', 'length="-0.09"', "length='-0.09': sizes must be finite"),
+])
+def test_robot_values_out_of_bounds_are_refused(fmt, old, new, needle, tmp_path):
+    from robots.xmlsafe import RobotFileError
+
+    text = robot_to_string(registry.get("Reacher-v21"), fmt)
+    assert old in text
+    path = tmp_path / ("arm.xml" if fmt == "mjcf" else "arm.urdf")
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(RobotFileError, match=re.escape(needle)) as info:
+        load_robot(path)
+    assert info.value.line is not None  # names the element
+
+
+def test_robot_limits_keep_every_registered_robot():
+    from robots.model import LIMITS
+
+    assert LIMITS["frame_skip"][1] >= max(registry.get(n).options.frame_skip
+                                          for n in registry.names())
+    assert len(registry.names()) > 300  # all built, so all within the limits
