@@ -374,6 +374,7 @@ LIMITS: dict[str, tuple[float, float]] = {
     "joint": (0.0, 1e4),            # damping, frictionloss, armature
     "ctrl": (0.0, 1e6),             # |ctrlrange| bounds
     "gravity": (0.0, 1e3),          # m/s^2, |gravity|
+    "links_per_limb": (1, 200),     # MJCF nests a limb's bodies; robot files nest <= 256 deep
 }
 
 
@@ -403,6 +404,7 @@ def _check_limits(robot: Robot, path: str) -> None:
             _limit(f"{where}.inertia[{j}]", inertial.inertia[j], "inertia")
     for i, lb in enumerate(robot.limbs):
         lp = f"{path}.limbs[{i}] ({lb.name!r})"
+        _limit(f"{lp}.links (count)", len(lb.links), "links_per_limb")
         _limit(f"{lp}.tip_offset", lb.tip_offset, "length")
         for j, x in enumerate(lb.base_pos):
             _limit(f"{lp}.base_pos[{j}]", x, "length")

@@ -25,6 +25,13 @@ from lxml import etree
 
 #: Robot files larger than this are refused (bytes).
 MAX_FILE_BYTES = 64 * 1024 * 1024
+#: Robot files with more XML elements than this are refused: the size cap alone does not
+#: bound the time to read one (1 M ``<site>`` elements fit in 47 MB, and MuJoCo's compiler
+#: took over 300 s and 2 GB on them). The paper's robots have under 200 elements.
+MAX_ELEMENTS = 100_000
+#: libxml2's nesting limit without ``huge_tree`` (which stays off: it also lifts the limits
+#: that stop expansion bombs).
+MAX_DEPTH = 256
 
 _ENTITY_RE = re.compile(rb"<!ENTITY\s+(%\s*)?([^\s>]*)")
 _DOCTYPE_EXTERNAL_RE = re.compile(rb"<!DOCTYPE\s+[^\s>\[]+\s+(SYSTEM|PUBLIC)\b")
@@ -124,6 +131,10 @@ def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
         msg = exc.msg or str(exc)
         # lxml appends ", line L, column C" to its messages; the prefix already says where.
         msg = re.sub(r",? line \d+, column \d+$", "", msg)
+        if "Excessive depth" in msg:  # lxml suggests XML_PARSE_HUGE, which no user can set
+            msg = (f"elements are nested deeper than {MAX_DEPTH} levels, the most a robot file "
+                   "may nest (a chain of that many bodies is not supported)")
+            raise RobotFileError(path, msg, line=line, col=col) from None
         raise RobotFileError(path, f"malformed XML: {msg}", line=line, col=col) from None
     if root is None:
         raise RobotFileError(path, "empty XML document")
@@ -138,7 +149,11 @@ def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
             "are refused in robot files (they can read other files or expand without bound)",
         )
     # Defence in depth: nothing may survive as an unresolved entity reference.
-    for el in root.iter():
+    for n, el in enumerate(root.iter(), start=1):
+        if n > MAX_ELEMENTS:
+            raise RobotFileError(
+                path, f"the file holds more than {MAX_ELEMENTS} XML elements, more than any "
+                "robot needs (refused: reading it would take minutes)", line=el.sourceline)
         if isinstance(el, etree._Entity):
             raise RobotFileError(
                 path, f"unresolved XML entity reference {el.text}", line=el.sourceline
@@ -195,5 +210,5 @@ def describe(el: etree._Element) -> str:
     return f"<{tag} name={name!r}>" if name else f"<{tag}>"
 
 
-__all__ = ["MAX_FILE_BYTES", "RobotFileError", "describe", "parse_bytes", "read_xml",
-           "resolve_inside"]
+__all__ = ["MAX_DEPTH", "MAX_ELEMENTS", "MAX_FILE_BYTES", "RobotFileError", "describe",
+           "parse_bytes", "read_xml", "resolve_inside"]

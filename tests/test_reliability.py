@@ -517,3 +517,49 @@ def test_robot_limits_keep_every_registered_robot():
     assert LIMITS["frame_skip"][1] >= max(registry.get(n).options.frame_skip
                                           for n in registry.names())
     assert len(registry.names()) > 300  # all built, so all within the limits
+
+
+# ----------------------------------------------------------------------------------------------
+# 8. a bound on elements bounds the time; 9. what to_mjcf writes, the reader reads
+
+
+def long_chain(n: int):
+    base = registry.get("Reacher-v21")
+    lk = base.links[0]
+    links = tuple(dataclasses.replace(lk, name=f"l{i}", length=0.01) for i in range(n))
+    limb = dataclasses.replace(base.limbs[0], links=links)
+    return base.replace(name=f"chain{n}", limbs=(limb,), split=None)
+
+
+def test_many_elements_are_refused_quickly(tmp_path):
+    import time
+
+    from robots.xmlsafe import MAX_ELEMENTS, RobotFileError
+
+    text = robot_to_string(registry.get("Reacher-v21"), "mjcf")
+    sites = "".join(f'<site name="s{i}" pos="0 0 0"/>' for i in range(MAX_ELEMENTS + 10))
+    text = text.replace("<worldbody>", "<worldbody>" + sites, 1)
+    path = tmp_path / "sites.xml"
+    path.write_text(text)
+    t0 = time.perf_counter()
+    with pytest.raises(RobotFileError, match=f"more than {MAX_ELEMENTS} XML elements"):
+        load_robot(path)
+    assert time.perf_counter() - t0 < 10
+
+
+def test_longest_chain_the_model_allows_round_trips_and_deeper_files_are_clear(tmp_path):
+    from robots.model import LIMITS, ValidationError
+    from robots.xmlsafe import MAX_DEPTH, RobotFileError
+
+    n = int(LIMITS["links_per_limb"][1])
+    assert n + 8 <= MAX_DEPTH  # mujoco > worldbody > base > n bodies > geom/site
+    path = tmp_path / "chain.xml"
+    path.write_text(robot_to_string(long_chain(n), "mjcf"))
+    assert len(load_robot(path).links) == n
+    with pytest.raises(ValidationError, match=r"links \(count\) = 201"):
+        long_chain(n + 1)
+    deep = "<mujoco><worldbody>" + "<body>" * 300 + "</body>" * 300 + "</worldbody></mujoco>"
+    path.write_text(deep)
+    with pytest.raises(RobotFileError, match=f"nested deeper than {MAX_DEPTH} levels") as info:
+        load_robot(path)
+    assert "XML_PARSE_HUGE" not in str(info.value)
