@@ -95,9 +95,10 @@ def _scan_text(data: bytes, path: str | Path) -> bytes:
     try:
         return data.decode(codec).encode("utf-8")
     except UnicodeDecodeError as exc:
+        line = data[: exc.start].decode(codec, "replace").count("\n") + 1
         raise RobotFileError(path, f"the file looks like {codec.upper()} but is not valid "
-                                   f"{codec.upper()} text: {exc.reason} at byte {exc.start}"
-                             ) from None
+                                   f"{codec.upper()} text: {exc.reason} at byte {exc.start}",
+                             line=line) from None
 
 
 def parse_bytes(data: bytes, path: str | Path) -> etree._Element:

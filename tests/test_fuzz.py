@@ -114,6 +114,13 @@ def _cases(fmt: str) -> list[tuple[str, bytes]]:
 
 @pytest.mark.parametrize("fmt", ["mjcf", "urdf"])
 def test_mutated_robot_files_parse_or_fail_cleanly(fmt, tmp_path):
+    outcomes, slowest = fuzz_robot_files(fmt, tmp_path)
+    assert outcomes["error"] > CASES_PER_FORMAT // 4  # the mutations do break files
+    assert slowest < FILE_BOUND_S
+
+
+def fuzz_robot_files(fmt: str, tmp_path: Path) -> tuple[dict, float]:
+    """Run the robot-file cases of ``fmt``; returns the outcome counts and the slowest read."""
     suffix = {"mjcf": ".xml", "urdf": ".urdf"}[fmt]
     outcomes = {"robot": 0, "error": 0}
     slowest = 0.0
@@ -144,8 +151,7 @@ def test_mutated_robot_files_parse_or_fail_cleanly(fmt, tmp_path):
         slowest = max(slowest, dt)
         assert dt < FILE_BOUND_S, f"{name}: took {dt:.1f} s"
         path.unlink()
-    assert outcomes["error"] > CASES_PER_FORMAT // 4  # the mutations do break files
-    assert slowest < FILE_BOUND_S
+    return outcomes, slowest
 
 
 # ----------------------------------------------------------------------------------------------
@@ -243,3 +249,15 @@ def test_mutated_run_directories_load_or_fail_cleanly(tiny_run, tmp_path):
         assert time.perf_counter() - t0 < 10.0, f"case {k} ({which}) took too long"
         p.write_bytes(original)
     assert bad > RUN_CASES // 4
+
+
+if __name__ == "__main__":  # the figures quoted in docs/bad_input.md
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        for fmt in ("mjcf", "urdf"):
+            t0 = time.perf_counter()
+            counts, worst = fuzz_robot_files(fmt, Path(d))
+            print(f"{fmt}: {CASES_PER_FORMAT} mutated files, {counts['robot']} parsed, "
+                  f"{counts['error']} RobotFileError, slowest {worst:.2f} s, "
+                  f"all {time.perf_counter() - t0:.1f} s")
