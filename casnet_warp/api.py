@@ -304,14 +304,14 @@ def _check_config_matches_checkpoint(run: Path, cfg: TrainConfig, manifest: dict
 
     from casnet_warp.algos.common import CheckpointError
 
-    problems = []
-    if manifest.get("algo") != cfg.algo:
+    problems = []  # (a key the manifest lacks is reported by the loader)
+    if "algo" in manifest and manifest["algo"] != cfg.algo:
         problems.append(f"algo: config.json says {cfg.algo!r}, the checkpoint was written by "
                         f"{manifest.get('algo')!r}")
-    if manifest.get("arch") != cfg.policy:
+    if "arch" in manifest and manifest["arch"] != cfg.policy:
         problems.append(f"policy: config.json says {cfg.policy!r}, the checkpoint holds "
                         f"{manifest.get('arch')!r} networks")
-    if manifest.get("seed") != cfg.seed:
+    if "seed" in manifest and manifest["seed"] != cfg.seed:
         problems.append(f"seed: config.json says {cfg.seed!r}, the checkpoint "
                         f"{manifest.get('seed')!r}")
     names = manifest.get("env_robot_names")

@@ -105,7 +105,7 @@ def test_blown_up_manipulator_world_is_no_success():
     bad = no_armature(registry.get("Manipulator-v5-00"), "Broken-arm")
     bad = bad.replace(limbs=tuple(
         dataclasses.replace(lb, links=tuple(
-            dataclasses.replace(lk, actuator=dataclasses.replace(lk.actuator, gear=1e6))
+            dataclasses.replace(lk, actuator=dataclasses.replace(lk.actuator, gear=1e4))
             for lk in lb.links)) for lb in bad.limbs))
     env = FamilyVecEnv([bad], 2, backend="mujoco", family="manipulator",
                        task={"max_steps": 10, "distance_threshold": 100.0})
