@@ -129,6 +129,12 @@ def _trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
     jr = joint_ids(robot, ref)
     qa = [ref.jnt_qposadr[j] for j in jr]
     va = [ref.jnt_dofadr[j] for j in jr]
+    if path.suffix == ".urdf":
+        # URDF cannot say armature: ours is the documented default, MuJoCo's import has none.
+        from robots.urdf import DEFAULT_ARMATURE
+
+        ref.dof_armature[va] = DEFAULT_ARMATURE
+        mujoco.mj_setConst(ref, mujoco.MjData(ref))  # the compile-time constants that use it
     dr, do = mujoco.MjData(ref), mujoco.MjData(ours)
     rng = np.random.default_rng(0)
     q0 = random_configurations(robot, 1, seed=1)[0]
