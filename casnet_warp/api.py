@@ -123,12 +123,15 @@ class Progress:
         done: work done so far.
         total: work planned.
         metrics: the last logged metrics (train) or {} (eval).
+        sim_errors: robot name -> episodes whose simulation blew up so far (a blown-up episode
+            ends with the task's failure value, see ``FamilyVecEnv.failure_reward``).
     """
 
     phase: str
     done: int
     total: int
     metrics: dict = field(default_factory=dict)
+    sim_errors: dict = field(default_factory=dict)
 
 
 ProgressFn = Callable[[Progress], None]
@@ -250,12 +253,23 @@ def _global_rng_preserved() -> Iterator[None]:
 
 def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The resolved TrainConfig saved in ``<run>/config.json``."""
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
     run = Path(run_dir)
     if not run.is_dir():
         raise FileNotFoundError(f"run directory {run} does not exist")
-    if not (run / "config.json").is_file():
+    path = run / "config.json"
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} is not a run directory: config.json is missing")
-    return TrainConfig.load(run / "config.json")
+    raw = read_regular(path, "run config", error=ConfigError, max_bytes=MAX_JSON_BYTES)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path} is not UTF-8 text: {exc}") from None
+    try:
+        return TrainConfig.from_json(text, ignore=RUN_EXTRA_KEYS)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
@@ -267,14 +281,63 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
     run = Path(run_dir)
     cfg = load_run_config(run)
     ckpt = run / CHECKPOINT_DIR
-    if not (ckpt / MANIFEST).is_file():
+    if not os.path.lexists(ckpt / MANIFEST):
         raise CheckpointError(
             f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
             "reach its first checkpoint"
         )
+    from casnet_warp.algos.common import load_checkpoint
+
+    manifest, _ = load_checkpoint(ckpt, parts=())
+    _check_config_matches_checkpoint(run, cfg, manifest)
     with _global_rng_preserved():
         cls = _algo_class(cfg.algo)
         return cls.load(ckpt, env=env, **_device_kwargs(cls.load, device, f"{cls.__name__}.load"))
+
+
+def _check_config_matches_checkpoint(run: Path, cfg: TrainConfig, manifest: dict) -> None:
+    """config.json describes the checkpoint beside it: the same algorithm, architecture, seed,
+    training robots and worlds, algorithm hyperparameters. An edited (or swapped) config.json
+    would otherwise relabel the weights (CASNET shown as "Expert") or change the training
+    robots that DOV distances are measured from."""
+    from collections import Counter
+
+    from casnet_warp.algos.common import CheckpointError
+
+    problems = []  # (a key the manifest lacks is reported by the loader)
+    if "algo" in manifest and manifest["algo"] != cfg.algo:
+        problems.append(f"algo: config.json says {cfg.algo!r}, the checkpoint was written by "
+                        f"{manifest.get('algo')!r}")
+    if "arch" in manifest and manifest["arch"] != cfg.policy:
+        problems.append(f"policy: config.json says {cfg.policy!r}, the checkpoint holds "
+                        f"{manifest.get('arch')!r} networks")
+    if "seed" in manifest and manifest["seed"] != cfg.seed:
+        problems.append(f"seed: config.json says {cfg.seed!r}, the checkpoint "
+                        f"{manifest.get('seed')!r}")
+    names = manifest.get("env_robot_names")
+    if isinstance(names, list) and names and cfg.robots is not None:
+        counts = Counter(str(n) for n in names)
+        want = {r: cfg.worlds_per_robot for r in cfg.robots}
+        if dict(counts) != want:
+            problems.append(
+                f"robots: config.json says {list(cfg.robots)} x {cfg.worlds_per_robot} worlds, "
+                f"the checkpoint was trained on {dict(counts)} (robot: worlds)")
+    saved = manifest.get("config")
+    if isinstance(saved, dict) and cfg.hparams:
+        diff = sorted(k for k in saved if k in cfg.hparams and
+                      _json_same(saved[k]) != _json_same(cfg.hparams[k]))
+        if diff:
+            problems.append("hparams: config.json and the checkpoint differ in " + ", ".join(
+                f"{k} ({cfg.hparams[k]!r} vs {saved[k]!r})" for k in diff))
+    if problems:
+        raise CheckpointError(
+            f"{run}/config.json does not describe the checkpoint beside it (edited, or from "
+            "another run): " + "; ".join(problems)
+        )
+
+
+def _json_same(v: Any) -> Any:
+    return json.loads(json.dumps(v, default=str))
 
 
 def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
@@ -336,19 +399,37 @@ def train(
     load_kw = _device_kwargs(algo_cls.load, cfg.device, f"{algo_cls.__name__}.load")
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
-    has_ckpt = (ckpt / MANIFEST).is_file()
-    if not resume and (has_ckpt or (run_dir / "config.json").exists()):
+    has_ckpt = os.path.lexists(ckpt / MANIFEST)
+    if not resume and (has_ckpt or os.path.lexists(run_dir / "eval.json")):
         raise ValueError(
             f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
             "another output directory"
         )
+    manifest = None
     if resume and has_ckpt:
+        from casnet_warp.algos.common import load_checkpoint
+
         saved = load_run_config(run_dir)
         diff = _identity_diff(saved, cfg)
         if diff:
             raise ConfigError(
                 f"cannot resume {run_dir} with a different configuration: " + "; ".join(diff)
             )
+        manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
+        _check_config_matches_checkpoint(run_dir, saved, manifest)
+        done = manifest["counters"]["num_steps"]
+        if cfg.total_steps < done:
+            raise ConfigError(
+                f"total_steps: {run_dir} has already trained {done} env steps, so a budget of "
+                f"{cfg.total_steps} would end before where it is; give more than {done} to "
+                f"train on (or {done} to only finish it)"
+            )
+    elif not resume and os.path.lexists(run_dir / "config.json"):
+        # A run that stopped before its first checkpoint (a crash, a bad hyperparameter):
+        # nothing to keep, so it starts over instead of blocking the rerun.
+        for stale in ("progress.csv",):
+            if os.path.lexists(run_dir / stale):
+                os.unlink(run_dir / stale)
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_run_config(run_dir, cfg)
 
@@ -359,11 +440,8 @@ def train(
         logger = None
         try:
             resume_step = None
-            if resume and has_ckpt:
-                from casnet_warp.algos.common import load_checkpoint
-
-                manifest, _ = load_checkpoint(ckpt, parts=())  # verifies the manifest
-                resume_step = int(manifest.get("counters", {}).get("num_steps", 0))
+            if manifest is not None:
+                resume_step = int(manifest["counters"]["num_steps"])
             logger = _logger(run_dir, cfg.log_formats, resume_step)
             if resume and has_ckpt:
                 algo = algo_cls.load(ckpt, env=env, logger=logger, **load_kw)
@@ -377,7 +455,8 @@ def train(
 
             def callback(step: int, metrics: dict) -> bool:
                 if progress_fn is not None:
-                    progress_fn(Progress("train", int(step), total, dict(metrics)))
+                    progress_fn(Progress("train", int(step), total, dict(metrics),
+                                         sim_errors=dict(algo.sim_errors)))
                 limit = cfg.time_limit_s
                 return not (limit is not None and time.perf_counter() - t0 >= limit)
 
@@ -422,6 +501,9 @@ class RobotEval:
         dof: the robot's number of actuated joints.
         final_distances: (episodes,) distance of the fingertip to the goal (m) at the
             episode's end (goal tasks), else None: how close a policy came when it failed.
+        sim_errors: episodes whose simulation blew up; they are kept in ``returns``, scored
+            with the task's failure value (``FamilyVecEnv.failure_reward`` for every step left:
+            the reward's lower bound for reachers, 0 for manipulators, a fall for crawlers).
     """
 
     robot: str
@@ -433,6 +515,7 @@ class RobotEval:
     nearest_train: str | None = None
     dof: int = 0
     final_distances: np.ndarray | None = None
+    sim_errors: int = 0
 
     @property
     def mean(self) -> float:
@@ -621,10 +704,10 @@ def _run_episodes(
     progress_fn: ProgressFn | None,
     represent: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
-           np.ndarray | None]:
+           np.ndarray | None, np.ndarray]:
     """One episode per world. Returns returns (B,), successes (B,) or None, the
-    representation samples [(world ids (n,), rows (n, D))] and, for goal tasks, the final
-    distances to the goal (B,) (else None)."""
+    representation samples [(world ids (n,), rows (n, D))], for goal tasks the final
+    distances to the goal (B,) (else None), and which episodes blew up (B,) bool."""
     obs = env.reset(seed=seed)
     B = env.num_envs
     T = int(env.task.max_steps)
@@ -633,6 +716,8 @@ def _run_episodes(
     success = torch.zeros(B, dtype=torch.float64)
     final_dist = torch.zeros(B, dtype=torch.float64)
     has_success = False
+    blown = torch.zeros(B, dtype=torch.bool)
+    sim_errors: dict[str, int] = {}
     reps: list[tuple[np.ndarray, np.ndarray]] = []
     t = 0
     # inference_mode: no autograd bookkeeping at all (the env is this evaluation's own)
@@ -649,6 +734,12 @@ def _run_episodes(
             r = r.detach().cpu().double()
             ret += torch.where(done, torch.zeros((), dtype=torch.float64), r)
             ended = (term.cpu() | trunc.cpu()) & ~done
+            if "sim_error" in info:
+                new_bad = info["sim_error"].cpu().bool() & ended
+                for w in new_bad.nonzero().flatten().tolist():
+                    name = env.robot_names[w]
+                    sim_errors[name] = sim_errors.get(name, 0) + 1
+                blown |= new_bad
             if "is_success" in info:
                 has_success = True
                 s = info["is_success"].detach().cpu().double()
@@ -659,9 +750,9 @@ def _run_episodes(
             done |= ended
             t += 1
             if progress_fn is not None:
-                progress_fn(Progress(phase, t, T))
+                progress_fn(Progress(phase, t, T, sim_errors=dict(sim_errors)))
     return (ret.numpy(), (success.numpy() if has_success else None), reps,
-            (final_dist.numpy() if has_success else None))
+            (final_dist.numpy() if has_success else None), blown.numpy())
 
 
 def _results(
@@ -673,6 +764,7 @@ def _results(
     returns: np.ndarray,
     successes: np.ndarray | None,
     distances: np.ndarray | None = None,
+    blown: np.ndarray | None = None,
 ) -> EvalResults:
     from robots import registry
 
@@ -694,6 +786,7 @@ def _results(
                 nearest_train=near,
                 dof=int(robot.dof),
                 final_distances=None if distances is None else distances[sl].copy(),
+                sim_errors=0 if blown is None else int(blown[sl].sum()),
             )
         )
     return EvalResults(method, out, episodes, seed)
@@ -772,11 +865,11 @@ def evaluate(
                     return algo.represent(obs, robot_ids)["robot"]
 
             with _global_rng_preserved():
-                rets, succ, reps, dist = _run_episodes(env, act, seed, "eval", progress_fn,
-                                                       represent)
+                rets, succ, reps, dist, blown = _run_episodes(env, act, seed, "eval",
+                                                              progress_fn, represent)
         finally:
             env.close()
-    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist)
+    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist, blown)
     if reps:
         world_robot = [r.name for r, _ in targets for _ in range(episodes)]
         group = {r.name: _dov_group(r) for r, _ in targets}
@@ -838,10 +931,10 @@ def evaluate_random(
                     a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
                 return torch.from_numpy(a).to(torch.float32)
 
-            rets, succ, _, dist = _run_episodes(env, act, seed, "baseline", progress_fn)
+            rets, succ, _, dist, blown = _run_episodes(env, act, seed, "baseline", progress_fn)
         finally:
             env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist)
+    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist, blown)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -860,6 +953,7 @@ def _eval_entry(r: RobotEval) -> dict:
         e["group"] = r.group
     if r.dov_distance is not None:
         e["dov_distance"] = float(r.dov_distance)
+    e["sim_errors"] = int(r.sim_errors)
     return e
 
 
@@ -871,11 +965,12 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
     ``"ood"`` and ``"custom"`` robots carry no split (the contract knows only those two)."""
     path = Path(run_dir) / "eval.json"
     entries: list[dict] = []
-    if merge and path.is_file():
+    if merge and os.path.lexists(path):
         try:
-            old = json.loads(path.read_text())
+            old = _read_json(path, "evaluation results")
             entries = [e for e in old.get("robots", []) if isinstance(e, dict)]
-        except (json.JSONDecodeError, AttributeError):
+        except (json.JSONDecodeError, AttributeError, TypeError, UnicodeDecodeError,
+                RecursionError):
             entries = []
     new = {r.robot: _eval_entry(r) for r in results.robots}
     merged = [new.pop(e.get("robot")) if e.get("robot") in new else e for e in entries]
@@ -889,18 +984,40 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
 def read_eval(run_dir: str | os.PathLike) -> EvalResults:
     """``<run>/eval.json`` back as EvalResults, with labels and DOV groups re-derived from the
     run's config (registered robots of its family; other names are ``"custom"``)."""
-    from robots import registry
-
     run = Path(run_dir)
     cfg = load_run_config(run)
     path = run / "eval.json"
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
     try:
-        doc = json.loads(path.read_text())
+        doc = _read_json(path, "evaluation results")
         entries = doc["robots"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        if not isinstance(entries, list):
+            raise TypeError("'robots' is not a list")
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError,
+            RecursionError) as exc:
         raise ValueError(f"{path} is not a valid eval.json: {exc}") from None
+    try:
+        return _eval_results(doc, entries, cfg)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ValueError(f"{path} is not a valid eval.json: {exc!r}") from None
+
+
+def _read_json(path: Path, what: str) -> Any:
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
+    return json.loads(read_regular(path, what, max_bytes=MAX_JSON_BYTES).decode("utf-8"))
+
+
+def _count(v: Any) -> int:
+    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+        raise ValueError(f"sim_errors must be a non-negative integer, got {v!r}")
+    return v
+
+
+def _eval_results(doc: dict, entries: list, cfg: TrainConfig) -> EvalResults:
+    from robots import registry
+
     fam = registry.family(cfg.family)
     train = set(cfg.robots or ())
     out, episodes = [], 0
@@ -926,6 +1043,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 dov_distance=e.get("dov_distance"),
                 dof=int(fam.get(name).dof) if name in fam else 0,
                 final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
+                sim_errors=_count(e.get("sim_errors", 0)),
             )
         )
     return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)

@@ -28,7 +28,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # argparse ends a nargs="*" positional at the first option, so ``eval RUN --episodes 1
+        # ROBOT`` leaves ROBOT over; a subcommand that takes such a list names it here.
+        dest = getattr(args, "trailing_positionals", None)
+        if dest:
+            setattr(args, dest, [*getattr(args, dest), *(x for x in extra if x[:1] != "-")])
+            extra = [x for x in extra if x[:1] == "-"]
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
@@ -42,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         # KeyError's str() adds quotes around its message; show the message itself.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"casnet-warp {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a folder that cannot be written: read-only, full, a file in the way
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"casnet-warp {args.command}: error: cannot write or read{where}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

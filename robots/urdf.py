@@ -41,6 +41,7 @@ import dataclasses
 import io
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +79,11 @@ NS = "urn:casnet-warp:urdf:1"
 EXT = f"{{{NS}}}"
 #: ``<limit velocity>`` written for every joint (rad/s); the model has no velocity limit.
 VELOCITY_LIMIT = 1000.0
+#: Armature (kg m^2, rotor inertia reflected through the gearbox) of a joint that the file does
+#: not give one (plain URDF cannot): URDF link inertias of small arms are tiny (1e-5 kg m^2), and
+#: without armature a geared motor or joint damping makes the explicit integrators diverge on the
+#: first step. 0.1 is the order of MuJoCo Menagerie's geared arm joints (Franka Panda, UR5e: 0.1).
+DEFAULT_ARMATURE = 0.1
 TRANSMISSION_TYPE = "transmission_interface/SimpleTransmission"
 HARDWARE_INTERFACE = "hardware_interface/EffortJointInterface"
 
@@ -328,6 +334,13 @@ def _floats(text: str | None, n: int, what: str, fail) -> tuple[float, ...]:
     return vals
 
 
+def _float_or_none(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
 class _UrdfReader:
     def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool,
                  inertia_from_geometry: bool = False, fixed_joints: tuple[str, ...] = ()):
@@ -346,6 +359,54 @@ class _UrdfReader:
         if el is None:
             raise RobotFileError(self.path, message)
         raise RobotFileError(self.path, f"{describe(el)}: {message}", line=el.sourceline)
+
+    def check_geometry_values(self) -> None:
+        """Sizes of geometry primitives (collision and visual) are finite and not negative
+        (zero is left to the readers: a zero-length link may carry a zero-length cylinder)."""
+        keys = {"cylinder": ("radius", "length"), "sphere": ("radius",), "capsule":
+                ("radius", "length"), "box": ("size",)}
+        for el in self.root.iter(*keys):
+            for key in keys[el.tag]:
+                text = el.get(key)
+                if text is None:
+                    continue
+                vals = [_float_or_none(t) for t in text.split()]
+                if not vals or any(v is None or not (math.isfinite(v) and v >= 0) for v in vals):
+                    self.error(el, f"{key}={text!r}: sizes must be finite numbers >= 0")
+
+    def _element_of(self, exc: Exception):
+        """The first element with an attribute holding the value yourdfpy's message quotes
+        (``could not convert string to float: '1,0'``), so the error can say where."""
+        if isinstance(exc, KeyError) and exc.args and isinstance(exc.args[0], str):
+            # a required attribute is missing: the first element of a kind that has it
+            # elsewhere (or a geometry primitive), without it
+            key = exc.args[0]
+            kinds = {el.tag for el in self.root.iter() if key in el.attrib}
+            kinds |= {"cylinder", "sphere", "box", "capsule", "mesh"}
+            for el in self.root.iter():
+                if el.tag in kinds and key not in el.attrib:
+                    return el
+            return None
+        m = re.search(r"'([^']*)'\s*$", str(exc))
+        if not m or not m.group(1).strip() or "NoneType" in str(exc):
+            # a required child is missing
+            need = {"collision": "geometry", "visual": "geometry", "inertial": "mass",
+                    "joint": "child", "transmission": "joint", "mimic": None}
+            for el in self.root.iter():
+                if not isinstance(el.tag, str):
+                    continue
+                if el.tag == "geometry" and len([c for c in el if isinstance(c.tag, str)]) != 1:
+                    return el
+                child = need.get(el.tag)
+                if child and el.find(child) is None and el.getparent() is not None and (
+                        el.tag != "joint" or el.getparent().tag == "robot"):
+                    return el
+            return None
+        bad = m.group(1)
+        for el in self.root.iter():
+            if isinstance(el.tag, str) and any(bad in v for v in el.attrib.values()):
+                return el
+        return None
 
     # --- XML-level checks ---------------------------------------------------------------
     def check_structure(self) -> None:
@@ -498,6 +559,7 @@ class _UrdfReader:
     # --- model --------------------------------------------------------------------------
     def read(self) -> Robot:
         self.check_structure()
+        self.check_geometry_values()
         ext = self.extension()
         trans = self.transmissions()
         clean = etree.fromstring(etree.tostring(self.root))
@@ -512,6 +574,11 @@ class _UrdfReader:
                 load_collision_meshes=False,
             )
         except Exception as exc:  # yourdfpy raises bare exceptions on bad content
+            el = self._element_of(exc)
+            if el is not None:
+                what = (f"attribute {exc.args[0]!r} is missing" if isinstance(exc, KeyError)
+                        else str(exc))
+                self.error(el, f"yourdfpy cannot read the URDF here: {what}")
             raise RobotFileError(self.path, f"yourdfpy cannot read the URDF: {exc}") from None
         self.links = {lk.name: lk for lk in model.robot.links}
         self.joints = {j.name: j for j in model.robot.joints}
@@ -598,8 +665,11 @@ class _UrdfReader:
                 tags=tags,
             )
         except ValidationError as exc:
-            raise RobotFileError(self.path, f"the file's values are outside the model's "
-                                            f"ranges: {exc}") from None
+            msg = f"the file's values are outside the model's ranges: {exc}"
+            for name in reversed(re.findall(r"\('([^']+)'\)", exc.field_path)):
+                if name in self.link_el:  # say which element holds the value
+                    self.error(self.link_el[name], msg)
+            raise RobotFileError(self.path, msg) from None
 
     # --- fixed joints -------------------------------------------------------------------
     def fuse(self, base_link: str) -> None:
@@ -868,7 +938,7 @@ class _UrdfReader:
         dyn = j.dynamics
         damping = float(dyn.damping) if dyn is not None and dyn.damping is not None else 0.0
         friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
-        armature = ext["joints"].get(j.name, {}).get("armature", 0.0)
+        armature = ext["joints"].get(j.name, {}).get("armature", DEFAULT_ARMATURE)
         return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
                      armature=float(armature))
 
@@ -971,10 +1041,12 @@ def from_urdf(
     collision cylinder's end with the tip ``tip_offset`` beyond (or, without a cylinder, at the
     tip); ``<dynamics damping friction>`` are damping and frictionloss; inertia is the full
     tensor, rotated into the link frame when ``<inertial><origin rpy>`` is not zero. Without the
-    ``casnet`` extension (see the module docstring): armature 0; an actuator on every joint with
-    ``<limit effort>`` > 0, as ``gear = effort``, ``ctrlrange = (-1, 1)``, or, with a
-    ``<transmission>`` of reduction r, ``gear = r``, ``ctrlrange = +-effort / r``; options are
-    :data:`PLAIN_URDF_OPTIONS` (MuJoCo's defaults), the family ``"custom"``. Velocity limits are
+    ``casnet`` extension (see the module docstring): armature :data:`DEFAULT_ARMATURE` (0.1 kg
+    m^2; URDF has no armature, and without one small arms diverge on the first step); an
+    actuator on every joint with ``<limit effort>`` > 0, as ``gear = effort``,
+    ``ctrlrange = (-1, 1)``, or, with a ``<transmission>`` of reduction r, ``gear = r``,
+    ``ctrlrange = +-effort / r``; options are :data:`PLAIN_URDF_OPTIONS` (MuJoCo's defaults),
+    the family ``"custom"``. Velocity limits are
     not represented (the model has none) and are dropped; the tip frame's own orientation is
     dropped (the model's tip frame is its link's). Geometry is only read from ``<collision>``;
     no mesh or other referenced file is ever opened.

@@ -25,6 +25,13 @@ from lxml import etree
 
 #: Robot files larger than this are refused (bytes).
 MAX_FILE_BYTES = 64 * 1024 * 1024
+#: Robot files with more XML elements than this are refused: the size cap alone does not
+#: bound the time to read one (1 M ``<site>`` elements fit in 47 MB, and MuJoCo's compiler
+#: took over 300 s and 2 GB on them). The paper's robots have under 200 elements.
+MAX_ELEMENTS = 100_000
+#: libxml2's nesting limit without ``huge_tree`` (which stays off: it also lifts the limits
+#: that stop expansion bombs).
+MAX_DEPTH = 256
 
 _ENTITY_RE = re.compile(rb"<!ENTITY\s+(%\s*)?([^\s>]*)")
 _DOCTYPE_EXTERNAL_RE = re.compile(rb"<!DOCTYPE\s+[^\s>\[]+\s+(SYSTEM|PUBLIC)\b")
@@ -67,28 +74,56 @@ def _line_of(data: bytes, offset: int) -> int:
     return data.count(b"\n", 0, offset) + 1
 
 
+_BOMS = (
+    (b"\x00\x00\xfe\xff", "utf-32-be"), (b"\xff\xfe\x00\x00", "utf-32-le"),
+    (b"\xef\xbb\xbf", "utf-8-sig"), (b"\xfe\xff", "utf-16-be"), (b"\xff\xfe", "utf-16-le"),
+)
+# The XML spec's (appendix F) detection without a byte order mark: how "<?" or "<" looks.
+_NO_BOM = (
+    (b"\x00\x00\x00<", "utf-32-be"), (b"<\x00\x00\x00", "utf-32-le"),
+    (b"\x00<\x00", "utf-16-be"), (b"<\x00", "utf-16-le"),
+)
+
+
+def _scan_text(data: bytes, path: str | Path) -> bytes:
+    """``data`` as UTF-8 for the entity/DTD checks. A UTF-16 or UTF-32 file hides
+    ``<!ENTITY`` from a byte pattern (every other byte is zero), so such files are decoded
+    first (byte order mark, or the XML spec's detection of ``<`` without one)."""
+    codec = next((c for mark, c in _BOMS + _NO_BOM if data.startswith(mark)), None)
+    if codec is None or codec == "utf-8-sig":
+        return data
+    try:
+        return data.decode(codec).encode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].decode(codec, "replace").count("\n") + 1
+        raise RobotFileError(path, f"the file looks like {codec.upper()} but is not valid "
+                                   f"{codec.upper()} text: {exc.reason} at byte {exc.start}",
+                             line=line) from None
+
+
 def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
     """Parse XML ``data`` (the content of ``path``, used in messages) safely; returns the root.
 
     Raises:
-        RobotFileError: entity declarations, an external DTD, or malformed XML (with line and
-            column).
+        RobotFileError: entity declarations (in any encoding), an external DTD, or malformed
+            XML (with line and column).
     """
-    m = _ENTITY_RE.search(data)
+    scan = _scan_text(data, path)
+    m = _ENTITY_RE.search(scan)
     if m:
         name = m.group(2).decode("utf-8", "replace")
         raise RobotFileError(
             path,
             f"the document declares an XML entity (<!ENTITY {name} ...>): entity declarations "
             "are refused in robot files (they can read other files or expand without bound)",
-            line=_line_of(data, m.start()),
+            line=_line_of(scan, m.start()),
         )
-    m = _DOCTYPE_EXTERNAL_RE.search(data)
+    m = _DOCTYPE_EXTERNAL_RE.search(scan)
     if m:
         raise RobotFileError(
             path,
             "the <!DOCTYPE> refers to an external DTD: external DTDs are refused in robot files",
-            line=_line_of(data, m.start()),
+            line=_line_of(scan, m.start()),
         )
     try:
         root = etree.fromstring(data, parser=_parser())
@@ -97,11 +132,29 @@ def parse_bytes(data: bytes, path: str | Path) -> etree._Element:
         msg = exc.msg or str(exc)
         # lxml appends ", line L, column C" to its messages; the prefix already says where.
         msg = re.sub(r",? line \d+, column \d+$", "", msg)
+        if "Excessive depth" in msg:  # lxml suggests XML_PARSE_HUGE, which no user can set
+            msg = (f"elements are nested deeper than {MAX_DEPTH} levels, the most a robot file "
+                   "may nest (a chain of that many bodies is not supported)")
+            raise RobotFileError(path, msg, line=line, col=col) from None
         raise RobotFileError(path, f"malformed XML: {msg}", line=line, col=col) from None
     if root is None:
         raise RobotFileError(path, "empty XML document")
+    # Defence in depth for encodings the scan above cannot read (EBCDIC, ...): the parsed
+    # document type may declare no entity either.
+    dtd = root.getroottree().docinfo.internalDTD
+    if dtd is not None and any(True for _ in dtd.iterentities()):
+        name = next(iter(dtd.iterentities())).name
+        raise RobotFileError(
+            path,
+            f"the document declares an XML entity (<!ENTITY {name} ...>): entity declarations "
+            "are refused in robot files (they can read other files or expand without bound)",
+        )
     # Defence in depth: nothing may survive as an unresolved entity reference.
-    for el in root.iter():
+    for n, el in enumerate(root.iter(), start=1):
+        if n > MAX_ELEMENTS:
+            raise RobotFileError(
+                path, f"the file holds more than {MAX_ELEMENTS} XML elements, more than any "
+                "robot needs (refused: reading it would take minutes)", line=el.sourceline)
         if isinstance(el, etree._Entity):
             raise RobotFileError(
                 path, f"unresolved XML entity reference {el.text}", line=el.sourceline
@@ -158,5 +211,5 @@ def describe(el: etree._Element) -> str:
     return f"<{tag} name={name!r}>" if name else f"<{tag}>"
 
 
-__all__ = ["MAX_FILE_BYTES", "RobotFileError", "describe", "parse_bytes", "read_xml",
-           "resolve_inside"]
+__all__ = ["MAX_DEPTH", "MAX_ELEMENTS", "MAX_FILE_BYTES", "RobotFileError", "describe",
+           "parse_bytes", "read_xml", "resolve_inside"]

@@ -50,6 +50,7 @@ import json
 import math
 import os
 import random
+import re
 import secrets
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -665,6 +666,34 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, corrupted, or does not match what loads it."""
 
 
+#: ``learn`` stops with :class:`SimulationBlowUpError` once more than this fraction of the
+#: episodes ended so far blew up (and at least :data:`MIN_SIM_ERRORS` did): a learner must not
+#: go on training on, or learn to cause, simulations that diverge.
+MAX_SIM_ERROR_FRACTION = 0.01
+MIN_SIM_ERRORS = 10
+
+
+class SimulationBlowUpError(ValueError):
+    """Too many of a training run's episodes ended with the simulation blowing up.
+
+    Attributes:
+        counts: robot name -> blown-up episodes.
+    """
+
+    def __init__(self, counts: dict[str, int], episodes: int, step: int):
+        self.counts = dict(counts)
+        total = sum(self.counts.values())
+        who = ", ".join(f"{n}: {c}" for n, c in sorted(self.counts.items(),
+                                                       key=lambda kv: (-kv[1], kv[0])))
+        super().__init__(
+            f"training stopped at step {step}: the simulation blew up (non-finite or runaway "
+            f"state) in {total} of the {episodes} episodes ended so far ({who}); more than "
+            f"{MAX_SIM_ERROR_FRACTION:.0%} is refused. The robot file probably gives its joints "
+            "too little armature or damping for the timestep (docs/robots.md); the run "
+            "directory keeps its last checkpoint"
+        )
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers see either the old or the new file, never
     a partial one (temp file in the same folder, fsync, rename)."""
@@ -743,13 +772,19 @@ def load_checkpoint(
 ) -> tuple[dict, dict[str, dict[str, torch.Tensor]]]:
     """Read and verify a checkpoint. Returns (manifest, {part: tensors}); parts absent from
     the checkpoint are left out. Raises CheckpointError with the reason."""
+    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+
     d = Path(directory)
     mpath = d / MANIFEST
-    if not mpath.exists():
+    if d.is_symlink():
+        raise CheckpointError(f"checkpoint folder {d} is a symbolic link: refused")
+    if not os.path.lexists(mpath):
         raise CheckpointError(f"{d} holds no checkpoint ({MANIFEST} not found)")
+    raw = read_regular(mpath, "checkpoint manifest", error=CheckpointError,
+                       max_bytes=MAX_JSON_BYTES)
     try:
-        manifest = json.loads(mpath.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        manifest = json.loads(raw.decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise CheckpointError(f"{mpath} is corrupted (not valid JSON: {exc})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{mpath} is not a casnet-warp checkpoint manifest")
@@ -758,16 +793,17 @@ def load_checkpoint(
             f"{mpath} has checkpoint format version {manifest.get('version')}; this casnet-warp "
             f"reads version {CHECKPOINT_VERSION}"
         )
+    _check_manifest(manifest, mpath)
     out = {}
     for part in parts:
-        fname = manifest.get("files", {}).get(part)
+        fname = manifest["files"].get(part)
         if fname is None:
             continue
         p = d / fname
-        if not p.exists():
+        if not os.path.lexists(p):
             raise CheckpointError(f"checkpoint {d} is incomplete: {fname} is missing")
-        data = p.read_bytes()
-        if _sha256(data) != manifest.get("sha256", {}).get(part):
+        data = read_regular(p, "checkpoint file", error=CheckpointError)
+        if _sha256(data) != manifest["sha256"].get(part):
             raise CheckpointError(
                 f"checkpoint file {p} is corrupted (SHA-256 does not match the manifest)"
             )
@@ -778,6 +814,34 @@ def load_checkpoint(
     if "model" in parts and "model" not in out:
         raise CheckpointError(f"checkpoint {d} lists no model file")
     return manifest, out
+
+
+def _check_manifest(manifest: dict, mpath: Path) -> None:
+    """The manifest's file table and counters are what ``save_checkpoint`` writes: plain file
+    names beside the manifest (never a path to another file), hex digests, non-negative
+    integer counters."""
+    from casnet_warp.safeio import check_plain_name
+
+    files, sums = manifest.get("files"), manifest.get("sha256")
+    if not isinstance(files, dict) or not isinstance(sums, dict):
+        raise CheckpointError(f"{mpath}: 'files' and 'sha256' must be objects")
+    for part, fname in files.items():
+        check_plain_name(fname, f"{mpath}: files.{part}", error=CheckpointError)
+        if not str(fname).endswith(".safetensors"):
+            raise CheckpointError(f"{mpath}: files.{part} {fname!r} is not a .safetensors file")
+        if not isinstance(sums.get(part), str) or not re.fullmatch(r"[0-9a-f]{64}", sums[part]):
+            raise CheckpointError(f"{mpath}: sha256.{part} is not a SHA-256 hex digest")
+    counters = manifest.get("counters")
+    if not isinstance(counters, dict):
+        raise CheckpointError(
+            f"{mpath}: 'counters' (the step and iteration counts) is missing or not an object"
+        )
+    for key in ("num_steps", "iteration"):
+        v = counters.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise CheckpointError(
+                f"{mpath}: counters.{key} must be a non-negative integer, got {v!r}"
+            )
 
 
 def module_tensors(module: nn.Module, prefix: str) -> dict[str, torch.Tensor]:
@@ -906,7 +970,9 @@ class Algorithm:
     over envs) reaches ``total_steps``: the count is absolute, so a resumed run given the same
     ``total_steps`` stops where the uninterrupted one would. Checkpoints are written every
     ``checkpoint_every`` iterations before the callback runs; ``callback(step, metrics)`` may
-    return False to stop.
+    return False to stop. Training episodes whose simulation blows up are counted per robot
+    (``sim_errors``); past :data:`MAX_SIM_ERROR_FRACTION` of the episodes ended ``learn`` raises
+    :class:`SimulationBlowUpError` naming the robots (before checkpointing that iteration).
 
     Device: networks, optimizer state, buffers, normaliser, episode statistics and the
     sampling generator live on ``device``. Observations from the env are moved there; actions
@@ -953,6 +1019,9 @@ class Algorithm:
         #: as it is. Learners whose iteration is one phase (``split_threads = False``) run the
         #: whole iteration with it.
         self.update_threads: int | None = None
+        #: robot name -> training episodes whose simulation blew up (this process).
+        self.sim_errors: dict[str, int] = {}
+        self.episodes_ended = 0
         if env is not None:
             check_env(env, goal=self.goal_env)
             names, env_robot = robot_ids(env.robot_names)
@@ -1108,7 +1177,22 @@ class Algorithm:
         env = self._require_env()
         out = check_step(env, env.step(self._to_env(actions)), env.num_envs)
         obs, rew, term, trunc, info = out
+        self._count_sim_errors(env, term, trunc, info)
         return obs.to(self.device), *self._from_env((rew, term, trunc)), self._from_env(info)
+
+    def _count_sim_errors(self, env, term, trunc, info: dict) -> None:
+        self.episodes_ended += int((torch.as_tensor(term) | torch.as_tensor(trunc)).sum())
+        bad = info.get("sim_error")
+        if bad is None or not bool(torch.as_tensor(bad).any()):
+            return
+        for w in torch.as_tensor(bad).nonzero().flatten().tolist():
+            name = env.robot_names[w]
+            self.sim_errors[name] = self.sim_errors.get(name, 0) + 1
+
+    def _check_sim_errors(self) -> None:
+        n = sum(self.sim_errors.values())
+        if n >= MIN_SIM_ERRORS and n > MAX_SIM_ERROR_FRACTION * self.episodes_ended:
+            raise SimulationBlowUpError(self.sim_errors, self.episodes_ended, self.num_steps)
 
     def _robot_arg(self, robot: torch.Tensor | None, B: int) -> torch.Tensor | None:
         if robot is not None:
@@ -1132,6 +1216,7 @@ class Algorithm:
             else:
                 with update_threads(self.update_threads):
                     metrics = self._iteration()
+            self._check_sim_errors()
             self.iteration += 1
             metrics["time/num_steps"] = float(self.num_steps)
             metrics["time/iteration"] = float(self.iteration)
@@ -1211,6 +1296,22 @@ class Algorithm:
         Raises CheckpointError if the checkpoint is corrupted, was written by another
         algorithm, or does not fit ``env``; ValueError for a device that does not exist."""
         dev = resolve_device(device)
+        try:
+            return cls._load(directory, env, logger, dev)
+        except (CheckpointError, SimulationBlowUpError):
+            raise
+        except (TypeError, KeyError, IndexError, AttributeError, RuntimeError,
+                OverflowError, ValueError) as exc:
+            # A manifest that passed the checks above may still hold values of the wrong
+            # kind deep inside (optimizer groups, RNG states, network configs): a checkpoint
+            # error naming it, not a traceback from torch or random.
+            raise CheckpointError(
+                f"checkpoint {directory} cannot be loaded (malformed manifest or tensors): "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
+
+    @classmethod
+    def _load(cls, directory, env, logger, dev):
         manifest, parts = load_checkpoint(directory, ("model", "buffer"))
         if manifest.get("algo") != cls.algo_name:
             raise CheckpointError(
@@ -1221,7 +1322,14 @@ class Algorithm:
             cfg = config_from_json(cls.Config, manifest["config"])
             saved_spec = ObsSpec.from_dict(manifest["spec"])
             net_cfgs = manifest["networks"]
-        except (KeyError, TypeError, ValueError) as exc:
+            arch, seed = manifest["arch"], manifest["seed"]
+            if not isinstance(arch, str) or not isinstance(seed, int) or isinstance(seed, bool):
+                raise TypeError(f"arch {arch!r} must be a string and seed {seed!r} an integer")
+        except KeyError as exc:
+            raise CheckpointError(
+                f"checkpoint {directory} has a malformed manifest: it lacks {exc}"
+            ) from None
+        except (TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(
                 f"checkpoint {directory} has a malformed manifest: {exc}"
             ) from None
@@ -1235,10 +1343,10 @@ class Algorithm:
                 )
         algo = cls(
             env,
-            manifest["arch"],
+            arch,
             manifest.get("net_kwargs"),
             cfg,
-            manifest["seed"],
+            seed,
             logger,
             device=dev,
             _spec=saved_spec,

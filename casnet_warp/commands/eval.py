@@ -4,6 +4,7 @@
                          [--random] [--no-save] [--stochastic]
     casnet-warp eval RUN Reacher-v21 my_arm.xml          # robots may also follow RUN
     casnet-warp eval RUN --robots ur5.urdf panda.urdf --fix-joint panda_finger_joint1 ...
+    casnet-warp eval RUN --episodes 1 Reacher-v21        # ... before or after the options
 
 Robots: a split of the run's family (``train``, ``test``, ``ood``), registered names, or paths
 to a user's MJCF/URDF robot file (read with ``robots.io.load_robot``); default: ``test``. The
@@ -15,6 +16,10 @@ Robot files are read here with the reader options (``--inertia-from-geometry``,
 ``--fix-joint``, ``--floating``, as for ``robots show``). A robot that cannot be placed in the
 run's family's DOV space (e.g. a legged robot for a manipulator run) gets no DOV distance and a
 line that says why.
+
+Episodes whose simulation blew up are scored with the task's failure value, counted in the
+table's "blown up" column and in eval.json (``sim_errors``), and named in a warning; the exit
+status is then 1.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="sample actions instead of taking the mean")
     p.add_argument("--no-save", action="store_true", help="do not merge into RUN/eval.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, trailing_positionals="robots")  # robots after options too
     return p
 
 
@@ -84,6 +89,9 @@ def results_table(results, random_results=None, best=None) -> str:
     goal = any(r.successes is not None for r in results.robots)
     if goal:
         header += ["success", "final dist. (m)"]
+    blown = any(r.sim_errors for r in results.robots)
+    if blown:
+        header.append("blown up")
     header.append("DOV dist.")
     rows = []
     for r in results.robots:
@@ -95,6 +103,8 @@ def results_table(results, random_results=None, best=None) -> str:
             succ = None if r.successes is None else float(r.successes.mean())
             dist = None if r.final_distances is None else float(r.final_distances.mean())
             row += [_fmt(succ, ".2f"), _fmt(dist, ".3f")]
+        if blown:
+            row.append(f"{r.sim_errors}/{len(r.returns)}" if r.sim_errors else "")
         row.append(_fmt(r.dov_distance, ".3f"))
         rows.append(row)
     right = set(range(2, len(header)))
@@ -162,6 +172,13 @@ def run(args: argparse.Namespace) -> int:
     if rnd is not None and reward_upper_bound(cfg) is not None:
         print(f"score = 100 (R - R_random) / (R_max - R_random), R_max = "
               f"{reward_upper_bound(cfg):g} (the reward's upper bound)")
+    blown = [r for r in res.robots if r.sim_errors]
+    if blown:
+        print("warning: the simulation blew up in " + ", ".join(
+            f"{r.sim_errors} of {len(r.returns)} episodes of {r.robot}" for r in blown)
+            + "; those episodes are scored with the task's failure value (every step left at "
+            "the reward's lower bound), not the policy's; check the robot's armature, damping "
+            "and timestep", file=sys.stderr)
     if not args.no_save:
         print(f"results merged into {args.run}/eval.json", file=sys.stderr)
-    return 0
+    return 1 if blown else 0
