@@ -44,6 +44,28 @@ SB3_ROBOT = {"reacher": "Reacher-v20", "crawler": "Quadruped-v10",
              "manipulator": "Manipulator-v6-00"}
 
 
+#: Largest number of gradient steps an end-to-end iteration may make before its rate is
+#: computed from the measured rollout and update rates instead.
+MAX_E2E_UPDATES = 2000
+
+
+def _updates_per_iteration(algo: str, c, num_envs: int) -> float:
+    """Gradient steps one ``learn`` iteration makes, from the config (per world step or per
+    world episode where the config says so; older per-vector-step fields otherwise)."""
+    if algo == "ppo":
+        return float(c.n_epochs * c.n_minibatches)
+    if algo == "sac":
+        per = getattr(c, "updates_per_env_step", None)
+        if per is not None:
+            return float(per) * c.steps_per_iteration * num_envs
+        return float(c.steps_per_iteration * c.gradient_steps / max(c.train_freq, 1))
+    per = getattr(c, "updates_per_world_episode", None)
+    episodes = c.episodes_per_iteration
+    if per is not None:
+        return float(per) * episodes * num_envs
+    return float(c.updates_per_episode * episodes)
+
+
 def log(*a):
     print(*a, file=sys.stderr, flush=True)
 
@@ -192,12 +214,20 @@ def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int
             row["samples"] = g * c.batch_size
             e2e_steps = (c.steps_per_iteration * B if cfg.algo == "sac"
                          else c.episode_steps * B * c.episodes_per_iteration)
-        # end to end: one whole iteration (already warm: the parts above ran first)
-        if cfg.algo == "sac":
-            algo.config.learning_starts = min(algo.config.learning_starts, len(algo.buffer))
-        t0 = time.perf_counter()
-        algo.learn(algo.num_steps + e2e_steps)
-        row["e2e"] = e2e_steps / max(time.perf_counter() - t0, 1e-9)
+        # end to end: one whole iteration (already warm: the parts above ran first). An
+        # iteration whose gradient steps would take too long here (DDPG+HER at the paper's 40
+        # per world episode on 240 arms: 9,600) is computed from the measured parts instead.
+        updates = _updates_per_iteration(cfg.algo, c, B)
+        if updates > (100 if quick else MAX_E2E_UPDATES):
+            row["e2e"] = e2e_steps / (e2e_steps / row["rollout"] + updates / row["grad_steps"])
+            row["e2e_from_parts"] = True
+        else:
+            if cfg.algo == "sac":
+                algo.config.learning_starts = min(algo.config.learning_starts, len(algo.buffer))
+            t0 = time.perf_counter()
+            algo.learn(algo.num_steps + e2e_steps)
+            row["e2e"] = e2e_steps / max(time.perf_counter() - t0, 1e-9)
+        row["updates_per_iteration"] = updates
     finally:
         env.close()
     return row
@@ -347,24 +377,26 @@ def main(argv=None) -> int:
 
     print()
     print("| family | algo | policy | GRU path | settings | worlds | rollout env-steps/s | "
-          "batch | grad steps/s | samples/s | end-to-end env-steps/s | x SB3 PPO Reacher-v5 |")
-    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+          "batch | grad steps/s | samples/s | grad steps per iteration | "
+          "end-to-end env-steps/s | x SB3 PPO Reacher-v5 |")
+    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
             print(f"| {r['family']} | {r['algo']} | {r['policy']} | {r.get('path', '')} | "
-                  f"{r['settings']} | | {r['error']} | | | | | |")
+                  f"{r['settings']} | | {r['error']} | | | | | | |")
             continue
-        x = f"{r['e2e'] / ref:.1f}" if ref else "n/a"
+        x = f"{r['e2e'] / ref:.2f}" if ref else "n/a"
+        e2e = fmt(r["e2e"]) + (" (from parts)" if r.get("e2e_from_parts") else "")
         print(f"| {r['family']} | {r['algo']} | {r['policy']} | {r['path']} | {r['settings']} | "
               f"{r['worlds']} | {fmt(r['rollout'])} | {r['batch']} | {fmt(r['grad_steps'])} | "
-              f"{fmt(r['samples'])} | {fmt(r['e2e'])} | {x} |")
+              f"{fmt(r['samples'])} | {fmt(r['updates_per_iteration'])} | {e2e} | {x} |")
     for r in sb3_rows:
         if "error" in r:
-            print(f"| {r['family']} | {r['algo']} | | | | | {r['error']} | | | | | |")
+            print(f"| {r['family']} | {r['algo']} | | | | | {r['error']} | | | | | | |")
             continue
-        x = f"{r['e2e'] / ref:.1f}" if ref else "n/a"
+        x = f"{r['e2e'] / ref:.2f}" if ref else "n/a"
         print(f"| {r['family']} | {r['algo']} ({r['robot']}) | {r['policy']} | | "
-              f"{r['settings']} | {r['worlds']} | | | | | {fmt(r['e2e'])} | {x} |")
+              f"{r['settings']} | {r['worlds']} | | | | | | {fmt(r['e2e'])} | {x} |")
     return 0
 
 
