@@ -46,7 +46,7 @@ SB3_ROBOT = {"reacher": "Reacher-v20", "crawler": "Quadruped-v10",
 
 #: Largest number of gradient steps an end-to-end iteration may make before its rate is
 #: computed from the measured rollout and update rates instead.
-MAX_E2E_UPDATES = 2000
+MAX_E2E_UPDATES = 500
 
 
 def _updates_per_iteration(algo: str, c, num_envs: int) -> float:
