@@ -84,6 +84,8 @@ __all__ = [
     "train",
     "evaluate",
     "evaluate_random",
+    "evaluate_zero",
+    "ZERO_METHOD",
     "compare_with_random",
     "load_algorithm",
     "load_run_config",
@@ -105,6 +107,8 @@ EVAL_VERSION = 1
 REPRESENTATION_EVERY = 50
 #: Extra SeedSequence word that separates the random policy's stream from the env's goals.
 RANDOM_POLICY_STREAM = 0x52414E44
+#: Method name of the zero-action baseline (:func:`evaluate_zero`) in results and tables.
+ZERO_METHOD = "Zero action"
 #: At most this many representation rows are saved (t-SNE stays quick in the report).
 MAX_REPRESENTATION_ROWS = 2000
 
@@ -422,6 +426,12 @@ class RobotEval:
         dof: the robot's number of actuated joints.
         final_distances: (episodes,) distance of the fingertip to the goal (m) at the
             episode's end (goal tasks), else None: how close a policy came when it failed.
+        forward_distances: (episodes,) crawlers: the torso's travel along +y over the episode
+            (m; the sum of the reward's forward speed times the step's duration, up to the
+            step that ended it), else None: what a person checks of a walker.
+        mean_speeds: (episodes,) crawlers: forward distance over the episode's duration
+            (m/s; a fall ends the episode early, so a short episode's speed is over its own
+            length), else None.
     """
 
     robot: str
@@ -433,6 +443,8 @@ class RobotEval:
     nearest_train: str | None = None
     dof: int = 0
     final_distances: np.ndarray | None = None
+    forward_distances: np.ndarray | None = None
+    mean_speeds: np.ndarray | None = None
 
     @property
     def mean(self) -> float:
@@ -446,8 +458,9 @@ class RobotEval:
         d = dataclasses.asdict(self)
         d["returns"] = [float(x) for x in self.returns]
         d["successes"] = None if self.successes is None else [float(x) for x in self.successes]
-        d["final_distances"] = (None if self.final_distances is None
-                                else [float(x) for x in self.final_distances])
+        for k in ("final_distances", "forward_distances", "mean_speeds"):
+            v = getattr(self, k)
+            d[k] = None if v is None else [float(x) for x in v]
         return d
 
 
@@ -623,8 +636,9 @@ def _run_episodes(
 ) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
            np.ndarray | None]:
     """One episode per world. Returns returns (B,), successes (B,) or None, the
-    representation samples [(world ids (n,), rows (n, D))] and, for goal tasks, the final
-    distances to the goal (B,) (else None)."""
+    representation samples [(world ids (n,), rows (n, D))], for goal tasks the final
+    distances to the goal (B,) (else None) and, for crawlers (rewards with a
+    ``forward_speed`` term), ``{"forward_distances": (B,), "mean_speeds": (B,)}`` (else {})."""
     obs = env.reset(seed=seed)
     B = env.num_envs
     T = int(env.task.max_steps)
@@ -632,6 +646,10 @@ def _run_episodes(
     done = torch.zeros(B, dtype=torch.bool)
     success = torch.zeros(B, dtype=torch.float64)
     final_dist = torch.zeros(B, dtype=torch.float64)
+    forward = torch.zeros(B, dtype=torch.float64)
+    duration = torch.zeros(B, dtype=torch.float64)
+    has_forward = False
+    dt = getattr(env, "dt", None)
     has_success = False
     reps: list[tuple[np.ndarray, np.ndarray]] = []
     t = 0
@@ -649,6 +667,12 @@ def _run_episodes(
             r = r.detach().cpu().double()
             ret += torch.where(done, torch.zeros((), dtype=torch.float64), r)
             ended = (term.cpu() | trunc.cpu()) & ~done
+            if "forward_speed" in info and dt is not None:
+                has_forward = True
+                live_dt = torch.where(done, torch.zeros((), dtype=torch.float64),
+                                      torch.as_tensor(dt, dtype=torch.float64).cpu())
+                forward += info["forward_speed"].detach().cpu().double() * live_dt
+                duration += live_dt
             if "is_success" in info:
                 has_success = True
                 s = info["is_success"].detach().cpu().double()
@@ -660,8 +684,12 @@ def _run_episodes(
             t += 1
             if progress_fn is not None:
                 progress_fn(Progress(phase, t, T))
+    walk = {}
+    if has_forward:
+        walk = {"forward_distances": forward.numpy(),
+                "mean_speeds": (forward / duration.clamp_min(1e-12)).numpy()}
     return (ret.numpy(), (success.numpy() if has_success else None), reps,
-            (final_dist.numpy() if has_success else None))
+            (final_dist.numpy() if has_success else None), walk)
 
 
 def _results(
@@ -673,6 +701,7 @@ def _results(
     returns: np.ndarray,
     successes: np.ndarray | None,
     distances: np.ndarray | None = None,
+    walk: dict[str, np.ndarray] | None = None,
 ) -> EvalResults:
     from robots import registry
 
@@ -694,6 +723,7 @@ def _results(
                 nearest_train=near,
                 dof=int(robot.dof),
                 final_distances=None if distances is None else distances[sl].copy(),
+                **{k: v[sl].copy() for k, v in (walk or {}).items()},
             )
         )
     return EvalResults(method, out, episodes, seed)
@@ -772,11 +802,11 @@ def evaluate(
                     return algo.represent(obs, robot_ids)["robot"]
 
             with _global_rng_preserved():
-                rets, succ, reps, dist = _run_episodes(env, act, seed, "eval", progress_fn,
-                                                       represent)
+                rets, succ, reps, dist, walk = _run_episodes(env, act, seed, "eval",
+                                                             progress_fn, represent)
         finally:
             env.close()
-    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist)
+    res = _results(cfg.method, targets, cfg, episodes, seed, rets, succ, dist, walk)
     if reps:
         world_robot = [r.name for r, _ in targets for _ in range(episodes)]
         group = {r.name: _dov_group(r) for r, _ in targets}
@@ -838,10 +868,40 @@ def evaluate_random(
                     a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
                 return torch.from_numpy(a).to(torch.float32)
 
-            rets, succ, _, dist = _run_episodes(env, act, seed, "baseline", progress_fn)
+            rets, succ, _, dist, walk = _run_episodes(env, act, seed, "baseline", progress_fn)
         finally:
             env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist)
+    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist, walk)
+
+
+def evaluate_zero(
+    config: TrainConfig | str | os.PathLike,
+    robots: str | os.PathLike | Sequence = ("train", "test"),
+    *,
+    episodes: int = 10,
+    seed: int = 12345,
+    progress_fn: ProgressFn | None = None,
+) -> EvalResults:
+    """The zero-action baseline ("stand still"): every control 0 (the middle of a symmetric
+    ``ctrlrange``), on the same episodes (start states, goals) as :func:`evaluate` with the
+    same ``seed``. A crawler earns its survival bonus without moving; an arm stays where it
+    starts. Method name ``"Zero action"``. Arguments as :func:`evaluate_random`."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
+    targets = resolve_robots(robots, cfg)
+    with _torch_threads(cfg.threads):
+        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
+        try:
+            width = env.max_actuators
+
+            def act(obs):
+                return torch.zeros(obs.batch_size, width)
+
+            rets, succ, _, dist, walk = _run_episodes(env, act, seed, "baseline", progress_fn)
+        finally:
+            env.close()
+    return _results(ZERO_METHOD, targets, cfg, episodes, seed, rets, succ, dist, walk)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -852,8 +912,10 @@ def _eval_entry(r: RobotEval) -> dict:
     e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
     if r.successes is not None:
         e["successes"] = [float(x) for x in r.successes]
-    if r.final_distances is not None:
-        e["final_distances"] = [float(x) for x in r.final_distances]
+    for k in ("final_distances", "forward_distances", "mean_speeds"):
+        v = getattr(r, k)
+        if v is not None:
+            e[k] = [float(x) for x in v]
     if r.split in ("train", "test"):
         e["split"] = r.split
     if r.group is not None:
@@ -916,6 +978,8 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
         episodes = max(episodes, len(returns))
         succ = e.get("successes")
         dist = e.get("final_distances")
+        walk = {k: np.asarray(e[k], dtype=np.float64) for k in ("forward_distances",
+                                                                 "mean_speeds") if e.get(k)}
         out.append(
             RobotEval(
                 robot=name,
@@ -926,6 +990,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 dov_distance=e.get("dov_distance"),
                 dof=int(fam.get(name).dof) if name in fam else 0,
                 final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
+                **walk,
             )
         )
     return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)

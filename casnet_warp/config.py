@@ -565,7 +565,9 @@ def _hparam_problems(algo: str, hparams: dict) -> list[str]:
         elif isinstance(default, float):
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
         elif isinstance(default, str):
-            ok = isinstance(v, str)
+            # a str default may stand for a computed tuple (DDPG's target_clip="reward_range")
+            ok = isinstance(v, str) or ("tuple" in str(fields[k].type)
+                                        and isinstance(v, (list, tuple)))
         elif isinstance(default, tuple):
             ok = isinstance(v, (list, tuple))
         else:

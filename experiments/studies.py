@@ -141,7 +141,8 @@ def setup(family: str, ctx: Context) -> Setup:
             names = {"train": ["Quadruped-v10", "Hexapod-v16"],
                      "test": ["Quadruped-v12", "Hexapod-v12"], "ood": []}
             task = {"max_steps": 20}
-            hp = {"learning_starts": 8, "batch_size": 8, "steps_per_iteration": 5}
+            hp = {"learning_starts": 8, "batch_size": 8, "steps_per_iteration": 5,
+                  "updates_per_env_step": 0.5}
         else:
             names = {"train": ["Manipulator-v5-00", "Manipulator-v7-00"],
                      "test": ["Manipulator-v5-80", "Manipulator-v7-80"], "ood": []}

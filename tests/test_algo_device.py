@@ -46,7 +46,7 @@ def make(name: str, device: str, arch: str = "casnet"):
                         learn_alpha=True, normalize_obs=True)
         return SAC(env, arch=arch, net_kwargs=SMALL, config=cfg, seed=0, device=device)
     env = ChainReacher(FAM2, envs_per_robot=2, episode_steps=5, sparse=True)
-    cfg = DDPGHERConfig(episode_steps=5, updates_per_episode=2, batch_size=8)
+    cfg = DDPGHERConfig(episode_steps=5, updates_per_world_episode=0.5, batch_size=8)
     return DDPGHER(env, arch=arch, net_kwargs=SMALL, config=cfg, seed=0, device=device)
 
 

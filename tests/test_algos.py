@@ -208,8 +208,10 @@ def test_ppo_casnet_learns_toy_reacher():
 def test_sac_casnet_learns_toy_reacher():
     env = ChainReacher(FAM2, envs_per_robot=4, episode_steps=50)
     ev = ChainReacher(FAM2, envs_per_robot=8, episode_steps=50)
+    # one gradient step per 8 transitions (one per vector step of these 8 worlds), as measured
     cfg = SACConfig(
-        batch_size=128, learning_starts=1000, steps_per_iteration=50, lr=1e-3, learn_alpha=True
+        batch_size=128, learning_starts=1000, steps_per_iteration=50, lr=1e-3, learn_alpha=True,
+        updates_per_env_step=1 / 8,
     )
     nets = {"policy": dict(encoder_hidden=32, decoder_hidden=32), "q": dict(encoder_hidden=32)}
     algo = SAC(env, net_kwargs=nets, config=cfg, seed=0)
@@ -229,6 +231,7 @@ def test_ddpg_her_casnet_learns_sparse_goal_reaching():
     env, ev = mk(4), mk(32)
     cfg = DDPGHERConfig(
         episode_steps=T,
+        updates_per_world_episode=5,  # 40 per vector episode of these 8 worlds
         batch_size=128,
         lr_actor=1e-3,
         lr_critic=1e-3,
@@ -277,7 +280,8 @@ def make_sac_star(seed=0):
 
 def make_ddpg(seed=0):
     env = ChainReacher(FAM2, envs_per_robot=2, episode_steps=5, sparse=True)
-    cfg = DDPGHERConfig(episode_steps=5, updates_per_episode=3, batch_size=16)
+    cfg = DDPGHERConfig(episode_steps=5, updates_per_world_episode=0.75, batch_size=16,
+                        target_update_every=None)
     return DDPGHER(env, net_kwargs=SMALL, config=cfg, seed=seed)
 
 
@@ -366,27 +370,75 @@ def test_resume_without_env_state_restarts_episodes(tmp_path):
     assert b.num_steps == 60
 
 
-def test_ddpg_updates_scale_with_worlds_and_target_updates_follow_their_schedule(monkeypatch):
-    # 2 robots x 3 worlds = 6 envs: 1.5 updates per world-episode -> 9 per vector episode; the
-    # target networks move after updates 4 and 8 and after the last (9th) of each episode.
+@pytest.mark.parametrize("worlds", [1, 3])
+def test_ddpg_updates_per_world_episode_whatever_the_worlds(monkeypatch, worlds):
+    # 1.5 gradient steps per episode of one world: after E world-episodes floor(1.5 E) steps
+    # (one world, or 2 robots x 3 worlds collecting 6 episodes per vector episode), and the
+    # target networks move after every 4th gradient step of the run, counted by hand.
     import casnet_warp.algos.ddpg_her as mod
 
-    env = ChainReacher(FAM2, envs_per_robot=3, episode_steps=4, sparse=True)
+    family = {"chain1": [0.9]} if worlds == 1 else FAM2  # 1 world, or 2 robots x 3
+    env = ChainReacher(family, envs_per_robot=worlds, episode_steps=4, sparse=True)
     cfg = DDPGHERConfig(episode_steps=4, batch_size=8, updates_per_world_episode=1.5,
                         target_update_every=4)
     algo = DDPGHER(env, net_kwargs=SMALL, config=cfg, seed=0)
-    assert algo.updates_per_vector_episode() == 9
     calls = []
     real = mod.polyak_update
     monkeypatch.setattr(mod, "polyak_update",
                         lambda src, dst, tau: (calls.append(algo.n_updates), real(src, dst, tau)))
-    algo.learn(2 * 4 * env.num_envs)
-    assert algo.n_updates == 18
-    # two networks (actor, critic) per soft update
-    assert calls == [4, 4, 8, 8, 9, 9, 13, 13, 17, 17, 18, 18]
-    # default: the paper's fixed count per vector episode, whatever the number of worlds
-    plain = DDPGHER(env, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=4), seed=0)
-    assert plain.updates_per_vector_episode() == 40
+    counts = []
+    for k in range(1, 4):
+        algo.learn(k * 4 * env.num_envs)
+        counts.append(algo.n_updates)
+    n = env.num_envs
+    assert n == (1 if worlds == 1 else 6)
+    assert counts == [math.floor(1.5 * n * k) for k in (1, 2, 3)]  # 1 world: 1, 3, 4
+    assert algo.world_episodes == 3 * n
+    # two networks (actor, critic) per soft update, at 4, 8, ...
+    assert calls == [m for m in range(4, counts[-1] + 1, 4) for _ in range(2)]
+    # the paper's 40 updates per episode, per world
+    assert DDPGHERConfig().updates_per_world_episode == 40
+
+
+def test_ddpg_target_clip_from_the_reward_range():
+    from casnet_warp.algos.ddpg_her import ddpg_target, return_range
+
+    # -1/0 rewards: [-1/(1-gamma), 0] (the HER baselines' clip); 0/1: [0, 1/(1-gamma)]
+    assert return_range((-1.0, 0.0), 0.98) == pytest.approx((-50.0, 0.0))
+    assert return_range((0.0, 1.0), 0.98) == pytest.approx((0.0, 50.0))
+    env = ChainReacher(FAM2, envs_per_robot=1, episode_steps=4, sparse=True)
+    algo = DDPGHER(env, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=4), seed=0)
+    assert algo.q_clip == pytest.approx((-50.0, 0.0))
+    y = ddpg_target(torch.tensor([0.0, -1.0, -1.0]), torch.zeros(3, dtype=torch.bool),
+                    torch.tensor([5.0, -80.0, -10.0]), 0.98, algo.q_clip)
+    torch.testing.assert_close(y, torch.tensor([0.0, -50.0, -1.0 - 9.8]))
+    dense = ChainReacher(FAM2, envs_per_robot=1, episode_steps=4)
+    assert DDPGHER(dense, net_kwargs=SMALL, config=DDPGHERConfig(episode_steps=4)).q_clip is None
+    from casnet_warp.envs.vector import FamilyVecEnv
+
+    arm = FamilyVecEnv(["Manipulator-v5-00"], 1, task={"max_steps": 4})
+    assert arm.reward_range == (0.0, 1.0)
+
+
+@pytest.mark.parametrize(("fam", "worlds", "ratio"),
+                         [("one", 1, 1.0), ("two", 3, 1.0), ("two", 3, 0.25), ("two", 1, 2.0)])
+def test_sac_updates_per_world_step_whatever_the_worlds(fam, worlds, ratio):
+    # after learning starts (buffer >= 24 transitions), floor(ratio * transitions collected
+    # since, the step that fills it included) gradient steps, counted at every iteration;
+    # "one": a single world (1 robot x 1), "two": 2 robots x `worlds`
+    family = {"chain1": [0.9]} if fam == "one" else FAM2
+    env = ChainReacher(family, envs_per_robot=worlds, episode_steps=6)
+    n = env.num_envs
+    cfg = SACConfig(batch_size=8, learning_starts=24, steps_per_iteration=5,
+                    updates_per_env_step=ratio)
+    algo = SAC(env, net_kwargs=SMALL, config=cfg, seed=0)
+    start_vec = -(-24 // n)  # vector steps until the buffer holds 24 transitions
+    for it in range(1, 6):
+        algo.learn(it * 5 * n)
+        learned = max(0, it * 5 - start_vec + 1) * n
+        assert algo.n_updates == math.floor(ratio * learned), (it, algo.n_updates)
+    assert algo.n_updates > 0
+    assert SACConfig().updates_per_env_step == 1.0
 
 
 def test_ddpg_refuses_episodes_shorter_than_configured():

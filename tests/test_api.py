@@ -117,7 +117,7 @@ def test_resolved_defaults_follow_the_paper():
     assert manip.algo == "ddpg_her" and manip.total_steps == 625_000
     assert (manip.hparams["lr_actor"], manip.hparams["batch_size"], manip.hparams["polyak"],
             manip.hparams["gamma"], manip.hparams["replay_k"],
-            manip.hparams["updates_per_episode"]) == (1e-4, 64, 0.95, 0.98, 4, 40)
+            manip.hparams["updates_per_world_episode"]) == (1e-4, 64, 0.95, 0.98, 4, 40)
     # An override changes only its field; episodes of another length scale the PPO budget.
     short = TrainConfig(hparams={"n_steps": 50}, task={"max_steps": 100}).resolved()
     assert short.hparams["n_steps"] == 50 and short.hparams["lr"] == 3e-4
@@ -394,7 +394,7 @@ def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
                                          "batch_size": 32})),
         ("manipulator", "ddpg_her", dict(robots=("Manipulator-v5-00",), task={"max_steps": 10},
                                          hparams={"episode_steps": 10, "batch_size": 16,
-                                                  "updates_per_episode": 2})),
+                                                  "updates_per_world_episode": 2})),
     ],
 )
 def test_other_families_and_algorithms(tmp_path, family, algo, extra):

@@ -2,11 +2,22 @@
 
 Paper's manipulator table: learning rate 1e-4, 40 updates per episode, 50 steps per episode,
 batch 64, "Polyak 0.95", gamma 0.98, replay_k 4. Polyak convention: as in the HER baselines and
-the authors' code, 0.95 is the weight of the *target*: ``target <- 0.95 target + 0.05 online``,
-applied once per episode after its 40 updates. Left open by the paper, from the authors' code:
-Gaussian exploration noise 0.2 and random actions with probability 0.3, an action L2 penalty of
-weight 1 in the actor loss, running normalisation of observations (clip 5), target Q clipped to
-a range (``target_clip``; ``(-1 / (1 - gamma), 0)`` suits -1/0 rewards, as they used).
+the authors' code, 0.95 is the weight of the *target*: ``target <- 0.95 target + 0.05 online``.
+
+Update-to-data ratio, as the HER recipe counts it: gradient steps per episode collected *per
+worker* (OpenAI baselines: each worker collects 2 episodes per cycle, then 40 gradient steps
+and one soft target update). Here every world is a worker: ``updates_per_world_episode`` (the
+paper's 40) times the worlds of a vector episode, so the ratio per env step is the same for 1
+or 240 worlds; the target networks move every ``target_update_every`` (40) gradient steps, also
+independent of the number of worlds.
+
+Left open by the paper, from the authors' code / the HER baselines: Gaussian exploration noise
+0.2 and random actions with probability 0.3, an action L2 penalty of weight 1 in the actor loss,
+running normalisation of observations (clip 5), 3x256 ReLU MLPs for the Expert / HCP
+baselines (``MLP_NET``; CASNET keeps its own widths), and the TD target clipped to the range of
+returns the reward allows (``target_clip="reward_range"``: ``[min(0, r_lo), max(0, r_hi)] /
+(1 - gamma)`` from the env's ``reward_range``; the baselines' ``[-1 / (1 - gamma), 0]`` for
+their -1/0 reward, ``[0, 1 / (1 - gamma)]`` for the manipulators' 0/1 reward).
 
 Episode protocol: every ``episode_steps`` env steps all envs are reset (``env.reset()``), so
 episodes are synchronous; an env ending an episode earlier is an error (set its time limit to at
@@ -19,6 +30,7 @@ link's encoder input (``CasnetQ``). Losses are averaged per robot then over robo
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -42,6 +54,20 @@ from .her import HerReplayBuffer
 
 Reduce = Callable[[torch.Tensor], torch.Tensor]
 
+#: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under DDPG+HER unless
+#: ``net_kwargs`` say otherwise: the HER baselines' three hidden layers of 256 with ReLU.
+MLP_NET = {"policy": {"hidden": (256, 256, 256), "activation": "relu"},
+           "q": {"hidden": (256, 256, 256), "activation": "relu"}}
+
+
+def return_range(reward_range: tuple[float, float], gamma: float) -> tuple[float, float]:
+    """Bounds of a discounted return (hence of Q) when every reward lies in ``reward_range``
+    and episodes may end at any step: ``[min(0, lo), max(0, hi)] / (1 - gamma)``."""
+    lo, hi = float(reward_range[0]), float(reward_range[1])
+    if not lo <= hi or not 0.0 <= gamma < 1.0:
+        raise ValueError(f"need lo <= hi and 0 <= gamma < 1, got {reward_range}, {gamma}")
+    return min(0.0, lo) / (1.0 - gamma), max(0.0, hi) / (1.0 - gamma)
+
 
 @dataclass
 class DDPGHERConfig:
@@ -59,17 +85,14 @@ class DDPGHERConfig:
     """Weight of the target network in the soft update (paper; HER convention)."""
     episode_steps: int = 50
     """Steps per episode (paper)."""
-    updates_per_episode: int = 40
-    """Gradient steps after each vector episode (paper), however many worlds it holds; see
-    ``updates_per_world_episode``."""
-    updates_per_world_episode: float | None = None
-    """If set, the gradient steps after each vector episode are
-    ``max(1, round(updates_per_world_episode * num_envs))`` instead of ``updates_per_episode``:
-    the update-to-data ratio then stays the same for any number of worlds (a 240-arm vector
-    env collects 240 episodes per vector episode)."""
-    target_update_every: int | None = None
-    """Soft-update the target networks after every this many gradient steps; None: once after
-    each vector episode's updates (paper, HER convention)."""
+    updates_per_world_episode: float = 40.0
+    """Gradient steps per episode collected by one world (the paper's "40 updates per
+    episode", per worker as the HER recipe counts it). A vector episode of N worlds is followed
+    by ``floor(updates_per_world_episode * episodes collected) - n_updates`` steps, so after
+    E world-episodes ``n_updates == floor(updates_per_world_episode * E)`` for any N."""
+    target_update_every: int | None = 40
+    """Soft-update the target networks after every this many gradient steps (HER: once per
+    cycle of 40); None: once after each vector episode's updates (depends on N)."""
     replay_k: int = 4
     """HER future-goal ratio (paper)."""
     buffer_episodes: int = 20_000
@@ -80,8 +103,9 @@ class DDPGHERConfig:
     """Probability of a uniformly random action."""
     action_l2: float = 1.0
     """Weight of the mean squared action in the actor loss."""
-    target_clip: tuple[float, float] | None = None
-    """Clamp of the TD target, e.g. (-1/(1-gamma), 0) for -1/0 rewards; None: no clamp."""
+    target_clip: tuple[float, float] | str | None = "reward_range"
+    """Clamp of the TD target: ``"reward_range"`` (from the env's ``reward_range``, module
+    docstring; no clamp when the env has none), explicit bounds (lo, hi), or None."""
     normalize_obs: bool = True
     """Running observation normalisation."""
     obs_clip: float = 5.0
@@ -133,8 +157,9 @@ class DDPGHER(Algorithm):
 
     def _build(self, net_cfgs):
         cfg = self.config
-        self.actor = self._make("policy", net_cfgs, "actor")
-        self.critic = self._make("q", net_cfgs, "critic")
+        mlp = self.arch != "casnet"
+        self.actor = self._make("policy", net_cfgs, "actor", **(MLP_NET["policy"] if mlp else {}))
+        self.critic = self._make("q", net_cfgs, "critic", **(MLP_NET["q"] if mlp else {}))
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
@@ -155,6 +180,23 @@ class DDPGHER(Algorithm):
             device=self.device,
         )
         self.n_updates = 0
+        self.world_episodes = 0
+        self.q_clip = self._target_clip()
+
+    def _target_clip(self) -> tuple[float, float] | None:
+        clip = self.config.target_clip
+        if clip is None:
+            return None
+        if isinstance(clip, str):
+            if clip != "reward_range":
+                raise ValueError(f"target_clip must be 'reward_range', (lo, hi) or None, got "
+                                 f"{clip!r}")
+            rr = getattr(self.env, "reward_range", None)
+            return None if rr is None else return_range(rr, self.config.gamma)
+        lo, hi = (float(x) for x in clip)
+        if not lo <= hi:
+            raise ValueError(f"target_clip needs lo <= hi, got {clip!r}")
+        return lo, hi
 
     def _modules(self):
         return {
@@ -171,11 +213,13 @@ class DDPGHER(Algorithm):
         return {"actor": self.actor_opt, "critic": self.critic_opt}
 
     def _extra_tensors(self):
-        return {**self.normalizer.state(), "algo/n_updates": torch.tensor(self.n_updates)}
+        return {**self.normalizer.state(), "algo/n_updates": torch.tensor(self.n_updates),
+                "algo/world_episodes": torch.tensor(self.world_episodes)}
 
     def _load_extra(self, t):
         self.normalizer.load(t)
         self.n_updates = int(t["algo/n_updates"])
+        self.world_episodes = int(t.get("algo/world_episodes", 0))
 
     def _buffer_tensors(self):
         return self.buffer.state() if self.buffer.size else None
@@ -278,14 +322,14 @@ class DDPGHER(Algorithm):
         out["rollout/final_reward"] = float(final_r.mean())
         return out
 
-    def updates_per_vector_episode(self) -> int:
-        """Gradient steps after each vector episode (``updates_per_episode``, or
-        ``updates_per_world_episode`` times the env's worlds)."""
-        cfg = self.config
-        if cfg.updates_per_world_episode is None:
-            return int(cfg.updates_per_episode)
-        n_envs = self.env.num_envs if self.env is not None else 1
-        return max(1, int(round(cfg.updates_per_world_episode * n_envs)))
+    def updates_due(self) -> int:
+        """Gradient steps owed after the episodes collected so far:
+        ``floor(updates_per_world_episode * world_episodes) - n_updates``."""
+        r = float(self.config.updates_per_world_episode)
+        if r < 0 or not math.isfinite(r):
+            raise ValueError(f"updates_per_world_episode must be a finite number >= 0, got {r}")
+        # the epsilon keeps e.g. 2.5 * 0.4-style products from flooring one short
+        return max(0, int(math.floor(r * self.world_episodes + 1e-9)) - self.n_updates)
 
     def _update(self) -> dict[str, float]:
         cfg = self.config
@@ -301,7 +345,7 @@ class DDPGHER(Algorithm):
                 b["terminated"],
                 self.critic_target(nxt, a2, robot),
                 cfg.gamma,
-                cfg.target_clip,
+                self.q_clip,
             )
         q = self.critic(obs, b["actions"], robot)
         critic_loss = ddpg_critic_loss(q, y, reduce)
@@ -330,14 +374,18 @@ class DDPGHER(Algorithm):
         t0 = time.perf_counter()
         out: dict[str, float] = {}
         stats: dict[str, list[float]] = {}
-        n_up = self.updates_per_vector_episode()
-        every = cfg.target_update_every or n_up
+        every = cfg.target_update_every
+        if every is not None and every < 1:
+            raise ValueError(f"target_update_every must be >= 1 or None, got {every}")
         for _ in range(cfg.episodes_per_iteration):
             out.update(self._collect_episode())
+            self.world_episodes += self._require_env().num_envs
+            n_up = self.updates_due()
             for i in range(n_up):
                 for k, v in self._update().items():
                     stats.setdefault(k, []).append(v)
-                if (i + 1) % every == 0 or i + 1 == n_up:
+                # with a schedule: after every `every`-th gradient step of the whole run
+                if (self.n_updates % every == 0) if every else (i + 1 == n_up):
                     polyak_update(self.actor, self.actor_target, 1.0 - cfg.polyak)
                     polyak_update(self.critic, self.critic_target, 1.0 - cfg.polyak)
         out.update({f"train/{k}": sum(v) / len(v) for k, v in stats.items()})

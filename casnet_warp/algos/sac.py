@@ -3,8 +3,13 @@
 Paper's crawler table: learning rate 3e-4, batch 256, "Polyak 0.05", gamma 0.99, alpha 0.2.
 Polyak convention: the authors' code updates ``target <- (1 - 0.05) * target + 0.05 * online``
 (``tau = 0.05`` is the weight of the online network), after every gradient step; we do the same.
-Left open by the paper, from the authors' code: one gradient step per vector-env step, uniform
-random actions until the buffer holds ``learning_starts`` transitions (they used 10 batches).
+Left open by the paper: the update-to-data ratio and the network widths. From SAC's paper
+(Haarnoja et al. 2018) and SB3: one gradient step per *world* step (``updates_per_env_step =
+1``: a vector step over N worlds collects N transitions and is followed by N gradient steps, so
+the ratio does not change with the number of worlds; the authors' code made one per vector step,
+1/N of that), 2x256 ReLU MLPs for the Expert / HCP baselines' actor and critics (``MLP_NET``;
+CASNET keeps its own widths). From the authors' code: uniform random actions until the buffer
+holds ``learning_starts`` transitions (they used 10 batches).
 
 - Twin Q critics with action input per actuator (``CasnetQ`` feeds each actuator's action into
   its link's encoder input; the authors' Q networks ignored the action), target critics,
@@ -24,6 +29,7 @@ Losses are pure functions: ``sac_target``, ``sac_critic_loss``, ``sac_actor_loss
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,6 +56,11 @@ Reduce = Callable[[torch.Tensor], torch.Tensor]
 # bounds on the (state-independent) log-std, as in SB3's SAC
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
+#: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under SAC unless ``net_kwargs``
+#: say otherwise: SAC's paper and SB3's MlpPolicy, two hidden layers of 256 with ReLU.
+MLP_NET = {"policy": {"hidden": (256, 256), "activation": "relu"},
+           "q": {"hidden": (256, 256), "activation": "relu"}}
+
 
 @dataclass
 class SACConfig:
@@ -73,10 +84,10 @@ class SACConfig:
     """Target entropy per actuator when learning alpha."""
     learning_starts: int = 2560
     """Transitions collected with uniform random actions before learning."""
-    train_freq: int = 1
-    """Vector-env steps between gradient phases."""
-    gradient_steps: int = 1
-    """Gradient steps per phase."""
+    updates_per_env_step: float = 1.0
+    """Gradient steps per transition collected (per world step, SAC's paper: 1). After
+    learning starts, ``n_updates == floor(updates_per_env_step * transitions collected since)``
+    at the end of every vector step, whatever the number of worlds."""
     steps_per_iteration: int = 50
     """Vector-env steps per ``learn`` iteration (logging / checkpoint granularity)."""
     per_robot_loss: bool = True
@@ -146,9 +157,10 @@ class SAC(Algorithm):
 
     def _build(self, net_cfgs):
         cfg = self.config
-        self.actor = self._make("policy", net_cfgs, "actor")
-        self.q1 = self._make("q", net_cfgs, "q1")
-        self.q2 = self._make("q", net_cfgs, "q2")
+        mlp = self.arch != "casnet"
+        self.actor = self._make("policy", net_cfgs, "actor", **(MLP_NET["policy"] if mlp else {}))
+        self.q1 = self._make("q", net_cfgs, "q1", **(MLP_NET["q"] if mlp else {}))
+        self.q2 = self._make("q", net_cfgs, "q2", **(MLP_NET["q"] if mlp else {}))
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
         self.temperature = _Temperature(cfg.alpha).to(self.device)
@@ -165,6 +177,8 @@ class SAC(Algorithm):
         )
         self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
         self.n_updates = 0
+        # transitions collected since learning started (the update schedule's clock)
+        self.learn_transitions = 0
 
     def _modules(self):
         return {
@@ -187,6 +201,7 @@ class SAC(Algorithm):
             **self.normalizer.state(),
             **self.tracker.state(),
             "algo/n_updates": torch.tensor(self.n_updates),
+            "algo/learn_transitions": torch.tensor(self.learn_transitions),
         }
 
     def _load_extra(self, t):
@@ -194,6 +209,7 @@ class SAC(Algorithm):
         if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
             self.tracker.load(t)
         self.n_updates = int(t["algo/n_updates"])
+        self.learn_transitions = int(t.get("algo/learn_transitions", self.n_updates))
 
     def _buffer_tensors(self):
         return self.buffer.state() if len(self.buffer) else None
@@ -250,9 +266,9 @@ class SAC(Algorithm):
             self.tracker.step(rew, done)
             obs = nxt
             self.num_steps += env.num_envs
-            vec_steps = self.num_steps // env.num_envs
-            if len(self.buffer) >= cfg.learning_starts and vec_steps % cfg.train_freq == 0:
-                for _ in range(cfg.gradient_steps):
+            if len(self.buffer) >= cfg.learning_starts:
+                self.learn_transitions += env.num_envs
+                for _ in range(self.updates_due()):
                     for k, v in self._update().items():
                         stats.setdefault(k, []).append(v)
         self._last_obs = obs
@@ -263,6 +279,15 @@ class SAC(Algorithm):
             cfg.steps_per_iteration * env.num_envs / max(time.perf_counter() - t0, 1e-9)
         )
         return out
+
+    def updates_due(self) -> int:
+        """Gradient steps owed now: ``floor(updates_per_env_step * learn_transitions) -
+        n_updates`` (exact in integers for ratios like 1, 0.25 or 2)."""
+        r = float(self.config.updates_per_env_step)
+        if r < 0 or not math.isfinite(r):
+            raise ValueError(f"updates_per_env_step must be a finite number >= 0, got {r}")
+        # the small epsilon keeps e.g. 0.1 * 30 from flooring to 2
+        return max(0, int(math.floor(r * self.learn_transitions + 1e-9)) - self.n_updates)
 
     def _update(self) -> dict[str, float]:
         cfg = self.config

@@ -164,6 +164,8 @@ class ChainReacher:
         self.real = torch.arange(K)[None, None] < self.n_links[..., None]
         self.episode_steps, self.dt, self.max_speed = episode_steps, dt, max_speed
         self.ctrl_cost, self.sparse = ctrl_cost, sparse
+        # the sparse -1/0 reward's bounds (DDPG+HER clips its TD target to what they allow)
+        self.reward_range = (-1.0, 0.0) if sparse else None
         self.success_radius, self.terminate_on_success = success_radius, terminate_on_success
         self.include_tip = include_tip
         self.generator = torch.Generator().manual_seed(seed)

@@ -232,6 +232,10 @@ class FamilyVecEnv:
             band = torch.tensor([healthy_band(r) for r in self.robots], dtype=torch.float64)
             self._z_lo, self._z_hi = band[self.world_robot, 0], band[self.world_robot, 1]
         self.goal_dim = self.task.goal_dim
+        #: Bounds of every step's reward where the task fixes them (the manipulators' 0/1
+        #: success reward), else None; DDPG+HER clips its TD target to the returns they allow.
+        self.reward_range: tuple[float, float] | None = (
+            (0.0, 1.0) if isinstance(self.task, ManipulatorTask) else None)
         self.goal = torch.zeros(self.num_envs, self.goal_dim, dtype=dtype)
         self.elapsed = torch.zeros(self.num_envs, dtype=torch.long)
         self.episode_return = torch.zeros(self.num_envs, dtype=torch.float64)

@@ -1,0 +1,112 @@
+"""Evaluation metrics a person checks (a crawler's forward distance and speed, the zero-action
+baseline) against independent references, on the MuJoCo C backend.
+
+Reference for the forward distance: the torso's y coordinate read from the simulator
+(``sim.qpos[:, 1]``) at the start and at the end of each episode of a second env without
+autoreset, stepped with the same actions; the evaluation sums the reward's forward-speed term
+times the step duration instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from casnet_warp import api
+from casnet_warp.config import TrainConfig
+from casnet_warp.envs import FamilyVecEnv
+
+CRAWLER = "Quadruped-v10"
+T = 40
+
+
+def _cfg(**kw) -> TrainConfig:
+    return TrainConfig(family="crawler", robots=(CRAWLER,), backend="mujoco",
+                       task={"max_steps": T}, **kw).resolved()
+
+
+def _actions(t: int, B: int, A: int) -> torch.Tensor:
+    # a fixed gait-like pattern (not a policy): phase-shifted sines per actuator and world
+    j = torch.arange(A, dtype=torch.float64)[None]
+    w = torch.arange(B, dtype=torch.float64)[:, None]
+    return (0.9 * torch.sin(0.4 * t + 1.3 * j + 0.7 * w)).to(torch.float32)
+
+
+def test_forward_distance_and_speed_match_the_torso_displacement():
+    cfg = _cfg()
+    B = 3
+    env = api.make_env(cfg, [CRAWLER], B, device="cpu")
+    step = [0]
+
+    def act(obs):
+        a = _actions(step[0], B, env.max_actuators)
+        step[0] += 1
+        return a
+
+    rets, succ, _, dist, walk = api._run_episodes(env, act, 7, "eval", None)
+    assert succ is None and dist is None
+    ref = FamilyVecEnv([CRAWLER], B, backend="mujoco", task={"max_steps": T}, autoreset=False)
+    ref.reset(seed=7)
+    y0 = ref.sim.qpos[:, 1].detach().double().clone()
+    y_end = y0.clone()
+    steps = torch.zeros(B)
+    done = torch.zeros(B, dtype=torch.bool)
+    for t in range(T):
+        _, _, term, trunc, _ = ref.step(_actions(t, B, ref.max_actuators))
+        y = ref.sim.qpos[:, 1].detach().double()
+        y_end = torch.where(done, y_end, y)
+        steps += (~done).float()
+        done |= term | trunc
+        if bool(done.all()):
+            break
+    moved = (y_end - y0).numpy()
+    np.testing.assert_allclose(walk["forward_distances"], moved, rtol=1e-5, atol=1e-6)
+    dt = float(ref.dt[0])
+    np.testing.assert_allclose(walk["mean_speeds"], moved / (steps.numpy() * dt), rtol=1e-5,
+                               atol=1e-6)
+    assert np.abs(moved).max() > 1e-3  # the pattern does move the torso
+
+
+def test_zero_action_baseline_on_crawler_and_arm():
+    # zero actions: the crawler stays close to where it starts, earns the survival bonus at
+    # every step it does not fall; the arm's fingertip stays at its start (hinges at 0, at
+    # rest, no gravity), so its final distance is the start's distance to the goal
+    z = api.evaluate_zero(_cfg(), [CRAWLER], episodes=2, seed=3)
+    r = z[CRAWLER]
+    assert z.method == api.ZERO_METHOD
+    assert r.forward_distances is not None and r.mean_speeds is not None
+    assert np.all(np.abs(r.forward_distances) < 0.05)
+    # no control cost, so return = steps alive (healthy) + 2 (forward weight) x distance / dt
+    dt = float(FamilyVecEnv([CRAWLER], 1, backend="mujoco").dt[0])
+    alive = r.forward_distances / (r.mean_speeds * dt)
+    np.testing.assert_allclose(alive, T, rtol=1e-6)  # Quadruped-v10 stands for 40 steps
+    np.testing.assert_allclose(r.returns, T + 2.0 * r.forward_distances / dt, rtol=1e-5)
+    arm_cfg = TrainConfig(family="manipulator", robots=("Manipulator-v5-00",),
+                          task={"max_steps": 10}).resolved()
+    za = api.evaluate_zero(arm_cfg, ["Manipulator-v5-00"], episodes=3, seed=3)
+    ra = za["Manipulator-v5-00"]
+    assert ra.forward_distances is None
+    env = FamilyVecEnv(["Manipulator-v5-00"], 3, task={"max_steps": 10}, autoreset=False)
+    env.reset(seed=3)
+    tip0 = env.sim.site_xpos[:, 0, :3].detach().double()
+    start = torch.linalg.vector_norm(tip0 - env.goal.double(), dim=-1).numpy()
+    np.testing.assert_allclose(ra.final_distances, start, atol=1e-4)
+    # the same numbers survive eval.json
+    d = ra.to_dict()
+    assert d["forward_distances"] is None and len(d["final_distances"]) == 3
+    assert math.isfinite(float(np.mean(r.mean_speeds)))
+
+
+@pytest.mark.parametrize("kind", ["random", "zero"])
+def test_baselines_write_walk_metrics_to_eval_json(tmp_path, kind):
+    cfg = _cfg(out=str(tmp_path / "run"))
+    fn = api.evaluate_random if kind == "random" else api.evaluate_zero
+    res = fn(cfg, [CRAWLER], episodes=2, seed=5)
+    cfg.save(tmp_path / "run" / "config.json")
+    api.write_eval(tmp_path / "run", res, merge=False)
+    back = api.read_eval(tmp_path / "run")[CRAWLER]
+    np.testing.assert_allclose(back.forward_distances, res[CRAWLER].forward_distances)
+    np.testing.assert_allclose(back.mean_speeds, res[CRAWLER].mean_speeds)
