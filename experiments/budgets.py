@@ -72,17 +72,26 @@ EVAL_RATES: dict[tuple[str, str], float] = {
 
 #: Full-study settings per family: total steps of CASNET/HCP-I, worlds per robot, eval
 #: episodes per robot.
+#: ``expert_convergence``: the Experts train past the shared policy's per-robot share until
+#: their training return improves < 1 % over the last 10 % of training, at most 4x that share
+#: (``experiments.studies.Setup.expert_convergence``).
+EXPERT_CONVERGENCE = {"max_factor": 4.0, "window": 0.1, "tol": 0.01, "growth": 1.5}
 BUDGETS: dict[str, dict] = {
-    "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20},
-    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64},
+    "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20,
+                "expert_convergence": EXPERT_CONVERGENCE},
+    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64,
+                "expert_convergence": EXPERT_CONVERGENCE},
     "manipulator": {"steps": 625_000, "worlds": 1, "episodes": 10,
-                    "expert_batch_per_robot": 64, "expert_same_updates": True},
+                    "expert_batch_per_robot": 64, "expert_same_updates": True,
+                    "expert_convergence": EXPERT_CONVERGENCE},
 }
 
 #: Smoke settings: a few robots, a tiny budget.
 SMOKE: dict[str, dict] = {
     "reacher": {"steps": 1200, "worlds": 2, "episodes": 2},
-    "crawler": {"steps": 300, "worlds": 1, "episodes": 1, "expert_batch_per_robot": 8},
+    "crawler": {"steps": 300, "worlds": 1, "episodes": 1, "expert_batch_per_robot": 8,
+                "expert_convergence": {"max_factor": 2.0, "window": 0.1, "tol": 0.01,
+                                       "growth": 1.5}},
     "manipulator": {"steps": 400, "worlds": 1, "episodes": 2, "expert_batch_per_robot": 8,
                     "expert_same_updates": True},
 }

@@ -5,7 +5,9 @@ Kinds:
 
 - ``train_eval``: ``casnet_warp.api.train`` (resumed from the run directory's checkpoint when
   one is there), then evaluation on the study's robot lists.
-- ``random``: the random policy (``casnet_warp.api.evaluate_random``) on the same episodes.
+- ``random``: the random policy (``casnet_warp.api.evaluate_random``) on the same episodes;
+  with ``"policy": "zero"`` in its params the zero-action policy (``evaluate_zero``, "stand
+  still").
 - ``eval``: evaluate the run of a finished job (or of another study) on more robots.
 - ``retrain``: continue a trained CASNET on other robots (the new-DOF study): the networks and
   the observation normaliser of the base run, a fresh optimiser, a new run directory.
@@ -80,10 +82,12 @@ def _progress(note: Note, what: str) -> Callable:
     return fn
 
 
-def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None) -> dict:
-    """Evaluate ``run_dir`` (or the random policy of ``random_cfg``) on each entry; returns
-    tag -> EvalResults dict (robots of all calls of the entry concatenated)."""
-    from casnet_warp.api import evaluate, evaluate_random
+def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None,
+              baseline: str = "random") -> dict:
+    """Evaluate ``run_dir`` (or the ``baseline`` policy, "random" or "zero", of
+    ``random_cfg``) on each entry; returns tag -> EvalResults dict (robots of all calls of the
+    entry concatenated)."""
+    from casnet_warp.api import evaluate, evaluate_random, evaluate_zero
 
     out = {}
     for e in entries:
@@ -105,7 +109,8 @@ def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None) -
         merged = None
         for rs, episodes in groups:
             if random_cfg is not None:
-                res = evaluate_random(random_cfg, rs, episodes=episodes, seed=int(e["seed"]))
+                fn = evaluate_zero if baseline == "zero" else evaluate_random
+                res = fn(random_cfg, rs, episodes=episodes, seed=int(e["seed"]))
             else:
                 res = evaluate(run_dir, rs, episodes=episodes, seed=int(e["seed"]))
             d = res.to_dict()
@@ -131,13 +136,58 @@ def _train_eval(job: dict, out: Path, note: Note) -> dict:
     if resumed_from is not None:
         note(f"resuming from its checkpoint at step {resumed_from:,}")
     t0 = time.perf_counter()
-    train(cfg.replace(eval_splits=()), resume=True, progress_fn=_progress(note, "train"))
+    conv = p.get("convergence")
+    converged = None
+    if conv:
+        converged = _train_to_convergence(cfg, conv, note)
+    else:
+        train(cfg.replace(eval_splits=()), resume=True, progress_fn=_progress(note, "train"))
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     evals = _evaluate(run_dir, p.get("eval", []), note)
     return {"run_dir": str(run_dir), "train_s": train_s, "eval_s": time.perf_counter() - t1,
             "steps": _checkpoint_step(run_dir), "resumed_from": resumed_from, "evals": evals,
-            "train_wall_total_s": _progress_elapsed(run_dir)}
+            "train_wall_total_s": _progress_elapsed(run_dir),
+            **({"converged": converged} if conv else {})}
+
+
+def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
+    """Train in rounds (``min_steps`` per robot, then x ``growth``, each resumed from the
+    checkpoint) until :func:`experiments.studies.return_converged` holds on the run's
+    progress.csv or ``max_steps`` (per robot) is reached. Returns whether it converged."""
+    from casnet_warp.api import train
+    from experiments.studies import return_converged
+
+    n = len(cfg.robots or ()) or 1
+    run_dir = Path(cfg.out)
+    steps = int(conv["min_steps"])
+    while True:
+        train(cfg.replace(eval_splits=(), total_steps=steps * n), resume=True,
+              progress_fn=_progress(note, "train"))
+        ok = return_converged(_return_history(run_dir), conv["window"], conv["tol"])
+        if ok or steps >= int(conv["max_steps"]):
+            note(f"{'converged' if ok else 'not converged, at its cap'} after "
+                 f"{steps:,} steps per robot")
+            return ok
+        steps = min(int(conv["max_steps"]), max(steps + 1, int(steps * float(conv["growth"]))))
+
+
+def _return_history(run_dir: Path) -> list[tuple[int, float]]:
+    """(step, rollout/ep_return_mean) rows of a run's progress.csv (rows without a return
+    left out); runs that log no episode return (DDPG+HER) give rollout/success_rate."""
+    import csv
+
+    p = run_dir / "progress.csv"
+    if not p.is_file():
+        return []
+    out = []
+    with open(p, newline="") as f:
+        for row in csv.DictReader(f):
+            r = row.get("rollout/ep_return_mean") or row.get("rollout/success_rate")
+            s = row.get("time/steps")
+            if r not in (None, "") and s not in (None, ""):
+                out.append((int(float(s)), float(r)))
+    return out
 
 
 def _checkpoint_step(run_dir: Path) -> int | None:
@@ -174,7 +224,8 @@ def _random(job: dict, out: Path, note: Note) -> dict:
     p = job["params"]
     cfg = TrainConfig.from_dict({**p["config"], "out": str(out / "runs" / job["key"])})
     t0 = time.perf_counter()
-    evals = _evaluate(Path(cfg.out), p["eval"], note, random_cfg=cfg)
+    evals = _evaluate(Path(cfg.out), p["eval"], note, random_cfg=cfg,
+                      baseline=p.get("policy", "random"))
     return {"eval_s": time.perf_counter() - t0, "evals": evals}
 
 

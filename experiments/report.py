@@ -24,7 +24,8 @@ __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "ba
            "write_meta", "ranking", "same_ranking"]
 
 CSV_COLUMNS = ("study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
-               "mean_return", "std_return", "success_ratio", "final_distance", "dov_distance")
+               "mean_return", "std_return", "success_ratio", "final_distance",
+               "forward_distance", "mean_speed", "dov_distance")
 
 
 def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
@@ -35,6 +36,7 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
         ret = np.asarray(r["returns"], dtype=np.float64)
         succ = r.get("successes")
         dist = r.get("final_distances")
+        fwd, speed = r.get("forward_distances"), r.get("mean_speeds")
         out.append({
             "study": study, "method": method, "seed": "" if seed is None else int(seed),
             "tag": tag, "robot": r["robot"], "split": split or r.get("split") or "",
@@ -43,6 +45,8 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
             "std_return": float(ret.std()),
             "success_ratio": "" if succ is None else float(np.mean(succ)),
             "final_distance": "" if dist is None else float(np.mean(dist)),
+            "forward_distance": "" if fwd is None else float(np.mean(fwd)),
+            "mean_speed": "" if speed is None else float(np.mean(speed)),
             "dov_distance": "" if r.get("dov_distance") is None else float(r["dov_distance"]),
         })
     return out

@@ -41,6 +41,8 @@ from experiments.report import (
 __all__ = ["STUDIES", "Study"]
 
 METHOD = {"casnet": "CASNET", "hcp_i": "HCP-I", "expert": "Expert"}
+#: The zero-action baseline's method name (``casnet_warp.api.ZERO_METHOD``).
+ZERO = "Zero action"
 EVAL_SEED = 12345
 #: DOV-sweep levels (percent widening of the training limits) and robots per level.
 SWEEP_LEVELS = (0.0, 25.0, 50.0, 75.0, 100.0)
@@ -77,6 +79,13 @@ class Setup:
     #: so that the Experts, which get the same steps per robot as CASNET per training robot
     #: (hence fewer episodes in all), make as many gradient steps as CASNET and HCP-I.
     expert_same_updates: bool = False
+    #: Experts trained to convergence (their own budget, not the shared policy's per-robot
+    #: share): ``{"max_factor": F, "window": 0.1, "tol": 0.01, "growth": 1.5}``: start at the
+    #: shared policy's per-robot share, then keep training (x ``growth`` each round, resumed
+    #: from the checkpoint) until the training return improved by less than ``tol`` (relative)
+    #: over the last ``window`` of training (:func:`return_converged`), at most ``max_factor``
+    #: times the share. None: the share, fixed.
+    expert_convergence: dict | None = None
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
         hp = dict(self.hparams)
@@ -151,21 +160,57 @@ def setup(family: str, ctx: Context) -> Setup:
                   "batch_size": 16}
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
-                 bool(full.get("expert_same_updates")))
+                 bool(full.get("expert_same_updates")), full.get("expert_convergence"))
+
+
+def return_converged(history: list[tuple[int, float]], window: float = 0.1,
+                     tol: float = 0.01) -> bool:
+    """The convergence rule of the Experts' budgets: with S the last step of ``history``
+    (step, mean training return) rows, the mean return over the last ``window`` x S steps
+    improved on the mean over the ``window`` x S steps before it by less than ``tol`` of the
+    latter's magnitude (a drop counts as converged). False while either window is empty."""
+    if not history:
+        return False
+    S = max(s for s, _ in history)
+    w = window * S
+    last = [r for s, r in history if s > S - w]
+    prev = [r for s, r in history if S - 2 * w < s <= S - w]
+    if not last or not prev:
+        return False
+    a, b = float(np.mean(last)), float(np.mean(prev))
+    return (a - b) < tol * max(abs(b), 1e-9)
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:
     return {"tag": tag, "robots": list(robots), "episodes": int(episodes), "seed": EVAL_SEED}
 
 
+def _convergence(su: Setup, steps: int) -> dict | None:
+    """The Expert job's convergence parameters (``Setup.expert_convergence``) in env steps
+    per robot, from ``steps`` per robot."""
+    c = su.expert_convergence
+    if not c:
+        return None
+    return {"min_steps": int(steps), "max_steps": int(round(steps * float(c["max_factor"]))),
+            "window": float(c.get("window", 0.1)), "tol": float(c.get("tol", 0.01)),
+            "growth": float(c.get("growth", 1.5))}
+
+
 def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str], steps: int,
-               evals: list[dict], key: str | None = None, reuse: str | None = None) -> Job:
+               evals: list[dict], key: str | None = None, reuse: str | None = None,
+               convergence: dict | None = None) -> Job:
     key = key or f"{policy}-s{seed}"
     cfg = su.config(policy, seed, robots, steps)
-    job = Job(key, "train_eval", {"config": cfg, "eval": evals},
+    params = {"config": cfg, "eval": evals}
+    label = f"{METHOD[policy]} seed {seed}, {len(robots)} {su.family}s, {steps:,} steps"
+    if convergence:
+        params["convergence"] = dict(convergence)
+        steps = int(convergence["max_steps"]) * len(robots)  # the cost estimate: worst case
+        label += f" until converged (at most {steps:,})"
+    job = Job(key, "train_eval", params,
               cost_s=budgets.estimate_s(su.family, policy, steps)
               + _eval_cost(su, policy, evals),
-              label=f"{METHOD[policy]} seed {seed}, {len(robots)} {su.family}s, {steps:,} steps")
+              label=label)
     if reuse:
         src = ctx.out.parent / reuse
         doc = read_job(src, key)
@@ -242,9 +287,21 @@ def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None)
              "`log.txt` the progress, `results.csv` every (method, seed, robot).", "",
              f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
              f"world{'' if su.worlds == 1 else 's'} per "
-             f"robot), Expert the same steps per robot; {su.episodes} evaluation episodes per "
+             f"robot), {_expert_budget(su)}; {su.episodes} evaluation episodes per "
              f"robot (seed {EVAL_SEED}, the same goals for every method)."]
     return lines + (extra or [])
+
+
+def _expert_budget(su: Setup) -> str:
+    """The Experts' budget as the table header states it."""
+    share = su.steps / max(1, len(su.train))
+    if not su.expert_convergence:
+        return f"Expert the same steps per robot ({share:,.0f})"
+    c = _convergence(su, int(round(share)))
+    return (f"Expert trained to convergence: from {c['min_steps']:,} steps per robot until the "
+            f"training return improved < {100 * c['tol']:g} % over the last "
+            f"{100 * c['window']:g} % of training, at most {c['max_steps']:,} per robot (each "
+            "Expert job's `steps` and `converged` in `jobs/` say where it stopped)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -271,13 +328,20 @@ def _comparison_jobs(ctx: Context, su: Setup) -> list[Job]:
         jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps, evals_c))
         jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c[:2]))
         jobs.append(_train_job(ctx, su, "expert", seed, su.test, exp_steps,
-                               [_ev("test", su.test, su.episodes)]))
+                               [_ev("test", su.test, su.episodes)],
+                               convergence=_convergence(su, int(round(per_robot)))))
     tags = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
     if su.ood:
         tags.append(_ev("ood", su.ood, su.episodes))
     jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
                                          "eval": tags}, cost_s=_eval_cost(su, "random", tags),
                     label="random policy on the same episodes"))
+    if su.family in ("crawler", "manipulator"):
+        # standing still: a crawler's survival bonus without walking, an arm left at its start
+        jobs.append(Job("zero", "random", {"config": su.config("casnet", 1, su.train, 1),
+                                           "eval": tags, "policy": "zero"},
+                        cost_s=_eval_cost(su, "random", tags),
+                        label="zero-action policy (stand still) on the same episodes"))
     jobs += _profile_jobs(ctx, su, [("casnet", su.train, su.steps), ("hcp_i", su.train, su.steps),
                                     ("expert", su.test, exp_steps)])
     return jobs
@@ -290,6 +354,8 @@ def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
             continue
         if key == "random" or key.startswith("random"):
             method, seed = "Random", None
+        elif key == "zero":
+            method, seed = ZERO, None
         else:
             pol, _, s = key.rpartition("-s")
             method = METHOD.get(pol.split("-")[0], pol)
@@ -305,23 +371,25 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
                  decimals: int, label: str) -> tuple[list[str], dict]:
     methods = ["Expert", "CASNET", "HCP-I"]
     stats, totals = {}, {}
-    for m in methods + ["Random"]:
+    # the zero-action column where the study has that baseline (crawlers, manipulators)
+    base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
+    for m in methods + base:
         sel = [r for r in rows if r["method"] == m and r["tag"] == "test"]
         stats[m], totals[m] = row_stats(sel, row_key, value, order)
-    lines = [f"| {label} | Expert | CASNET | HCP-I | Random | paper Expert | paper CASNET | "
-             "paper HCP-I | agrees? (ranking of the three) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = [f"| {label} | Expert | CASNET | HCP-I | " + " | ".join(base)
+             + " | paper Expert | paper CASNET | paper HCP-I | agrees? (ranking of the three) |",
+             "|---|---:|---:|---:|" + "---:|" * len(base) + "---:|---:|---:|---|"]
     agree = {}
     for name in order + ["Cumulative"]:
         ours = {m: (totals[m] if name == "Cumulative" else stats[m].get(name)) for m in methods}
-        rnd = totals["Random"] if name == "Cumulative" else stats["Random"].get(name)
+        bs = [totals[b] if name == "Cumulative" else stats[b].get(name) for b in base]
         pp = paper_rows.get(name, {})
         verdict = same_ranking({m: (s.mean if s is not None else None) for m, s in ours.items()},
                                {m: v[0] for m, v in pp.items()}, decimals) if pp else ""
         agree[name] = verdict
         nm = f"**{name}**" if name == "Cumulative" else name
         lines.append(f"| {nm} | " + " | ".join(fmt_stat(ours[m], decimals) for m in methods)
-                     + f" | {fmt_stat(rnd, decimals)} | "
+                     + " | " + " | ".join(fmt_stat(b, decimals) for b in bs) + " | "
                      + " | ".join(fmt_stat(pp.get(m), decimals) for m in methods)
                      + f" | {verdict} |")
     return lines, {"stats": stats, "totals": totals, "agrees": agree}
@@ -400,11 +468,13 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         md = _header(ctx, title, su)
         md += ["", f"{what.capitalize()} ± std per DOV group over the (robot, seed) means of "
                "its test robots (Expert: one MLP per test robot trained on it alone):", ""]
-        md += table + _distance_md(rows, order) + _breakdown_md(_breakdowns(results))
+        md += table + _distance_md(rows, order) + _walk_md(rows, order)
+        md += _breakdown_md(_breakdowns(results))
         md += ["", "![](groups.png)"]
         _write_common(ctx, rows, md)
         (ctx.out / "groups.png").write_bytes(bar_png(
-            order, ["Expert", "CASNET", "HCP-I", "Random"], info["stats"], what,
+            order, ["Expert", "CASNET", "HCP-I", "Random"]
+            + ([ZERO] if info["stats"].get(ZERO) else []), info["stats"], what,
             f"Test {family}s by DOV group"))
         return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
 
@@ -418,7 +488,7 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
     have = [r for r in rows if r.get("final_distance") not in ("", None)]
     if not have:
         return []
-    methods = ["Expert", "CASNET", "HCP-I", "Random"]
+    methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
     out = ["", "Final distance of the fingertip to the goal (m; mean ± std over the (robot, seed) "
            "means; success means < 0.05 m at the last step):", "",
            "| Group | split | " + " | ".join(methods) + " |",
@@ -433,6 +503,33 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
                      for m in methods]
             nm = f"**{name}**" if name == "Cumulative" else name
             out.append(f"| {nm} | {tag} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _walk_md(rows: list[dict], order: list[str]) -> list[str]:
+    """Crawlers: forward distance (m) and mean speed (m/s) per DOV group, test and training
+    robots, with the zero-action ("stand still") and random rows: what a walker is judged by
+    (a return can come from the survival bonus alone)."""
+    have = [r for r in rows if r.get("forward_distance") not in ("", None)]
+    if not have:
+        return []
+    methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
+    out = ["", "Forward travel of the torso along +y per episode (m) and mean forward speed "
+           "(m/s), mean ± std over the (robot, seed) means (methods evaluated before these "
+           "were recorded show as —):", "",
+           "| Group | split | metric | " + " | ".join(methods) + " |",
+           "|---|---|---|" + "---:|" * len(methods)]
+    for tag in ("test", "train"):
+        for value, label in (("forward_distance", "distance m"), ("mean_speed", "speed m/s")):
+            st = {m: row_stats([r for r in have if r["method"] == m and r["tag"] == tag],
+                               "group", value, order) for m in methods}
+            if not any(s[0] for s in st.values()):
+                continue
+            for name in order + ["Cumulative"]:
+                cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
+                         for m in methods]
+                nm = f"**{name}**" if name == "Cumulative" else name
+                out.append(f"| {nm} | {tag} | {label} | " + " | ".join(cells) + " |")
     return out
 
 

@@ -22,7 +22,7 @@ from casnet_warp.config import TrainConfig
 
 CSV_COLUMNS = ["study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
                "mean_return", "std_return", "success_ratio", "final_distance",
-               "dov_distance"]
+               "forward_distance", "mean_speed", "dov_distance"]
 
 
 def _csv(path: Path) -> list[dict]:
@@ -179,7 +179,7 @@ def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
 ])
 def test_grouped_studies_smoke(base, name, groups, value):
     out = experiments.run(name, out=base / name, seeds=(1,), smoke=True, jobs=1)
-    _check_common(out, n_jobs=7)
+    _check_common(out, n_jobs=8)  # 3 methods, random, zero action, 3 profiles
     rows = _csv(out / "results.csv")
     assert list(rows[0]) == CSV_COLUMNS
     assert all(math.isfinite(float(r[value])) for r in rows)
@@ -195,6 +195,21 @@ def test_grouped_studies_smoke(base, name, groups, value):
             assert m == pytest.approx(sel[0], abs=0.006 if value == "success_ratio" else 0.051)
             assert s == 0.0
     assert "paper Expert" in md and "**Cumulative**" in md
+    # the zero-action ("stand still") column beside Random, same numbers as results.csv
+    for g in groups:
+        (z,) = [float(r[value]) for r in rows
+                if r["method"] == "Zero action" and r["tag"] == "test" and r["group"] == g]
+        assert _cell(md, g, 4)[0] == pytest.approx(z, abs=0.006 if value == "success_ratio"
+                                                   else 0.051)
+    fwd = [r["forward_distance"] for r in rows]
+    if value == "mean_return":
+        # every crawler evaluation records forward travel and speed; standing still hardly moves
+        assert all(math.isfinite(float(d)) for d in fwd)
+        assert all(abs(float(r["forward_distance"])) < 0.2 for r in rows
+                   if r["method"] == "Zero action")
+        assert "Forward travel of the torso" in md
+    else:
+        assert all(d == "" for d in fwd) and "Forward travel" not in md
     # Goal tasks also report how close each policy came (m); the others leave it empty.
     dists = [r["final_distance"] for r in rows]
     if value == "success_ratio":
@@ -206,6 +221,16 @@ def test_grouped_studies_smoke(base, name, groups, value):
         assert float(line.split("|")[4].split("±")[0]) == pytest.approx(sel[0], abs=6e-4)
     else:
         assert all(d == "" for d in dists) and "Final distance" not in md
+    # Crawler Experts train to convergence (smoke: at most 2x the shared per-robot share, 150)
+    exp_job = json.loads((out / "jobs" / "expert-s1.json").read_text())
+    if name == "crawlers":
+        assert "trained to convergence" in md
+        assert isinstance(exp_job["converged"], bool)
+        conv = exp_job["params"]["convergence"]
+        assert (conv["min_steps"], conv["max_steps"]) == (150, 300)
+        assert 2 * 150 <= exp_job["steps"] <= 2 * 300 + 100  # two test robots (+ an iteration)
+    else:
+        assert "convergence" not in exp_job["params"] and "converged" not in exp_job
     # One replay batch feeds all experts: it holds expert_batch_per_robot (smoke: 8) per robot.
     cfg = json.loads((out / "runs" / "expert-s1" / "config.json").read_text())
     assert cfg["policy"] == "expert" and len(cfg["robots"]) == 2

@@ -110,3 +110,18 @@ def test_baselines_write_walk_metrics_to_eval_json(tmp_path, kind):
     back = api.read_eval(tmp_path / "run")[CRAWLER]
     np.testing.assert_allclose(back.forward_distances, res[CRAWLER].forward_distances)
     np.testing.assert_allclose(back.mean_speeds, res[CRAWLER].mean_speeds)
+
+
+def test_return_converged_rule_by_hand():
+    from experiments.studies import return_converged
+
+    # S = 100: last window (90, 100], previous (80, 90]
+    rising = [(s, float(s)) for s in range(5, 101, 5)]  # 97.5 vs 87.5: +11 %
+    assert not return_converged(rising, 0.1, 0.01)
+    flat = [(s, 500.0 + (0.5 if s > 90 else 0.0)) for s in range(5, 101, 5)]  # +0.1 %
+    assert return_converged(flat, 0.1, 0.01)
+    assert not return_converged(flat, 0.1, 0.0001)
+    falling = [(s, -float(s)) for s in range(5, 101, 5)]
+    assert return_converged(falling, 0.1, 0.01)
+    assert not return_converged([(100, 1.0)], 0.1, 0.01)  # one window empty
+    assert not return_converged([], 0.1, 0.01)
