@@ -125,3 +125,62 @@ def test_return_converged_rule_by_hand():
     assert return_converged(falling, 0.1, 0.01)
     assert not return_converged([(100, 1.0)], 0.1, 0.01)  # one window empty
     assert not return_converged([], 0.1, 0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# One-robot sanity runs (seconds to a minute alone on one core; measured beside other work)
+
+
+def _walk_rollout(env, act, T: int, n: int) -> tuple[float, float]:
+    """Mean return and forward travel (m) of ``n`` deterministic episodes of ``T`` steps."""
+    obs = env.reset(seed=99)
+    ret = torch.zeros(n, dtype=torch.float64)
+    fwd = torch.zeros(n, dtype=torch.float64)
+    done = torch.zeros(n, dtype=torch.bool)
+    dt = env.dt.double()
+    for _ in range(T):
+        obs, r, term, trunc, info = env.step(act(obs))
+        ret += torch.where(done, 0.0, r.double())
+        fwd += torch.where(done, 0.0, info["forward_speed"].double() * dt)
+        done |= term | trunc
+    return float(ret.mean()), float(fwd.mean())
+
+
+def test_sac_expert_on_a_crawler_beats_standing_still():
+    """SAC (Expert MLP 64x64, 4 worlds, 4,000 env steps, 901 gradient steps: 0.25 per world
+    step) on Quadruped-v10 over 25-step episodes, with the survival band lowered to the ground
+    (healthy_min_z 0, as gymnasium's Ant, whose 0.2 lies below its torso's radius 0.25) and no
+    control cost. Measured (seeds 0, 1, 2): return 27.54 / 26.71 / 25.63 and forward travel
+    6.3 / 4.3 / 1.6 cm against standing still's 25.07 and 0.2 cm; 70-165 s each beside other
+    jobs. Thresholds: return > zero action + 0.3, travel > zero action + 1 cm.
+
+    With the default task (termination when the torso sinks below 0.09 m, 1 cm above its
+    belly touching the floor; control cost 0.5 rms) the same run does not beat standing still
+    (returns 21.66 / 20.67 / 19.86 against 25.07, travel 3.3 / 3.0 / 1.2 cm): docs/learners.md,
+    "Why the crawlers stand still"."""
+    import dataclasses
+
+    from casnet_warp.algos.common import seed_everything
+    from casnet_warp.algos.sac import SAC, SACConfig
+    from robots import registry
+
+    seed, T = 1, 25
+    torch.set_num_threads(1)
+    robot = registry.get(CRAWLER)
+    robot = dataclasses.replace(robot, tags={**robot.tags, "healthy_min_z": 0.0})
+    task = {"max_steps": T, "ctrl_weight": 0.0}
+    seed_everything(seed)
+    env = FamilyVecEnv([robot], 4, backend="mujoco", task=task)
+    cfg = SACConfig(lr=1e-3, batch_size=128, learning_starts=400, updates_per_env_step=0.25,
+                    learn_alpha=True, tau=0.02, steps_per_iteration=25)
+    net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
+    algo = SAC(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+    algo.learn(4000)
+    # learning starts on the vector step that fills the buffer to 400, counted with it
+    assert algo.n_updates == math.floor(0.25 * (4000 - 396)) == 901
+    ev = FamilyVecEnv([robot], 8, backend="mujoco", task=task)
+    zero_ret, zero_fwd = _walk_rollout(ev, lambda o: torch.zeros(8, ev.max_actuators), T, 8)
+    ids = torch.zeros(8, dtype=torch.long)
+    ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T, 8)
+    assert ret > zero_ret + 0.3, (ret, zero_ret)
+    assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)
