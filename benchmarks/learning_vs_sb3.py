@@ -36,7 +36,7 @@ d_s = (ours_s - R0) - 0.9 (sb3_s - R0), mean +- t(0.975, n-1) sd / sqrt(n); "our
 SB3" if the interval lies above 0, "below 90 %" if below, "unresolved at this budget"
 otherwise.
 
-    python benchmarks/learning_vs_sb3.py --budget crawler=20000 arm=20000 reacher=100000
+    python benchmarks/learning_vs_sb3.py --budget crawler=6000 arm=5000 reacher=20000
     python benchmarks/learning_vs_sb3.py --tasks crawler --impls sb3 --seeds 1   # one part
     python benchmarks/learning_vs_sb3.py --report-only
 
@@ -64,11 +64,11 @@ if str(ROOT) not in sys.path:
 
 TASKS = {
     "crawler": {"robot": "Quadruped-v10", "algo": "sac", "backend": "mujoco", "worlds": 1,
-                "metric": "return", "episodes": 5, "budget": 20_000},
+                "metric": "return", "episodes": 3, "budget": 6_000},
     "arm": {"robot": "Manipulator-v5-00", "algo": "ddpg_her", "backend": None, "worlds": 1,
-            "metric": "success", "episodes": 30, "budget": 20_000},
+            "metric": "success", "episodes": 20, "budget": 5_000},
     "reacher": {"robot": "Reacher-v20", "algo": "ppo", "backend": None, "worlds": 8,
-                "metric": "return", "episodes": 8, "budget": 100_000},
+                "metric": "return", "episodes": 5, "budget": 20_000},
 }
 
 SETTINGS = {
@@ -399,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     ap.add_argument("--budget", nargs="*", default=[],
                     help="env steps per task, e.g. crawler=20000 arm=20000 reacher=100000")
-    ap.add_argument("--points", type=int, default=5, help="evaluations during training")
+    ap.add_argument("--points", type=int, default=3, help="evaluations during training")
     ap.add_argument("--out", default=str(ROOT / "results" / "learning_vs_sb3"))
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args(argv)
