@@ -219,7 +219,10 @@ class DDPGHER(Algorithm):
     def _load_extra(self, t):
         self.normalizer.load(t)
         self.n_updates = int(t["algo/n_updates"])
-        self.world_episodes = int(t.get("algo/world_episodes", 0))
+        # checkpoints from before the per-world schedule: the episodes its updates imply
+        r = float(self.config.updates_per_world_episode)
+        default = math.ceil(self.n_updates / r) if r > 0 else 0
+        self.world_episodes = int(t.get("algo/world_episodes", default))
 
     def _buffer_tensors(self):
         return self.buffer.state() if self.buffer.size else None

@@ -209,7 +209,10 @@ class SAC(Algorithm):
         if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
             self.tracker.load(t)
         self.n_updates = int(t["algo/n_updates"])
-        self.learn_transitions = int(t.get("algo/learn_transitions", self.n_updates))
+        # checkpoints from before the per-world schedule: the transitions its updates imply
+        r = float(self.config.updates_per_env_step)
+        default = math.ceil(self.n_updates / r) if r > 0 else 0
+        self.learn_transitions = int(t.get("algo/learn_transitions", default))
 
     def _buffer_tensors(self):
         return self.buffer.state() if len(self.buffer) else None
