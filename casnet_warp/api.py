@@ -634,7 +634,7 @@ def _run_episodes(
     progress_fn: ProgressFn | None,
     represent: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
-           np.ndarray | None]:
+           np.ndarray | None, dict[str, np.ndarray]]:
     """One episode per world. Returns returns (B,), successes (B,) or None, the
     representation samples [(world ids (n,), rows (n, D))], for goal tasks the final
     distances to the goal (B,) (else None) and, for crawlers (rewards with a
@@ -890,7 +890,7 @@ def evaluate_zero(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
     targets = resolve_robots(robots, cfg)
-    with _torch_threads(cfg.threads):
+    with _torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
         try:
             width = env.max_actuators
