@@ -153,7 +153,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--task", action="append", metavar="KEY=VALUE",
                    help="override a task field, e.g. max_steps=100 (repeatable)")
     p.add_argument("--eval-splits", nargs="*", metavar="SPLIT",
-                   help="splits evaluated at the end (default: train test; none: skip)")
+                   help="splits evaluated at the end: train, test, ood (default: train test; "
+                   "'none' or no split: skip the evaluation)")
     p.add_argument("--checkpoint-every", type=int, help="iterations between checkpoints")
     p.add_argument("--config", help="start from this JSON config file")
     add_training_flags(p)
@@ -192,7 +193,13 @@ def config_from_args(args: argparse.Namespace, base=None):
     if getattr(args, "task", None):
         changes["task"] = {**base.task, **parse_assignments(args.task, "--task")}
     if getattr(args, "eval_splits", None) is not None:
-        changes["eval_splits"] = tuple(args.eval_splits)
+        splits = tuple(args.eval_splits)
+        if "none" in splits:  # `--eval-splits none` (or a bare `--eval-splits`): no evaluation
+            if len(splits) > 1:
+                raise ValueError(f"--eval-splits: 'none' cannot be combined with other splits, "
+                                 f"got {' '.join(splits)}")
+            splits = ()
+        changes["eval_splits"] = splits
     if getattr(args, "minutes", None) is not None:
         if args.minutes <= 0:
             raise ValueError(f"--minutes must be > 0, got {args.minutes}")
