@@ -9,7 +9,8 @@ import os
 import sys
 
 # Subcommand modules, in the order `casnet-warp --help` lists them.
-COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify", "experiment"]
+COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify", "experiment",
+            "export"]
 
 
 def build_parser() -> argparse.ArgumentParser:
