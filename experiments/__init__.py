@@ -6,9 +6,11 @@
 
 Studies (:mod:`experiments.studies`): ``reachers``, ``crawlers``, ``manipulators``,
 ``new-dof``, ``dov-sweep``. Each is a list of jobs run in a pool of worker processes
-(:mod:`experiments.core`); finished jobs are skipped on a rerun and an interrupted training job
-resumes from its checkpoint, so rerunning the same command continues a study. The results
-(results.csv, table.md, plots, meta.json, log.txt) are written by the command itself.
+(:mod:`experiments.core`) or as Ray tasks on a local Ray or a cluster
+(:mod:`experiments.executors`, ``executor="ray"``); finished jobs are skipped on a rerun and
+an interrupted training job resumes from its checkpoint, so rerunning the same command
+continues a study. The results (results.csv, table.md, plots, meta.json, log.txt) are written
+by the command itself.
 
 Layering: ``robots -> kinematics -> casnet_warp -> analysis -> experiments``.
 """
@@ -50,6 +52,8 @@ def run(
     budget_scale: float = 1.0,
     progress: Callable[[str], None] | None = None,
     argv: Sequence[str] | None = None,
+    executor: str = "local",
+    address: str | None = None,
 ) -> Path:
     """Run (or continue) study ``name``; returns its output directory.
 
@@ -63,6 +67,12 @@ def run(
             3 M steps).
         progress: called with each progress line (the log lines of ``<out>/log.txt``).
         argv: the command line to record in meta.json (default ``sys.argv``).
+        executor: ``"local"`` (a pool of ``jobs`` worker processes, the default) or ``"ray"``
+            (every job a Ray task; :mod:`experiments.executors`). Same jobs, same seeds, same
+            results either way.
+        address: with ``executor="ray"``, the cluster to use (``"auto"``, ``"ray://host:10001"``);
+            None starts a local Ray with ``jobs`` CPUs for the study and stops it afterwards.
+            The output directory must be visible to every node (shared storage).
 
     Raises:
         ValueError: unknown study or bad arguments.
@@ -77,14 +87,21 @@ def run(
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     if not (budget_scale > 0):
         raise ValueError(f"budget_scale must be > 0, got {budget_scale}")
+    from experiments.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
+    if address is not None and executor != "ray":
+        raise ValueError("address is for the ray executor (executor='ray')")
     study = STUDIES[name]
     ctx = Context(name=name, out=Path(out) if out is not None else default_out(name),
                   seeds=seeds, smoke=bool(smoke), jobs=int(jobs),
                   budget_scale=float(budget_scale), progress=progress,
-                  argv=list(argv) if argv is not None else [])
+                  argv=list(argv) if argv is not None else [], executor=executor,
+                  address=address)
     t0 = time.perf_counter()
     ctx.log(f"study {name}: seeds {list(seeds)}, {'smoke, ' if smoke else ''}"
-            f"{jobs} workers, budget scale {budget_scale:g}, output {ctx.out}")
+            f"{jobs} workers ({executor}), budget scale {budget_scale:g}, output {ctx.out}")
     job_list = study.jobs(ctx)
     results = run_jobs(ctx, job_list)
     summary = study.report(ctx, job_list, results)

@@ -24,14 +24,15 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import platform
 import queue
+import re
 import subprocess
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,8 @@ __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "gi
            "write_json", "fmt_s", "simulate_schedule"]
 
 ProgressFn = Callable[[str], None]
+#: Terminal colour codes (Ray colours the task name in its tracebacks); kept out of log.txt.
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 @dataclass
@@ -82,6 +85,10 @@ class Context:
     budget_scale: float = 1.0
     progress: ProgressFn | None = None
     argv: list[str] = field(default_factory=list)
+    #: where the jobs run: ``"local"`` (the embedded process pool) or ``"ray"``
+    #: (:mod:`experiments.executors`); ``address``: a Ray cluster (None: a local Ray).
+    executor: str = "local"
+    address: str | None = None
 
     def log(self, msg: str) -> None:
         line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {msg}"
@@ -163,14 +170,16 @@ def git_commit(repo: Path | None = None) -> str | None:
 # Worker side
 
 
-def _worker_init() -> None:
-    # One core per job: the networks are small and the simulators single-threaded, so two jobs
-    # fill the two cores; more threads per job only contend (casnet_warp.config, threads).
+def _worker_init(threads: int = 1) -> None:
+    # One core per job unless its config asks for more threads (experiments.executors.job_cpus,
+    # also the CPUs a Ray task reserves): the networks are small and the simulators
+    # single-threaded, so two jobs fill the two cores; more threads per job only contend
+    # (casnet_warp.config, threads).
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
+        os.environ[var] = str(threads)
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set in this process
@@ -187,8 +196,9 @@ def _worker_init() -> None:
 def _execute(job: dict, out: str, q: Any) -> dict:
     """Run one job in a worker process; returns its result document (also written to disk)."""
     from experiments import jobs as job_kinds
+    from experiments.executors import job_cpus
 
-    _worker_init()
+    _worker_init(job_cpus(job))
     outp = Path(out)
     t0 = time.perf_counter()
 
@@ -232,7 +242,7 @@ def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
     if results:
         ctx.log(f"{len(results)}/{n} jobs already finished, skipped: {', '.join(results)}")
     if not todo:
-        return results
+        return {j.key: results[j.key] for j in job_list}
     total_cost = sum(j.cost_s for j in todo)
     ctx.log(f"running {len(todo)} jobs with {ctx.jobs} workers; estimated "
             f"{fmt_s(total_cost / max(1, min(ctx.jobs, len(todo))))}")
@@ -242,69 +252,73 @@ def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
     running: dict[cf.Future, tuple[Job, float]] = {}
     done_cost = est_done = 0.0
     started = len(results)
-    mpctx = mp.get_context("spawn")
-    with mpctx.Manager() as manager:
-        q = manager.Queue()
-        with cf.ProcessPoolExecutor(max_workers=ctx.jobs, mp_context=mpctx) as pool:
-            try:
-                while pending or running:
-                    ready = [j for j in pending if all(d in results for d in j.deps)]
-                    blocked = [j for j in pending if any(d in failed for d in j.deps)]
-                    for j in blocked:
-                        pending.remove(j)
-                        failed[j.key] = "a job it depends on failed"
-                    for j in ready:
-                        if len(running) >= ctx.jobs:
-                            break
-                        pending.remove(j)
-                        fut = pool.submit(_execute, j.to_dict(), str(ctx.out), q)
-                        running[fut] = (j, time.perf_counter())
-                        started += 1
-                        ctx.log(f"[job {started}/{n}] start {j.key}: {j.label or j.kind} "
-                                f"(estimated {fmt_s(j.cost_s)})")
-                    if not running:
-                        if pending:  # nothing ready and nothing running: unmet dependencies
-                            for j in pending:
-                                failed[j.key] = "dependencies never finished"
-                            pending = []
+    from experiments.executors import make_executor, short_message
+
+    with make_executor(ctx.executor, ctx.jobs, ctx.address) as pool:
+        ctx.log(f"executor: {pool.describe()}")
+        q = pool.queue
+        try:
+            while pending or running:
+                ready = [j for j in pending if all(d in results for d in j.deps)]
+                blocked = [j for j in pending if any(d in failed for d in j.deps)]
+                for j in blocked:
+                    pending.remove(j)
+                    failed[j.key] = "a job it depends on failed"
+                for j in ready:
+                    if len(running) >= ctx.jobs:
                         break
-                    finished, _ = cf.wait(list(running), timeout=1.0,
-                                          return_when=cf.FIRST_COMPLETED)
-                    _drain(q, ctx)
-                    for fut in finished:
-                        j, t0 = running.pop(fut)
-                        dt = time.perf_counter() - t0
-                        try:
-                            results[j.key] = {**fut.result(), "_ran_now": True}
-                        except Exception as exc:  # noqa: BLE001 - report every failure at the end
-                            failed[j.key] = f"{type(exc).__name__}: {exc}"
-                            ctx.log(f"FAILED {j.key} after {fmt_s(dt)}: {failed[j.key]}")
-                            continue
-                        done_cost += j.cost_s
-                        est_done += dt
-                        left = sum(x.cost_s for x in pending) + sum(
-                            max(0.0, x.cost_s - (time.perf_counter() - t)) for x, t in
-                            running.values())
-                        speed = est_done / done_cost if done_cost else 1.0
-                        eta = left * speed / max(1, min(ctx.jobs, len(pending) + len(running)))
-                        ctx.log(f"[{len(results)}/{n} done] {j.key} in {fmt_s(dt)}; elapsed "
-                                f"{fmt_s(time.perf_counter() - t_start)}, ETA {fmt_s(eta)}")
-            except BaseException:
-                # Ctrl-C, SIGTERM (the CLI turns it into KeyboardInterrupt) or an error here:
-                # stop the running jobs now rather than wait for them (the executor's exit
-                # would); their checkpoints are crash-safe, so a rerun resumes them.
-                ctx.log(f"interrupted: stopping {len(running)} running jobs "
-                        f"({', '.join(j.key for j, _ in running.values())}); rerun the same "
-                        "command to resume them")
-                # ProcessPoolExecutor has no public way to kill its workers.
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    proc.terminate()
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
-            _drain(q, ctx)
+                    pending.remove(j)
+                    fut = pool.submit(j.to_dict(), str(ctx.out))
+                    running[fut] = (j, time.perf_counter())
+                    started += 1
+                    ctx.log(f"[job {started}/{n}] start {j.key}: {j.label or j.kind} "
+                            f"(estimated {fmt_s(j.cost_s)})")
+                if not running:
+                    if pending:  # nothing ready and nothing running: unmet dependencies
+                        for j in pending:
+                            failed[j.key] = "dependencies never finished"
+                        pending = []
+                    break
+                finished, _ = cf.wait(list(running), timeout=1.0,
+                                      return_when=cf.FIRST_COMPLETED)
+                _drain(q, ctx)
+                for fut in finished:
+                    j, t0 = running.pop(fut)
+                    dt = time.perf_counter() - t0
+                    try:
+                        results[j.key] = {**fut.result(), "_ran_now": True}
+                    except Exception as exc:  # noqa: BLE001 - report every failure at the end
+                        failed[j.key] = short_message(exc)
+                        # The whole traceback (the worker's, for both executors) goes to the
+                        # log; the other jobs go on.
+                        tb = _ANSI.sub("", "".join(traceback.format_exception(exc))).rstrip()
+                        ctx.log(f"FAILED {j.key} after {fmt_s(dt)}: {failed[j.key]}\n{tb}")
+                        continue
+                    done_cost += j.cost_s
+                    est_done += dt
+                    left = sum(x.cost_s for x in pending) + sum(
+                        max(0.0, x.cost_s - (time.perf_counter() - t)) for x, t in
+                        running.values())
+                    speed = est_done / done_cost if done_cost else 1.0
+                    eta = left * speed / max(1, min(ctx.jobs, len(pending) + len(running)))
+                    ctx.log(f"[{len(results)}/{n} done] {j.key} in {fmt_s(dt)}; elapsed "
+                            f"{fmt_s(time.perf_counter() - t_start)}, ETA {fmt_s(eta)}")
+        except BaseException:
+            # Ctrl-C, SIGTERM (the CLI turns it into KeyboardInterrupt) or an error here:
+            # stop the running jobs now rather than wait for them (the executor's exit
+            # would); their checkpoints are crash-safe, so a rerun resumes them.
+            ctx.log(f"interrupted: stopping {len(running)} running jobs "
+                    f"({', '.join(j.key for j, _ in running.values())}); rerun the same "
+                    "command to resume them")
+            pool.kill()
+            raise
+        _drain(q, ctx)
     if failed:
-        raise RuntimeError("jobs failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
-    return results
+        raise RuntimeError("jobs failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items())
+                           + f" (tracebacks in {ctx.out / 'log.txt'}; rerun to retry them)")
+    # In the study's job order, not the order the jobs finished in: the report (results.csv)
+    # must not depend on timing, the number of workers or the executor.
+    return {j.key: results[j.key] for j in job_list if j.key in results}
 
 
 def _drain(q: Any, ctx: Context) -> None:

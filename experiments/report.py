@@ -179,6 +179,7 @@ def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra
         "smoke": ctx.smoke,
         "budget_scale": ctx.budget_scale,
         "workers": ctx.jobs,
+        "executor": ctx.executor if ctx.address is None else f"{ctx.executor} {ctx.address}",
         "versions": versions(),
         "git_commit": git_commit(),
         "wall_s": wall,

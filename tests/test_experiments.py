@@ -332,3 +332,50 @@ def test_killed_study_stops_its_workers_and_resumes(tmp_path):
         doc = json.loads((out / "jobs" / f"{key}.json").read_text())
         assert doc["resumed_from"] is not None and 0 < doc["resumed_from"] < doc["steps"]
         assert doc["steps"] >= doc["params"]["config"]["total_steps"]
+
+
+def test_ray_executor_gives_the_pools_results(reachers, tmp_path):
+    """The same smoke study with every job a Ray task on a local Ray (started by the run,
+    stopped after it) writes byte for byte the results.csv of the process pool; a rerun skips
+    every job without starting Ray."""
+    import ray
+
+    out = tmp_path / "reachers"
+    experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=2, executor="ray")
+    assert (out / "results.csv").read_bytes() == (reachers / "results.csv").read_bytes()
+    assert not ray.is_initialized()
+    log = (out / "log.txt").read_text()
+    assert "executor: Ray tasks on a local Ray (2 CPUs)" in log and "FAILED" not in log
+    assert _meta(out)["executor"] == "ray"
+    experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=2, executor="ray")
+    assert "7/7 jobs already finished" in (out / "log.txt").read_text()
+    assert _meta(out)["invocations"][-1]["ran"] == []
+    with pytest.raises(ValueError, match="unknown executor 'slurm'"):
+        experiments.run("reachers", out=out, smoke=True, executor="slurm")
+    with pytest.raises(ValueError, match="address is for the ray executor"):
+        experiments.run("reachers", out=out, smoke=True, address="auto")
+
+
+def test_ray_job_failure_is_reported_with_its_traceback(tmp_path):
+    """A job that raises in its Ray task is logged with the task's traceback; the job beside it
+    finishes, the job depending on it does not start, and the run ends with an error naming
+    both."""
+    from experiments.core import Context, Job, run_jobs, write_json
+    from experiments.executors import job_cpus
+
+    src = write_json(tmp_path / "done.json", {"status": "done", "key": "x", "evals": {}})
+    ctx = Context(name="t", out=tmp_path / "study", seeds=(1,), jobs=2, executor="ray")
+    jobs = [Job("good", "link", {"source": str(src)}),
+            Job("bad", "link", {"source": str(tmp_path / "missing.json")}),
+            Job("after", "link", {"source": str(src)}, deps=("bad",))]
+    with pytest.raises(RuntimeError, match=r"bad: FileNotFoundError.*after: a job it depends"):
+        run_jobs(ctx, jobs)
+    log = (ctx.out / "log.txt").read_text()
+    assert "FAILED bad" in log and "Traceback (most recent call last)" in log
+    assert 'in _link' in log and "missing.json" in log and "\x1b[" not in log
+    assert json.loads((ctx.out / "jobs" / "good.json").read_text())["linked_from"] == str(src)
+    assert not (ctx.out / "jobs" / "bad.json").exists()
+    assert not (ctx.out / "jobs" / "after.json").exists()
+    # Per-job resources: a Ray task reserves the job's torch threads as CPUs.
+    assert job_cpus({"params": {"config": {"threads": 3}}}) == 3
+    assert job_cpus({"params": {"source": "x"}}) == 1

@@ -1,13 +1,18 @@
 """``casnet-warp experiment``: reproduce one of the paper's experiments with one command.
 
     casnet-warp experiment NAME [--out results/NAME] [--seeds 1 2 3] [--jobs 2] [--smoke]
-                           [--budget-scale X]
+                           [--budget-scale X] [--executor local|ray [--address ADDRESS]]
     casnet-warp experiment --list
 
 NAME: ``reachers``, ``crawlers``, ``manipulators``, ``new-dof``, ``dov-sweep``. Rerunning the
 same command continues a study: finished jobs are skipped, an interrupted training job resumes
 from its checkpoint. Progress lines go to stderr and ``<out>/log.txt``; the results
 (results.csv, table.md, plots, meta.json) to ``--out``.
+
+``--executor ray`` runs every job as a Ray task instead of in the embedded process pool: on a
+local Ray started for the study (no ``--address``) or on a running cluster (``--address auto``
+or ``ray://HOST:10001``); ``--out`` must then be on storage every node mounts at the same path
+(docs/experiments.md, "On a cluster").
 
 This is the one place where the ``casnet_warp`` package reaches up into ``experiments`` (the
 layer above it): the CLI is the shared entry point, so the import is made inside the handler.
@@ -35,12 +40,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3],
                    help="training seeds (default 1 2 3, the paper's)")
     p.add_argument("--jobs", type=int, default=2,
-                   help="worker processes, one core each (default 2)")
+                   help="jobs at a time: worker processes, one core each (default 2), or Ray "
+                   "tasks in flight")
     p.add_argument("--smoke", action="store_true",
                    help="a few robots and tiny budgets (seconds; what the tests run)")
     p.add_argument("--budget-scale", type=float, default=1.0,
                    help="multiply every training budget (default 1; 2 gives the reacher study "
                    "the paper's 3 M steps)")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="where jobs run: local (a pool of --jobs processes, default) or ray "
+                   "(Ray tasks; pip install -e \".[ray]\")")
+    p.add_argument("--address", default=None,
+                   help="with --executor ray: the cluster (auto, ray://HOST:10001); default: "
+                   "start a local Ray with --jobs CPUs for this study")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
     return p
@@ -70,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         out = experiments.run(args.name, out=args.out, seeds=args.seeds, smoke=args.smoke,
                               jobs=args.jobs, budget_scale=args.budget_scale,
-                              progress=progress, argv=sys.argv)
+                              progress=progress, argv=sys.argv, executor=args.executor,
+                              address=args.address)
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue (finished jobs are kept, "
               "training resumes from its last checkpoint)", file=sys.stderr)
