@@ -10,7 +10,7 @@ import sys
 
 # Subcommand modules, in the order `casnet-warp --help` lists them.
 COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify", "experiment",
-            "export"]
+            "export", "render"]
 
 
 def build_parser() -> argparse.ArgumentParser:
