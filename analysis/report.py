@@ -905,6 +905,74 @@ def _transfer_part(
 # Run directories
 
 
+#: Key frames per rollout strip, the strip's frame size, and the episode steps shown.
+ROLLOUT_FRAMES = 6
+ROLLOUT_SIZE = (240, 180)
+ROLLOUT_STEPS = 150
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
+def _rollout_robot(run: RunData) -> str | None:
+    """The robot a run's strip shows: its first evaluated test robot, else its first training
+    robot."""
+    if run.eval is not None:
+        for rr in run.eval.results:
+            if rr.split == "test":
+                return rr.robot
+    robots = run.config.get("robots") or []
+    return str(robots[0]) if robots else None
+
+
+def rollout_section(runs: Sequence[RunData]) -> Section | None:
+    """"Rollouts": per family, key frames of one deterministic episode of the first run with a
+    checkpoint (a CASNET run if there is one), drawn by :mod:`casnet_warp.render`. Where no
+    OpenGL context can be made the section says why instead of failing the report."""
+    from casnet_warp.api import CHECKPOINT_DIR
+
+    picked: dict[str, RunData] = {}
+    for run in sorted(runs, key=lambda r: "casnet" not in str(r.config.get("policy", ""))):
+        fam = str(run.config.get("family", ""))
+        if fam and fam not in picked and (run.path / CHECKPOINT_DIR).is_dir():
+            picked[fam] = run
+    if not picked:
+        return None
+    blocks: list[Block] = []
+    for fam, run in picked.items():
+        robot = _rollout_robot(run)
+        if robot is None:
+            continue
+        try:
+            from casnet_warp.render import keyframe_strip, rollout_frames
+
+            ro = rollout_frames(run.path, robot, steps=ROLLOUT_STEPS, keyframes=ROLLOUT_FRAMES,
+                                width=ROLLOUT_SIZE[0], height=ROLLOUT_SIZE[1])
+        except (RuntimeError, ImportError, ValueError, OSError) as exc:
+            blocks.append(TextBlock(f"{fam} ({run.name}, {robot}): no frames: {exc}"))
+            continue
+        span = (len(ro.frames) - 1) * ro.dt
+        blocks.append(FigureBlock(
+            _png(keyframe_strip(ro.frames, n=ROLLOUT_FRAMES)),
+            caption=f"{run.method} ({run.name}) on {robot}, deterministic policy: "
+            f"{len(ro.frames)} key frames over the first {span:.1f} s of an episode "
+            f"(left to right; return over those steps {ro.episode_return:.1f}"
+            + ("; the goal is the green sphere" if ro.goal is not None else "") + ").",
+            alt=f"key frames of {robot}", name=f"rollout-{fam}", wide=True))
+    if not blocks:
+        return None
+    return Section("Rollouts", tuple(blocks),
+                   intro="What the policy does, frame by frame (casnet-warp render RUN --robot "
+                   "NAME -o clip.gif gives the whole clip).")
+
+
 def build_report_from_runs(
     run_dirs: Sequence[str | os.PathLike] | Sequence[RunData],
     *,
@@ -912,8 +980,12 @@ def build_report_from_runs(
     seed: int = 0,
     n_boot: int = 2000,
     generated: str | None = None,
+    rollouts: bool = False,
 ) -> Report:
     """Report comparing the runs in ``run_dirs`` (see ``analysis.rundir`` for the layout).
+
+    ``rollouts``: add key frames of an episode per family (:func:`rollout_section`; runs the
+    policy and renders with MuJoCo, a few seconds).
 
     Runs with the same method (e.g. seeds 1, 2, 3) are pooled: their episodes per robot are
     concatenated. The transfer analysis uses each test robot's mean return minus the Expert's
@@ -1016,7 +1088,7 @@ def build_report_from_runs(
     if n_robots:
         summary["Robots evaluated"] = str(n_robots)
     config = first if len(runs) == 1 else {r.name: r.config for r in runs}
-    return build_report(
+    report = build_report(
         title=title or (f"{runs[0].name}" if len(runs) == 1 else "Policy comparison"),
         subtitle=" · ".join(
             str(summary[k]) for k in ("Family", "Algorithm", "Methods") if k in summary
@@ -1032,3 +1104,9 @@ def build_report_from_runs(
         n_boot=n_boot,
         generated=generated,
     )
+    sec = rollout_section(runs) if rollouts else None
+    if sec is not None:
+        from dataclasses import replace
+
+        report = replace(report, sections=report.sections + (sec,))
+    return report

@@ -217,6 +217,7 @@ def rollout_frames(
     width: int = 320,
     height: int = 240,
     backend: str | None = None,
+    keyframes: int | None = None,
 ) -> Rollout:
     """Run the deterministic policy of ``run_dir`` for one episode of ``robot`` and render it.
 
@@ -228,6 +229,8 @@ def rollout_frames(
         seed: episode seed (default: the run's eval_seed).
         width, height: frame size in pixels (even numbers suit MP4).
         backend: physics backend of the episode (default: the run's).
+        keyframes: render only this many states, evenly spread from the first to the last
+            (a key-frame strip; ``every`` is then ignored and ``dt`` is the mean spacing).
     """
     import torch
 
@@ -270,7 +273,15 @@ def rollout_frames(
         dt = float(env.dt[0])
     finally:
         env.close()
-    qpos = np.stack(states)[::every]
+    allq = np.stack(states)
+    if keyframes is not None:
+        if keyframes < 1:
+            raise ValueError(f"keyframes must be >= 1, got {keyframes}")
+        idx = np.unique(np.linspace(0, len(allq) - 1, num=keyframes).round().astype(int))
+        every = max(1, (len(allq) - 1) // max(1, len(idx) - 1))
+    else:
+        idx = np.arange(0, len(allq), every)
+    qpos = allq[idx]
     frames = render_states(rob, qpos, goal, width, height)
     return Rollout(frames=frames, qpos=qpos, goal=goal, dt=dt * every, robot=rob.name,
                    episode_return=ret)

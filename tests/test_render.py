@@ -5,6 +5,7 @@ and MP4 files decode to the frames asked for."""
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
@@ -127,3 +128,27 @@ def test_cli_render_gif_and_mp4(reacher_run, tmp_path, capsys):
                      str(tmp_path / "h.gif")]) == 2
     assert "is a crawler" in capsys.readouterr().err
     assert not (tmp_path / "h.gif").exists()
+
+
+def test_report_embeds_a_keyframe_strip_per_family(reacher_run, tmp_path):
+    from analysis.report import (
+        ROLLOUT_FRAMES,
+        ROLLOUT_SIZE,
+        FigureBlock,
+        build_report_from_runs,
+        render_html,
+    )
+
+    rep = build_report_from_runs([reacher_run], rollouts=True)
+    (sec,) = [s for s in rep.sections if s.title == "Rollouts"]
+    (fig,) = sec.blocks
+    assert isinstance(fig, FigureBlock) and "Reacher-v" in fig.caption
+    strip = np.asarray(Image.open(io.BytesIO(fig.png)).convert("RGB"))
+    W, H = ROLLOUT_SIZE
+    assert strip.shape == (H, ROLLOUT_FRAMES * W + (ROLLOUT_FRAMES - 1) * 4, 3)
+    panels = [strip[:, i * (W + 4): i * (W + 4) + W] for i in range(ROLLOUT_FRAMES)]
+    assert all(p.std() > 10 and _orange(p).sum() > 20 for p in panels)
+    assert np.abs(panels[-1].astype(int) - panels[0]).mean() > 0.1
+    page = render_html(rep)
+    assert "<h2>Rollouts</h2>" in page and "http://" not in page and "https://" not in page
+    assert not any(s.title == "Rollouts" for s in build_report_from_runs([reacher_run]).sections)

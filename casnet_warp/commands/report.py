@@ -1,12 +1,15 @@
 """``casnet-warp report``: one self-contained HTML report (plus markdown) of trained runs.
 
     casnet-warp report RUN [--against RUN ...] [-o report.html] [--title T] [--no-baselines]
+                       [--no-rollouts]
 
 Reads the run directories (``analysis.rundir``) and writes ``report.html`` (one file: CSS
 inline, figures embedded, nothing fetched) and ``report.md`` beside it, through
 ``analysis.report``. Baseline runs kept inside RUN (``RUN/baselines/*``, e.g. the quickstart's
 random policy) join the comparison unless ``--no-baselines``. Default output:
-``RUN/report.html``.
+``RUN/report.html``. The "Rollouts" section shows key frames of one deterministic episode per
+family, rendered by MuJoCo offscreen (``casnet_warp.render``; EGL on a headless machine);
+``--no-rollouts`` leaves it out.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--no-baselines", action="store_true",
                    help="leave out the baseline runs kept in RUN/baselines/")
     p.add_argument("--seed", type=int, default=0, help="seed of t-SNE and bootstraps")
+    p.add_argument("--no-rollouts", action="store_true",
+                   help="no key frames of an episode per family (they run the policy and "
+                   "render with MuJoCo, a few seconds)")
     p.set_defaults(func=run)
     return p
 
@@ -46,7 +52,8 @@ def baseline_runs(run: Path) -> list[Path]:
     return sorted(p for p in root.iterdir() if (p / "config.json").is_file())
 
 
-def write(runs: list[Path], output: Path, title: str | None = None, seed: int = 0):
+def write(runs: list[Path], output: Path, title: str | None = None, seed: int = 0,
+          rollouts: bool = True):
     """Build the report of ``runs`` and write ``output`` (.html) and its .md beside it."""
     from analysis.report import build_report_from_runs, write_report
 
@@ -57,7 +64,8 @@ def write(runs: list[Path], output: Path, title: str | None = None, seed: int = 
             raise FileNotFoundError(f"run directory {r} does not exist")
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     report = build_report_from_runs(runs, title=title, seed=seed,
-                                    generated=f"casnet-warp report, {stamp}")
+                                    generated=f"casnet-warp report, {stamp}",
+                                    rollouts=rollouts)
     return write_report(report, output.parent, stem=output.stem)
 
 
@@ -67,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_baselines:
         runs += [b for b in baseline_runs(run_dir) if b not in runs]
     output = Path(args.output) if args.output else run_dir / "report.html"
-    paths = write(runs, output, args.title, args.seed)
+    paths = write(runs, output, args.title, args.seed, rollouts=not args.no_rollouts)
     print(f"report: {paths.html}")
     print(f"markdown: {paths.markdown}")
     return 0
