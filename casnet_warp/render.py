@@ -114,21 +114,31 @@ def _scene_xml(robot) -> str:
                      rgb1="0.32 0.36 0.42", rgb2="0.22 0.25 0.3", width="256", height="256",
                      mark="edge", markrgb="0.45 0.5 0.55")
     etree.SubElement(asset, "material", name="viz_grid", texture="viz_grid", texrepeat="8 8",
-                     texuniform="true", reflectance="0.1")
+                     texuniform="true", reflectance="0")
     etree.SubElement(asset, "texture", name="viz_sky", type="skybox", builtin="gradient",
                      rgb1="0.55 0.65 0.8", rgb2="0.1 0.12 0.16", width="64", height="64")
     world = root.find("worldbody")
     etree.SubElement(world, "light", name="viz_light", pos="0 0 4", dir="0 0 -1",
                      directional="true", diffuse="0.7 0.7 0.7")
+    reach = _reach(robot)
     floor = next((g for g in world.iter("geom") if g.get("type") == "plane"), None)
     if floor is None:
-        reach = _reach(robot)
-        z = -0.02 if robot.family == "reacher" else -0.05 * reach
+        # Below everything the arm and its goals can reach (a manipulator's goals may lie
+        # below its base), so nothing is hidden under the floor.
+        z = -0.02 if robot.family == "reacher" else -1.05 * reach
         etree.SubElement(world, "geom", name="viz_floor", type="plane",
                          pos=f"0 0 {z:.4f}", size=f"{2 * reach:.3f} {2 * reach:.3f} 0.1",
                          material="viz_grid", contype="0", conaffinity="0")
     else:
+        # The drawing only: a floor the size of an episode's walk, not the simulated 80 m one,
+        # keeps the shadow map sharp (a huge plane spreads it thin: dark blotches far away).
+        half = max(20.0 * reach, 2.0)
+        floor.set("size", f"{half:.2f} {half:.2f} 0.1")
         floor.set("material", "viz_grid")
+    visual = root.find("visual")
+    if visual is None:
+        visual = etree.SubElement(root, "visual")
+    etree.SubElement(visual, "quality", shadowsize="4096")
     for g in root.iter("geom"):
         name = g.get("name", "")
         if name in ("torso_geom", "base_geom"):
@@ -177,9 +187,9 @@ def render_states(
             cam.lookat[:] = (0.0, 0.0, 0.0)
         elif robot.base.floating:  # crawlers: follow the torso
             cam.azimuth, cam.elevation, cam.distance = 135.0, -25.0, 3.5 * reach
-        else:
-            cam.azimuth, cam.elevation, cam.distance = 135.0, -25.0, 2.6 * reach
-            cam.lookat[:] = (0.0, 0.0, 0.35 * reach)
+        else:  # a 3D arm: from the side, above, its whole workspace in view
+            cam.azimuth, cam.elevation, cam.distance = 135.0, -30.0, 2.4 * reach
+            cam.lookat[:] = (0.0, 0.0, 0.0)
         viewport = mujoco.MjrRect(0, 0, width, height)
         frames = np.empty((len(qpos), height, width, 3), dtype=np.uint8)
         for t, q in enumerate(qpos):
