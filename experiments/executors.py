@@ -42,6 +42,23 @@ def job_cpus(job: dict) -> int:
         return 1
 
 
+def _python_signal_handlers() -> dict:
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+
+def _restore_signal_handlers(saved: dict) -> None:
+    import signal
+
+    for sig, handler in saved.items():
+        if handler is not None:
+            signal.signal(sig, handler)
+
+
 def short_message(exc: BaseException) -> str:
     """``"Type: message"`` of a job's exception; for a Ray task error, of the original exception
     (Ray appends the remote traceback to its own message; the log gets the traceback anyway)."""
@@ -134,7 +151,12 @@ class RayExecutor:
                               runtime_env={"env_vars": env} if env else None)
             else:
                 kwargs.update(address=address)
+            # Ray's core worker installs its own SIGTERM/SIGINT handlers (they abort the
+            # process); keep the caller's, so `kill PID` and Ctrl-C stop the study as with the
+            # pool: running tasks cancelled, exit code 130, a rerun resumes.
+            saved = _python_signal_handlers()
             ray.init(**kwargs)
+            _restore_signal_handlers(saved)
             self._owns = True
         self._task = ray.remote(max_retries=0)(_ray_execute)
         self.queue = Queue(actor_options={"num_cpus": 0})
