@@ -142,6 +142,19 @@ def test_cli_export(runs, tmp_path, capsys):
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert out.is_file() and sidecar_path(out).is_file() and str(out) in cap.out
+    # A user's robot file (here a registered reacher written out under another name).
+    from robots.io import robot_to_string
+
+    arm = tmp_path / "my_arm.xml"
+    arm.write_text(robot_to_string(registry.get("Reacher-v42"), "mjcf").replace(
+        'model="Reacher-v42"', 'model="my_arm"'))
+    rc = cli.main(["export", str(runs["reacher"]), "--robot", str(arm), "-o",
+                   str(tmp_path / "my_arm.onnx")])
+    assert rc == 0, capsys.readouterr().err
+    side = json.loads(sidecar_path(tmp_path / "my_arm.onnx").read_text())
+    assert side["robot"] == "my_arm" and side["dof"] == registry.get("Reacher-v42").dof
+    assert side["outputs"][0]["shape"] == ["N", registry.get("Reacher-v42").nu]
+    capsys.readouterr()
     rc = cli.main(["export", str(runs["reacher"]), "--robot", "Quadruped-v10", "-o",
                    str(tmp_path / "q.onnx")])
     assert rc == 2 and "is a crawler" in capsys.readouterr().err
