@@ -1,5 +1,6 @@
-"""The study runner: a study is a list of jobs; jobs run in a pool of worker processes, each
-finished job leaves ``<out>/jobs/<key>.json`` and is skipped on a rerun.
+"""The study runner: a study is a list of jobs; jobs run in a pool of worker processes (or as
+Ray tasks: :mod:`experiments.executors`), each finished job leaves ``<out>/jobs/<key>.json``
+and is skipped on a rerun.
 
 Layout of a study's output directory::
 
