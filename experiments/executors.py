@@ -36,8 +36,9 @@ def job_cpus(job: dict) -> int:
     """CPUs a job needs: its training config's torch ``threads`` (1 unless the study sets
     more), the same number :func:`experiments.core._execute` gives torch."""
     cfg = job.get("params", {}).get("config") or {}
+    threads = cfg.get("threads")  # None: the learner's default, one thread
     try:
-        return max(1, int(cfg.get("threads", 1)))
+        return max(1, int(threads)) if threads is not None else 1
     except (TypeError, ValueError):
         return 1
 

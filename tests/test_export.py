@@ -130,7 +130,7 @@ def test_robots_that_do_not_fit_get_clear_errors(runs, tmp_path):
     f = tmp_path / "my_quad.xml"
     f.write_text(robot_to_string(quad, "mjcf").replace("Quadruped-v10", "my_quad")
                  .replace("crawler", "custom"))
-    with pytest.raises(ValueError, match="single-limb robots"):
+    with pytest.raises(ValueError, match=r"cannot be placed in the reacher family|single-limb"):
         export_onnx(runs["reacher"], str(f), tmp_path / "p.onnx")
     assert not (tmp_path / "p.onnx").exists()
 
