@@ -1,0 +1,186 @@
+"""Evaluation metrics a person checks (a crawler's forward distance and speed, the zero-action
+baseline) against independent references, on the MuJoCo C backend.
+
+Reference for the forward distance: the torso's y coordinate read from the simulator
+(``sim.qpos[:, 1]``) at the start and at the end of each episode of a second env without
+autoreset, stepped with the same actions; the evaluation sums the reward's forward-speed term
+times the step duration instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from casnet_warp import api
+from casnet_warp.config import TrainConfig
+from casnet_warp.envs import FamilyVecEnv
+
+CRAWLER = "Quadruped-v10"
+T = 40
+
+
+def _cfg(**kw) -> TrainConfig:
+    return TrainConfig(family="crawler", robots=(CRAWLER,), backend="mujoco",
+                       task={"max_steps": T}, **kw).resolved()
+
+
+def _actions(t: int, B: int, A: int) -> torch.Tensor:
+    # a fixed gait-like pattern (not a policy): phase-shifted sines per actuator and world
+    j = torch.arange(A, dtype=torch.float64)[None]
+    w = torch.arange(B, dtype=torch.float64)[:, None]
+    return (0.9 * torch.sin(0.4 * t + 1.3 * j + 0.7 * w)).to(torch.float32)
+
+
+def test_forward_distance_and_speed_match_the_torso_displacement():
+    cfg = _cfg()
+    B = 3
+    env = api.make_env(cfg, [CRAWLER], B, device="cpu")
+    step = [0]
+
+    def act(obs):
+        a = _actions(step[0], B, env.max_actuators)
+        step[0] += 1
+        return a
+
+    rets, succ, _, dist, _, walk = api._run_episodes(env, act, 7, "eval", None)
+    assert succ is None and dist is None
+    ref = FamilyVecEnv([CRAWLER], B, backend="mujoco", task={"max_steps": T}, autoreset=False)
+    ref.reset(seed=7)
+    y0 = ref.sim.qpos[:, 1].detach().double().clone()
+    y_end = y0.clone()
+    steps = torch.zeros(B)
+    done = torch.zeros(B, dtype=torch.bool)
+    for t in range(T):
+        _, _, term, trunc, _ = ref.step(_actions(t, B, ref.max_actuators))
+        y = ref.sim.qpos[:, 1].detach().double()
+        y_end = torch.where(done, y_end, y)
+        steps += (~done).float()
+        done |= term | trunc
+        if bool(done.all()):
+            break
+    moved = (y_end - y0).numpy()
+    np.testing.assert_allclose(walk["forward_distances"], moved, rtol=1e-5, atol=1e-6)
+    dt = float(ref.dt[0])
+    np.testing.assert_allclose(walk["mean_speeds"], moved / (steps.numpy() * dt), rtol=1e-5,
+                               atol=1e-6)
+    assert np.abs(moved).max() > 1e-3  # the pattern does move the torso
+
+
+def test_zero_action_baseline_on_crawler_and_arm():
+    # zero actions: the crawler stays close to where it starts, earns the survival bonus at
+    # every step it does not fall; the arm's fingertip stays at its start (hinges at 0, at
+    # rest, no gravity), so its final distance is the start's distance to the goal
+    z = api.evaluate_zero(_cfg(), [CRAWLER], episodes=2, seed=3)
+    r = z[CRAWLER]
+    assert z.method == api.ZERO_METHOD
+    assert r.forward_distances is not None and r.mean_speeds is not None
+    assert np.all(np.abs(r.forward_distances) < 0.05)
+    # no control cost, so return = steps alive (healthy) + 2 (forward weight) x distance / dt
+    dt = float(FamilyVecEnv([CRAWLER], 1, backend="mujoco").dt[0])
+    alive = r.forward_distances / (r.mean_speeds * dt)
+    np.testing.assert_allclose(alive, T, rtol=1e-6)  # Quadruped-v10 stands for 40 steps
+    np.testing.assert_allclose(r.returns, T + 2.0 * r.forward_distances / dt, rtol=1e-5)
+    arm_cfg = TrainConfig(family="manipulator", robots=("Manipulator-v5-00",),
+                          task={"max_steps": 10}).resolved()
+    za = api.evaluate_zero(arm_cfg, ["Manipulator-v5-00"], episodes=3, seed=3)
+    ra = za["Manipulator-v5-00"]
+    assert ra.forward_distances is None
+    env = FamilyVecEnv(["Manipulator-v5-00"], 3, task={"max_steps": 10}, autoreset=False)
+    env.reset(seed=3)
+    tip0 = env.sim.site_xpos[:, 0, :3].detach().double()
+    start = torch.linalg.vector_norm(tip0 - env.goal.double(), dim=-1).numpy()
+    np.testing.assert_allclose(ra.final_distances, start, atol=1e-4)
+    # the same numbers survive eval.json
+    d = ra.to_dict()
+    assert d["forward_distances"] is None and len(d["final_distances"]) == 3
+    assert math.isfinite(float(np.mean(r.mean_speeds)))
+
+
+@pytest.mark.parametrize("kind", ["random", "zero"])
+def test_baselines_write_walk_metrics_to_eval_json(tmp_path, kind):
+    cfg = _cfg(out=str(tmp_path / "run"))
+    fn = api.evaluate_random if kind == "random" else api.evaluate_zero
+    res = fn(cfg, [CRAWLER], episodes=2, seed=5)
+    cfg.save(tmp_path / "run" / "config.json")
+    api.write_eval(tmp_path / "run", res, merge=False)
+    back = api.read_eval(tmp_path / "run")[CRAWLER]
+    np.testing.assert_allclose(back.forward_distances, res[CRAWLER].forward_distances)
+    np.testing.assert_allclose(back.mean_speeds, res[CRAWLER].mean_speeds)
+
+
+def test_return_converged_rule_by_hand():
+    from experiments.studies import return_converged
+
+    # S = 100: last window (90, 100], previous (80, 90]
+    rising = [(s, float(s)) for s in range(5, 101, 5)]  # 97.5 vs 87.5: +11 %
+    assert not return_converged(rising, 0.1, 0.01)
+    flat = [(s, 500.0 + (0.5 if s > 90 else 0.0)) for s in range(5, 101, 5)]  # +0.1 %
+    assert return_converged(flat, 0.1, 0.01)
+    assert not return_converged(flat, 0.1, 0.0001)
+    falling = [(s, -float(s)) for s in range(5, 101, 5)]
+    assert return_converged(falling, 0.1, 0.01)
+    assert not return_converged([(100, 1.0)], 0.1, 0.01)  # one window empty
+    assert not return_converged([], 0.1, 0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# One-robot sanity runs (seconds to a minute alone on one core; measured beside other work)
+
+
+def _walk_rollout(env, act, T: int, n: int) -> tuple[float, float]:
+    """Mean return and forward travel (m) of ``n`` deterministic episodes of ``T`` steps."""
+    obs = env.reset(seed=99)
+    ret = torch.zeros(n, dtype=torch.float64)
+    fwd = torch.zeros(n, dtype=torch.float64)
+    done = torch.zeros(n, dtype=torch.bool)
+    dt = env.dt.double()
+    for _ in range(T):
+        obs, r, term, trunc, info = env.step(act(obs))
+        ret += torch.where(done, 0.0, r.double())
+        fwd += torch.where(done, 0.0, info["forward_speed"].double() * dt)
+        done |= term | trunc
+    return float(ret.mean()), float(fwd.mean())
+
+
+def test_sac_expert_on_a_crawler_beats_standing_still():
+    """SAC (Expert MLP 64x64, 4 worlds, 4,000 env steps, 901 gradient steps: 0.25 per world
+    step) on Quadruped-v10 over 25-step episodes, with the survival band lowered to the ground
+    (healthy_min_z 0, as gymnasium's Ant, whose 0.2 lies below its torso's radius 0.25) and no
+    control cost. Measured (seeds 0, 1, 2): return 27.54 / 26.71 / 25.63 and forward travel
+    6.3 / 4.3 / 1.6 cm against standing still's 25.07 and 0.2 cm; 70-165 s each beside other
+    jobs. Thresholds: return > zero action + 0.3, travel > zero action + 1 cm.
+
+    With the default task (termination when the torso sinks below 0.09 m, 1 cm above its
+    belly touching the floor; control cost 0.5 rms) the same run does not beat standing still
+    (returns 21.66 / 20.67 / 19.86 against 25.07, travel 3.3 / 3.0 / 1.2 cm): docs/learners.md,
+    "Why the crawlers stand still"."""
+    import dataclasses
+
+    from casnet_warp.algos.common import seed_everything
+    from casnet_warp.algos.sac import SAC, SACConfig
+    from robots import registry
+
+    seed, T = 1, 25
+    torch.set_num_threads(1)
+    robot = registry.get(CRAWLER)
+    robot = dataclasses.replace(robot, tags={**robot.tags, "healthy_min_z": 0.0})
+    task = {"max_steps": T, "ctrl_weight": 0.0}
+    seed_everything(seed)
+    env = FamilyVecEnv([robot], 4, backend="mujoco", task=task)
+    cfg = SACConfig(lr=1e-3, batch_size=128, learning_starts=400, updates_per_env_step=0.25,
+                    learn_alpha=True, tau=0.02, steps_per_iteration=25)
+    net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
+    algo = SAC(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+    algo.learn(4000)
+    # learning starts on the vector step that fills the buffer to 400, counted with it
+    assert algo.n_updates == math.floor(0.25 * (4000 - 396)) == 901
+    ev = FamilyVecEnv([robot], 8, backend="mujoco", task=task)
+    zero_ret, zero_fwd = _walk_rollout(ev, lambda o: torch.zeros(8, ev.max_actuators), T, 8)
+    ids = torch.zeros(8, dtype=torch.long)
+    ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T, 8)
+    assert ret > zero_ret + 0.3, (ret, zero_ret)
+    assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)
