@@ -29,7 +29,7 @@ RUNS = {
     "manipulator": dict(family="manipulator", algo="ddpg_her", robots=("Manipulator-v5-00",),
                         task={"max_steps": 10},
                         hparams={"episode_steps": 10, "batch_size": 16,
-                                 "updates_per_episode": 2}),
+                                 "updates_per_world_episode": 1.0}),
 }
 # Robots exported: one not trained on where the family allows (zero-shot, a different DOF).
 TARGETS = {"reacher": "Reacher-v31", "crawler": "Hexapod-v26", "manipulator": "Manipulator-v6-03"}

@@ -387,7 +387,7 @@ def manipulator_run(tmp_path_factory):
         family="manipulator", algo="ddpg_her", out=str(out), backend="mujoco",
         worlds_per_robot=1, robots=("Manipulator-v6-00",), total_steps=20, eval_episodes=1,
         eval_splits=("train",), log_formats=("csv",), task={"max_steps": 10},
-        hparams={"episode_steps": 10, "batch_size": 16, "updates_per_episode": 1}))
+        hparams={"episode_steps": 10, "batch_size": 16, "updates_per_world_episode": 1.0}))
 
 
 def test_zero_shot_manipulator_policy_on_imported_industrial_arms(manipulator_run):
