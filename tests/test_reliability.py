@@ -99,6 +99,22 @@ def test_blown_up_reacher_world_gets_the_reward_lower_bound():
     assert float(torch.cat(rewards).min()) >= worst  # it is a lower bound of the real reward
 
 
+def test_single_env_fast_path_scores_a_blown_up_world_as_the_vector_env():
+    from casnet_warp.envs.single import CasnetEnv
+
+    bad = no_armature(registry.get("Reacher-v21"), "Broken-v21")
+    out = {}
+    for fast in (True, False):
+        env = CasnetEnv(bad, backend="mujoco", task={"max_steps": 20}, fast=fast)
+        env.reset(seed=0)
+        _, r, term, _, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+        assert info["sim_error"] and term
+        out[fast] = r
+    worst = -2.0 * reach(registry.get("Reacher-v21")) - 1.0
+    np.testing.assert_allclose(out[True], out[False], rtol=1e-6)
+    np.testing.assert_allclose(out[True], 20 * worst, rtol=1e-6)
+
+
 def test_blown_up_manipulator_world_is_no_success():
     from casnet_warp.envs import FamilyVecEnv
 

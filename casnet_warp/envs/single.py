@@ -272,7 +272,12 @@ class CasnetEnv(gym.Env):
         else:
             raise TypeError(f"no step rule for task {type(task).__name__}")
         if bad:
-            reward = 0.0
+            # as FamilyVecEnv.step: the failure reward for every step the episode had left
+            # (this one included), never a better return than the worst possible episode
+            left = max(int(task.max_steps) - int(elapsed[0]), 1)
+            reward = float(self._vec.failure_reward[0]) * left
+            if "is_success" in info:
+                info["is_success"] = 0.0
         terminated = bool(terminated or bad)
         elapsed[0] += 1
         truncated = bool(elapsed[0] >= task.max_steps) and not terminated
