@@ -30,29 +30,18 @@ link's encoder input (``CasnetQ``). Losses are averaged per robot then over robo
 from __future__ import annotations
 
 import copy
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import torch
 
 from casnet_warp.nn.distributions import action_mask, masked_sum
 
-from .common import (
-    OBS_FIELDS,
-    Algorithm,
-    CascadeNormalizer,
-    IdentityNormalizer,
-    obs_from_tensors,
-    obs_where,
-    per_robot_mean,
-    polyak_update,
-)
+from .base import Algorithm
 from .her import HerReplayBuffer
-
-Reduce = Callable[[torch.Tensor], torch.Tensor]
+from .obs import obs_stack, obs_where
+from .updates import Reduce, implied_count, polyak_update, updates_owed
 
 #: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under DDPG+HER unless
 #: ``net_kwargs`` say otherwise: the HER baselines' three hidden layers of 256 with ReLU.
@@ -154,21 +143,18 @@ class DDPGHER(Algorithm):
     Config = DDPGHERConfig
     goal_env = True
     actor_name = "actor"
+    mlp_net = MLP_NET
+    # every vector episode starts with a reset of all worlds: no running episodes to track
+    track_episodes = False
 
     def _build(self, net_cfgs):
         cfg = self.config
-        mlp = self.arch != "casnet"
-        self.actor = self._make("policy", net_cfgs, "actor", **(MLP_NET["policy"] if mlp else {}))
-        self.critic = self._make("q", net_cfgs, "critic", **(MLP_NET["q"] if mlp else {}))
+        self.actor = self._make("policy", net_cfgs, "actor")
+        self.critic = self._make("q", net_cfgs, "critic")
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
-        self.normalizer = (
-            CascadeNormalizer(self.spec, cfg.obs_clip, device=self.device)
-            if cfg.normalize_obs
-            else IdentityNormalizer()
-        )
         env = self.env
         self.buffer = HerReplayBuffer(
             cfg.buffer_episodes,
@@ -213,22 +199,15 @@ class DDPGHER(Algorithm):
         return {"actor": self.actor_opt, "critic": self.critic_opt}
 
     def _extra_tensors(self):
-        return {**self.normalizer.state(), "algo/n_updates": torch.tensor(self.n_updates),
+        return {**super()._extra_tensors(), "algo/n_updates": torch.tensor(self.n_updates),
                 "algo/world_episodes": torch.tensor(self.world_episodes)}
 
     def _load_extra(self, t):
-        self.normalizer.load(t)
+        super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
         # checkpoints from before the per-world schedule: the episodes its updates imply
-        r = float(self.config.updates_per_world_episode)
-        default = math.ceil(self.n_updates / r) if r > 0 else 0
+        default = implied_count(self.n_updates, self.config.updates_per_world_episode)
         self.world_episodes = int(t.get("algo/world_episodes", default))
-
-    def _buffer_tensors(self):
-        return self.buffer.state() if self.buffer.size else None
-
-    def _load_buffer(self, t):
-        self.buffer.load(t)
 
     def _env_fn(self, name: str) -> Callable:
         """The env's goal function ``name`` on algorithm-device tensors: arguments moved to the
@@ -239,11 +218,6 @@ class DDPGHER(Algorithm):
             return self._from_env(fn(*self._to_env(args)))
 
         return call
-
-    def _reduce(self, robot):
-        if self.config.per_robot_loss:
-            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
-        return torch.mean
 
     def _act(self, net, obs_n, robot, A=None):
         A = self.spec.max_actuators if A is None else A
@@ -302,10 +276,7 @@ class DDPGHER(Algorithm):
                 success = info["is_success"]
             obs = nxt
         self._last_obs = obs
-        stacked = obs_from_tensors(
-            {f: torch.stack([getattr(o, f) for o in obs_seq], dim=1) for f in OBS_FIELDS},
-            obs_seq[0].depth,
-        )
+        stacked = obs_stack(obs_seq, dim=1)
         ag = torch.stack(ag_seq, dim=1)
         self.buffer.add_episodes(
             stacked, ag, goal, torch.stack(act_seq, dim=1), torch.stack(term_seq, dim=1), robot
@@ -328,11 +299,8 @@ class DDPGHER(Algorithm):
     def updates_due(self) -> int:
         """Gradient steps owed after the episodes collected so far:
         ``floor(updates_per_world_episode * world_episodes) - n_updates``."""
-        r = float(self.config.updates_per_world_episode)
-        if r < 0 or not math.isfinite(r):
-            raise ValueError(f"updates_per_world_episode must be a finite number >= 0, got {r}")
-        # the epsilon keeps e.g. 2.5 * 0.4-style products from flooring one short
-        return max(0, int(math.floor(r * self.world_episodes + 1e-9)) - self.n_updates)
+        return updates_owed(self.config.updates_per_world_episode, self.world_episodes,
+                            self.n_updates, "updates_per_world_episode")
 
     def _update(self) -> dict[str, float]:
         cfg = self.config

@@ -22,10 +22,11 @@ import torch
 
 from kinematics.cascade import CascadeObs
 
-from .common import OBS_FIELDS, obs_from_tensors, obs_tensors
+from .buffers import CircularStorage
+from .obs import OBS_FIELDS, obs_from_tensors, obs_tensors
 
 
-class HerReplayBuffer:
+class HerReplayBuffer(CircularStorage):
     """Episode buffer with future-strategy relabelling.
 
     Args:
@@ -53,13 +54,11 @@ class HerReplayBuffer:
             raise ValueError("HER buffer needs capacity >= 1 and episode_steps >= 1")
         if replay_k < 0:
             raise ValueError(f"replay_k must be >= 0, got {replay_k}")
-        self.capacity, self.T, self.action_dim = int(capacity), int(episode_steps), int(action_dim)
+        super().__init__(capacity, device)
+        self.T, self.action_dim = int(episode_steps), int(action_dim)
         self.with_goal, self.compute_reward = with_goal, compute_reward
         self.replay_k = replay_k
-        self.device = torch.device(device)
         self.future_p = 1.0 - 1.0 / (1.0 + replay_k)
-        self.pos, self.size, self.depth = 0, 0, 1
-        self.data: dict[str, torch.Tensor] = {}
 
     def _alloc(self, obs_seq: CascadeObs, goal_dim: int) -> None:
         c, T, dev = self.capacity, self.T, self.device
@@ -102,7 +101,7 @@ class HerReplayBuffer:
         if not self.data:
             self._alloc(obs_seq, goal.shape[-1])
         dev = self.device
-        idx = (self.pos + torch.arange(N, device=dev)) % self.capacity
+        idx = self._claim(N)
         for f, t in obs_tensors(obs_seq).items():
             self.data["obs/" + f][idx] = t.to(dev, self.data["obs/" + f].dtype)
         self.data["ag"][idx] = achieved.to(dev, torch.float32)
@@ -110,8 +109,6 @@ class HerReplayBuffer:
         self.data["actions"][idx] = actions.to(dev, torch.float32)
         self.data["terminated"][idx] = terminated.to(dev, torch.bool)
         self.data["robot"][idx] = robot.to(dev)
-        self.pos = int((self.pos + N) % self.capacity)
-        self.size = min(self.size + N, self.capacity)
 
     def __len__(self) -> int:
         return self.size * self.T
@@ -167,21 +164,3 @@ class HerReplayBuffer:
             "relabelled": her_mask,
             "future_t": future_t,
         }
-
-    def state(self) -> dict[str, torch.Tensor]:
-        out = {f"data/{k}": v[: self.size] for k, v in self.data.items()}
-        out.update(
-            pos=torch.tensor(self.pos), size=torch.tensor(self.size), depth=torch.tensor(self.depth)
-        )
-        return out
-
-    def load(self, t: dict[str, torch.Tensor]) -> None:
-        self.pos, self.size, self.depth = int(t["pos"]), int(t["size"]), int(t["depth"])
-        self.data = {}
-        for k, v in t.items():
-            if k.startswith("data/"):
-                full = torch.zeros(
-                    (self.capacity,) + tuple(v.shape[1:]), dtype=v.dtype, device=self.device
-                )
-                full[: v.shape[0]] = v.to(self.device)
-                self.data[k[5:]] = full

@@ -20,9 +20,7 @@ take a ``reduce`` function, so that they are testable on tiny tensors.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import torch
 
@@ -34,19 +32,11 @@ from casnet_warp.nn.distributions import (
 )
 from kinematics.cascade import CascadeObs
 
-from .common import (
-    OBS_FIELDS,
-    Algorithm,
-    CascadeNormalizer,
-    EpisodeTracker,
-    IdentityNormalizer,
-    explained_variance,
-    per_robot_mean,
-    update_threads,
-)
+from .base import Algorithm
 from .gae import bootstrap_values, gae
-
-Reduce = Callable[[torch.Tensor], torch.Tensor]
+from .obs import obs_flatten, obs_stack
+from .updates import Reduce, explained_variance
+from .utils import update_threads
 
 
 @dataclass
@@ -156,13 +146,6 @@ def normalize_advantages(
     raise ValueError(f"normalize_advantage must be 'batch', 'robot' or 'none', got {mode!r}")
 
 
-def _stack_obs(items: list[CascadeObs]) -> CascadeObs:
-    """T observations of B rows -> one CascadeObs of T*B rows (time-major)."""
-    fields = [torch.stack([getattr(o, f) for o in items]) for f in OBS_FIELDS]
-    fields = [x.reshape((x.shape[0] * x.shape[1],) + tuple(x.shape[2:])) for x in fields]
-    return CascadeObs(*fields, items[0].depth)
-
-
 class PPO(Algorithm):
     """PPO with a policy and a separate value network (both built by architecture name)."""
 
@@ -175,12 +158,6 @@ class PPO(Algorithm):
         self.value = self._make("value", net_cfgs, "value")
         params = list(self.policy.parameters()) + list(self.value.parameters())
         self.optimizer = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
-        self.normalizer = (
-            CascadeNormalizer(self.spec, self.config.obs_clip, device=self.device)
-            if self.config.normalize_obs
-            else IdentityNormalizer()
-        )
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
 
     def _modules(self):
         return {"policy": self.policy, "value": self.value}
@@ -190,22 +167,6 @@ class PPO(Algorithm):
 
     def _optimizers(self):
         return {"adam": self.optimizer}
-
-    def _extra_tensors(self):
-        return {**self.normalizer.state(), **self.tracker.state()}
-
-    def _load_extra(self, t):
-        self.normalizer.load(t)
-        if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
-            self.tracker.load(t)
-
-    def _on_env_reset(self):
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
-
-    def _reduce(self, robot: torch.Tensor) -> Reduce:
-        if self.config.per_robot_loss:
-            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
-        return torch.mean
 
     def _predict(self, obs, deterministic, robot, A):
         """Actions (B, A) in [-1, 1] for raw observations (normaliser frozen): the Gaussian
@@ -296,7 +257,7 @@ class PPO(Algorithm):
             "trunc": trunc,
             "next_val": next_values,
         }
-        return _stack_obs(obs_buf), flat
+        return obs_flatten(obs_stack(obs_buf)), flat
 
     def _update(self, obs: CascadeObs, d: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.config

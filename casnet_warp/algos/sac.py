@@ -29,29 +29,18 @@ Losses are pure functions: ``sac_target``, ``sac_critic_loss``, ``sac_actor_loss
 from __future__ import annotations
 
 import copy
-import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import torch
 import torch.nn as nn
 
 from casnet_warp.nn.distributions import action_mask, tanh_gaussian_rsample
 
-from .common import (
-    Algorithm,
-    CascadeNormalizer,
-    EpisodeTracker,
-    IdentityNormalizer,
-    ReplayBuffer,
-    obs_where,
-    per_robot_mean,
-    polyak_update,
-)
-
-Reduce = Callable[[torch.Tensor], torch.Tensor]
+from .base import Algorithm
+from .buffers import ReplayBuffer
+from .obs import obs_where
+from .updates import Reduce, implied_count, polyak_update, updates_owed
 
 # bounds on the (state-independent) log-std, as in SB3's SAC
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -154,13 +143,13 @@ class SAC(Algorithm):
     algo_name = "sac"
     Config = SACConfig
     actor_name = "actor"
+    mlp_net = MLP_NET
 
     def _build(self, net_cfgs):
         cfg = self.config
-        mlp = self.arch != "casnet"
-        self.actor = self._make("policy", net_cfgs, "actor", **(MLP_NET["policy"] if mlp else {}))
-        self.q1 = self._make("q", net_cfgs, "q1", **(MLP_NET["q"] if mlp else {}))
-        self.q2 = self._make("q", net_cfgs, "q2", **(MLP_NET["q"] if mlp else {}))
+        self.actor = self._make("policy", net_cfgs, "actor")
+        self.q1 = self._make("q", net_cfgs, "q1")
+        self.q2 = self._make("q", net_cfgs, "q2")
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
         self.temperature = _Temperature(cfg.alpha).to(self.device)
@@ -170,12 +159,6 @@ class SAC(Algorithm):
         )
         self.alpha_opt = torch.optim.Adam(self.temperature.parameters(), lr=cfg.lr)
         self.buffer = ReplayBuffer(cfg.buffer_size, self.spec.max_actuators, self.device)
-        self.normalizer = (
-            CascadeNormalizer(self.spec, cfg.obs_clip, device=self.device)
-            if cfg.normalize_obs
-            else IdentityNormalizer()
-        )
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
         self.n_updates = 0
         # transitions collected since learning started (the update schedule's clock)
         self.learn_transitions = 0
@@ -198,39 +181,21 @@ class SAC(Algorithm):
 
     def _extra_tensors(self):
         return {
-            **self.normalizer.state(),
-            **self.tracker.state(),
+            **super()._extra_tensors(),
             "algo/n_updates": torch.tensor(self.n_updates),
             "algo/learn_transitions": torch.tensor(self.learn_transitions),
         }
 
     def _load_extra(self, t):
-        self.normalizer.load(t)
-        if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
-            self.tracker.load(t)
+        super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
         # checkpoints from before the per-world schedule: the transitions its updates imply
-        r = float(self.config.updates_per_env_step)
-        default = math.ceil(self.n_updates / r) if r > 0 else 0
+        default = implied_count(self.n_updates, self.config.updates_per_env_step)
         self.learn_transitions = int(t.get("algo/learn_transitions", default))
-
-    def _buffer_tensors(self):
-        return self.buffer.state() if len(self.buffer) else None
-
-    def _load_buffer(self, t):
-        self.buffer.load(t)
-
-    def _on_env_reset(self):
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
 
     @property
     def alpha(self) -> torch.Tensor:
         return self.temperature.log_alpha.exp().detach()
-
-    def _reduce(self, robot):
-        if self.config.per_robot_loss:
-            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
-        return torch.mean
 
     def _predict(self, obs, deterministic, robot, A):
         """Actions (B, A) in (-1, 1): tanh(mean) or a sample."""
@@ -286,11 +251,8 @@ class SAC(Algorithm):
     def updates_due(self) -> int:
         """Gradient steps owed now: ``floor(updates_per_env_step * learn_transitions) -
         n_updates`` (exact in integers for ratios like 1, 0.25 or 2)."""
-        r = float(self.config.updates_per_env_step)
-        if r < 0 or not math.isfinite(r):
-            raise ValueError(f"updates_per_env_step must be a finite number >= 0, got {r}")
-        # the small epsilon keeps e.g. 0.1 * 30 from flooring to 2
-        return max(0, int(math.floor(r * self.learn_transitions + 1e-9)) - self.n_updates)
+        return updates_owed(self.config.updates_per_env_step, self.learn_transitions,
+                            self.n_updates, "updates_per_env_step")
 
     def _update(self) -> dict[str, float]:
         cfg = self.config

@@ -4,7 +4,7 @@ through the differentiable Warp simulator.
 SHAC
 ----
 Every iteration runs a window of ``horizon`` (32) env steps in every world of a
-:class:`~casnet_warp.algos.diffenv.DiffEnv` with the reparameterised stochastic policy
+:class:`~casnet_warp.envs.diffenv.DiffEnv` with the reparameterised stochastic policy
 ``a = tanh(mean + std * eps)`` and backpropagates the window's objective through the physics
 (:func:`casnet_warp.sim.autograd.rollout`) into the policy:
 
@@ -36,9 +36,9 @@ env is reset when the algorithm is built and these tasks do not terminate). A po
 ``horizon`` gives truncated-window APG (biased: nothing beyond the window is seen).
 
 Objective normalisation (paper): with ``per_robot_loss`` the per-world objectives are averaged
-per robot, then over robots (:func:`~casnet_warp.algos.common.per_robot_mean`).
+per robot, then over robots (:func:`~casnet_warp.algos.updates.per_robot_mean`).
 
-Interface: the :class:`~casnet_warp.algos.common.Algorithm` one (``learn(total_steps,
+Interface: the :class:`~casnet_warp.algos.base.Algorithm` one (``learn(total_steps,
 callback)``, ``predict``, ``save``/``load`` as safetensors + JSON, same seed -> same run).
 ``env`` may be a :class:`~casnet_warp.envs.vector.FamilyVecEnv` on the warp backend (wrapped
 in a DiffEnv here, so the train API can build it as for any algorithm) or a DiffEnv.
@@ -51,25 +51,16 @@ from __future__ import annotations
 import copy
 import os
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import torch
 
+from casnet_warp.envs.diffenv import DiffEnv
 from casnet_warp.nn.distributions import action_mask
 from kinematics.cascade import CascadeObs
 
-from .common import (
-    Algorithm,
-    CascadeNormalizer,
-    EpisodeTracker,
-    IdentityNormalizer,
-    per_robot_mean,
-)
-from .diffenv import DiffEnv
-
-Reduce = Callable[[torch.Tensor], torch.Tensor]
+from .base import Algorithm
+from .obs import obs_astype, obs_cat, obs_detach, obs_where
 
 __all__ = ["SHAC", "SHACConfig", "APG", "APGConfig", "td_lambda_targets", "window_objective"]
 
@@ -228,11 +219,6 @@ class SHAC(Algorithm):
             self.critic_optimizer = torch.optim.Adam(
                 self.value.parameters(), lr=cfg.critic_lr, betas=tuple(cfg.betas)
             )
-        self.normalizer = (
-            CascadeNormalizer(self.spec, cfg.obs_clip) if cfg.normalize_obs
-            else IdentityNormalizer()
-        )
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
 
     def _modules(self):
         mods = {"policy": self.policy}
@@ -251,22 +237,6 @@ class SHAC(Algorithm):
         if self.config.critic:
             opts["critic"] = self.critic_optimizer
         return opts
-
-    def _extra_tensors(self):
-        return {**self.normalizer.state(), **self.tracker.state()}
-
-    def _load_extra(self, t):
-        self.normalizer.load(t)
-        if "episodes/ret" in t and t["episodes/ret"].shape == self.tracker.ret.shape:
-            self.tracker.load(t)
-
-    def _on_env_reset(self):
-        self.tracker = EpisodeTracker(len(self.env_robot), self.env_robot, self.spec.robot_names)
-
-    def _reduce(self, robot: torch.Tensor) -> Reduce:
-        if self.config.per_robot_loss:
-            return partial(per_robot_mean, robot=robot, n_robots=max(self.spec.n_robots, 1))
-        return torch.mean
 
     @property
     def horizon(self) -> int:
@@ -293,7 +263,7 @@ class SHAC(Algorithm):
         """Actions (B, width) in (-1, 1) for raw observations (normaliser frozen): ``tanh``
         of the Gaussian mean, or of a sample."""
         dtype = next(self.policy.parameters()).dtype
-        obs_n = self.normalizer.normalize(_obs_to(obs, dtype))
+        obs_n = self.normalizer.normalize(obs_astype(obs, dtype))
         mean, log_std = self.policy(obs_n, robot, width)
         u = mean
         if not deterministic:
@@ -338,7 +308,7 @@ class SHAC(Algorithm):
         obs_buf = []
         for t in range(T):
             if cfg.normalize_obs:
-                self.normalizer.update(_detach_obs(obs))
+                self.normalizer.update(obs_detach(obs))
             obs_n = self.normalizer.normalize(obs)
             act = self._act(obs_n, robot, deterministic)
             obs, rew, term, trunc, info = env.diff_step(act)
@@ -349,16 +319,15 @@ class SHAC(Algorithm):
             if cfg.critic:
                 nxt = obs
                 if bool(done.any()):
-                    idx = done.nonzero().squeeze(-1)
-                    nxt = _obs_select(done, info["final_obs"], obs, idx)
+                    nxt = obs_where(done, info["final_obs"], obs)
                 v = self.target_value(self.normalizer.normalize(nxt), robot)
                 v = torch.where(term, torch.zeros((), dtype=v.dtype), v)
                 end_vals.append(v)
-            obs_buf.append(_detach_obs(obs_n))
+            obs_buf.append(obs_detach(obs_n))
             rewards.append(rew)
             ends.append(end)
         self.num_steps += T * env.num_envs
-        self._last_obs = _detach_obs(obs)
+        self._last_obs = obs_detach(obs)
         per_world = window_objective(rewards, ends, end_vals if cfg.critic else None, cfg.gamma)
         loss = -self._reduce(robot)(per_world) / T
         data = {
@@ -414,7 +383,7 @@ class SHAC(Algorithm):
                 data["rew"], data["next_val"], data["ends"], cfg.gamma, cfg.td_lambda
             )
         T, B = targets.shape
-        obs = _cat_obs(data["obs"])
+        obs = obs_cat(data["obs"])
         target = targets.reshape(-1)
         robot = data["robot"].repeat(T)
         N = T * B
@@ -456,36 +425,3 @@ class APG(SHAC):
             raise ValueError("APG has no critic: use SHAC for a critic-bootstrapped window")
         super()._build(net_cfgs)
 
-
-# ----------------------------------------------------------------------------------------------
-# CascadeObs helpers
-
-
-def _detach_obs(obs: CascadeObs) -> CascadeObs:
-    return CascadeObs(obs.link.detach(), obs.n_links, obs.limb.detach(), obs.n_limbs,
-                      obs.external.detach(), obs.depth)
-
-
-def _obs_to(obs: CascadeObs, dtype: torch.dtype) -> CascadeObs:
-    if obs.link.dtype == dtype:
-        return obs
-    return CascadeObs(obs.link.to(dtype), obs.n_links, obs.limb.to(dtype), obs.n_limbs,
-                      obs.external.to(dtype), obs.depth)
-
-
-def _obs_select(mask: torch.Tensor, a: CascadeObs, b: CascadeObs, idx=None) -> CascadeObs:
-    """Rows of ``a`` where ``mask`` (B,) is true, else of ``b`` (gradients kept)."""
-    def sel(x, y):
-        m = mask.view((-1,) + (1,) * (x.dim() - 1))
-        return torch.where(m, x, y)
-
-    return CascadeObs(sel(a.link, b.link), b.n_links, sel(a.limb, b.limb), b.n_limbs,
-                      sel(a.external, b.external), b.depth)
-
-
-def _cat_obs(items: list[CascadeObs]) -> CascadeObs:
-    return CascadeObs(
-        torch.cat([o.link for o in items]), torch.cat([o.n_links for o in items]),
-        torch.cat([o.limb for o in items]), torch.cat([o.n_limbs for o in items]),
-        torch.cat([o.external for o in items]), items[0].depth,
-    )

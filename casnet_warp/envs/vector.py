@@ -1,6 +1,6 @@
 """The family vector env: many robots x worlds stepped in one backend call, CascadeObs out.
 
-Satisfies the env protocol of :mod:`casnet_warp.algos.common` (``reset(seed) -> CascadeObs``,
+Satisfies the env protocol of :mod:`casnet_warp.envs.protocol` (``reset(seed) -> CascadeObs``,
 ``step(actions (num_envs, max_actuators)) -> (obs, reward, terminated, truncated, info)``,
 ``num_envs``, ``max_actuators``, ``robot_names``, and for goal tasks ``achieved_goal``,
 ``desired_goal``, ``with_goal``, ``compute_reward``) with same-step autoreset (gymnasium 1.x

@@ -21,7 +21,7 @@ Goals: the fingertip of a uniformly random joint configuration (always reachable
 start at ``q = 0`` and are truncated after ``episode_steps``; with ``terminate_on_success`` an
 episode also terminates when the tip is within ``success_radius``.
 
-Implements the ``FamilyVecEnv`` and goal protocols of ``casnet_warp.algos.common`` with
+Implements the env and goal protocols of :mod:`casnet_warp.envs.protocol` with
 same-step autoreset, plus ``get_state`` / ``set_state`` for exact checkpoint resume.
 """
 
