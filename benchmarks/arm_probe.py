@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> int:
-    from casnet_warp.algos.common import seed_everything
     from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
+    from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -78,8 +78,8 @@ def _rollout(env, act, T: int, n: int) -> tuple[float, float]:
 
 
 def sac(robot_name: str, seeds: list[int], ant_band: bool, ctrl_weight: float) -> None:
-    from casnet_warp.algos.common import seed_everything
     from casnet_warp.algos.sac import SAC, SACConfig
+    from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
     from robots import registry
 

@@ -211,7 +211,7 @@ def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int)
 # ours
 
 def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int) -> dict:
-    from casnet_warp.algos.common import seed_everything
+    from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
 
     t = TASKS[task]

@@ -147,7 +147,7 @@ def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
 
 def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int,
                  threads: int | None) -> dict:
-    from casnet_warp.algos.common import update_threads
+    from casnet_warp.algos.utils import update_threads
 
     cfg, env, algo = build(family, policy, which, quick)
     algo.update_threads = int(threads) if threads is not None else cfg.update_threads()
@@ -192,7 +192,7 @@ def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int
                     o = algo._last_obs
                     a = algo._random_actions(o)
                     nxt, rew, term, trunc, info = algo._step_env(a)
-                    from casnet_warp.algos.common import obs_where
+                    from casnet_warp.algos.obs import obs_where
                     done = term.bool() | trunc.bool()
                     true_next = (obs_where(done, info["final_obs"], nxt) if bool(done.any())
                                  else nxt)

@@ -84,7 +84,7 @@ def _static_policy(algo, robot, builder):
     import torch
     import torch.nn as nn
 
-    from casnet_warp.algos.common import CascadeNormalizer, IdentityNormalizer
+    from casnet_warp.algos.normalize import CascadeNormalizer, IdentityNormalizer
 
     actor = copy.deepcopy(getattr(algo, algo.actor_name)).float().eval()
     if getattr(actor, "arch", None) != "casnet":
@@ -205,7 +205,7 @@ def _sidecar(run: Path, cfg, algo, robot, builder, squash: str, onnx_name: str,
              "external": _feature_columns(fs.external, EXTERNAL_FEATURES, builder.goal_dim)}
     norm: dict[str, Any] = {"applied_in_graph": True,
                             "formula": "clip((x - mean) / sqrt(var + eps), -clip, clip)"}
-    from casnet_warp.algos.common import CascadeNormalizer
+    from casnet_warp.algos.normalize import CascadeNormalizer
 
     if isinstance(algo.normalizer, CascadeNormalizer):
         norm.update(clip=float(algo.normalizer.clip), eps=float(algo.normalizer.eps))

@@ -11,11 +11,12 @@ import csv
 import pytest
 import torch
 
-from casnet_warp.algos.common import Logger, resolve_device
 from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
+from casnet_warp.algos.logger import Logger
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
-from casnet_warp.algos.toy import ChainReacher
+from casnet_warp.algos.utils import resolve_device
+from casnet_warp.envs.toy import ChainReacher
 
 SMALL = {
     "policy": dict(encoder_hidden=16, meta_hidden=(32,), decoder_hidden=16),

@@ -26,11 +26,13 @@ import time
 import pytest
 import torch
 
-from casnet_warp.algos.common import CheckpointError, Logger, check_env
+from casnet_warp.algos.checkpoint import CheckpointError
 from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
+from casnet_warp.algos.logger import Logger
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
-from casnet_warp.algos.toy import STAR_FAMILY, ChainReacher, evaluate
+from casnet_warp.envs.protocol import check_env
+from casnet_warp.envs.toy import STAR_FAMILY, ChainReacher, evaluate
 from kinematics.cascade import CascadeObs
 
 SMALL = {

@@ -325,7 +325,7 @@ def test_expert_baseline_uses_nearest_expert_and_cannot_grow(tmp_path):
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:
-    from casnet_warp.algos.common import load_checkpoint
+    from casnet_warp.algos.checkpoint import load_checkpoint
 
     _, parts = load_checkpoint(run / CHECKPOINT_DIR)
     return {k: v for k, v in parts["model"].items() if k.startswith(("net/", "optim/", "norm/"))}
@@ -348,7 +348,7 @@ def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
     with pytest.raises(Crash):
         train(cut, progress_fn=crash_after_300)
     # The checkpoint of iteration 2 (200 steps) survived; progress.csv logged up to 300.
-    from casnet_warp.algos.common import load_checkpoint
+    from casnet_warp.algos.checkpoint import load_checkpoint
 
     manifest, _ = load_checkpoint(tmp_path / "cut" / CHECKPOINT_DIR)
     assert manifest["counters"]["num_steps"] == 200
@@ -369,7 +369,7 @@ def test_resume_refuses_a_different_configuration(run_dir):
 
 
 def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
-    from casnet_warp.algos.common import CheckpointError
+    from casnet_warp.algos.checkpoint import CheckpointError
 
     run = train(TrainConfig(out=str(tmp_path / "r"), eval_splits=(),
                             **dict(TINY, total_steps=200)))

@@ -167,8 +167,8 @@ def test_same_step_autoreset_and_episode_stats(backend):
 
 
 def test_algorithm_protocol():
-    from casnet_warp.algos.common import check_env as check_protocol
-    from casnet_warp.algos.common import check_step
+    from casnet_warp.envs.protocol import check_env as check_protocol
+    from casnet_warp.envs.protocol import check_step
 
     env = FamilyVecEnv(["Manipulator-v5-00", "Manipulator-v6-00"], 2, backend="mujoco")
     check_protocol(env, goal=True)

@@ -160,8 +160,8 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
     "Why the crawlers stand still"."""
     import dataclasses
 
-    from casnet_warp.algos.common import seed_everything
     from casnet_warp.algos.sac import SAC, SACConfig
+    from casnet_warp.algos.utils import seed_everything
     from robots import registry
 
     seed, T = 1, 25

@@ -8,7 +8,6 @@ import math
 import pytest
 import torch
 
-from casnet_warp.algos.common import per_robot_mean, polyak_update
 from casnet_warp.algos.ddpg_her import ddpg_actor_loss, ddpg_critic_loss, ddpg_target
 from casnet_warp.algos.gae import bootstrap_values, gae
 from casnet_warp.algos.her import HerReplayBuffer
@@ -24,6 +23,7 @@ from casnet_warp.algos.sac import (
     sac_target,
     sac_temperature_loss,
 )
+from casnet_warp.algos.updates import per_robot_mean, polyak_update
 from casnet_warp.nn.distributions import (
     action_mask,
     gaussian_entropy,

@@ -153,7 +153,7 @@ def test_eval_names_blown_up_robot_and_counts_it(run_dir, tmp_path, capsys):
 
 
 def test_training_refuses_to_go_on_past_blown_up_worlds():
-    from casnet_warp.algos.common import SimulationBlowUpError
+    from casnet_warp.algos.base import SimulationBlowUpError
     from casnet_warp.algos.ppo import PPO, PPOConfig
     from casnet_warp.envs import FamilyVecEnv
 
@@ -241,7 +241,7 @@ def edit_manifest(run: Path, fn) -> Path:
 def test_manifest_cannot_name_files_outside_or_special(run_dir, tmp_path, target):
     import os
 
-    from casnet_warp.algos.common import CheckpointError
+    from casnet_warp.algos.checkpoint import CheckpointError
 
     run = copy_run(run_dir, tmp_path)
     ck = run / "checkpoint"
@@ -305,7 +305,7 @@ def test_run_files_must_be_regular_files(run_dir, tmp_path, what, kind):
     ],
 )
 def test_checkpoint_counter_errors_are_clear(run_dir, tmp_path, edit, needle):
-    from casnet_warp.algos.common import CheckpointError
+    from casnet_warp.algos.checkpoint import CheckpointError
 
     run = copy_run(run_dir, tmp_path)
     edit_manifest(run, edit)
@@ -456,7 +456,7 @@ def test_run_that_stopped_before_its_first_checkpoint_can_be_rerun(run_dir, tmp_
 ])
 def test_edited_config_json_cannot_relabel_the_checkpoint(run_dir, tmp_path, key, value,
                                                          needle):
-    from casnet_warp.algos.common import CheckpointError
+    from casnet_warp.algos.checkpoint import CheckpointError
 
     run = copy_run(run_dir, tmp_path)
     doc = json.loads((run / "config.json").read_text())

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 
-from casnet_warp.algos.diffenv import DiffEnv
 from casnet_warp.algos.shac import (
     APG,
     SHAC,
@@ -22,6 +21,7 @@ from casnet_warp.algos.shac import (
     window_objective,
 )
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.diffenv import DiffEnv
 from casnet_warp.sim.warp_backend import WarpSimulator
 from robots import registry
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from casnet_warp.algos.diffenv import DiffEnv
 from casnet_warp.algos.shac import SHAC, SHACConfig
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.diffenv import DiffEnv
 from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 from robots import registry
 

@@ -11,8 +11,8 @@ import torch
 
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
-from casnet_warp.algos.toy import ChainReacher
 from casnet_warp.config import ConfigError, TrainConfig, available_cores
+from casnet_warp.envs.toy import ChainReacher
 
 SMALL = {
     "policy": dict(encoder_hidden=8, meta_hidden=(16,), decoder_hidden=8),

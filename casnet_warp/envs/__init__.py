@@ -1,5 +1,7 @@
 """Environments: the family vector env (CASNET training), a gymnasium env per robot, tasks,
-and a Stable-Baselines3 adapter.
+and a Stable-Baselines3 adapter; the env protocol the learners train on (``protocol``:
+``VecEnvLike``), the differentiable Warp tasks SHAC trains through (``diffenv``) and a tiny
+pure-torch chain reacher for learning tests (``toy``).
 
 Importing this package registers ``"casnet_warp/<robot name>"`` with gymnasium for every robot
 of :mod:`robots.registry` (e.g. ``"casnet_warp/Reacher-v21"``, ``"casnet_warp/Hexapod-v26"``,
@@ -19,6 +21,7 @@ import warnings
 
 import gymnasium
 
+from casnet_warp.envs.protocol import GoalVecEnvLike, VecEnvLike
 from casnet_warp.envs.single import CasnetEnv
 from casnet_warp.envs.tasks import (
     CrawlerTask,
@@ -32,6 +35,8 @@ from casnet_warp.envs.vector import DEFAULT_BACKEND, FamilyVecEnv
 __all__ = [
     "CasnetEnv",
     "FamilyVecEnv",
+    "VecEnvLike",
+    "GoalVecEnvLike",
     "Task",
     "ReacherTask",
     "CrawlerTask",
