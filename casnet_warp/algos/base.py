@@ -84,7 +84,8 @@ class Algorithm:
     ``_optimizers``; state of their own beyond that goes to ``_extra_tensors`` /
     ``_load_extra`` (extending the base's, which save the normaliser and episode statistics).
 
-    Shared by every learner, set up here before ``_build``:
+    Shared by every learner, set up here before ``_build`` from the fields every ``Config``
+    has (``normalize_obs``, ``obs_clip``, ``per_robot_loss``):
 
     - ``normalizer``: a :class:`~.normalize.CascadeNormalizer` when the config's
       ``normalize_obs`` (clipping at ``obs_clip``), else an identity; saved under ``norm/``.

@@ -63,7 +63,7 @@ def updates_owed(ratio: float, collected: int, done: int, name: str) -> int:
     r = float(ratio)
     if r < 0 or not math.isfinite(r):
         raise ValueError(f"{name} must be a finite number >= 0, got {r}")
-    # the small epsilon keeps e.g. 0.1 * 30 from flooring to 2
+    # the small epsilon keeps e.g. 0.29 * 100 (28.999999999999996) from flooring to 28
     return max(0, int(math.floor(r * collected + 1e-9)) - done)
 
 
