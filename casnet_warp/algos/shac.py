@@ -403,6 +403,8 @@ class SHAC(Algorithm):
                 self.critic_optimizer.step()
                 losses.append(float(loss.detach()))
         a = cfg.target_critic_alpha
+        # SHAC's form, alpha kept by the target: polyak_update(tau=1 - alpha) would round
+        # 1 - (1 - alpha) differently and change the run
         with torch.no_grad():
             for pt, p in zip(self.target_value.parameters(), self.value.parameters(),
                              strict=True):
