@@ -284,15 +284,16 @@ def test_env_rewards_equal_hand_computation_on_set_states():
     want = -np.linalg.norm(tip - env.goal[0].double().numpy()) - np.mean(a**2)
     assert abs(float(r[0]) - want) < 1e-5
 
-    # Crawler: a torso dropped below the band terminates and earns no survival bonus; the
+    # Crawler: a torso below the band earns no survival bonus and, by default (the paper's
+    # 512-step episodes), does not end the episode; with terminate_when_unhealthy it does. The
     # reward is then 2 * (y_after - y_before) / dt - 0.5 * rms(ctrl).
     base = registry.get("Quadruped-v10")
     # A survival band above the start height: the torso is "fallen" from the first step.
     crawler = base.replace(tags={**base.tags, "healthy_min_z": 0.5, "healthy_max_z": 1.0})
     dt = crawler.options.timestep * crawler.options.frame_skip
-    for autoreset in (False, True):
-        cenv = FamilyVecEnv([crawler], 1, backend="mujoco", task={"reset_noise": 0.0},
-                            autoreset=autoreset)
+    for autoreset, stop in ((False, True), (True, True), (False, False)):
+        cenv = FamilyVecEnv([crawler], 1, backend="mujoco", autoreset=autoreset,
+                            task={"reset_noise": 0.0, "terminate_when_unhealthy": stop})
         cenv.reset(seed=0)
         qpos = cenv.sim.qpos.clone()
         qvel = torch.zeros_like(cenv.sim.qvel)
@@ -302,7 +303,7 @@ def test_env_rewards_equal_hand_computation_on_set_states():
         a = torch.zeros(1, cenv.max_actuators)
         a[0, :2] = torch.tensor([0.6, -0.8])
         _, r, term, trunc, info = cenv.step(a)
-        assert bool(term[0]) and not bool(trunc[0])
+        assert bool(term[0]) == stop and not bool(trunc[0])
         assert float(info["survive"][0]) == 0.0
         rms = math.sqrt((0.36 + 0.64) / crawler.nu)
         if not autoreset:

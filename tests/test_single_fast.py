@@ -125,8 +125,9 @@ def test_fast_path_terminates_as_vector_env_path():
     base = registry.get("Quadruped-v10")
     robot = dataclasses.replace(base, tags={**base.tags, "healthy_min_z": 0.6,
                                                   "healthy_max_z": 1.0})
-    slow = CasnetEnv(robot, fast=False)
-    fast = CasnetEnv(robot, fast=True)
+    task = {"terminate_when_unhealthy": True}
+    slow = CasnetEnv(robot, fast=False, task=task)
+    fast = CasnetEnv(robot, fast=True, task=task)
     rng = np.random.default_rng(4)
     for _ in range(3):
         o1, _ = slow.reset(seed=5)

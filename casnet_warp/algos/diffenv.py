@@ -21,7 +21,7 @@ as many steps as the caller keeps the graph for. It is the same task as the wrap
   survive_bonus * healthy - ctrl_weight * rms(ctrl)``, the same values as
   :func:`casnet_warp.envs.tasks.crawler_reward`); its gradient comes from the forward velocity
   and the control cost (the healthy indicator is piecewise constant), and a crawler episode
-  terminates when the torso drops below the healthy band, as in the wrapped env.
+  ends as in the wrapped env (below the healthy band only with ``terminate_when_unhealthy``).
 * **Observations** are built by the wrapped env's :class:`~kinematics.features.ObsBuilder`
   from the differentiable ``qpos``/``qvel``/tip sites, so CASNET gets a
   :class:`~kinematics.cascade.CascadeObs` whose tensors carry the graph.
@@ -264,7 +264,8 @@ class DiffEnv:
                 q0[:, 1], q[:, 1], q[:, 2], ctrl, self.nu, env.dt, env._z_lo, env._z_hi,
                 self.task.forward_weight, self.task.survive_bonus, self.task.ctrl_weight,
             )
-            terminated = (q[:, 2].detach() < env._z_lo.to(q.dtype)) | bad
+            low = q[:, 2].detach() < env._z_lo.to(q.dtype)
+            terminated = (low & self.task.terminate_when_unhealthy) | bad
             reward = torch.where(bad, torch.zeros((), dtype=reward.dtype), reward)
         else:
             reward, terms = self._reward(site, ctrl)

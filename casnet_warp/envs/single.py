@@ -258,7 +258,7 @@ class CasnetEnv(gym.Env):
             survive = task.survive_bonus * float(healthy)
             reward = task.forward_weight * speed + survive - task.ctrl_weight * rms
             terms = {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
-            terminated = z < self._z_lo
+            terminated = bool(z < self._z_lo) and task.terminate_when_unhealthy
         elif isinstance(task, ManipulatorTask):
             tip = self._site_np[0, 0, :3].astype(np.float64)
             d = tip - goal.astype(np.float64)

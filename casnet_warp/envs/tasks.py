@@ -28,8 +28,11 @@ step ((y_after - y_before) / (timestep * frame_skip)), ``z`` the torso height af
 ``b = 1`` the survival bonus ("+1 for each time-step the COM is not too close or far from the
 surface"), ``w_fwd = 2`` and ``w_ctrl = 0.5`` (the authors' weights). The band is ``z_lo =
 robot.tags["healthy_min_z"]`` (the torso sphere touching the ground; 0.2 m if the robot does
-not say) and ``z_hi = robot.tags.get("healthy_max_z", 1.0)``. Terminated when the torso falls
-below ``z_lo``; 512 steps. Start: torso at ``Robot.base.pos`` upright, hinges at 0 clipped into
+not say) and ``z_hi = robot.tags.get("healthy_max_z", 1.0)``. 512 steps, no termination: the
+paper's episodes "last 512 time-steps" and a torso outside the band earns "0 otherwise", so a
+crawler that fell keeps acting (and can get up); ``terminate_when_unhealthy=True`` ends the
+episode instead when the torso falls below ``z_lo`` (gymnasium Ant's rule; measured to cut
+SAC's exploration short: docs/learners.md). Start: torso at ``Robot.base.pos`` upright, hinges at 0 clipped into
 their ranges, plus uniform noise of +-``reset_noise`` rad on the hinges (clipped to the ranges)
 and ``reset_noise`` * N(0, 1) on every velocity (gymnasium Ant's scheme, without moving the
 torso).
@@ -192,6 +195,7 @@ class CrawlerTask(Task):
     forward_weight: float = 2.0
     survive_bonus: float = 1.0
     ctrl_weight: float = 0.5
+    terminate_when_unhealthy: bool = False
 
 
 @dataclass(frozen=True)

@@ -399,7 +399,7 @@ class FamilyVecEnv:
                 y_before, qpos[:, 1], qpos[:, 2], ctrl, nu, self.dt, self._z_lo, self._z_hi,
                 self.task.forward_weight, self.task.survive_bonus, self.task.ctrl_weight,
             )
-            terminated = qpos[:, 2] < self._z_lo
+            terminated = (qpos[:, 2] < self._z_lo) & self.task.terminate_when_unhealthy
         elif isinstance(self.task, ManipulatorTask):
             tip = self.sim.site_xpos[:, 0, :3].detach().to(torch.float64)
             reward = manipulator_reward(tip, self.goal.to(torch.float64),
