@@ -193,12 +193,15 @@ class TrainConfig:
     """Torch device for networks and observations: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``."""
     threads: int | None = None
     """Torch CPU threads of the learner's update phase (PPO's minibatch updates; the whole
-    iteration of the off-policy and model-based learners). None (default): 1. Rollouts and
-    evaluation always run torch on one thread: the networks see a few hundred rows per step and
-    the physics takes the other core. Two update threads pay only on an otherwise idle machine:
-    on the shared 2-core machine at load average 5-15 they made PPO-CASNET updates 3.6-6x
-    slower than one thread (OpenMP threads wait for each other when the OS deschedules one;
-    docs/throughput.md). The experiment pool runs each job with 1."""
+    iteration of the off-policy and model-based learners). None (default): the environment
+    variable ``CASNET_WARP_THREADS`` if set, else every core this process may use
+    (:func:`available_cores`). Rollouts and evaluation always run torch on one thread: the
+    networks see a few hundred rows per step and the physics takes the other core. Measured on
+    the idle 2-core machine (docs/throughput.md): two update threads make PPO-CASNET's update
+    1.48x and its end-to-end rate 1.15x one thread's; on a machine other jobs share, OpenMP's
+    threads wait for each other whenever the OS deschedules one, and two threads were 3.6-6x
+    slower than one -- pass ``threads=1`` (``--threads 1``) there. The experiment pool runs
+    each job with 1."""
     out: str = "runs/casnet"
     """Run directory (``runs/<name>``): config.json, progress.csv, TensorBoard events,
     checkpoint/, eval.json, representations.safetensors."""
@@ -456,7 +459,18 @@ class TrainConfig:
 
     def update_threads(self) -> int:
         """Torch threads of the update phase (``threads``, or its default for the algorithm)."""
-        return int(self.threads) if self.threads is not None else 1
+        if self.threads is not None:
+            return int(self.threads)
+        env = os.environ.get(THREADS_ENV, "").strip()
+        if env:
+            try:
+                n = int(env)
+            except ValueError:
+                n = 0
+            if n < 1:
+                raise ConfigError(f"{THREADS_ENV}={env!r}: expected a whole number >= 1")
+            return n
+        return available_cores()
 
     def algo_config(self) -> Any:
         """The algorithm's hyperparameter dataclass instance (paper defaults + ``hparams``)."""
@@ -500,6 +514,10 @@ _FIELD_TYPES: dict[str, tuple] = {
     "eval_seed": (int,),
     "save_representations": (bool,),
 }
+
+
+THREADS_ENV = "CASNET_WARP_THREADS"
+"""Environment variable: the update threads of runs whose config leaves ``threads`` unset."""
 
 
 def available_cores() -> int:

@@ -12,7 +12,7 @@ import torch
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
 from casnet_warp.algos.toy import ChainReacher
-from casnet_warp.config import ConfigError, TrainConfig, available_cores
+from casnet_warp.config import THREADS_ENV, ConfigError, TrainConfig, available_cores
 
 SMALL = {
     "policy": dict(encoder_hidden=8, meta_hidden=(16,), decoder_hidden=8),
@@ -75,12 +75,20 @@ def test_off_policy_iteration_runs_on_update_threads(monkeypatch):
     assert torch.get_num_threads() == 1
 
 
-def test_config_threads_default_and_validation():
-    assert TrainConfig(family="reacher", algo="ppo").update_threads() == 1
-    assert TrainConfig(family="crawler", algo="sac").update_threads() == 1
+def test_config_threads_default_and_validation(monkeypatch):
+    # unset: every core of the process (a single run on an idle machine), or the environment's
+    monkeypatch.delenv(THREADS_ENV, raising=False)
     assert 1 <= available_cores() <= (os.cpu_count() or 1)
-    assert TrainConfig(family="manipulator").update_threads() == 1  # DDPG+HER
+    for cfg in (TrainConfig(family="reacher", algo="ppo"), TrainConfig(family="crawler", algo="sac"),
+                TrainConfig(family="manipulator")):
+        assert cfg.update_threads() == available_cores()
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert TrainConfig(family="reacher", algo="ppo").update_threads() == 1
     assert TrainConfig(family="reacher", algo="ppo", threads=3).update_threads() == 3
+    monkeypatch.setenv(THREADS_ENV, "zero")
+    with pytest.raises(ConfigError, match=THREADS_ENV):
+        TrainConfig(family="reacher").update_threads()
+    monkeypatch.setenv(THREADS_ENV, "1")
     with pytest.raises(ConfigError, match="threads"):
         TrainConfig(family="reacher", threads=0).validate()
     d = TrainConfig(family="reacher").to_dict()
