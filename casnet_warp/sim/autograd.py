@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim import _warp_kernels
+from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.base import SimulationError
 from casnet_warp.sim.model_arrays import PARAMETERS
 
@@ -47,7 +47,7 @@ class _Buffers:
 
 
 def _alloc(sim, T: int, own_params: bool) -> _Buffers:
-    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
+    k = _kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
     S = k.scalar
     nw, n = sim.nworld, sim.nlink_max
     P = T * sim.frame_skip  # physics steps
@@ -62,7 +62,7 @@ def _alloc(sim, T: int, own_params: bool) -> _Buffers:
         site=z((P + 1, nw, sim.nsite_max), k.vec3),
         xpos=z((P + 1, nw, n), k.vec3),
         bad=z((P + 1, nw), int, grad=False),
-        cls=z((P + 1, nw), int, grad=False),
+        cls=z((P + 1, nw), wp.vec3i, grad=False),
         ctrl_scratch=z((nw, sim.nu_max), grad=False),
         params={p: z((nw, n)) for p in PARAMETERS} if own_params else {},
         derived={
@@ -78,7 +78,7 @@ def _alloc(sim, T: int, own_params: bool) -> _Buffers:
 
 
 def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
-    k = _warp_kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
+    k = _kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
     d = buf.derived
     m = sim.model_struct(overrides={**buf.params, **d})
     nw, n = sim.nworld, sim.nlink_max
@@ -263,11 +263,24 @@ def rollout(
     Returns:
         ``(qpos_traj, qvel_traj)``, each (T, nworld, nlink_max): the state after each
         environment step; with ``sites=True`` also ``site_traj`` (T, nworld, nsite_max, 3).
-    """
-    if getattr(sim, "legged", False):
-        from casnet_warp.sim.warp_legged import rollout_legged
 
-        return rollout_legged(sim, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
+    Each simulator implements it as its ``rollout`` method (this function calls it).
+    """
+    return sim.rollout(ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
+
+
+def rollout_fixed(
+    sim,
+    ctrl_seq: torch.Tensor,
+    qpos0: torch.Tensor | None = None,
+    qvel0: torch.Tensor | None = None,
+    params: dict[str, torch.Tensor] | None = None,
+    *,
+    sites: bool = False,
+    check: bool = True,
+):
+    """:func:`rollout` of a :class:`~casnet_warp.sim.warp_backend.WarpSimulator` (its
+    ``rollout`` method)."""
     dt = sim._torch_dtype
     ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
     shape = (sim.nworld, sim.nlink_max)
@@ -291,4 +304,4 @@ def rollout(
     return qpos, qvel
 
 
-__all__ = ["rollout", "time_forward_backward"]
+__all__ = ["rollout", "rollout_fixed", "time_forward_backward"]

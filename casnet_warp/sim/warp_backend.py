@@ -9,39 +9,32 @@ clamping and gravity. See ``docs/sim.md`` for the model and the measured agreeme
 MuJoCo C.
 
 State tensors are ``torch`` views of the Warp arrays (zero copy, CPU), padded as described
-in :mod:`casnet_warp.sim.base`. Gradients: :func:`casnet_warp.sim.autograd.rollout`.
+in :mod:`casnet_warp.sim.base`. Gradients: :meth:`WarpSimulator.rollout`
+(:func:`casnet_warp.sim.autograd.rollout`). Kernels: :mod:`casnet_warp.sim.kernels.fixed`;
+the chunked, threaded stepping: :class:`casnet_warp.sim.warp_batch.WarpBatch`.
 """
 
 from __future__ import annotations
 
-import os
-import threading
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim import _warp_kernels
-from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
+from casnet_warp.sim.autograd import rollout_fixed
+from casnet_warp.sim.base import expand_worlds
+from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.model_arrays import (
     DEFAULT_MAX_QVEL,
     PARAMETERS,
     ModelArrays,
     compile_model,
 )
+from casnet_warp.sim.warp_batch import CHUNKS_PER_THREAD, MIN_WORLDS_PER_THREAD, WarpBatch
 from robots.model import Robot
 
 _DEVICE = "cpu"
-
-#: Below this many worlds per thread the hand-off to a second thread (tens of microseconds per
-#: step) outweighs what it saves (a world-step costs about a microsecond).
-MIN_WORLDS_PER_THREAD = 64
-#: With several threads, the batch is cut into this many chunks per thread, taken by the
-#: threads in turn: a thread that the OS deschedules (a shared machine) then delays only its
-#: current chunk instead of half of the step.
-CHUNKS_PER_THREAD = 4
 
 # Model-struct fields that are float arrays of per-world data (cast to the sim's dtype).
 _FLOAT_FIELDS = (
@@ -74,7 +67,7 @@ _STRUCT_NAME = {"mass": "mass_in", "com": "com_in"}
 DERIVED = ("body_mass", "body_com", "body_inertia", "body_planar", "invweight0")
 
 
-class WarpSimulator(Simulator):
+class WarpSimulator(WarpBatch):
     """Batched simulator on the project's Warp kernels (CPU).
 
     Args:
@@ -133,7 +126,7 @@ class WarpSimulator(Simulator):
         if not self.max_qvel > 0:
             raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
         self.raise_on_bad = bool(raise_on_bad)
-        self._k = _warp_kernels.build(dtype, self.nlink_max, self.integrator, False)
+        self._k = _kernels.build(dtype, self.nlink_max, self.integrator, False)
         self._S = self._k.scalar
         self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
 
@@ -169,7 +162,7 @@ class WarpSimulator(Simulator):
         self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
         self._ctrl = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
         self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
-        self._cls = wp.zeros(nw, dtype=int, device=_DEVICE)  # constraint warm start
+        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)  # constraint warm start
         self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
         self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
         self.qpos = wp.to_torch(self._qpos)
@@ -192,20 +185,7 @@ class WarpSimulator(Simulator):
         self._qmask = torch.arange(n)[None, :] < self.nq[:, None]  # (nworld, nlink_max)
 
         self._model_full = self.model_struct()
-        # Chunks of worlds for the threads.
-        if nthread is None:
-            cpus = os.cpu_count() or 1
-            nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
-        nthread = max(1, min(int(nthread), nw))
-        self.nthread = nthread
-        nchunk = 1 if nthread == 1 else min(nthread * CHUNKS_PER_THREAD, nw)
-        bounds = np.linspace(0, nw, nchunk + 1).round().astype(int)
-        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nchunk)]
-        self._chunk_lock = threading.Lock()
-        self._pool = ThreadPoolExecutor(max_workers=nthread - 1) if nthread > 1 else None
-        self._capture = bool(capture)
-        self._graphs: list | None = None
-        self._chunk_args = [self._step_args(lo, hi) for lo, hi in self._chunks]
+        self._init_stepping(nthread, capture)
 
         self.update_model()
         self.reset()
@@ -322,83 +302,6 @@ class WarpSimulator(Simulator):
             self._xpos[lo:hi],
         ]
 
-    def _launch_chunk(self, i: int) -> None:
-        if self._graphs is not None:
-            wp.capture_launch(self._graphs[i])
-            return
-        lo, hi = self._chunks[i]
-        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
-
-    def _work(self, todo) -> None:
-        while True:
-            with self._chunk_lock:
-                i = next(todo, None)
-            if i is None:
-                return
-            self._launch_chunk(i)
-
-    def _capture_graphs(self) -> None:
-        graphs = []
-        for i, (lo, hi) in enumerate(self._chunks):
-            with wp.ScopedCapture(device=_DEVICE) as cap:
-                wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
-            graphs.append(cap.graph)
-        self._graphs = graphs
-
-    def step(self, ctrl: torch.Tensor) -> None:
-        """Advance every world by ``frame_skip`` physics steps holding ``ctrl``.
-
-        Args:
-            ctrl: (nworld, nu_max) controls, clamped to each actuator's ctrlrange; padded
-                columns are ignored.
-        """
-        ctrl = torch.as_tensor(ctrl)
-        if ctrl.shape != (self.nworld, self.nu_max):
-            raise ValueError(
-                f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
-            )
-        self._ctrl_in_t.copy_(ctrl)
-        self._launch_step()
-
-    def step_row(self, ctrl: np.ndarray) -> bool:
-        """:meth:`step` of a one-world simulator for controls already checked, without torch:
-        ``ctrl`` (nu,) finite numpy. Returns whether the world is bad (frozen) after the
-        step. Used by the single-robot env."""
-        if self.nworld != 1:
-            raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
-        self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
-        self._launch_step()
-        return bool(self._bad_np[0])
-
-    def _launch_step(self) -> None:
-        if self._capture and self._graphs is None:
-            # Compile before capturing (loading a module inside a capture is not allowed).
-            wp.load_module(self._k.step.module, device=_DEVICE)
-            self._capture_graphs()
-        if self._pool is None:
-            self._launch_chunk(0)
-        else:
-            todo = iter(range(len(self._chunks)))
-            futures = [self._pool.submit(self._work, todo) for _ in range(1, self.nthread)]
-            self._work(todo)
-            for f in futures:
-                f.result()
-        if self.raise_on_bad:
-            self.check()
-
-    # ------------------------------------------------------------------ health
-    def bad_worlds(self) -> list[tuple[int, str]]:
-        idx = torch.nonzero(self._bad_t).flatten().tolist()
-        names = [r.name for r in self.robots]
-        return [(int(w), names[int(self.world_robot[w])]) for w in idx]
-
-    def check(self) -> None:
-        """Raise :class:`SimulationError` naming every bad world (non-finite or
-        |qvel| > ``max_qvel``); bad worlds stay frozen until ``reset``."""
-        bad = self.bad_worlds()
-        if bad:
-            raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
-
     # ------------------------------------------------------------------ tests and tools
     def dynamics_terms(self, qpos=None, qvel=None):
         """Mass matrix, bias forces and zero-control qacc at the given (or current) state.
@@ -426,32 +329,12 @@ class WarpSimulator(Simulator):
         wp.launch(k.terms, dim=nw, inputs=[m, qp, qv], outputs=[M, C, acc])
         return wp.to_torch(M).clone(), wp.to_torch(C).clone(), wp.to_torch(acc).clone()
 
-    def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
-        """Timing hook for benchmarks: a differentiable rollout of ``ctrl_seq`` (T, nworld,
-        nu_max) from the current state and its backward pass (loss: sum of final qpos^2).
-
-        Returns:
-            dict with median ``forward_s`` and ``backward_s`` over ``repeats`` runs and
-            ``world_steps`` (T * frame_skip * nworld physics world-steps per run);
-            :func:`casnet_warp.sim.autograd.time_forward_backward`.
-        """
-        from casnet_warp.sim.autograd import time_forward_backward
-
-        return time_forward_backward(self, ctrl_seq, repeats)
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
-            self.nthread = 1
-            self._chunks = [(0, self.nworld)]
-            self._chunk_args = [self._step_args(0, self.nworld)]
-            self._graphs = None
-
-    def __del__(self):
-        pool = getattr(self, "_pool", None)
-        if pool is not None:
-            pool.shutdown(wait=False)
+    def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
+                check=True):
+        """Differentiable rollout of ``T = ctrl_seq.shape[0]`` environment steps; see
+        :func:`casnet_warp.sim.autograd.rollout` (state and parameters (nworld, nlink_max),
+        parameters ``length``, ``damping``, ``gear``)."""
+        return rollout_fixed(self, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
 
 
 __all__ = ["CHUNKS_PER_THREAD", "DERIVED", "MIN_WORLDS_PER_THREAD", "WarpSimulator"]

@@ -13,25 +13,25 @@ State layout (:mod:`casnet_warp.sim.base`): ``qpos`` (nworld, 7 + nh_max) =
 ``[x, y, z, qw, qx, qy, qz, hinges...]``, ``qvel`` (nworld, 6 + nh_max) = ``[linear velocity
 of the torso origin (world frame), angular velocity (torso frame), hinge rates...]``, both
 exactly MuJoCo's ``qpos``/``qvel`` of the same MJCF. Gradients:
-:func:`casnet_warp.sim.autograd.rollout` (parameters ``damping`` and ``gear``).
+:meth:`LeggedWarpSimulator.rollout` (:func:`casnet_warp.sim.autograd.rollout`; parameters
+``damping`` and ``gear``). Kernels: :mod:`casnet_warp.sim.kernels.legged`; the chunked,
+threaded stepping: :class:`casnet_warp.sim.warp_batch.WarpBatch`.
 """
 
 from __future__ import annotations
 
-import os
-import threading
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim import _warp_legged
-from casnet_warp.sim.autograd import _check_ctrl_seq, _initial, time_forward_backward
-from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
+from casnet_warp.sim.autograd import _check_ctrl_seq, _initial
+from casnet_warp.sim.base import SimulationError, expand_worlds
+from casnet_warp.sim.kernels import legged as _kernels
+from casnet_warp.sim.kernels.types import K as _K
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
-from casnet_warp.sim.warp_backend import CHUNKS_PER_THREAD, MIN_WORLDS_PER_THREAD
+from casnet_warp.sim.warp_batch import WarpBatch
 from robots.mjcf import quat_mul
 from robots.model import Robot, quat_to_mat
 
@@ -42,7 +42,6 @@ LEGGED_PARAMETERS = ("damping", "gear")
 #: Length scale (m) of the softplus onset of the contact penetration: half of MuJoCo's default
 #: ``solimp`` width (1 mm), over which MuJoCo's own impedance ramps up.
 CONTACT_SOFTNESS = 5.0e-4
-_K = _warp_legged.K
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -88,7 +87,7 @@ def _check(robot: Robot, nleg: int) -> None:
             )
 
 
-class LeggedWarpSimulator(Simulator):
+class LeggedWarpSimulator(WarpBatch):
     """Batched floating-base simulator with smooth ground contact on Warp kernels (CPU).
 
     Args:
@@ -154,7 +153,7 @@ class LeggedWarpSimulator(Simulator):
         if not self.max_qvel > 0:
             raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
         self.raise_on_bad = bool(raise_on_bad)
-        self._k = _warp_legged.build(dtype, nleg, False)
+        self._k = _kernels.build(dtype, nleg, False)
         self._S = self._k.scalar
         self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
         self.nh_max = max(r.dof for r in self.robots)
@@ -185,6 +184,8 @@ class LeggedWarpSimulator(Simulator):
         self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
         self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)
         self._site = wp.zeros((nw, self.nsite_max), dtype=vec3, device=_DEVICE)
+        # The step kernel's link-frame output, which the legged kernels do not write.
+        self._no_xpos = wp.zeros((nw, 1), dtype=vec3, device=_DEVICE)
         self.qpos = wp.to_torch(self._qpos)
         self.qvel = wp.to_torch(self._qvel)
         self.ctrl = wp.to_torch(self._ctrl)
@@ -213,21 +214,9 @@ class LeggedWarpSimulator(Simulator):
             self._qpos0[w, :3] = torch.as_tensor(self.robots[i].base.pos, dtype=torch.float64)
             self._qpos0[w, 3] = 1.0
         self._model = self.model_struct()
-        self._capture = bool(capture)
-        self._graphs: list | None = None
         self._invweight()
         self._model = self.model_struct()
-        if nthread is None:
-            cpus = os.cpu_count() or 1
-            nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
-        self.nthread = max(1, min(int(nthread), nw))
-        nchunk = 1 if self.nthread == 1 else min(self.nthread * CHUNKS_PER_THREAD, nw)
-        bounds = np.linspace(0, nw, nchunk + 1).round().astype(int)
-        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nchunk)]
-        self._chunk_args = [self._step_args(lo, hi) for lo, hi in self._chunks]
-        self._chunk_lock = threading.Lock()
-        self._pool = (ThreadPoolExecutor(max_workers=self.nthread - 1)
-                      if self.nthread > 1 else None)
+        self._init_stepping(nthread, capture)
         self.rollout_bad = torch.zeros(nw, dtype=torch.bool)
         self.reset()
 
@@ -439,81 +428,12 @@ class LeggedWarpSimulator(Simulator):
             m = self._k.Model()
             for name in _FIELDS:
                 setattr(m, name, self._wp[name][lo:hi])
-        qp, qv, ci, co, b, c, site = (
+        qp, qv, ci, co, b, c, site, xpos = (
             x[lo:hi] for x in (self._qpos, self._qvel, self._ctrl_in, self._ctrl, self._bad,
-                               self._cls, self._site)
+                               self._cls, self._site, self._no_xpos)
         )
         return [m, self._S(self.max_qvel), self.frame_skip, qp, qv, ci, b, c, 1, qp, qv, co,
-                b, c, site]
-
-    def step(self, ctrl: torch.Tensor) -> None:
-        """Advance every world by ``frame_skip`` physics steps holding ``ctrl`` (nworld,
-        nu_max), clamped to each actuator's ctrlrange."""
-        ctrl = torch.as_tensor(ctrl)
-        if ctrl.shape != (self.nworld, self.nu_max):
-            raise ValueError(
-                f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
-            )
-        self._ctrl_in_t.copy_(ctrl)
-        self._launch_step()
-
-    def step_row(self, ctrl: np.ndarray) -> bool:
-        """:meth:`step` of a one-world simulator for controls already checked, without torch:
-        ``ctrl`` (nu,) finite numpy. Returns whether the world is bad (frozen) after the
-        step. Used by the single-robot env."""
-        if self.nworld != 1:
-            raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
-        self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
-        self._launch_step()
-        return bool(self._bad_np[0])
-
-    def _launch_step(self) -> None:
-        if self._capture and self._graphs is None:
-            # Compile before capturing (loading a module inside a capture is not allowed).
-            wp.load_module(self._k.step.module, device=_DEVICE)
-            graphs = []
-            for i, (lo, hi) in enumerate(self._chunks):
-                with wp.ScopedCapture(device=_DEVICE) as cap:
-                    wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i],
-                              device=_DEVICE)
-                graphs.append(cap.graph)
-            self._graphs = graphs
-        if self._pool is None:
-            self._launch_chunk(0)
-        else:
-            todo = iter(range(len(self._chunks)))
-            futures = [self._pool.submit(self._work, todo) for _ in range(1, self.nthread)]
-            self._work(todo)
-            for f in futures:
-                f.result()
-        if self.raise_on_bad:
-            self.check()
-
-    def _launch_chunk(self, i: int) -> None:
-        if self._graphs is not None:
-            wp.capture_launch(self._graphs[i])
-            return
-        lo, hi = self._chunks[i]
-        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
-
-    def _work(self, todo) -> None:
-        while True:
-            with self._chunk_lock:
-                i = next(todo, None)
-            if i is None:
-                return
-            self._launch_chunk(i)
-
-    # ------------------------------------------------------------------ health
-    def bad_worlds(self) -> list[tuple[int, str]]:
-        idx = torch.nonzero(self._bad_t).flatten().tolist()
-        return [(int(w), self.robots[int(self.world_robot[w])].name) for w in idx]
-
-    def check(self) -> None:
-        """Raise :class:`SimulationError` naming every bad world."""
-        bad = self.bad_worlds()
-        if bad:
-            raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
+                b, c, site, xpos]
 
     # ------------------------------------------------------------------ tests and tools
     def dynamics_terms(self, qpos=None, qvel=None, contact: bool = False):
@@ -535,23 +455,10 @@ class LeggedWarpSimulator(Simulator):
                   outputs=[M, f], device=_DEVICE)
         return wp.to_torch(M).clone(), wp.to_torch(f).clone()
 
-    def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
-        """Timing hook for benchmarks (see ``WarpSimulator.forward_backward``)."""
-        return time_forward_backward(self, ctrl_seq, repeats)
-
-    def close(self) -> None:
-        self._graphs = None
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
-            self.nthread = 1
-            self._chunks = [(0, self.nworld)]
-            self._chunk_args = [self._step_args()]
-
-    def __del__(self):
-        pool = getattr(self, "_pool", None)
-        if pool is not None:
-            pool.shutdown(wait=False)
+    def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
+                check=True):
+        """Differentiable rollout (:func:`rollout_legged`)."""
+        return rollout_legged(self, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
 
 
 _MAT33 = ("frame_rot", "frame_qk", "frame_qk2", "body_inertia", "torso_inertia")
@@ -579,7 +486,7 @@ __all__ = [
 class _LeggedRolloutFn(torch.autograd.Function):
     @staticmethod
     def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, damping, gear):
-        k = _warp_legged.build(sim.dtype, sim.nleg_max, True)
+        k = _kernels.build(sim.dtype, sim.nleg_max, True)
         S = k.scalar
         nw = sim.nworld
         fs = sim.frame_skip
@@ -595,6 +502,7 @@ class _LeggedRolloutFn(torch.autograd.Function):
         bad = z((P + 1, nw), int, grad=False)
         cls = z((P + 1, nw), wp.vec3i, grad=False)
         scratch = z((nw, sim.nu_max), grad=False)
+        no_xpos = z((nw, 1), k.vec3, grad=False)
         params = {}
         if own_params:
             params = {p: z((nw, sim.nh_max)) for p in LEGGED_PARAMETERS}
@@ -614,7 +522,7 @@ class _LeggedRolloutFn(torch.autograd.Function):
                     inputs=[m, vmax, 1, qpos[t], qvel[t], ctrl[t // fs], bad[t], cls[t],
                             1 if (t + 1) % fs == 0 else 0],
                     outputs=[qpos[t + 1], qvel[t + 1], scratch, bad[t + 1], cls[t + 1],
-                             site[t + 1]],
+                             site[t + 1], no_xpos],
                     device=_DEVICE,
                 )
         b = wp.to_torch(bad)[-1]
@@ -672,8 +580,8 @@ def rollout_legged(
     sites: bool = False,
     check: bool = True,
 ):
-    """Differentiable rollout of a :class:`LeggedWarpSimulator` (called by
-    :func:`casnet_warp.sim.autograd.rollout`, which documents the arguments); ``qpos0``
+    """Differentiable rollout of a :class:`LeggedWarpSimulator` (its ``rollout`` method;
+    :func:`casnet_warp.sim.autograd.rollout` documents the arguments); ``qpos0``
     (nworld, nq_max), ``qvel0`` (nworld, nv_max), ``params`` ``damping``/``gear``
     (nworld, nh_max)."""
     dt = sim._torch_dtype

@@ -1,0 +1,147 @@
+"""Stepping: the step kernel shared by the fixed-base and legged builders, the health check
+of a world's state and the floating-point mode of a step.
+
+A step kernel runs ``nsub`` physics steps of one world per thread holding the control (one
+environment step: ``nsub = frame_skip``); a world whose state becomes non-finite or exceeds
+``vmax`` is frozen at its last good state and flagged ``bad``. The differentiable kernel does
+exactly one physics step per launch (``nsub`` must be 1): Warp does not differentiate
+loop-carried state of runtime loops.
+"""
+
+import functools
+
+import warp as wp
+
+from casnet_warp.sim.kernels.types import scalar
+
+# x86 MXCSR: flush denormal results to zero (FTZ, bit 15) and read denormal inputs as zero
+# (DAZ, bit 6) while a step kernel runs, then restore the caller's mode. A damped robot at
+# rest has velocities decaying towards zero; in float32 their products become denormal, and
+# every denormal operation costs ~100 cycles (a manipulator at rest stepped 3x slower than
+# one in motion). The results differ from IEEE gradual underflow only below 1.2e-38.
+_X86 = "\n#if (defined(__x86_64__) || defined(__i386__)) && !defined(__CUDA_ARCH__)\n"
+_FTZ_ON = (
+    _X86 + "unsigned int old = __builtin_ia32_stmxcsr();"
+    " __builtin_ia32_ldmxcsr(old | 0x8040u); return (int)old;\n#else\nreturn 0;\n#endif\n"
+)
+_FTZ_RESTORE = _X86 + "__builtin_ia32_ldmxcsr((unsigned int)old);\n#endif\n"
+
+
+@wp.func_native(_FTZ_ON)
+def _ftz_on() -> int: ...
+
+
+@wp.func_native(_FTZ_RESTORE)
+def _fp_restore(old: int): ...
+
+
+@functools.cache
+def health(dtype: str, nq: int, nv: int, padded: bool):
+    """``healthy(x, v, n, vmax) -> int``: 1 if the state vectors (``nq``, ``nv`` slots) are
+    finite and ``|v| <= vmax`` (cached). ``padded``: only the leading ``n`` entries of each
+    are a world's (fixed-base padding); otherwise every entry is checked."""
+    S = scalar(dtype)
+    vecQ = wp.types.vector(int(nq), S)
+    vecV = wp.types.vector(int(nv), S)
+
+    @wp.func
+    def _healthy(x: vecQ, v: vecV, n: int, vmax: S) -> int:
+        ok = wp.int32(1)
+        for i in range(wp.static(nq)):
+            if wp.static(padded):
+                if i < n:
+                    if not wp.isfinite(x[i]):
+                        ok = 0
+            elif not wp.isfinite(x[i]):
+                ok = 0
+        for i in range(wp.static(nv)):
+            if wp.static(padded):
+                if i < n:
+                    if not wp.isfinite(v[i]):
+                        ok = 0
+                    elif wp.abs(v[i]) > vmax:
+                        ok = 0
+            elif not wp.isfinite(v[i]):
+                ok = 0
+            elif wp.abs(v[i]) > vmax:
+                ok = 0
+        return ok
+
+    return _healthy
+
+
+def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_step, healthy,
+                store, write_sites):
+    """The step kernel of one builder configuration, in Warp module ``module``.
+
+    Args:
+        Model: the model struct.
+        load: ``load(m, w, qpos_in, qvel_in, ctrl_in, ctrl_out) -> (x, v, tau, n)``: the
+            world's state in kernel layout and its actuator forces (controls clamped to
+            the ctrlrange, written to ``ctrl_out``); ``n`` is passed on to the others.
+        physics_step: ``physics_step(m, w, n, x, v, tau, h, guess) -> (x, v, active set)``.
+        healthy: ``healthy(x, v, n, vmax) -> int`` (:func:`health`).
+        store: ``store(m, w, n, x, v, qpos_out, qvel_out)``.
+        write_sites: ``write_sites(m, w, n, x, site_out, xpos_out)``.
+
+    The kernel's arguments: ``(m, vmax, nsub, qpos_in, qvel_in, ctrl_in, bad_in, cls_in,
+    sites)`` and the outputs ``(qpos_out, qvel_out, ctrl_out, bad_out, cls_out, site_out,
+    xpos_out)``; ``cls`` is the constraint active set (:mod:`.constraints`), a warm start
+    carried between steps that has no effect on the result; tip sites (and link frames
+    where the builder has them) are written if ``sites == 1``.
+    """
+    S = scalar(dtype)
+    vec3 = wp.types.vector(3, S)
+
+    @wp.kernel(enable_backward=backward, module=module)
+    def step(
+        m: Model,
+        vmax: S,
+        nsub: int,
+        qpos_in: wp.array2d(dtype=S),
+        qvel_in: wp.array2d(dtype=S),
+        ctrl_in: wp.array2d(dtype=S),
+        bad_in: wp.array(dtype=int),
+        cls_in: wp.array(dtype=wp.vec3i),
+        sites: int,
+        qpos_out: wp.array2d(dtype=S),
+        qvel_out: wp.array2d(dtype=S),
+        ctrl_out: wp.array2d(dtype=S),
+        bad_out: wp.array(dtype=int),
+        cls_out: wp.array(dtype=wp.vec3i),
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        w = wp.tid()
+        fp_mode = _ftz_on()
+        x, v, tau, n = load(m, w, qpos_in, qvel_in, ctrl_in, ctrl_out)
+        bad = bad_in[w]
+        h = m.timestep[w]
+        cls = cls_in[w]
+        if wp.static(backward):
+            if bad == 0:
+                xn, vn, c = physics_step(m, w, n, x, v, tau, h, cls)
+                if healthy(xn, vn, n, vmax) == 1:
+                    x = xn
+                    v = vn
+                    cls = c
+                else:
+                    bad = 1
+        else:
+            for _s in range(nsub):
+                if bad == 0:
+                    xn, vn, c = physics_step(m, w, n, x, v, tau, h, cls)
+                    if healthy(xn, vn, n, vmax) == 1:
+                        x = xn
+                        v = vn
+                        cls = c
+                    else:
+                        bad = 1
+        store(m, w, n, x, v, qpos_out, qvel_out)
+        bad_out[w] = bad
+        cls_out[w] = cls
+        if sites == 1:
+            write_sites(m, w, n, x, site_out, xpos_out)
+        _fp_restore(fp_mode)
+
+    return step

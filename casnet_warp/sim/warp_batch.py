@@ -1,0 +1,178 @@
+"""What the two Warp simulators share: stepping a batch of worlds in chunks on threads
+(optionally replayed from captured CPU graphs), health reporting and the rollout hooks.
+
+:class:`~casnet_warp.sim.warp_backend.WarpSimulator` (fixed base) and
+:class:`~casnet_warp.sim.warp_legged.LeggedWarpSimulator` (floating base) derive from
+:class:`WarpBatch`; each provides its step kernel (``self._k.step``, from
+:func:`casnet_warp.sim.kernels.step.step_kernel`), the kernel's arguments over a range of
+worlds (``_step_args(lo, hi)``) and its differentiable ``rollout``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import torch
+import warp as wp
+
+from casnet_warp.sim.autograd import time_forward_backward
+from casnet_warp.sim.base import SimulationError, Simulator
+
+_DEVICE = "cpu"
+
+#: Below this many worlds per thread the hand-off to a second thread (tens of microseconds per
+#: step) outweighs what it saves (a world-step costs about a microsecond).
+MIN_WORLDS_PER_THREAD = 64
+#: With several threads, the batch is cut into this many chunks per thread, taken by the
+#: threads in turn: a thread that the OS deschedules (a shared machine) then delays only its
+#: current chunk instead of half of the step.
+CHUNKS_PER_THREAD = 4
+
+
+class WarpBatch(Simulator):
+    """Chunked, threaded stepping of a Warp simulator's batch (a base class).
+
+    Warp releases the GIL while a kernel runs and every world is one Warp thread with no
+    cross-world reads, so the worlds can be cut into contiguous chunks stepped by several
+    CPU threads; the result does not depend on the split. Subclasses set ``nworld``,
+    ``nu_max``, ``max_qvel``, ``raise_on_bad``, ``robots``, ``world_robot``, ``_k`` (with
+    ``step``), ``_ctrl_in_t``/``_ctrl_in_np`` (the control input), ``_bad_t``/``_bad_np``
+    and then call :meth:`_init_stepping`.
+    """
+
+    def _init_stepping(self, nthread: int | None, capture: bool) -> None:
+        """Cut the batch into chunks for ``nthread`` threads (default: 2, or the CPU count
+        if smaller, with at least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1)."""
+        nw = self.nworld
+        if nthread is None:
+            cpus = os.cpu_count() or 1
+            nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
+        self.nthread = max(1, min(int(nthread), nw))
+        nchunk = 1 if self.nthread == 1 else min(self.nthread * CHUNKS_PER_THREAD, nw)
+        bounds = np.linspace(0, nw, nchunk + 1).round().astype(int)
+        self._chunks = [(int(bounds[i]), int(bounds[i + 1])) for i in range(nchunk)]
+        self._chunk_args = [self._step_args(lo, hi) for lo, hi in self._chunks]
+        self._chunk_lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=self.nthread - 1) if self.nthread > 1 else None
+        self._capture = bool(capture)
+        self._graphs: list | None = None
+
+    def _step_args(self, lo: int, hi: int) -> list:
+        """The step kernel's arguments over worlds [lo, hi) (views of the full arrays)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, ctrl: torch.Tensor) -> None:
+        """Advance every world by ``frame_skip`` physics steps holding ``ctrl``.
+
+        Args:
+            ctrl: (nworld, nu_max) controls, clamped to each actuator's ctrlrange; padded
+                columns are ignored.
+        """
+        ctrl = torch.as_tensor(ctrl)
+        if ctrl.shape != (self.nworld, self.nu_max):
+            raise ValueError(
+                f"ctrl must have shape ({self.nworld}, {self.nu_max}), got {tuple(ctrl.shape)}"
+            )
+        self._ctrl_in_t.copy_(ctrl)
+        self._launch_step()
+
+    def step_row(self, ctrl: np.ndarray) -> bool:
+        """:meth:`step` of a one-world simulator for controls already checked, without torch:
+        ``ctrl`` (nu,) finite numpy. Returns whether the world is bad (frozen) after the
+        step. Used by the single-robot env."""
+        if self.nworld != 1:
+            raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
+        self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
+        self._launch_step()
+        return bool(self._bad_np[0])
+
+    def _launch_step(self) -> None:
+        if self._capture and self._graphs is None:
+            # Compile before capturing (loading a module inside a capture is not allowed).
+            wp.load_module(self._k.step.module, device=_DEVICE)
+            self._capture_graphs()
+        if self._pool is None:
+            self._launch_chunk(0)
+        else:
+            todo = iter(range(len(self._chunks)))
+            futures = [self._pool.submit(self._work, todo) for _ in range(1, self.nthread)]
+            self._work(todo)
+            for f in futures:
+                f.result()
+        if self.raise_on_bad:
+            self.check()
+
+    def _capture_graphs(self) -> None:
+        graphs = []
+        for i, (lo, hi) in enumerate(self._chunks):
+            with wp.ScopedCapture(device=_DEVICE) as cap:
+                wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+            graphs.append(cap.graph)
+        self._graphs = graphs
+
+    def _launch_chunk(self, i: int) -> None:
+        if self._graphs is not None:
+            wp.capture_launch(self._graphs[i])
+            return
+        lo, hi = self._chunks[i]
+        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+
+    def _work(self, todo) -> None:
+        while True:
+            with self._chunk_lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            self._launch_chunk(i)
+
+    # ------------------------------------------------------------------ health
+    def bad_worlds(self) -> list[tuple[int, str]]:
+        idx = torch.nonzero(self._bad_t).flatten().tolist()
+        names = [r.name for r in self.robots]
+        return [(int(w), names[int(self.world_robot[w])]) for w in idx]
+
+    def check(self) -> None:
+        """Raise :class:`SimulationError` naming every bad world (non-finite or
+        |qvel| > ``max_qvel``); bad worlds stay frozen until ``reset``."""
+        bad = self.bad_worlds()
+        if bad:
+            raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
+
+    # ------------------------------------------------------------------ gradients
+    def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
+                check=True):
+        """Differentiable rollout (:func:`casnet_warp.sim.autograd.rollout` documents it)."""
+        raise NotImplementedError
+
+    def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
+        """Timing hook for benchmarks: a differentiable rollout of ``ctrl_seq`` (T, nworld,
+        nu_max) from the current state and its backward pass (loss: sum of final qpos^2).
+
+        Returns:
+            dict with median ``forward_s`` and ``backward_s`` over ``repeats`` runs and
+            ``world_steps`` (T * frame_skip * nworld physics world-steps per run);
+            :func:`casnet_warp.sim.autograd.time_forward_backward`.
+        """
+        return time_forward_backward(self, ctrl_seq, repeats)
+
+    def close(self) -> None:
+        """Stop the stepping threads (the simulator keeps working on one thread)."""
+        self._graphs = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            self.nthread = 1
+            self._chunks = [(0, self.nworld)]
+            self._chunk_args = [self._step_args(0, self.nworld)]
+
+    def __del__(self):
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown(wait=False)
+
+
+__all__ = ["CHUNKS_PER_THREAD", "MIN_WORLDS_PER_THREAD", "WarpBatch"]
