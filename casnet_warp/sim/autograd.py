@@ -25,8 +25,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.base import SimulationError
+from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.model_arrays import PARAMETERS
 
 _DEVICE = "cpu"
