@@ -56,7 +56,6 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     vec6 = wp.types.vector(6, S)
     mat33 = wp.types.matrix((3, 3), S)
     vecN = wp.types.vector(N, S)
-    matNN = wp.types.matrix((N, N), S)
 
     PI = math.pi
     C_4_3 = 4.0 / 3.0

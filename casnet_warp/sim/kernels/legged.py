@@ -57,7 +57,6 @@ def build(dtype: str, nleg: int, backward: bool):
     MODULE = f"casnet_warp_legged_{dtype}_l{NL}_{'bwd' if backward else 'fwd'}"
 
     vec3 = wp.types.vector(3, S)
-    vec6 = wp.types.vector(6, S)
     vecS = wp.types.vector(NS, S)
     vecQ = wp.types.vector(NQ, S)
     vecV = wp.types.vector(NV, S)
