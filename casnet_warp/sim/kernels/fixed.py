@@ -243,16 +243,9 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
                 site_out[w, s] = P[k] + R @ off
 
+    healthy = step.health(dtype, N, N, True)
     step_k = step.step_kernel(
-        MODULE,
-        backward,
-        Model,
-        dtype,
-        _load,
-        _physics_step,
-        step.health(dtype, N, N, True),
-        _store,
-        _write_sites,
+        MODULE, backward, Model, dtype, _load, _physics_step, healthy, _store, _write_sites
     )
 
     @wp.kernel(enable_backward=backward, module=MODULE)

@@ -250,16 +250,9 @@ def build(dtype: str, nleg: int, backward: bool):
                 qpos_out[w, 7 + d] = x[7 + s]
                 qvel_out[w, 6 + d] = v[6 + s]
 
+    healthy = step.health(dtype, NQ, NV, False)
     step_k = step.step_kernel(
-        MODULE,
-        backward,
-        Model,
-        dtype,
-        _load,
-        _physics_step,
-        step.health(dtype, NQ, NV, False),
-        _store,
-        _write_sites,
+        MODULE, backward, Model, dtype, _load, _physics_step, healthy, _store, _write_sites
     )
 
     @wp.kernel(enable_backward=False, module=MODULE)
