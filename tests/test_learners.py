@@ -154,10 +154,9 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
     6.3 / 4.3 / 1.6 cm against standing still's 25.07 and 0.2 cm; 70-165 s each beside other
     jobs. Thresholds: return > zero action + 0.3, travel > zero action + 1 cm.
 
-    With the default task (termination when the torso sinks below 0.09 m, 1 cm above its
-    belly touching the floor; control cost 0.5 rms) the same run does not beat standing still
-    (returns 21.66 / 20.67 / 19.86 against 25.07, travel 3.3 / 3.0 / 1.2 cm): docs/learners.md,
-    "Why the crawlers stand still"."""
+    With the band and control cost of the default task (episodes no longer end below the band)
+    the same run moves further (travel 6.3 / 9.3 / 3.1 cm) but does not beat standing still
+    within 25 steps (returns 21.48 / 24.72 / 23.76 against 25.07): docs/learners.md, "Why the crawlers stand still"."""
     import dataclasses
 
     from casnet_warp.algos.sac import SAC, SACConfig
