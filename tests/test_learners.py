@@ -156,7 +156,8 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
 
     With the band and control cost of the default task (episodes no longer end below the band)
     the same run moves further (travel 6.3 / 9.3 / 3.1 cm) but does not beat standing still
-    within 25 steps (returns 21.48 / 24.72 / 23.76 against 25.07): docs/learners.md, "Why the crawlers stand still"."""
+    within 25 steps (returns 21.48 / 24.72 / 23.76 against 25.07): docs/learners.md, "Why
+    the crawlers stand still"."""
     import dataclasses
 
     from casnet_warp.algos.sac import SAC, SACConfig
