@@ -37,7 +37,7 @@ def with_gear(robot, gear: float):
     return dataclasses.replace(robot, limbs=tuple(limbs))
 
 
-def evaluate(env, params: np.ndarray, T: int, ctrl_weight_env=None):
+def evaluate(env, params: np.ndarray, T: int):
     """Mean speed (m/s) and return of each gait in ``params`` (N, 1 + 3A)."""
     N = params.shape[0]
     A = env.max_actuators
@@ -69,7 +69,7 @@ def search(robot, T: int, gens: int, pop: int, seed: int, task: dict):
     mu = (lo + hi) / 2
     sd = (hi - lo) / 4
     best = (-np.inf, None, None, None)
-    for g in range(gens):
+    for _ in range(gens):
         x = np.clip(mu + sd * rng.standard_normal((pop, mu.size)), lo, hi)
         v, ret, alive = evaluate(env, x, T)
         elite = np.argsort(-v)[: pop // 8]

@@ -79,8 +79,8 @@ def test_config_threads_default_and_validation(monkeypatch):
     # unset: every core of the process (a single run on an idle machine), or the environment's
     monkeypatch.delenv(THREADS_ENV, raising=False)
     assert 1 <= available_cores() <= (os.cpu_count() or 1)
-    for cfg in (TrainConfig(family="reacher", algo="ppo"), TrainConfig(family="crawler", algo="sac"),
-                TrainConfig(family="manipulator")):
+    for cfg in (TrainConfig(family="reacher", algo="ppo"),
+                TrainConfig(family="crawler", algo="sac"), TrainConfig(family="manipulator")):
         assert cfg.update_threads() == available_cores()
     monkeypatch.setenv(THREADS_ENV, "1")
     assert TrainConfig(family="reacher", algo="ppo").update_threads() == 1

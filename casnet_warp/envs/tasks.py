@@ -32,10 +32,10 @@ not say) and ``z_hi = robot.tags.get("healthy_max_z", 1.0)``. 512 steps, no term
 paper's episodes "last 512 time-steps" and a torso outside the band earns "0 otherwise", so a
 crawler that fell keeps acting (and can get up); ``terminate_when_unhealthy=True`` ends the
 episode instead when the torso falls below ``z_lo`` (gymnasium Ant's rule; measured to cut
-SAC's exploration short: docs/learners.md). Start: torso at ``Robot.base.pos`` upright, hinges at 0 clipped into
-their ranges, plus uniform noise of +-``reset_noise`` rad on the hinges (clipped to the ranges)
-and ``reset_noise`` * N(0, 1) on every velocity (gymnasium Ant's scheme, without moving the
-torso).
+SAC's exploration short: docs/learners.md). Start: torso at ``Robot.base.pos`` upright,
+hinges at 0 clipped into their ranges, plus uniform noise of +-``reset_noise`` rad on the
+hinges (clipped to the ranges) and ``reset_noise`` * N(0, 1) on every velocity (gymnasium
+Ant's scheme, without moving the torso).
 
 Manipulator (paper: "sparse reward setting of +1 reward for reaching the goal and 0
 otherwise"): ``r = 1[|fingertip - goal| < 0.05 m]`` (the authors' distance threshold), 50 steps,
