@@ -33,14 +33,15 @@ import numpy as np
 
 from analysis import plots
 from analysis.representations import cluster_quality, embed_pca, embed_tsne
-from analysis.rundir import RunData, load_run
-from analysis.tables import ResultsTable, RobotResult, results_table
+from analysis.tables import ResultsTable, results_table
 from analysis.transfer import (
     SweepSummary,
     TransferAnalysis,
     compare_transfer,
     gap_trend,
 )
+from casnet_warp.rundir import CHECKPOINT_DIR, RobotResult, RunData, load_run
+from casnet_warp.safeio import atomic_write
 
 __all__ = [
     "FigureBlock",
@@ -473,8 +474,6 @@ class ReportPaths:
 
 
 def _write_text(path: Path, text: str) -> None:
-    from casnet_warp.safeio import atomic_write
-
     atomic_write(path, text.encode("utf-8"), "report")
 
 
@@ -936,8 +935,6 @@ def rollout_section(runs: Sequence[RunData]) -> Section | None:
     """"Rollouts": per family, key frames of one deterministic episode of the first run with a
     checkpoint (a CASNET run if there is one), drawn by :mod:`casnet_warp.render`. Where no
     OpenGL context can be made the section says why instead of failing the report."""
-    from casnet_warp.api import CHECKPOINT_DIR
-
     picked: dict[str, RunData] = {}
     for run in sorted(runs, key=lambda r: "casnet" not in str(r.config.get("policy", ""))):
         fam = str(run.config.get("family", ""))

@@ -21,6 +21,8 @@ from typing import Literal
 
 import numpy as np
 
+from casnet_warp.rundir import RobotResult  # the eval.json entry, one type for both
+
 __all__ = [
     "ResultsTable",
     "RobotResult",
@@ -31,47 +33,6 @@ __all__ = [
 ]
 
 Metric = Literal["return", "success"]
-
-
-@dataclass(frozen=True)
-class RobotResult:
-    """Evaluation episodes of one method on one robot.
-
-    Attributes:
-        robot: robot name, e.g. "Reacher-v11".
-        returns: (n_episodes,) undiscounted episode returns.
-        successes: (n_episodes,) per-episode success in [0, 1] (bool or fraction) for tasks with
-            a success criterion (manipulators reaching a goal), else None.
-        split: "train" for robots in the training family, "test" for zero-shot robots, or None.
-        group: DOV group label (e.g. "H_1x"), or None.
-    """
-
-    robot: str
-    returns: np.ndarray
-    successes: np.ndarray | None = None
-    split: str | None = None
-    group: str | None = None
-
-    def __post_init__(self) -> None:
-        ret = np.asarray(self.returns, dtype=np.float64)
-        if ret.ndim != 1 or ret.size == 0:
-            raise ValueError(
-                f"{self.robot}: returns must be a non-empty 1-D array, got {ret.shape}"
-            )
-        if not np.all(np.isfinite(ret)):
-            raise ValueError(f"{self.robot}: returns contain NaN or inf")
-        object.__setattr__(self, "returns", ret)
-        if self.successes is not None:
-            suc = np.asarray(self.successes, dtype=np.float64)
-            if suc.ndim != 1 or suc.size == 0:
-                raise ValueError(f"{self.robot}: successes must be a non-empty 1-D array")
-            if np.any(~np.isfinite(suc)) or np.any((suc < 0) | (suc > 1)):
-                raise ValueError(f"{self.robot}: successes must lie in [0, 1]")
-            object.__setattr__(self, "successes", suc)
-        if self.split not in (None, "train", "test"):
-            raise ValueError(
-                f"{self.robot}: split must be 'train', 'test' or None, got {self.split!r}"
-            )
 
 
 @dataclass(frozen=True)

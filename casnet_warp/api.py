@@ -7,8 +7,8 @@
     >>> res = casnet_warp.evaluate(run, "test", episodes=10)   # the 10 test reachers
     >>> res["Reacher-v21"].mean, res["Reacher-v21"].dov_distance
 
-A run directory (``TrainConfig.out``) follows the run-directory contract the analysis layer reads
-(``analysis/rundir.py``)::
+A run directory (``TrainConfig.out``) follows the run-directory contract of
+:mod:`casnet_warp.rundir`, which writes and reads every file of it::
 
     <run>/config.json                  resolved TrainConfig + method, train_robots, test_robots
     <run>/progress.csv                 training log, SB3-style "<group>/<key>" columns,
@@ -54,7 +54,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterator, Sequence
@@ -73,6 +72,19 @@ from casnet_warp.config import (
     TrainConfig,
     check_device,
 )
+from casnet_warp.rundir import (
+    BASELINE_DIR,
+    CHECKPOINT_DIR,
+    CONFIG,
+    EVAL,
+    REPRESENTATIONS,
+    RobotResult,
+    read_eval_json,
+    write_config,
+    write_eval_json,
+    write_representations,
+)
+from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -97,11 +109,6 @@ __all__ = [
     "reward_upper_bound",
 ]
 
-CHECKPOINT_DIR = "checkpoint"
-#: Where the quickstart puts its random-policy baseline run inside a run directory.
-BASELINE_DIR = "baselines"
-EVAL_FORMAT = "casnet-warp-eval"
-EVAL_VERSION = 1
 #: Steps between representation samples of one evaluation episode (a 300-step reacher
 #: episode gives 6 states per episode).
 REPRESENTATION_EVERY = 50
@@ -179,20 +186,6 @@ def _logger(run_dir: Path, formats, resume_step: int | None):
     return Logger(run_dir, formats, resume_step=resume_step)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 # ----------------------------------------------------------------------------------------------
 # Algorithms and checkpoints
 
@@ -257,12 +250,10 @@ def _global_rng_preserved() -> Iterator[None]:
 
 def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The resolved TrainConfig saved in ``<run>/config.json``."""
-    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
-
     run = Path(run_dir)
     if not run.is_dir():
         raise FileNotFoundError(f"run directory {run} does not exist")
-    path = run / "config.json"
+    path = run / CONFIG
     if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} is not a run directory: config.json is missing")
     raw = read_regular(path, "run config", error=ConfigError, max_bytes=MAX_JSON_BYTES)
@@ -356,7 +347,7 @@ def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
         casnet_warp_version=__version__,
     )
     assert set(doc) - set(cfg.to_dict()) <= set(RUN_EXTRA_KEYS)
-    _atomic_write(run_dir / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_config(run_dir, doc)
 
 
 def _identity_diff(saved: TrainConfig, new: TrainConfig) -> list[str]:
@@ -404,7 +395,7 @@ def train(
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
     has_ckpt = os.path.lexists(ckpt / MANIFEST)
-    if not resume and (has_ckpt or os.path.lexists(run_dir / "eval.json")):
+    if not resume and (has_ckpt or os.path.lexists(run_dir / EVAL)):
         raise ValueError(
             f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
             "another output directory"
@@ -428,7 +419,7 @@ def train(
                 f"{cfg.total_steps} would end before where it is; give more than {done} to "
                 f"train on (or {done} to only finish it)"
             )
-    elif not resume and os.path.lexists(run_dir / "config.json"):
+    elif not resume and os.path.lexists(run_dir / CONFIG):
         # A run that stopped before its first checkpoint (a crash, a bad hyperparameter):
         # nothing to keep, so it starts over instead of blocking the rerun.
         for stale in ("progress.csv",):
@@ -1003,139 +994,72 @@ def evaluate_zero(
 
 
 # ----------------------------------------------------------------------------------------------
-# Writing results (the run-directory contract of analysis/rundir.py)
+# Writing results (the run-directory contract of casnet_warp.rundir)
 
 
-def _eval_entry(r: RobotEval) -> dict:
-    e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
-    if r.successes is not None:
-        e["successes"] = [float(x) for x in r.successes]
-    for k in ("final_distances", "forward_distances", "mean_speeds"):
-        v = getattr(r, k)
-        if v is not None:
-            e[k] = [float(x) for x in v]
-    if r.split in ("train", "test"):
-        e["split"] = r.split
-    if r.group is not None:
-        e["group"] = r.group
-    if r.dov_distance is not None:
-        e["dov_distance"] = float(r.dov_distance)
-    e["sim_errors"] = int(r.sim_errors)
-    return e
+def _as_result(r: RobotEval) -> RobotResult:
+    """The eval.json entry of ``r``: its ``split`` is ``"train"`` or ``"test"`` (zero-shot
+    within the paper's table); ``"ood"`` and ``"custom"`` robots carry none (the contract
+    knows only those two)."""
+    return RobotResult(
+        r.robot, r.returns, r.successes, r.split if r.split in ("train", "test") else None,
+        r.group, final_distances=r.final_distances, forward_distances=r.forward_distances,
+        mean_speeds=r.mean_speeds, sim_errors=r.sim_errors,
+    )
 
 
 def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool = True) -> Path:
     """Write ``<run>/eval.json`` (atomically). With ``merge``, entries already there for other
-    robots are kept and those for the same robots replaced.
-
-    The file's ``split`` is ``"train"`` or ``"test"`` (zero-shot within the paper's table);
-    ``"ood"`` and ``"custom"`` robots carry no split (the contract knows only those two)."""
-    path = Path(run_dir) / "eval.json"
-    entries: list[dict] = []
-    if merge and os.path.lexists(path):
-        try:
-            old = _read_json(path, "evaluation results")
-            entries = [e for e in old.get("robots", []) if isinstance(e, dict)]
-        except (json.JSONDecodeError, AttributeError, TypeError, UnicodeDecodeError,
-                RecursionError):
-            entries = []
-    new = {r.robot: _eval_entry(r) for r in results.robots}
-    merged = [new.pop(e.get("robot")) if e.get("robot") in new else e for e in entries]
-    merged += list(new.values())
-    doc = {"format": EVAL_FORMAT, "version": EVAL_VERSION, "method": results.method,
-           "robots": merged}
-    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
-    return path
+    robots are kept and those for the same robots replaced."""
+    dist = {r.robot: r.dov_distance for r in results.robots if r.dov_distance is not None}
+    return write_eval_json(Path(run_dir) / EVAL, [_as_result(r) for r in results.robots],
+                           method=results.method, dov_distance=dist, merge=merge)
 
 
 def read_eval(run_dir: str | os.PathLike) -> EvalResults:
     """``<run>/eval.json`` back as EvalResults, with labels and DOV groups re-derived from the
     run's config (registered robots of its family; other names are ``"custom"``)."""
-    run = Path(run_dir)
-    cfg = load_run_config(run)
-    path = run / "eval.json"
-    if not os.path.lexists(path):
-        raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
-    try:
-        doc = _read_json(path, "evaluation results")
-        entries = doc["robots"]
-        if not isinstance(entries, list):
-            raise TypeError("'robots' is not a list")
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError,
-            RecursionError) as exc:
-        raise ValueError(f"{path} is not a valid eval.json: {exc}") from None
-    try:
-        return _eval_results(doc, entries, cfg)
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ValueError(f"{path} is not a valid eval.json: {exc!r}") from None
-
-
-def _read_json(path: Path, what: str) -> Any:
-    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
-
-    return json.loads(read_regular(path, what, max_bytes=MAX_JSON_BYTES).decode("utf-8"))
-
-
-def _count(v: Any) -> int:
-    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-        raise ValueError(f"sim_errors must be a non-negative integer, got {v!r}")
-    return v
-
-
-def _eval_results(doc: dict, entries: list, cfg: TrainConfig) -> EvalResults:
     from robots import registry
 
+    run = Path(run_dir)
+    cfg = load_run_config(run)
+    path = run / EVAL
+    if not os.path.lexists(path):
+        raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
+    doc = read_eval_json(path)
     fam = registry.family(cfg.family)
     train = set(cfg.robots or ())
     out, episodes = [], 0
-    for e in entries:
-        name = e["robot"]
+    for e in doc.results:
+        name = e.robot
         if name in train:
             split = "train"
         elif name in fam:
             split = "ood" if fam.get(name).tags.get("ood") else "test"
         else:
             split = "custom"
-        returns = np.asarray(e["returns"], dtype=np.float64)
-        episodes = max(episodes, len(returns))
-        succ = e.get("successes")
-        dist = e.get("final_distances")
-        walk = {k: np.asarray(e[k], dtype=np.float64) for k in ("forward_distances",
-                                                                 "mean_speeds") if e.get(k)}
+        episodes = max(episodes, len(e.returns))
         out.append(
             RobotEval(
                 robot=name,
                 split=split,
-                group=e.get("group"),
-                returns=returns,
-                successes=None if succ is None else np.asarray(succ, dtype=np.float64),
-                dov_distance=e.get("dov_distance"),
+                group=e.group,
+                returns=e.returns,
+                successes=e.successes,
+                dov_distance=doc.dov_distance.get(name),
                 dof=int(fam.get(name).dof) if name in fam else 0,
-                final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
-                sim_errors=_count(e.get("sim_errors", 0)),
-                **walk,
+                final_distances=e.final_distances,
+                sim_errors=e.sim_errors,
+                forward_distances=e.forward_distances,
+                mean_speeds=e.mean_speeds,
             )
         )
-    return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)
+    return EvalResults(doc.method or cfg.method, out, episodes, cfg.eval_seed)
 
 
 def _write_representations(run_dir: str | os.PathLike, results: EvalResults) -> Path:
-    from safetensors.numpy import save_file
-
-    path = Path(run_dir) / "representations.safetensors"
-    x = np.ascontiguousarray(results.representations, dtype=np.float32)
-    meta = {"labels": json.dumps(list(results.rep_labels)),
-            "robots": json.dumps(list(results.rep_robots))}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file({"representations": x}, tmp, metadata=meta)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_representations(Path(run_dir) / REPRESENTATIONS, results.representations,
+                                 results.rep_labels, results.rep_robots)
 
 
 def write_baseline_run(
@@ -1159,7 +1083,7 @@ def write_baseline_run(
         "eval_episodes": results.episodes,
         "eval_seed": results.seed,
     }
-    _atomic_write(out / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_config(out, doc)
     plain = [dataclasses.replace(r, dov_distance=None) for r in results.robots]
     write_eval(out, dataclasses.replace(results, robots=plain), merge=False)
     return out

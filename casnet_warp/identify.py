@@ -293,7 +293,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
     header metadata), atomically."""
     from safetensors.torch import save
 
-    from casnet_warp.algos.common import atomic_write_bytes
+    from casnet_warp.safeio import atomic_write
 
     tensors = {
         "qpos": traj.qpos.detach().to(torch.float64).contiguous(),
@@ -303,10 +303,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
     if traj.site_xpos is not None:
         tensors["site_xpos"] = traj.site_xpos.detach().to(torch.float64).contiguous()
     data = save(tensors, metadata={_META_KEY: json.dumps(traj.description())})
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, data)
-    return path
+    return atomic_write(path, data, "trajectory")
 
 
 def load_trajectory(path: str | os.PathLike) -> Trajectory:

@@ -121,8 +121,9 @@ def check_output_target(path: str | os.PathLike, what: str = "output") -> Path:
 
 
 def atomic_write(path: str | os.PathLike, data: bytes, what: str = "output") -> Path:
-    """Write ``data`` to ``path`` atomically (readers see the old or the new file), creating
-    its folder; refuses a target that is not a regular file (:func:`check_output_target`).
+    """Write ``data`` to ``path`` atomically (readers see the old or the new file, also after a
+    crash: the file and its folder are synced), creating its folder; refuses a target that is
+    not a regular file (:func:`check_output_target`).
 
     Raises:
         ValueError: the target is a symlink, device, FIFO or directory.
@@ -135,9 +136,19 @@ def atomic_write(path: str | os.PathLike, data: bytes, what: str = "output") -> 
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, p)
     except BaseException:
         if os.path.lexists(tmp):
             os.unlink(tmp)
         raise
+    try:  # the rename itself survives a crash only once the folder is synced
+        dfd = os.open(p.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:  # some filesystems cannot fsync a directory
+        pass
     return p

@@ -31,13 +31,14 @@ import queue
 import re
 import subprocess
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from casnet_warp.safeio import atomic_write
 
 __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
            "write_json", "fmt_s", "simulate_schedule"]
@@ -115,12 +116,7 @@ def fmt_s(s: float) -> str:
 
 def write_json(path: Path, doc: Any) -> Path:
     """Write JSON atomically (a job killed mid-write leaves no half file behind)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
 
 
 def job_path(out: Path, key: str) -> Path:

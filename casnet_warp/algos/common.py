@@ -65,6 +65,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from casnet_warp.nn import ObsSpec, build_network, network_config
+from casnet_warp.safeio import atomic_write as atomic_write_bytes  # the one atomic write
 from kinematics.cascade import CascadeObs
 
 AUTORESET_MODE = "same-step"
@@ -692,30 +693,6 @@ class SimulationBlowUpError(ValueError):
             "too little armature or damping for the timestep (docs/robots.md); the run "
             "directory keeps its last checkpoint"
         )
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see either the old or the new file, never
-    a partial one (temp file in the same folder, fsync, rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    try:
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # some filesystems cannot fsync a directory
-        pass
 
 
 def _sha256(data: bytes) -> str:
