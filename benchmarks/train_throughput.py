@@ -126,8 +126,7 @@ def training_robots(family: str, quick: bool) -> list[str]:
 
 
 def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
-    from casnet_warp.api import _algo_class
-    from casnet_warp.config import TrainConfig
+    from casnet_warp.config import TrainConfig, algorithm_class
     from casnet_warp.envs import FamilyVecEnv
 
     st = settings(family, which, quick)
@@ -137,7 +136,7 @@ def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
                       backend=st["backend"], seed=seed).resolved()
     env = FamilyVecEnv(list(cfg.robots), cfg.worlds_per_robot, backend=cfg.backend,
                        features=cfg.features, task=dict(cfg.task) or None, family=cfg.family)
-    algo = _algo_class(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed)
+    algo = algorithm_class(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed)
     return cfg, env, algo
 
 

@@ -70,6 +70,7 @@ from casnet_warp.config import (
     SPLITS,
     ConfigError,
     TrainConfig,
+    algorithm_class,
     check_device,
 )
 from casnet_warp.rundir import (
@@ -190,26 +191,6 @@ def _logger(run_dir: Path, formats, resume_step: int | None):
 # Algorithms and checkpoints
 
 
-def _algo_class(algo: str) -> type:
-    if algo == "ppo":
-        from casnet_warp.algos.ppo import PPO
-
-        return PPO
-    if algo == "sac":
-        from casnet_warp.algos.sac import SAC
-
-        return SAC
-    if algo == "ddpg_her":
-        from casnet_warp.algos.ddpg_her import DDPGHER
-
-        return DDPGHER
-    if algo in ("shac", "apg"):
-        from casnet_warp.algos.shac import APG, SHAC
-
-        return SHAC if algo == "shac" else APG
-    raise ConfigError(f"algo: unknown algorithm {algo!r}")
-
-
 def _device_kwargs(fn: Callable, device: str, what: str) -> dict:
     """``{"device": device}`` where ``fn`` (an algorithm's constructor or ``load``) takes a
     device; a clear error where it does not and the device is not the CPU."""
@@ -286,7 +267,7 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
     manifest, _ = load_checkpoint(ckpt, parts=())
     _check_config_matches_checkpoint(run, cfg, manifest)
     with _global_rng_preserved():
-        cls = _algo_class(cfg.algo)
+        cls = algorithm_class(cfg.algo)
         return cls.load(ckpt, env=env, **_device_kwargs(cls.load, device, f"{cls.__name__}.load"))
 
 
@@ -389,7 +370,7 @@ def train(
     from casnet_warp.algos.common import MANIFEST
 
     cfg = config.resolved()
-    algo_cls = _algo_class(cfg.algo)
+    algo_cls = algorithm_class(cfg.algo)
     device_kw = _device_kwargs(algo_cls.__init__, cfg.device, algo_cls.__name__)
     load_kw = _device_kwargs(algo_cls.load, cfg.device, f"{algo_cls.__name__}.load")
     run_dir = Path(cfg.out)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import json
 import math
 import os
@@ -39,7 +40,9 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "ALGORITHMS",
     "ALGOS",
+    "AlgorithmEntry",
     "POLICIES",
     "BACKENDS",
     "SPLITS",
@@ -47,15 +50,72 @@ __all__ = [
     "ConfigError",
     "TrainConfig",
     "algo_config_class",
+    "algorithm_class",
     "default_algo",
     "paper_total_steps",
     "check_device",
 ]
 
-ALGOS = ("ppo", "sac", "ddpg_her", "shac", "apg")
+PAPER_REACHER_EPISODES = 2000
+#: Budget of the model-based algorithms as a fraction of PPO's paper budget on the same robots:
+#: SHAC reaches PPO's final reacher return with far fewer env steps, APG with fewer
+#: (``python benchmarks/model_based.py``, docs/model_based.md), so a tenth of PPO's budget
+#: leaves both a wide margin.
+DIFF_BUDGET_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class AlgorithmEntry:
+    """One learning algorithm: where its classes live and what the paper gives it.
+
+    The classes are named by module and attribute and imported on first use
+    (:meth:`algorithm_class`, :meth:`config_class`), so reading and validating a config does
+    not import torch.
+
+    Attributes:
+        module: the module defining both classes, e.g. ``"casnet_warp.algos.ppo"``.
+        algorithm: the algorithm class's name (``learn``, ``save``, ``load``, ``predict``).
+        config: its hyperparameter dataclass's name.
+        paper_steps: the paper's budget in env steps summed over worlds, or None for a budget
+            of ``budget_fraction`` x :data:`PAPER_REACHER_EPISODES` episodes per training robot.
+        budget_fraction: see ``paper_steps``.
+        differentiable: learns through the simulator's gradients (needs the ``warp`` backend).
+        goal: needs goal-conditioned envs (hindsight relabelling).
+        squash: how the algorithm turns the policy network's mean into its deterministic
+            action (``"clip"`` to the control range or ``"tanh"``), for exported policies.
+    """
+
+    module: str
+    algorithm: str
+    config: str
+    paper_steps: int | None = None
+    budget_fraction: float = 1.0
+    differentiable: bool = False
+    goal: bool = False
+    squash: str = "tanh"
+
+    def algorithm_class(self) -> type:
+        return getattr(importlib.import_module(self.module), self.algorithm)
+
+    def config_class(self) -> type:
+        return getattr(importlib.import_module(self.module), self.config)
+
+
+#: Every learning algorithm by its ``TrainConfig.algo`` name.
+ALGORITHMS: dict[str, AlgorithmEntry] = {
+    "ppo": AlgorithmEntry("casnet_warp.algos.ppo", "PPO", "PPOConfig", squash="clip"),
+    "sac": AlgorithmEntry("casnet_warp.algos.sac", "SAC", "SACConfig", paper_steps=200_000),
+    "ddpg_her": AlgorithmEntry("casnet_warp.algos.ddpg_her", "DDPGHER", "DDPGHERConfig",
+                               paper_steps=625_000, goal=True),
+    "shac": AlgorithmEntry("casnet_warp.algos.shac", "SHAC", "SHACConfig",
+                           budget_fraction=DIFF_BUDGET_FRACTION, differentiable=True),
+    "apg": AlgorithmEntry("casnet_warp.algos.shac", "APG", "APGConfig",
+                          budget_fraction=DIFF_BUDGET_FRACTION, differentiable=True),
+}
+ALGOS = tuple(ALGORITHMS)
 #: Model-based algorithms: they differentiate through the simulator, so they need the
 #: differentiable ``warp`` backend and the CPU.
-DIFF_ALGOS = ("shac", "apg")
+DIFF_ALGOS = tuple(k for k, a in ALGORITHMS.items() if a.differentiable)
 #: Families the differentiable backend steps (crawlers: the legged warp simulator, smooth
 #: ground contact).
 DIFF_FAMILIES = ("reacher", "manipulator", "crawler")
@@ -67,13 +127,11 @@ METHOD_NAMES = {"casnet": "CASNET", "expert": "Expert", "hcp_e": "HCP-E", "hcp_i
 #: The paper's algorithm per family (appendix hyperparameter tables).
 PAPER_ALGO = {"reacher": "ppo", "crawler": "sac", "manipulator": "ddpg_her"}
 #: Algorithms that need goal-conditioned envs (hindsight relabelling).
-GOAL_ALGOS = ("ddpg_her",)
+GOAL_ALGOS = tuple(k for k, a in ALGORITHMS.items() if a.goal)
 GOAL_FAMILIES = ("manipulator",)
 #: Keys that config.json holds beside the TrainConfig fields (the run-directory contract's
 #: ``method``, ``train_robots``, ``test_robots``; provenance).
 RUN_EXTRA_KEYS = ("method", "train_robots", "test_robots", "casnet_warp_version", "resolved")
-
-PAPER_REACHER_EPISODES = 2000
 
 
 class ConfigError(ValueError):
@@ -85,46 +143,31 @@ def default_algo(family: str) -> str:
     return PAPER_ALGO.get(family, "ppo")
 
 
+def _entry(algo: str) -> AlgorithmEntry:
+    try:
+        return ALGORITHMS[algo]
+    except KeyError:
+        raise ConfigError(
+            f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}") from None
+
+
 def algo_config_class(algo: str) -> type:
-    """The hyperparameter dataclass of ``algo`` (``"ppo"``, ``"sac"``, ``"ddpg_her"``)."""
-    if algo == "ppo":
-        from casnet_warp.algos.ppo import PPOConfig
-
-        return PPOConfig
-    if algo == "sac":
-        from casnet_warp.algos.sac import SACConfig
-
-        return SACConfig
-    if algo == "ddpg_her":
-        from casnet_warp.algos.ddpg_her import DDPGHERConfig
-
-        return DDPGHERConfig
-    if algo in DIFF_ALGOS:
-        from casnet_warp.algos.shac import APGConfig, SHACConfig
-
-        return SHACConfig if algo == "shac" else APGConfig
-    raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
+    """The hyperparameter dataclass of ``algo`` (e.g. ``"ppo"`` -> ``PPOConfig``)."""
+    return _entry(algo).config_class()
 
 
-#: Budget of the model-based algorithms as a fraction of PPO's paper budget on the same robots:
-#: measured with ``python benchmarks/model_based.py`` (docs/model_based.md), SHAC reaches PPO's
-#: final reacher return with 525x fewer env steps and APG with 28x, so a tenth of PPO's budget
-#: leaves both a wide margin.
-DIFF_BUDGET_FRACTION = 0.1
+def algorithm_class(algo: str) -> type:
+    """The algorithm class of ``algo`` (e.g. ``"ppo"`` -> ``PPO``)."""
+    return _entry(algo).algorithm_class()
 
 
 def paper_total_steps(algo: str, n_robots: int, episode_steps: int) -> int:
     """The paper's training budget in env steps summed over all worlds (module docstring)."""
-    if algo == "ppo":
-        return PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
-    if algo == "sac":
-        return 200_000
-    if algo == "ddpg_her":
-        return 625_000
-    if algo in DIFF_ALGOS:
-        ppo = PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
-        return max(1, int(ppo * DIFF_BUDGET_FRACTION))
-    raise ConfigError(f"algo: unknown algorithm {algo!r}; choose from {', '.join(ALGOS)}")
+    entry = _entry(algo)
+    if entry.paper_steps is not None:
+        return entry.paper_steps
+    episodes = PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
+    return max(1, int(episodes * entry.budget_fraction))
 
 
 _DEVICE_RE = re.compile(r"^(cpu|cuda(:\d+)?)$")

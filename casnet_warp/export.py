@@ -44,12 +44,14 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from casnet_warp.config import ALGORITHMS
+
 __all__ = ["export_onnx", "SIDECAR_FORMAT", "SIDECAR_VERSION", "SQUASH", "sidecar_path"]
 
 SIDECAR_FORMAT = "casnet-warp-onnx-policy"
 SIDECAR_VERSION = 1
 #: How each algorithm turns the policy network's mean into its deterministic action.
-SQUASH = {"ppo": "clip", "sac": "tanh", "ddpg_her": "tanh", "shac": "tanh", "apg": "tanh"}
+SQUASH = {name: a.squash for name, a in ALGORITHMS.items()}
 #: Opset of the exported graph (GRU/LSTM, Gather, Concat, Tanh, Clip; onnxruntime >= 1.14).
 OPSET = 17
 

@@ -67,20 +67,6 @@ def _patched(obj: Any, name: str, new: Any):
                 setattr(obj, name, old)
 
 
-def _algo_cls(algo: str) -> type:
-    if algo == "ppo":
-        from casnet_warp.algos.ppo import PPO
-
-        return PPO
-    if algo == "sac":
-        from casnet_warp.algos.sac import SAC
-
-        return SAC
-    from casnet_warp.algos.ddpg_her import DDPGHER
-
-    return DDPGHER
-
-
 def profile_training(config: dict, iterations: int = 3, warmup: int = 1) -> dict:
     """Time ``iterations`` training iterations of the run ``config`` (a TrainConfig dict).
 
@@ -91,13 +77,14 @@ def profile_training(config: dict, iterations: int = 3, warmup: int = 1) -> dict
     import torch
 
     from casnet_warp.api import make_env
-    from casnet_warp.config import TrainConfig
+    from casnet_warp.config import TrainConfig, algorithm_class
 
     cfg = TrainConfig.from_dict({**config, "out": "unused"}).resolved()
     torch.set_num_threads(1)  # rollouts; updates: cfg.update_threads()
     env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
     try:
-        algo = _algo_cls(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, None)
+        algo_cls = algorithm_class(cfg.algo)
+        algo = algo_cls(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, None)
         algo.update_threads = cfg.update_threads()
         starts = int(getattr(algo.config, "learning_starts", 0) or 0)
         done = 0
