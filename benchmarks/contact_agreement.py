@@ -93,10 +93,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from casnet_warp.api import train
-    from casnet_warp.commands.train import quiet_backends
     from casnet_warp.config import TrainConfig
+    from casnet_warp.sim import quiet_warp
 
-    quiet_backends()
+    quiet_warp()
     out = Path(args.out)
     results = {}
     for tb in args.train_backend:

@@ -142,10 +142,11 @@ def main(argv=None) -> int:
     import warp as wp
 
     from casnet_warp.envs import FamilyVecEnv
+    from casnet_warp.sim import quiet_warp
     from casnet_warp.sim.mujoco_backend import MujocoSimulator
     from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 
-    wp.config.quiet = True
+    quiet_warp()
     robots = _robots()
     print(
         f"# Crawler physics throughput ({len(robots)} training crawlers x {worlds} worlds)\n\n"

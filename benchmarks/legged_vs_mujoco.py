@@ -26,13 +26,12 @@ def main(argv=None) -> int:
                     help="zero the ground friction of the warp model (a deliberate bug)")
     args = ap.parse_args(argv)
 
-    import warp as wp
-
+    from casnet_warp.sim import quiet_warp
     from casnet_warp.sim.legged_check import SCENARIOS, compare
     from casnet_warp.sim.warp_legged import LeggedWarpSimulator
     from robots import registry
 
-    wp.config.quiet = True
+    quiet_warp()
     sim = LeggedWarpSimulator([registry.get(n) for n in args.robots], 1, dtype=args.dtype,
                               nleg_max=6)
     if args.no_friction:

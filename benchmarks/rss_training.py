@@ -45,9 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from casnet_warp import TrainConfig, train
-    from casnet_warp.commands.train import quiet_backends
+    from casnet_warp.sim import quiet_warp
 
-    quiet_backends()
+    quiet_warp()
     samples: list[tuple[int, float, int]] = []  # (env steps, seconds, RSS bytes)
     t0 = time.perf_counter()
 

@@ -124,8 +124,9 @@ def main(argv=None) -> int:
     import mujoco
     import warp as wp
 
-    wp.config.quiet = True
-    wp.config.log_level = wp.LOG_WARNING
+    from casnet_warp.sim import quiet_warp
+
+    quiet_warp()
     print(
         f"# Simulator throughput ({'quick' if args.quick else 'default'} run)\n\n"
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (load average "

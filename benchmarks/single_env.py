@@ -152,7 +152,9 @@ def main(argv=None) -> int:
     import torch
     import warp as wp
 
-    wp.config.quiet = True
+    from casnet_warp.sim import quiet_warp
+
+    quiet_warp()
     print(
         f"# Single-robot env throughput ({'quick' if args.quick else 'default'} run)\n\n"
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (load average "

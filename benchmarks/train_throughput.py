@@ -328,9 +328,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     repeats = 2 if args.quick else args.repeats
 
-    import warp as wp
 
-    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no module-load lines
+    from casnet_warp.sim import quiet_warp
+
+    quiet_warp()  # no module-load lines
     # as casnet_warp.api.train does: rollouts on one torch thread (the physics takes the other
     # core), updates on ``update_threads``
     torch.set_num_threads(1)

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from casnet_warp.safeio import atomic_write
+from casnet_warp.sim import quiet_warp
 
 __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
            "write_json", "fmt_s", "simulate_schedule"]
@@ -181,13 +182,7 @@ def _worker_init(threads: int = 1) -> None:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set in this process
         pass
-    try:
-        import warp as wp
-
-        wp.config.log_level = max(int(getattr(wp.config, "log_level", 0)),
-                                  int(getattr(wp, "LOG_WARNING", 30)))
-    except ImportError:  # pragma: no cover - warp is a dependency
-        pass
+    quiet_warp()
 
 
 def _execute(job: dict, out: str, q: Any) -> dict:

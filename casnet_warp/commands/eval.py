@@ -138,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         reward_upper_bound,
     )
     from casnet_warp.commands.robots import reader_options
-    from casnet_warp.commands.train import ProgressBars, quiet_backends
+    from casnet_warp.commands.train import ProgressBars
+    from casnet_warp.sim import quiet_warp
     from robots.io import load_robot
 
     targets = list(args.robots) + list(args.robot_list or []) + list(args.split or [])
@@ -152,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     targets = [load_robot(t, **opts) if _looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     seed = cfg.eval_seed if args.seed is None else args.seed
-    quiet_backends()
+    quiet_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     try:
         res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,

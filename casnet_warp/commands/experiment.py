@@ -60,7 +60,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     import experiments
-    from casnet_warp.commands.train import quiet_backends
+    from casnet_warp.sim import quiet_warp
 
     if args.list:
         for name, what, budget in experiments.describe():
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.name:
         raise ValueError("give a study name (casnet-warp experiment --list shows them)")
-    quiet_backends()
+    quiet_warp()
 
     def stop(signum, frame):  # `kill PID` stops the study like Ctrl-C (workers included)
         raise KeyboardInterrupt

@@ -152,11 +152,12 @@ def run(args: argparse.Namespace) -> int:
         write_baseline_run,
     )
     from casnet_warp.commands import report as report_cmd
-    from casnet_warp.commands.train import ProgressBars, interrupted_message, quiet_backends
+    from casnet_warp.commands.train import ProgressBars, interrupted_message
+    from casnet_warp.sim import quiet_warp
 
     t0 = time.perf_counter()
     cfg = quickstart_config(args)
-    quiet_backends()
+    quiet_warp()
     print(f"quickstart: CASNET + PPO on {', '.join(cfg.resolved().robots)} "
           f"({cfg.worlds_per_robot} worlds each), up to {cfg.total_steps:,} steps or "
           f"{cfg.time_limit_s / 60:.1f} min of training", file=sys.stderr)

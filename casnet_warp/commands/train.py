@@ -81,18 +81,6 @@ class ProgressBars:
         self.bars = {}
 
 
-def quiet_backends() -> None:
-    """Keep Warp's informational log (initialisation banner, one line per kernel module
-    loaded) off the command's output; warnings still show. Warp 1.19 reads
-    ``wp.config.log_level`` (its older ``quiet`` flag no longer exists)."""
-    try:
-        import warp as wp
-    except ImportError:  # pragma: no cover - warp is a dependency
-        return
-    wp.config.log_level = max(int(getattr(wp.config, "log_level", 0)),
-                              int(getattr(wp, "LOG_WARNING", 30)))
-
-
 def parse_assignments(items: list[str] | None, what: str = "--set") -> dict:
     """``["k=v", ...]`` -> {k: v}, each value parsed as JSON when it is JSON, else text."""
     out = {}
@@ -229,9 +217,10 @@ def print_eval_summary(results, file=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import read_eval, train
+    from casnet_warp.sim import quiet_warp
 
     cfg = config_from_args(args)
-    quiet_backends()
+    quiet_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
     try:

@@ -27,7 +27,7 @@ from casnet_warp.envs.tasks import (
     Task,
     make_task,
 )
-from casnet_warp.envs.vector import DEFAULT_BACKEND, FamilyVecEnv
+from casnet_warp.envs.vector import FamilyVecEnv
 
 __all__ = [
     "CasnetEnv",
@@ -40,7 +40,6 @@ __all__ = [
     "make",
     "env_id",
     "register_envs",
-    "DEFAULT_BACKEND",
     "NAMESPACE",
 ]
 

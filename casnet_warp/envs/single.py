@@ -37,7 +37,8 @@ import torch
 from gymnasium import spaces
 
 from casnet_warp.envs.tasks import CrawlerTask, ManipulatorTask, ReacherTask, Task
-from casnet_warp.envs.vector import FamilyVecEnv, _default_backend, _resolve
+from casnet_warp.envs.vector import FamilyVecEnv, _resolve
+from casnet_warp.sim import default_backend
 from kinematics.cascade import CascadeObs
 from kinematics.features import FeatureSet
 from robots.model import Robot
@@ -87,7 +88,7 @@ class CasnetEnv(gym.Env):
         sim = None
         if fast:
             r = _resolve(robot)
-            if (backend or _default_backend(family or r.family)) == "mujoco":
+            if (backend or default_backend([r])) == "mujoco":
                 from casnet_warp.sim.mujoco_backend import MujocoWorld
 
                 sim = MujocoWorld(r)

@@ -42,51 +42,19 @@ from casnet_warp.envs.tasks import (
     manipulator_reward,
     reacher_reward,
 )
+from casnet_warp.sim import default_backend, make_simulator
 from casnet_warp.sim.base import Simulator, expand_worlds
 from kinematics.cascade import CascadeObs
 from kinematics.chains import FamilyKinematics
 from kinematics.features import FeatureSet, ObsBuilder
 from robots.model import Robot
 
-__all__ = ["FamilyVecEnv", "DEFAULT_BACKEND", "make_backend", "world_rng"]
-
-#: Backend per family when none is given: Warp kernels for the contact-free chains, MuJoCo C
-#: on the CPU cores for the contact-rich crawlers (the project's measurements: 6-10x faster
-#: than MuJoCo Warp there).
-DEFAULT_BACKEND = {"reacher": "warp", "manipulator": "warp", "crawler": "mujoco"}
-
+__all__ = ["FamilyVecEnv", "world_rng"]
 
 def world_rng(seed: int, robot_name: str, replica: int) -> np.random.Generator:
     """The generator of the ``replica``-th world of ``robot_name`` under ``seed``."""
     ss = np.random.SeedSequence([int(seed), zlib.crc32(robot_name.encode()), int(replica)])
     return np.random.Generator(np.random.PCG64(ss))
-
-
-def make_backend(
-    robots: Sequence[Robot], worlds_per_robot: int | Sequence[int], backend: str
-) -> Simulator:
-    """A simulator of ``backend`` (``"warp"``, ``"mjwarp"``, ``"mujoco"``) for the robots."""
-    try:
-        from casnet_warp.sim import make_simulator
-    except ImportError:
-        make_simulator = None
-    if make_simulator is not None:
-        return make_simulator(list(robots), worlds_per_robot, backend=backend)
-    if backend == "mujoco":
-        from casnet_warp.sim.mujoco_backend import MujocoSimulator
-
-        return MujocoSimulator(list(robots), worlds_per_robot)
-    if backend == "mjwarp":
-        from casnet_warp.sim.mjwarp_backend import MjWarpSimulator
-
-        return MjWarpSimulator(list(robots), worlds_per_robot)
-    if backend == "warp":
-        try:
-            from casnet_warp.sim.warp_backend import WarpSimulator
-        except ImportError as exc:
-            raise ValueError(f"backend 'warp' is not available here: {exc}") from None
-        return WarpSimulator(list(robots), worlds_per_robot)
-    raise ValueError(f"unknown backend {backend!r}; use 'warp', 'mjwarp' or 'mujoco'")
 
 
 def _pcg_words(g: np.random.Generator) -> list[int]:
@@ -113,20 +81,6 @@ def _pcg_from_words(words: list[int]) -> np.random.Generator:
     return np.random.Generator(bg)
 
 
-def _default_backend(family: str) -> str:
-    want = DEFAULT_BACKEND.get(family, "mujoco")
-    if want == "warp":
-        try:
-            from casnet_warp.sim import make_simulator  # noqa: F401
-        except ImportError:
-            try:
-                import casnet_warp.sim.warp_backend  # noqa: F401
-            except ImportError:
-                # The Warp backend is not built yet here: MuJoCo C is the reference physics.
-                return "mujoco"
-    return want
-
-
 def _resolve(robot: Robot | str) -> Robot:
     if isinstance(robot, Robot):
         return robot
@@ -143,9 +97,8 @@ class FamilyVecEnv:
     Args:
         robots: Robot objects or registry names, all of one family (or give ``family``).
         worlds_per_robot: worlds of each robot (int, or one per robot).
-        backend: ``"warp"``, ``"mjwarp"`` or ``"mujoco"``; default per family
-            (:data:`DEFAULT_BACKEND`; reachers/manipulators fall back to ``"mujoco"`` where the
-            Warp backend is not installed).
+        backend: ``"warp"``, ``"mjwarp"`` or ``"mujoco"``; default
+            :func:`casnet_warp.sim.default_backend` (``"mujoco"`` for robots with contact).
         features: feature-set name (``"paper"``, ``"rich"``) or a FeatureSet.
         task: a Task, or a dict of overrides of the family's default task.
         family: family whose task and features apply (default: the robots').
@@ -194,9 +147,9 @@ class FamilyVecEnv:
         else:
             self.task = make_task(family, **(task or {}))
         wr = expand_worlds(self.robots, worlds_per_robot)
-        self.backend = backend or _default_backend(family)
-        self.sim = sim if sim is not None else make_backend(self.robots, worlds_per_robot,
-                                                            self.backend)
+        self.backend = backend or default_backend(self.robots)
+        self.sim = sim if sim is not None else make_simulator(self.robots, worlds_per_robot,
+                                                              backend=self.backend)
         if list(self.sim.world_robot.tolist()) != wr:
             raise ValueError("the simulator's world_robot does not match robots x worlds_per_robot")
         self.num_envs = len(wr)

@@ -11,9 +11,10 @@ Backends (see the Physics section of the design notes):
 * ``"mujoco"``: MuJoCo C on all cores (:mod:`casnet_warp.sim.mujoco_backend`), every family;
   float64, the ground truth of the tests and the baseline of the benchmarks.
 
-``make_simulator(robots, backend="auto")`` picks ``"mujoco"`` when any robot has contact (a
-floating base or a ground plane: the crawlers), since on a CPU MuJoCo C is several times
-faster than MuJoCo Warp there, and ``"warp"`` for fixed-base robots.
+:func:`default_backend` is the one place that picks a backend when none is named
+(``make_simulator(robots, backend="auto")``, ``FamilyVecEnv(..., backend=None)``): ``"mujoco"``
+when any robot has contact (a floating base or a ground plane: the crawlers), since on a CPU
+MuJoCo C is several times faster than MuJoCo Warp there, and ``"warp"`` for fixed-base robots.
 """
 
 from __future__ import annotations
@@ -27,9 +28,11 @@ __all__ = [
     "BACKENDS",
     "Simulator",
     "SimulationError",
+    "default_backend",
     "expand_worlds",
     "has_contact",
     "make_simulator",
+    "quiet_warp",
 ]
 
 BACKENDS = ("auto", "warp", "mjwarp", "mujoco")
@@ -38,6 +41,21 @@ BACKENDS = ("auto", "warp", "mjwarp", "mujoco")
 def has_contact(robot: Robot) -> bool:
     """Whether a robot needs contact dynamics (a floating base or a ground plane)."""
     return bool(robot.base.floating or robot.options.ground)
+
+
+def quiet_warp() -> None:
+    """Keep Warp's informational log (initialisation banner, one line per kernel module
+    loaded) off the output from now on; warnings still show. Warp reads
+    ``wp.config.log_level`` (its older ``quiet`` flag no longer exists)."""
+    import warp as wp  # here, not at the top: importing casnet_warp.sim does not load Warp
+
+    wp.config.log_level = max(int(wp.config.log_level), int(wp.LOG_WARNING))
+
+
+def default_backend(robots: Sequence[Robot]) -> str:
+    """The backend for ``robots`` when none is named: ``"mujoco"`` if any robot has contact
+    (crawlers), else ``"warp"``."""
+    return "mujoco" if any(has_contact(r) for r in robots) else "warp"
 
 
 def make_simulator(
@@ -51,8 +69,8 @@ def make_simulator(
     Args:
         robots: the robots (a mixed list).
         worlds_per_robot: worlds of each robot (an int for all, or one per robot).
-        backend: ``"auto"``, ``"warp"``, ``"mjwarp"`` or ``"mujoco"``. ``"auto"``: ``"mujoco"``
-            if any robot has contact (crawlers), else ``"warp"``.
+        backend: ``"auto"`` (:func:`default_backend`), ``"warp"``, ``"mjwarp"`` or
+            ``"mujoco"``.
         **kw: passed to the backend's constructor.
 
     Returns:
@@ -67,7 +85,7 @@ def make_simulator(
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     if backend == "auto":
-        backend = "mujoco" if any(has_contact(r) for r in robots) else "warp"
+        backend = default_backend(robots)
     if backend == "warp":
         floating = [r.name for r in robots if r.base.floating]
         if floating:
