@@ -4,7 +4,7 @@ The paper's claim is that a CASNET policy degrades gracefully as test robots mov
 training family ("Out of distribution generalization and retraining"). Here that becomes numbers:
 
 - x: each test robot's DOV distance to its nearest training robot (the distance that
-  ``robots.dov.nearest_train_distance(robot)`` returns; this module only sees the numbers),
+  ``robots.registry.nearest_train_distance(robot)`` returns; this module only sees the numbers),
 - y: its zero-shot performance (mean episode return or success ratio),
 - :func:`linear_trend`: least-squares line y = slope x + intercept and its R^2,
 - :func:`spearman_bootstrap`: Spearman's rank correlation (monotone, scale-free, robust to the

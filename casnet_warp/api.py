@@ -37,7 +37,7 @@ episodes. Labels: ``"train"`` (a robot the run trained on), ``"test"`` (another 
 family's paper table: zero-shot), ``"ood"`` (registered robots outside the paper's DOV limits:
 the 6-DOF reachers), ``"custom"`` (read from a file). ``dov_distance`` is the DOV distance to the
 nearest training robot (``robots.dov.distance``; for the default training split this is
-``robots.dov.nearest_train_distance``), 0 for training robots.
+``robots.registry.nearest_train_distance``), 0 for training robots.
 
 Baselines without a learned robot representation act on test robots as follows: Expert uses
 the expert of the nearest training robot in DOV space, HCP-I the learned embedding of that

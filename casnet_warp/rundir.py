@@ -59,7 +59,7 @@ eval.json
           ]                                         #   blew up (kept in "returns")
         }
 
-    ``dov_distance`` is the distance from ``robots.dov.nearest_train_distance(robot)`` (the
+    ``dov_distance`` is the distance from ``robots.registry.nearest_train_distance(robot)`` (the
     first element of the (distance, name) pair it returns), 0 for training robots.
 
     Every per-episode list has as many entries as ``returns``. Values must be finite.

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import json
-import os
 import platform
 import queue
 import re
@@ -38,8 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from casnet_warp.safeio import atomic_write
-from casnet_warp.sim import quiet_warp
+from experiments.executors import make_executor, short_message
+from experiments.jobfiles import job_path, read_job, write_json
 
 __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
            "write_json", "fmt_s", "simulate_schedule"]
@@ -115,27 +113,6 @@ def fmt_s(s: float) -> str:
     return f"{s:.0f}s"
 
 
-def write_json(path: Path, doc: Any) -> Path:
-    """Write JSON atomically (a job killed mid-write leaves no half file behind)."""
-    return atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
-
-
-def job_path(out: Path, key: str) -> Path:
-    return out / "jobs" / f"{key}.json"
-
-
-def read_job(out: Path, key: str) -> dict | None:
-    """The result of a finished job, or None if it has not finished."""
-    p = job_path(out, key)
-    if not p.is_file():
-        return None
-    try:
-        doc = json.loads(p.read_text())
-    except json.JSONDecodeError:
-        return None
-    return doc if doc.get("status") == "done" else None
-
-
 def versions() -> dict[str, str]:
     """Versions of the packages the results depend on."""
     from importlib import metadata
@@ -162,50 +139,6 @@ def git_commit(repo: Path | None = None) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return head + ("+dirty" if dirty else "")
-
-
-# ----------------------------------------------------------------------------------------------
-# Worker side
-
-
-def _worker_init(threads: int = 1) -> None:
-    # One core per job unless its config asks for more threads (experiments.executors.job_cpus,
-    # also the CPUs a Ray task reserves): the networks are small and the simulators
-    # single-threaded, so two jobs fill the two cores; more threads per job only contend
-    # (casnet_warp.config, threads).
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
-    import torch
-
-    torch.set_num_threads(threads)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # already set in this process
-        pass
-    quiet_warp()
-
-
-def _execute(job: dict, out: str, q: Any) -> dict:
-    """Run one job in a worker process; returns its result document (also written to disk)."""
-    from experiments import jobs as job_kinds
-    from experiments.executors import job_cpus
-
-    _worker_init(job_cpus(job))
-    outp = Path(out)
-    t0 = time.perf_counter()
-
-    def note(msg: str) -> None:
-        if q is not None:
-            try:
-                q.put_nowait(f"  {job['key']}: {msg}")
-            except Exception:  # noqa: BLE001 - a full or closed queue must not stop training
-                pass
-
-    result = job_kinds.KINDS[job["kind"]](job, outp, note)
-    doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
-           "wall_s": time.perf_counter() - t0, **result}
-    write_json(job_path(outp, job["key"]), doc)
-    return doc
 
 
 # ----------------------------------------------------------------------------------------------
@@ -244,8 +177,6 @@ def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
     running: dict[cf.Future, tuple[Job, float]] = {}
     done_cost = est_done = 0.0
     started = len(results)
-    from experiments.executors import make_executor, short_message
-
     with make_executor(ctx.executor, ctx.jobs, ctx.address) as pool:
         ctx.log(f"executor: {pool.describe()}")
         q = pool.queue

@@ -4,7 +4,7 @@ Both give :func:`experiments.core.run_jobs` the same three things: ``submit(job,
 a ``concurrent.futures.Future`` of the job's result document, a progress ``queue`` the jobs'
 notes travel through, and ``kill()`` for Ctrl-C. The scheduler (dependencies, longest job
 first, at most ``--jobs`` at a time, skip/resume) is the same code for both, and a job runs the
-same function (:func:`experiments.core._execute`) with the same parameters, so a study gives
+same function (:func:`experiments.jobs.execute`) with the same parameters, so a study gives
 the same results.csv whichever executor ran it.
 
 ``local``: a ``ProcessPoolExecutor`` of ``spawn``-ed workers on this machine.
@@ -26,21 +26,12 @@ import os
 from pathlib import Path
 from typing import Any
 
+from experiments.jobs import execute, job_cpus
+
 __all__ = ["EXECUTORS", "make_executor", "job_cpus", "short_message", "LocalExecutor",
            "RayExecutor"]
 
 EXECUTORS = ("local", "ray")
-
-
-def job_cpus(job: dict) -> int:
-    """CPUs a job needs: its training config's torch ``threads`` (1 unless the study sets
-    more), the same number :func:`experiments.core._execute` gives torch."""
-    cfg = job.get("params", {}).get("config") or {}
-    threads = cfg.get("threads")  # None: the learner's default, one thread
-    try:
-        return max(1, int(threads)) if threads is not None else 1
-    except (TypeError, ValueError):
-        return 1
 
 
 def _python_signal_handlers() -> dict:
@@ -85,9 +76,7 @@ class LocalExecutor:
         return f"{self.workers} local worker processes"
 
     def submit(self, job: dict, out: str) -> cf.Future:
-        from experiments.core import _execute
-
-        return self._pool.submit(_execute, job, out, self.queue)
+        return self._pool.submit(execute, job, out, self.queue)
 
     def kill(self) -> None:
         # ProcessPoolExecutor has no public way to kill its workers.
@@ -113,14 +102,12 @@ def _ray_execute(job: dict, out: str, q: Any) -> dict:
     """The body of a Ray task: check the study directory is visible here, then run the job."""
     import socket
 
-    from experiments.core import _execute
-
     if not Path(out).is_dir():
         raise FileNotFoundError(
             f"the study directory {out} does not exist on node {socket.gethostname()}: on a "
             "cluster of several machines put --out on storage every node mounts at the same "
             "path")
-    return _execute(job, out, q)
+    return execute(job, out, q)
 
 
 class RayExecutor:

@@ -26,12 +26,18 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-__all__ = ["KINDS", "resolve_robot_list"]
+import numpy as np
+
+from experiments.jobfiles import job_path, read_job, write_json
+
+__all__ = ["KINDS", "execute", "job_cpus", "resolve_robot_list", "return_converged"]
 
 Note = Callable[[str], None]
 #: Seconds between progress lines of a training job.
@@ -153,11 +159,9 @@ def _train_eval(job: dict, out: Path, note: Note) -> dict:
 
 def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
     """Train in rounds (``min_steps`` per robot, then x ``growth``, each resumed from the
-    checkpoint) until :func:`experiments.studies.return_converged` holds on the run's
+    checkpoint) until :func:`return_converged` holds on the run's
     progress.csv or ``max_steps`` (per robot) is reached. Returns whether it converged."""
     from casnet_warp.api import train
-    from experiments.studies import return_converged
-
     n = len(cfg.robots or ()) or 1
     run_dir = Path(cfg.out)
     steps = int(conv["min_steps"])
@@ -230,8 +234,6 @@ def _random(job: dict, out: Path, note: Note) -> dict:
 
 
 def _dep_run_dir(out: Path, key: str) -> Path:
-    from experiments.core import read_job
-
     doc = read_job(out, key)
     if doc is None or not doc.get("run_dir"):
         raise RuntimeError(f"job {key} has not finished (no run directory to use)")
@@ -332,3 +334,76 @@ KINDS: dict[str, Callable[[dict, Path, Note], dict]] = {
     "link": _link,
     "profile": _profile,
 }
+
+
+def job_cpus(job: dict) -> int:
+    """CPUs a job needs: its training config's torch ``threads`` (1 unless the study sets
+    more), the same number :func:`execute` gives torch."""
+    cfg = job.get("params", {}).get("config") or {}
+    threads = cfg.get("threads")  # None: the learner's default, one thread
+    try:
+        return max(1, int(threads)) if threads is not None else 1
+    except (TypeError, ValueError):
+        return 1
+
+
+def return_converged(history: list[tuple[int, float]], window: float = 0.1,
+                     tol: float = 0.01) -> bool:
+    """The convergence rule of the Experts' budgets: with S the last step of ``history``
+    (step, mean training return) rows, the mean return over the last ``window`` x S steps
+    improved on the mean over the ``window`` x S steps before it by less than ``tol`` of the
+    latter's magnitude (a drop counts as converged). False while either window is empty."""
+    if not history:
+        return False
+    S = max(s for s, _ in history)
+    w = window * S
+    last = [r for s, r in history if s > S - w]
+    prev = [r for s, r in history if S - 2 * w < s <= S - w]
+    if not last or not prev:
+        return False
+    a, b = float(np.mean(last)), float(np.mean(prev))
+    return (a - b) < tol * max(abs(b), 1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# Running a job in a worker process
+
+
+def worker_init(threads: int = 1) -> None:
+    # One core per job unless its config asks for more threads (job_cpus,
+    # also the CPUs a Ray task reserves): the networks are small and the simulators
+    # single-threaded, so two jobs fill the two cores; more threads per job only contend
+    # (casnet_warp.config, threads).
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    # torch and Warp load here, in the worker, not when a study's parent imports this module
+    import torch
+
+    from casnet_warp.sim import quiet_warp
+
+    torch.set_num_threads(threads)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # already set in this process
+        pass
+    quiet_warp()
+
+
+def execute(job: dict, out: str, q: Any) -> dict:
+    """Run one job in a worker process; returns its result document (also written to disk)."""
+    worker_init(job_cpus(job))
+    outp = Path(out)
+    t0 = time.perf_counter()
+
+    def note(msg: str) -> None:
+        if q is not None:
+            try:
+                q.put_nowait(f"  {job['key']}: {msg}")
+            except Exception:  # noqa: BLE001 - a full or closed queue must not stop training
+                pass
+
+    result = KINDS[job["kind"]](job, outp, note)
+    doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
+           "wall_s": time.perf_counter() - t0, **result}
+    write_json(job_path(outp, job["key"]), doc)
+    return doc

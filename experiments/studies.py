@@ -83,8 +83,8 @@ class Setup:
     #: share): ``{"max_factor": F, "window": 0.1, "tol": 0.01, "growth": 1.5}``: start at the
     #: shared policy's per-robot share, then keep training (x ``growth`` each round, resumed
     #: from the checkpoint) until the training return improved by less than ``tol`` (relative)
-    #: over the last ``window`` of training (:func:`return_converged`), at most ``max_factor``
-    #: times the share. None: the share, fixed.
+    #: over the last ``window`` of training (:func:`experiments.jobs.return_converged`), at
+    #: most ``max_factor`` times the share. None: the share, fixed.
     expert_convergence: dict | None = None
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
@@ -161,24 +161,6 @@ def setup(family: str, ctx: Context) -> Setup:
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
                  bool(full.get("expert_same_updates")), full.get("expert_convergence"))
-
-
-def return_converged(history: list[tuple[int, float]], window: float = 0.1,
-                     tol: float = 0.01) -> bool:
-    """The convergence rule of the Experts' budgets: with S the last step of ``history``
-    (step, mean training return) rows, the mean return over the last ``window`` x S steps
-    improved on the mean over the ``window`` x S steps before it by less than ``tol`` of the
-    latter's magnitude (a drop counts as converged). False while either window is empty."""
-    if not history:
-        return False
-    S = max(s for s, _ in history)
-    w = window * S
-    last = [r for s, r in history if s > S - w]
-    prev = [r for s, r in history if S - 2 * w < s <= S - w]
-    if not last or not prev:
-        return False
-    a, b = float(np.mean(last)), float(np.mean(prev))
-    return (a - b) < tol * max(abs(b), 1e-9)
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:

@@ -3,9 +3,9 @@
 Public names: the model classes (:mod:`robots.model`), the registry API
 (:func:`get`, :func:`names`, :func:`family`, :func:`families`, :class:`Family`), the DOV API
 (:class:`DOVLimits`, :class:`Interval`, :func:`check_dov_limits`, :func:`limits_for`,
-:func:`dov_vector`, :func:`distance`, :func:`nearest_train_distance`) and the OOD generators
-(:func:`ood_reachers`, :func:`widened`). Documentation of every family choice:
-``docs/robots.md``.
+:func:`dov_vector`, :func:`distance`), :func:`nearest_train_distance` (over the registry's
+training robots) and the OOD generators (:func:`ood_reachers`, :func:`widened`). Documentation
+of every family choice: ``docs/robots.md``.
 """
 
 from robots.dov import (
@@ -16,7 +16,6 @@ from robots.dov import (
     distance,
     dov_vector,
     limits_for,
-    nearest_train_distance,
     pairwise_distances,
     paper_limits,
 )
@@ -37,7 +36,15 @@ from robots.model import (
     sphere_inertial,
 )
 from robots.ood import ood_reachers, outside_limits, widened
-from robots.registry import Family, all_robots, families, family, get, names
+from robots.registry import (
+    Family,
+    all_robots,
+    families,
+    family,
+    get,
+    names,
+    nearest_train_distance,
+)
 
 __all__ = [
     "Actuator",

@@ -24,7 +24,7 @@ __all__ = [
     "dov_vector",
     "distance",
     "pairwise_distances",
-    "nearest_train_distance",
+    "dov_family",
 ]
 
 # A widened lower bound of a positive quantity (length, span, gain) never goes below this
@@ -295,7 +295,8 @@ def _heading(limb) -> tuple[float, float]:
     return (0.0, 0.0) if n < 1e-12 else (x[0] / n, x[1] / n)
 
 
-def _resolve_family(robot: Robot, family: str | None) -> str:
+def dov_family(robot: Robot, family: str | None = None) -> str:
+    """The DOV space ``robot`` is placed in: ``family``, else the robot's own family."""
     fam = family or robot.family
     if fam not in _LINK_DOVS:
         raise ValueError(
@@ -326,7 +327,7 @@ def dov_vector(
     pad with missing limbs / links (default: the robot's own sizes); two robots compared must
     use the same padding, :func:`distance` takes care of it.
     """
-    fam = _resolve_family(robot, family)
+    fam = dov_family(robot, family)
     lim = paper_limits(fam)
     dovs = _LINK_DOVS[fam]
     ivs = [getattr(lim, d) for d in dovs]
@@ -375,8 +376,8 @@ def distance(a: Robot, b: Robot, family: str | None = None) -> float:
     a Euclidean distance of an embedding; padding adds only coordinates equal in both), zero
     for robots whose DOVs agree. Defined across DOF counts, legs per robot and links per leg.
     """
-    fam_a = _resolve_family(a, family)
-    fam_b = _resolve_family(b, family)
+    fam_a = dov_family(a, family)
+    fam_b = dov_family(b, family)
     if fam_a != fam_b:
         raise ValueError(
             f"robots {a.name!r} ({fam_a}) and {b.name!r} ({fam_b}) are in different DOV "
@@ -398,16 +399,3 @@ def pairwise_distances(robots: list[Robot], family: str | None = None) -> np.nda
         for j in range(i + 1, n):
             out[i, j] = out[j, i] = distance(robots[i], robots[j], family)
     return out
-
-
-def nearest_train_distance(robot: Robot, family: str | None = None) -> tuple[float, str]:
-    """(distance, name) of the training robot of the registry family closest to ``robot``."""
-    from robots import registry
-
-    fam = _resolve_family(robot, family)
-    best = (math.inf, "")
-    for r in registry.family(fam).train:
-        d = distance(robot, r, fam)
-        if d < best[0]:
-            best = (d, r.name)
-    return best

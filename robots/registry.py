@@ -18,14 +18,16 @@ the robots outside the paper's DOV limits that the registry holds (``tags["ood"]
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 
-from robots.dov import DOVLimits, paper_limits
+from robots.dov import DOVLimits, distance, dov_family, paper_limits
 from robots.model import Robot
 
-__all__ = ["Family", "get", "names", "family", "families", "all_robots", "SPLITS"]
+__all__ = ["Family", "get", "names", "family", "families", "all_robots",
+           "nearest_train_distance", "SPLITS"]
 
 SPLITS = ("train", "test", "ood")
 
@@ -187,3 +189,15 @@ def names(family: str | None = None, split: str | None = None) -> list[str]:
 def all_robots(family: str | None = None, split: str | None = None) -> list[Robot]:
     """Like :func:`names` but the robots themselves."""
     return [get(n) for n in names(family, split)]
+
+
+def nearest_train_distance(robot: Robot, family: str | None = None) -> tuple[float, str]:
+    """(distance, name) of the training robot of the registry family closest to ``robot`` in
+    DOV space (:func:`robots.dov.distance`); ``family`` places a robot of another family."""
+    fam = dov_family(robot, family)
+    best = (math.inf, "")
+    for r in _family(fam).train:
+        d = distance(robot, r, fam)
+        if d < best[0]:
+            best = (d, r.name)
+    return best

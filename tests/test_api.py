@@ -27,7 +27,8 @@ from casnet_warp.api import (
 )
 from casnet_warp.config import ConfigError, TrainConfig
 from robots import registry
-from robots.dov import distance, nearest_train_distance
+from robots.dov import distance
+from robots.registry import nearest_train_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN = ["Reacher-v10", "Reacher-v20", "Reacher-v30", "Reacher-v40", "Reacher-v50"]

@@ -19,13 +19,13 @@ from robots.dov import (
     distance,
     dov_vector,
     limits_for,
-    nearest_train_distance,
     pairwise_distances,
     paper_limits,
 )
 from robots.model import Robot, ValidationError
 from robots.ood import ood_reachers, outside_limits, widened
 from robots.reacher import make_reacher
+from robots.registry import nearest_train_distance
 
 
 # --- limits and widening ------------------------------------------------------------------------

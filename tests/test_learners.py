@@ -113,7 +113,7 @@ def test_baselines_write_walk_metrics_to_eval_json(tmp_path, kind):
 
 
 def test_return_converged_rule_by_hand():
-    from experiments.studies import return_converged
+    from experiments.jobs import return_converged
 
     # S = 100: last window (90, 100], previous (80, 90]
     rising = [(s, float(s)) for s in range(5, 101, 5)]  # 97.5 vs 87.5: +11 %

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robots.dov import dov_vector
 from robots.model import Robot
 
 SPLIT_CHOICES = ("train", "test", "ood")
@@ -166,16 +167,9 @@ def _vec(v) -> str:
     return "(" + ", ".join(_g(float(x)) for x in v) + ")"
 
 
-def _dov_line(robot: Robot) -> str | None:
+def _dov_line(robot: Robot) -> str:
     try:
-        from robots import dov
-    except ImportError:
-        return None
-    fn = getattr(dov, "dov_vector", None)
-    if fn is None:
-        return None
-    try:
-        vec = np.asarray(fn(robot), dtype=np.float64)
+        vec = np.asarray(dov_vector(robot), dtype=np.float64)
     except (ValueError, KeyError) as exc:
         return f"DOV vector: not defined ({exc})"
     return f"DOV vector ({vec.size}): " + np.array2string(
@@ -220,9 +214,7 @@ def describe_robot(robot: Robot) -> str:
         lines.append("  tags: " + ", ".join(f"{k}={v!r}" for k, v in sorted(tags.items())))
     for note in robot.tags.get("import_notes", []):
         lines.append(f"  note: {note}")
-    dov = _dov_line(robot)
-    if dov is not None:
-        lines.append("  " + dov)
+    lines.append("  " + _dov_line(robot))
     return "\n".join(lines)
 
 
