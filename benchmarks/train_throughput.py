@@ -87,24 +87,22 @@ def median_rate(fn, count: float, repeats: int) -> float:
 
 def settings(family: str, which: str, quick: bool) -> dict:
     """{"hparams", "worlds", "backend"} of a family's training runs at ``which`` settings."""
+    from casnet_warp.config import TUNED_HPARAMS
     from experiments import budgets
-    from experiments.studies import MANIPULATOR_HPARAMS
 
     worlds = budgets.BUDGETS[family]["worlds"]
     hp: dict = {}
     backend = None
     if family == "reacher":
         if which == "study":
-            from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
-
-            hp = dict(QUICKSTART_HPARAMS)
+            hp = dict(TUNED_HPARAMS["reacher"])
         else:
             worlds = 64  # the paper gives no world count; a full rollout of 300 steps each
     elif family == "crawler":
         backend = "mujoco"  # what the crawler study uses
     else:
         if which == "study":
-            hp = dict(MANIPULATOR_HPARAMS)
+            hp = dict(TUNED_HPARAMS["manipulator"])
     if quick:
         worlds = min(worlds, 4)
         if family == "reacher":

@@ -47,6 +47,7 @@ __all__ = [
     "BACKENDS",
     "SPLITS",
     "METHOD_NAMES",
+    "TUNED_HPARAMS",
     "ConfigError",
     "TrainConfig",
     "algo_config_class",
@@ -129,6 +130,24 @@ PAPER_ALGO = {"reacher": "ppo", "crawler": "sac", "manipulator": "ddpg_her"}
 #: Algorithms that need goal-conditioned envs (hindsight relabelling).
 GOAL_ALGOS = tuple(k for k, a in ALGORITHMS.items() if a.goal)
 GOAL_FAMILIES = ("manipulator",)
+#: Hyperparameters tuned on this project's CPU machines, per family, for the family's paper
+#: algorithm (:data:`PAPER_ALGO`); the paper's values stay the algorithms' defaults, and these
+#: are ``TrainConfig.hparams`` for the runs that use them (the quickstart and the studies).
+#: How they were found: docs/experiments.md, "Tuned settings".
+TUNED_HPARAMS: dict[str, dict[str, Any]] = {
+    # PPO on reachers: 16 minibatches, 4 epochs and lr 1e-3 learn several times faster within
+    # minutes than the paper's 4 minibatches, 1 epoch, lr 3e-4 (sized for 2000 episodes per
+    # robot); clip, gamma, lambda and the 300-step rollouts are the paper's.
+    "reacher": {"n_epochs": 4, "n_minibatches": 16, "lr": 1e-3},
+    # DDPG+HER on manipulators (a deviation: with the paper's lr 1e-4, action_l2 1 and 40
+    # updates per vector episode no method learned): 2.5 gradient steps per episode collected
+    # (a 240-arm vector episode: 600 steps), target networks soft-updated every 40 steps (the
+    # paper's cycle), learning rates 1e-3, a weaker action penalty and batch 128.
+    "manipulator": {
+        "lr_actor": 1e-3, "lr_critic": 1e-3, "action_l2": 0.05, "batch_size": 128,
+        "updates_per_world_episode": 2.5, "target_update_every": 40,
+    },
+}
 #: Keys that config.json holds beside the TrainConfig fields (the run-directory contract's
 #: ``method``, ``train_robots``, ``test_robots``; provenance).
 RUN_EXTRA_KEYS = ("method", "train_robots", "test_robots", "casnet_warp_version", "resolved")

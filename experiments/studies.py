@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casnet_warp.config import TUNED_HPARAMS
 from experiments import budgets, paper
 from experiments.core import Context, Job, fmt_s, read_job
 from experiments.report import (
@@ -110,18 +111,7 @@ class Setup:
         return cfg
 
 
-#: The manipulator study's DDPG+HER settings (a documented deviation; see ``setup``): 2.5
-#: gradient steps per episode collected (a 240-arm vector episode: 600 steps), the target
-#: networks soft-updated every 40 steps (the paper's cycle), learning rates 1e-3, a weaker
-#: action penalty and batch 128.
-MANIPULATOR_HPARAMS: dict = {
-    "lr_actor": 1e-3, "lr_critic": 1e-3, "action_l2": 0.05, "batch_size": 128,
-    "updates_per_world_episode": 2.5, "target_update_every": 40,
-}
-
-
 def setup(family: str, ctx: Context) -> Setup:
-    from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
     from robots import registry
 
     full = budgets.SMOKE[family] if ctx.smoke else budgets.BUDGETS[family]
@@ -130,15 +120,14 @@ def setup(family: str, ctx: Context) -> Setup:
     task: dict = {}
     hp: dict = {}
     if family == "reacher":
-        hp = dict(QUICKSTART_HPARAMS)
+        hp = dict(TUNED_HPARAMS["reacher"])
         ckpt = 20
     elif family == "crawler":
         ckpt = 50
     else:
-        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): with lr 1e-4,
-        # action_l2 1 and 40 updates per vector episode no method learned (docs/experiments.md,
-        # "Manipulators: what we changed and why").
-        hp = dict(MANIPULATOR_HPARAMS)
+        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): see
+        # TUNED_HPARAMS and docs/experiments.md, "Manipulators: what we changed and why".
+        hp = dict(TUNED_HPARAMS["manipulator"])
         ckpt = 10
     if ctx.smoke:
         ckpt = 1

@@ -69,9 +69,9 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     from robots.xmlsafe import read_xml
 
     if format_of(path) == "mjcf":
-        from robots.mjcf import _Source
+        from robots.mjcf import compiled_text
 
-        return mujoco.MjModel.from_xml_string(_Source(Path(path)).compile_text())
+        return mujoco.MjModel.from_xml_string(compiled_text(path))
     root = read_xml(path)
     for el in list(root.iter("visual")) + list(root.iter("gazebo")) + list(
             root.iter("transmission")):

@@ -33,7 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from robots.geometry import quat_mul
 from robots.model import Inertial, Robot, quat_to_mat
+from robots.xmlwrite import tags_json
 
 MJCF_SUFFIXES = (".xml", ".mjcf")
 URDF_SUFFIXES = (".urdf",)
@@ -180,9 +182,7 @@ class _Diff:
 
 
 def _json_norm(tags: dict[str, Any]) -> Any:
-    from robots.mjcf import _tags_json
-
-    return json.loads(_tags_json(tags))
+    return json.loads(tags_json(tags))
 
 
 def robot_differences(
@@ -200,8 +200,6 @@ def robot_differences(
         One line per differing field (``"limbs[0].links[1].length: 0.1 != 0.2"``); empty when
         the robots are the same.
     """
-    from robots.mjcf import quat_mul
-
     d = _Diff(rtol, atol)
     d.eq("name", a.name, b.name)
     d.eq("family", a.family, b.family)

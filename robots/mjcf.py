@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import re
 from collections.abc import Iterable
 from pathlib import Path
@@ -47,6 +46,16 @@ from typing import Any
 import numpy as np
 from lxml import etree
 
+from robots.geometry import (
+    clean_quat,
+    mat_to_quat,
+    merge_inertial,
+    principal_inertial,
+    quat_conj,
+    quat_mul,
+    rotated_inertial,
+    unit_vector,
+)
 from robots.model import (
     IDENTITY_QUAT,
     Actuator,
@@ -59,6 +68,10 @@ from robots.model import (
     SimOptions,
     quat_to_mat,
 )
+from robots.xmlwrite import format_number as _f
+from robots.xmlwrite import format_vector as _v
+from robots.xmlwrite import sub_element as _sub
+from robots.xmlwrite import tags_json
 
 #: ``<flag>`` names of ``<option>`` that :func:`to_mjcf` may disable (MuJoCo's names).
 DISABLE_FLAGS = (
@@ -87,81 +100,8 @@ LINK_FRICTION = (1.0, 0.5, 0.5)
 SITE_SIZE = 0.01
 
 
-def _f(x: float) -> str:
-    x = float(x)
-    if not math.isfinite(x):
-        raise ValueError(f"cannot write non-finite number {x!r} to MJCF")
-    if x == 0.0:
-        return "0"  # also folds -0.0, which MuJoCo reads the same
-    return repr(x)
-
-
-def _v(xs: Iterable[float]) -> str:
-    return " ".join(_f(x) for x in xs)
-
-
-def quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """Hamilton product a * b of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def mat_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (3, 3)."""
-    r = np.asarray(r, dtype=np.float64)
-    t = np.trace(r)
-    if t > 0.0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
-    qa = np.asarray(q)
-    qa = qa / np.linalg.norm(qa)
-    if qa[0] < 0:
-        qa = -qa
-    return tuple(float(x) for x in qa)  # type: ignore[return-value]
-
-
 def _is_identity(q: tuple[float, ...]) -> bool:
     return tuple(float(x) for x in q) == IDENTITY_QUAT
-
-
-def _tags_json(tags: dict[str, Any]) -> str:
-    def convert(obj: Any) -> Any:
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-        if isinstance(obj, (tuple, set, frozenset)):
-            return list(obj)
-        raise TypeError(type(obj).__name__)
-
-    try:
-        return json.dumps(tags, sort_keys=True, default=convert)
-    except TypeError as exc:
-        raise ValueError(
-            f"robot tags must be JSON-serialisable to be written to a robot file: {exc}"
-        ) from exc
-
-
-def _sub(parent: etree._Element, tag: str, **attrs: str) -> etree._Element:
-    el = etree.SubElement(parent, tag)
-    for k, v in attrs.items():
-        el.set(k, v)
-    return el
 
 
 def _inertial_el(parent: etree._Element, inertial: Inertial) -> None:
@@ -241,7 +181,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
     _sub(custom, "text", name=CUSTOM_PREFIX + "family", data=robot.family)
     if robot.split is not None:
         _sub(custom, "text", name=CUSTOM_PREFIX + "split", data=robot.split)
-    _sub(custom, "text", name=CUSTOM_PREFIX + "tags", data=_tags_json(robot.tags))
+    _sub(custom, "text", name=CUSTOM_PREFIX + "tags", data=tags_json(robot.tags))
 
     world = _sub(root, "worldbody")
     if ground:
@@ -510,65 +450,9 @@ class _Source:
         return out
 
 
-def _inertial_of(mass: float, com, full: np.ndarray) -> Inertial:
-    """Inertial from a mass, a centre (3,) and a full tensor (3, 3), all in one frame."""
-    full = 0.5 * (np.asarray(full, dtype=np.float64) + np.asarray(full, dtype=np.float64).T)
-    six = (full[0, 0], full[1, 1], full[2, 2], full[0, 1], full[0, 2], full[1, 2])
-    return Inertial(
-        mass=float(mass),
-        com=tuple(float(x) for x in com),  # type: ignore[arg-type]
-        inertia=tuple(float(x) for x in six),  # type: ignore[arg-type]
-    )
-
-
-def _rotated(part: Inertial, rot: np.ndarray, pos=(0.0, 0.0, 0.0)) -> Inertial:
-    """``part`` expressed in a parent frame where its own frame is at ``pos`` rotated ``rot``."""
-    c = np.asarray(pos, dtype=np.float64) + rot @ np.asarray(part.com)
-    return _inertial_of(part.mass, c, rot @ part.matrix() @ rot.T)
-
-
-def _rot_inertia(mass, ipos, inertia, iquat) -> Inertial:
-    r = quat_to_mat(tuple(float(x) for x in iquat))
-    return _inertial_of(mass, ipos, r @ np.diag(np.asarray(inertia, dtype=np.float64)) @ r.T)
-
-
-def _merge_inertial(a: Inertial, b: Inertial) -> Inertial:
-    """Mass properties of two rigidly joined parts, both given in the same frame."""
-    m = a.mass + b.mass
-    ca, cb = np.asarray(a.com), np.asarray(b.com)
-    c = (a.mass * ca + b.mass * cb) / m
-
-    def shifted(part: Inertial, cp: np.ndarray) -> np.ndarray:
-        d = cp - c
-        return part.matrix() + part.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
-
-    return _inertial_of(m, c, shifted(a, ca) + shifted(b, cb))
-
-
 def _inertial_from_body(model, b: int) -> Inertial:
-    return _rot_inertia(model.body_mass[b], model.body_ipos[b], model.body_inertia[b],
+    return principal_inertial(model.body_mass[b], model.body_ipos[b], model.body_inertia[b],
                         model.body_iquat[b])
-
-
-def _quat_conj(q):
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _clean_quat(q) -> tuple[float, float, float, float]:
-    qa = np.asarray(q, dtype=np.float64)
-    qa = qa / np.linalg.norm(qa)
-    # The sign stays as written (q and -q are the same rotation), so a round trip keeps it.
-    if np.abs(qa - np.array(IDENTITY_QUAT)).max() < 1e-14:
-        return IDENTITY_QUAT
-    return tuple(float(x) for x in qa)  # type: ignore[return-value]
-
-
-def _unit(v) -> tuple[float, float, float]:
-    v = np.asarray(v, dtype=np.float64)
-    v = v / np.linalg.norm(v)
-    # Exact axis-aligned units stay exact (normalisation can leave 1 - 1e-17 otherwise).
-    v = np.where(np.abs(v) < 1e-15, 0.0, v)
-    return tuple(float(x) for x in v)  # type: ignore[return-value]
 
 
 #: Disabled ``<option><flag>``s with an exact equivalent in the model (what they switch off is
@@ -895,8 +779,8 @@ class _MjcfReader:
         ``fusestatic``); jointed bodies below become ``into.kids``."""
         m = self.m
         if m.body_mass[b] > 0:
-            part = _rotated(_inertial_from_body(m, b), t[:3, :3], t[:3, 3])
-            into.inertial = part if into.inertial is None else _merge_inertial(into.inertial,
+            part = rotated_inertial(_inertial_from_body(m, b), t[:3, :3], t[:3, 3])
+            into.inertial = part if into.inertial is None else merge_inertial(into.inertial,
                                                                                 part)
         for g in self.geoms(b):
             rot = t[:3, :3] @ quat_to_mat(tuple(m.geom_quat[g]))
@@ -949,7 +833,7 @@ class _MjcfReader:
     def read_floating_base(self, v: _VLink, ground: bool) -> Base:
         m = self.m
         b = v.body
-        if _clean_quat(m.body_quat[b]) != IDENTITY_QUAT:
+        if clean_quat(m.body_quat[b]) != IDENTITY_QUAT:
             self.fail_body(b, "a rotated floating torso is not supported: the model's torso "
                               "frame starts aligned with the world")
         j = self.joints(b)[0]
@@ -968,7 +852,7 @@ class _MjcfReader:
         radius = self.base_radius(v, ground, floating=False)
         inertial = v.inertial
         if inertial is not None and not np.all(np.abs(rot - np.eye(3)) < 1e-15):
-            inertial = _rotated(inertial, rot)
+            inertial = rotated_inertial(inertial, rot)
         base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[v.body]),
                     radius=radius, inertial=inertial)
         return base, rot
@@ -1096,7 +980,7 @@ class _MjcfReader:
             else:
                 end, last_offset = self.last_link_end(v, tip_point, ground)
             length = float(np.linalg.norm(end))
-            direction = (1.0, 0.0, 0.0) if length < 1e-9 else _unit(end / length)
+            direction = (1.0, 0.0, 0.0) if length < 1e-9 else unit_vector(end / length)
             if length < 1e-9:
                 length = 0.0
             radius = self.link_radius(v, end, ground)
@@ -1115,7 +999,7 @@ class _MjcfReader:
                 joint=joint,
                 actuator=None if act is None else act[1],
                 direction=direction,
-                quat=_clean_quat(quat),
+                quat=clean_quat(quat),
                 radius=radius,
                 inertial=v.inertial,
             ))
@@ -1132,8 +1016,8 @@ class _MjcfReader:
                 sq = tuple(float(x) for x in m.site_quat[s])
                 if np.abs(srot - quat_to_mat(sq)).max() > 1e-15:  # on a fused body
                     sq = mat_to_quat(srot)
-                base_quat = _clean_quat(quat_mul(mat_to_quat(base_rot), sq))
-        first_quat = _clean_quat(quat_mul(_quat_conj(base_quat), q0))
+                base_quat = clean_quat(quat_mul(mat_to_quat(base_rot), sq))
+        first_quat = clean_quat(quat_mul(quat_conj(base_quat), q0))
         links[0] = dataclasses.replace(links[0], quat=first_quat)
         return Limb(
             name=limb_name,
@@ -1170,7 +1054,7 @@ class _MjcfReader:
         if {"frictionloss", "constraint"} & self.disabled:
             friction = 0.0
         return Joint(
-            axis=_unit(m.jnt_axis[j]),
+            axis=unit_vector(m.jnt_axis[j]),
             range=rng,
             damping=damping,
             frictionloss=friction,
@@ -1356,4 +1240,10 @@ def from_mjcf(path: str | Path) -> Robot:
     return _MjcfReader(src, model).read(path)
 
 
-__all__ += ["from_mjcf"]
+def compiled_text(path: str | Path) -> str:
+    """The MJCF text of the file at ``path`` as :func:`from_mjcf` compiles it (includes
+    expanded, no file read by MuJoCo: meshes and textures replaced by placeholders)."""
+    return _Source(Path(path)).compile_text()
+
+
+__all__ += ["compiled_text", "from_mjcf"]

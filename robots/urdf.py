@@ -49,16 +49,13 @@ import numpy as np
 import yourdfpy
 from lxml import etree
 
-from robots.mjcf import (
-    _f,
-    _inertial_of,
-    _merge_inertial,
-    _rotated,
-    _tags_json,
-    _unit,
-    _v,
+from robots.geometry import (
+    inertial_of,
     mat_to_quat,
+    merge_inertial,
     quat_mul,
+    rotated_inertial,
+    unit_vector,
 )
 from robots.model import (
     IDENTITY_QUAT,
@@ -74,6 +71,10 @@ from robots.model import (
     quat_to_mat,
 )
 from robots.xmlsafe import RobotFileError, describe, read_xml
+from robots.xmlwrite import format_number as _f
+from robots.xmlwrite import format_vector as _v
+from robots.xmlwrite import sub_element as _sub
+from robots.xmlwrite import tags_json
 
 NS = "urn:casnet-warp:urdf:1"
 EXT = f"{{{NS}}}"
@@ -125,13 +126,6 @@ def _geoms(origin: np.ndarray, geometry: yourdfpy.Geometry):
         [yourdfpy.Visual(name=None, origin=origin, geometry=geometry)],
         [yourdfpy.Collision(name=None, origin=origin, geometry=geometry)],
     )
-
-
-def _sub(parent, tag: str, **attrs: str):
-    el = etree.SubElement(parent, tag)
-    for k, v in attrs.items():
-        el.set(k, v)
-    return el
 
 
 def to_urdf(robot: Robot, extension: bool = True) -> str:
@@ -245,7 +239,7 @@ def _extension(robot: Robot) -> etree._Element:
     ext.set("family", robot.family)
     if robot.split is not None:
         ext.set("split", robot.split)
-    ext.set("tags", _tags_json(robot.tags))
+    ext.set("tags", tags_json(robot.tags))
     o = robot.options
     _sub(
         ext,
@@ -637,7 +631,7 @@ class _UrdfReader:
         self.check_masses(base_link, floating)
         base_inertial = self.body_inertial(base_link)
         if base_inertial is not None and not floating:
-            base_inertial = _rotated(base_inertial, base_rot)
+            base_inertial = rotated_inertial(base_inertial, base_rot)
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
                     radius=self.base_radius(base_link, floating), inertial=base_inertial)
 
@@ -723,8 +717,8 @@ class _UrdfReader:
             part = self.link_inertial(name)
             if part is None:
                 continue
-            part = _rotated(part, t[:3, :3], t[:3, 3])
-            out = part if out is None else _merge_inertial(out, part)
+            part = rotated_inertial(part, t[:3, :3], t[:3, 3])
+            out = part if out is None else merge_inertial(out, part)
         return out
 
     def check_masses(self, base_link: str, floating: bool) -> None:
@@ -755,8 +749,8 @@ class _UrdfReader:
                 if part is None:
                     continue
                 t = np.eye(4) if c.origin is None else np.asarray(c.origin, dtype=np.float64)
-                part = _rotated(part, t[:3, :3], t[:3, 3])
-                out = part if out is None else _merge_inertial(out, part)
+                part = rotated_inertial(part, t[:3, :3], t[:3, 3])
+                out = part if out is None else merge_inertial(out, part)
             if out is not None:
                 self.notes.append(f"link {name!r}: inertia estimated from its {kind} "
                                   f"primitives at {GEOMETRY_DENSITY:g} kg/m^3 "
@@ -791,7 +785,7 @@ class _UrdfReader:
         t = np.eye(4) if lk.inertial.origin is None else np.asarray(lk.inertial.origin)
         full = np.eye(3) if lk.inertial.inertia is None else np.asarray(lk.inertial.inertia,
                                                                        dtype=np.float64)
-        return _rotated(_inertial_of(float(lk.inertial.mass), (0.0, 0.0, 0.0), full),
+        return rotated_inertial(inertial_of(float(lk.inertial.mass), (0.0, 0.0, 0.0), full),
                         t[:3, :3], t[:3, 3])
 
     def collisions(self, name: str):
@@ -871,7 +865,7 @@ class _UrdfReader:
                 end, last_offset = self.last_link_end(j.child, tip_point)
             length = float(np.linalg.norm(end))
             # Below a micrometre two joints share a point (spherical wrists): length 0.
-            direction = (1.0, 0.0, 0.0) if length < 1e-9 else _unit(end / length)
+            direction = (1.0, 0.0, 0.0) if length < 1e-9 else unit_vector(end / length)
             if length < 1e-9:
                 length = 0.0
             inertial = self.body_inertial(j.child)
@@ -919,7 +913,7 @@ class _UrdfReader:
 
     def read_joint(self, j, ext: dict) -> Joint:
         el = self.joint_el[j.name]
-        axis = (1.0, 0.0, 0.0) if j.axis is None else _unit(j.axis)
+        axis = (1.0, 0.0, 0.0) if j.axis is None else unit_vector(j.axis)
         rng = None
         if j.type == "revolute":
             if j.limit is None:

@@ -26,24 +26,14 @@ import sys
 import time
 from pathlib import Path
 
-#: Quickstart defaults, tuned on this project's shared 2-core CPU machine with 3-minute runs
-#: (test-reacher return of the deterministic policy after 3 min: paper PPO settings with 32
-#: worlds per robot -87; 8 worlds, 4 epochs x 8 minibatches -70; the same with lr 1e-3 -63;
-#: with 16 minibatches -57; 8 epochs -67; "rich" features -84 (same time); random actions
-#: -185, zero torque -106). Learning here is bound by the networks' update cost, so more
-#: gradient steps per sample pay until the epochs eat the time for new samples.
+#: Quickstart defaults (the tuning: docs/experiments.md, "Tuned settings"); PPO's
+#: hyperparameters are ``casnet_warp.config.TUNED_HPARAMS["reacher"]``.
 QUICKSTART_STEPS = 2_000_000
 QUICKSTART_WORLDS = 8
 QUICKSTART_MINUTES = 10.0
 #: Wall time kept for building the envs, the final evaluation, the random baseline and the
 #: report.
 RESERVE_S = 100.0
-#: PPO settings of the quickstart; the paper's others (clip 0.2, gamma 0.99, lambda 0.95,
-#: 300-step rollouts = one episode) unchanged. The paper's "batch size 4" (4 minibatches, 1
-#: epoch, lr 3e-4) needs its 2000 episodes per robot; within minutes 16 minibatches, 4 epochs
-#: and lr 1e-3 learn several times faster.
-QUICKSTART_HPARAMS: dict = {"n_epochs": 4, "n_minibatches": 16, "lr": 1e-3}
-
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -73,7 +63,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def quickstart_config(args: argparse.Namespace):
     """The TrainConfig of the quickstart (CASNET + PPO on the training reachers)."""
-    from casnet_warp.config import TrainConfig
+    from casnet_warp.config import TUNED_HPARAMS, TrainConfig
 
     if args.minutes <= 0:
         raise ValueError(f"--minutes must be > 0, got {args.minutes}")
@@ -89,7 +79,7 @@ def quickstart_config(args: argparse.Namespace):
         device=args.device,
         out=args.out,
         backend=args.backend,
-        hparams=dict(QUICKSTART_HPARAMS),
+        hparams=dict(TUNED_HPARAMS["reacher"]),
         eval_splits=("train", "test", "ood"),
         eval_episodes=args.episodes,
     )

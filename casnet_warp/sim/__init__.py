@@ -1,6 +1,6 @@
 """Batched physics for families of robots, behind one interface (:class:`Simulator`).
 
-Backends (see the Physics section of the design notes):
+Backends (docs/design.md, "Physics"; docs/sim.md for each model):
 
 * ``"warp"``: the project's own Warp kernels, differentiable: fixed-base robots without contact
   (:mod:`casnet_warp.sim.warp_backend`) and floating-base legged robots with smooth ground

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robots.mjcf import quat_mul
+from robots.geometry import quat_mul
 from robots.model import Robot, quat_to_mat
 
 #: MuJoCo's default ``solref`` (time constant, damping ratio) of joint limits and friction loss.

@@ -32,7 +32,7 @@ from casnet_warp.sim.autograd import _check_ctrl_seq, _initial, time_forward_bac
 from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
 from casnet_warp.sim.warp_backend import CHUNKS_PER_THREAD, MIN_WORLDS_PER_THREAD
-from robots.mjcf import quat_mul
+from robots.geometry import quat_mul
 from robots.model import Robot, quat_to_mat
 
 _DEVICE = "cpu"
