@@ -56,6 +56,7 @@ import os
 import random
 import time
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +65,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from casnet_warp import __version__
+from casnet_warp.algos.common import MANIFEST, CheckpointError, Logger, load_checkpoint
 from casnet_warp.config import (
     METHOD_NAMES,
     RUN_EXTRA_KEYS,
@@ -73,6 +76,8 @@ from casnet_warp.config import (
     algorithm_class,
     check_device,
 )
+from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.tasks import make_task
 from casnet_warp.rundir import (
     BASELINE_DIR,
     CHECKPOINT_DIR,
@@ -86,6 +91,10 @@ from casnet_warp.rundir import (
     write_representations,
 )
 from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+from robots import registry
+from robots.dov import distance, dov_vector
+from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES, load_robot
+from robots.model import Robot
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -162,8 +171,6 @@ def make_env(
 ):
     """The family vector env of a run's settings (backend, features, task) over ``robots``
     (names or Robot objects) with ``worlds_per_robot`` worlds each."""
-    from casnet_warp.envs import FamilyVecEnv
-
     return FamilyVecEnv(
         list(robots),
         worlds_per_robot,
@@ -182,8 +189,6 @@ def make_env(
 def _logger(run_dir: Path, formats, resume_step: int | None):
     """The algorithms' Logger: progress.csv with ``time/steps`` and wall time; on resume, the
     rows logged up to the checkpoint are kept and appended to."""
-    from casnet_warp.algos.common import Logger
-
     return Logger(run_dir, formats, resume_step=resume_step)
 
 
@@ -252,8 +257,6 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
     """The trained algorithm of a run (from ``<run>/checkpoint``) on ``device``, for
     ``predict`` (no env) or to continue training on ``env``. Raises CheckpointError (a
     ValueError) with the reason if the checkpoint is missing, corrupted or does not fit."""
-    from casnet_warp.algos.common import MANIFEST, CheckpointError
-
     run = Path(run_dir)
     cfg = load_run_config(run)
     ckpt = run / CHECKPOINT_DIR
@@ -262,7 +265,6 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
             f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
             "reach its first checkpoint"
         )
-    from casnet_warp.algos.common import load_checkpoint
 
     manifest, _ = load_checkpoint(ckpt, parts=())
     _check_config_matches_checkpoint(run, cfg, manifest)
@@ -276,10 +278,6 @@ def _check_config_matches_checkpoint(run: Path, cfg: TrainConfig, manifest: dict
     training robots and worlds, algorithm hyperparameters. An edited (or swapped) config.json
     would otherwise relabel the weights (CASNET shown as "Expert") or change the training
     robots that DOV distances are measured from."""
-    from collections import Counter
-
-    from casnet_warp.algos.common import CheckpointError
-
     problems = []  # (a key the manifest lacks is reported by the loader)
     if "algo" in manifest and manifest["algo"] != cfg.algo:
         problems.append(f"algo: config.json says {cfg.algo!r}, the checkpoint was written by "
@@ -317,9 +315,6 @@ def _json_same(v: Any) -> Any:
 
 
 def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
-    from casnet_warp import __version__
-    from robots import registry
-
     doc = cfg.to_dict()
     doc.update(
         method=cfg.method,
@@ -367,8 +362,6 @@ def train(
         ValueError: the run directory already holds a run and ``resume`` is False.
         CheckpointError: the checkpoint to resume from is corrupted or does not fit.
     """
-    from casnet_warp.algos.common import MANIFEST
-
     cfg = config.resolved()
     algo_cls = algorithm_class(cfg.algo)
     device_kw = _device_kwargs(algo_cls.__init__, cfg.device, algo_cls.__name__)
@@ -383,8 +376,6 @@ def train(
         )
     manifest = None
     if resume and has_ckpt:
-        from casnet_warp.algos.common import load_checkpoint
-
         saved = load_run_config(run_dir)
         diff = _identity_diff(saved, cfg)
         if diff:
@@ -574,8 +565,6 @@ def _dov_group(robot) -> str:
 
 
 def _looks_like_path(item: str) -> bool:
-    from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES
-
     return Path(item).suffix.lower() in MJCF_SUFFIXES + URDF_SUFFIXES or os.sep in item
 
 
@@ -586,10 +575,6 @@ def resolve_robots(
 
     ``robots``: one item or a sequence of items, each a split name, a registered robot name,
     a path to an MJCF/URDF file or a Robot."""
-    from robots import registry
-    from robots.io import load_robot
-    from robots.model import Robot
-
     items = [robots] if isinstance(robots, (str, os.PathLike, Robot)) else list(robots)
     if not items:
         raise ValueError("no robots to evaluate")
@@ -630,7 +615,6 @@ def resolve_robots(
             out.append(_Target(robot, label(robot)))
         else:
             raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
-    from robots.dov import dov_vector
 
     for t in out:
         if t.split != "custom":
@@ -653,8 +637,6 @@ def resolve_robots(
 def _nearest_training(
     robot, train_robots: Sequence, family: str
 ) -> tuple[float | None, str | None]:
-    from robots.dov import distance
-
     best: tuple[float | None, str | None] = (None, None)
     for tr in train_robots:
         if tr.name == robot.name:
@@ -768,8 +750,6 @@ def _results(
     blown: np.ndarray | None = None,
     walk: dict[str, np.ndarray] | None = None,
 ) -> EvalResults:
-    from robots import registry
-
     fam = registry.family(cfg.family)
     train = [fam.get(n) if n in fam else None for n in (cfg.robots or ())]
     train = [r for r in train if r is not None]
@@ -842,8 +822,6 @@ def evaluate(
         if robot.name in names:
             rid = names.index(robot.name)
         else:
-            from robots import registry
-
             fam = registry.family(cfg.family)
             train = [fam.get(n) for n in names if n in fam]
             _, near = _nearest_training(robot, train, cfg.family)
@@ -1000,8 +978,6 @@ def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool 
 def read_eval(run_dir: str | os.PathLike) -> EvalResults:
     """``<run>/eval.json`` back as EvalResults, with labels and DOV groups re-derived from the
     run's config (registered robots of its family; other names are ``"custom"``)."""
-    from robots import registry
-
     run = Path(run_dir)
     cfg = load_run_config(run)
     path = run / EVAL
@@ -1078,8 +1054,6 @@ def reward_upper_bound(config: TrainConfig) -> float | None:
     """The largest episode return the family's reward allows, if it has one: 0 for reachers
     (reward = -distance - control cost <= 0), ``max_steps`` for manipulators (+1 per step at
     most), None for crawlers (unbounded speed reward)."""
-    from casnet_warp.envs.tasks import make_task
-
     if config.family == "reacher":
         return 0.0
     if config.family == "manipulator":
