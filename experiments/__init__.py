@@ -21,7 +21,9 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from experiments.core import Context, fmt_s, run_jobs
+from experiments.core import Context, fmt_s, run_jobs, simulate_schedule
+from experiments.executors import EXECUTORS
+from experiments.report import write_meta
 from experiments.studies import STUDIES, default_out, describe
 
 __all__ = ["run", "STUDIES", "describe", "names", "projected_s"]
@@ -36,8 +38,6 @@ def projected_s(name: str, seeds: Sequence[int] = (1, 2, 3), jobs: int = 2,
     """Projected wall time (s) of a full study from the measured throughput
     (:mod:`experiments.budgets`) and the scheduler, assuming nothing is finished yet (and, for
     new-dof and dov-sweep, no reachers study beside ``out`` to reuse)."""
-    from experiments.core import simulate_schedule
-
     ctx = Context(name=name, out=Path(out) if out is not None else Path("/nonexistent") / name,
                   seeds=tuple(seeds), jobs=jobs, budget_scale=budget_scale)
     return simulate_schedule(STUDIES[name].jobs(ctx), jobs)
@@ -87,8 +87,6 @@ def run(
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     if not (budget_scale > 0):
         raise ValueError(f"budget_scale must be > 0, got {budget_scale}")
-    from experiments.executors import EXECUTORS
-
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
     if address is not None and executor != "ray":
@@ -105,8 +103,6 @@ def run(
     job_list = study.jobs(ctx)
     results = run_jobs(ctx, job_list)
     summary = study.report(ctx, job_list, results)
-    from experiments.report import write_meta
-
     write_meta(ctx, job_list, results, t0, {"summary": summary})
     ctx.log(f"study {name} finished in {fmt_s(time.perf_counter() - t0)}: {ctx.out}/table.md")
     return ctx.out

@@ -27,12 +27,14 @@ import dataclasses
 import platform
 import queue
 import re
+import shlex
 import subprocess
 import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -115,8 +117,6 @@ def fmt_s(s: float) -> str:
 
 def versions() -> dict[str, str]:
     """Versions of the packages the results depend on."""
-    from importlib import metadata
-
     out = {"python": platform.python_version()}
     for pkg in ("casnet-warp", "torch", "warp-lang", "mujoco", "mujoco-warp", "numpy",
                 "pytorch-kinematics", "gymnasium"):
@@ -277,8 +277,6 @@ def simulate_schedule(job_list: Sequence[Job], workers: int) -> float:
 
 def command_line(argv: Sequence[str] | None = None) -> str:
     """The command as typed (``casnet-warp experiment ...``), for meta.json."""
-    import shlex
-
     args = list(sys.argv if argv is None else argv)
     if args and Path(args[0]).name in ("casnet-warp", "cli.py", "__main__.py"):
         args[0] = "casnet-warp"

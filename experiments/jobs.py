@@ -24,6 +24,7 @@ DOF N episodes in all (at least one per robot), the paper's "100 episodes per DO
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -35,7 +36,15 @@ from typing import Any
 
 import numpy as np
 
+from casnet_warp.config import TrainConfig
+from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments.jobfiles import job_path, read_job, write_json
+from experiments.timing import profile_training
+from robots import registry
+from robots.ood import widened
+
+# casnet_warp.api, the algorithms and torch are imported inside the job functions: the study's
+# parent process imports this module (through experiments.executors) and never loads them.
 
 __all__ = ["KINDS", "execute", "job_cpus", "resolve_robot_list", "return_converged"]
 
@@ -46,8 +55,6 @@ NOTE_EVERY_S = 60.0
 
 def resolve_robot_list(items: list) -> list:
     """Names and split names as they are; widened-robot specs as Robot objects."""
-    from robots.ood import widened
-
     out: list = []
     for it in items:
         if isinstance(it, dict) and "widened" in it:
@@ -100,8 +107,6 @@ def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None,
         robots = resolve_robot_list(list(e["robots"]))
         groups: list[tuple[list, int]]
         if e.get("per_dof_episodes"):
-            from robots import registry
-
             def dof(r):
                 return r.dof if not isinstance(r, str) else registry.get(r).dof
 
@@ -133,8 +138,6 @@ def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None,
 
 def _train_eval(job: dict, out: Path, note: Note) -> dict:
     from casnet_warp.api import train
-    from casnet_warp.config import TrainConfig
-
     p = job["params"]
     run_dir = out / "runs" / job["key"]
     cfg = TrainConfig.from_dict({**p["config"], "out": str(run_dir)})
@@ -179,8 +182,6 @@ def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
 def _return_history(run_dir: Path) -> list[tuple[int, float]]:
     """(step, rollout/ep_return_mean) rows of a run's progress.csv (rows without a return
     left out); runs that log no episode return (DDPG+HER) give rollout/success_rate."""
-    import csv
-
     p = run_dir / "progress.csv"
     if not p.is_file():
         return []
@@ -196,7 +197,6 @@ def _return_history(run_dir: Path) -> list[tuple[int, float]]:
 
 def _checkpoint_step(run_dir: Path) -> int | None:
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR
 
     m = run_dir / CHECKPOINT_DIR / MANIFEST
     if not m.is_file():
@@ -209,8 +209,6 @@ def _checkpoint_step(run_dir: Path) -> int | None:
 
 def _progress_elapsed(run_dir: Path) -> float | None:
     """Training wall time summed over sessions (progress.csv's last time/elapsed_s)."""
-    import csv
-
     p = run_dir / "progress.csv"
     if not p.is_file():
         return None
@@ -223,8 +221,6 @@ def _progress_elapsed(run_dir: Path) -> float | None:
 
 
 def _random(job: dict, out: Path, note: Note) -> dict:
-    from casnet_warp.config import TrainConfig
-
     p = job["params"]
     cfg = TrainConfig.from_dict({**p["config"], "out": str(out / "runs" / job["key"])})
     t0 = time.perf_counter()
@@ -263,7 +259,7 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
     import torch
 
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR, Progress, load_algorithm, load_run_config
+    from casnet_warp.api import Progress, load_algorithm, load_run_config
     from casnet_warp.api import make_env as api_make_env
 
     p = job["params"]
@@ -314,8 +310,6 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
 
 
 def _profile(job: dict, out: Path, note: Note) -> dict:
-    from experiments.timing import profile_training
-
     p = job["params"]
     tmp = out / "runs" / job["key"]
     if tmp.exists():

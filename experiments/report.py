@@ -11,6 +11,7 @@ rows (the paper's formula, checked against its printed numbers).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.tables import Stat, cumulative, mean_std
+from experiments.core import command_line, git_commit, versions, write_json
 
 __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "bar_png",
            "write_meta", "ranking", "same_ranking"]
@@ -148,10 +150,6 @@ def bar_png(rows: Sequence[str], methods: Sequence[str],
 def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra: dict) -> Path:
     """meta.json: command, seeds, versions, git commit, wall time per job and of this
     invocation, the history of invocations (so a resumed study shows what each one ran)."""
-    import json
-
-    from experiments.core import command_line, git_commit, versions, write_json
-
     path = ctx.out / "meta.json"
     history = []
     if path.is_file():

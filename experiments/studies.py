@@ -27,9 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.tables import Stat, mean_std
+from analysis.transfer import gap_trend, retraining_loss, sweep_summary
 from casnet_warp.config import TUNED_HPARAMS
+from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
-from experiments.core import Context, Job, fmt_s, read_job
+from experiments.core import Context, Job, command_line, fmt_s, read_job, simulate_schedule
 from experiments.report import (
     bar_png,
     eval_rows,
@@ -38,6 +41,11 @@ from experiments.report import (
     same_ranking,
     write_csv,
 )
+from experiments.timing import PARTS
+from robots import registry
+
+# The checkpoint manifest's name (casnet_warp.algos) and the task defaults (casnet_warp.envs)
+# are imported where used: both load torch, which listing or describing a study does not need.
 
 __all__ = ["STUDIES", "Study"]
 
@@ -112,8 +120,6 @@ class Setup:
 
 
 def setup(family: str, ctx: Context) -> Setup:
-    from robots import registry
-
     full = budgets.SMOKE[family] if ctx.smoke else budgets.BUDGETS[family]
     steps = max(1, int(round(full["steps"] * ctx.budget_scale)))
     names = {s: registry.names(family, s) for s in ("train", "test", "ood")}
@@ -196,7 +202,6 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
 def _has_checkpoint(doc: Mapping) -> bool:
     """Whether a finished job's run directory still holds its final checkpoint."""
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR
 
     run_dir = doc.get("run_dir")
     return bool(run_dir) and (Path(run_dir) / CHECKPOINT_DIR / MANIFEST).is_file()
@@ -236,7 +241,6 @@ def _breakdowns(results: Mapping[str, dict]) -> dict:
 def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
     if not bd:
         return []
-    from experiments.timing import PARTS
 
     lines = ["", "**Where the training time goes** (a few iterations of each method, "
              "`experiments/timing.py`; share of wall time):", "",
@@ -249,8 +253,6 @@ def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
 
 
 def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None) -> list[str]:
-    from experiments.core import command_line
-
     lines = [f"# {title}", "",
              f"Written by `{command_line(ctx.argv or None)}` (seeds "
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
@@ -417,8 +419,6 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
 
 
 def _group_order(family: str, names: list[str]) -> list[str]:
-    from robots import registry
-
     groups = []
     for n in names:
         g = registry.get(n).tags.get("dov_group")
@@ -567,8 +567,6 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
 
 
 def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
-    from analysis.transfer import retraining_loss
-
     su = setup("reacher", ctx)
     rnd = {}
     for ev in results["random"]["evals"].values():
@@ -602,8 +600,6 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     write_csv(ctx.out / "results.csv", rows, cols)
 
     def stat(name: str, col: str):
-        from analysis.tables import mean_std
-
         return mean_std([r[col] for r in rows if r["robot"] == name])
 
     retrain_steps = max(1, int(round(su.steps * RETRAIN_PCT / 100.0)))
@@ -645,7 +641,6 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
            f"| retraining data | {paper.RETRAINING_DATA_PCT} % | {RETRAIN_PCT:g} % | by "
            "construction |", "", "![](new_dof.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
-    from analysis.tables import Stat
 
     st = {"zero-shot": {n: stat(n, "score_before_pct") for n in su.ood},
           "retrained": {n: stat(n, "score_after_pct") for n in su.ood}}
@@ -667,8 +662,6 @@ def _sweep_levels(ctx: Context) -> tuple[tuple[float, ...], int, int]:
 
 
 def _sweep_entries(ctx: Context) -> list[dict]:
-    from robots import registry
-
     levels, n, per_dof = _sweep_levels(ctx)
     # HCP-I cannot act for more actuators than its training robots had (the smoke run trains
     # on 1- and 2-DOF reachers only; the full one on 1-5 DOF, all that widened() draws).
@@ -715,8 +708,6 @@ def _ci(summ: Mapping, method: str, i: int) -> str:
 
 def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
     from analysis.plots import sweep_png
-    from analysis.transfer import sweep_summary
-
     su = setup("reacher", ctx)
     levels, n_robots, per_dof = _sweep_levels(ctx)
     rnd = results["random-sweep"]["evals"]
@@ -776,7 +767,6 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
     better = bool(all(g > 0 for g in gaps))
     # Does the gap grow? Slope of the paired (seed, level, DOF) gap against the widening, with
     # a bootstrap interval (analysis.transfer.gap_trend): "yes" only if the interval is > 0.
-    from analysis.transfer import gap_trend
 
     pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
     trend = None
@@ -836,8 +826,6 @@ def default_out(name: str) -> Path:
 def describe() -> list[tuple[str, str, str]]:
     """(name, what, budget and projected wall time) per study, for ``casnet-warp experiment
     --list`` (projection: seeds 1-3, 2 workers, measured throughput, nothing reused)."""
-    from experiments.core import simulate_schedule
-
     out = []
     for s in STUDIES.values():
         ctx = Context(name=s.name, out=Path("/nonexistent") / s.name, seeds=(1, 2, 3))
