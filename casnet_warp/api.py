@@ -871,6 +871,64 @@ def evaluate(
     return res
 
 
+def _evaluate_baseline(
+    method: str,
+    policy: Callable[[Any, list[tuple[Any, str]], int, int], Callable],
+    config: TrainConfig | str | os.PathLike,
+    robots: str | os.PathLike | Sequence,
+    episodes: int,
+    seed: int,
+    progress_fn: ProgressFn | None,
+) -> EvalResults:
+    """Episodes of a policy without a run: ``policy(env, targets, episodes, seed)`` gives the
+    ``act(obs) -> (B, max_actuators)`` function."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
+    targets = resolve_robots(robots, cfg)
+    with _torch_threads(1):  # evaluation: small batches beside the physics
+        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
+        try:
+            act = policy(env, targets, episodes, seed)
+            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
+                                                             progress_fn)
+        finally:
+            env.close()
+    return _results(method, targets, cfg, episodes, seed, rets, succ, dist, blown, walk)
+
+
+def _random_policy(env, targets, episodes: int, seed: int) -> Callable:
+    lo = env.ctrl_low.numpy()
+    hi = env.ctrl_high.numpy()
+    nu = [int(n) for n in env.nu]
+    # One generator per world, keyed like the env's (seed, robot, replica), so a robot's
+    # random episodes do not depend on which robots share the batch.
+    rngs = [
+        np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+            [int(seed), zlib.crc32(robot.name.encode()), k, RANDOM_POLICY_STREAM])))
+        for robot, _ in targets
+        for k in range(episodes)
+    ]
+
+    def act(obs):
+        a = np.zeros(lo.shape)
+        for w, g in enumerate(rngs):
+            n = nu[w]
+            a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
+        return torch.from_numpy(a).to(torch.float32)
+
+    return act
+
+
+def _zero_policy(env, targets, episodes: int, seed: int) -> Callable:
+    width = env.max_actuators
+
+    def act(obs):
+        return torch.zeros(obs.batch_size, width)
+
+    return act
+
+
 def evaluate_random(
     config: TrainConfig | str | os.PathLike,
     robots: str | os.PathLike | Sequence = ("train", "test"),
@@ -886,38 +944,8 @@ def evaluate_random(
         config: a TrainConfig or a run directory (its family, backend, features, task and
             training robots, for labels and DOV distances).
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
-    targets = resolve_robots(robots, cfg)
-    with _torch_threads(1):  # evaluation: small batches beside the physics
-        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
-        try:
-            lo = env.ctrl_low.numpy()
-            hi = env.ctrl_high.numpy()
-            nu = [int(n) for n in env.nu]
-            # One generator per world, keyed like the env's (seed, robot, replica), so a
-            # robot's random episodes do not depend on which robots share the batch.
-            rngs = [
-                np.random.Generator(np.random.PCG64(np.random.SeedSequence(
-                    [int(seed), zlib.crc32(robot.name.encode()), k, RANDOM_POLICY_STREAM])))
-                for robot, _ in targets
-                for k in range(episodes)
-            ]
-
-            def act(obs):
-                a = np.zeros(lo.shape)
-                for w, g in enumerate(rngs):
-                    n = nu[w]
-                    a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
-                return torch.from_numpy(a).to(torch.float32)
-
-            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
-                                                             progress_fn)
-        finally:
-            env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist, blown,
-                    walk)
+    return _evaluate_baseline("Random", _random_policy, config, robots, episodes, seed,
+                              progress_fn)
 
 
 def evaluate_zero(
@@ -932,24 +960,8 @@ def evaluate_zero(
     ``ctrlrange``), on the same episodes (start states, goals) as :func:`evaluate` with the
     same ``seed``. A crawler earns its survival bonus without moving; an arm stays where it
     starts. Method name ``"Zero action"``. Arguments as :func:`evaluate_random`."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
-    targets = resolve_robots(robots, cfg)
-    with _torch_threads(1):  # evaluation: small batches beside the physics
-        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
-        try:
-            width = env.max_actuators
-
-            def act(obs):
-                return torch.zeros(obs.batch_size, width)
-
-            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
-                                                             progress_fn)
-        finally:
-            env.close()
-    return _results(ZERO_METHOD, targets, cfg, episodes, seed, rets, succ, dist, blown,
-                    walk)
+    return _evaluate_baseline(ZERO_METHOD, _zero_policy, config, robots, episodes, seed,
+                              progress_fn)
 
 
 # ----------------------------------------------------------------------------------------------

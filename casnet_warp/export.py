@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from casnet_warp.config import ALGORITHMS
+from casnet_warp.safeio import atomic_write
 
 __all__ = ["export_onnx", "SIDECAR_FORMAT", "SIDECAR_VERSION", "SQUASH", "sidecar_path"]
 
@@ -325,5 +326,5 @@ def export_onnx(
                           dynamo=False)
     os.replace(tmp, out)
     doc = _sidecar(run, cfg, algo, rob, builder, squash, out.name, names)
-    side.write_text(json.dumps(doc, indent=1) + "\n")
+    atomic_write(side, (json.dumps(doc, indent=1) + "\n").encode(), "ONNX sidecar")
     return out

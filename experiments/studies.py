@@ -469,11 +469,19 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
                            "final_distance", order) for m in methods}
         if not any(s[0] for s in st.values()):
             continue
-        for name in order + ["Cumulative"]:
-            cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
-                     for m in methods]
-            nm = f"**{name}**" if name == "Cumulative" else name
-            out.append(f"| {nm} | {tag} | " + " | ".join(cells) + " |")
+        out += _group_rows(st, order, methods, [tag])
+    return out
+
+
+def _group_rows(st: dict, order: list[str], methods: list[str], labels: list[str]) -> list[str]:
+    """Markdown rows, one per DOV group of ``order`` and a bold cumulative row: ``labels``
+    after the group name, then each method's ``row_stats`` cell (``st[method]``)."""
+    out = []
+    for name in order + ["Cumulative"]:
+        cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
+                 for m in methods]
+        nm = f"**{name}**" if name == "Cumulative" else name
+        out.append(f"| {nm} | " + "".join(f"{x} | " for x in labels) + " | ".join(cells) + " |")
     return out
 
 
@@ -496,11 +504,7 @@ def _walk_md(rows: list[dict], order: list[str]) -> list[str]:
                                "group", value, order) for m in methods}
             if not any(s[0] for s in st.values()):
                 continue
-            for name in order + ["Cumulative"]:
-                cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
-                         for m in methods]
-                nm = f"**{name}**" if name == "Cumulative" else name
-                out.append(f"| {nm} | {tag} | {label} | " + " | ".join(cells) + " |")
+            out += _group_rows(st, order, methods, [tag, label])
     return out
 
 
@@ -832,7 +836,3 @@ def describe() -> list[tuple[str, str, str]]:
         t = simulate_schedule(s.jobs(ctx), 2)
         out.append((s.name, s.summary, f"budget {s.budget}, projected {fmt_s(t)}"))
     return out
-
-
-def summary_line(ctx: Context, wall: float) -> str:
-    return f"{ctx.name}: finished in {fmt_s(wall)}; results in {ctx.out}"

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
-import numpy as np
 import torch
 
 from robots.model import Robot
@@ -472,12 +471,3 @@ class FamilyKinematics:
         m3 = mask[..., None].to(self.dtype)
         link_end = (link_pos + (link_rot @ self.link_end_local[wr][..., None])[..., 0]) * m3
         return FKResult(link_pos, link_rot, link_end, tip_pos, bpos, brot, mask)
-
-
-def random_configuration(
-    robot: Robot, rng: np.random.Generator, unlimited: tuple[float, float] = (-np.pi, np.pi)
-) -> np.ndarray:
-    """Hinge angles (dof,) uniform within each joint's range (``unlimited`` for free joints)."""
-    lo = np.array([lk.joint.range[0] if lk.joint.limited else unlimited[0] for lk in robot.links])
-    hi = np.array([lk.joint.range[1] if lk.joint.limited else unlimited[1] for lk in robot.links])
-    return lo + (hi - lo) * rng.random(robot.dof)
