@@ -24,6 +24,7 @@ from matplotlib.ticker import EngFormatter
 
 from analysis.representations import Embedding
 from analysis.transfer import SweepSummary, TransferAnalysis
+from casnet_warp.rundir import read_progress_csv
 
 __all__ = [
     "embedding_scatter_png",
@@ -214,8 +215,6 @@ def transfer_scatter_png(
 
 def _runs_from(logs) -> dict[str, Mapping[str, np.ndarray]]:
     if isinstance(logs, (str, os.PathLike)):
-        from analysis.rundir import read_progress_csv
-
         return {"": read_progress_csv(logs)}
     if not isinstance(logs, Mapping) or not logs:
         raise ValueError("logs must be a CSV path, a column mapping, or run name -> columns")

@@ -10,7 +10,7 @@ Two layers:
   same content as markdown (figures as files beside it, or captions only).
 - :func:`build_report` computes a report from analysis inputs (per-robot episode results,
   representation matrices, transfer points, training logs, OOD sweeps), all plain numpy and
-  dataclasses. :func:`build_report_from_runs` reads run directories (``analysis.rundir``) and
+  dataclasses. :func:`build_report_from_runs` reads run directories (``casnet_warp.rundir``) and
   calls it.
 
 The page leads with what a reader wants first (title, what was run, the key numbers), then the
@@ -20,7 +20,9 @@ results tables, then figures with captions, then the full configuration folded a
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
+import io
 import json
 import os
 import re
@@ -30,6 +32,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from PIL import Image
 
 from analysis import plots
 from analysis.representations import cluster_quality, embed_pca, embed_tsne
@@ -593,7 +596,7 @@ def build_report(
         representations: embedded with t-SNE/PCA and scored by DOV group.
         transfer: method -> (distances (N,), performance (N,)) for the transfer analysis.
         transfer_label: y-axis label of the transfer scatter.
-        training_logs: run name -> progress columns (``analysis.rundir.read_progress_csv``).
+        training_logs: run name -> progress columns (``casnet_warp.rundir.read_progress_csv``).
         training_columns: which log columns to plot (those absent from every run are skipped).
         sweeps: method -> OOD sweep summary (``analysis.transfer.sweep_summary``).
         seed: seeds t-SNE and every bootstrap.
@@ -911,10 +914,6 @@ ROLLOUT_STEPS = 150
 
 
 def _png(rgb: np.ndarray) -> bytes:
-    import io
-
-    from PIL import Image
-
     buf = io.BytesIO()
     Image.fromarray(rgb).save(buf, format="PNG", optimize=True)
     return buf.getvalue()
@@ -947,7 +946,7 @@ def rollout_section(runs: Sequence[RunData]) -> Section | None:
         robot = _rollout_robot(run)
         if robot is None:
             continue
-        try:
+        try:  # imported here: rendering loads torch and MuJoCo's GL context, may be missing
             from casnet_warp.render import keyframe_strip, rollout_frames
 
             ro = rollout_frames(run.path, robot, steps=ROLLOUT_STEPS, keyframes=ROLLOUT_FRAMES,
@@ -979,7 +978,7 @@ def build_report_from_runs(
     generated: str | None = None,
     rollouts: bool = False,
 ) -> Report:
-    """Report comparing the runs in ``run_dirs`` (see ``analysis.rundir`` for the layout).
+    """Report comparing the runs in ``run_dirs`` (see ``casnet_warp.rundir`` for the layout).
 
     ``rollouts``: add key frames of an episode per family (:func:`rollout_section`; runs the
     policy and renders with MuJoCo, a few seconds).
@@ -1103,7 +1102,5 @@ def build_report_from_runs(
     )
     sec = rollout_section(runs) if rollouts else None
     if sec is not None:
-        from dataclasses import replace
-
-        report = replace(report, sections=report.sections + (sec,))
+        report = dataclasses.replace(report, sections=report.sections + (sec,))
     return report

@@ -3,7 +3,7 @@
     casnet-warp report RUN [--against RUN ...] [-o report.html] [--title T] [--no-baselines]
                        [--no-rollouts]
 
-Reads the run directories (``analysis.rundir``) and writes ``report.html`` (one file: CSS
+Reads the run directories (``casnet_warp.rundir``) and writes ``report.html`` (one file: CSS
 inline, figures embedded, nothing fetched) and ``report.md`` beside it, through
 ``analysis.report``. Baseline runs kept inside RUN (``RUN/baselines/*``, e.g. the quickstart's
 random policy) join the comparison unless ``--no-baselines``. Default output:
@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 from datetime import datetime, timezone
 from pathlib import Path
+
+from casnet_warp.rundir import BASELINE_DIR, CONFIG
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -44,12 +46,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def baseline_runs(run: Path) -> list[Path]:
     """Run directories under ``run/baselines/`` (sorted)."""
-    from casnet_warp.api import BASELINE_DIR
-
     root = run / BASELINE_DIR
     if not root.is_dir():
         return []
-    return sorted(p for p in root.iterdir() if (p / "config.json").is_file())
+    return sorted(p for p in root.iterdir() if (p / CONFIG).is_file())
 
 
 def write(runs: list[Path], output: Path, title: str | None = None, seed: int = 0,
