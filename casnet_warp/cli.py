@@ -1,5 +1,9 @@
 """The ``casnet-warp`` command line. Each subcommand lives in ``casnet_warp/commands/<name>.py``
-and exposes ``add_parser(subparsers)``, which registers its parser with ``func=handler``."""
+and exposes ``add_parser(subparsers)``, which registers its parser with ``func=handler``.
+
+Building the parser imports every command module, so those modules import the library (torch,
+Warp, MuJoCo, the studies, the report) inside their handlers: ``casnet-warp --help`` and a
+mistyped option answer at once."""
 
 from __future__ import annotations
 
@@ -7,6 +11,8 @@ import argparse
 import importlib
 import os
 import sys
+
+from casnet_warp import __version__
 
 # Subcommand modules, in the order `casnet-warp --help` lists them.
 COMMANDS = ["quickstart", "train", "eval", "report", "robots", "identify", "experiment",
@@ -18,8 +24,6 @@ def build_parser() -> argparse.ArgumentParser:
         prog="casnet-warp",
         description="Train one policy for a whole robot family and transfer it zero-shot.",
     )
-    from casnet_warp import __version__
-
     parser.add_argument("--version", action="version", version=f"casnet-warp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
