@@ -108,7 +108,7 @@ class Setup:
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
             "hparams": hp, "checkpoint_every": self.checkpoint_every,
             "log_formats": ["csv"], "eval_splits": [], "save_representations": False,
-            # the pool runs jobs side by side, one core each (experiments.core._worker_init)
+            # the pool runs jobs side by side, one core each (experiments.jobs.worker_init)
             "threads": 1,
             "eval_seed": EVAL_SEED,
         }
