@@ -4,42 +4,7 @@ that imports it from the analysis package."""
 
 from __future__ import annotations
 
-from casnet_warp.rundir import (
-    CONFIG,
-    EVAL,
-    EVAL_FORMAT,
-    EVAL_VERSION,
-    PROGRESS,
-    REPRESENTATIONS,
-    EvalData,
-    RepresentationData,
-    RobotResult,
-    RunData,
-    RunDirError,
-    load_run,
-    read_eval_json,
-    read_progress_csv,
-    read_representations,
-    write_eval_json,
-    write_representations,
-)
+from casnet_warp import rundir as _rundir
+from casnet_warp.rundir import *  # noqa: F403 - the same names, from their one home
 
-__all__ = [
-    "CONFIG",
-    "EVAL",
-    "EVAL_FORMAT",
-    "EVAL_VERSION",
-    "PROGRESS",
-    "REPRESENTATIONS",
-    "EvalData",
-    "RepresentationData",
-    "RobotResult",
-    "RunData",
-    "RunDirError",
-    "load_run",
-    "read_eval_json",
-    "read_progress_csv",
-    "read_representations",
-    "write_eval_json",
-    "write_representations",
-]
+__all__ = list(_rundir.__all__)
