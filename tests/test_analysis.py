@@ -368,6 +368,25 @@ def test_eval_json_round_trip(tmp_path) -> None:
         write_eval_json(tmp_path / "e2.json", res, dov_distance={"nope": 1.0})
 
 
+def test_eval_json_keeps_every_field_and_merges(tmp_path) -> None:
+    p = tmp_path / "eval.json"
+    first = [RobotResult("a", [1.0, 2.0], [1, 0], "test", "g", final_distances=[0.1, 0.2],
+                         sim_errors=1),
+             RobotResult("b", [3.0], forward_distances=[1.5], mean_speeds=[0.25])]
+    write_eval_json(p, first, method="M", dov_distance={"a": 0.5})
+    write_eval_json(p, [RobotResult("b", [4.0]), RobotResult("c", [0.0])], method="M",
+                    merge=True)
+    ev = read_eval_json(p)
+    a, b, c = ev.results
+    assert [a.robot, b.robot, c.robot] == ["a", "b", "c"] and ev.dov_distance == {"a": 0.5}
+    np.testing.assert_array_equal(a.final_distances, [0.1, 0.2])
+    assert a.sim_errors == 1 and a.group == "g" and a.split == "test"
+    np.testing.assert_array_equal(b.returns, [4.0])  # replaced, not appended
+    assert b.forward_distances is None and b.mean_speeds is None
+    with pytest.raises(ValueError, match="1 final_distances for 2 returns"):
+        RobotResult("x", [1.0, 2.0], final_distances=[0.1])
+
+
 @pytest.mark.parametrize(
     ("robots", "match"),
     [
@@ -378,6 +397,8 @@ def test_eval_json_round_trip(tmp_path) -> None:
         ([{"robot": "a", "returns": [1]}, {"robot": "a", "returns": [1]}], "appears twice"),
         ([{"robot": "a", "returns": [1], "split": "val"}], "split must be"),
         ([{"robot": "a", "returns": [1], "dov_distance": -1}], ">= 0"),
+        ([{"robot": "a", "returns": [1, 2], "mean_speeds": [1]}], "1 mean_speeds for 2 returns"),
+        ([{"robot": "a", "returns": [1], "sim_errors": -1}], "sim_errors must be"),
     ],
 )
 def test_eval_json_errors_name_the_problem(tmp_path, robots, match: str) -> None:
