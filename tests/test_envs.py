@@ -406,3 +406,21 @@ def test_sb3_her_smoke_on_the_goal_dict():
     )
     model.learn(total_timesteps=120)
     assert model.replay_buffer.size() >= 100
+
+
+def test_backend_when_none_is_named_follows_contact():
+    import dataclasses
+
+    from casnet_warp.sim import default_backend
+
+    reacher, crawler = registry.get("Reacher-v21"), registry.get("Quadruped-v10")
+    grounded = dataclasses.replace(
+        reacher, name="grounded", options=dataclasses.replace(reacher.options, ground=True))
+    assert default_backend([reacher]) == "warp"
+    assert default_backend([crawler]) == "mujoco"
+    assert default_backend([grounded]) == "mujoco"  # a fixed base on a ground plane: contact
+    env = FamilyVecEnv([crawler], 1)
+    try:
+        assert env.backend == "mujoco"
+    finally:
+        env.close()
