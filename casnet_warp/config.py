@@ -39,6 +39,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from robots import registry
+
+# torch, the tasks (casnet_warp.envs) and the feature sets (kinematics) are imported where a
+# config is resolved: reading and validating a config, as the CLI does first, needs none of them.
+
 __all__ = [
     "ALGORITHMS",
     "ALGOS",
@@ -386,8 +391,6 @@ class TrainConfig:
         return self
 
     def _problems(self) -> list[str]:
-        from robots import registry
-
         errors: list[str] = []
         for name in dataclasses.fields(self):
             err = _type_error(name.name, getattr(self, name.name))
@@ -492,8 +495,6 @@ class TrainConfig:
         config, paper values where not overridden), name (the run directory's)."""
         self.validate()
         from casnet_warp.envs.tasks import make_task
-        from robots import registry
-
         robots = tuple(self.robots) if self.robots else tuple(registry.names(self.family, "train"))
         algo = self.algo or default_algo(self.family)
         # model-based runs differentiate through the simulator: warp for every family

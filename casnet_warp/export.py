@@ -44,8 +44,17 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from casnet_warp.algos.common import CascadeNormalizer, IdentityNormalizer
+from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
 from casnet_warp.config import ALGORITHMS
 from casnet_warp.safeio import atomic_write
+from kinematics.features import EXTERNAL_FEATURES, LIMB_FEATURES, LINK_FEATURES, ObsBuilder
+from robots import registry
+from robots.model import Robot
+
+# onnx is optional (the onnx extra): imported where an export starts, to fail with the hint.
 
 __all__ = ["export_onnx", "SIDECAR_FORMAT", "SIDECAR_VERSION", "SQUASH", "sidecar_path"]
 
@@ -66,10 +75,6 @@ def sidecar_path(onnx_path: str | os.PathLike) -> Path:
 def _resolve_robot(item: Any, cfg) -> Any:
     """The Robot of ``item`` (a registered name, an MJCF/URDF path or a Robot), checked to belong
     to the run's family (a user's file without family metadata is ``"custom"`` and allowed)."""
-    from casnet_warp.api import resolve_robots
-    from robots import registry
-    from robots.model import Robot
-
     if isinstance(item, str) and item in registry.SPLITS:
         raise ValueError(f"give one robot to export, not the split {item!r}")
     (robot, _), = resolve_robots([item], cfg)
@@ -84,10 +89,8 @@ def _resolve_robot(item: Any, cfg) -> Any:
 def _static_policy(algo, robot, builder):
     """A torch module computing ``algo``'s deterministic action for ``robot`` without packed
     sequences (module docstring); returns (module, example inputs, input names)."""
-    import torch
     import torch.nn as nn
 
-    from casnet_warp.algos.common import CascadeNormalizer, IdentityNormalizer
 
     actor = copy.deepcopy(getattr(algo, algo.actor_name)).float().eval()
     if getattr(actor, "arch", None) != "casnet":
@@ -197,8 +200,6 @@ def _feature_columns(names, widths: dict, goal_dim: int) -> list[dict]:
 
 def _sidecar(run: Path, cfg, algo, robot, builder, squash: str, onnx_name: str,
              inputs: list[str]) -> dict:
-    from kinematics.features import EXTERNAL_FEATURES, LIMB_FEATURES, LINK_FEATURES
-
     fs = builder.features
     L, K = builder.max_limbs, builder.max_links
     shapes = {"link": ["N", L, K, builder.link_dim], "limb": ["N", L, builder.limb_dim],
@@ -208,7 +209,6 @@ def _sidecar(run: Path, cfg, algo, robot, builder, squash: str, onnx_name: str,
              "external": _feature_columns(fs.external, EXTERNAL_FEATURES, builder.goal_dim)}
     norm: dict[str, Any] = {"applied_in_graph": True,
                             "formula": "clip((x - mean) / sqrt(var + eps), -clip, clip)"}
-    from casnet_warp.algos.common import CascadeNormalizer
 
     if isinstance(algo.normalizer, CascadeNormalizer):
         norm.update(clip=float(algo.normalizer.clip), eps=float(algo.normalizer.eps))
@@ -279,11 +279,6 @@ def export_onnx(
         FileNotFoundError: no such run or robot file.
         ImportError: ``onnx`` is not installed (``pip install -e ".[onnx]"``).
     """
-    import torch
-
-    from casnet_warp.api import load_algorithm, load_run_config
-    from kinematics.features import ObsBuilder
-
     out = Path(path)
     if out.suffix.lower() != ".onnx":
         raise ValueError(f"the output file must end in .onnx, got {out}")

@@ -72,8 +72,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save as safetensors_bytes
 
-from robots.model import Robot
+from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.safeio import atomic_write
+from casnet_warp.sim.base import SimulationError
+from kinematics.features import ObsBuilder
+from robots.model import Robot, capsule_inertial
+
+# The simulators are imported where a rollout is built: importing one compiles or loads its
+# Warp kernels, and reading a trajectory file needs none.
 
 __all__ = [
     "IDENTIFIABLE",
@@ -291,10 +300,6 @@ class Trajectory:
 def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
     """Write ``traj`` as one safetensors file (arrays float64, JSON description in the
     header metadata), atomically."""
-    from safetensors.torch import save
-
-    from casnet_warp.safeio import atomic_write
-
     tensors = {
         "qpos": traj.qpos.detach().to(torch.float64).contiguous(),
         "qvel": traj.qvel.detach().to(torch.float64).contiguous(),
@@ -302,15 +307,13 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
     }
     if traj.site_xpos is not None:
         tensors["site_xpos"] = traj.site_xpos.detach().to(torch.float64).contiguous()
-    data = save(tensors, metadata={_META_KEY: json.dumps(traj.description())})
+    data = safetensors_bytes(tensors, metadata={_META_KEY: json.dumps(traj.description())})
     return atomic_write(path, data, "trajectory")
 
 
 def load_trajectory(path: str | os.PathLike) -> Trajectory:
     """Read a trajectory file written by :func:`save_trajectory` (or by any tool writing the
     same layout). Raises FileNotFoundError / ValueError naming what is wrong."""
-    from safetensors import SafetensorError, safe_open
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"trajectory file not found: {path}")
@@ -548,8 +551,6 @@ def capsule_links(robot: Robot, rtol: float = 1e-6) -> tuple[Robot, int]:
     link's mass fixed while identification changes its length; the project's writers emit the
     capsule's own values, which this recognises. Returns the robot and how many links changed.
     """
-    from robots.model import capsule_inertial
-
     n = 0
     limbs = []
     for limb in robot.limbs:
@@ -743,8 +744,6 @@ def _free_run_rmse(robot: Robot, traj: Trajectory, values: dict[str, np.ndarray]
 
 def _lm(prob: _Problem, steps: int, tol: float, history: list[float]):
     """Levenberg-Marquardt on theta (log-ratios)."""
-    from casnet_warp.sim.base import SimulationError
-
     theta = torch.zeros(prob.P, dtype=torch.float64)
     r, J = prob.jacobian(theta)
     R = r.numel()
@@ -1024,9 +1023,6 @@ def evaluate_with_morphology(
         label -> {"return": mean episode return, "return_std": its standard deviation,
         "success": mean final success (goal tasks only)}.
     """
-    from casnet_warp.envs import FamilyVecEnv
-    from kinematics.features import ObsBuilder
-
     out = {}
     for label, rob in morphologies.items():
         if rob.dof != true_robot.dof or len(rob.limbs) != len(true_robot.limbs):

@@ -27,6 +27,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from lxml import etree
+
+from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
+from casnet_warp.envs import FamilyVecEnv
+from robots import registry
+from robots.mjcf import to_mjcf
+
+# MuJoCo's GL context is picked at run time (EGL, OSMesa or GLFW, whichever loads), and
+# imageio-ffmpeg is optional: both are imported where a frame is drawn or a video written.
 
 __all__ = ["render_rollout", "rollout_frames", "Rollout", "render_states", "keyframe_strip",
            "encode_gif", "GL_BACKENDS"]
@@ -101,10 +111,6 @@ def _gl_context(width: int, height: int):
 def _scene_xml(robot) -> str:
     """The robot's MJCF with what a viewer needs: a light, a checker floor (visual only for
     fixed-base arms; the crawler's own floor gets the material), colours, offscreen size."""
-    from lxml import etree
-
-    from robots.mjcf import to_mjcf
-
     parser = etree.XMLParser(resolve_entities=False, no_network=True)
     root = etree.fromstring(to_mjcf(robot).encode(), parser)
     asset = root.find("asset")
@@ -242,12 +248,6 @@ def rollout_frames(
         keyframes: render only this many states, evenly spread from the first to the last
             (a key-frame strip; ``every`` is then ignored and ``dt`` is the mean spacing).
     """
-    import torch
-
-    from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
-    from casnet_warp.envs import FamilyVecEnv
-    from robots import registry
-
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
     if width < 16 or height < 16:

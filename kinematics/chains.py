@@ -27,7 +27,11 @@ from typing import Any
 
 import torch
 
+from robots.io import load_robot
 from robots.model import Robot
+
+# pytorch_kinematics (it pulls in matplotlib, ~1 s) and the URDF writer (yourdfpy, trimesh)
+# are imported where a chain is first built.
 
 __all__ = [
     "urdf_text",
@@ -55,7 +59,6 @@ def urdf_text(robot: Robot) -> str:
 
 @cache
 def _chain(robot: Robot, dtype: torch.dtype, device: str):
-    # Imported here: pytorch_kinematics pulls in matplotlib (~1 s) at import.
     import pytorch_kinematics as pk
 
     chain = pk.build_chain_from_urdf(urdf_text(robot))
@@ -86,8 +89,6 @@ def chain_from_file(path) -> tuple[Robot, Any]:
     """A user's robot file (MJCF ``.xml``/``.mjcf`` or ``.urdf``) -> (Robot, chain): the file
     is read into the model by :func:`robots.io.load_robot`, and the chain built from the URDF
     the model writes (never from pytorch-kinematics' MJCF loader)."""
-    from robots.io import load_robot
-
     robot = load_robot(path)
     return robot, robot_chain(robot)
 

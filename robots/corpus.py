@@ -15,8 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from lxml import etree
 
+from robots.io import format_of, load_robot
+from robots.mjcf import compiled_text
 from robots.model import Robot, forward_kinematics
+from robots.xmlsafe import read_xml
+
+# mujoco is imported where a file is compiled as the reference.
 
 
 @dataclass
@@ -63,14 +69,7 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     (for files whose tensors MuJoCo refuses even balanced: kinematics do not use them). MJCF:
     the file as :func:`robots.mjcf.from_mjcf` compiles it."""
     import mujoco
-    from lxml import etree
-
-    from robots.io import format_of
-    from robots.xmlsafe import read_xml
-
     if format_of(path) == "mjcf":
-        from robots.mjcf import compiled_text
-
         return mujoco.MjModel.from_xml_string(compiled_text(path))
     root = read_xml(path)
     for el in list(root.iter("visual")) + list(root.iter("gazebo")) + list(
@@ -161,8 +160,6 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
            configurations: int = 5) -> list[SurveyEntry]:
     """Load every robot file under ``paths`` (see :func:`robot_files`); see the module
     docstring. ``floating`` / ``inertia_from_geometry`` are passed to the URDF reader."""
-    from robots.io import format_of, load_robot
-
     out = []
     for f in robot_files(paths):
         kw = {}

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from robots.model import Robot, ValidationError
+from robots.model import Robot, ValidationError, quat_to_mat
 
 __all__ = [
     "Interval",
@@ -288,8 +288,6 @@ def _slots(n_links: int, family: str) -> list[int]:
 
 
 def _heading(limb) -> tuple[float, float]:
-    from robots.model import quat_to_mat
-
     x = quat_to_mat(limb.base_quat)[:, 0]
     n = math.hypot(x[0], x[1])
     return (0.0, 0.0) if n < 1e-12 else (x[0] / n, x[1] / n)

@@ -37,6 +37,9 @@ from robots.geometry import quat_mul
 from robots.model import Inertial, Robot, quat_to_mat
 from robots.xmlwrite import tags_json
 
+# The MJCF and URDF modules are imported by format, where a file is read or written: URDF
+# loads yourdfpy and trimesh, which an MJCF user never needs.
+
 MJCF_SUFFIXES = (".xml", ".mjcf")
 URDF_SUFFIXES = (".urdf",)
 FORMATS = ("mjcf", "urdf")

@@ -66,12 +66,16 @@ from robots.model import (
     Link,
     Robot,
     SimOptions,
+    ValidationError,
     quat_to_mat,
 )
+from robots.xmlsafe import RobotFileError, describe, read_xml, resolve_inside
 from robots.xmlwrite import format_number as _f
 from robots.xmlwrite import format_vector as _v
 from robots.xmlwrite import sub_element as _sub
 from robots.xmlwrite import tags_json
+
+# mujoco is imported where a file is compiled (reading, custom fields): writing MJCF needs it not.
 
 #: ``<flag>`` names of ``<option>`` that :func:`to_mjcf` may disable (MuJoCo's names).
 DISABLE_FLAGS = (
@@ -332,8 +336,6 @@ class _Source:
     """The parsed document after <include> expansion, with each element's file for messages."""
 
     def __init__(self, path: Path):
-        from robots.xmlsafe import read_xml
-
         self.path = path
         self.folder = path.resolve().parent
         self.root = read_xml(path)
@@ -343,16 +345,12 @@ class _Source:
         self._expand(self.root, path, 0, (path.resolve(),))
 
     def error(self, el: etree._Element | None, message: str):
-        from robots.xmlsafe import RobotFileError, describe
-
         if el is None:
             raise RobotFileError(self.path, message)
         where = self.file_of.get(el, self.path)
         raise RobotFileError(where, f"{describe(el)}: {message}", line=el.sourceline)
 
     def _expand(self, root: etree._Element, path: Path, depth: int, chain: tuple) -> None:
-        from robots.xmlsafe import read_xml, resolve_inside
-
         for inc in [e for e in _elements(root) if _tag(e) == "include"]:
             ref = inc.get("file")
             if not ref:
@@ -374,8 +372,6 @@ class _Source:
                 parent.insert(idx + k, child)
 
     def check_supported(self) -> None:
-        from robots.xmlsafe import resolve_inside
-
         compiler_dirs = {}
         for el in _elements(self.root):
             tag = _tag(el)
@@ -665,8 +661,6 @@ class _MjcfReader:
         return robot
 
     def read(self, path: Path) -> Robot:
-        from robots.model import ValidationError
-
         m, mj = self.m, self.mj
         self.notes: list[str] = []
         self.check_model()
@@ -1227,7 +1221,6 @@ def from_mjcf(path: str | Path) -> Robot:
     """
     import mujoco
 
-    from robots.xmlsafe import RobotFileError
 
     path = Path(path)
     src = _Source(path)

@@ -26,9 +26,9 @@ import math
 import numpy as np
 
 from robots.crawler import Mod, make_crawler
-from robots.dov import DOVLimits, Interval, paper_limits
+from robots.dov import DOVLimits, Interval, check_dov_limits, paper_limits
 from robots.manipulator import make_manipulator
-from robots.model import Robot
+from robots.model import Robot, ValidationError
 from robots.reacher import make_reacher
 
 __all__ = ["ood_reachers", "widened", "outside_limits"]
@@ -82,9 +82,6 @@ def ood_reachers(n: int, seed: int = 0, dof: int = 6, percent: float = 0.0) -> l
 def outside_limits(robot: Robot, limits: DOVLimits | None = None) -> bool:
     """Whether any continuous DOV of ``robot`` lies outside ``limits`` (default: the paper's
     limits of its family)."""
-    from robots.dov import check_dov_limits
-    from robots.model import ValidationError
-
     lim = limits or paper_limits(robot.family)
     try:
         check_dov_limits(robot, lim)

@@ -23,8 +23,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 
+from robots.crawler import paper_crawlers
 from robots.dov import DOVLimits, distance, dov_family, paper_limits
+from robots.manipulator import paper_manipulators
 from robots.model import Robot
+from robots.reacher import paper_reachers
 
 __all__ = ["Family", "get", "names", "family", "families", "all_robots",
            "nearest_train_distance", "SPLITS"]
@@ -103,20 +106,14 @@ def _unknown(name: str, known: list[str], where: str) -> str:
 
 
 def _build_reachers() -> list[Robot]:
-    from robots.reacher import paper_reachers
-
     return paper_reachers()
 
 
 def _build_crawlers() -> list[Robot]:
-    from robots.crawler import paper_crawlers
-
     return paper_crawlers()
 
 
 def _build_manipulators() -> list[Robot]:
-    from robots.manipulator import paper_manipulators
-
     return paper_manipulators()
 
 
