@@ -87,24 +87,22 @@ def median_rate(fn, count: float, repeats: int) -> float:
 
 def settings(family: str, which: str, quick: bool) -> dict:
     """{"hparams", "worlds", "backend"} of a family's training runs at ``which`` settings."""
+    from casnet_warp.config import TUNED_HPARAMS
     from experiments import budgets
-    from experiments.studies import MANIPULATOR_HPARAMS
 
     worlds = budgets.BUDGETS[family]["worlds"]
     hp: dict = {}
     backend = None
     if family == "reacher":
         if which == "study":
-            from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
-
-            hp = dict(QUICKSTART_HPARAMS)
+            hp = dict(TUNED_HPARAMS["reacher"])
         else:
             worlds = 64  # the paper gives no world count; a full rollout of 300 steps each
     elif family == "crawler":
         backend = "mujoco"  # what the crawler study uses
     else:
         if which == "study":
-            hp = dict(MANIPULATOR_HPARAMS)
+            hp = dict(TUNED_HPARAMS["manipulator"])
     if quick:
         worlds = min(worlds, 4)
         if family == "reacher":
@@ -126,8 +124,7 @@ def training_robots(family: str, quick: bool) -> list[str]:
 
 
 def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
-    from casnet_warp.api import _algo_class
-    from casnet_warp.config import TrainConfig
+    from casnet_warp.config import TrainConfig, algorithm_class
     from casnet_warp.envs import FamilyVecEnv
 
     st = settings(family, which, quick)
@@ -137,7 +134,7 @@ def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
                       backend=st["backend"], seed=seed).resolved()
     env = FamilyVecEnv(list(cfg.robots), cfg.worlds_per_robot, backend=cfg.backend,
                        features=cfg.features, task=dict(cfg.task) or None, family=cfg.family)
-    algo = _algo_class(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed)
+    algo = algorithm_class(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed)
     return cfg, env, algo
 
 
@@ -329,9 +326,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     repeats = 2 if args.quick else args.repeats
 
-    import warp as wp
 
-    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no module-load lines
+    from casnet_warp.sim import quiet_warp
+
+    quiet_warp()  # no module-load lines
     # as casnet_warp.api.train does: rollouts on one torch thread (the physics takes the other
     # core), updates on ``update_threads``
     torch.set_num_threads(1)

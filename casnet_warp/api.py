@@ -7,8 +7,8 @@
     >>> res = casnet_warp.evaluate(run, "test", episodes=10)   # the 10 test reachers
     >>> res["Reacher-v21"].mean, res["Reacher-v21"].dov_distance
 
-A run directory (``TrainConfig.out``) follows the run-directory contract the analysis layer reads
-(``analysis/rundir.py``)::
+A run directory (``TrainConfig.out``) follows the run-directory contract of
+:mod:`casnet_warp.rundir`, which writes and reads every file of it::
 
     <run>/config.json                  resolved TrainConfig + method, train_robots, test_robots
     <run>/progress.csv                 training log, SB3-style "<group>/<key>" columns,
@@ -37,7 +37,7 @@ episodes. Labels: ``"train"`` (a robot the run trained on), ``"test"`` (another 
 family's paper table: zero-shot), ``"ood"`` (registered robots outside the paper's DOV limits:
 the 6-DOF reachers), ``"custom"`` (read from a file). ``dov_distance`` is the DOV distance to the
 nearest training robot (``robots.dov.distance``; for the default training split this is
-``robots.dov.nearest_train_distance``), 0 for training robots.
+``robots.registry.nearest_train_distance``), 0 for training robots.
 
 Baselines without a learned robot representation act on test robots as follows: Expert uses
 the expert of the nearest training robot in DOV space, HCP-I the learned embedding of that
@@ -54,9 +54,9 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,14 +65,36 @@ from typing import Any
 import numpy as np
 import torch
 
+from casnet_warp import __version__
+from casnet_warp.algos.common import MANIFEST, CheckpointError, Logger, load_checkpoint
 from casnet_warp.config import (
     METHOD_NAMES,
     RUN_EXTRA_KEYS,
     SPLITS,
     ConfigError,
     TrainConfig,
+    algorithm_class,
     check_device,
 )
+from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.tasks import make_task
+from casnet_warp.rundir import (
+    BASELINE_DIR,
+    CHECKPOINT_DIR,
+    CONFIG,
+    EVAL,
+    REPRESENTATIONS,
+    RobotResult,
+    read_eval_json,
+    write_config,
+    write_eval_json,
+    write_representations,
+)
+from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
+from robots import registry
+from robots.dov import distance, dov_vector
+from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES, load_robot
+from robots.model import Robot
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -97,11 +119,6 @@ __all__ = [
     "reward_upper_bound",
 ]
 
-CHECKPOINT_DIR = "checkpoint"
-#: Where the quickstart puts its random-policy baseline run inside a run directory.
-BASELINE_DIR = "baselines"
-EVAL_FORMAT = "casnet-warp-eval"
-EVAL_VERSION = 1
 #: Steps between representation samples of one evaluation episode (a 300-step reacher
 #: episode gives 6 states per episode).
 REPRESENTATION_EVERY = 50
@@ -154,8 +171,6 @@ def make_env(
 ):
     """The family vector env of a run's settings (backend, features, task) over ``robots``
     (names or Robot objects) with ``worlds_per_robot`` worlds each."""
-    from casnet_warp.envs import FamilyVecEnv
-
     return FamilyVecEnv(
         list(robots),
         worlds_per_robot,
@@ -174,47 +189,11 @@ def make_env(
 def _logger(run_dir: Path, formats, resume_step: int | None):
     """The algorithms' Logger: progress.csv with ``time/steps`` and wall time; on resume, the
     rows logged up to the checkpoint are kept and appended to."""
-    from casnet_warp.algos.common import Logger
-
     return Logger(run_dir, formats, resume_step=resume_step)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ----------------------------------------------------------------------------------------------
 # Algorithms and checkpoints
-
-
-def _algo_class(algo: str) -> type:
-    if algo == "ppo":
-        from casnet_warp.algos.ppo import PPO
-
-        return PPO
-    if algo == "sac":
-        from casnet_warp.algos.sac import SAC
-
-        return SAC
-    if algo == "ddpg_her":
-        from casnet_warp.algos.ddpg_her import DDPGHER
-
-        return DDPGHER
-    if algo in ("shac", "apg"):
-        from casnet_warp.algos.shac import APG, SHAC
-
-        return SHAC if algo == "shac" else APG
-    raise ConfigError(f"algo: unknown algorithm {algo!r}")
 
 
 def _device_kwargs(fn: Callable, device: str, what: str) -> dict:
@@ -257,12 +236,10 @@ def _global_rng_preserved() -> Iterator[None]:
 
 def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The resolved TrainConfig saved in ``<run>/config.json``."""
-    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
-
     run = Path(run_dir)
     if not run.is_dir():
         raise FileNotFoundError(f"run directory {run} does not exist")
-    path = run / "config.json"
+    path = run / CONFIG
     if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} is not a run directory: config.json is missing")
     raw = read_regular(path, "run config", error=ConfigError, max_bytes=MAX_JSON_BYTES)
@@ -280,8 +257,6 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
     """The trained algorithm of a run (from ``<run>/checkpoint``) on ``device``, for
     ``predict`` (no env) or to continue training on ``env``. Raises CheckpointError (a
     ValueError) with the reason if the checkpoint is missing, corrupted or does not fit."""
-    from casnet_warp.algos.common import MANIFEST, CheckpointError
-
     run = Path(run_dir)
     cfg = load_run_config(run)
     ckpt = run / CHECKPOINT_DIR
@@ -290,12 +265,11 @@ def load_algorithm(run_dir: str | os.PathLike, env=None, device: str = "cpu"):
             f"{run} has no checkpoint ({CHECKPOINT_DIR}/{MANIFEST} is missing): the run did not "
             "reach its first checkpoint"
         )
-    from casnet_warp.algos.common import load_checkpoint
 
     manifest, _ = load_checkpoint(ckpt, parts=())
     _check_config_matches_checkpoint(run, cfg, manifest)
     with _global_rng_preserved():
-        cls = _algo_class(cfg.algo)
+        cls = algorithm_class(cfg.algo)
         return cls.load(ckpt, env=env, **_device_kwargs(cls.load, device, f"{cls.__name__}.load"))
 
 
@@ -304,10 +278,6 @@ def _check_config_matches_checkpoint(run: Path, cfg: TrainConfig, manifest: dict
     training robots and worlds, algorithm hyperparameters. An edited (or swapped) config.json
     would otherwise relabel the weights (CASNET shown as "Expert") or change the training
     robots that DOV distances are measured from."""
-    from collections import Counter
-
-    from casnet_warp.algos.common import CheckpointError
-
     problems = []  # (a key the manifest lacks is reported by the loader)
     if "algo" in manifest and manifest["algo"] != cfg.algo:
         problems.append(f"algo: config.json says {cfg.algo!r}, the checkpoint was written by "
@@ -345,9 +315,6 @@ def _json_same(v: Any) -> Any:
 
 
 def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
-    from casnet_warp import __version__
-    from robots import registry
-
     doc = cfg.to_dict()
     doc.update(
         method=cfg.method,
@@ -356,7 +323,7 @@ def _write_run_config(run_dir: Path, cfg: TrainConfig) -> None:
         casnet_warp_version=__version__,
     )
     assert set(doc) - set(cfg.to_dict()) <= set(RUN_EXTRA_KEYS)
-    _atomic_write(run_dir / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_config(run_dir, doc)
 
 
 def _identity_diff(saved: TrainConfig, new: TrainConfig) -> list[str]:
@@ -395,24 +362,20 @@ def train(
         ValueError: the run directory already holds a run and ``resume`` is False.
         CheckpointError: the checkpoint to resume from is corrupted or does not fit.
     """
-    from casnet_warp.algos.common import MANIFEST
-
     cfg = config.resolved()
-    algo_cls = _algo_class(cfg.algo)
+    algo_cls = algorithm_class(cfg.algo)
     device_kw = _device_kwargs(algo_cls.__init__, cfg.device, algo_cls.__name__)
     load_kw = _device_kwargs(algo_cls.load, cfg.device, f"{algo_cls.__name__}.load")
     run_dir = Path(cfg.out)
     ckpt = run_dir / CHECKPOINT_DIR
     has_ckpt = os.path.lexists(ckpt / MANIFEST)
-    if not resume and (has_ckpt or os.path.lexists(run_dir / "eval.json")):
+    if not resume and (has_ckpt or os.path.lexists(run_dir / EVAL)):
         raise ValueError(
             f"{run_dir} already holds a run; resume it (resume=True, --resume) or choose "
             "another output directory"
         )
     manifest = None
     if resume and has_ckpt:
-        from casnet_warp.algos.common import load_checkpoint
-
         saved = load_run_config(run_dir)
         diff = _identity_diff(saved, cfg)
         if diff:
@@ -428,7 +391,7 @@ def train(
                 f"{cfg.total_steps} would end before where it is; give more than {done} to "
                 f"train on (or {done} to only finish it)"
             )
-    elif not resume and os.path.lexists(run_dir / "config.json"):
+    elif not resume and os.path.lexists(run_dir / CONFIG):
         # A run that stopped before its first checkpoint (a crash, a bad hyperparameter):
         # nothing to keep, so it starts over instead of blocking the rerun.
         for stale in ("progress.csv",):
@@ -602,8 +565,6 @@ def _dov_group(robot) -> str:
 
 
 def _looks_like_path(item: str) -> bool:
-    from robots.io import MJCF_SUFFIXES, URDF_SUFFIXES
-
     return Path(item).suffix.lower() in MJCF_SUFFIXES + URDF_SUFFIXES or os.sep in item
 
 
@@ -614,10 +575,6 @@ def resolve_robots(
 
     ``robots``: one item or a sequence of items, each a split name, a registered robot name,
     a path to an MJCF/URDF file or a Robot."""
-    from robots import registry
-    from robots.io import load_robot
-    from robots.model import Robot
-
     items = [robots] if isinstance(robots, (str, os.PathLike, Robot)) else list(robots)
     if not items:
         raise ValueError("no robots to evaluate")
@@ -658,7 +615,6 @@ def resolve_robots(
             out.append(_Target(robot, label(robot)))
         else:
             raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
-    from robots.dov import dov_vector
 
     for t in out:
         if t.split != "custom":
@@ -681,8 +637,6 @@ def resolve_robots(
 def _nearest_training(
     robot, train_robots: Sequence, family: str
 ) -> tuple[float | None, str | None]:
-    from robots.dov import distance
-
     best: tuple[float | None, str | None] = (None, None)
     for tr in train_robots:
         if tr.name == robot.name:
@@ -796,8 +750,6 @@ def _results(
     blown: np.ndarray | None = None,
     walk: dict[str, np.ndarray] | None = None,
 ) -> EvalResults:
-    from robots import registry
-
     fam = registry.family(cfg.family)
     train = [fam.get(n) if n in fam else None for n in (cfg.robots or ())]
     train = [r for r in train if r is not None]
@@ -870,8 +822,6 @@ def evaluate(
         if robot.name in names:
             rid = names.index(robot.name)
         else:
-            from robots import registry
-
             fam = registry.family(cfg.family)
             train = [fam.get(n) for n in names if n in fam]
             _, near = _nearest_training(robot, train, cfg.family)
@@ -921,6 +871,64 @@ def evaluate(
     return res
 
 
+def _evaluate_baseline(
+    method: str,
+    policy: Callable[[Any, list[tuple[Any, str]], int, int], Callable],
+    config: TrainConfig | str | os.PathLike,
+    robots: str | os.PathLike | Sequence,
+    episodes: int,
+    seed: int,
+    progress_fn: ProgressFn | None,
+) -> EvalResults:
+    """Episodes of a policy without a run: ``policy(env, targets, episodes, seed)`` gives the
+    ``act(obs) -> (B, max_actuators)`` function."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
+    targets = resolve_robots(robots, cfg)
+    with _torch_threads(1):  # evaluation: small batches beside the physics
+        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
+        try:
+            act = policy(env, targets, episodes, seed)
+            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
+                                                             progress_fn)
+        finally:
+            env.close()
+    return _results(method, targets, cfg, episodes, seed, rets, succ, dist, blown, walk)
+
+
+def _random_policy(env, targets, episodes: int, seed: int) -> Callable:
+    lo = env.ctrl_low.numpy()
+    hi = env.ctrl_high.numpy()
+    nu = [int(n) for n in env.nu]
+    # One generator per world, keyed like the env's (seed, robot, replica), so a robot's
+    # random episodes do not depend on which robots share the batch.
+    rngs = [
+        np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+            [int(seed), zlib.crc32(robot.name.encode()), k, RANDOM_POLICY_STREAM])))
+        for robot, _ in targets
+        for k in range(episodes)
+    ]
+
+    def act(obs):
+        a = np.zeros(lo.shape)
+        for w, g in enumerate(rngs):
+            n = nu[w]
+            a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
+        return torch.from_numpy(a).to(torch.float32)
+
+    return act
+
+
+def _zero_policy(env, targets, episodes: int, seed: int) -> Callable:
+    width = env.max_actuators
+
+    def act(obs):
+        return torch.zeros(obs.batch_size, width)
+
+    return act
+
+
 def evaluate_random(
     config: TrainConfig | str | os.PathLike,
     robots: str | os.PathLike | Sequence = ("train", "test"),
@@ -936,38 +944,8 @@ def evaluate_random(
         config: a TrainConfig or a run directory (its family, backend, features, task and
             training robots, for labels and DOV distances).
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
-    targets = resolve_robots(robots, cfg)
-    with _torch_threads(1):  # evaluation: small batches beside the physics
-        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
-        try:
-            lo = env.ctrl_low.numpy()
-            hi = env.ctrl_high.numpy()
-            nu = [int(n) for n in env.nu]
-            # One generator per world, keyed like the env's (seed, robot, replica), so a
-            # robot's random episodes do not depend on which robots share the batch.
-            rngs = [
-                np.random.Generator(np.random.PCG64(np.random.SeedSequence(
-                    [int(seed), zlib.crc32(robot.name.encode()), k, RANDOM_POLICY_STREAM])))
-                for robot, _ in targets
-                for k in range(episodes)
-            ]
-
-            def act(obs):
-                a = np.zeros(lo.shape)
-                for w, g in enumerate(rngs):
-                    n = nu[w]
-                    a[w, :n] = lo[w, :n] + (hi[w, :n] - lo[w, :n]) * g.random(n)
-                return torch.from_numpy(a).to(torch.float32)
-
-            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
-                                                             progress_fn)
-        finally:
-            env.close()
-    return _results("Random", targets, cfg, episodes, seed, rets, succ, dist, blown,
-                    walk)
+    return _evaluate_baseline("Random", _random_policy, config, robots, episodes, seed,
+                              progress_fn)
 
 
 def evaluate_zero(
@@ -982,70 +960,31 @@ def evaluate_zero(
     ``ctrlrange``), on the same episodes (start states, goals) as :func:`evaluate` with the
     same ``seed``. A crawler earns its survival bonus without moving; an arm stays where it
     starts. Method name ``"Zero action"``. Arguments as :func:`evaluate_random`."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
-    targets = resolve_robots(robots, cfg)
-    with _torch_threads(1):  # evaluation: small batches beside the physics
-        env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
-        try:
-            width = env.max_actuators
-
-            def act(obs):
-                return torch.zeros(obs.batch_size, width)
-
-            rets, succ, _, dist, blown, walk = _run_episodes(env, act, seed, "baseline",
-                                                             progress_fn)
-        finally:
-            env.close()
-    return _results(ZERO_METHOD, targets, cfg, episodes, seed, rets, succ, dist, blown,
-                    walk)
+    return _evaluate_baseline(ZERO_METHOD, _zero_policy, config, robots, episodes, seed,
+                              progress_fn)
 
 
 # ----------------------------------------------------------------------------------------------
-# Writing results (the run-directory contract of analysis/rundir.py)
+# Writing results (the run-directory contract of casnet_warp.rundir)
 
 
-def _eval_entry(r: RobotEval) -> dict:
-    e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
-    if r.successes is not None:
-        e["successes"] = [float(x) for x in r.successes]
-    for k in ("final_distances", "forward_distances", "mean_speeds"):
-        v = getattr(r, k)
-        if v is not None:
-            e[k] = [float(x) for x in v]
-    if r.split in ("train", "test"):
-        e["split"] = r.split
-    if r.group is not None:
-        e["group"] = r.group
-    if r.dov_distance is not None:
-        e["dov_distance"] = float(r.dov_distance)
-    e["sim_errors"] = int(r.sim_errors)
-    return e
+def _as_result(r: RobotEval) -> RobotResult:
+    """The eval.json entry of ``r``: its ``split`` is ``"train"`` or ``"test"`` (zero-shot
+    within the paper's table); ``"ood"`` and ``"custom"`` robots carry none (the contract
+    knows only those two)."""
+    return RobotResult(
+        r.robot, r.returns, r.successes, r.split if r.split in ("train", "test") else None,
+        r.group, final_distances=r.final_distances, forward_distances=r.forward_distances,
+        mean_speeds=r.mean_speeds, sim_errors=r.sim_errors,
+    )
 
 
 def write_eval(run_dir: str | os.PathLike, results: EvalResults, *, merge: bool = True) -> Path:
     """Write ``<run>/eval.json`` (atomically). With ``merge``, entries already there for other
-    robots are kept and those for the same robots replaced.
-
-    The file's ``split`` is ``"train"`` or ``"test"`` (zero-shot within the paper's table);
-    ``"ood"`` and ``"custom"`` robots carry no split (the contract knows only those two)."""
-    path = Path(run_dir) / "eval.json"
-    entries: list[dict] = []
-    if merge and os.path.lexists(path):
-        try:
-            old = _read_json(path, "evaluation results")
-            entries = [e for e in old.get("robots", []) if isinstance(e, dict)]
-        except (json.JSONDecodeError, AttributeError, TypeError, UnicodeDecodeError,
-                RecursionError):
-            entries = []
-    new = {r.robot: _eval_entry(r) for r in results.robots}
-    merged = [new.pop(e.get("robot")) if e.get("robot") in new else e for e in entries]
-    merged += list(new.values())
-    doc = {"format": EVAL_FORMAT, "version": EVAL_VERSION, "method": results.method,
-           "robots": merged}
-    _atomic_write(path, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode())
-    return path
+    robots are kept and those for the same robots replaced."""
+    dist = {r.robot: r.dov_distance for r in results.robots if r.dov_distance is not None}
+    return write_eval_json(Path(run_dir) / EVAL, [_as_result(r) for r in results.robots],
+                           method=results.method, dov_distance=dist, merge=merge)
 
 
 def read_eval(run_dir: str | os.PathLike) -> EvalResults:
@@ -1053,89 +992,43 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
     run's config (registered robots of its family; other names are ``"custom"``)."""
     run = Path(run_dir)
     cfg = load_run_config(run)
-    path = run / "eval.json"
+    path = run / EVAL
     if not os.path.lexists(path):
         raise FileNotFoundError(f"{run} has no eval.json: evaluate the run first")
-    try:
-        doc = _read_json(path, "evaluation results")
-        entries = doc["robots"]
-        if not isinstance(entries, list):
-            raise TypeError("'robots' is not a list")
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError,
-            RecursionError) as exc:
-        raise ValueError(f"{path} is not a valid eval.json: {exc}") from None
-    try:
-        return _eval_results(doc, entries, cfg)
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ValueError(f"{path} is not a valid eval.json: {exc!r}") from None
-
-
-def _read_json(path: Path, what: str) -> Any:
-    from casnet_warp.safeio import MAX_JSON_BYTES, read_regular
-
-    return json.loads(read_regular(path, what, max_bytes=MAX_JSON_BYTES).decode("utf-8"))
-
-
-def _count(v: Any) -> int:
-    if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-        raise ValueError(f"sim_errors must be a non-negative integer, got {v!r}")
-    return v
-
-
-def _eval_results(doc: dict, entries: list, cfg: TrainConfig) -> EvalResults:
-    from robots import registry
-
+    doc = read_eval_json(path)
     fam = registry.family(cfg.family)
     train = set(cfg.robots or ())
     out, episodes = [], 0
-    for e in entries:
-        name = e["robot"]
+    for e in doc.results:
+        name = e.robot
         if name in train:
             split = "train"
         elif name in fam:
             split = "ood" if fam.get(name).tags.get("ood") else "test"
         else:
             split = "custom"
-        returns = np.asarray(e["returns"], dtype=np.float64)
-        episodes = max(episodes, len(returns))
-        succ = e.get("successes")
-        dist = e.get("final_distances")
-        walk = {k: np.asarray(e[k], dtype=np.float64) for k in ("forward_distances",
-                                                                 "mean_speeds") if e.get(k)}
+        episodes = max(episodes, len(e.returns))
         out.append(
             RobotEval(
                 robot=name,
                 split=split,
-                group=e.get("group"),
-                returns=returns,
-                successes=None if succ is None else np.asarray(succ, dtype=np.float64),
-                dov_distance=e.get("dov_distance"),
+                group=e.group,
+                returns=e.returns,
+                successes=e.successes,
+                dov_distance=doc.dov_distance.get(name),
                 dof=int(fam.get(name).dof) if name in fam else 0,
-                final_distances=None if dist is None else np.asarray(dist, dtype=np.float64),
-                sim_errors=_count(e.get("sim_errors", 0)),
-                **walk,
+                final_distances=e.final_distances,
+                sim_errors=e.sim_errors,
+                forward_distances=e.forward_distances,
+                mean_speeds=e.mean_speeds,
             )
         )
-    return EvalResults(doc.get("method") or cfg.method, out, episodes, cfg.eval_seed)
+    return EvalResults(doc.method or cfg.method, out, episodes, cfg.eval_seed)
 
 
 def _write_representations(run_dir: str | os.PathLike, results: EvalResults) -> Path:
-    from safetensors.numpy import save_file
-
-    path = Path(run_dir) / "representations.safetensors"
-    x = np.ascontiguousarray(results.representations, dtype=np.float32)
-    meta = {"labels": json.dumps(list(results.rep_labels)),
-            "robots": json.dumps(list(results.rep_robots))}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file({"representations": x}, tmp, metadata=meta)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_representations(Path(run_dir) / REPRESENTATIONS, results.representations,
+                                 results.rep_labels, results.rep_robots)
 
 
 def write_baseline_run(
@@ -1159,7 +1052,7 @@ def write_baseline_run(
         "eval_episodes": results.episodes,
         "eval_seed": results.seed,
     }
-    _atomic_write(out / "config.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_config(out, doc)
     plain = [dataclasses.replace(r, dov_distance=None) for r in results.robots]
     write_eval(out, dataclasses.replace(results, robots=plain), merge=False)
     return out
@@ -1173,8 +1066,6 @@ def reward_upper_bound(config: TrainConfig) -> float | None:
     """The largest episode return the family's reward allows, if it has one: 0 for reachers
     (reward = -distance - control cost <= 0), ``max_steps`` for manipulators (+1 per step at
     most), None for crawlers (unbounded speed reward)."""
-    from casnet_warp.envs.tasks import make_task
-
     if config.family == "reacher":
         return 0.0
     if config.family == "manipulator":

@@ -24,14 +24,29 @@ DOF N episodes in all (at least one per robot), the paper's "100 episodes per DO
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+import os
 import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-__all__ = ["KINDS", "resolve_robot_list"]
+import numpy as np
+
+from casnet_warp.config import TrainConfig
+from casnet_warp.rundir import CHECKPOINT_DIR
+from experiments.jobfiles import job_path, read_job, write_json
+from experiments.timing import profile_training
+from robots import registry
+from robots.ood import widened
+
+# casnet_warp.api, the algorithms and torch are imported inside the job functions: the study's
+# parent process imports this module (through experiments.executors) and never loads them.
+
+__all__ = ["KINDS", "execute", "job_cpus", "resolve_robot_list", "return_converged"]
 
 Note = Callable[[str], None]
 #: Seconds between progress lines of a training job.
@@ -40,8 +55,6 @@ NOTE_EVERY_S = 60.0
 
 def resolve_robot_list(items: list) -> list:
     """Names and split names as they are; widened-robot specs as Robot objects."""
-    from robots.ood import widened
-
     out: list = []
     for it in items:
         if isinstance(it, dict) and "widened" in it:
@@ -94,8 +107,6 @@ def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None,
         robots = resolve_robot_list(list(e["robots"]))
         groups: list[tuple[list, int]]
         if e.get("per_dof_episodes"):
-            from robots import registry
-
             def dof(r):
                 return r.dof if not isinstance(r, str) else registry.get(r).dof
 
@@ -127,8 +138,6 @@ def _evaluate(run_dir: Path, entries: list[dict], note: Note, random_cfg=None,
 
 def _train_eval(job: dict, out: Path, note: Note) -> dict:
     from casnet_warp.api import train
-    from casnet_warp.config import TrainConfig
-
     p = job["params"]
     run_dir = out / "runs" / job["key"]
     cfg = TrainConfig.from_dict({**p["config"], "out": str(run_dir)})
@@ -153,11 +162,9 @@ def _train_eval(job: dict, out: Path, note: Note) -> dict:
 
 def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
     """Train in rounds (``min_steps`` per robot, then x ``growth``, each resumed from the
-    checkpoint) until :func:`experiments.studies.return_converged` holds on the run's
+    checkpoint) until :func:`return_converged` holds on the run's
     progress.csv or ``max_steps`` (per robot) is reached. Returns whether it converged."""
     from casnet_warp.api import train
-    from experiments.studies import return_converged
-
     n = len(cfg.robots or ()) or 1
     run_dir = Path(cfg.out)
     steps = int(conv["min_steps"])
@@ -175,8 +182,6 @@ def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
 def _return_history(run_dir: Path) -> list[tuple[int, float]]:
     """(step, rollout/ep_return_mean) rows of a run's progress.csv (rows without a return
     left out); runs that log no episode return (DDPG+HER) give rollout/success_rate."""
-    import csv
-
     p = run_dir / "progress.csv"
     if not p.is_file():
         return []
@@ -192,7 +197,6 @@ def _return_history(run_dir: Path) -> list[tuple[int, float]]:
 
 def _checkpoint_step(run_dir: Path) -> int | None:
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR
 
     m = run_dir / CHECKPOINT_DIR / MANIFEST
     if not m.is_file():
@@ -205,8 +209,6 @@ def _checkpoint_step(run_dir: Path) -> int | None:
 
 def _progress_elapsed(run_dir: Path) -> float | None:
     """Training wall time summed over sessions (progress.csv's last time/elapsed_s)."""
-    import csv
-
     p = run_dir / "progress.csv"
     if not p.is_file():
         return None
@@ -219,8 +221,6 @@ def _progress_elapsed(run_dir: Path) -> float | None:
 
 
 def _random(job: dict, out: Path, note: Note) -> dict:
-    from casnet_warp.config import TrainConfig
-
     p = job["params"]
     cfg = TrainConfig.from_dict({**p["config"], "out": str(out / "runs" / job["key"])})
     t0 = time.perf_counter()
@@ -230,8 +230,6 @@ def _random(job: dict, out: Path, note: Note) -> dict:
 
 
 def _dep_run_dir(out: Path, key: str) -> Path:
-    from experiments.core import read_job
-
     doc = read_job(out, key)
     if doc is None or not doc.get("run_dir"):
         raise RuntimeError(f"job {key} has not finished (no run directory to use)")
@@ -261,7 +259,7 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
     import torch
 
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR, Progress, load_algorithm, load_run_config
+    from casnet_warp.api import Progress, load_algorithm, load_run_config
     from casnet_warp.api import make_env as api_make_env
 
     p = job["params"]
@@ -312,8 +310,6 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
 
 
 def _profile(job: dict, out: Path, note: Note) -> dict:
-    from experiments.timing import profile_training
-
     p = job["params"]
     tmp = out / "runs" / job["key"]
     if tmp.exists():
@@ -332,3 +328,76 @@ KINDS: dict[str, Callable[[dict, Path, Note], dict]] = {
     "link": _link,
     "profile": _profile,
 }
+
+
+def job_cpus(job: dict) -> int:
+    """CPUs a job needs: its training config's torch ``threads`` (1 unless the study sets
+    more), the same number :func:`execute` gives torch."""
+    cfg = job.get("params", {}).get("config") or {}
+    threads = cfg.get("threads")  # None: the learner's default, one thread
+    try:
+        return max(1, int(threads)) if threads is not None else 1
+    except (TypeError, ValueError):
+        return 1
+
+
+def return_converged(history: list[tuple[int, float]], window: float = 0.1,
+                     tol: float = 0.01) -> bool:
+    """The convergence rule of the Experts' budgets: with S the last step of ``history``
+    (step, mean training return) rows, the mean return over the last ``window`` x S steps
+    improved on the mean over the ``window`` x S steps before it by less than ``tol`` of the
+    latter's magnitude (a drop counts as converged). False while either window is empty."""
+    if not history:
+        return False
+    S = max(s for s, _ in history)
+    w = window * S
+    last = [r for s, r in history if s > S - w]
+    prev = [r for s, r in history if S - 2 * w < s <= S - w]
+    if not last or not prev:
+        return False
+    a, b = float(np.mean(last)), float(np.mean(prev))
+    return (a - b) < tol * max(abs(b), 1e-9)
+
+
+# ----------------------------------------------------------------------------------------------
+# Running a job in a worker process
+
+
+def worker_init(threads: int = 1) -> None:
+    # One core per job unless its config asks for more threads (job_cpus,
+    # also the CPUs a Ray task reserves): the networks are small and the simulators
+    # single-threaded, so two jobs fill the two cores; more threads per job only contend
+    # (casnet_warp.config, threads).
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    # torch and Warp load here, in the worker, not when a study's parent imports this module
+    import torch
+
+    from casnet_warp.sim import quiet_warp
+
+    torch.set_num_threads(threads)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # already set in this process
+        pass
+    quiet_warp()
+
+
+def execute(job: dict, out: str, q: Any) -> dict:
+    """Run one job in a worker process; returns its result document (also written to disk)."""
+    worker_init(job_cpus(job))
+    outp = Path(out)
+    t0 = time.perf_counter()
+
+    def note(msg: str) -> None:
+        if q is not None:
+            try:
+                q.put_nowait(f"  {job['key']}: {msg}")
+            except Exception:  # noqa: BLE001 - a full or closed queue must not stop training
+                pass
+
+    result = KINDS[job["kind"]](job, outp, note)
+    doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
+           "wall_s": time.perf_counter() - t0, **result}
+    write_json(job_path(outp, job["key"]), doc)
+    return doc

@@ -27,8 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.tables import Stat, mean_std
+from analysis.transfer import gap_trend, retraining_loss, sweep_summary
+from casnet_warp.config import TUNED_HPARAMS
+from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
-from experiments.core import Context, Job, fmt_s, read_job
+from experiments.core import Context, Job, command_line, fmt_s, read_job, simulate_schedule
 from experiments.report import (
     bar_png,
     eval_rows,
@@ -37,6 +41,11 @@ from experiments.report import (
     same_ranking,
     write_csv,
 )
+from experiments.timing import PARTS
+from robots import registry
+
+# The checkpoint manifest's name (casnet_warp.algos) and the task defaults (casnet_warp.envs)
+# are imported where used: both load torch, which listing or describing a study does not need.
 
 __all__ = ["STUDIES", "Study"]
 
@@ -83,8 +92,8 @@ class Setup:
     #: share): ``{"max_factor": F, "window": 0.1, "tol": 0.01, "growth": 1.5}``: start at the
     #: shared policy's per-robot share, then keep training (x ``growth`` each round, resumed
     #: from the checkpoint) until the training return improved by less than ``tol`` (relative)
-    #: over the last ``window`` of training (:func:`return_converged`), at most ``max_factor``
-    #: times the share. None: the share, fixed.
+    #: over the last ``window`` of training (:func:`experiments.jobs.return_converged`), at
+    #: most ``max_factor`` times the share. None: the share, fixed.
     expert_convergence: dict | None = None
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
@@ -99,7 +108,7 @@ class Setup:
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
             "hparams": hp, "checkpoint_every": self.checkpoint_every,
             "log_formats": ["csv"], "eval_splits": [], "save_representations": False,
-            # the pool runs jobs side by side, one core each (experiments.core._worker_init)
+            # the pool runs jobs side by side, one core each (experiments.jobs.worker_init)
             "threads": 1,
             "eval_seed": EVAL_SEED,
         }
@@ -110,35 +119,21 @@ class Setup:
         return cfg
 
 
-#: The manipulator study's DDPG+HER settings (a documented deviation; see ``setup``): 2.5
-#: gradient steps per episode collected (a 240-arm vector episode: 600 steps), the target
-#: networks soft-updated every 40 steps (the paper's cycle), learning rates 1e-3, a weaker
-#: action penalty and batch 128.
-MANIPULATOR_HPARAMS: dict = {
-    "lr_actor": 1e-3, "lr_critic": 1e-3, "action_l2": 0.05, "batch_size": 128,
-    "updates_per_world_episode": 2.5, "target_update_every": 40,
-}
-
-
 def setup(family: str, ctx: Context) -> Setup:
-    from casnet_warp.commands.quickstart import QUICKSTART_HPARAMS
-    from robots import registry
-
     full = budgets.SMOKE[family] if ctx.smoke else budgets.BUDGETS[family]
     steps = max(1, int(round(full["steps"] * ctx.budget_scale)))
     names = {s: registry.names(family, s) for s in ("train", "test", "ood")}
     task: dict = {}
     hp: dict = {}
     if family == "reacher":
-        hp = dict(QUICKSTART_HPARAMS)
+        hp = dict(TUNED_HPARAMS["reacher"])
         ckpt = 20
     elif family == "crawler":
         ckpt = 50
     else:
-        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): with lr 1e-4,
-        # action_l2 1 and 40 updates per vector episode no method learned (docs/experiments.md,
-        # "Manipulators: what we changed and why").
-        hp = dict(MANIPULATOR_HPARAMS)
+        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): see
+        # TUNED_HPARAMS and docs/experiments.md, "Manipulators: what we changed and why".
+        hp = dict(TUNED_HPARAMS["manipulator"])
         ckpt = 10
     if ctx.smoke:
         ckpt = 1
@@ -161,24 +156,6 @@ def setup(family: str, ctx: Context) -> Setup:
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
                  bool(full.get("expert_same_updates")), full.get("expert_convergence"))
-
-
-def return_converged(history: list[tuple[int, float]], window: float = 0.1,
-                     tol: float = 0.01) -> bool:
-    """The convergence rule of the Experts' budgets: with S the last step of ``history``
-    (step, mean training return) rows, the mean return over the last ``window`` x S steps
-    improved on the mean over the ``window`` x S steps before it by less than ``tol`` of the
-    latter's magnitude (a drop counts as converged). False while either window is empty."""
-    if not history:
-        return False
-    S = max(s for s, _ in history)
-    w = window * S
-    last = [r for s, r in history if s > S - w]
-    prev = [r for s, r in history if S - 2 * w < s <= S - w]
-    if not last or not prev:
-        return False
-    a, b = float(np.mean(last)), float(np.mean(prev))
-    return (a - b) < tol * max(abs(b), 1e-9)
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:
@@ -225,7 +202,6 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
 def _has_checkpoint(doc: Mapping) -> bool:
     """Whether a finished job's run directory still holds its final checkpoint."""
     from casnet_warp.algos.common import MANIFEST
-    from casnet_warp.api import CHECKPOINT_DIR
 
     run_dir = doc.get("run_dir")
     return bool(run_dir) and (Path(run_dir) / CHECKPOINT_DIR / MANIFEST).is_file()
@@ -265,7 +241,6 @@ def _breakdowns(results: Mapping[str, dict]) -> dict:
 def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
     if not bd:
         return []
-    from experiments.timing import PARTS
 
     lines = ["", "**Where the training time goes** (a few iterations of each method, "
              "`experiments/timing.py`; share of wall time):", "",
@@ -278,8 +253,6 @@ def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
 
 
 def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None) -> list[str]:
-    from experiments.core import command_line
-
     lines = [f"# {title}", "",
              f"Written by `{command_line(ctx.argv or None)}` (seeds "
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
@@ -446,8 +419,6 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
 
 
 def _group_order(family: str, names: list[str]) -> list[str]:
-    from robots import registry
-
     groups = []
     for n in names:
         g = registry.get(n).tags.get("dov_group")
@@ -498,11 +469,19 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
                            "final_distance", order) for m in methods}
         if not any(s[0] for s in st.values()):
             continue
-        for name in order + ["Cumulative"]:
-            cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
-                     for m in methods]
-            nm = f"**{name}**" if name == "Cumulative" else name
-            out.append(f"| {nm} | {tag} | " + " | ".join(cells) + " |")
+        out += _group_rows(st, order, methods, [tag])
+    return out
+
+
+def _group_rows(st: dict, order: list[str], methods: list[str], labels: list[str]) -> list[str]:
+    """Markdown rows, one per DOV group of ``order`` and a bold cumulative row: ``labels``
+    after the group name, then each method's ``row_stats`` cell (``st[method]``)."""
+    out = []
+    for name in order + ["Cumulative"]:
+        cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
+                 for m in methods]
+        nm = f"**{name}**" if name == "Cumulative" else name
+        out.append(f"| {nm} | " + "".join(f"{x} | " for x in labels) + " | ".join(cells) + " |")
     return out
 
 
@@ -525,11 +504,7 @@ def _walk_md(rows: list[dict], order: list[str]) -> list[str]:
                                "group", value, order) for m in methods}
             if not any(s[0] for s in st.values()):
                 continue
-            for name in order + ["Cumulative"]:
-                cells = [fmt_stat(st[m][1] if name == "Cumulative" else st[m][0].get(name), 3)
-                         for m in methods]
-                nm = f"**{name}**" if name == "Cumulative" else name
-                out.append(f"| {nm} | {tag} | {label} | " + " | ".join(cells) + " |")
+            out += _group_rows(st, order, methods, [tag, label])
     return out
 
 
@@ -596,8 +571,6 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
 
 
 def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
-    from analysis.transfer import retraining_loss
-
     su = setup("reacher", ctx)
     rnd = {}
     for ev in results["random"]["evals"].values():
@@ -631,8 +604,6 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     write_csv(ctx.out / "results.csv", rows, cols)
 
     def stat(name: str, col: str):
-        from analysis.tables import mean_std
-
         return mean_std([r[col] for r in rows if r["robot"] == name])
 
     retrain_steps = max(1, int(round(su.steps * RETRAIN_PCT / 100.0)))
@@ -674,7 +645,6 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
            f"| retraining data | {paper.RETRAINING_DATA_PCT} % | {RETRAIN_PCT:g} % | by "
            "construction |", "", "![](new_dof.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
-    from analysis.tables import Stat
 
     st = {"zero-shot": {n: stat(n, "score_before_pct") for n in su.ood},
           "retrained": {n: stat(n, "score_after_pct") for n in su.ood}}
@@ -696,8 +666,6 @@ def _sweep_levels(ctx: Context) -> tuple[tuple[float, ...], int, int]:
 
 
 def _sweep_entries(ctx: Context) -> list[dict]:
-    from robots import registry
-
     levels, n, per_dof = _sweep_levels(ctx)
     # HCP-I cannot act for more actuators than its training robots had (the smoke run trains
     # on 1- and 2-DOF reachers only; the full one on 1-5 DOF, all that widened() draws).
@@ -744,8 +712,6 @@ def _ci(summ: Mapping, method: str, i: int) -> str:
 
 def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
     from analysis.plots import sweep_png
-    from analysis.transfer import sweep_summary
-
     su = setup("reacher", ctx)
     levels, n_robots, per_dof = _sweep_levels(ctx)
     rnd = results["random-sweep"]["evals"]
@@ -805,7 +771,6 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
     better = bool(all(g > 0 for g in gaps))
     # Does the gap grow? Slope of the paired (seed, level, DOF) gap against the widening, with
     # a bootstrap interval (analysis.transfer.gap_trend): "yes" only if the interval is > 0.
-    from analysis.transfer import gap_trend
 
     pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
     trend = None
@@ -865,15 +830,9 @@ def default_out(name: str) -> Path:
 def describe() -> list[tuple[str, str, str]]:
     """(name, what, budget and projected wall time) per study, for ``casnet-warp experiment
     --list`` (projection: seeds 1-3, 2 workers, measured throughput, nothing reused)."""
-    from experiments.core import simulate_schedule
-
     out = []
     for s in STUDIES.values():
         ctx = Context(name=s.name, out=Path("/nonexistent") / s.name, seeds=(1, 2, 3))
         t = simulate_schedule(s.jobs(ctx), 2)
         out.append((s.name, s.summary, f"budget {s.budget}, projected {fmt_s(t)}"))
     return out
-
-
-def summary_line(ctx: Context, wall: float) -> str:
-    return f"{ctx.name}: finished in {fmt_s(wall)}; results in {ctx.out}"

@@ -25,10 +25,13 @@ from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
-import numpy as np
 import torch
 
+from robots.io import load_robot
 from robots.model import Robot
+
+# pytorch_kinematics (it pulls in matplotlib, ~1 s) and the URDF writer (yourdfpy, trimesh)
+# are imported where a chain is first built.
 
 __all__ = [
     "urdf_text",
@@ -56,7 +59,6 @@ def urdf_text(robot: Robot) -> str:
 
 @cache
 def _chain(robot: Robot, dtype: torch.dtype, device: str):
-    # Imported here: pytorch_kinematics pulls in matplotlib (~1 s) at import.
     import pytorch_kinematics as pk
 
     chain = pk.build_chain_from_urdf(urdf_text(robot))
@@ -87,8 +89,6 @@ def chain_from_file(path) -> tuple[Robot, Any]:
     """A user's robot file (MJCF ``.xml``/``.mjcf`` or ``.urdf``) -> (Robot, chain): the file
     is read into the model by :func:`robots.io.load_robot`, and the chain built from the URDF
     the model writes (never from pytorch-kinematics' MJCF loader)."""
-    from robots.io import load_robot
-
     robot = load_robot(path)
     return robot, robot_chain(robot)
 
@@ -472,12 +472,3 @@ class FamilyKinematics:
         m3 = mask[..., None].to(self.dtype)
         link_end = (link_pos + (link_rot @ self.link_end_local[wr][..., None])[..., 0]) * m3
         return FKResult(link_pos, link_rot, link_end, tip_pos, bpos, brot, mask)
-
-
-def random_configuration(
-    robot: Robot, rng: np.random.Generator, unlimited: tuple[float, float] = (-np.pi, np.pi)
-) -> np.ndarray:
-    """Hinge angles (dof,) uniform within each joint's range (``unlimited`` for free joints)."""
-    lo = np.array([lk.joint.range[0] if lk.joint.limited else unlimited[0] for lk in robot.links])
-    hi = np.array([lk.joint.range[1] if lk.joint.limited else unlimited[1] for lk in robot.links])
-    return lo + (hi - lo) * rng.random(robot.dof)

@@ -33,7 +33,12 @@ from typing import Any
 
 import numpy as np
 
+from robots.geometry import quat_mul
 from robots.model import Inertial, Robot, quat_to_mat
+from robots.xmlwrite import tags_json
+
+# The MJCF and URDF modules are imported by format, where a file is read or written: URDF
+# loads yourdfpy and trimesh, which an MJCF user never needs.
 
 MJCF_SUFFIXES = (".xml", ".mjcf")
 URDF_SUFFIXES = (".urdf",)
@@ -180,9 +185,7 @@ class _Diff:
 
 
 def _json_norm(tags: dict[str, Any]) -> Any:
-    from robots.mjcf import _tags_json
-
-    return json.loads(_tags_json(tags))
+    return json.loads(tags_json(tags))
 
 
 def robot_differences(
@@ -200,8 +203,6 @@ def robot_differences(
         One line per differing field (``"limbs[0].links[1].length: 0.1 != 0.2"``); empty when
         the robots are the same.
     """
-    from robots.mjcf import quat_mul
-
     d = _Diff(rtol, atol)
     d.eq("name", a.name, b.name)
     d.eq("family", a.family, b.family)

@@ -30,7 +30,7 @@ from casnet_warp.envs.tasks import (
     Task,
     make_task,
 )
-from casnet_warp.envs.vector import DEFAULT_BACKEND, FamilyVecEnv
+from casnet_warp.envs.vector import FamilyVecEnv
 
 __all__ = [
     "CasnetEnv",
@@ -45,7 +45,6 @@ __all__ = [
     "make",
     "env_id",
     "register_envs",
-    "DEFAULT_BACKEND",
     "NAMESPACE",
 ]
 

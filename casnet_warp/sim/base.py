@@ -80,3 +80,12 @@ def expand_worlds(robots: Sequence[Robot], worlds_per_robot: int | Sequence[int]
             raise ValueError(f"worlds_per_robot[{i}] = {n}: need at least 1 world per robot")
         out.extend([i] * n)
     return out
+
+
+def quiet_warp() -> None:
+    """Keep Warp's informational log (initialisation banner, one line per kernel module
+    loaded) off the output from now on; warnings still show. Warp reads
+    ``wp.config.log_level`` (its older ``quiet`` flag no longer exists)."""
+    import warp as wp  # here, not at the top: importing casnet_warp.sim does not load Warp
+
+    wp.config.log_level = max(int(wp.config.log_level), int(wp.LOG_WARNING))

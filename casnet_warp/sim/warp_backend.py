@@ -23,7 +23,7 @@ import torch
 import warp as wp
 
 from casnet_warp.sim.autograd import rollout_fixed
-from casnet_warp.sim.base import expand_worlds
+from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.model_arrays import (
     DEFAULT_MAX_QVEL,
@@ -110,7 +110,7 @@ class WarpSimulator(WarpBatch):
         capture: bool = True,
         planar: bool = True,
     ):
-        wp.config.quiet = True
+        quiet_warp()
         wp.init()
         self.robots = list(robots)
         world_robot = expand_worlds(self.robots, worlds_per_robot)

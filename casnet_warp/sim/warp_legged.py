@@ -27,12 +27,12 @@ import torch
 import warp as wp
 
 from casnet_warp.sim.autograd import _check_ctrl_seq, _initial
-from casnet_warp.sim.base import SimulationError, expand_worlds
+from casnet_warp.sim.base import SimulationError, expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import legged as _kernels
 from casnet_warp.sim.kernels.types import K as _K
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
 from casnet_warp.sim.warp_batch import WarpBatch
-from robots.mjcf import quat_mul
+from robots.geometry import quat_mul
 from robots.model import Robot, quat_to_mat
 
 _DEVICE = "cpu"
@@ -129,7 +129,7 @@ class LeggedWarpSimulator(WarpBatch):
         capture: bool = True,
         nthread: int | None = None,
     ):
-        wp.config.quiet = True
+        quiet_warp()
         wp.init()
         self.robots = list(robots)
         if not self.robots:
