@@ -124,3 +124,19 @@ def test_imports_point_down(graph):
                 continue  # the command line may run studies and write reports
             up.append(f"{m} -> {t}")
     assert up == []
+
+
+def test_where_things_live_names_files_that_exist():
+    """Every file or folder the map in docs/CONTRIBUTING.md names exists in the tree."""
+    import re
+
+    text = (ROOT / "docs" / "CONTRIBUTING.md").read_text()
+    table = text[text.index("## Where things live"):]
+    table = table[: table.index("\n\n", table.index("| concept |"))]
+    files = {p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*")
+             if ".git" not in p.parts and "__pycache__" not in p.parts}
+    named = [t for t in re.findall(r"`([^`\s]+)`", table) if t.endswith((".py", "/"))]
+    assert len(named) > 30
+    missing = [t for t in named
+               if not any(f == t.rstrip("/") or f.endswith("/" + t.rstrip("/")) for f in files)]
+    assert missing == []
