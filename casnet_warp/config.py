@@ -261,14 +261,15 @@ class TrainConfig:
     threads: int | None = None
     """Torch CPU threads of the learner's update phase (PPO's minibatch updates; the whole
     iteration of the off-policy and model-based learners). None (default): the environment
-    variable ``CASNET_WARP_THREADS`` if set, else every core this process may use
-    (:func:`available_cores`). Rollouts and evaluation always run torch on one thread: the
-    networks see a few hundred rows per step and the physics takes the other core. Measured on
-    the idle 2-core machine (docs/throughput.md): two update threads make PPO-CASNET's update
-    1.48x and its end-to-end rate 1.15x one thread's; on a machine other jobs share, OpenMP's
-    threads wait for each other whenever the OS deschedules one, and two threads were 3.6-6x
-    slower than one -- pass ``threads=1`` (``--threads 1``) there. The experiment pool runs
-    each job with 1."""
+    variable ``CASNET_WARP_THREADS`` if set, else 1. Rollouts and evaluation always run torch
+    on one thread: the networks see a few hundred rows per step and the physics takes the
+    other core. Why 1 and not every core (docs/throughput.md): on the idle 2-core machine two
+    update threads made PPO-CASNET's update 1.48x and its end-to-end rate 1.15x one thread's,
+    but wherever another job shares the cores OpenMP's threads wait for each other whenever
+    the OS deschedules one: two threads were 3.6-6x slower than one for PPO-CASNET updates and
+    5x slower for SAC-CASNET gradient steps (load average 5-8). Pass ``threads=2``
+    (``--threads 2``) on a machine the run has to itself. The experiment pool runs each job
+    with 1."""
     out: str = "runs/casnet"
     """Run directory (``runs/<name>``): config.json, progress.csv, TensorBoard events,
     checkpoint/, eval.json, representations.safetensors."""
@@ -533,7 +534,7 @@ class TrainConfig:
             if n < 1:
                 raise ConfigError(f"{THREADS_ENV}={env!r}: expected a whole number >= 1")
             return n
-        return available_cores()
+        return 1
 
     def algo_config(self) -> Any:
         """The algorithm's hyperparameter dataclass instance (paper defaults + ``hparams``)."""

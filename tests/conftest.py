@@ -2,6 +2,6 @@
 
 import os
 
-# Two pytest workers share the machine's cores: a run whose config leaves ``threads`` unset
-# would otherwise take every core for its updates in each worker.
-os.environ.setdefault("CASNET_WARP_THREADS", "1")
+# Two pytest workers share the machine's cores: every run whose config leaves ``threads``
+# unset updates on one torch thread, whatever the environment of the test session says.
+os.environ["CASNET_WARP_THREADS"] = "1"

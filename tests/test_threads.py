@@ -76,14 +76,14 @@ def test_off_policy_iteration_runs_on_update_threads(monkeypatch):
 
 
 def test_config_threads_default_and_validation(monkeypatch):
-    # unset: every core of the process (a single run on an idle machine), or the environment's
+    # unset: one thread (two pay only on a machine the run has to itself), or the environment's
     monkeypatch.delenv(THREADS_ENV, raising=False)
     assert 1 <= available_cores() <= (os.cpu_count() or 1)
     for cfg in (TrainConfig(family="reacher", algo="ppo"),
                 TrainConfig(family="crawler", algo="sac"), TrainConfig(family="manipulator")):
-        assert cfg.update_threads() == available_cores()
-    monkeypatch.setenv(THREADS_ENV, "1")
-    assert TrainConfig(family="reacher", algo="ppo").update_threads() == 1
+        assert cfg.update_threads() == 1
+    monkeypatch.setenv(THREADS_ENV, "2")
+    assert TrainConfig(family="reacher", algo="ppo").update_threads() == 2
     assert TrainConfig(family="reacher", algo="ppo", threads=3).update_threads() == 3
     monkeypatch.setenv(THREADS_ENV, "zero")
     with pytest.raises(ConfigError, match=THREADS_ENV):

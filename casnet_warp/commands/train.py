@@ -112,7 +112,7 @@ def add_training_flags(p: argparse.ArgumentParser) -> None:
                    help="evaluation episodes per robot at the end (default 10)")
     p.add_argument("--threads", type=int,
                    help="torch CPU threads of the update phase (default: $CASNET_WARP_THREADS "
-                   "or every core; use 1 on a machine other jobs share; rollouts and "
+                   "or 1; 2 pays only on a machine the run has to itself; rollouts and "
                    "evaluation always run on 1)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint")
