@@ -29,6 +29,7 @@ vector env's ``ObsBuilder`` on the fast path too. Resets go through the vector e
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -39,6 +40,7 @@ from gymnasium import spaces
 from casnet_warp.envs.tasks import CrawlerTask, ManipulatorTask, ReacherTask, Task
 from casnet_warp.envs.vector import FamilyVecEnv, _default_backend, _resolve
 from kinematics.cascade import CascadeObs
+from kinematics.chains import FamilyKinematics
 from kinematics.features import FeatureSet
 from robots.model import Robot
 
@@ -49,6 +51,12 @@ _FAST_LINK = {"qpos", "qvel", "sincos", "length", "range", "axis", "axis_local",
 _FAST_LIMB = {"base_loc", "base_loc3"}
 
 __all__ = ["CasnetEnv"]
+
+
+def _mm3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` for a (3, 3) and b (3, k) float64 summed as torch's small-matrix ``bmm``
+    kernel sums (k = 0, 1, 2 in turn, separate multiply and add)."""
+    return a[:, 0:1] * b[0:1] + a[:, 1:2] * b[1:2] + a[:, 2:3] * b[2:3]
 
 
 class CasnetEnv(gym.Env):
@@ -155,6 +163,10 @@ class CasnetEnv(gym.Env):
         self._qvel_np = sim.qvel.detach().numpy()
         self._site_np = sim.site_xpos.detach().numpy()
         self._vec_views: tuple = ()
+        self._kind = ("reacher" if isinstance(self.task, ReacherTask) else
+                      "crawler" if isinstance(self.task, CrawlerTask) else
+                      "manipulator" if isinstance(self.task, ManipulatorTask) else None)
+        self._compile_reset()
         if not self._flat_fast:
             return
         # Static features from the builder itself; the state-dependent ones are overwritten.
@@ -184,6 +196,123 @@ class CasnetEnv(gym.Env):
             elif n == "torso_angvel":
                 ext.append((part, lambda q, v, goal, tip: v[3:6] * np.float32(floating)))
         self._ext_fill = ext
+
+    def _compile_reset(self) -> None:
+        """What :meth:`_fast_reset` needs: the start rows, the draw bounds (as the task's
+        ``start_hinges``/``sample_goal_configuration`` build them per call) and the goal's
+        forward-kinematics chain (the frames from the base to the first limb's tip)."""
+        vec, robot, task, sim = self._vec, self.robot, self.task, self._vec.sim
+        self._reset_row = getattr(sim, "reset_row", None)
+        self._mask1 = torch.ones(1, dtype=torch.bool)
+        nq, nv = sim.qpos.shape[1], sim.qvel.shape[1]
+        floating = bool(robot.base.floating)
+        self._qpos0 = np.zeros(nq)
+        if floating:
+            self._qpos0[:3] = robot.base.pos
+            self._qpos0[3] = 1.0
+        self._qvel_width = nv
+        self._hinge_off = 7 if floating else 0
+        cls = type(task)
+        self._own_draws = (cls.start_hinges is Task.start_hinges
+                           and cls.sample_goal_configuration is Task.sample_goal_configuration)
+        links = robot.links
+        self._start_lo = np.array([lk.joint.range[0] if lk.joint.limited else -np.inf
+                                   for lk in links])
+        self._start_hi = np.array([lk.joint.range[1] if lk.joint.limited else np.inf
+                                   for lk in links])
+        self._start_q = np.clip(np.zeros(robot.dof), self._start_lo, self._start_hi)
+        self._start_nv = robot.dof + (6 if floating else 0)
+        glo = np.array([lk.joint.range[0] if lk.joint.limited else -math.pi for lk in links])
+        ghi = np.array([lk.joint.range[1] if lk.joint.limited else math.pi for lk in links])
+        self._goal_lo, self._goal_span = glo, ghi - glo
+        self._goal_chain = None
+        if not vec.goal_dim:
+            return
+        gk = vec._goal_kinematics
+        if gk is None:
+            # the vector env's own goal kinematics (float64, built as in its reset_worlds)
+            gk = FamilyKinematics(vec.robots, vec.world_robot, dtype=torch.float64)
+            vec._goal_kinematics = gk
+        if floating:
+            return  # goals through the vector env's kinematics
+        # FamilyKinematics.forward of one fixed-base world, for its tip frame only: the same
+        # float64 operations in the same order (the plan's static matrices, torch's sin/cos
+        # of the whole frame vector), rounded to the goal's float32 as there.
+        plan = gk._plan(gk.world_robot)
+        scratch = gk.n_frames_max
+        parent = gk.parent[0].tolist()
+        path, f = [], int(gk.tip_frame[0, 0])
+        while f != scratch:
+            path.append(f)
+            f = parent[f]
+        path.reverse()
+        qcol = plan["qcol"][0].numpy()
+        cols = np.where(qcol < 0, nq, qcol)  # column nq of the padded row is zero
+        self._goal_chain = (
+            cols, np.array(path),
+            plan["static_rot"].numpy()[path], plan["srot_k"].numpy()[path],
+            plan["srot_kk"].numpy()[path], plan["static_pos"].numpy()[path],
+            plan["fixed_pos"][0].numpy()[:, None].copy(),
+        )
+
+    def _goal_of(self, qrow: np.ndarray) -> np.ndarray:
+        """The goal (G,) float32 of the padded goal configuration ``qrow`` (nq,) float64."""
+        vec = self._vec
+        g = vec.goal_dim
+        if self._goal_chain is None:
+            fk = vec._goal_kinematics.forward(torch.from_numpy(qrow)[None],
+                                              worlds=torch.zeros(1, dtype=torch.long))
+            return fk.tip_pos[0, 0, :g].to(torch.float32).numpy()
+        cols, path, srot, srk, srkk, spos, bpos = self._goal_chain
+        theta = torch.from_numpy(np.append(qrow, 0.0)[cols])
+        sn = torch.sin(theta).numpy()[path]
+        cs = (1 - torch.cos(theta)).numpy()[path]
+        lrot = srot + sn[:, None, None] * srk + cs[:, None, None] * srkk
+        rot = np.eye(3)
+        pos = bpos + _mm3(rot, spos[0])
+        rot = _mm3(rot, lrot[0])
+        for i in range(1, len(path)):
+            pos = pos + _mm3(rot, spos[i])
+            rot = _mm3(rot, lrot[i])
+        return pos[:g, 0].astype(np.float32)
+
+    def _fast_reset(self) -> None:
+        """``FamilyVecEnv.reset_worlds`` of the one world, in numpy: the same draws from the
+        world's generator in the same order (goal, then start noise), the same start rows and
+        goal, the simulator reset directly."""
+        vec, robot, task = self._vec, self.robot, self.task
+        if vec.rngs is None:
+            vec.seed_worlds(vec._fresh_seed())
+        rng = vec.rngs[0]
+        dof = robot.dof
+        if self._own_draws:
+            qg = self._goal_lo + self._goal_span * rng.random(dof) if vec.goal_dim else None
+            q = self._start_q
+            v = np.zeros(self._start_nv)
+            n = task.reset_noise
+            if n > 0:
+                q = np.clip(q + rng.uniform(-n, n, dof), self._start_lo, self._start_hi)
+                v = v + n * rng.standard_normal(self._start_nv)
+        else:
+            qg = task.sample_goal_configuration(robot, rng) if vec.goal_dim else None
+            q, v = task.start_hinges(robot, rng)
+        off = self._hinge_off
+        qpos = self._qpos0.copy()
+        qpos[off: off + dof] = q
+        qvel = np.zeros(self._qvel_width)
+        qvel[: v.shape[0]] = v
+        goal, elapsed, ret = self._views()
+        if qg is not None:
+            qrow = self._qpos0.copy()
+            qrow[off: off + dof] = qg
+            goal[:] = self._goal_of(qrow)
+        if self._reset_row is not None:
+            self._reset_row(qpos, qvel)
+        else:
+            vec.sim.reset(mask=self._mask1, qpos=torch.from_numpy(qpos)[None],
+                          qvel=torch.from_numpy(qvel)[None])
+        elapsed[0] = 0
+        ret[0] = 0.0
 
     def _views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """numpy views (goal (G,), elapsed (1,), episode_return (1,)) of the vector env's
@@ -317,7 +446,7 @@ class CasnetEnv(gym.Env):
             # vec.reset without its CascadeObs (built on demand by cascade_obs)
             if seed is not None:
                 self._vec.seed_worlds(seed)
-            self._vec.reset_worlds(torch.ones(1, dtype=torch.bool))
+            self._fast_reset()
             self._obs = None
             self._started = True
             self._np_random = self._vec.rngs[0]

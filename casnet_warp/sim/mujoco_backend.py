@@ -480,6 +480,12 @@ class MujocoWorld(_PaddedState, Simulator):
         self.frame_skip = int(robot.options.frame_skip)
         self._site_ids = c.site_ids
         self._lo, self._hi = c.ctrl_lo, c.ctrl_hi
+        # views into the MjData (its buffers live as long as it does)
+        d = self.data
+        self._d_qpos, self._d_qvel, self._d_ctrl = d.qpos, d.qvel, d.ctrl
+        self._d_site = d.site_xpos
+        self._warn_stats = [d.warning[i] for i in _BAD_WARNINGS]
+        self._ctrl_row = self._ctrl[0]
         self.reset()
 
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
@@ -488,41 +494,50 @@ class MujocoWorld(_PaddedState, Simulator):
             return
         qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
         qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
+        self.reset_row(None if qp is None else qp[0], None if qv is None else qv[0])
+
+    def reset_row(self, qpos: np.ndarray | None = None, qvel: np.ndarray | None = None) -> bool:
+        """:meth:`reset` of the world to rows already checked, without torch: ``qpos`` (nq,)
+        and ``qvel`` (nv,) finite float64 (None: the model's default). Returns whether MuJoCo
+        rejected the state (the world is then bad, frozen until the next reset). Used by the
+        single-robot env."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        if qp is not None:
-            d.qpos[:] = qp[0, : m.nq]
-        if qv is not None:
-            d.qvel[:] = qv[0, : m.nv]
+        if qpos is not None:
+            self._d_qpos[:] = qpos[: m.nq]
+        if qvel is not None:
+            self._d_qvel[:] = qvel[: m.nv]
         self._clear_warnings()
         # as Batch.forward: MuJoCo's state checks, then the position stages
         mujoco.mj_checkPos(m, d)
         mujoco.mj_checkVel(m, d)
         mujoco.mj_fwdPosition(m, d)
-        self._bad[0] = self._warned()
-        if self._bad[0]:
-            if qp is not None:
-                self._qpos[0] = qp[0]
-            if qv is not None:
-                self._qvel[0] = qv[0]
+        bad = self._warned()
+        self._bad[0] = bad
+        if bad:
+            if qpos is not None:
+                self._qpos[0] = qpos
+            if qvel is not None:
+                self._qvel[0] = qvel
         else:
             self._pull()
         self._ctrl[0] = 0.0
+        return bad
 
     def _clear_warnings(self) -> None:
-        w = self.data.warning
-        for i in _BAD_WARNINGS:
-            w[i].number = 0
+        for w in self._warn_stats:
+            w.number = 0
 
     def _warned(self) -> bool:
-        w = self.data.warning
-        return any(w[i].number for i in _BAD_WARNINGS)
+        for w in self._warn_stats:
+            if w.number:
+                return True
+        return False
 
     def _pull(self) -> None:
-        d = self.data
-        self._qpos[0] = d.qpos
-        self._qvel[0] = d.qvel
-        self._site[0] = d.site_xpos[self._site_ids]
+        self._qpos[0] = self._d_qpos
+        self._qvel[0] = self._d_qvel
+        self._site[0] = self._d_site[self._site_ids]
 
     def step(self, ctrl: torch.Tensor) -> None:
         self.step_row(self._check_ctrl(ctrl)[0])
@@ -533,8 +548,8 @@ class MujocoWorld(_PaddedState, Simulator):
         if self._bad[0]:
             return True
         m, d = self.model, self.data
-        np.clip(ctrl, self._lo, self._hi, out=self._ctrl[0])
-        d.ctrl[:] = ctrl
+        np.minimum(np.maximum(ctrl, self._lo), self._hi, out=self._ctrl_row)
+        self._d_ctrl[:] = ctrl
         self._clear_warnings()
         mujoco.mj_step(m, d, self.frame_skip)
         if self._warned():

@@ -179,6 +179,7 @@ class WarpSimulator(Simulator):
         self._bad_t = wp.to_torch(self._bad)
         self._ctrl_in_np = self._ctrl_in.numpy()
         self._bad_np = self._bad.numpy()
+        self._reset_views: tuple | None = None
         self.site_xpos = wp.to_torch(self._site)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
@@ -285,6 +286,25 @@ class WarpSimulator(Simulator):
         self.ctrl[mask] = 0.0
         self._bad_t[mask] = 0
         wp.to_torch(self._cls)[mask] = 0
+        self._kinematics()
+
+    def reset_row(self, qpos: np.ndarray | None = None, qvel: np.ndarray | None = None) -> None:
+        """:meth:`reset` of a one-world simulator to rows already checked, without torch:
+        ``qpos``/``qvel`` (nlink_max,) finite numpy (entries past the robot's DOF ignored;
+        None: zeros). Used by the single-robot env."""
+        if self.nworld != 1:
+            raise ValueError(f"reset_row needs a one-world simulator, this one has {self.nworld}")
+        if self._reset_views is None:
+            self._reset_views = (self._qpos.numpy(), self._qvel.numpy(), self._ctrl.numpy(),
+                                 self._cls.numpy(), int(self.nq[0]))
+        qp, qv, ctrl, cls, n = self._reset_views
+        for state, val in ((qp, qpos), (qv, qvel)):
+            state[0] = 0.0
+            if val is not None:
+                state[0, :n] = val[:n]
+        ctrl[0] = 0.0
+        self._bad_np[0] = 0
+        cls[0] = 0
         self._kinematics()
 
     def _kinematics(self) -> None:
