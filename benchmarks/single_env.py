@@ -1,21 +1,36 @@
 """The single-robot gymnasium env against gymnasium's own MuJoCo envs, side by side.
 
-    python benchmarks/single_env.py             # default run (about 3 minutes on 2 cores)
+    python benchmarks/single_env.py             # default run (about 4 minutes on 2 cores)
     python benchmarks/single_env.py --quick     # smoke run
     python benchmarks/single_env.py --no-sb3    # env steps only
 
 Part 1, env steps/s with random actions (pre-drawn, uniform in the action space; a reset on
 every episode end is timed with the steps, as a learner sees it), each env made with
-``gymnasium.make`` (same wrappers for both sides): ``casnet_warp/<robot>`` on its default
+``gymnasium.make`` (same wrappers on every side): ``casnet_warp/<robot>`` on its default
 backend with the fast path (``fast=True``, the default) and the vector-env path
-(``fast=False``, what the env was before), and gymnasium's env of the same robot class:
+(``fast=False``, what the env was before), and
 
-* Reacher-v20 (2 links, planar, warp backend) vs gymnasium ``Reacher-v5`` (2 links);
-* Manipulator-v5-40 (warp backend) vs ``Pusher-v5`` (a 7-DOF arm);
-* Quadruped-v10 and Hexapod-v26 (crawlers, MuJoCo C backend) vs ``Ant-v5``.
+* gymnasium's env of the same robot class: Reacher-v20 (2 links, planar, warp backend) vs
+  ``Reacher-v5`` (2 links); Manipulator-v5-40 (5 DOF, warp backend) vs ``Pusher-v5`` (a 7-DOF
+  arm pushing an object); Quadruped-v10 (8 DOF) and Hexapod-v26 (18 DOF) (crawlers, MuJoCo C
+  backend) vs ``Ant-v5`` (8 DOF). gymnasium's TimeLimit is set to our task's episode length
+  (300, 50, 512 steps) so both sides reset as often where neither terminates;
+* the like-for-like peer, ``gymnasium MujocoEnv``: gymnasium's ``MujocoEnv`` machinery
+  (``do_simulation``: ``mj_step`` with the frame skip in one call, ``mj_rnePostConstraint``;
+  ``reset``: ``mj_resetData``, ``set_state``) on our very MJCF (``robots.mjcf.to_mjcf``, as
+  the MuJoCo C backend compiles it), same frame skip and episode length, observation ``qpos,
+  qvel`` (and fingertip, goal for the manipulator), our task's reward and termination:
+  crawlers ``2 v_y + 1[z_lo <= z <= z_hi] - 0.5 sqrt(mean ctrl^2)``, terminated below
+  ``z_lo``, start noise +-0.1 rad on the hinges and 0.1 N(0, 1) on the velocities;
+  manipulator ``1[|tip - goal| < 0.05]`` with a goal drawn as ours (uniform in the joint
+  ranges, its fingertip by ``mj_kinematics`` on a scratch ``MjData``). For the Hexapod, which
+  gymnasium has no env of its size for, and the manipulator (Pusher is a larger arm with an
+  object and contacts), this is the comparison that holds the model fixed; for the
+  Quadruped it checks the Ant row (same DOF).
 
-The envs are timed in turns (one repeat of each, then the next repeat) so that the shared
-machine's load falls on all of them alike; each figure is the median over the repeats.
+The envs of a robot are timed in turns (one repeat of each, then the next repeat) so that the
+shared machine's load falls on all of them alike; each figure is the median over the repeats.
+The mean episode length of each env (steps per reset in the timed runs) is printed beside it.
 
 Part 2, Stable-Baselines3 PPO (``MlpPolicy``, 8 envs in a ``DummyVecEnv``, each env wrapped in
 ``Monitor``; ``n_steps=256``, SB3's other defaults: batch 64, 10 epochs): env-steps/s of
@@ -29,16 +44,18 @@ import argparse
 import os
 import platform
 import sys
+import tempfile
 import time
 import warnings
 
 import numpy as np
 
+#: (our id, gymnasium's env of the same class, whether a like-for-like MujocoEnv peer is timed)
 PAIRS = [
-    ("casnet_warp/Reacher-v20", "Reacher-v5"),
-    ("casnet_warp/Manipulator-v5-40", "Pusher-v5"),
-    ("casnet_warp/Quadruped-v10", "Ant-v5"),
-    ("casnet_warp/Hexapod-v26", "Ant-v5"),
+    ("casnet_warp/Reacher-v20", "Reacher-v5", False),
+    ("casnet_warp/Manipulator-v5-40", "Pusher-v5", True),
+    ("casnet_warp/Quadruped-v10", "Ant-v5", True),
+    ("casnet_warp/Hexapod-v26", "Ant-v5", True),
 ]
 
 
@@ -52,6 +69,111 @@ def make_env(env_id: str, **kw):
         return gym.make(env_id, **kw)
 
 
+def peer_env_class():
+    """A minimal gymnasium ``MujocoEnv`` on one of our robots' MJCF (see the docstring)."""
+    import mujoco
+    from gymnasium import spaces
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+    from casnet_warp.envs.tasks import healthy_band, make_task
+    from robots import registry
+    from robots.mjcf import to_mjcf
+
+    class PeerMujocoEnv(MujocoEnv):
+        metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
+
+        def __init__(self, robot: str, **kw):
+            r = registry.get(robot)
+            self.robot = r
+            self.family = r.family
+            with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as f:
+                f.write(to_mjcf(r))
+                path = f.name
+            try:
+                MujocoEnv.__init__(self, path, r.options.frame_skip, None, **kw)
+            finally:
+                os.unlink(path)
+            self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
+            m = self.model
+            self.tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, r.limbs[0].tip_site)
+            hinge = np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+            self.hinge_q = m.jnt_qposadr[hinge]
+            limited = m.jnt_limited[hinge].astype(bool)
+            rng_ = m.jnt_range[hinge]
+            self.q_lo = np.where(limited, rng_[:, 0], -np.inf)
+            self.q_hi = np.where(limited, rng_[:, 1], np.inf)
+            self.g_lo = np.where(limited, rng_[:, 0], -np.pi)
+            self.g_hi = np.where(limited, rng_[:, 1], np.pi)
+            self.task = make_task(self.family)
+            dim = m.nq + m.nv
+            if self.family == "crawler":
+                self.z_lo, self.z_hi = healthy_band(r)
+            else:
+                dim += 6
+                self.scratch = mujoco.MjData(m)
+                self.goal = np.zeros(3)
+            self.observation_space = spaces.Box(-np.inf, np.inf, (dim,), np.float64)
+
+        def _obs(self):
+            d = self.data
+            if self.family == "crawler":
+                return np.concatenate([d.qpos, d.qvel])
+            return np.concatenate([d.qpos, d.qvel, d.site_xpos[self.tip], self.goal])
+
+        def step(self, action):
+            d = self.data
+            y0 = d.qpos[1]
+            self.do_simulation(action, self.frame_skip)
+            cc = float(np.mean(np.square(action)))
+            if self.family == "crawler":
+                y, z = d.qpos[1], d.qpos[2]
+                speed = (y - y0) / self.dt
+                healthy = float(self.z_lo <= z <= self.z_hi)
+                rms = np.sqrt(cc)
+                reward = 2.0 * speed + healthy - 0.5 * rms
+                info = {"forward_speed": speed, "survive": healthy, "ctrl_rms": rms}
+                return self._obs(), reward, bool(z < self.z_lo), False, info
+            dist = float(np.linalg.norm(d.site_xpos[self.tip] - self.goal))
+            reward = float(dist < 0.05)
+            info = {"distance": dist, "is_success": reward}
+            return self._obs(), reward, False, False, info
+
+        def reset_model(self):
+            qpos, qvel = self.init_qpos.copy(), self.init_qvel.copy()
+            rng = self.np_random
+            if self.family == "crawler":
+                hq = self.hinge_q
+                qpos[hq] = np.clip(qpos[hq] + rng.uniform(-0.1, 0.1, len(hq)), self.q_lo,
+                                   self.q_hi)
+                qvel = qvel + 0.1 * rng.standard_normal(self.model.nv)
+            else:
+                s = self.scratch
+                s.qpos[self.hinge_q] = self.g_lo + (self.g_hi - self.g_lo) * rng.random(
+                    len(self.hinge_q))
+                mujoco.mj_kinematics(self.model, s)
+                self.goal = s.site_xpos[self.tip].copy()
+            self.set_state(qpos, qvel)
+            return self._obs()
+
+    return PeerMujocoEnv
+
+
+def register_peers() -> None:
+    import gymnasium as gym
+
+    from casnet_warp.envs.tasks import make_task
+    from robots import registry
+
+    cls = peer_env_class()
+    for ours, _, peer in PAIRS:
+        name = ours.split("/")[1]
+        eid = f"peer/{name}"
+        if peer and eid not in gym.registry:
+            steps = make_task(registry.get(name).family).max_steps
+            gym.register(eid, entry_point=cls, kwargs={"robot": name},
+                         max_episode_steps=steps)
+
+
 class Timed:
     """An env stepped ``steps`` times per repeat with pre-drawn random actions."""
 
@@ -63,38 +185,59 @@ class Timed:
             space.dtype)
         env.reset(seed=seed)
         self.rates: list[float] = []
+        self.resets = 0
+        self.stepped = 0
 
     def run(self) -> None:
         env, acts = self.env, self.actions
+        resets = 0
         t0 = time.perf_counter()
         for a in acts:
             _, _, term, trunc, _ = env.step(a)
             if term or trunc:
                 env.reset()
+                resets += 1
         self.rates.append(self.steps / (time.perf_counter() - t0))
+        self.resets += resets
+        self.stepped += self.steps
 
     @property
     def median(self) -> float:
         return float(np.median(self.rates))
 
+    @property
+    def episode_length(self) -> float:
+        return self.stepped / max(self.resets, 1)
 
-def env_steps(steps: int, repeats: int) -> list[tuple[str, dict[str, float]]]:
+
+def env_steps(steps: int, repeats: int) -> list[tuple[str, str, dict[str, Timed]]]:
+    from casnet_warp.envs.tasks import make_task
+    from robots import registry
+
+    register_peers()
     rows = []
-    for ours, theirs in PAIRS:
+    for ours, theirs, peer in PAIRS:
+        name = ours.split("/")[1]
+        max_steps = make_task(registry.get(name).family).max_steps
         timed = [
             Timed("fast", make_env(ours), steps),
             Timed("vector env", make_env(ours, fast=False), steps),
-            Timed("gymnasium", make_env(theirs), steps),
+            Timed("gymnasium", make_env(theirs, max_episode_steps=max_steps), steps),
         ]
+        if peer:
+            timed.append(Timed("peer", make_env(f"peer/{name}"), steps))
         for t in timed:
             t.run()  # warm-up (kernel loading, first resets)
             t.rates.clear()
+            t.resets = t.stepped = 0
         for _ in range(repeats):
             for t in timed:
                 t.run()
-        res = {t.label: t.median for t in timed}
-        rows.append((f"{ours.split('/')[1]} vs {theirs}", res))
-        print(f"  {ours} {res}", file=sys.stderr, flush=True)
+        res = {t.label: t for t in timed}
+        rows.append((name, theirs, res))
+        print(f"  {ours} " + ", ".join(f"{k} {t.median:,.0f}/s (episodes of "
+                                        f"{t.episode_length:.0f})" for k, t in res.items()),
+              file=sys.stderr, flush=True)
         for t in timed:
             t.env.close()
     return rows
@@ -153,22 +296,32 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.quiet = True
+    load0 = os.getloadavg()[0]
     print(
         f"# Single-robot env throughput ({'quick' if args.quick else 'default'} run)\n\n"
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs (load average "
-        f"{os.getloadavg()[0]:.1f} at start); python {sys.version.split()[0]}, torch "
+        f"{load0:.1f} at start); python {sys.version.split()[0]}, torch "
         f"{torch.__version__}, warp {wp.__version__}, mujoco {mujoco.__version__}, gymnasium "
         f"{gymnasium.__version__}. Env steps/s, median of {repeats} repeats of {steps} steps "
-        "(random actions, resets included).\n",
+        "(random actions, resets included); mean episode length in steps in brackets.\n",
         flush=True,
     )
     rows = env_steps(steps, repeats)
-    print("| ours vs gymnasium | ours, fast | ours, vector-env path | gymnasium | fast / "
-          "gymnasium | fast / vector-env path |")
-    print("|---|---|---|---|---|---|")
-    for name, r in rows:
-        print(f"| {name} | {r['fast']:,.0f} | {r['vector env']:,.0f} | {r['gymnasium']:,.0f} | "
-              f"{r['fast'] / r['gymnasium']:.2f}x | {r['fast'] / r['vector env']:.2f}x |")
+
+    def cell(t) -> str:
+        return f"{t.median:,.0f} ({t.episode_length:.0f})"
+
+    print("| ours | ours, fast | ours, vector-env path | gymnasium env of the class | fast / "
+          "gymnasium | gymnasium MujocoEnv on our MJCF | fast / MujocoEnv on our MJCF | "
+          "fast / vector-env path |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, theirs, r in rows:
+        f, v, g = r["fast"], r["vector env"], r["gymnasium"]
+        p = r.get("peer")
+        print(f"| {name} | {cell(f)} | {cell(v)} | {theirs}: {cell(g)} | "
+              f"{f.median / g.median:.2f}x | {cell(p) if p else '-'} | "
+              f"{f'{f.median / p.median:.2f}x' if p else '-'} | {f.median / v.median:.2f}x |")
+    print(f"\nload average at the end: {os.getloadavg()[0]:.1f}", flush=True)
     if not args.no_sb3:
         total = 256 * 8 * (1 if args.quick else 4)
         res = sb3_ppo(total, 1 if args.quick else 3)

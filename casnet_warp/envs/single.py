@@ -53,10 +53,26 @@ _FAST_LIMB = {"base_loc", "base_loc3"}
 __all__ = ["CasnetEnv"]
 
 
-def _mm3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` for a (3, 3) and b (3, k) float64 summed as torch's small-matrix ``bmm``
-    kernel sums (k = 0, 1, 2 in turn, separate multiply and add)."""
-    return a[:, 0:1] * b[0:1] + a[:, 1:2] * b[1:2] + a[:, 2:3] * b[2:3]
+def _rot_rot(a: list, b: list) -> list:
+    """``a @ b`` of two 3x3 float64 matrices (row lists), summed as torch's small-matrix
+    ``bmm`` kernel sums (k = 0, 1, 2 in turn, separate multiply and add)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return [
+        [a0[0] * b0[0] + a0[1] * b1[0] + a0[2] * b2[0], a0[0] * b0[1] + a0[1] * b1[1]
+         + a0[2] * b2[1], a0[0] * b0[2] + a0[1] * b1[2] + a0[2] * b2[2]],
+        [a1[0] * b0[0] + a1[1] * b1[0] + a1[2] * b2[0], a1[0] * b0[1] + a1[1] * b1[1]
+         + a1[2] * b2[1], a1[0] * b0[2] + a1[1] * b1[2] + a1[2] * b2[2]],
+        [a2[0] * b0[0] + a2[1] * b1[0] + a2[2] * b2[0], a2[0] * b0[1] + a2[1] * b1[1]
+         + a2[2] * b2[1], a2[0] * b0[2] + a2[1] * b1[2] + a2[2] * b2[2]],
+    ]
+
+
+def _rot_vec(a: list, v: list) -> list:
+    """``a @ v`` of a 3x3 matrix and a 3-vector (lists), summed as :func:`_rot_rot`."""
+    return [a[0][0] * v[0] + a[0][1] * v[1] + a[0][2] * v[2],
+            a[1][0] * v[0] + a[1][1] * v[1] + a[1][2] * v[2],
+            a[2][0] * v[0] + a[2][1] * v[1] + a[2][2] * v[2]]
 
 
 class CasnetEnv(gym.Env):
@@ -105,6 +121,7 @@ class CasnetEnv(gym.Env):
         self.task = self._vec.task
         self.builder = self._vec.builder
         self.nu = self.robot.nu
+        self._action_shape = (self.nu,)
         self.action_space = spaces.Box(-1.0, 1.0, (self.nu,), dtype=np.float32)
         lo = np.array([lk.actuator.ctrlrange[0] for lk in self.robot.links], dtype=np.float32)
         hi = np.array([lk.actuator.ctrlrange[1] for lk in self.robot.links], dtype=np.float32)
@@ -169,33 +186,62 @@ class CasnetEnv(gym.Env):
         self._compile_reset()
         if not self._flat_fast:
             return
-        # Static features from the builder itself; the state-dependent ones are overwritten.
+        # Static features from the builder itself, in a buffer followed by slots for the
+        # state-dependent ones; an observation is one gather from it.
         nq, nv = sim.qpos.shape[1], sim.qvel.shape[1]
         z = b.build(torch.zeros(1, nq), torch.zeros(1, nv),
                     goal=torch.zeros(1, b.goal_dim) if fs.needs_goal else None,
                     site_xpos=torch.zeros(1, b.max_limbs, 3))
-        self._template = b.flatten(z)[0, : self.flat_dim].numpy().astype(np.float32)
-        self._layout = {k: (p.numpy(), c.numpy()) for k, (p, c) in b.flat_layout(0).items()}
+        template = b.flatten(z)[0, : self.flat_dim].numpy().astype(np.float32)
+        lay = {k: (p.numpy(), c.numpy()) for k, (p, c) in b.flat_layout(0).items()}
+        n = self.flat_dim
+        index = np.arange(n)
+        self._q_slot = slice(n, n + nq)
+        self._v_slot = slice(n + nq, n + nq + nv)
+        if "qpos" in lay:
+            index[lay["qpos"][0]] = n + lay["qpos"][1]
+        if "qvel" in lay:
+            index[lay["qvel"][0]] = n + nq + lay["qvel"][1]
+        end = n + nq + nv
+        self._trig = None
+        if "sin" in lay:
+            (ps, cs), (pc, cc) = lay["sin"], lay["cos"]
+            self._trig = (cs, slice(end, end + len(cs)), cc,
+                          slice(end + len(cs), end + len(cs) + len(cc)))
+            index[ps] = np.arange(end, end + len(cs))
+            index[pc] = np.arange(end + len(cs), end + len(cs) + len(cc))
+            end += len(cs) + len(cc)
         sl = b.external_slices()
         g = b.goal_dim
-        floating = float(self.robot.base.floating)
-        ext = []  # (flat slice, function of (qpos32, qvel32, goal32, tip32))
-        for n, part in sl.items():
-            if n == "goal":
-                ext.append((part, lambda q, v, goal, tip: goal))
-            elif n == "fingertip":
-                ext.append((part, lambda q, v, goal, tip: tip[:g]))
-            elif n == "goal_delta":
-                ext.append((part, lambda q, v, goal, tip: goal - tip[:g]))
-            elif n == "torso_height":
-                ext.append((part, lambda q, v, goal, tip: q[2:3] * np.float32(floating)))
-            elif n == "torso_quat":
-                ext.append((part, lambda q, v, goal, tip: q[3:7] * np.float32(floating)))
-            elif n == "torso_linvel":
-                ext.append((part, lambda q, v, goal, tip: v[0:3] * np.float32(floating)))
-            elif n == "torso_angvel":
-                ext.append((part, lambda q, v, goal, tip: v[3:6] * np.float32(floating)))
+        floating = np.float32(float(self.robot.base.floating))
+        ext = []  # (buffer slot, function of (qpos32, qvel32, goal32, tip32))
+        for name, part in sl.items():
+            if name == "goal":
+                fn = lambda q, v, goal, tip: goal  # noqa: E731
+            elif name == "fingertip":
+                fn = lambda q, v, goal, tip: tip[:g]  # noqa: E731
+            elif name == "goal_delta":
+                fn = lambda q, v, goal, tip: goal - tip[:g]  # noqa: E731
+            elif name == "torso_height":
+                fn = lambda q, v, goal, tip: q[2:3] * floating  # noqa: E731
+            elif name == "torso_quat":
+                fn = lambda q, v, goal, tip: q[3:7] * floating  # noqa: E731
+            elif name == "torso_linvel":
+                fn = lambda q, v, goal, tip: v[0:3] * floating  # noqa: E731
+            elif name == "torso_angvel":
+                fn = lambda q, v, goal, tip: v[3:6] * floating  # noqa: E731
+            else:
+                continue  # static
+            width = part.stop - part.start
+            index[part] = np.arange(end, end + width)
+            ext.append((slice(end, end + width), fn))
+            end += width
         self._ext_fill = ext
+        self._buf = np.zeros(end, dtype=np.float32)
+        self._buf[:n] = template
+        self._index = index
+        if self.goal_conditioned:
+            self._gathers = (index[self._obs_cols], index[self._tip], index[self._goal])
 
     def _compile_reset(self) -> None:
         """What :meth:`_fast_reset` needs: the start rows, the draw bounds (as the task's
@@ -251,8 +297,8 @@ class CasnetEnv(gym.Env):
         self._goal_chain = (
             cols, np.array(path),
             plan["static_rot"].numpy()[path], plan["srot_k"].numpy()[path],
-            plan["srot_kk"].numpy()[path], plan["static_pos"].numpy()[path],
-            plan["fixed_pos"][0].numpy()[:, None].copy(),
+            plan["srot_kk"].numpy()[path], plan["static_pos"].numpy()[path, :, 0].tolist(),
+            plan["fixed_pos"][0].tolist(),
         )
 
     def _goal_of(self, qrow: np.ndarray) -> np.ndarray:
@@ -267,14 +313,16 @@ class CasnetEnv(gym.Env):
         theta = torch.from_numpy(np.append(qrow, 0.0)[cols])
         sn = torch.sin(theta).numpy()[path]
         cs = (1 - torch.cos(theta)).numpy()[path]
-        lrot = srot + sn[:, None, None] * srk + cs[:, None, None] * srkk
-        rot = np.eye(3)
-        pos = bpos + _mm3(rot, spos[0])
-        rot = _mm3(rot, lrot[0])
+        lrot = (srot + sn[:, None, None] * srk + cs[:, None, None] * srkk).tolist()
+        rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # the fixed base
+        d = _rot_vec(rot, spos[0])
+        pos = [bpos[0] + d[0], bpos[1] + d[1], bpos[2] + d[2]]
+        rot = _rot_rot(rot, lrot[0])
         for i in range(1, len(path)):
-            pos = pos + _mm3(rot, spos[i])
-            rot = _mm3(rot, lrot[i])
-        return pos[:g, 0].astype(np.float32)
+            d = _rot_vec(rot, spos[i])
+            pos = [pos[0] + d[0], pos[1] + d[1], pos[2] + d[2]]
+            rot = _rot_rot(rot, lrot[i])
+        return np.array(pos[:g], dtype=np.float32)
 
     def _fast_reset(self) -> None:
         """``FamilyVecEnv.reset_worlds`` of the one world, in numpy: the same draws from the
@@ -326,37 +374,38 @@ class CasnetEnv(gym.Env):
             self._vec_views = v
         return v[3], v[4], v[5]
 
-    def _fast_flat(self) -> np.ndarray:
-        """The flat observation (flat_dim,) float32 of the current state."""
+    def _fast_obs(self):
+        """The observation (of the observation space) of the current state."""
         if not self._flat_fast:
-            return self._flat_of(self.cascade_obs())
-        q = self._qpos_np[0].astype(np.float32)
-        v = self._qvel_np[0].astype(np.float32)
-        tip = self._site_np[0, 0].astype(np.float32)
-        goal = self._views()[0]
-        flat = self._template.copy()
-        lay = self._layout
-        if "qpos" in lay:
-            p, c = lay["qpos"]
-            flat[p] = q[c]
-        if "sin" in lay:
-            p, c = lay["sin"]
-            flat[p] = np.sin(q[c])
-            p, c = lay["cos"]
-            flat[p] = np.cos(q[c])
-        if "qvel" in lay:
-            p, c = lay["qvel"]
-            flat[p] = v[c]
-        for part, fn in self._ext_fill:
-            flat[part] = fn(q, v, goal, tip)
-        return flat
+            return self._split(self._flat_of(self.cascade_obs()))
+        buf = self._buf
+        buf[self._q_slot] = self._qpos_np[0]  # rounded to float32 as astype does
+        buf[self._v_slot] = self._qvel_np[0]
+        q = buf[self._q_slot]
+        trig = self._trig
+        if trig is not None:
+            cs, ss, cc, sc = trig
+            buf[ss] = np.sin(q[cs])
+            buf[sc] = np.cos(q[cc])
+        if self._ext_fill:
+            v = buf[self._v_slot]
+            tip = self._site_np[0, 0].astype(np.float32)
+            goal = self._views()[0]
+            for slot, fn in self._ext_fill:
+                buf[slot] = fn(q, v, goal, tip)
+        if self.goal_conditioned:
+            io, it, ig = self._gathers
+            return {"observation": buf[io], "achieved_goal": buf[it], "desired_goal": buf[ig]}
+        return buf[self._index]
 
     def _fast_step(self, a: np.ndarray):
+        """:meth:`step` on the fast path; ``a`` (nu,) finite float64, this env's own copy
+        (clamped in place)."""
         task = self.task
-        ctrl = np.minimum(np.maximum(a, self._lo), self._hi)
-        crawler = isinstance(task, CrawlerTask)
+        kind = self._kind
+        ctrl = np.minimum(np.maximum(a, self._lo, out=a), self._hi, out=a)
         qpos = self._qpos_np[0]
-        if crawler:
+        if kind == "crawler":
             y_before = float(qpos[1])
         if self._step_row is not None:
             bad = self._step_row(ctrl)
@@ -366,57 +415,57 @@ class CasnetEnv(gym.Env):
             bad = bool(self._vec.sim.bad_worlds())
         goal, elapsed, ret = self._views()
         info: dict[str, Any] = {}
-        nu = self.nu
-        cc = 0.0
-        for x in ctrl.tolist():
-            cc += x * x
-        cc /= nu
+        cc = float(ctrl @ ctrl) / self.nu
         f32 = np.float32
-        if isinstance(task, ReacherTask):
-            tip = self._site_np[0, 0, :2].astype(np.float64)
-            d = tip - goal.astype(np.float64)
-            dist = float(np.sqrt(d[0] * d[0] + d[1] * d[1]))
+        if kind == "reacher":
+            tx, ty = self._site_np[0, 0, :2].tolist()
+            gx, gy = goal.tolist()
+            dx, dy = tx - gx, ty - gy
+            dist = math.sqrt(dx * dx + dy * dy)
             reward = -dist - task.ctrl_weight * cc
-            terms = {"distance": dist, "ctrl_cost": cc}
+            info["distance"] = float(f32(dist))
+            info["ctrl_cost"] = float(f32(cc))
             terminated = False
-        elif crawler:
+        elif kind == "crawler":
             y, z = float(qpos[1]), float(qpos[2])
             speed = (y - y_before) / self._dt
             healthy = self._z_lo <= z <= self._z_hi
-            rms = float(np.sqrt(cc))
+            rms = math.sqrt(cc)
             survive = task.survive_bonus * float(healthy)
             reward = task.forward_weight * speed + survive - task.ctrl_weight * rms
-            terms = {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
+            info["forward_speed"] = float(f32(speed))
+            info["survive"] = float(f32(survive))
+            info["ctrl_rms"] = float(f32(rms))
             terminated = z < self._z_lo
-        elif isinstance(task, ManipulatorTask):
-            tip = self._site_np[0, 0, :3].astype(np.float64)
-            d = tip - goal.astype(np.float64)
-            dist = float(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+        elif kind == "manipulator":
+            tip = self._site_np[0, 0, :3]
+            tx, ty, tz = tip.tolist()
+            gx, gy, gz = goal.tolist()
+            dx, dy, dz = tx - gx, ty - gy, tz - gz
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             reward = float(dist < task.distance_threshold)
-            terms = {"distance": dist}
             terminated = False
             info["achieved_goal"] = tip.astype(np.float32)
             info["desired_goal"] = goal.copy()
-            info["is_success"] = float(f32(reward))
+            info["is_success"] = reward
+            info["distance"] = float(f32(dist))
         else:
             raise TypeError(f"no step rule for task {type(task).__name__}")
+        steps = int(elapsed[0])
         if bad:
             # as FamilyVecEnv.step: the failure reward for every step the episode had left
             # (this one included), never a better return than the worst possible episode
-            left = max(int(task.max_steps) - int(elapsed[0]), 1)
-            reward = float(self._vec.failure_reward[0]) * left
+            reward = float(self._vec.failure_reward[0]) * max(int(task.max_steps) - steps, 1)
             if "is_success" in info:
                 info["is_success"] = 0.0
         terminated = bool(terminated or bad)
-        elapsed[0] += 1
-        truncated = bool(elapsed[0] >= task.max_steps) and not terminated
+        steps += 1
+        elapsed[0] = steps
+        truncated = steps >= task.max_steps and not terminated
         ret[0] += reward
-        for k, x in terms.items():
-            info[k] = float(f32(x))
         info["sim_error"] = bad
         self._obs = None
-        flat = self._fast_flat()
-        return self._split(flat), float(f32(reward)), terminated, truncated, info
+        return self._fast_obs(), float(f32(reward)), terminated, truncated, info
 
     # --- gymnasium API ---------------------------------------------------------------------------
     def _flat_of(self, obs: CascadeObs) -> np.ndarray:
@@ -450,7 +499,7 @@ class CasnetEnv(gym.Env):
             self._obs = None
             self._started = True
             self._np_random = self._vec.rngs[0]
-            return self._split(self._fast_flat()), {}
+            return self._fast_obs(), {}
         obs = self._vec.reset(seed=seed)
         # The world's own generator is this env's generator (goals, start noise).
         self._np_random = self._vec.rngs[0]
@@ -460,8 +509,10 @@ class CasnetEnv(gym.Env):
 
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action)
-        if a.shape == (self.nu,) and a.dtype.kind == "f":
+        if a.shape == self._action_shape and a.dtype.kind == "f":
             a = a.astype(np.float64)
+            if math.isfinite(a @ a):  # else an entry is NaN/inf (or overflows: checked below)
+                return a
             if np.isfinite(a).all():
                 return a
         if a.shape != (self.nu,):

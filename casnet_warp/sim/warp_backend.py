@@ -295,9 +295,13 @@ class WarpSimulator(Simulator):
         if self.nworld != 1:
             raise ValueError(f"reset_row needs a one-world simulator, this one has {self.nworld}")
         if self._reset_views is None:
+            # the kinematics launch recorded once (its arguments are these same arrays)
+            kin = wp.launch(self._k.kinematics, dim=self.nworld,
+                            inputs=[self._model_full, self._qpos],
+                            outputs=[self._site, self._xpos], device=_DEVICE, record_cmd=True)
             self._reset_views = (self._qpos.numpy(), self._qvel.numpy(), self._ctrl.numpy(),
-                                 self._cls.numpy(), int(self.nq[0]))
-        qp, qv, ctrl, cls, n = self._reset_views
+                                 self._cls.numpy(), int(self.nq[0]), kin)
+        qp, qv, ctrl, cls, n, kin = self._reset_views
         for state, val in ((qp, qpos), (qv, qvel)):
             state[0] = 0.0
             if val is not None:
@@ -305,7 +309,7 @@ class WarpSimulator(Simulator):
         ctrl[0] = 0.0
         self._bad_np[0] = 0
         cls[0] = 0
-        self._kinematics()
+        kin.launch()
 
     def _kinematics(self) -> None:
         wp.launch(
