@@ -1,5 +1,10 @@
 """The single-robot env's fast path against its vector-env path, and MujocoWorld against
-MujocoSimulator (the reference: one world of the batched MuJoCo C backend)."""
+MujocoSimulator (the reference: one world of the batched MuJoCo C backend).
+
+Tolerances: observations, goals, simulator states, terminations, truncations and info keys are
+compared exactly (the fast path's numpy resets and goal forward kinematics do the vector env's
+float64 operations in the same order); rewards and info values to rtol 1e-6 / atol 1e-7 (the
+same float64 formulas summed in another order, then rounded to float32)."""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ import pytest
 import torch
 
 from casnet_warp.envs.single import CasnetEnv
+from casnet_warp.envs.tasks import CrawlerTask
 from casnet_warp.sim.mujoco_backend import MujocoSimulator, MujocoWorld
 from robots import registry
 
@@ -158,3 +164,105 @@ def test_fast_path_resumes_from_set_state_like_vector_env_path():
         if r1[3]:
             break
     assert r1[3], "the restored episode should end at max_steps on both paths"
+
+
+@pytest.mark.parametrize(
+    "names, backend",
+    [
+        (["Reacher-v10", "Reacher-v31", "Reacher-v62"], "warp"),
+        (["Reacher-v22", "Reacher-v41"], "mujoco"),
+        ([MANIPULATOR, "Manipulator-v6-07", "Manipulator-v7-88"], "warp"),
+    ],
+)
+def test_fast_resets_draw_the_vector_env_goals_bit_for_bit(names, backend):
+    """The numpy reset (goal configuration, start state, goal forward kinematics) gives the
+    vector env's goals exactly, over many episodes of robots with 1-7 links."""
+    for name in names:
+        slow = CasnetEnv(name, fast=False, backend=backend)
+        fast = CasnetEnv(name, fast=True, backend=backend)
+        o1, _ = slow.reset(seed=11)
+        o2, _ = fast.reset(seed=11)
+        for k in range(60):
+            np.testing.assert_array_equal(_flat(o1), _flat(o2), err_msg=f"{name} reset {k}")
+            assert torch.equal(slow.vector_env.goal, fast.vector_env.goal), (name, k)
+            assert torch.equal(slow.vector_env.sim.qpos, fast.vector_env.sim.qpos)
+            assert torch.equal(slow.vector_env.sim.site_xpos, fast.vector_env.sim.site_xpos)
+            o1, _ = slow.reset()
+            o2, _ = fast.reset()
+        # the generators advanced alike
+        assert slow.np_random.random() == fast.np_random.random()
+
+
+@pytest.mark.parametrize("name", ["Reacher-v20", "Quadruped-v10", MANIPULATOR])
+def test_reset_row_equals_reset(name):
+    """``reset_row`` (numpy rows, the fast path's reset) leaves the simulator as ``reset``."""
+    from casnet_warp.envs.vector import make_backend
+
+    robot = registry.get(name)
+    for backend in ("mujoco", "warp") if not robot.base.floating else ("mujoco",):
+        ref = make_backend([robot], 1, backend)
+        one = MujocoWorld(robot) if backend == "mujoco" else make_backend([robot], 1, backend)
+        g = torch.Generator().manual_seed(3)
+        for _ in range(3):
+            q = ref.qpos.clone()
+            q[0, -robot.dof:] += 0.3 * torch.rand(robot.dof, generator=g, dtype=q.dtype)
+            v = 0.2 * torch.randn(ref.qvel.shape, generator=g, dtype=q.dtype)
+            c = torch.rand(1, ref.ctrl.shape[1], generator=g, dtype=q.dtype)
+            for sim in (ref, one):
+                sim.step(c.to(sim.qpos.dtype))  # a state and controls to be reset
+            ref.reset(mask=torch.ones(1, dtype=torch.bool), qpos=q, qvel=v)
+            one.reset_row(q[0].double().numpy(), v[0].double().numpy())
+            for a, b in zip(_state(ref), _state(one), strict=True):
+                assert torch.equal(a, b)
+            assert ref.bad_worlds() == one.bad_worlds() == []
+            for sim in (ref, one):
+                sim.step(c.to(sim.qpos.dtype))
+            for a, b in zip(_state(ref), _state(one), strict=True):
+                assert torch.equal(a, b)
+
+
+@dataclasses.dataclass(frozen=True)
+class _WideStart(CrawlerTask):
+    """A user's task with its own start states (the fast reset must call it)."""
+
+    def start_hinges(self, robot, rng):
+        q, v = super().start_hinges(robot, rng)
+        return q + 0.05 * rng.standard_normal(q.shape), v
+
+
+def test_fast_path_calls_a_tasks_own_start_states_and_works_without_reset_row():
+    rng = np.random.default_rng(5)
+    slow = CasnetEnv("Quadruped-v10", fast=False, task=_WideStart(max_steps=30))
+    fast = CasnetEnv("Quadruped-v10", fast=True, task=_WideStart(max_steps=30))
+    assert not fast._own_draws
+    assert _compare(slow, fast, seed=2, steps=70, rng=rng) >= 2
+    # a simulator without reset_row: the fast path resets through Simulator.reset
+    fast._reset_row = None
+    slow2 = CasnetEnv(MANIPULATOR, fast=False)
+    fast2 = CasnetEnv(MANIPULATOR, fast=True)
+    fast2._reset_row = None
+    assert _compare(slow2, fast2, seed=4, steps=110, rng=rng) >= 2
+
+
+def test_fast_hexapod_paper_features_and_observations_are_not_aliased():
+    """The crawler with most links on the paper features (flat fast path, frequent falls), and
+    an observation returned by step keeps its values after later steps."""
+    task = {"max_steps": 25}
+    slow = CasnetEnv("Hexapod-v26", fast=False, task=task)
+    fast = CasnetEnv("Hexapod-v26", fast=True, task=task)
+    assert fast._flat_fast
+    rng = np.random.default_rng(8)
+    assert _compare(slow, fast, seed=9, steps=80, rng=rng) >= 3
+    o, _ = fast.reset(seed=1)
+    kept = o.copy()
+    r = fast.step(np.ones(fast.nu, dtype=np.float32))
+    kept_step = r[0].copy()
+    fast.step(-np.ones(fast.nu, dtype=np.float32))
+    np.testing.assert_array_equal(o, kept)
+    np.testing.assert_array_equal(r[0], kept_step)
+    env = CasnetEnv(MANIPULATOR)
+    o, _ = env.reset(seed=1)
+    kept = {k: v.copy() for k, v in o.items()}
+    env.step(np.ones(env.nu, dtype=np.float32))
+    for k in o:
+        np.testing.assert_array_equal(o[k], kept[k])
