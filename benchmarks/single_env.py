@@ -1,6 +1,6 @@
 """The single-robot gymnasium env against gymnasium's own MuJoCo envs, side by side.
 
-    python benchmarks/single_env.py             # default run (about 4 minutes on 2 cores)
+    python benchmarks/single_env.py             # default run (about 8 minutes, loaded 2 cores)
     python benchmarks/single_env.py --quick     # smoke run
     python benchmarks/single_env.py --no-sb3    # env steps only
 
@@ -29,8 +29,10 @@ backend with the fast path (``fast=True``, the default) and the vector-env path
   Quadruped it checks the Ant row (same DOF).
 
 The envs of a robot are timed in turns (one repeat of each, then the next repeat) so that the
-shared machine's load falls on all of them alike; each figure is the median over the repeats.
-The mean episode length of each env (steps per reset in the timed runs) is printed beside it.
+shared machine's load falls on all of them alike; each figure is the median over the repeats,
+in wall-clock steps/s; the ratios are also given in steps per second of the process's CPU time
+(``time.process_time``), which other processes' load changes less. The mean episode length of
+each env (steps per reset in the timed runs) is printed beside it.
 
 Part 2, Stable-Baselines3 PPO (``MlpPolicy``, 8 envs in a ``DummyVecEnv``, each env wrapped in
 ``Monitor``; ``n_steps=256``, SB3's other defaults: batch 64, 10 epochs): env-steps/s of
@@ -185,29 +187,46 @@ class Timed:
             space.dtype)
         env.reset(seed=seed)
         self.rates: list[float] = []
+        self.cpu_rates: list[float] = []
         self.resets = 0
         self.stepped = 0
 
     def run(self) -> None:
         env, acts = self.env, self.actions
         resets = 0
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for a in acts:
             _, _, term, trunc, _ = env.step(a)
             if term or trunc:
                 env.reset()
                 resets += 1
-        self.rates.append(self.steps / (time.perf_counter() - t0))
+        t1, c1 = time.perf_counter(), time.process_time()
+        self.rates.append(self.steps / (t1 - t0))
+        self.cpu_rates.append(self.steps / max(c1 - c0, 1e-9))
         self.resets += resets
         self.stepped += self.steps
+
+    def clear(self) -> None:
+        self.rates.clear()
+        self.cpu_rates.clear()
+        self.resets = self.stepped = 0
 
     @property
     def median(self) -> float:
         return float(np.median(self.rates))
 
     @property
-    def episode_length(self) -> float:
-        return self.stepped / max(self.resets, 1)
+    def cpu_median(self) -> float:
+        """Steps per second of this process's CPU time (what the load of other processes
+        changes least)."""
+        return float(np.median(self.cpu_rates))
+
+    @property
+    def episode_length(self) -> str:
+        """Mean steps per episode in the timed runs."""
+        if not self.resets:
+            return f"> {self.stepped}"
+        return f"{self.stepped / self.resets:.0f}"
 
 
 def env_steps(steps: int, repeats: int) -> list[tuple[str, str, dict[str, Timed]]]:
@@ -221,22 +240,21 @@ def env_steps(steps: int, repeats: int) -> list[tuple[str, str, dict[str, Timed]
         max_steps = make_task(registry.get(name).family).max_steps
         timed = [
             Timed("fast", make_env(ours), steps),
-            Timed("vector env", make_env(ours, fast=False), steps),
+            Timed("vector env", make_env(ours, fast=False), max(steps // 2, 100)),
             Timed("gymnasium", make_env(theirs, max_episode_steps=max_steps), steps),
         ]
         if peer:
             timed.append(Timed("peer", make_env(f"peer/{name}"), steps))
         for t in timed:
             t.run()  # warm-up (kernel loading, first resets)
-            t.rates.clear()
-            t.resets = t.stepped = 0
+            t.clear()
         for _ in range(repeats):
             for t in timed:
                 t.run()
         res = {t.label: t for t in timed}
         rows.append((name, theirs, res))
         print(f"  {ours} " + ", ".join(f"{k} {t.median:,.0f}/s (episodes of "
-                                        f"{t.episode_length:.0f})" for k, t in res.items()),
+                                        f"{t.episode_length})" for k, t in res.items()),
               file=sys.stderr, flush=True)
         for t in timed:
             t.env.close()
@@ -287,8 +305,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats (median)")
     ap.add_argument("--no-sb3", action="store_true", help="skip part 2 (SB3 PPO)")
     args = ap.parse_args(argv)
-    steps = args.steps or (200 if args.quick else 2000)
-    repeats = args.repeats or (2 if args.quick else 5)
+    steps = args.steps or (200 if args.quick else 1000)
+    repeats = args.repeats or (2 if args.quick else 9)
 
     import gymnasium
     import mujoco
@@ -303,13 +321,17 @@ def main(argv=None) -> int:
         f"{load0:.1f} at start); python {sys.version.split()[0]}, torch "
         f"{torch.__version__}, warp {wp.__version__}, mujoco {mujoco.__version__}, gymnasium "
         f"{gymnasium.__version__}. Env steps/s, median of {repeats} repeats of {steps} steps "
-        "(random actions, resets included); mean episode length in steps in brackets.\n",
+        f"({max(steps // 2, 100)} on the vector-env path; random actions, resets included); "
+        "mean episode length in steps in brackets.\n",
         flush=True,
     )
     rows = env_steps(steps, repeats)
 
     def cell(t) -> str:
-        return f"{t.median:,.0f} ({t.episode_length:.0f})"
+        return f"{t.median:,.0f} ({t.episode_length})"
+
+    def ratio(a, b) -> str:
+        return f"{a.median / b.median:.2f}x ({a.cpu_median / b.cpu_median:.2f}x)"
 
     print("| ours | ours, fast | ours, vector-env path | gymnasium env of the class | fast / "
           "gymnasium | gymnasium MujocoEnv on our MJCF | fast / MujocoEnv on our MJCF | "
@@ -318,9 +340,9 @@ def main(argv=None) -> int:
     for name, theirs, r in rows:
         f, v, g = r["fast"], r["vector env"], r["gymnasium"]
         p = r.get("peer")
-        print(f"| {name} | {cell(f)} | {cell(v)} | {theirs}: {cell(g)} | "
-              f"{f.median / g.median:.2f}x | {cell(p) if p else '-'} | "
-              f"{f'{f.median / p.median:.2f}x' if p else '-'} | {f.median / v.median:.2f}x |")
+        print(f"| {name} | {cell(f)} | {cell(v)} | {theirs}: {cell(g)} | {ratio(f, g)} | "
+              f"{cell(p) if p else '-'} | {ratio(f, p) if p else '-'} | {ratio(f, v)} |")
+    print("\nRatios of wall-clock steps/s, in brackets of steps per second of CPU time.")
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}", flush=True)
     if not args.no_sb3:
         total = 256 * 8 * (1 if args.quick else 4)
