@@ -15,16 +15,22 @@ CASNET reads :meth:`cascade_obs` (a one-row CascadeObs).
 
 Speed (``fast=True``, the default): one world needs none of the batched machinery, so
 :meth:`CasnetEnv.step` does the vector env's step for its one row in numpy (control clamping,
-reward, termination, the flat observation written into a template whose static features are
-filled once) and calls the simulator directly; on the ``mujoco`` backend the simulator is
-:class:`~casnet_warp.sim.mujoco_backend.MujocoWorld` (``mj_step`` on one ``MjData``, no thread
-pool; bit-identical to ``MujocoSimulator``). Observations, terminations and truncations equal
-the vector-env path (``fast=False``) exactly; rewards and the info terms are the same float64
+reward, termination; the observation is one gather from a buffer holding the static features,
+filled once, and slots the step writes the state into) and calls the simulator directly; on the
+``mujoco`` backend the simulator is :class:`~casnet_warp.sim.mujoco_backend.MujocoWorld`
+(``mj_step`` with the frame skip on one ``MjData``, no thread pool; bit-identical to
+``MujocoSimulator``). :meth:`CasnetEnv.reset` is ``FamilyVecEnv.reset_worlds`` for the one world
+in numpy: the same draws from the world's generator in the same order, the same start rows,
+the goal's forward kinematics along the base-to-fingertip frames with the same float64
+operations in the same order as ``FamilyKinematics.forward`` (bit-identical), and the
+simulator's ``reset_row``. Observations, goals, terminations and truncations equal the
+vector-env path (``fast=False``) exactly; rewards and the info terms are the same float64
 formulas summed in another order, so they can differ in the last bit of a float64 before the
-rounding to float32 (``tests/test_single_fast.py`` checks both paths step by step;
-``benchmarks/single_env.py`` measures them against gymnasium's MuJoCo envs). Feature sets with
-forward-kinematics features (``link_end``, limb ``tip``) build their observation through the
-vector env's ``ObsBuilder`` on the fast path too. Resets go through the vector env.
+rounding to float32 (``tests/test_single_fast.py`` checks both paths step by step and over many
+resets; ``benchmarks/single_env.py`` measures them against gymnasium's MuJoCo envs). Feature
+sets with forward-kinematics features (``link_end``, limb ``tip``) build their observation
+through the vector env's ``ObsBuilder`` on the fast path too; a task that overrides
+``start_hinges`` or ``sample_goal_configuration`` has them called.
 """
 
 from __future__ import annotations
