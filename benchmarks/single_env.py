@@ -28,8 +28,9 @@ backend with the fast path (``fast=True``, the default) and the vector-env path
   object and contacts), this is the comparison that holds the model fixed; for the
   Quadruped it checks the Ant row (same DOF).
 
-The envs of a robot are timed in turns (one repeat of each, then the next repeat) so that the
-shared machine's load falls on all of them alike; each figure is the median over the repeats,
+The envs of a robot are timed in turns (one repeat of each in a shuffled order, then the next
+repeat; an env's episodes run on across its repeats) so that the shared machine's load falls on
+all of them alike; each figure is the median over the repeats,
 in wall-clock steps/s; the ratios are also given in steps per second of the process's CPU time
 (``time.process_time``), which other processes' load changes less. The mean episode length of
 each env (steps per reset in the timed runs) is printed beside it.
@@ -248,9 +249,10 @@ def env_steps(steps: int, repeats: int) -> list[tuple[str, str, dict[str, Timed]
         for t in timed:
             t.run()  # warm-up (kernel loading, first resets)
             t.clear()
+        order = np.random.default_rng(0)
         for _ in range(repeats):
-            for t in timed:
-                t.run()
+            for i in order.permutation(len(timed)):  # turns in a new order every repeat
+                timed[i].run()
         res = {t.label: t for t in timed}
         rows.append((name, theirs, res))
         print(f"  {ours} " + ", ".join(f"{k} {t.median:,.0f}/s (episodes of "
@@ -305,8 +307,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats (median)")
     ap.add_argument("--no-sb3", action="store_true", help="skip part 2 (SB3 PPO)")
     args = ap.parse_args(argv)
-    steps = args.steps or (200 if args.quick else 1000)
-    repeats = args.repeats or (2 if args.quick else 9)
+    steps = args.steps or (200 if args.quick else 400)
+    repeats = args.repeats or (2 if args.quick else 25)
 
     import gymnasium
     import mujoco
