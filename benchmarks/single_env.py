@@ -21,7 +21,8 @@ backend with the fast path (``fast=True``, the default) and the vector-env path
   the MuJoCo C backend compiles it), same frame skip and episode length, observation ``qpos,
   qvel`` (and fingertip, goal for the manipulator), our task's reward and termination:
   crawlers ``2 v_y + 1[z_lo <= z <= z_hi] - 0.5 sqrt(mean ctrl^2)``, terminated below
-  ``z_lo``, start noise +-0.1 rad on the hinges and 0.1 N(0, 1) on the velocities;
+  ``z_lo`` where our crawler task terminates, start noise +-0.1 rad on the hinges and
+  0.1 N(0, 1) on the velocities;
   manipulator ``1[|tip - goal| < 0.05]`` with a goal drawn as ours (uniform in the joint
   ranges, its fingertip by ``mj_kinematics`` on a scratch ``MjData``). For the Hexapod, which
   gymnasium has no env of its size for, and the manipulator (Pusher is a larger arm with an
@@ -108,6 +109,8 @@ def peer_env_class():
             self.g_lo = np.where(limited, rng_[:, 0], -np.pi)
             self.g_hi = np.where(limited, rng_[:, 1], np.pi)
             self.task = make_task(self.family)
+            # our task's rule: terminated below z_lo where the task says so
+            self.terminate = bool(getattr(self.task, "terminate_when_unhealthy", True))
             dim = m.nq + m.nv
             if self.family == "crawler":
                 self.z_lo, self.z_hi = healthy_band(r)
@@ -135,7 +138,7 @@ def peer_env_class():
                 rms = np.sqrt(cc)
                 reward = 2.0 * speed + healthy - 0.5 * rms
                 info = {"forward_speed": speed, "survive": healthy, "ctrl_rms": rms}
-                return self._obs(), reward, bool(z < self.z_lo), False, info
+                return self._obs(), reward, bool(z < self.z_lo) and self.terminate, False, info
             dist = float(np.linalg.norm(d.site_xpos[self.tip] - self.goal))
             reward = float(dist < 0.05)
             info = {"distance": dist, "is_success": reward}

@@ -442,7 +442,7 @@ class CasnetEnv(gym.Env):
             info["forward_speed"] = float(f32(speed))
             info["survive"] = float(f32(survive))
             info["ctrl_rms"] = float(f32(rms))
-            terminated = z < self._z_lo
+            terminated = z < self._z_lo and getattr(task, "terminate_when_unhealthy", True)
         elif kind == "manipulator":
             tip = self._site_np[0, 0, :3]
             tx, ty, tz = tip.tolist()
