@@ -196,12 +196,13 @@ def test_fast_resets_draw_the_vector_env_goals_bit_for_bit(names, backend):
 @pytest.mark.parametrize("name", ["Reacher-v20", "Quadruped-v10", MANIPULATOR])
 def test_reset_row_equals_reset(name):
     """``reset_row`` (numpy rows, the fast path's reset) leaves the simulator as ``reset``."""
-    from casnet_warp.envs.vector import make_backend
+    from casnet_warp.sim import make_simulator
 
     robot = registry.get(name)
     for backend in ("mujoco", "warp") if not robot.base.floating else ("mujoco",):
-        ref = make_backend([robot], 1, backend)
-        one = MujocoWorld(robot) if backend == "mujoco" else make_backend([robot], 1, backend)
+        ref = make_simulator([robot], 1, backend=backend)
+        one = (MujocoWorld(robot) if backend == "mujoco"
+               else make_simulator([robot], 1, backend=backend))
         g = torch.Generator().manual_seed(3)
         for _ in range(3):
             q = ref.qpos.clone()
