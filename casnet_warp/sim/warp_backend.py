@@ -172,6 +172,7 @@ class WarpSimulator(WarpBatch):
         self._bad_t = wp.to_torch(self._bad)
         self._ctrl_in_np = self._ctrl_in.numpy()
         self._bad_np = self._bad.numpy()
+        self._reset_views: tuple | None = None
         self.site_xpos = wp.to_torch(self._site)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
@@ -266,6 +267,29 @@ class WarpSimulator(WarpBatch):
         self._bad_t[mask] = 0
         wp.to_torch(self._cls)[mask] = 0
         self._kinematics()
+
+    def reset_row(self, qpos: np.ndarray | None = None, qvel: np.ndarray | None = None) -> None:
+        """:meth:`reset` of a one-world simulator to rows already checked, without torch:
+        ``qpos``/``qvel`` (nlink_max,) finite numpy (entries past the robot's DOF ignored;
+        None: zeros). Used by the single-robot env."""
+        if self.nworld != 1:
+            raise ValueError(f"reset_row needs a one-world simulator, this one has {self.nworld}")
+        if self._reset_views is None:
+            # the kinematics launch recorded once (its arguments are these same arrays)
+            kin = wp.launch(self._k.kinematics, dim=self.nworld,
+                            inputs=[self._model_full, self._qpos],
+                            outputs=[self._site, self._xpos], device=_DEVICE, record_cmd=True)
+            self._reset_views = (self._qpos.numpy(), self._qvel.numpy(), self._ctrl.numpy(),
+                                 self._cls.numpy(), int(self.nq[0]), kin)
+        qp, qv, ctrl, cls, n, kin = self._reset_views
+        for state, val in ((qp, qpos), (qv, qvel)):
+            state[0] = 0.0
+            if val is not None:
+                state[0, :n] = val[:n]
+        ctrl[0] = 0.0
+        self._bad_np[0] = 0
+        cls[0] = 0
+        kin.launch()
 
     def _kinematics(self) -> None:
         wp.launch(
