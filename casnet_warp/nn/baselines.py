@@ -198,6 +198,31 @@ class FlatBackbone(nn.Module):
         self.robot_names += list(names)
 
 
+def _flat_config(
+    hidden: Sequence[int],
+    activation: str,
+    embedding_dim: int,
+    state_features: Sequence[int] | None,
+    **head: float,
+) -> dict:
+    """A baseline network's saved constructor arguments (``head``: the policy's own, which
+    stand between the activation and the embedding size)."""
+    return dict(
+        hidden=list(hidden),
+        activation=activation,
+        **head,
+        embedding_dim=embedding_dim,
+        state_features=None if state_features is None else list(state_features),
+    )
+
+
+def _zero_padding(values: torch.Tensor, obs: CascadeObs, num_actions: int) -> torch.Tensor:
+    """(B, A) values with the entries past each robot's actuator count set to zero."""
+    n = obs.n_actuators()
+    mask = torch.arange(num_actions, device=n.device)[None] < n[:, None]
+    return torch.where(mask, values, torch.zeros((), dtype=values.dtype, device=values.device))
+
+
 class MlpPolicy(nn.Module):
     """Baseline actor: mean (B, A) masked to real actuators, log-std per actuator index
     (per robot and index for Expert), broadcast to (B, A)."""
@@ -216,13 +241,9 @@ class MlpPolicy(nn.Module):
         super().__init__()
         self.arch = arch
         self.spec = spec
-        self.config = dict(
-            hidden=list(hidden),
-            activation=activation,
-            log_std_init=log_std_init,
-            mean_gain=mean_gain,
-            embedding_dim=embedding_dim,
-            state_features=None if state_features is None else list(state_features),
+        self.config = _flat_config(
+            hidden, activation, embedding_dim, state_features,
+            log_std_init=log_std_init, mean_gain=mean_gain,
         )
         self.backbone = FlatBackbone(
             spec,
@@ -269,10 +290,7 @@ class MlpPolicy(nn.Module):
         A = self.spec.max_actuators
         if num_actions is not None and int(num_actions) != A:
             raise ValueError(f"this {self.arch} baseline outputs {A} actions, not {num_actions}")
-        raw = self.backbone(obs, robot)
-        n = obs.n_actuators()
-        mask = torch.arange(A, device=n.device)[None] < n[:, None]
-        mean = torch.where(mask, raw, torch.zeros((), dtype=raw.dtype, device=raw.device))
+        mean = _zero_padding(self.backbone(obs, robot), obs, A)
         if self.arch == "expert":
             log_std = self.log_std[self.backbone.check_robot(robot, obs.batch_size)]
         else:
@@ -282,67 +300,48 @@ class MlpPolicy(nn.Module):
         return mean, log_std
 
 
-class MlpValue(nn.Module):
-    """Baseline state value (B,)."""
+class _FlatCritic(nn.Module):
+    """Shared constructor of the baseline critics: a ``FlatBackbone`` with one output, fed
+    the padded actions too when ``takes_actions``."""
+
+    default_activation = "tanh"
+    takes_actions = False
 
     def __init__(
         self,
         spec: ObsSpec,
         arch: str,
         hidden: Sequence[int] = (64, 64),
-        activation: str = "tanh",
+        activation: str | None = None,
         embedding_dim: int = 16,
         state_features: Sequence[int] | None = None,
     ):
         super().__init__()
+        activation = self.default_activation if activation is None else activation
         self.arch = arch
         self.spec = spec
-        self.config = dict(
-            hidden=list(hidden),
-            activation=activation,
-            embedding_dim=embedding_dim,
-            state_features=None if state_features is None else list(state_features),
-        )
+        self.config = _flat_config(hidden, activation, embedding_dim, state_features)
+        extra_dim = spec.max_actuators if self.takes_actions else 0
         self.backbone = FlatBackbone(
-            spec, arch, 1, 0, hidden, activation, 1.0, embedding_dim, state_features
+            spec, arch, 1, extra_dim, hidden, activation, 1.0, embedding_dim, state_features
         )
+
+
+class MlpValue(_FlatCritic):
+    """Baseline state value (B,) (activation ``tanh`` unless given)."""
+
+    default_activation = "tanh"
 
     def forward(self, obs: CascadeObs, robot: torch.Tensor | None = None) -> torch.Tensor:
         return self.backbone(obs, robot).squeeze(-1)
 
 
-class MlpQ(nn.Module):
-    """Baseline action value (B,) over [flat observation, padded actions (zeros at padding)]."""
+class MlpQ(_FlatCritic):
+    """Baseline action value (B,) over [flat observation, padded actions (zeros at padding)]
+    (activation ``relu`` unless given)."""
 
-    def __init__(
-        self,
-        spec: ObsSpec,
-        arch: str,
-        hidden: Sequence[int] = (64, 64),
-        activation: str = "relu",
-        embedding_dim: int = 16,
-        state_features: Sequence[int] | None = None,
-    ):
-        super().__init__()
-        self.arch = arch
-        self.spec = spec
-        self.config = dict(
-            hidden=list(hidden),
-            activation=activation,
-            embedding_dim=embedding_dim,
-            state_features=None if state_features is None else list(state_features),
-        )
-        self.backbone = FlatBackbone(
-            spec,
-            arch,
-            1,
-            spec.max_actuators,
-            hidden,
-            activation,
-            1.0,
-            embedding_dim,
-            state_features,
-        )
+    default_activation = "relu"
+    takes_actions = True
 
     def forward(
         self, obs: CascadeObs, actions: torch.Tensor, robot: torch.Tensor | None = None
@@ -350,7 +349,4 @@ class MlpQ(nn.Module):
         A = self.spec.max_actuators
         if actions.shape != (obs.batch_size, A):
             raise ValueError(f"actions must be {(obs.batch_size, A)}, got {tuple(actions.shape)}")
-        n = obs.n_actuators()
-        mask = torch.arange(A, device=n.device)[None] < n[:, None]
-        a = torch.where(mask, actions, torch.zeros((), dtype=actions.dtype, device=actions.device))
-        return self.backbone(obs, robot, extra=a).squeeze(-1)
+        return self.backbone(obs, robot, extra=_zero_padding(actions, obs, A)).squeeze(-1)

@@ -583,10 +583,13 @@ class CasnetPolicy(nn.Module):
         return mean, log_std
 
 
-class CasnetValue(nn.Module):
-    """State value V(obs) (B,) from the robot representation + external observation."""
+class _CasnetCritic(nn.Module):
+    """Shared constructor of the CASNET critics: a cascade encoder and an MLP head on its
+    summary. ``extra_link_dim`` is the per-link input the critic appends (its actions)."""
 
     arch = "casnet"
+    default_activation = "tanh"
+    extra_link_dim = 0
 
     def __init__(
         self,
@@ -595,9 +598,10 @@ class CasnetValue(nn.Module):
         head_hidden: Sequence[int] = (64, 64),
         rnn: str = "gru",
         bidirectional: bool = False,
-        activation: str = "tanh",
+        activation: str | None = None,
     ):
         super().__init__()
+        activation = self.default_activation if activation is None else activation
         self.spec = spec
         self.config = dict(
             encoder_hidden=encoder_hidden
@@ -608,42 +612,29 @@ class CasnetValue(nn.Module):
             bidirectional=bidirectional,
             activation=activation,
         )
-        self.encoder = CascadeEncoder(spec, encoder_hidden, rnn, bidirectional)
+        self.encoder = CascadeEncoder(
+            spec, encoder_hidden, rnn, bidirectional, extra_link_dim=self.extra_link_dim
+        )
         self.head = mlp(self.encoder.summary_dim, head_hidden, 1, activation, out_gain=1.0)
+
+
+class CasnetValue(_CasnetCritic):
+    """State value V(obs) (B,) from the robot representation + external observation
+    (activation ``tanh`` unless given)."""
+
+    default_activation = "tanh"
 
     def forward(self, obs: CascadeObs, robot: torch.Tensor | None = None) -> torch.Tensor:
         return self.head(self.encoder(obs)["summary"]).squeeze(-1)
 
 
-class CasnetQ(nn.Module):
+class CasnetQ(_CasnetCritic):
     """Action value Q(obs, a) (B,): each actuator's action is appended to its link's input of
     the level-1 encoder, so the action reaches the critic through the morphology (and padded
-    action entries are never read)."""
+    action entries are never read). Activation ``relu`` unless given."""
 
-    arch = "casnet"
-
-    def __init__(
-        self,
-        spec: ObsSpec,
-        encoder_hidden: int | Sequence[int] = 64,
-        head_hidden: Sequence[int] = (64, 64),
-        rnn: str = "gru",
-        bidirectional: bool = False,
-        activation: str = "relu",
-    ):
-        super().__init__()
-        self.spec = spec
-        self.config = dict(
-            encoder_hidden=encoder_hidden
-            if isinstance(encoder_hidden, int)
-            else list(encoder_hidden),
-            head_hidden=list(head_hidden),
-            rnn=rnn,
-            bidirectional=bidirectional,
-            activation=activation,
-        )
-        self.encoder = CascadeEncoder(spec, encoder_hidden, rnn, bidirectional, extra_link_dim=1)
-        self.head = mlp(self.encoder.summary_dim, head_hidden, 1, activation, out_gain=1.0)
+    default_activation = "relu"
+    extra_link_dim = 1
 
     def forward(
         self, obs: CascadeObs, actions: torch.Tensor, robot: torch.Tensor | None = None
