@@ -281,27 +281,42 @@ def rollout_fixed(
 ):
     """:func:`rollout` of a :class:`~casnet_warp.sim.warp_backend.WarpSimulator` (its
     ``rollout`` method)."""
+    widths = (sim.nlink_max, sim.nlink_max, sim.nlink_max)
+    return run_rollout(
+        sim, _RolloutFn, PARAMETERS, widths, ctrl_seq, qpos0, qvel0, params, sites, check
+    )
+
+
+def run_rollout(sim, fn, names, widths, ctrl_seq, qpos0, qvel0, params, sites, check, kind=""):
+    """The body of a simulator's differentiable :func:`rollout`: checks and defaults the
+    inputs, then applies the autograd function ``fn``.
+
+    Args:
+        fn: the simulator's ``torch.autograd.Function`` (``apply(sim, T, check, own_params,
+            ctrl_seq, qpos0, qvel0, *params)`` -> ``(qpos, qvel, site)`` trajectories).
+        names: the parameter names the simulator knows, in ``fn``'s order.
+        widths: per-world widths of ``qpos0``, ``qvel0`` and of each parameter.
+        kind: words naming the simulator in the unknown-parameter error (e.g.
+            ``" for a legged simulator"``).
+    """
     dt = sim._torch_dtype
     ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
-    shape = (sim.nworld, sim.nlink_max)
+    nq, nv, npar = widths
 
-    def state(x, default, name):
-        return _initial(x, default, name, shape, dt)
+    def state(x, default, name, width):
+        return _initial(x, default, name, (sim.nworld, width), dt)
 
-    qpos0 = state(qpos0, sim.qpos, "qpos0")
-    qvel0 = state(qvel0, sim.qvel, "qvel0")
+    qpos0 = state(qpos0, sim.qpos, "qpos0", nq)
+    qvel0 = state(qvel0, sim.qvel, "qvel0", nv)
     own_params = params is not None
     params = dict(params or {})
-    unknown = set(params) - set(PARAMETERS)
+    unknown = set(params) - set(names)
     if unknown:
-        raise ValueError(f"unknown parameters {sorted(unknown)}: allowed {', '.join(PARAMETERS)}")
-    pvals = [state(params.get(p), sim.params[p], p) for p in PARAMETERS]
-    qpos, qvel, site = _RolloutFn.apply(
-        sim, T, check, own_params, ctrl_seq.to(dt), qpos0, qvel0, *pvals
-    )
+        raise ValueError(f"unknown parameters {sorted(unknown)}{kind}: allowed {', '.join(names)}")
+    pvals = [state(params.get(p), sim.params[p], p, npar) for p in names]
+    qpos, qvel, site = fn.apply(sim, T, check, own_params, ctrl_seq.to(dt), qpos0, qvel0, *pvals)
     if sites:
         return qpos, qvel, site
     return qpos, qvel
-
 
 __all__ = ["rollout", "rollout_fixed", "time_forward_backward"]

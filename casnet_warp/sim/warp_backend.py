@@ -122,13 +122,9 @@ class WarpSimulator(WarpBatch):
         self.nsite_max = self.model.nsite_max
         self.integrator = self.model.integrator
         self.frame_skip = self.model.frame_skip
-        self.max_qvel = float(max_qvel)
-        if not self.max_qvel > 0:
-            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
-        self.raise_on_bad = bool(raise_on_bad)
-        self._k = _kernels.build(dtype, self.nlink_max, self.integrator, False)
-        self._S = self._k.scalar
-        self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
+        self._set_kernels(
+            _kernels.build(dtype, self.nlink_max, self.integrator, False), max_qvel, raise_on_bad
+        )
 
         a = self.model.arrays
         nw, n = self.nworld, self.nlink_max
@@ -157,22 +153,8 @@ class WarpSimulator(WarpBatch):
         self._wp["body_planar"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
 
         # State.
-        self._qpos = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._qvel = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
-        self._ctrl = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
-        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
-        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)  # constraint warm start
-        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
+        self._alloc_state(n, n)
         self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
-        self.qpos = wp.to_torch(self._qpos)
-        self.qvel = wp.to_torch(self._qvel)
-        self.ctrl = wp.to_torch(self._ctrl)
-        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
-        self._bad_t = wp.to_torch(self._bad)
-        self._ctrl_in_np = self._ctrl_in.numpy()
-        self._bad_np = self._bad.numpy()
-        self.site_xpos = wp.to_torch(self._site)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])

@@ -38,10 +38,41 @@ class WarpBatch(Simulator):
     Warp releases the GIL while a kernel runs and every world is one Warp thread with no
     cross-world reads, so the worlds can be cut into contiguous chunks stepped by several
     CPU threads; the result does not depend on the split. Subclasses set ``nworld``,
-    ``nu_max``, ``max_qvel``, ``raise_on_bad``, ``robots``, ``world_robot``, ``_k`` (with
-    ``step``), ``_ctrl_in_t``/``_ctrl_in_np`` (the control input), ``_bad_t``/``_bad_np``
-    and then call :meth:`_init_stepping`.
+    ``nu_max``, ``nsite_max``, ``robots``, ``world_robot``, call :meth:`_set_kernels` (the
+    kernels, ``max_qvel``, ``raise_on_bad``) and :meth:`_alloc_state` (the state arrays and
+    their torch views), then :meth:`_init_stepping`.
     """
+
+    def _set_kernels(self, kernels, max_qvel: float, raise_on_bad: bool) -> None:
+        """The velocity clamp, the health policy and the built kernels (``_k``, their scalar
+        ``_S`` and its torch dtype)."""
+        self.max_qvel = float(max_qvel)
+        if not self.max_qvel > 0:
+            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
+        self.raise_on_bad = bool(raise_on_bad)
+        self._k = kernels
+        self._S = kernels.scalar
+        self._torch_dtype = torch.float32 if self.dtype == "float32" else torch.float64
+
+    def _alloc_state(self, nq: int, nv: int) -> None:
+        """Zeroed state arrays (``nq`` positions, ``nv`` velocities per world), controls,
+        health flags, constraint warm starts and sites, and their torch / numpy views."""
+        nw, S = self.nworld, self._S
+        self._qpos = wp.zeros((nw, nq), dtype=S, device=_DEVICE)
+        self._qvel = wp.zeros((nw, nv), dtype=S, device=_DEVICE)
+        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
+        self._ctrl = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
+        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
+        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)  # constraint warm start
+        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
+        self.qpos = wp.to_torch(self._qpos)
+        self.qvel = wp.to_torch(self._qvel)
+        self.ctrl = wp.to_torch(self._ctrl)
+        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
+        self._bad_t = wp.to_torch(self._bad)
+        self._ctrl_in_np = self._ctrl_in.numpy()
+        self._bad_np = self._bad.numpy()
+        self.site_xpos = wp.to_torch(self._site)
 
     def _init_stepping(self, nthread: int | None, capture: bool) -> None:
         """Cut the batch into chunks for ``nthread`` threads (default: 2, or the CPU count

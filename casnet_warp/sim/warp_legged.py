@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim.autograd import _check_ctrl_seq, _initial
+from casnet_warp.sim.autograd import run_rollout
 from casnet_warp.sim.base import SimulationError, expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import legged as _kernels
 from casnet_warp.sim.kernels.types import K as _K
@@ -149,13 +149,7 @@ class LeggedWarpSimulator(WarpBatch):
         self.dtype = dtype
         self.frame_skip = int(self.robots[0].options.frame_skip)
         self.integrator = "RK4"
-        self.max_qvel = float(max_qvel)
-        if not self.max_qvel > 0:
-            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
-        self.raise_on_bad = bool(raise_on_bad)
-        self._k = _kernels.build(dtype, nleg, False)
-        self._S = self._k.scalar
-        self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
+        self._set_kernels(_kernels.build(dtype, nleg, False), max_qvel, raise_on_bad)
         self.nh_max = max(r.dof for r in self.robots)
         self.nq_max = 7 + self.nh_max
         self.nv_max = 6 + self.nh_max
@@ -177,23 +171,9 @@ class LeggedWarpSimulator(WarpBatch):
                 self._wp[name] = wp.array(val, dtype=S, device=_DEVICE)
         self._wp["invweight0"] = wp.zeros((nw, _K * nleg), dtype=S, device=_DEVICE)
 
-        self._qpos = wp.zeros((nw, self.nq_max), dtype=S, device=_DEVICE)
-        self._qvel = wp.zeros((nw, self.nv_max), dtype=S, device=_DEVICE)
-        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
-        self._ctrl = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
-        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
-        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)
-        self._site = wp.zeros((nw, self.nsite_max), dtype=vec3, device=_DEVICE)
+        self._alloc_state(self.nq_max, self.nv_max)
         # The step kernel's link-frame output, which the legged kernels do not write.
         self._no_xpos = wp.zeros((nw, 1), dtype=vec3, device=_DEVICE)
-        self.qpos = wp.to_torch(self._qpos)
-        self.qvel = wp.to_torch(self._qvel)
-        self.ctrl = wp.to_torch(self._ctrl)
-        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
-        self._bad_t = wp.to_torch(self._bad)
-        self._ctrl_in_np = self._ctrl_in.numpy()
-        self._bad_np = self._bad.numpy()
-        self.site_xpos = wp.to_torch(self._site)
         self.params = {k: wp.to_torch(self._wp[k]) for k in LEGGED_PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])
 
@@ -584,26 +564,8 @@ def rollout_legged(
     :func:`casnet_warp.sim.autograd.rollout` documents the arguments); ``qpos0``
     (nworld, nq_max), ``qvel0`` (nworld, nv_max), ``params`` ``damping``/``gear``
     (nworld, nh_max)."""
-    dt = sim._torch_dtype
-    ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
-
-    def state(x, default, name, width):
-        return _initial(x, default, name, (sim.nworld, width), dt)
-
-    qpos0 = state(qpos0, sim.qpos, "qpos0", sim.nq_max)
-    qvel0 = state(qvel0, sim.qvel, "qvel0", sim.nv_max)
-    own = params is not None
-    params = dict(params or {})
-    unknown = set(params) - set(LEGGED_PARAMETERS)
-    if unknown:
-        raise ValueError(
-            f"unknown parameters {sorted(unknown)} for a legged simulator: allowed "
-            f"{', '.join(LEGGED_PARAMETERS)}"
-        )
-    pv = [state(params.get(p), sim.params[p], p, sim.nh_max) for p in LEGGED_PARAMETERS]
-    qpos, qvel, site = _LeggedRolloutFn.apply(
-        sim, T, check, own, ctrl_seq.to(dt), qpos0, qvel0, *pv
+    widths = (sim.nq_max, sim.nv_max, sim.nh_max)
+    return run_rollout(
+        sim, _LeggedRolloutFn, LEGGED_PARAMETERS, widths, ctrl_seq, qpos0, qvel0, params,
+        sites, check, kind=" for a legged simulator",
     )
-    if sites:
-        return qpos, qvel, site
-    return qpos, qvel
