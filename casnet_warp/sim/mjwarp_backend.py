@@ -446,13 +446,7 @@ class MjWarpSimulator(_PaddedState, Simulator):
 
     # --- interface ---------------------------------------------------------------------------
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        ids = self._mask_ids(mask)
-        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
-        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
-        pos_in_ids = np.full(self.nworld, -1, dtype=np.int64)
-        pos_in_ids[ids] = np.arange(len(ids))
-        sel = np.zeros(self.nworld, dtype=bool)
-        sel[ids] = True
+        ids, qp, qv, pos_in_ids, sel = self._reset_selection(mask, qpos, qvel)
         with self._wp.ScopedDevice(self.device):
             for g, ch in self._chunks:
                 local = np.flatnonzero(sel[ch.worlds])

@@ -239,6 +239,19 @@ class _PaddedState:
                 )
         return v
 
+    def _reset_selection(self, mask, qpos, qvel):
+        """What a batched ``reset`` needs: the worlds ``ids``, their checked ``qpos`` and
+        ``qvel`` rows (or None), ``row`` (each world's row in them, -1 if not reset) and
+        ``sel`` (nworld,) bool."""
+        ids = self._mask_ids(mask)
+        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
+        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
+        row = np.full(self.nworld, -1, dtype=np.int64)
+        row[ids] = np.arange(len(ids))
+        sel = np.zeros(self.nworld, dtype=bool)
+        sel[ids] = True
+        return ids, qp, qv, row, sel
+
     def _check_ctrl(self, ctrl) -> np.ndarray:
         c = torch.as_tensor(ctrl).detach().cpu().to(torch.float64).numpy()
         if c.shape != self._ctrl.shape:
@@ -365,13 +378,7 @@ class MujocoSimulator(_PaddedState, Simulator):
         )
 
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        ids = self._mask_ids(mask)
-        qp = self._rows(qpos, ids, self._qpos.shape[1], "qpos")
-        qv = self._rows(qvel, ids, self._qvel.shape[1], "qvel")
-        pos_in_ids = np.full(self.nworld, -1, dtype=np.int64)
-        pos_in_ids[ids] = np.arange(len(ids))
-        sel = np.zeros(self.nworld, dtype=bool)
-        sel[ids] = True
+        ids, qp, qv, pos_in_ids, sel = self._reset_selection(mask, qpos, qvel)
         for g in self._groups:
             local = np.flatnonzero(sel[g.worlds])
             if len(local) == 0:
