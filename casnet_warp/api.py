@@ -67,6 +67,7 @@ import torch
 
 from casnet_warp import __version__
 from casnet_warp.algos.common import MANIFEST, CheckpointError, Logger, load_checkpoint
+from casnet_warp.algos.utils import update_threads as torch_threads
 from casnet_warp.config import (
     METHOD_NAMES,
     RUN_EXTRA_KEYS,
@@ -209,16 +210,6 @@ def _device_kwargs(fn: Callable, device: str, what: str) -> dict:
             "--device cpu"
         )
     return {}
-
-
-@contextlib.contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    old = torch.get_num_threads()
-    torch.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 @contextlib.contextmanager
@@ -402,7 +393,7 @@ def train(
 
     # rollouts on one torch thread (the physics takes the other cores); the update phase on
     # cfg.update_threads() (TrainConfig.threads)
-    with _torch_threads(1):
+    with torch_threads(1):
         env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
         logger = None
         try:
@@ -829,7 +820,7 @@ def evaluate(
         ids += [rid] * episodes
     robot_ids = torch.tensor(ids, dtype=torch.long, device=device)
 
-    with _torch_threads(1):  # evaluation: small batches beside the physics
+    with torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device=device)
         try:
             width = env.max_actuators
@@ -886,7 +877,7 @@ def _evaluate_baseline(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
     targets = resolve_robots(robots, cfg)
-    with _torch_threads(1):  # evaluation: small batches beside the physics
+    with torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
         try:
             act = policy(env, targets, episodes, seed)
