@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         write_baseline_run,
     )
     from casnet_warp.commands import report as report_cmd
-    from casnet_warp.commands.train import ProgressBars, interrupted_message
+    from casnet_warp.commands.train import INTERRUPTED, ProgressBars, interruptible
     from casnet_warp.sim import quiet_warp
 
     t0 = time.perf_counter()
@@ -152,19 +152,20 @@ def run(args: argparse.Namespace) -> int:
           f"({cfg.worlds_per_robot} worlds each), up to {cfg.total_steps:,} steps or "
           f"{cfg.time_limit_s / 60:.1f} min of training", file=sys.stderr)
     bars = ProgressBars(enabled=not args.no_progress)
-    try:
+
+    def work():
         run_dir = train(cfg, resume=args.resume, progress_fn=bars)
         t_train = time.perf_counter() - t0
         res = read_eval(run_dir)
         names = [r.robot for r in res.robots]
         rnd = evaluate_random(run_dir, names, episodes=args.episodes,
                               seed=cfg.eval_seed, progress_fn=bars)
-    except KeyboardInterrupt:
-        bars.close()
-        print(interrupted_message(cfg.out, "quickstart"), file=sys.stderr)
+        return run_dir, t_train, res, rnd
+
+    done = interruptible(work, bars, cfg.out, "quickstart")
+    if done is INTERRUPTED:
         return 130
-    finally:
-        bars.close()
+    run_dir, t_train, res, rnd = done
     resolved = cfg.resolved()
     write_baseline_run(Path(run_dir) / BASELINE_DIR / "random", rnd, resolved)
     best = reward_upper_bound(resolved)

@@ -202,6 +202,23 @@ def interrupted_message(out: str, command: str) -> str:
             f"with: casnet-warp {command} --out {out} --resume")
 
 
+INTERRUPTED = object()
+"""What :func:`interruptible` returns when Ctrl-C stopped the work."""
+
+
+def interruptible(work, bars, out: str, command: str):
+    """``work()``, closing the progress ``bars`` after it; :data:`INTERRUPTED` (after telling
+    the user how to resume ``command`` on run directory ``out``) when Ctrl-C stopped it."""
+    try:
+        return work()
+    except KeyboardInterrupt:
+        bars.close()
+        print(interrupted_message(out, command), file=sys.stderr)
+        return INTERRUPTED
+    finally:
+        bars.close()
+
+
 def print_eval_summary(results, file=None) -> None:
     """Mean return per split, e.g. ``test  10 robots  -69.0 +- 18.6``."""
     import numpy as np
@@ -224,14 +241,11 @@ def run(args: argparse.Namespace) -> int:
     quiet_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
-    try:
-        run_dir = train(cfg, resume=args.resume, progress_fn=bars)
-    except KeyboardInterrupt:
-        bars.close()
-        print(interrupted_message(cfg.out, "train"), file=sys.stderr)
+    run_dir = interruptible(
+        lambda: train(cfg, resume=args.resume, progress_fn=bars), bars, cfg.out, "train"
+    )
+    if run_dir is INTERRUPTED:
         return 130
-    finally:
-        bars.close()
     wall = time.perf_counter() - t0
     print(f"run directory: {run_dir}  ({wall / 60:.1f} min)")
     if (run_dir / "eval.json").is_file():
