@@ -199,7 +199,7 @@ class WarpSimulator(WarpBatch):
             device=_DEVICE,
         )
         wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]])
-        self._kinematics()
+        self._positions()
 
     def set_params(self, **values: torch.Tensor | np.ndarray | float) -> None:
         """Set per-world parameters (``length``, ``damping``, ``gear``): each value is a
@@ -220,36 +220,14 @@ class WarpSimulator(WarpBatch):
         self.update_model()
 
     # ------------------------------------------------------------------ state
-    def _rows(self, x, mask: torch.Tensor, name: str, width: int) -> torch.Tensor:
-        t = torch.as_tensor(x, dtype=self._torch_dtype)
-        nm = int(mask.sum())
-        if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
-            raise ValueError(
-                f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}) for the "
-                f"masked worlds, got {tuple(t.shape)}"
-            )
-        return t[mask] if t.shape[0] == self.nworld and nm != self.nworld else t
+    def _state_layout(self) -> tuple:
+        n = self.nlink_max
+        return (
+            (self.qpos, "qpos", n, self._qmask, None),
+            (self.qvel, "qvel", n, self._qmask, None),
+        )
 
-    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        if mask is None:
-            mask = torch.ones(self.nworld, dtype=torch.bool)
-        else:
-            mask = torch.as_tensor(mask, dtype=torch.bool)
-            if mask.shape != (self.nworld,):
-                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
-        valid = self._qmask[mask]
-        for state, val, name in ((self.qpos, qpos, "qpos"), (self.qvel, qvel, "qvel")):
-            if val is None:
-                state[mask] = 0.0
-            else:
-                rows = self._rows(val, mask, name, self.nlink_max)
-                state[mask] = torch.where(valid, rows, torch.zeros((), dtype=rows.dtype))
-        self.ctrl[mask] = 0.0
-        self._bad_t[mask] = 0
-        wp.to_torch(self._cls)[mask] = 0
-        self._kinematics()
-
-    def _kinematics(self) -> None:
+    def _positions(self) -> None:
         wp.launch(
             self._k.kinematics,
             dim=self.nworld,

@@ -74,6 +74,47 @@ class WarpBatch(Simulator):
         self._bad_np = self._bad.numpy()
         self.site_xpos = wp.to_torch(self._site)
 
+    # --- reset ---------------------------------------------------------------------------------
+    def _state_layout(self) -> tuple:
+        """``(state, name, width, valid, default)`` of qpos and of qvel: the (nworld, width)
+        torch view, its (nworld, width) bool mask of real entries and its reset value
+        (nworld, width) (None: zeros)."""
+        raise NotImplementedError
+
+    def _positions(self) -> None:
+        """Recompute what follows from qpos alone (sites, link frames)."""
+        raise NotImplementedError
+
+    def _rows(self, x, mask: torch.Tensor, name: str, width: int) -> torch.Tensor:
+        """``x`` as the rows of the masked worlds: accepts (nworld, width) or (masked, width)."""
+        t = torch.as_tensor(x, dtype=self._torch_dtype)
+        nm = int(mask.sum())
+        if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
+            raise ValueError(
+                f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}) for the "
+                f"masked worlds, got {tuple(t.shape)}"
+            )
+        return t[mask] if t.shape[0] == self.nworld and nm != self.nworld else t
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
+        if mask is None:
+            mask = torch.ones(self.nworld, dtype=torch.bool)
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool)
+            if mask.shape != (self.nworld,):
+                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
+        layout = zip(self._state_layout(), (qpos, qvel), strict=True)
+        for (state, name, width, valid, default), val in layout:
+            if val is None:
+                state[mask] = 0.0 if default is None else default[mask]
+                continue
+            t = self._rows(val, mask, name, width)
+            state[mask] = torch.where(valid[mask], t, torch.zeros((), dtype=t.dtype))
+        self.ctrl[mask] = 0.0
+        self._bad_t[mask] = 0
+        wp.to_torch(self._cls)[mask] = 0
+        self._positions()
+
     def _init_stepping(self, nthread: int | None, capture: bool) -> None:
         """Cut the batch into chunks for ``nthread`` threads (default: 2, or the CPU count
         if smaller, with at least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1)."""

@@ -365,36 +365,13 @@ class LeggedWarpSimulator(WarpBatch):
         """(nworld, nq_max) each robot's initial state: torso at ``base.pos``, zero hinges."""
         return self._qpos0.clone()
 
-    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        if mask is None:
-            mask = torch.ones(self.nworld, dtype=torch.bool)
-        else:
-            mask = torch.as_tensor(mask, dtype=torch.bool)
-            if mask.shape != (self.nworld,):
-                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
-        nm = int(mask.sum())
-        for state, val, name, width, valid, default in (
-            (self.qpos, qpos, "qpos", self.nq_max, self._qmask, self._qpos0),
-            (self.qvel, qvel, "qvel", self.nv_max, self._vmask, None),
-        ):
-            if val is None:
-                state[mask] = 0.0 if default is None else default[mask]
-                continue
-            t = torch.as_tensor(val, dtype=self._torch_dtype)
-            if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
-                raise ValueError(
-                    f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}), "
-                    f"got {tuple(t.shape)}"
-                )
-            if t.shape[0] == self.nworld and nm != self.nworld:
-                t = t[mask]
-            state[mask] = torch.where(valid[mask], t, torch.zeros((), dtype=t.dtype))
-        self.ctrl[mask] = 0.0
-        self._bad_t[mask] = 0
-        wp.to_torch(self._cls)[mask] = 0
-        self._sites()
+    def _state_layout(self) -> tuple:
+        return (
+            (self.qpos, "qpos", self.nq_max, self._qmask, self._qpos0),
+            (self.qvel, "qvel", self.nv_max, self._vmask, None),
+        )
 
-    def _sites(self) -> None:
+    def _positions(self) -> None:
         wp.launch(self._k.sites, dim=self.nworld, inputs=[self._model, self._qpos],
                   outputs=[self._site], device=_DEVICE)
 
