@@ -374,6 +374,11 @@ def packed_reference() -> Iterator[None]:
         FAST_RNN = old
 
 
+def _saved_widths(value: int | Sequence[int]) -> int | list[int]:
+    """A width argument (one for every level, or one per level) as a config stores it."""
+    return value if isinstance(value, int) else list(value)
+
+
 def _per_level(value: int | Sequence[int], depth: int, name: str) -> tuple[int, ...]:
     if isinstance(value, int):
         return (value,) * depth
@@ -508,13 +513,9 @@ class CasnetPolicy(nn.Module):
         super().__init__()
         self.spec = spec
         self.config = dict(
-            encoder_hidden=encoder_hidden
-            if isinstance(encoder_hidden, int)
-            else list(encoder_hidden),
+            encoder_hidden=_saved_widths(encoder_hidden),
             meta_hidden=list(meta_hidden),
-            decoder_hidden=decoder_hidden
-            if isinstance(decoder_hidden, int)
-            else list(decoder_hidden),
+            decoder_hidden=_saved_widths(decoder_hidden),
             rnn=rnn,
             bidirectional=bidirectional,
             activation=activation,
@@ -604,9 +605,7 @@ class _CasnetCritic(nn.Module):
         activation = self.default_activation if activation is None else activation
         self.spec = spec
         self.config = dict(
-            encoder_hidden=encoder_hidden
-            if isinstance(encoder_hidden, int)
-            else list(encoder_hidden),
+            encoder_hidden=_saved_widths(encoder_hidden),
             head_hidden=list(head_hidden),
             rnn=rnn,
             bidirectional=bidirectional,
