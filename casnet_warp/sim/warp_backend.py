@@ -122,13 +122,9 @@ class WarpSimulator(WarpBatch):
         self.nsite_max = self.model.nsite_max
         self.integrator = self.model.integrator
         self.frame_skip = self.model.frame_skip
-        self.max_qvel = float(max_qvel)
-        if not self.max_qvel > 0:
-            raise ValueError(f"max_qvel must be positive, got {max_qvel!r}")
-        self.raise_on_bad = bool(raise_on_bad)
-        self._k = _kernels.build(dtype, self.nlink_max, self.integrator, False)
-        self._S = self._k.scalar
-        self._torch_dtype = torch.float32 if dtype == "float32" else torch.float64
+        self._set_kernels(
+            _kernels.build(dtype, self.nlink_max, self.integrator, False), max_qvel, raise_on_bad
+        )
 
         a = self.model.arrays
         nw, n = self.nworld, self.nlink_max
@@ -157,23 +153,9 @@ class WarpSimulator(WarpBatch):
         self._wp["body_planar"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
 
         # State.
-        self._qpos = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._qvel = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
-        self._ctrl = wp.zeros((nw, self.nu_max), dtype=self._S, device=_DEVICE)
-        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
-        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)  # constraint warm start
-        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
-        self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
-        self.qpos = wp.to_torch(self._qpos)
-        self.qvel = wp.to_torch(self._qvel)
-        self.ctrl = wp.to_torch(self._ctrl)
-        self._ctrl_in_t = wp.to_torch(self._ctrl_in)
-        self._bad_t = wp.to_torch(self._bad)
-        self._ctrl_in_np = self._ctrl_in.numpy()
-        self._bad_np = self._bad.numpy()
+        self._alloc_state(n, n)
         self._reset_views: tuple | None = None
-        self.site_xpos = wp.to_torch(self._site)
+        self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])
@@ -218,7 +200,7 @@ class WarpSimulator(WarpBatch):
             device=_DEVICE,
         )
         wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]])
-        self._kinematics()
+        self._positions()
 
     def set_params(self, **values: torch.Tensor | np.ndarray | float) -> None:
         """Set per-world parameters (``length``, ``damping``, ``gear``): each value is a
@@ -239,34 +221,12 @@ class WarpSimulator(WarpBatch):
         self.update_model()
 
     # ------------------------------------------------------------------ state
-    def _rows(self, x, mask: torch.Tensor, name: str, width: int) -> torch.Tensor:
-        t = torch.as_tensor(x, dtype=self._torch_dtype)
-        nm = int(mask.sum())
-        if t.ndim != 2 or t.shape[1] != width or t.shape[0] not in (self.nworld, nm):
-            raise ValueError(
-                f"{name} must have shape ({self.nworld}, {width}) or ({nm}, {width}) for the "
-                f"masked worlds, got {tuple(t.shape)}"
-            )
-        return t[mask] if t.shape[0] == self.nworld and nm != self.nworld else t
-
-    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None) -> None:
-        if mask is None:
-            mask = torch.ones(self.nworld, dtype=torch.bool)
-        else:
-            mask = torch.as_tensor(mask, dtype=torch.bool)
-            if mask.shape != (self.nworld,):
-                raise ValueError(f"mask must have shape ({self.nworld},), got {tuple(mask.shape)}")
-        valid = self._qmask[mask]
-        for state, val, name in ((self.qpos, qpos, "qpos"), (self.qvel, qvel, "qvel")):
-            if val is None:
-                state[mask] = 0.0
-            else:
-                rows = self._rows(val, mask, name, self.nlink_max)
-                state[mask] = torch.where(valid, rows, torch.zeros((), dtype=rows.dtype))
-        self.ctrl[mask] = 0.0
-        self._bad_t[mask] = 0
-        wp.to_torch(self._cls)[mask] = 0
-        self._kinematics()
+    def _state_layout(self) -> tuple:
+        n = self.nlink_max
+        return (
+            (self.qpos, "qpos", n, self._qmask, None),
+            (self.qvel, "qvel", n, self._qmask, None),
+        )
 
     def reset_row(self, qpos: np.ndarray | None = None, qvel: np.ndarray | None = None) -> None:
         """:meth:`reset` of a one-world simulator to rows already checked, without torch:
@@ -291,7 +251,7 @@ class WarpSimulator(WarpBatch):
         cls[0] = 0
         kin.launch()
 
-    def _kinematics(self) -> None:
+    def _positions(self) -> None:
         wp.launch(
             self._k.kinematics,
             dim=self.nworld,
