@@ -384,7 +384,8 @@ def _plot(out: Path, runs: dict, base: dict) -> None:
             if row and key in row:
                 ax.axhline(row[key], color="gray", ls=style, label=name)
         ax.set_title(f"{task}: {TASKS[task]['robot']} ({TASKS[task]['algo']})")
-        ax.set_xlabel("env steps")
+        ax.set_xlabel("env steps (thousands)")
+        ax.xaxis.set_major_formatter(lambda x, _pos: f"{x / 1000:g}")
         ax.set_ylabel(key)
         ax.legend(fontsize=6)
     fig.tight_layout()
