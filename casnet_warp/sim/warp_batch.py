@@ -78,11 +78,12 @@ class WarpBatch(Simulator):
     def _state_layout(self) -> tuple:
         """``(state, name, width, valid, default)`` of qpos and of qvel: the (nworld, width)
         torch view, its (nworld, width) bool mask of real entries and its reset value
-        (nworld, width) (None: zeros)."""
+        (nworld, width) (None: zeros). Abstract: each Warp simulator gives its layout."""
         raise NotImplementedError
 
     def _positions(self) -> None:
-        """Recompute what follows from qpos alone (sites, link frames)."""
+        """Recompute what follows from qpos alone (sites, link frames). Abstract: each Warp
+        simulator launches its own kinematics kernel."""
         raise NotImplementedError
 
     def _rows(self, x, mask: torch.Tensor, name: str, width: int) -> torch.Tensor:
