@@ -34,7 +34,8 @@ compares the final figures paired over seeds, measured from the random policy's 
 on the same episodes (a return of 512 for standing still is not "90 %" of anything):
 d_s = (ours_s - R0) - 0.9 (sb3_s - R0), mean +- t(0.975, n-1) sd / sqrt(n); "ours >= 90 % of
 SB3" if the interval lies above 0, "below 90 %" if below, "unresolved at this budget"
-otherwise.
+otherwise. Beside it, as a robustness check, the same rule on each seed's mean over the
+evaluations in the last 20 % of the budget (one snapshot can dip on either side).
 
     python benchmarks/learning_vs_sb3.py --budget crawler=6000 arm=5000 reacher=20000
     python benchmarks/learning_vs_sb3.py --tasks crawler --impls sb3 --seeds 1   # one part
@@ -296,6 +297,12 @@ def paired_verdict(ours: list[float], ref: list[float], floor: float = 0.0
     return m, hw, "unresolved at this budget"
 
 
+def _late_mean(curve: list[dict], key: str, budget: int) -> float:
+    """Mean of ``key`` over the evaluations at >= 80 % of ``budget`` (the last one at least)."""
+    late = [c[key] for c in curve if c["steps"] >= 0.8 * budget and key in c]
+    return float(np.mean(late)) if late else float(curve[-1][key])
+
+
 def report(out: Path) -> str:
     runs = {}
     for p in sorted((out / "runs").glob("*.json")):
@@ -351,6 +358,16 @@ def report(out: Path) -> str:
                       + ", ".join(f"s{s} ({a:.3g}, {b:.3g})" for s, a, b in zip(seeds, o, r,
                                                                                   strict=True))
                       + "."]
+            # Robustness check: one evaluation snapshot dips on both sides (policy noise), so
+            # the same rule on the mean of every evaluation in the last 20 % of the budget.
+            late = {impl: {s: _late_mean(have[f"{task}-{impl}-s{s}"]["curve"], key, budget)
+                           for s in seeds} for impl in ("ours", "sb3")}
+            ol = [late["ours"][s] for s in seeds]
+            rl = [late["sb3"][s] for s in seeds]
+            ml, hwl, vl = paired_verdict(ol, rl, floor)
+            lines += ["", f"Same rule on the mean {key} of the evaluations in the last 20 % of "
+                      f"the budget: {ml:.3g} ± {hwl:.3g} (95 %): **{vl}**; ours "
+                      f"{np.mean(ol):.3g}, SB3 {np.mean(rl):.3g}."]
         lines.append("")
     lines.append("![](curves.png)")
     text = "\n".join(lines) + "\n"
