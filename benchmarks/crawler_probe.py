@@ -25,6 +25,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from gait_search import sine_gait  # noqa: E402  (the script beside this one)
+
 
 def gaits(robot_name: str) -> None:
     from casnet_warp.envs import FamilyVecEnv
@@ -46,9 +48,9 @@ def gaits(robot_name: str) -> None:
     steps = torch.zeros(N, dtype=torch.float64)
     alive = torch.ones(N, dtype=torch.bool)
     low = torch.zeros(N, dtype=torch.bool)
-    for t in range(T):
-        a = np.clip(off + amp * np.sin(2 * np.pi * freq[:, None] * t * dt + phase), -1, 1)
-        _, _, term, _, _ = env.step(torch.from_numpy(a).float())
+    act = sine_gait(freq, amp, phase, off, dt)
+    for _ in range(T):
+        _, _, term, _, _ = env.step(act(None))
         z = env.sim.qpos[:, 2].double()
         y = env.sim.qpos[:, 1].double()
         y_end = torch.where(alive, y, y_end)
@@ -63,18 +65,11 @@ def gaits(robot_name: str) -> None:
           "over steps", steps.numpy()[order].astype(int).tolist())
 
 
-def _rollout(env, act, T: int, n: int) -> tuple[float, float]:
-    obs = env.reset(seed=99)
-    ret = torch.zeros(n, dtype=torch.float64)
-    fwd = torch.zeros(n, dtype=torch.float64)
-    done = torch.zeros(n, dtype=torch.bool)
-    dt = env.dt.double()
-    for _ in range(T):
-        obs, r, term, trunc, info = env.step(act(obs))
-        ret += torch.where(done, 0.0, r.double())
-        fwd += torch.where(done, 0.0, info["forward_speed"].double() * dt)
-        done |= term | trunc
-    return float(ret.mean()), float(fwd.mean())
+def _rollout(env, act, T: int) -> tuple[float, float]:
+    from casnet_warp.envs.rollout import first_episode_totals
+
+    tot = first_episode_totals(env, act, T, seed=99)
+    return float(tot.returns.mean()), float(tot.forward.mean())
 
 
 def sac(robot_name: str, seeds: list[int], ant_band: bool, ctrl_weight: float) -> None:
@@ -99,9 +94,9 @@ def sac(robot_name: str, seeds: list[int], ant_band: bool, ctrl_weight: float) -
         algo.learn(4000)
         wall = time.perf_counter() - t0
         ev = FamilyVecEnv([robot], 8, backend="mujoco", task=task)
-        z = _rollout(ev, lambda o, ev=ev: torch.zeros(8, ev.max_actuators), T, 8)
+        z = _rollout(ev, lambda o, ev=ev: torch.zeros(8, ev.max_actuators), T)
         ids = torch.zeros(8, dtype=torch.long)
-        p = _rollout(ev, lambda o, a=algo, ids=ids: a.predict(o, robot=ids), T, 8)
+        p = _rollout(ev, lambda o, a=algo, ids=ids: a.predict(o, robot=ids), T)
         print(f"seed {seed}: {wall:.0f} s, {algo.n_updates} updates; zero action return "
               f"{z[0]:.2f} ({100 * z[1]:.1f} cm), SAC {p[0]:.2f} ({100 * p[1]:.1f} cm)",
               flush=True)

@@ -26,6 +26,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from casnet_warp.envs.rollout import first_episode_totals  # noqa: E402
+
 
 def with_gear(robot, gear: float):
     """``robot`` with every actuator's gear set to ``gear``."""
@@ -39,22 +41,27 @@ def with_gear(robot, gear: float):
 
 def evaluate(env, params: np.ndarray, T: int):
     """Mean speed (m/s) and return of each gait in ``params`` (N, 1 + 3A)."""
-    N = params.shape[0]
     A = env.max_actuators
     freq = params[:, 0]
     amp, phase, off = params[:, 1:1 + A], params[:, 1 + A:1 + 2 * A], params[:, 1 + 2 * A:]
-    env.reset(seed=0)
     dt = float(env.dt[0])
-    ret = torch.zeros(N, dtype=torch.float64)
-    dist = torch.zeros(N, dtype=torch.float64)
-    alive = torch.ones(N, dtype=torch.bool)
-    for t in range(T):
+    tot = first_episode_totals(env, sine_gait(freq, amp, phase, off, dt), T, seed=0)
+    return (tot.forward / (T * dt)).numpy(), tot.returns.numpy(), (~tot.ended).numpy()
+
+
+def sine_gait(freq: np.ndarray, amp: np.ndarray, phase: np.ndarray, off: np.ndarray,
+              dt: float):
+    """The open-loop policy ``clip(off + amp sin(2 pi freq t + phase), -1, 1)`` of N gaits
+    (freq (N,), the others (N, A)) as ``act(obs)``, advancing ``t`` by ``dt`` a call."""
+    t = 0
+
+    def act(obs):
+        nonlocal t
         a = np.clip(off + amp * np.sin(2 * np.pi * freq[:, None] * t * dt + phase), -1, 1)
-        _, r, term, trunc, info = env.step(torch.from_numpy(a).float())
-        ret += torch.where(alive, r.double(), 0.0)
-        dist += torch.where(alive, info["forward_speed"].double() * dt, 0.0)
-        alive &= ~(term | trunc)
-    return (dist / (T * dt)).numpy(), ret.numpy(), alive.numpy()
+        t += 1
+        return torch.from_numpy(a).float()
+
+    return act
 
 
 def search(robot, T: int, gens: int, pop: int, seed: int, task: dict):

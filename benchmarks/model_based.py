@@ -98,13 +98,9 @@ def make_env(robots, worlds, seed=None):
 
 def evaluate(env, act, seed=12345) -> float:
     """Mean return of one episode per world, deterministic actions."""
-    obs = env.reset(seed=seed)
-    ret = torch.zeros(env.num_envs, dtype=torch.float64)
-    with torch.no_grad():
-        for _ in range(env.task.max_steps):
-            obs, r, *_ = env.step(act(obs))
-            ret += r.double()
-    return float(ret.mean())
+    from casnet_warp.envs.rollout import first_episode_totals
+
+    return float(first_episode_totals(env, act, seed=seed).returns.mean())
 
 
 def run_algo(name, algo, budget, ev_env, n_evals, log):

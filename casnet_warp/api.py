@@ -66,7 +66,8 @@ import numpy as np
 import torch
 
 from casnet_warp import __version__
-from casnet_warp.algos.common import MANIFEST, CheckpointError, Logger, load_checkpoint
+from casnet_warp.algos.checkpoint import MANIFEST, CheckpointError, load_checkpoint
+from casnet_warp.algos.logger import Logger
 from casnet_warp.algos.utils import update_threads as torch_threads
 from casnet_warp.config import (
     METHOD_NAMES,

@@ -196,7 +196,7 @@ def _return_history(run_dir: Path) -> list[tuple[int, float]]:
 
 
 def _checkpoint_step(run_dir: Path) -> int | None:
-    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.algos.checkpoint import MANIFEST
 
     m = run_dir / CHECKPOINT_DIR / MANIFEST
     if not m.is_file():
@@ -258,7 +258,7 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
     """Continue the base run's CASNET on ``params["robots"]`` for ``params["steps"]`` steps."""
     import torch
 
-    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.algos.checkpoint import MANIFEST
     from casnet_warp.api import Progress, load_algorithm, load_run_config
     from casnet_warp.api import make_env as api_make_env
 

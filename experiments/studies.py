@@ -201,7 +201,7 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
 
 def _has_checkpoint(doc: Mapping) -> bool:
     """Whether a finished job's run directory still holds its final checkpoint."""
-    from casnet_warp.algos.common import MANIFEST
+    from casnet_warp.algos.checkpoint import MANIFEST
 
     run_dir = doc.get("run_dir")
     return bool(run_dir) and (Path(run_dir) / CHECKPOINT_DIR / MANIFEST).is_file()

@@ -18,6 +18,7 @@ import torch
 from casnet_warp import api
 from casnet_warp.config import TrainConfig
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.rollout import first_episode_totals
 
 CRAWLER = "Quadruped-v10"
 T = 40
@@ -131,19 +132,10 @@ def test_return_converged_rule_by_hand():
 # One-robot sanity runs (seconds to a minute alone on one core; measured beside other work)
 
 
-def _walk_rollout(env, act, T: int, n: int) -> tuple[float, float]:
-    """Mean return and forward travel (m) of ``n`` deterministic episodes of ``T`` steps."""
-    obs = env.reset(seed=99)
-    ret = torch.zeros(n, dtype=torch.float64)
-    fwd = torch.zeros(n, dtype=torch.float64)
-    done = torch.zeros(n, dtype=torch.bool)
-    dt = env.dt.double()
-    for _ in range(T):
-        obs, r, term, trunc, info = env.step(act(obs))
-        ret += torch.where(done, 0.0, r.double())
-        fwd += torch.where(done, 0.0, info["forward_speed"].double() * dt)
-        done |= term | trunc
-    return float(ret.mean()), float(fwd.mean())
+def _walk_rollout(env, act, T: int) -> tuple[float, float]:
+    """Mean return and forward travel (m) of the deterministic first episodes of ``T`` steps."""
+    tot = first_episode_totals(env, act, T, seed=99)
+    return float(tot.returns.mean()), float(tot.forward.mean())
 
 
 def test_sac_expert_on_a_crawler_beats_standing_still():
@@ -179,8 +171,8 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
     # learning starts on the vector step that fills the buffer to 400, counted with it
     assert algo.n_updates == math.floor(0.25 * (4000 - 396)) == 901
     ev = FamilyVecEnv([robot], 8, backend="mujoco", task=task)
-    zero_ret, zero_fwd = _walk_rollout(ev, lambda o: torch.zeros(8, ev.max_actuators), T, 8)
+    zero_ret, zero_fwd = _walk_rollout(ev, lambda o: torch.zeros(8, ev.max_actuators), T)
     ids = torch.zeros(8, dtype=torch.long)
-    ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T, 8)
+    ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T)
     assert ret > zero_ret + 0.3, (ret, zero_ret)
     assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)

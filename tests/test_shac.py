@@ -22,6 +22,7 @@ from casnet_warp.algos.shac import (
 )
 from casnet_warp.envs import FamilyVecEnv
 from casnet_warp.envs.diffenv import DiffEnv
+from casnet_warp.envs.rollout import first_episode_totals
 from casnet_warp.sim.warp_backend import WarpSimulator
 from robots import registry
 
@@ -175,13 +176,7 @@ def test_window_objective_by_hand():
 
 
 def _return(env, act, seed=99):
-    obs = env.reset(seed=seed)
-    ret = torch.zeros(env.num_envs, dtype=torch.float64)
-    with torch.no_grad():
-        for _ in range(env.task.max_steps):
-            obs, r, *_ = env.step(act(obs))
-            ret += r.double()
-    return float(ret.mean())
+    return float(first_episode_totals(env, act, seed=seed).returns.mean())
 
 
 def test_shac_learns_two_link_reacher():

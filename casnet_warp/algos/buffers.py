@@ -28,6 +28,16 @@ class CircularStorage:
         self.pos, self.size, self.depth = 0, 0, 1
         self.data: dict[str, torch.Tensor] = {}
 
+    def _zeros(self, key: str, shape: tuple[int, ...] = (), dtype: torch.dtype | None = None):
+        """Allocate ``data[key]``: zeros of shape (capacity, *shape)."""
+        self.data[key] = torch.zeros((self.capacity, *shape), dtype=dtype, device=self.device)
+
+    def _alloc_obs(self, prefix: str, obs: CascadeObs, steps: tuple[int, ...] = ()) -> None:
+        """Allocate ``data[prefix + field]`` for each observation tensor: (capacity, *steps,
+        *per-row shape), where ``obs``'s fields are (N, *steps, ...)."""
+        for f, t in obs_tensors(obs).items():
+            self._zeros(prefix + f, steps + tuple(t.shape[1 + len(steps):]), t.dtype)
+
     def _claim(self, n: int) -> torch.Tensor:
         """The (n,) rows the next ``n`` entries go to; advances ``pos`` and ``size``."""
         idx = (self.pos + torch.arange(n, device=self.device)) % self.capacity
@@ -69,16 +79,12 @@ class ReplayBuffer(CircularStorage):
         self.action_dim = int(action_dim)
 
     def _alloc(self, obs: CascadeObs) -> None:
-        c, dev = self.capacity, self.device
         for pre in ("obs/", "next_obs/"):
-            for f, t in obs_tensors(obs).items():
-                self.data[pre + f] = torch.zeros(
-                    (c,) + tuple(t.shape[1:]), dtype=t.dtype, device=dev
-                )
-        self.data["actions"] = torch.zeros(c, self.action_dim, device=dev)
-        self.data["reward"] = torch.zeros(c, device=dev)
-        self.data["terminated"] = torch.zeros(c, dtype=torch.bool, device=dev)
-        self.data["robot"] = torch.zeros(c, dtype=torch.long, device=dev)
+            self._alloc_obs(pre, obs)
+        self._zeros("actions", (self.action_dim,))
+        self._zeros("reward")
+        self._zeros("terminated", dtype=torch.bool)
+        self._zeros("robot", dtype=torch.long)
         self.depth = obs.depth
 
     def add(

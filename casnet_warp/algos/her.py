@@ -61,16 +61,13 @@ class HerReplayBuffer(CircularStorage):
         self.future_p = 1.0 - 1.0 / (1.0 + replay_k)
 
     def _alloc(self, obs_seq: CascadeObs, goal_dim: int) -> None:
-        c, T, dev = self.capacity, self.T, self.device
-        for f, t in obs_tensors(obs_seq).items():  # (N, T+1, ...)
-            self.data["obs/" + f] = torch.zeros(
-                (c, T + 1) + tuple(t.shape[2:]), dtype=t.dtype, device=dev
-            )
-        self.data["ag"] = torch.zeros(c, T + 1, goal_dim, device=dev)
-        self.data["g"] = torch.zeros(c, goal_dim, device=dev)
-        self.data["actions"] = torch.zeros(c, T, self.action_dim, device=dev)
-        self.data["terminated"] = torch.zeros(c, T, dtype=torch.bool, device=dev)
-        self.data["robot"] = torch.zeros(c, dtype=torch.long, device=dev)
+        T = self.T
+        self._alloc_obs("obs/", obs_seq, (T + 1,))  # fields (N, T+1, ...)
+        self._zeros("ag", (T + 1, goal_dim))
+        self._zeros("g", (goal_dim,))
+        self._zeros("actions", (T, self.action_dim))
+        self._zeros("terminated", (T,), torch.bool)
+        self._zeros("robot", dtype=torch.long)
         self.depth = obs_seq.depth
 
     def add_episodes(

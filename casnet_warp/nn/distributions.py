@@ -67,6 +67,14 @@ def gaussian_entropy(log_std: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return masked_sum(ent, mask)
 
 
+def _draw(
+    mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator | None
+) -> torch.Tensor:
+    """``mean + exp(log_std) * noise`` with standard normal noise (B, A), padding included."""
+    noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+    return mean + torch.exp(log_std.expand_as(mean)) * noise
+
+
 def gaussian_sample(
     mean: torch.Tensor,
     log_std: torch.Tensor,
@@ -74,8 +82,7 @@ def gaussian_sample(
     generator: torch.Generator | None = None,
 ) -> torch.Tensor:
     """A sample (B, A) with padded entries exactly zero."""
-    noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-    a = mean + torch.exp(log_std.expand_as(mean)) * noise
+    a = _draw(mean, log_std, generator)
     return torch.where(mask, a, torch.zeros((), dtype=a.dtype, device=a.device))
 
 
@@ -106,8 +113,7 @@ def tanh_gaussian_rsample(
         action: (B, A) in (-1, 1), padded entries exactly zero.
         log_prob: (B,) summed over real actuators, with the tanh correction.
     """
-    noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-    u = mean + torch.exp(log_std.expand_as(mean)) * noise
+    u = _draw(mean, log_std, generator)
     lp = tanh_gaussian_log_prob_from_pre(mean, log_std, u, mask)
     a = torch.where(mask, torch.tanh(u), torch.zeros((), dtype=u.dtype, device=u.device))
     return a, lp
