@@ -10,6 +10,8 @@ import csv
 
 import pytest
 import torch
+from support import FAM2
+from support import SMALL_NETS as SMALL
 
 from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
 from casnet_warp.algos.logger import Logger
@@ -18,21 +20,10 @@ from casnet_warp.algos.sac import SAC, SACConfig
 from casnet_warp.algos.utils import resolve_device
 from casnet_warp.envs.toy import ChainReacher
 
-SMALL = {
-    "policy": dict(encoder_hidden=16, meta_hidden=(32,), decoder_hidden=16),
-    "value": dict(encoder_hidden=16, head_hidden=(32,)),
-    "q": dict(encoder_hidden=16, head_hidden=(32,)),
-}
-FAM2 = {"chain1": [0.9], "chain2": [0.5, 0.4]}
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make(name: str, device: str, arch: str = "casnet"):

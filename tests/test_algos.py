@@ -25,6 +25,8 @@ import time
 
 import pytest
 import torch
+from support import FAM2
+from support import SMALL_NETS as SMALL
 
 from casnet_warp.algos.checkpoint import CheckpointError
 from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
@@ -35,21 +37,7 @@ from casnet_warp.envs.protocol import check_env
 from casnet_warp.envs.toy import STAR_FAMILY, ChainReacher, evaluate
 from kinematics.cascade import CascadeObs
 
-SMALL = {
-    "policy": dict(encoder_hidden=16, meta_hidden=(32,), decoder_hidden=16),
-    "value": dict(encoder_hidden=16, head_hidden=(32,)),
-    "q": dict(encoder_hidden=16, head_hidden=(32,)),
-}
-FAM2 = {"chain1": [0.9], "chain2": [0.5, 0.4]}
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # small recurrent nets run far faster on one thread than on a shared, busy machine's two
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def params_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:

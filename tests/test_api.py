@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support import TINY_TRAIN
 
 from analysis.rundir import load_run
 from casnet_warp.api import (
@@ -36,16 +37,6 @@ TEST = ["Reacher-v11", "Reacher-v12", "Reacher-v21", "Reacher-v22", "Reacher-v31
         "Reacher-v32", "Reacher-v41", "Reacher-v42", "Reacher-v51", "Reacher-v52"]
 OOD = ["Reacher-v60", "Reacher-v61", "Reacher-v62"]
 
-# 5 robots x 2 worlds x 20 steps = 200 env steps per PPO iteration; episodes of 20 steps.
-TINY = dict(
-    worlds_per_robot=2,
-    task={"max_steps": 20},
-    hparams={"n_steps": 20},
-    backend="mujoco",
-    total_steps=400,
-    eval_episodes=2,
-    log_formats=("csv",),
-)
 
 # A planar two-link arm written by hand the way a user would (no casnet <custom> metadata):
 # hinges about z, motors with gear 20 and ctrlrange -1..1, a fingertip site, RK4 at 0.01 s.
@@ -76,7 +67,7 @@ USER_ARM = """<mujoco model="my_arm">
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "casnet-tiny"
-    return train(TrainConfig(out=str(out), seed=3, **TINY))
+    return train(TrainConfig(out=str(out), seed=3, **TINY_TRAIN))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -172,7 +163,7 @@ def test_config_reports_every_problem_and_unknown_fields():
 def test_cuda_device_error_is_clear(tmp_path):
     device = "cuda:99" if torch.cuda.is_available() else "cuda"
     with pytest.raises(ConfigError, match="cuda") as exc:
-        train(TrainConfig(out=str(tmp_path / "r"), device=device, **TINY))
+        train(TrainConfig(out=str(tmp_path / "r"), device=device, **TINY_TRAIN))
     assert "--device cpu" in str(exc.value) or "does not exist" in str(exc.value)
     assert not (tmp_path / "r").exists()
 
@@ -194,7 +185,7 @@ def test_run_dir_satisfies_the_analysis_contract(run_dir):
     assert run.name == "casnet-tiny" and run.method == "CASNET"
     assert (cfg["algo"], cfg["family"], cfg["seed"]) == ("ppo", "reacher", 3)
     assert cfg["train_robots"] == TRAIN and cfg["test_robots"] == TEST
-    # 200 env steps per iteration (module constant TINY), two iterations.
+    # 200 env steps per iteration (module constant TINY_TRAIN), two iterations.
     np.testing.assert_array_equal(run.progress["time/steps"], [200.0, 400.0])
     assert "rollout/ep_return_mean" in run.progress and "train/policy_loss" in run.progress
     by_robot = {r.robot: r for r in run.eval.results}
@@ -312,7 +303,7 @@ def test_random_baseline_same_episodes_and_save_merges(run_dir):
 
 def test_expert_baseline_uses_nearest_expert_and_cannot_grow(tmp_path):
     run = train(TrainConfig(out=str(tmp_path / "expert"), policy="expert", total_steps=200,
-                            eval_splits=(), **{k: v for k, v in TINY.items()
+                            eval_splits=(), **{k: v for k, v in TINY_TRAIN.items()
                                                if k != "total_steps"}))
     assert load_run(run).method == "Expert" and not (run / "eval.json").exists()
     res = evaluate(run, ["Reacher-v21", "Reacher-v10"], episodes=1)
@@ -333,7 +324,7 @@ def _weights(run: Path) -> dict[str, torch.Tensor]:
 
 
 def test_interrupted_run_resumes_to_the_same_weights(tmp_path):
-    base = dict(TINY, task={"max_steps": 15}, hparams={"n_steps": 10}, total_steps=500,
+    base = dict(TINY_TRAIN, task={"max_steps": 15}, hparams={"n_steps": 10}, total_steps=500,
                 checkpoint_every=2, eval_splits=())
     # 100 env steps per iteration; episodes (15 steps) straddle iterations and checkpoints.
     full = train(TrainConfig(out=str(tmp_path / "full"), **base))
@@ -373,7 +364,7 @@ def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
     from casnet_warp.algos.checkpoint import CheckpointError
 
     run = train(TrainConfig(out=str(tmp_path / "r"), eval_splits=(),
-                            **dict(TINY, total_steps=200)))
+                            **dict(TINY_TRAIN, total_steps=200)))
     model = next((run / CHECKPOINT_DIR).glob("model-*.safetensors"))
     data = bytearray(model.read_bytes())
     data[len(data) // 2] ^= 0xFF

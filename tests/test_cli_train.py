@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from support import cli_run
 
 from analysis.rundir import load_run
 from casnet_warp import cli
@@ -39,10 +40,6 @@ USER_ARM = """<mujoco model="my_arm">
 """
 
 
-def run(capsys, *argv: str) -> tuple[int, str, str]:
-    rc = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +65,7 @@ def test_train_resume_extends_the_budget(trained, tmp_path, capsys):
 
     copy = tmp_path / "run1"
     shutil.copytree(trained, copy)
-    rc, out, err = run(capsys, "train", "--out", str(copy), "--resume", "--steps", "600",
+    rc, out, err = cli_run(capsys, "train", "--out", str(copy), "--resume", "--steps", "600",
                        "--no-progress")
     assert rc == 0, err
     assert "run directory" in out
@@ -80,7 +77,7 @@ def test_train_resume_extends_the_budget(trained, tmp_path, capsys):
 def test_eval_split_names_and_user_file(trained, tmp_path, capsys):
     arm = tmp_path / "arm.xml"
     arm.write_text(USER_ARM)
-    rc, out, err = run(capsys, "eval", str(trained), "--split", "ood", "Reacher-v21", str(arm),
+    rc, out, err = cli_run(capsys, "eval", str(trained), "--split", "ood", "Reacher-v21", str(arm),
                        "--episodes", "1", "--random", "--no-progress")
     assert rc == 0, err
     lines = out.splitlines()
@@ -97,7 +94,7 @@ def test_eval_split_names_and_user_file(trained, tmp_path, capsys):
 
 
 def test_report_is_self_contained(trained, tmp_path, capsys):
-    rc, out, err = run(capsys, "report", str(trained), "-o", str(tmp_path / "rep.html"))
+    rc, out, err = cli_run(capsys, "report", str(trained), "-o", str(tmp_path / "rep.html"))
     assert rc == 0, err
     html = (tmp_path / "rep.html").read_text()
     assert (tmp_path / "rep.md").is_file()
@@ -108,7 +105,7 @@ def test_report_is_self_contained(trained, tmp_path, capsys):
 
 def test_quickstart_smoke(tmp_path, capsys):
     out = tmp_path / "qs"
-    rc, stdout, err = run(capsys, "quickstart", "--out", str(out), "--steps", "1500",
+    rc, stdout, err = cli_run(capsys, "quickstart", "--out", str(out), "--steps", "1500",
                           "--worlds", "1", "--episodes", "1", "--backend", "mujoco",
                           "--no-progress")
     assert rc == 0, err
@@ -141,7 +138,7 @@ def test_quickstart_smoke(tmp_path, capsys):
 )
 def test_user_errors_exit_2(argv, needle, capsys, tmp_path):
     argv = [*argv, "--out", str(tmp_path / "r")] if argv[0] == "train" else argv
-    rc, _, err = run(capsys, *argv)
+    rc, _, err = cli_run(capsys, *argv)
     assert rc == 2
     assert needle in err
     assert "Traceback" not in err
@@ -149,14 +146,14 @@ def test_user_errors_exit_2(argv, needle, capsys, tmp_path):
 
 def test_cli_cuda_without_a_cuda_device_exits_2(capsys, tmp_path):
     device = "cuda:99" if torch.cuda.is_available() else "cuda"
-    rc, _, err = run(capsys, "train", "--out", str(tmp_path / "r"), "--device", device, *TINY)
+    rc, _, err = cli_run(capsys, "train", "--out", str(tmp_path / "r"), "--device", device, *TINY)
     assert rc == 2 and "cuda" in err and "Traceback" not in err
 
 
 def test_cli_refuses_to_overwrite_and_bad_report_suffix(trained, capsys, tmp_path):
-    rc, _, err = run(capsys, "train", "--out", str(trained), "--steps", "400", *TINY)
+    rc, _, err = cli_run(capsys, "train", "--out", str(trained), "--steps", "400", *TINY)
     assert rc == 2 and "already holds a run" in err
-    rc, _, err = run(capsys, "report", str(trained), "-o", str(tmp_path / "r.txt"))
+    rc, _, err = cli_run(capsys, "report", str(trained), "-o", str(tmp_path / "r.txt"))
     assert rc == 2 and "ending in .html" in err
 
 
@@ -167,5 +164,5 @@ def test_cli_eval_corrupted_checkpoint_exits_2(trained, tmp_path, capsys):
     shutil.copytree(trained, copy)
     model = next((copy / "checkpoint").glob("model-*.safetensors"))
     model.write_bytes(model.read_bytes()[:100])
-    rc, _, err = run(capsys, "eval", str(copy), "--split", "test", "--no-progress")
+    rc, _, err = cli_run(capsys, "eval", str(copy), "--split", "test", "--no-progress")
     assert rc == 2 and "corrupted" in err

@@ -32,13 +32,7 @@ from robots import registry
 LENGTH_TOL, DAMPING_TOL, GEAR_TOL = 0.02, 0.10, 0.02
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # small networks and batched tensors run far faster on one thread of a busy shared CPU
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def check_recovered(res, true):

@@ -28,14 +28,7 @@ from casnet_warp.nn.distributions import (
 )
 from kinematics.cascade import CascadeObs
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # small recurrent nets run far faster on one thread than on a shared, busy machine's two
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def chain_obs(dofs, K=None, F=3, ext=2, seed=0, pad_value=0.0):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support import TINY_TRAIN, cli_run
 
 from casnet_warp import cli
 from casnet_warp.api import evaluate, train
@@ -22,22 +23,7 @@ from robots import registry
 from robots.io import load_robot, robot_to_string
 
 # 5 robots x 2 worlds x 20 steps = 200 env steps per PPO iteration; episodes of 20 steps.
-TINY = dict(
-    worlds_per_robot=2,
-    task={"max_steps": 20},
-    hparams={"n_steps": 20},
-    backend="mujoco",
-    total_steps=400,
-    eval_episodes=2,
-    eval_splits=(),
-    log_formats=("csv",),
-)
-
-
-def cli_run(capsys, *argv: str) -> tuple[int, str, str]:
-    rc = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return rc, out, err
+TINY = dict(TINY_TRAIN, eval_splits=())
 
 
 @pytest.fixture(scope="module")

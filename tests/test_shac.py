@@ -33,13 +33,7 @@ SMALL = {
 REACHERS = ["Reacher-v10", "Reacher-v20"]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # small networks and batched tensors run far faster on one thread of a busy shared CPU
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def reacher_env(worlds, max_steps, dtype="float32", robots=REACHERS):

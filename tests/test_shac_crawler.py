@@ -28,12 +28,7 @@ from test_shac import SMALL, _flat_grad_check  # noqa: E402
 NAMES = ["Quadruped-v10", "Hexapod-v10"]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def crawler_env(worlds, max_steps):

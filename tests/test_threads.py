@@ -8,6 +8,7 @@ import os
 
 import pytest
 import torch
+from support import FAM2
 
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
@@ -19,19 +20,13 @@ SMALL = {
     "value": dict(encoder_hidden=8, head_hidden=(16,)),
     "q": dict(encoder_hidden=8, head_hidden=(16,)),
 }
-FAM = {"chain1": [0.9], "chain2": [0.5, 0.4]}
 
 
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _ppo(seed=0, threads=None):
-    env = ChainReacher(FAM, 3, episode_steps=10)
+    env = ChainReacher(FAM2, 3, episode_steps=10)
     algo = PPO(env, net_kwargs=SMALL, config=PPOConfig(n_steps=10, n_minibatches=2), seed=seed)
     algo.update_threads = threads
     return algo
@@ -58,7 +53,7 @@ def test_ppo_rollout_on_one_thread_update_on_update_threads(monkeypatch):
 
 
 def test_off_policy_iteration_runs_on_update_threads(monkeypatch):
-    env = ChainReacher(FAM, 2, episode_steps=10)
+    env = ChainReacher(FAM2, 2, episode_steps=10)
     algo = SAC(env, net_kwargs=SMALL, config=SACConfig(learning_starts=8, batch_size=8,
                                                        steps_per_iteration=4), seed=0)
     algo.update_threads = 2
