@@ -32,45 +32,14 @@ from casnet_warp.sim.autograd import rollout
 from casnet_warp.sim.warp_backend import WarpSimulator
 from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 from robots import registry
-from robots.model import Actuator, Joint, Limb, Link, Robot, SimOptions, axis_angle_quat
+from robots.model import Robot
+from robots.samples import limited_arm
 
 STEPS = 20  # environment steps of the stepping check
 GRAD_STEPS = 4  # environment steps of the differentiable rollout
 LEGGED = ["Quadruped-v10", "Hexapod-v10", "Hexapod-v53"]
 REACHERS = ["Reacher-v20", "Reacher-v30", "Reacher-v50"]
 MANIPULATORS = ["Manipulator-v5-00", "Manipulator-v5-07"]
-
-
-def spatial_arm(integrator: str) -> Robot:
-    """A 4-link 3-D arm with gravity, tight joint limits and friction loss (constraints
-    active in most steps)."""
-    axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)]
-    links = tuple(
-        Link(
-            name=f"seg{i}",
-            length=0.3 + 0.05 * i,
-            joint=Joint(
-                axis=axes[i],
-                range=(-0.25, 0.3),
-                damping=25.0 + i,
-                frictionloss=6.0 + i,
-                armature=1.0,
-            ),
-            actuator=Actuator(gear=80.0 - 3 * i),
-            direction=(0.0, 0.0, 1.0) if i == 0 else (1.0, 0.0, 0.0),
-            quat=axis_angle_quat((1.0, 0.2, 0.0), 0.2 * i),
-            radius=0.05,
-        )
-        for i in range(4)
-    )
-    return Robot(
-        name="Arm4",
-        family="manipulator",
-        limbs=(Limb("arm", links, tip_offset=0.02),),
-        options=SimOptions(
-            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, 0.0, -9.81)
-        ),
-    )
 
 
 def _with_integrator(robot: Robot, integrator: str) -> Robot:
@@ -83,7 +52,7 @@ def _fixed_cases():
     reachers = [registry.get(n) for n in REACHERS]
     arms = [registry.get(n) for n in MANIPULATORS]
     euler = [_with_integrator(registry.get(n), "Euler") for n in ("Reacher-v20", "Reacher-v40")]
-    euler.append(spatial_arm("Euler"))
+    euler.append(limited_arm("Euler"))
     return [
         ("reacher_f32_rk4", reachers, "float32", 5),
         ("manipulator_f32_rk4", arms, "float32", 5),

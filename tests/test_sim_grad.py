@@ -17,70 +17,20 @@ import torch
 from casnet_warp.sim.autograd import rollout
 from casnet_warp.sim.base import SimulationError
 from casnet_warp.sim.warp_backend import WarpSimulator
-from robots.model import Actuator, Joint, Limb, Link, Robot, SimOptions, axis_angle_quat
+from robots import samples
+from robots.model import Robot
 
 NLINK = 4
 EPS = 1e-6
 
 
 def planar_reacher(integrator: str) -> Robot:
-    links = tuple(
-        Link(
-            name=f"link{i}",
-            length=0.1 + 0.02 * i,
-            joint=Joint(
-                axis=(0.0, 0.0, 1.0),
-                range=None if i == 0 else (-3.0, 3.0),
-                damping=1.0,
-                armature=1.0,
-            ),
-            actuator=Actuator(gear=20.0),
-            radius=0.01,
-        )
-        for i in range(3)
-    )
-    return Robot(
-        name="Reacher3",
-        family="reacher",
-        limbs=(Limb("arm", links, tip_offset=0.01),),
-        options=SimOptions(timestep=0.01, integrator=integrator, frame_skip=2),
-    )
-
-
-def arm(integrator: str) -> Robot:
-    axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)]
-    links = tuple(
-        Link(
-            name=f"seg{i}",
-            length=0.3 + 0.05 * i,
-            joint=Joint(
-                axis=axes[i],
-                range=(-0.25, 0.3),
-                damping=25.0 + i,
-                frictionloss=6.0 + i,
-                armature=1.0,
-            ),
-            actuator=Actuator(gear=80.0 - 3 * i),
-            direction=(0.0, 0.0, 1.0) if i == 0 else (1.0, 0.0, 0.0),
-            quat=axis_angle_quat((1.0, 0.2, 0.0), 0.2 * i),
-            radius=0.05,
-        )
-        for i in range(4)
-    )
-    return Robot(
-        name="Arm4",
-        family="manipulator",
-        limbs=(Limb("arm", links, tip_offset=0.02),),
-        options=SimOptions(
-            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, 0.0, -9.81)
-        ),
-    )
+    return samples.planar_reacher(3, integrator=integrator, length_step=0.02, name="Reacher3")
 
 
 def make_sim(integrator: str) -> WarpSimulator:
-    return WarpSimulator(
-        [planar_reacher(integrator), arm(integrator)], 2, dtype="float64", nlink_max=NLINK
-    )
+    robots = [planar_reacher(integrator), samples.limited_arm(integrator)]
+    return WarpSimulator(robots, 2, dtype="float64", nlink_max=NLINK)
 
 
 def inputs(sim: WarpSimulator, T: int, seed: int = 0):

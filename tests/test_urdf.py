@@ -15,11 +15,11 @@ import pytest
 import torch
 import yourdfpy
 from lxml import etree
-from test_mjcf import SAMPLES, planar_reacher, quadruped, spatial_arm
 
 from robots import registry
 from robots.io import robot_differences
 from robots.mjcf import from_mjcf, to_mjcf
+from robots.samples import SAMPLES, planar_reacher, quadruped, spatial_arm
 from robots.urdf import NS, from_urdf, to_urdf
 
 FK_TOL = 1e-6  # pytorch-kinematics builds joint offsets from rpy in float32
