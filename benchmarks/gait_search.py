@@ -31,12 +31,9 @@ from casnet_warp.envs.rollout import first_episode_totals  # noqa: E402
 
 def with_gear(robot, gear: float):
     """``robot`` with every actuator's gear set to ``gear``."""
-    limbs = []
-    for limb in robot.limbs:
-        links = [dataclasses.replace(ln, actuator=dataclasses.replace(ln.actuator, gear=gear))
-                 if ln.actuator is not None else ln for ln in limb.links]
-        limbs.append(dataclasses.replace(limb, links=tuple(links)))
-    return dataclasses.replace(robot, limbs=tuple(limbs))
+    return robot.map_links(
+        lambda _, ln: ln if ln.actuator is None
+        else dataclasses.replace(ln, actuator=dataclasses.replace(ln.actuator, gear=gear)))
 
 
 def evaluate(env, params: np.ndarray, T: int):

@@ -79,7 +79,7 @@ from casnet_warp.envs import FamilyVecEnv
 from casnet_warp.safeio import atomic_write
 from casnet_warp.sim.base import SimulationError
 from kinematics.features import ObsBuilder
-from robots.model import Robot, capsule_inertial
+from robots.model import Link, Robot, capsule_inertial
 
 # The simulators are imported where a rollout is built: importing one compiles or loads its
 # Warp kernels, and reading a trajectory file needs none.
@@ -156,22 +156,18 @@ def with_params(robot: Robot, name: str | None = None, **values) -> Robot:
         if not np.all(np.isfinite(a)) or not np.all(a > 0):
             raise ValueError(f"{k} values must be finite and > 0, got {a.tolist()}")
         vals[k] = a
-    limbs = []
-    i = 0
-    for limb in robot.limbs:
-        links = []
-        for lk in limb.links:
-            ch = {}
-            if "length" in vals:
-                ch["length"] = float(vals["length"][i])
-            if "damping" in vals:
-                ch["joint"] = dataclasses.replace(lk.joint, damping=float(vals["damping"][i]))
-            if "gear" in vals and lk.actuator is not None:
-                ch["actuator"] = dataclasses.replace(lk.actuator, gear=float(vals["gear"][i]))
-            links.append(dataclasses.replace(lk, **ch))
-            i += 1
-        limbs.append(dataclasses.replace(limb, links=tuple(links)))
-    return robot.replace(limbs=tuple(limbs), name=name or robot.name, tags=dict(robot.tags))
+
+    def change(i: int, lk: Link) -> Link:
+        ch = {}
+        if "length" in vals:
+            ch["length"] = float(vals["length"][i])
+        if "damping" in vals:
+            ch["joint"] = dataclasses.replace(lk.joint, damping=float(vals["damping"][i]))
+        if "gear" in vals and lk.actuator is not None:
+            ch["actuator"] = dataclasses.replace(lk.actuator, gear=float(vals["gear"][i]))
+        return dataclasses.replace(lk, **ch)
+
+    return robot.map_links(change).replace(name=name or robot.name, tags=dict(robot.tags))
 
 
 def perturb_robot(
@@ -552,26 +548,27 @@ def capsule_links(robot: Robot, rtol: float = 1e-6) -> tuple[Robot, int]:
     capsule's own values, which this recognises. Returns the robot and how many links changed.
     """
     n = 0
-    limbs = []
-    for limb in robot.limbs:
-        links = []
-        for lk in limb.links:
-            ine = lk.inertial
-            if ine is not None:
-                unit = capsule_inertial(lk.length, lk.radius, 1.0, lk.direction)
-                rho = ine.mass / unit.mass
-                ref = capsule_inertial(lk.length, lk.radius, rho, lk.direction)
-                scale = max(abs(x) for x in ref.inertia)
-                same = (np.allclose(ine.com, ref.com, rtol=rtol, atol=rtol * lk.length)
-                        and np.allclose(ine.inertia, ref.inertia, rtol=rtol, atol=rtol * scale))
-                if same:
-                    lk = dataclasses.replace(lk, inertial=None, density=float(rho))
-                    n += 1
-            links.append(lk)
-        limbs.append(dataclasses.replace(limb, links=tuple(links)))
+
+    def as_capsule(_: int, lk: Link) -> Link:
+        nonlocal n
+        ine = lk.inertial
+        if ine is None:
+            return lk
+        unit = capsule_inertial(lk.length, lk.radius, 1.0, lk.direction)
+        rho = ine.mass / unit.mass
+        ref = capsule_inertial(lk.length, lk.radius, rho, lk.direction)
+        scale = max(abs(x) for x in ref.inertia)
+        same = (np.allclose(ine.com, ref.com, rtol=rtol, atol=rtol * lk.length)
+                and np.allclose(ine.inertia, ref.inertia, rtol=rtol, atol=rtol * scale))
+        if not same:
+            return lk
+        n += 1
+        return dataclasses.replace(lk, inertial=None, density=float(rho))
+
+    out = robot.map_links(as_capsule)
     if not n:
         return robot, 0
-    return robot.replace(limbs=tuple(limbs), tags=dict(robot.tags)), n
+    return out.replace(tags=dict(robot.tags)), n
 
 
 def _check_topology(robot: Robot, traj: Trajectory) -> None:

@@ -25,6 +25,7 @@ Geometry conventions (all lengths in metres, angles in radians):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -486,6 +487,19 @@ class Robot:
 
     def replace(self, **changes: Any) -> Robot:
         return replace(self, **changes)
+
+    def map_links(self, fn: Callable[[int, Link], Link]) -> Robot:
+        """This robot with every link replaced by ``fn(i, link)``, ``i`` counting the links in
+        :attr:`links` order (limb by limb); everything else unchanged."""
+        i = 0
+        limbs = []
+        for limb in self.limbs:
+            links = []
+            for lk in limb.links:
+                links.append(fn(i, lk))
+                i += 1
+            limbs.append(replace(limb, links=tuple(links)))
+        return replace(self, limbs=tuple(limbs))
 
 
 def quat_to_mat(q: Quat) -> np.ndarray:

@@ -35,12 +35,9 @@ def run_dir(tmp_path_factory) -> Path:
 def no_armature(robot, name: str):
     """``robot`` renamed, with armature 0 on every joint: the tiny capsule inertias (1e-5 kg m^2)
     against gear 20 and damping 1 make RK4 at 0.01 s diverge on the first step."""
-    def strip(limb):
-        links = tuple(dataclasses.replace(lk, joint=dataclasses.replace(lk.joint, armature=0.0))
-                      for lk in limb.links)
-        return dataclasses.replace(limb, links=links)
-
-    return robot.replace(name=name, limbs=tuple(strip(lb) for lb in robot.limbs), split=None)
+    stripped = robot.map_links(
+        lambda _, lk: dataclasses.replace(lk, joint=dataclasses.replace(lk.joint, armature=0.0)))
+    return stripped.replace(name=name, split=None)
 
 
 def plain_urdf(robot, path: Path) -> Path:

@@ -342,27 +342,21 @@ def test_per_world_parameters_match_mujoco_on_the_rewritten_robot():
     changed = []
     for w in range(sim.nworld):
         r = base[int(sim.world_robot[w])]
-        k = 0
-        limbs = []
-        for limb in r.limbs:
-            links = []
-            for lk in limb.links:
-                act = lk.actuator
-                if act is not None:
-                    act = dataclasses.replace(act, gear=act.gear * float(scale["gear"][w, k]))
-                links.append(
-                    dataclasses.replace(
-                        lk,
-                        length=lk.length * float(scale["length"][w, k]),
-                        joint=dataclasses.replace(
-                            lk.joint, damping=lk.joint.damping * float(scale["damping"][w, k])
-                        ),
-                        actuator=act,
-                    )
-                )
-                k += 1
-            limbs.append(dataclasses.replace(limb, links=tuple(links)))
-        changed.append(r.replace(name=f"{r.name}-w{w}", limbs=tuple(limbs)))
+
+        def scaled(k, lk, w=w):
+            act = lk.actuator
+            if act is not None:
+                act = dataclasses.replace(act, gear=act.gear * float(scale["gear"][w, k]))
+            return dataclasses.replace(
+                lk,
+                length=lk.length * float(scale["length"][w, k]),
+                joint=dataclasses.replace(
+                    lk.joint, damping=lk.joint.damping * float(scale["damping"][w, k])
+                ),
+                actuator=act,
+            )
+
+        changed.append(r.map_links(scaled).replace(name=f"{r.name}-w{w}"))
     q0, v0 = random_state(sim, rng, 0.5, 0.5)
     ctrl = rng.uniform(-1, 1, (100, sim.nworld, sim.nu_max))
     ours = warp_trajectories(sim, q0, v0, ctrl)
