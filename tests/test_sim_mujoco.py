@@ -98,12 +98,16 @@ def test_groups_cover_mixed_batch(sim_and_ref):
     assert sim.site_xpos.shape == (sim.nworld, int(sim.nsite.max()), 3)
 
 
+def reset_both(sim, ref, qp: np.ndarray, qv: np.ndarray) -> None:
+    """Reset the simulator and the reference to the same state (nworld, nq) / (nworld, nv)."""
+    sim.reset(qpos=torch.from_numpy(qp), qvel=torch.from_numpy(qv))
+    ref.reset(qp, qv)
+
+
 def test_bit_identical_to_single_threaded_mj_step(sim_and_ref):
     sim, ref = sim_and_ref
     rng = np.random.default_rng(0)
-    qp, qv = random_state(sim, rng)
-    sim.reset(qpos=torch.from_numpy(qp), qvel=torch.from_numpy(qv))
-    ref.reset(qp, qv)
+    reset_both(sim, ref, *random_state(sim, rng))
     ref.check_equal(sim)
     for _ in range(STEPS):
         # beyond the ctrlrange on purpose: clamping must be MuJoCo's
@@ -120,9 +124,7 @@ def test_bit_identical_to_single_threaded_mj_step(sim_and_ref):
 def test_masked_reset_and_initial_state(sim_and_ref):
     sim, ref = sim_and_ref
     rng = np.random.default_rng(1)
-    qp, qv = random_state(sim, rng)
-    sim.reset(qpos=torch.from_numpy(qp), qvel=torch.from_numpy(qv))
-    ref.reset(qp, qv)
+    reset_both(sim, ref, *random_state(sim, rng))
     u = rng.uniform(-1, 1, tuple(sim.ctrl.shape))
     sim.step(torch.from_numpy(u))
     ref.step(u)

@@ -265,6 +265,15 @@ def _fd_check(sim, qp, qv, T, rng, eps=1e-6, rel=1e-4):
     return errs
 
 
+def settled(sim):
+    """Reset, then 20 env steps (1 s) of zero controls: every robot standing on its feet.
+    Returns ``sim.qpos`` (nworld, nq_max)."""
+    sim.reset()
+    for _ in range(20):
+        sim.step(torch.zeros(sim.nworld, sim.nu_max, dtype=torch.float64))
+    return sim.qpos
+
+
 def test_gradients_in_free_fall_match_finite_differences(sim):
     # 4 env steps (0.2 s) airborne: spinning torso, hinge friction loss active
     rng = np.random.default_rng(2)
@@ -276,10 +285,7 @@ def test_gradients_in_steady_contact_match_finite_differences(sim):
     # standing on the ground after settling for 1 s (every foot in contact throughout),
     # small velocities and controls: contact forces, friction and friction loss on the tape
     rng = np.random.default_rng(3)
-    sim.reset()
-    for _ in range(20):
-        sim.step(torch.zeros(sim.nworld, sim.nu_max, dtype=torch.float64))
-    qp = sim.qpos.clone()
+    qp = settled(sim).clone()
     qv = sim.qvel.clone() + 0.01 * torch.tensor(rng.normal(size=sim.qvel.shape)) * sim._vmask
     _fd_check(sim, qp, qv, 4, rng)
 
@@ -289,10 +295,7 @@ def test_gradients_from_rest_are_finite_and_match_finite_differences(sim):
     # velocity): the quaternion integration's |w| must not put 0/0 on the tape
     # (standing after settling, so that no foot makes or breaks contact during the check)
     rng = np.random.default_rng(5)
-    sim.reset()
-    for _ in range(20):
-        sim.step(torch.zeros(sim.nworld, sim.nu_max, dtype=torch.float64))
-    qp = sim.qpos.clone()
+    qp = settled(sim).clone()
     qv = torch.zeros_like(sim.qvel)
     _fd_check(sim, qp, qv, 3, rng)
     c = torch.zeros(3, sim.nworld, sim.nu_max, dtype=torch.float64)

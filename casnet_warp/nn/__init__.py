@@ -37,31 +37,34 @@ ARCHS = ("casnet",) + BASELINE_ARCHS
 ROLES = ("policy", "value", "q")
 
 
-def _check_arch(arch: str) -> None:
+#: role -> (CASNET class, baseline class taking the architecture name).
+_CLASSES = {
+    "policy": (CasnetPolicy, MlpPolicy),
+    "value": (CasnetValue, MlpValue),
+    "q": (CasnetQ, MlpQ),
+}
+
+
+def _make(role: str, arch: str, spec: ObsSpec, kwargs: dict) -> nn.Module:
     if arch not in ARCHS:
         raise ValueError(f"unknown network architecture {arch!r}; choose from {ARCHS}")
+    casnet, baseline = _CLASSES[role]
+    return casnet(spec, **kwargs) if arch == "casnet" else baseline(spec, arch, **kwargs)
 
 
 def make_policy(arch: str, spec: ObsSpec, **kwargs) -> nn.Module:
     """Actor network by architecture name; kwargs go to the class (see its docstring)."""
-    _check_arch(arch)
-    if arch == "casnet":
-        return CasnetPolicy(spec, **kwargs)
-    return MlpPolicy(spec, arch, **kwargs)
+    return _make("policy", arch, spec, kwargs)
 
 
 def make_value(arch: str, spec: ObsSpec, **kwargs) -> nn.Module:
-    _check_arch(arch)
-    if arch == "casnet":
-        return CasnetValue(spec, **kwargs)
-    return MlpValue(spec, arch, **kwargs)
+    """Value network by architecture name; kwargs go to the class."""
+    return _make("value", arch, spec, kwargs)
 
 
 def make_q(arch: str, spec: ObsSpec, **kwargs) -> nn.Module:
-    _check_arch(arch)
-    if arch == "casnet":
-        return CasnetQ(spec, **kwargs)
-    return MlpQ(spec, arch, **kwargs)
+    """Q network by architecture name; kwargs go to the class."""
+    return _make("q", arch, spec, kwargs)
 
 
 def network_config(net: nn.Module, role: str) -> dict:
@@ -83,10 +86,9 @@ def build_network(cfg: dict) -> nn.Module:
     except KeyError as exc:
         raise ValueError(f"network config lacks {exc}") from None
     spec = ObsSpec.from_dict(spec)
-    maker = {"policy": make_policy, "value": make_value, "q": make_q}.get(role)
-    if maker is None:
+    if role not in _CLASSES:
         raise ValueError(f"network config has unknown role {role!r}")
-    return maker(arch, spec, **kwargs)
+    return _make(role, arch, spec, kwargs)
 
 
 __all__ = [
