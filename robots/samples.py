@@ -4,7 +4,9 @@ passive joints, friction loss, a floating base on the ground).
 
 :data:`SAMPLES` (planar reacher, 3-D arm, quadruped) are the robots the MJCF and URDF writers
 are checked on; :func:`limited_arm` keeps joint limits and friction loss active in most steps
-(gradient and bit-identity checks of the Warp simulator).
+(gradient and bit-identity checks of the Warp simulator); :func:`inertial_arm` (one link with
+explicit, non-capsule inertia) and :func:`two_limb_tree` (a fixed base carrying two chains)
+are checked against MuJoCo C in the Warp simulator's tests.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import math
 from robots.model import (
     Actuator,
     Base,
+    Inertial,
     Joint,
     Limb,
     Link,
@@ -23,7 +26,15 @@ from robots.model import (
     sphere_inertial,
 )
 
-__all__ = ["SAMPLES", "limited_arm", "planar_reacher", "quadruped", "spatial_arm"]
+__all__ = [
+    "SAMPLES",
+    "inertial_arm",
+    "limited_arm",
+    "planar_reacher",
+    "quadruped",
+    "spatial_arm",
+    "two_limb_tree",
+]
 
 
 def planar_reacher(
@@ -163,6 +174,87 @@ def limited_arm(integrator: str = "RK4") -> Robot:
         limbs=(Limb("arm", links, tip_offset=0.02),),
         options=SimOptions(
             timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, 0.0, -9.81)
+        ),
+    )
+
+
+def inertial_arm(
+    name: str = "Arm3D", integrator: str = "RK4", gravity=(0.0, 0.0, -9.81)
+) -> Robot:
+    """Six links: alternating and skewed axes, tilted frames, one passive joint, one link
+    with explicit (non-capsule) inertia, limits, friction loss, armature."""
+    axes = [(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0), (1.0, 0, 0)]
+    dirs = [(0, 0, 1.0), (0.6, 0, 0.8), (1.0, 0, 0), (0.6, 0.8, 0), (1.0, 0, 0), (0, 0.6, 0.8)]
+    links = []
+    for i in range(6):
+        inertial = None
+        if i == 2:
+            inertial = Inertial(
+                mass=2.5, com=(0.12, 0.01, -0.02), inertia=(0.02, 0.05, 0.04, 0.003, -0.002, 0.001)
+            )
+        links.append(
+            Link(
+                name=f"seg{i}",
+                length=0.25 + 0.04 * i,
+                joint=Joint(
+                    axis=axes[i],
+                    range=(-1.4 + 0.1 * i, 1.3),
+                    damping=20.0 + 2 * i,
+                    frictionloss=8.0 + 0.5 * i,
+                    armature=0.5 + 0.1 * i,
+                ),
+                actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.8)),
+                direction=dirs[i],
+                quat=axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i),
+                radius=0.05,
+                density=900.0 + 50 * i,
+                inertial=inertial,
+            )
+        )
+    return Robot(
+        name=name,
+        family="custom",
+        limbs=(Limb("arm", tuple(links), base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=Base(pos=(0.1, -0.2, 0.3)),
+        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2, gravity=gravity),
+    )
+
+
+def two_limb_tree(integrator: str = "RK4") -> Robot:
+    """A fixed base carrying two 3-D chains (a tree), one mounted with a rotation."""
+
+    def limb(k: int, quat) -> Limb:
+        links = tuple(
+            Link(
+                name=f"l{k}_{i}",
+                length=0.2 + 0.05 * i,
+                joint=Joint(
+                    axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0)][i],
+                    range=(-1.0, 1.0) if i else None,
+                    damping=3.0,
+                    frictionloss=0.5 * k,
+                    armature=0.2,
+                ),
+                actuator=Actuator(gear=10.0 + k),
+                direction=(1.0, 0.0, 0.0),
+                radius=0.03,
+            )
+            for i in range(3)
+        )
+        return Limb(
+            f"leg{k}",
+            links,
+            base_pos=(0.1 * (2 * k - 1), 0.05, 0.0),
+            base_quat=quat,
+            tip_offset=0.01,
+        )
+
+    return Robot(
+        name="Tree2x3",
+        family="custom",
+        limbs=(limb(0, (1.0, 0.0, 0.0, 0.0)), limb(1, axis_angle_quat((0.2, 1.0, 0.3), 0.9))),
+        options=SimOptions(
+            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, -3.0, -9.81)
         ),
     )
 

@@ -28,18 +28,8 @@ from casnet_warp.sim.base import SimulationError
 from casnet_warp.sim.warp_backend import WarpSimulator
 from robots import registry
 from robots.mjcf import to_mjcf
-from robots.model import (
-    Actuator,
-    Base,
-    Inertial,
-    Joint,
-    Limb,
-    Link,
-    Robot,
-    SimOptions,
-    axis_angle_quat,
-    forward_kinematics,
-)
+from robots.model import Robot, forward_kinematics
+from robots.samples import inertial_arm, two_limb_tree
 
 NLINK = 7
 REACHERS = registry.family("reacher").robots
@@ -47,100 +37,10 @@ MANIPULATORS = registry.family("manipulator").robots[::9]
 
 
 # ---------------------------------------------------------------------------- robots
-def spatial_arm(name: str = "Arm3D", integrator: str = "RK4", gravity=(0.0, 0.0, -9.81)):
-    """Six links: alternating and skewed axes, tilted frames, one passive joint, one link
-    with explicit (non-capsule) inertia, limits, friction loss, armature."""
-    axes = [(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0), (1.0, 0, 0)]
-    dirs = [(0, 0, 1.0), (0.6, 0, 0.8), (1.0, 0, 0), (0.6, 0.8, 0), (1.0, 0, 0), (0, 0.6, 0.8)]
-    links = []
-    for i in range(6):
-        inertial = None
-        if i == 2:
-            inertial = Inertial(
-                mass=2.5, com=(0.12, 0.01, -0.02), inertia=(0.02, 0.05, 0.04, 0.003, -0.002, 0.001)
-            )
-        links.append(
-            Link(
-                name=f"seg{i}",
-                length=0.25 + 0.04 * i,
-                joint=Joint(
-                    axis=axes[i],
-                    range=(-1.4 + 0.1 * i, 1.3),
-                    damping=20.0 + 2 * i,
-                    frictionloss=8.0 + 0.5 * i,
-                    armature=0.5 + 0.1 * i,
-                ),
-                actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.8)),
-                direction=dirs[i],
-                quat=axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i),
-                radius=0.05,
-                density=900.0 + 50 * i,
-                inertial=inertial,
-            )
-        )
-    return Robot(
-        name=name,
-        family="custom",
-        limbs=(Limb("arm", tuple(links), base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
-        base=Base(pos=(0.1, -0.2, 0.3)),
-        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2, gravity=gravity),
-    )
-
-
-def two_limb_tree(integrator: str = "RK4"):
-    """A fixed base carrying two 3-D chains (a tree), one mounted with a rotation."""
-
-    def limb(k: int, quat) -> Limb:
-        links = tuple(
-            Link(
-                name=f"l{k}_{i}",
-                length=0.2 + 0.05 * i,
-                joint=Joint(
-                    axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0)][i],
-                    range=(-1.0, 1.0) if i else None,
-                    damping=3.0,
-                    frictionloss=0.5 * k,
-                    armature=0.2,
-                ),
-                actuator=Actuator(gear=10.0 + k),
-                direction=(1.0, 0.0, 0.0),
-                radius=0.03,
-            )
-            for i in range(3)
-        )
-        return Limb(
-            f"leg{k}",
-            links,
-            base_pos=(0.1 * (2 * k - 1), 0.05, 0.0),
-            base_quat=quat,
-            tip_offset=0.01,
-        )
-
-    return Robot(
-        name="Tree2x3",
-        family="custom",
-        limbs=(limb(0, (1.0, 0.0, 0.0, 0.0)), limb(1, axis_angle_quat((0.2, 1.0, 0.3), 0.9))),
-        options=SimOptions(
-            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, -3.0, -9.81)
-        ),
-    )
-
-
 def strip_constraints(robot: Robot) -> Robot:
     """The same robot without joint limits and friction loss."""
-    limbs = tuple(
-        dataclasses.replace(
-            limb,
-            links=tuple(
-                dataclasses.replace(
-                    lk, joint=dataclasses.replace(lk.joint, range=None, frictionloss=0.0)
-                )
-                for lk in limb.links
-            ),
-        )
-        for limb in robot.limbs
-    )
-    return robot.replace(limbs=limbs)
+    return robot.map_links(lambda _, lk: dataclasses.replace(
+        lk, joint=dataclasses.replace(lk.joint, range=None, frictionloss=0.0)))
 
 
 def with_integrator(robot: Robot, integrator: str) -> Robot:
@@ -211,7 +111,7 @@ def compare_with_mujoco(
 
 # ---------------------------------------------------------------------------- dynamics terms
 def _terms_batch():
-    robots = REACHERS + MANIPULATORS[:6] + [spatial_arm(), two_limb_tree()]
+    robots = REACHERS + MANIPULATORS[:6] + [inertial_arm(), two_limb_tree()]
     robots = [with_integrator(r, "RK4") for r in robots]
     # One frame_skip per simulator: give every robot the same.
     return [r.replace(options=dataclasses.replace(r.options, frame_skip=2)) for r in robots]
@@ -292,7 +192,7 @@ def test_constraint_solution_is_mujocos_exact_solution(family):
 
 @pytest.mark.parametrize("integrator", ["RK4", "Euler"])
 def test_3d_tree_arm_with_gravity_and_passive_joint_matches_mujoco(integrator):
-    robots = [spatial_arm(integrator=integrator), two_limb_tree(integrator)]
+    robots = [inertial_arm(integrator=integrator), two_limb_tree(integrator)]
     err, _, _ = compare_with_mujoco(robots, integrator, full=True, steps=200)
     assert err.max() <= 1e-6
     err, _, _ = compare_with_mujoco(robots, integrator, full=False, steps=200)
@@ -327,7 +227,7 @@ def test_float32_agrees_with_mujoco(family):
 def test_per_world_parameters_match_mujoco_on_the_rewritten_robot():
     """Different link lengths, damping and gear per world of the same robot equal MuJoCo on
     the MJCF written for each changed robot (the capsule inertia follows the length)."""
-    base = [REACHERS[10], MANIPULATORS[3], spatial_arm()]
+    base = [REACHERS[10], MANIPULATORS[3], inertial_arm()]
     base = [
         strip_constraints(r.replace(options=dataclasses.replace(r.options, frame_skip=2)))
         for r in base
@@ -435,7 +335,7 @@ def test_sites_and_link_frames_follow_forward_kinematics():
 
 
 def test_ctrl_is_clamped_to_ctrlrange():
-    sim = WarpSimulator([spatial_arm(), REACHERS[0]], 1, dtype="float64", nlink_max=NLINK)
+    sim = WarpSimulator([inertial_arm(), REACHERS[0]], 1, dtype="float64", nlink_max=NLINK)
     u = torch.tensor(
         [[-3.0, 0.2, 2.0, 0.7, 5.0], [1.5, -0.5, -1.0, 0.8, 0.81]], dtype=torch.float64
     )
