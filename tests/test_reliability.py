@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support import TINY_TRAIN, cli_run
 
 from casnet_warp import cli
 from casnet_warp.api import evaluate, train
@@ -22,22 +23,7 @@ from robots import registry
 from robots.io import load_robot, robot_to_string
 
 # 5 robots x 2 worlds x 20 steps = 200 env steps per PPO iteration; episodes of 20 steps.
-TINY = dict(
-    worlds_per_robot=2,
-    task={"max_steps": 20},
-    hparams={"n_steps": 20},
-    backend="mujoco",
-    total_steps=400,
-    eval_episodes=2,
-    eval_splits=(),
-    log_formats=("csv",),
-)
-
-
-def cli_run(capsys, *argv: str) -> tuple[int, str, str]:
-    rc = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return rc, out, err
+TINY = dict(TINY_TRAIN, eval_splits=())
 
 
 @pytest.fixture(scope="module")
@@ -49,12 +35,9 @@ def run_dir(tmp_path_factory) -> Path:
 def no_armature(robot, name: str):
     """``robot`` renamed, with armature 0 on every joint: the tiny capsule inertias (1e-5 kg m^2)
     against gear 20 and damping 1 make RK4 at 0.01 s diverge on the first step."""
-    def strip(limb):
-        links = tuple(dataclasses.replace(lk, joint=dataclasses.replace(lk.joint, armature=0.0))
-                      for lk in limb.links)
-        return dataclasses.replace(limb, links=links)
-
-    return robot.replace(name=name, limbs=tuple(strip(lb) for lb in robot.limbs), split=None)
+    stripped = robot.map_links(
+        lambda _, lk: dataclasses.replace(lk, joint=dataclasses.replace(lk.joint, armature=0.0)))
+    return stripped.replace(name=name, split=None)
 
 
 def plain_urdf(robot, path: Path) -> Path:

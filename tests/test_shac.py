@@ -22,6 +22,7 @@ from casnet_warp.algos.shac import (
 )
 from casnet_warp.envs import FamilyVecEnv
 from casnet_warp.envs.diffenv import DiffEnv
+from casnet_warp.envs.rollout import first_episode_totals
 from casnet_warp.sim.warp_backend import WarpSimulator
 from robots import registry
 
@@ -32,13 +33,7 @@ SMALL = {
 REACHERS = ["Reacher-v10", "Reacher-v20"]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # small networks and batched tensors run far faster on one thread of a busy shared CPU
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def reacher_env(worlds, max_steps, dtype="float32", robots=REACHERS):
@@ -175,13 +170,7 @@ def test_window_objective_by_hand():
 
 
 def _return(env, act, seed=99):
-    obs = env.reset(seed=seed)
-    ret = torch.zeros(env.num_envs, dtype=torch.float64)
-    with torch.no_grad():
-        for _ in range(env.task.max_steps):
-            obs, r, *_ = env.step(act(obs))
-            ret += r.double()
-    return float(ret.mean())
+    return float(first_episode_totals(env, act, seed=seed).returns.mean())
 
 
 def test_shac_learns_two_link_reacher():

@@ -1,0 +1,263 @@
+"""Small robots built from the model by hand, for tests, benchmarks and examples: each
+exercises features the paper's families leave out (tilted frames, skewed link directions,
+passive joints, friction loss, a floating base on the ground).
+
+:data:`SAMPLES` (planar reacher, 3-D arm, quadruped) are the robots the MJCF and URDF writers
+are checked on; :func:`limited_arm` keeps joint limits and friction loss active in most steps
+(gradient and bit-identity checks of the Warp simulator); :func:`inertial_arm` (one link with
+explicit, non-capsule inertia) and :func:`two_limb_tree` (a fixed base carrying two chains)
+are checked against MuJoCo C in the Warp simulator's tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+from robots.model import (
+    Actuator,
+    Base,
+    Inertial,
+    Joint,
+    Limb,
+    Link,
+    Robot,
+    SimOptions,
+    axis_angle_quat,
+    sphere_inertial,
+)
+
+__all__ = [
+    "SAMPLES",
+    "inertial_arm",
+    "limited_arm",
+    "planar_reacher",
+    "quadruped",
+    "spatial_arm",
+    "two_limb_tree",
+]
+
+
+def planar_reacher(
+    n: int = 3,
+    *,
+    integrator: str = "RK4",
+    length_step: float = 0.01,
+    name: str = "PlanarReacher-3",
+) -> Robot:
+    """``n`` links about z of 0.1, 0.1 + length_step, ... m; the first joint unlimited, the
+    others limited to +-3 rad; a training-split robot whose tags need XML escaping."""
+    links = tuple(
+        Link(
+            name=f"link{i}",
+            length=0.1 + length_step * i,
+            joint=Joint(
+                axis=(0.0, 0.0, 1.0),
+                range=None if i == 0 else (-3.0, 3.0),
+                damping=1.0,
+                armature=1.0,
+            ),
+            actuator=Actuator(gear=20.0),
+            radius=0.01,
+        )
+        for i in range(n)
+    )
+    return Robot(
+        name=name,
+        family="reacher",
+        limbs=(Limb("arm", links, tip_offset=0.01),),
+        options=SimOptions(timestep=0.01, integrator=integrator, frame_skip=2),
+        split="train",
+        tags={"dov_group": 3, "note": 'quotes " and <tags>'},
+    )
+
+
+def spatial_arm() -> Robot:
+    """Five links, alternating axes, tilted frames, skewed link directions, one passive joint."""
+    axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+    dirs = [(0.0, 0.0, 1.0), (0.6, 0.0, 0.8), (0.6, 0.8, 0.0), (1.0, 0.0, 0.0), (0.0, 0.6, 0.8)]
+    links = tuple(
+        Link(
+            name=f"seg{i}",
+            length=0.24 + 0.05 * i,
+            joint=Joint(
+                axis=axes[i],
+                range=(-1.5 + 0.1 * i, 1.5),
+                damping=22.0 + i,
+                frictionloss=9.0 + 0.5 * i,
+                armature=0.1 * i,
+            ),
+            actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.5 + i)),
+            direction=dirs[i],
+            quat=axis_angle_quat((1.0, 0.3, 0.0), 0.3 * i),
+            radius=0.03,
+            density=500.0 + 100 * i,
+        )
+        for i in range(5)
+    )
+    return Robot(
+        name="Arm-5",
+        family="manipulator",
+        limbs=(Limb("arm", links, base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=Base(floating=False, pos=(0.1, -0.2, 0.3), radius=0.05),
+        options=SimOptions(timestep=0.005, integrator="Euler", gravity=(0.0, 0.0, 0.0)),
+        split="test",
+    )
+
+
+def quadruped() -> Robot:
+    """A floating-base four-legged crawler on the ground: two links a leg (hip yaw, ankle
+    pitch), legs mounted with rotations."""
+    limbs = []
+    for k in range(4):
+        ang = math.pi / 4 + k * math.pi / 2
+        hip = Link(
+            f"leg{k}_hip",
+            0.2828,
+            Joint(axis=(0.0, 0.0, 1.0), range=(-0.52, 0.52), damping=1.0, armature=1.0),
+            Actuator(gear=150.0),
+            radius=0.06,
+            density=5.0,
+        )
+        ankle = Link(
+            f"leg{k}_ankle",
+            0.5656,
+            Joint(axis=(0.0, 1.0, 0.0), range=(0.17, 1.57), damping=1.0, armature=1.0),
+            Actuator(gear=150.0),
+            quat=axis_angle_quat((0.0, 1.0, 0.0), 0.7),
+            radius=0.06,
+            density=5.0,
+        )
+        limbs.append(
+            Limb(
+                f"leg{k}",
+                (hip, ankle),
+                base_pos=(0.2 * math.cos(ang), 0.2 * math.sin(ang), 0.0),
+                base_quat=axis_angle_quat((0.0, 0.0, 1.0), ang),
+            )
+        )
+    return Robot(
+        name="Quadruped-test",
+        family="crawler",
+        limbs=tuple(limbs),
+        base=Base(
+            floating=True, pos=(0.0, 0.0, 0.75), radius=0.25, inertial=sphere_inertial(0.25, 5.0)
+        ),
+        options=SimOptions(timestep=0.01, integrator="RK4", frame_skip=5, ground=True),
+    )
+
+
+def limited_arm(integrator: str = "RK4") -> Robot:
+    """A 4-link 3-D arm with gravity, tight joint limits and friction loss (constraints
+    active in most steps)."""
+    axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)]
+    links = tuple(
+        Link(
+            name=f"seg{i}",
+            length=0.3 + 0.05 * i,
+            joint=Joint(
+                axis=axes[i],
+                range=(-0.25, 0.3),
+                damping=25.0 + i,
+                frictionloss=6.0 + i,
+                armature=1.0,
+            ),
+            actuator=Actuator(gear=80.0 - 3 * i),
+            direction=(0.0, 0.0, 1.0) if i == 0 else (1.0, 0.0, 0.0),
+            quat=axis_angle_quat((1.0, 0.2, 0.0), 0.2 * i),
+            radius=0.05,
+        )
+        for i in range(4)
+    )
+    return Robot(
+        name="Arm4",
+        family="manipulator",
+        limbs=(Limb("arm", links, tip_offset=0.02),),
+        options=SimOptions(
+            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, 0.0, -9.81)
+        ),
+    )
+
+
+def inertial_arm(
+    name: str = "Arm3D", integrator: str = "RK4", gravity=(0.0, 0.0, -9.81)
+) -> Robot:
+    """Six links: alternating and skewed axes, tilted frames, one passive joint, one link
+    with explicit (non-capsule) inertia, limits, friction loss, armature."""
+    axes = [(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0), (1.0, 0, 0)]
+    dirs = [(0, 0, 1.0), (0.6, 0, 0.8), (1.0, 0, 0), (0.6, 0.8, 0), (1.0, 0, 0), (0, 0.6, 0.8)]
+    links = []
+    for i in range(6):
+        inertial = None
+        if i == 2:
+            inertial = Inertial(
+                mass=2.5, com=(0.12, 0.01, -0.02), inertia=(0.02, 0.05, 0.04, 0.003, -0.002, 0.001)
+            )
+        links.append(
+            Link(
+                name=f"seg{i}",
+                length=0.25 + 0.04 * i,
+                joint=Joint(
+                    axis=axes[i],
+                    range=(-1.4 + 0.1 * i, 1.3),
+                    damping=20.0 + 2 * i,
+                    frictionloss=8.0 + 0.5 * i,
+                    armature=0.5 + 0.1 * i,
+                ),
+                actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.8)),
+                direction=dirs[i],
+                quat=axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i),
+                radius=0.05,
+                density=900.0 + 50 * i,
+                inertial=inertial,
+            )
+        )
+    return Robot(
+        name=name,
+        family="custom",
+        limbs=(Limb("arm", tuple(links), base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=Base(pos=(0.1, -0.2, 0.3)),
+        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2, gravity=gravity),
+    )
+
+
+def two_limb_tree(integrator: str = "RK4") -> Robot:
+    """A fixed base carrying two 3-D chains (a tree), one mounted with a rotation."""
+
+    def limb(k: int, quat) -> Limb:
+        links = tuple(
+            Link(
+                name=f"l{k}_{i}",
+                length=0.2 + 0.05 * i,
+                joint=Joint(
+                    axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0)][i],
+                    range=(-1.0, 1.0) if i else None,
+                    damping=3.0,
+                    frictionloss=0.5 * k,
+                    armature=0.2,
+                ),
+                actuator=Actuator(gear=10.0 + k),
+                direction=(1.0, 0.0, 0.0),
+                radius=0.03,
+            )
+            for i in range(3)
+        )
+        return Limb(
+            f"leg{k}",
+            links,
+            base_pos=(0.1 * (2 * k - 1), 0.05, 0.0),
+            base_quat=quat,
+            tip_offset=0.01,
+        )
+
+    return Robot(
+        name="Tree2x3",
+        family="custom",
+        limbs=(limb(0, (1.0, 0.0, 0.0, 0.0)), limb(1, axis_angle_quat((0.2, 1.0, 0.3), 0.9))),
+        options=SimOptions(
+            timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, -3.0, -9.81)
+        ),
+    )
+
+
+#: The samples every robot-file writer is checked on.
+SAMPLES = {"reacher": planar_reacher, "arm": spatial_arm, "quadruped": quadruped}
