@@ -202,6 +202,8 @@ def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int)
     model.learn(budget, callback=Eval())
     wall = time.perf_counter() - t0
     n_updates = int(getattr(model, "_n_updates", 0))
+    if t["algo"] == "ppo":  # SB3 counts PPO epochs; gradient steps = epochs x minibatches
+        n_updates *= s["n_minibatches"]
     if not curve or curve[-1]["steps"] < model.num_timesteps:
         curve.append({"steps": int(model.num_timesteps), **evaluate(task, act(model), episodes)})
     return {"curve": curve, "wall_s": wall, "n_updates": n_updates,
