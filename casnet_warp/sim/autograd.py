@@ -26,8 +26,6 @@ import torch
 import warp as wp
 
 from casnet_warp.sim.base import SimulationError
-from casnet_warp.sim.kernels import fixed as _kernels
-from casnet_warp.sim.model_arrays import PARAMETERS
 
 _DEVICE = "cpu"
 
@@ -43,13 +41,14 @@ class _Buffers:
     cls: wp.array
     ctrl_scratch: wp.array
     params: dict[str, wp.array]
-    derived: dict[str, wp.array]
 
 
-def _alloc(sim, T: int, own_params: bool) -> _Buffers:
-    k = _kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
+def _alloc(sim, k, T: int, own_params: bool) -> _Buffers:
+    """The trajectory arrays of a ``T``-step rollout (one row per physics step) and, with
+    ``own_params``, the parameter arrays whose gradients it returns."""
     S = k.scalar
-    nw, n = sim.nworld, sim.nlink_max
+    nw = sim.nworld
+    nq, nv, npar = sim._rollout_widths()
     P = T * sim.frame_skip  # physics steps
 
     def z(shape, dtype=S, grad=True):
@@ -57,44 +56,26 @@ def _alloc(sim, T: int, own_params: bool) -> _Buffers:
 
     return _Buffers(
         ctrl=z((T, nw, sim.nu_max)),
-        qpos=z((P + 1, nw, n)),
-        qvel=z((P + 1, nw, n)),
+        qpos=z((P + 1, nw, nq)),
+        qvel=z((P + 1, nw, nv)),
         site=z((P + 1, nw, sim.nsite_max), k.vec3),
-        xpos=z((P + 1, nw, n), k.vec3),
+        xpos=z((P + 1, nw, sim._xpos_width), k.vec3),
         bad=z((P + 1, nw), int, grad=False),
         cls=z((P + 1, nw), wp.vec3i, grad=False),
         ctrl_scratch=z((nw, sim.nu_max), grad=False),
-        params={p: z((nw, n)) for p in PARAMETERS} if own_params else {},
-        derived={
-            "body_mass": z((nw, n)),
-            "body_com": z((nw, n), k.vec3),
-            "body_inertia": z((nw, n), k.mat33),
-            "body_planar": z((nw, n), k.vec3),
-            "invweight0": z((nw, n)),
-        }
-        if own_params
-        else {},
+        params={p: z((nw, npar)) for p in sim._rollout_names} if own_params else {},
     )
 
 
-def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
-    k = _kernels.build(sim.dtype, sim.nlink_max, sim.integrator, True)
-    d = buf.derived
-    m = sim.model_struct(overrides={**buf.params, **d})
-    nw, n = sim.nworld, sim.nlink_max
+def _record(sim, k, buf: _Buffers, T: int) -> tuple[wp.Tape, object]:
+    """Run the rollout on a new tape: the simulator's model (its parameter-dependent parts
+    recomputed on the tape when the rollout has its own parameters), then one step launch
+    per physics step. Returns the tape and the model."""
+    nw = sim.nworld
     vmax = k.scalar(sim.max_qvel)
     tape = wp.Tape()
     with tape:
-        if buf.params:
-            # The model quantities that depend on the parameters, on the tape.
-            wp.launch(
-                k.inertia,
-                dim=(nw, n),
-                inputs=[m],
-                outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
-                device=_DEVICE,
-            )
-            wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
+        m = sim._rollout_model(k, buf.params)
         fs = sim.frame_skip
         for t in range(T * fs):
             wp.launch(
@@ -122,21 +103,27 @@ def _record(sim, buf: _Buffers, T: int) -> wp.Tape:
                 ],
                 device=_DEVICE,
             )
-    return tape
+    return tape, m
 
 
 class _RolloutFn(torch.autograd.Function):
+    """A differentiable rollout of a Warp simulator (fixed base or legged) through its
+    rollout hooks (``WarpBatch``'s ``_rollout_*``)."""
+
     @staticmethod
-    def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, length, damping, gear):
-        buf = _alloc(sim, T, own_params)
+    def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, *pvals):
+        k = sim._rollout_kernels()
+        buf = _alloc(sim, k, T, own_params)
         wp.to_torch(buf.ctrl).copy_(ctrl_seq)
         wp.to_torch(buf.qpos)[0].copy_(qpos0 * sim._qmask)
-        wp.to_torch(buf.qvel)[0].copy_(qvel0 * sim._qmask)
+        wp.to_torch(buf.qvel)[0].copy_(qvel0 * sim._vmask)
         if own_params:
-            for name, val in zip(PARAMETERS, (length, damping, gear), strict=True):
+            for name, val in zip(sim._rollout_names, pvals, strict=True):
                 wp.to_torch(buf.params[name]).copy_(val)
-        tape = _record(sim, buf, T)
+        tape, m = _record(sim, k, buf, T)
         bad = wp.to_torch(buf.bad)[-1]
+        # Which worlds this rollout froze (check=False callers read it: DiffEnv).
+        sim.rollout_bad = bad.clone().bool()
         if check and bool(bad.any()):
             names = [r.name for r in sim.robots]
             ws = torch.nonzero(bad).flatten().tolist()
@@ -146,6 +133,7 @@ class _RolloutFn(torch.autograd.Function):
             )
         ctx.sim = sim
         ctx.buf = buf
+        ctx.model = m
         ctx.tape = tape
         fs = sim.frame_skip
         qpos = wp.to_torch(buf.qpos)[fs::fs].clone()
@@ -167,16 +155,18 @@ class _RolloutFn(torch.autograd.Function):
         # Padded entries and worlds that went bad (their adjoints may hold NaN from the
         # non-finite state) get no gradient.
         ok = wp.to_torch(buf.bad)[-1] == 0
-        mask = sim._qmask & ok[:, None]
         g_ctrl = torch.where(ok[None, :, None], wp.to_torch(buf.ctrl.grad), 0.0)
-        g_q0 = torch.where(mask, wp.to_torch(buf.qpos.grad)[0], 0.0)
-        g_v0 = torch.where(mask, wp.to_torch(buf.qvel.grad)[0], 0.0)
+        g_q0 = torch.where(sim._qmask & ok[:, None], wp.to_torch(buf.qpos.grad)[0], 0.0)
+        g_v0 = torch.where(sim._vmask & ok[:, None], wp.to_torch(buf.qvel.grad)[0], 0.0)
+        names = sim._rollout_names
         if buf.params:
-            g_par = [torch.where(mask, wp.to_torch(buf.params[p].grad), 0.0) for p in PARAMETERS]
+            pmask = sim._pmask & ok[:, None]
+            g_par = [torch.where(pmask, wp.to_torch(buf.params[p].grad), 0.0) for p in names]
         else:
-            g_par = [None] * len(PARAMETERS)
+            g_par = [None] * len(names)
         ctx.tape = None
         ctx.buf = None
+        ctx.model = None
         return (None, None, None, None, g_ctrl, g_q0, g_v0, *g_par)
 
 
@@ -264,44 +254,22 @@ def rollout(
         ``(qpos_traj, qvel_traj)``, each (T, nworld, nlink_max): the state after each
         environment step; with ``sites=True`` also ``site_traj`` (T, nworld, nsite_max, 3).
 
-    Each simulator implements it as its ``rollout`` method (this function calls it).
+    Each Warp simulator implements it as its ``rollout`` method (this function calls it;
+    :func:`run_rollout` is the shared body).
     """
     return sim.rollout(ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
 
 
-def rollout_fixed(
-    sim,
-    ctrl_seq: torch.Tensor,
-    qpos0: torch.Tensor | None = None,
-    qvel0: torch.Tensor | None = None,
-    params: dict[str, torch.Tensor] | None = None,
-    *,
-    sites: bool = False,
-    check: bool = True,
-):
-    """:func:`rollout` of a :class:`~casnet_warp.sim.warp_backend.WarpSimulator` (its
-    ``rollout`` method)."""
-    widths = (sim.nlink_max, sim.nlink_max, sim.nlink_max)
-    return run_rollout(
-        sim, _RolloutFn, PARAMETERS, widths, ctrl_seq, qpos0, qvel0, params, sites, check
-    )
-
-
-def run_rollout(sim, fn, names, widths, ctrl_seq, qpos0, qvel0, params, sites, check, kind=""):
-    """The body of a simulator's differentiable :func:`rollout`: checks and defaults the
-    inputs, then applies the autograd function ``fn``.
-
-    Args:
-        fn: the simulator's ``torch.autograd.Function`` (``apply(sim, T, check, own_params,
-            ctrl_seq, qpos0, qvel0, *params)`` -> ``(qpos, qvel, site)`` trajectories).
-        names: the parameter names the simulator knows, in ``fn``'s order.
-        widths: per-world widths of ``qpos0``, ``qvel0`` and of each parameter.
-        kind: words naming the simulator in the unknown-parameter error (e.g.
-            ``" for a legged simulator"``).
-    """
+def run_rollout(sim, ctrl_seq, qpos0, qvel0, params, sites, check):
+    """The body of a Warp simulator's differentiable :func:`rollout` (its ``rollout``
+    method): checks and defaults the inputs, then applies :class:`_RolloutFn`. The
+    simulator names its parameters (``_rollout_names``), the per-world widths of
+    ``qpos0``, ``qvel0`` and each parameter (``_rollout_widths()``) and the words naming it in
+    the unknown-parameter error (``_rollout_kind``)."""
     dt = sim._torch_dtype
     ctrl_seq, T = _check_ctrl_seq(sim, ctrl_seq)
-    nq, nv, npar = widths
+    nq, nv, npar = sim._rollout_widths()
+    names = sim._rollout_names
 
     def state(x, default, name, width):
         return _initial(x, default, name, (sim.nworld, width), dt)
@@ -312,11 +280,20 @@ def run_rollout(sim, fn, names, widths, ctrl_seq, qpos0, qvel0, params, sites, c
     params = dict(params or {})
     unknown = set(params) - set(names)
     if unknown:
-        raise ValueError(f"unknown parameters {sorted(unknown)}{kind}: allowed {', '.join(names)}")
+        raise ValueError(
+            f"unknown parameters {sorted(unknown)}{sim._rollout_kind}: allowed {', '.join(names)}"
+        )
     pvals = [state(params.get(p), sim.params[p], p, npar) for p in names]
-    qpos, qvel, site = fn.apply(sim, T, check, own_params, ctrl_seq.to(dt), qpos0, qvel0, *pvals)
+    qpos, qvel, site = _RolloutFn.apply(
+        sim, T, check, own_params, ctrl_seq.to(dt), qpos0, qvel0, *pvals
+    )
     if sites:
         return qpos, qvel, site
     return qpos, qvel
+
+
+#: The fixed-base simulator's rollout (the same function: :func:`rollout` dispatches on the
+#: simulator).
+rollout_fixed = rollout
 
 __all__ = ["rollout", "rollout_fixed", "time_forward_backward"]

@@ -259,9 +259,7 @@ class MjWarpSimulator(_PaddedState, Simulator):
         device: Warp device (``"cpu"``; a CUDA device works the same way).
         graph: capture each chunk's step in a Warp graph (``False``: launch kernels one by one).
 
-    Tensors (float32): ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl``
-    (nworld, nu_max), ``site_xpos`` (nworld, nsite_max, 3); ``world_robot``, ``nq``, ``nv``,
-    ``nu``, ``nsite`` (nworld,) long.
+    Tensors: float32, padded (:class:`~casnet_warp.sim.mujoco_backend._PaddedState`).
     """
 
     def __init__(

@@ -168,7 +168,10 @@ def group_key(model: mujoco.MjModel) -> tuple[int, ...]:
 
 
 class _PaddedState:
-    """Padded per-world tensors shared by the MuJoCo-based backends (see ``base.py``)."""
+    """Padded per-world tensors shared by the MuJoCo-based backends (see ``base.py``):
+    ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl`` (nworld, nu_max),
+    ``site_xpos`` (nworld, nsite_max, 3) in the backend's dtype; ``world_robot``, ``nq``,
+    ``nv``, ``nu``, ``nsite`` (nworld,) long."""
 
     def _init_layout(
         self, compiled: list[RobotModel], worlds_per_robot, dtype: torch.dtype
@@ -302,9 +305,7 @@ class MujocoSimulator(_PaddedState, Simulator):
         disable: MJCF option flags to disable, e.g. ``("limit", "frictionloss")``.
         mjcf: optional MJCF text per robot replacing :func:`robots.mjcf.to_mjcf`.
 
-    Tensors (float64): ``qpos`` (nworld, nq_max), ``qvel`` (nworld, nv_max), ``ctrl``
-    (nworld, nu_max), ``site_xpos`` (nworld, nsite_max, 3); ``world_robot``, ``nq``, ``nv``,
-    ``nu``, ``nsite`` (nworld,) long.
+    Tensors: float64, padded (:class:`_PaddedState`).
     """
 
     def __init__(

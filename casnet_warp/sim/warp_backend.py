@@ -22,7 +22,6 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim.autograd import rollout_fixed
 from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.model_arrays import (
@@ -95,6 +94,7 @@ class WarpSimulator(WarpBatch):
         params: dict of (nworld, nlink_max) tensors ``length``, ``damping``, ``gear``; edit
             them in place, then call :meth:`update_model` (or use :meth:`set_params`).
         timestep: (nworld,) physics timestep; frame_skip: physics steps per ``step``.
+        rollout_bad: (nworld,) bool, the worlds the last differentiable rollout froze.
     """
 
     def __init__(
@@ -166,9 +166,11 @@ class WarpSimulator(WarpBatch):
         self.nu = torch.as_tensor(a["nu"], dtype=torch.long)
         self.nsite = torch.as_tensor(a["nsite"], dtype=torch.long)
         self._qmask = torch.arange(n)[None, :] < self.nq[:, None]  # (nworld, nlink_max)
+        self._vmask = self._pmask = self._qmask  # qvel and parameters: the same entries
 
         self._model_full = self.model_struct()
         self._init_stepping(nthread, capture)
+        self.rollout_bad = torch.zeros(nw, dtype=torch.bool)
 
         self.update_model()
         self.reset()
@@ -313,12 +315,49 @@ class WarpSimulator(WarpBatch):
         wp.launch(k.terms, dim=nw, inputs=[m, qp, qv], outputs=[M, C, acc])
         return wp.to_torch(M).clone(), wp.to_torch(C).clone(), wp.to_torch(acc).clone()
 
-    def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
-                check=True):
-        """Differentiable rollout of ``T = ctrl_seq.shape[0]`` environment steps; see
-        :func:`casnet_warp.sim.autograd.rollout` (state and parameters (nworld, nlink_max),
-        parameters ``length``, ``damping``, ``gear``)."""
-        return rollout_fixed(self, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
+    # ------------------------------------------------------------------ rollout hooks
+    # (rollout: state and parameters (nworld, nlink_max), parameters ``length``, ``damping``,
+    # ``gear``)
+    _rollout_names = PARAMETERS
+
+    @property
+    def _xpos_width(self) -> int:
+        return self.nlink_max
+
+    def _rollout_widths(self) -> tuple[int, int, int]:
+        n = self.nlink_max
+        return n, n, n
+
+    def _rollout_kernels(self):
+        return _kernels.build(self.dtype, self.nlink_max, self.integrator, True)
+
+    def _rollout_model(self, k, params: dict[str, wp.array]):
+        """With the rollout's own parameters, the quantities that depend on them (link mass
+        properties, ``dof_invweight0``) are recomputed on the tape into new arrays."""
+        if not params:
+            return self.model_struct()
+        nw, n = self.nworld, self.nlink_max
+
+        def z(dtype):
+            return wp.zeros((nw, n), dtype=dtype, device=_DEVICE, requires_grad=True)
+
+        d = {
+            "body_mass": z(k.scalar),
+            "body_com": z(k.vec3),
+            "body_inertia": z(k.mat33),
+            "body_planar": z(k.vec3),
+            "invweight0": z(k.scalar),
+        }
+        m = self.model_struct(overrides={**params, **d})
+        wp.launch(
+            k.inertia,
+            dim=(nw, n),
+            inputs=[m],
+            outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
+            device=_DEVICE,
+        )
+        wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
+        return m
 
 
 __all__ = ["CHUNKS_PER_THREAD", "DERIVED", "MIN_WORLDS_PER_THREAD", "WarpSimulator"]

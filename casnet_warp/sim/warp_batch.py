@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim.autograd import time_forward_backward
+from casnet_warp.sim.autograd import run_rollout, time_forward_backward
 from casnet_warp.sim.base import SimulationError, Simulator
 
 _DEVICE = "cpu"
@@ -216,10 +216,32 @@ class WarpBatch(Simulator):
             raise SimulationError(bad, what=f"non-finite state or |qvel| > {self.max_qvel:g}")
 
     # ------------------------------------------------------------------ gradients
+    #: Rollout hooks (:func:`casnet_warp.sim.autograd.run_rollout`): the parameters a rollout
+    #: can differentiate, in the order of the autograd function's arguments; the words naming
+    #: the simulator in the unknown-parameter error; the link-frame output's width per world.
+    _rollout_names: tuple[str, ...] = ()
+    _rollout_kind = ""
+    _xpos_width = 1
+
+    def _rollout_widths(self) -> tuple[int, int, int]:
+        """Per-world widths of a rollout's ``qpos0``, ``qvel0`` and of each parameter."""
+        raise NotImplementedError
+
+    def _rollout_kernels(self):
+        """The differentiable kernels (``backward=True``) of this simulator's configuration."""
+        raise NotImplementedError
+
+    def _rollout_model(self, k, params: dict[str, wp.array]):
+        """The model struct of a rollout (called on its tape), with the rollout's own
+        parameter arrays ``params`` (empty: the simulator's model as it is)."""
+        return self.model_struct(overrides=params)
+
     def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
                 check=True):
-        """Differentiable rollout (:func:`casnet_warp.sim.autograd.rollout` documents it)."""
-        raise NotImplementedError
+        """Differentiable rollout of ``T = ctrl_seq.shape[0]`` environment steps
+        (:func:`casnet_warp.sim.autograd.rollout` documents it; the state and parameter
+        widths are the simulator's: see its class)."""
+        return run_rollout(self, ctrl_seq, qpos0, qvel0, params, sites, check)
 
     def forward_backward(self, ctrl_seq: torch.Tensor, repeats: int = 1) -> dict[str, float]:
         """Timing hook for benchmarks: a differentiable rollout of ``ctrl_seq`` (T, nworld,

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from casnet_warp.sim.autograd import run_rollout
-from casnet_warp.sim.base import SimulationError, expand_worlds, quiet_warp
+from casnet_warp.sim.autograd import rollout
+from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import legged as _kernels
 from casnet_warp.sim.kernels.types import K as _K
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
@@ -187,6 +187,7 @@ class LeggedWarpSimulator(WarpBatch):
             [len(self.robots[i].limbs) for i in world_robot], dtype=torch.long
         )
         self._hmask = torch.arange(self.nh_max)[None, :] < nh[:, None]
+        self._pmask = self._hmask  # the parameters' entries
         self._qmask = torch.arange(self.nq_max)[None, :] < self.nq[:, None]
         self._vmask = torch.arange(self.nv_max)[None, :] < self.nv[:, None]
         self._qpos0 = torch.zeros((nw, self.nq_max), dtype=self._torch_dtype)
@@ -412,10 +413,17 @@ class LeggedWarpSimulator(WarpBatch):
                   outputs=[M, f], device=_DEVICE)
         return wp.to_torch(M).clone(), wp.to_torch(f).clone()
 
-    def rollout(self, ctrl_seq, qpos0=None, qvel0=None, params=None, *, sites=False,
-                check=True):
-        """Differentiable rollout (:func:`rollout_legged`)."""
-        return rollout_legged(self, ctrl_seq, qpos0, qvel0, params, sites=sites, check=check)
+    # ------------------------------------------------------------------ rollout hooks
+    # (rollout: qpos0 (nworld, nq_max), qvel0 (nworld, nv_max), parameters ``damping`` and
+    # ``gear`` (nworld, nh_max))
+    _rollout_names = LEGGED_PARAMETERS
+    _rollout_kind = " for a legged simulator"
+
+    def _rollout_widths(self) -> tuple[int, int, int]:
+        return self.nq_max, self.nv_max, self.nh_max
+
+    def _rollout_kernels(self):
+        return _kernels.build(self.dtype, self.nleg_max, True)
 
 
 _MAT33 = ("frame_rot", "frame_qk", "frame_qk2", "body_inertia", "torso_inertia")
@@ -429,6 +437,10 @@ _FIELDS = (
     "lim_k", "lim_b", "fr_b", "c_k", "c_b", "c_mu", "c_soft", "c_enable",
 )
 
+#: The legged simulator's rollout (the same function: :func:`casnet_warp.sim.autograd.rollout`
+#: dispatches on the simulator).
+rollout_legged = rollout
+
 __all__ = [
     "CONTACT_SOFTNESS",
     "LEGGED_PARAMETERS",
@@ -436,113 +448,3 @@ __all__ = [
     "contact_constants",
     "is_legged",
 ]
-
-
-
-# ---------------------------------------------------------------------- differentiable rollouts
-class _LeggedRolloutFn(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, sim, T, check, own_params, ctrl_seq, qpos0, qvel0, damping, gear):
-        k = _kernels.build(sim.dtype, sim.nleg_max, True)
-        S = k.scalar
-        nw = sim.nworld
-        fs = sim.frame_skip
-        P = T * fs
-
-        def z(shape, dtype=S, grad=True):
-            return wp.zeros(shape, dtype=dtype, device=_DEVICE, requires_grad=grad)
-
-        ctrl = z((T, nw, sim.nu_max))
-        qpos = z((P + 1, nw, sim.nq_max))
-        qvel = z((P + 1, nw, sim.nv_max))
-        site = z((P + 1, nw, sim.nsite_max), k.vec3)
-        bad = z((P + 1, nw), int, grad=False)
-        cls = z((P + 1, nw), wp.vec3i, grad=False)
-        scratch = z((nw, sim.nu_max), grad=False)
-        no_xpos = z((nw, 1), k.vec3, grad=False)
-        params = {}
-        if own_params:
-            params = {p: z((nw, sim.nh_max)) for p in LEGGED_PARAMETERS}
-            for name, val in zip(LEGGED_PARAMETERS, (damping, gear), strict=True):
-                wp.to_torch(params[name]).copy_(val)
-        wp.to_torch(ctrl).copy_(ctrl_seq)
-        wp.to_torch(qpos)[0].copy_(qpos0 * sim._qmask)
-        wp.to_torch(qvel)[0].copy_(qvel0 * sim._vmask)
-        m = sim.model_struct(overrides=params)
-        vmax = S(sim.max_qvel)
-        tape = wp.Tape()
-        with tape:
-            for t in range(P):
-                wp.launch(
-                    k.step,
-                    dim=nw,
-                    inputs=[m, vmax, 1, qpos[t], qvel[t], ctrl[t // fs], bad[t], cls[t],
-                            1 if (t + 1) % fs == 0 else 0],
-                    outputs=[qpos[t + 1], qvel[t + 1], scratch, bad[t + 1], cls[t + 1],
-                             site[t + 1], no_xpos],
-                    device=_DEVICE,
-                )
-        b = wp.to_torch(bad)[-1]
-        # Which worlds this rollout froze (check=False callers read it: DiffEnv).
-        sim.rollout_bad = b.clone().bool()
-        if check and bool(b.any()):
-            ws = torch.nonzero(b).flatten().tolist()
-            raise SimulationError(
-                [(w, sim.robots[int(sim.world_robot[w])].name) for w in ws],
-                what=f"non-finite state or |qvel| > {sim.max_qvel:g} in a rollout",
-            )
-        ctx.sim = sim
-        ctx.bufs = (ctrl, qpos, qvel, site, bad, params)
-        ctx.tape = tape
-        return (
-            wp.to_torch(qpos)[fs::fs].clone(),
-            wp.to_torch(qvel)[fs::fs].clone(),
-            wp.to_torch(site)[fs::fs].clone(),
-        )
-
-    @staticmethod
-    def backward(ctx, g_qpos, g_qvel, g_site):
-        if ctx.tape is None:
-            raise RuntimeError("rollout backward called twice (the Warp tape is released)")
-        sim = ctx.sim
-        ctrl, qpos, qvel, site, bad, params = ctx.bufs
-        fs = sim.frame_skip
-        for arr, g in ((qpos, g_qpos), (qvel, g_qvel), (site, g_site)):
-            seed = wp.to_torch(arr.grad)
-            seed.zero_()
-            if g is not None:
-                seed[fs::fs].copy_(g)
-        ctx.tape.backward()
-        ok = wp.to_torch(bad)[-1] == 0
-        g_ctrl = torch.where(ok[None, :, None], wp.to_torch(ctrl.grad), 0.0)
-        g_q0 = torch.where(sim._qmask & ok[:, None], wp.to_torch(qpos.grad)[0], 0.0)
-        g_v0 = torch.where(sim._vmask & ok[:, None], wp.to_torch(qvel.grad)[0], 0.0)
-        hm = sim._hmask & ok[:, None]
-        if params:
-            g_par = [torch.where(hm, wp.to_torch(params[p].grad), 0.0) for p in LEGGED_PARAMETERS]
-        else:
-            g_par = [None, None]
-        ctx.tape = None
-        ctx.bufs = None
-        return (None, None, None, None, g_ctrl, g_q0, g_v0, *g_par)
-
-
-def rollout_legged(
-    sim: LeggedWarpSimulator,
-    ctrl_seq: torch.Tensor,
-    qpos0: torch.Tensor | None = None,
-    qvel0: torch.Tensor | None = None,
-    params: dict[str, torch.Tensor] | None = None,
-    *,
-    sites: bool = False,
-    check: bool = True,
-):
-    """Differentiable rollout of a :class:`LeggedWarpSimulator` (its ``rollout`` method;
-    :func:`casnet_warp.sim.autograd.rollout` documents the arguments); ``qpos0``
-    (nworld, nq_max), ``qvel0`` (nworld, nv_max), ``params`` ``damping``/``gear``
-    (nworld, nh_max)."""
-    widths = (sim.nq_max, sim.nv_max, sim.nh_max)
-    return run_rollout(
-        sim, _LeggedRolloutFn, LEGGED_PARAMETERS, widths, ctrl_seq, qpos0, qvel0, params,
-        sites, check, kind=" for a legged simulator",
-    )

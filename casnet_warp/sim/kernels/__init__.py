@@ -7,11 +7,14 @@ One module per stage, as MuJoCo Warp lays out its sources:
 =============== =========================================================================
 ``types``       scalar types, the model structs (fixed base, legged), ``K`` links per leg
 ``linalg``      Cholesky solves: dense (fixed base), 6 x 6, block-arrow (legged)
-``dynamics``    link rotations; mass matrix and bias forces of fixed-base trees (3-D and
-                planar) and of a floating base with legs; MuJoCo's position integration
+``dynamics``    link rotations; one body's spatial algebra; mass matrix and bias forces of
+                fixed-base trees (3-D and planar) and of a floating base with legs;
+                MuJoCo's position integration
 ``contact``     smooth sphere-plane contact (normal force, implicit friction)
-``constraints`` joint limits and friction loss: MuJoCo's rows and their exact solve
-``step``        the step kernel shared by both builders, the health check, FTZ mode
+``constraints`` joint limits and friction loss: MuJoCo's rows (per hinge and per world)
+                and their exact solve
+``step``        the step kernel shared by both builders (with its guarded physics step),
+                actuation, the health check, FTZ mode
 ``fixed``       :func:`fixed.build`: the kernels of one fixed-base configuration
 ``legged``      :func:`legged.build`: the kernels of one legged configuration
 =============== =========================================================================

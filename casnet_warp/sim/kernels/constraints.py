@@ -19,6 +19,11 @@ bound, at its ``-floss`` bound.
 Differentiable kernels find the active set without a gradient (it is piecewise constant)
 and recompute the solution of that set by one differentiable solve, so their gradients are
 those of the exact solution.
+
+The six row vectors travel as separate arguments (a Warp function's signature is written out
+in its source, and a ``wp.func_grad`` repeats its function's); the two Newton loops
+(``dense_solver``, ``arrow_solver``) stay separate because one carries a qacc vector and the
+other the block-arrow pair ``(torso, hinges)`` with its own products.
 """
 
 import functools
@@ -54,19 +59,21 @@ def constraint_funcs(dtype: str, n: int):
 
     Returns:
         A namespace with ``impedance(dist)`` (MuJoCo's getimpedance for the default solimp),
-        ``joint_rows`` (one hinge's limit and friction-loss rows) and
-        ``line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)`` (the exact line
-        search of the Newton step ``d`` from ``a`` on the piecewise-quadratic cost;
-        vectors of length ``n``, loops over the runtime count ``n``), with its helpers
-        ``dphi`` and ``next_break``.
+        ``joint_rows`` (one hinge's limit and friction-loss rows), ``rows(w, nh, q, qd,
+        invweight0, frictionloss, limited, range_lo, range_hi, lk, lb, fb)`` (the rows of a
+        world's hinges, as both builders assemble them) and ``line_search(dMd, dMr, a, d,
+        n, ls, laref, lD, fD, faref, floss)`` (the exact line search of the Newton step
+        ``d`` from ``a`` on the piecewise-quadratic cost; vectors of length ``n``, loops
+        over the runtime count ``n``).
 
     The limit rows are ``ls`` (sign; 0: inactive slot), ``laref``, ``lD``; the friction rows
     ``fD`` (0: none), ``faref``, ``floss``. The line search runs only inside the active-set
     search, which has no gradient, so its loops over ``n`` may stay dynamic (the
-    differentiable ``impedance`` and ``joint_rows`` have no loops).
+    differentiable ``impedance`` and ``joint_rows`` have no loops; ``rows`` unrolls its).
     """
     S = scalar(dtype)
-    vecN = wp.types.vector(n, S)
+    N = int(n)
+    vecN = wp.types.vector(N, S)
     IMP_WIDTH = float(SOLIMP[2])
     IMP_MID = float(SOLIMP[3])
     IMP_POW = float(SOLIMP[4])
@@ -138,73 +145,49 @@ def constraint_funcs(dtype: str, n: int):
         return has, ls, laref, lD, fD, faref, floss
 
     @wp.func
-    def _dphi(
-        alpha: S,
-        dMd: S,
-        dMr: S,
-        a: vecN,
-        d: vecN,
-        n: int,
-        ls: vecN,
-        laref: vecN,
-        lD: vecN,
-        fD: vecN,
-        faref: vecN,
-        floss: vecN,
+    def _rows(
+        w: int,
+        nh: int,
+        q: vecN,
+        qd: vecN,
+        invweight0: wp.array2d(dtype=S),
+        frictionloss: wp.array2d(dtype=S),
+        limited: wp.array2d(dtype=int),
+        range_lo: wp.array2d(dtype=S),
+        range_hi: wp.array2d(dtype=S),
+        lk: S,
+        lb: S,
+        fb: S,
     ):
-        """Derivative of the cost along a + alpha d, and its slope (piecewise linear)."""
-        g = dMr + alpha * dMd
-        k = dMd
-        for i in range(n):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                x = ls[i] * a[i] - laref[i] + alpha * dl
-                if x < S(0.0):
-                    g = g + dl * lD[i] * x
-                    k = k + dl * dl * lD[i]
-            if fD[i] > S(0.0):
-                x = a[i] - faref[i] + alpha * d[i]
-                f = fD[i] * x
-                if f >= floss[i]:
-                    g = g + d[i] * floss[i]
-                elif f <= -floss[i]:
-                    g = g - d[i] * floss[i]
-                else:
-                    g = g + d[i] * f
-                    k = k + d[i] * d[i] * fD[i]
-        return g, k
+        """The rows of world w's leading ``nh`` hinges (:func:`_joint_rows` of each; a hinge
+        whose ``dof_invweight0`` is 0, an empty slot, has none), unrolled.
 
-    @wp.func
-    def _next_break(
-        alpha: S,
-        a: vecN,
-        d: vecN,
-        n: int,
-        ls: vecN,
-        laref: vecN,
-        fD: vecN,
-        faref: vecN,
-        floss: vecN,
-    ) -> S:
-        """Smallest breakpoint of the piecewise-quadratic cost along d beyond alpha (or -1)."""
-        best = S(-1.0)
-        for i in range(n):
-            if ls[i] != S(0.0):
-                dl = ls[i] * d[i]
-                if dl != S(0.0):
-                    t = -(ls[i] * a[i] - laref[i]) / dl
-                    if t > alpha and (best < S(0.0) or t < best):
-                        best = t
-            if fD[i] > S(0.0) and d[i] != S(0.0):
-                x0 = a[i] - faref[i]
-                rf = floss[i] / fD[i]
-                t1 = (rf - x0) / d[i]
-                t2 = (-rf - x0) / d[i]
-                if t1 > alpha and (best < S(0.0) or t1 < best):
-                    best = t1
-                if t2 > alpha and (best < S(0.0) or t2 < best):
-                    best = t2
-        return best
+        Returns:
+            (1 if any row is present else 0, ls, laref, lD, fD, faref, floss).
+        """
+        ls = vecN()
+        laref = vecN()
+        lD = vecN()
+        fD = vecN()
+        faref = vecN()
+        floss = vecN()
+        has = wp.int32(0)
+        for i in range(wp.static(N)):
+            if i < nh:
+                iw = invweight0[w, i]
+                if iw > S(0.0):
+                    rh, rs, rla, rlD, rfD, rfa, rfl = _joint_rows(
+                        q[i], qd[i], iw, frictionloss[w, i], limited[w, i],
+                        range_lo[w, i], range_hi[w, i], lk, lb, fb,
+                    )
+                    has = has | rh
+                    ls[i] = rs
+                    laref[i] = rla
+                    lD[i] = rlD
+                    fD[i] = rfD
+                    faref[i] = rfa
+                    floss[i] = rfl
+        return has, ls, laref, lD, fD, faref, floss
 
     @wp.func
     def _line_search(
@@ -224,11 +207,47 @@ def constraint_funcs(dtype: str, n: int):
         until the piece holding the root of the derivative (at most 3 n breakpoints)."""
         alpha = S(0.0)
         for _k in range(3 * n + 2):
-            nb = _next_break(alpha, a, d, n, ls, laref, fD, faref, floss)
+            # The smallest breakpoint of the cost along d beyond alpha (or -1).
+            nb = S(-1.0)
+            for i in range(n):
+                if ls[i] != S(0.0):
+                    dl = ls[i] * d[i]
+                    if dl != S(0.0):
+                        t = -(ls[i] * a[i] - laref[i]) / dl
+                        if t > alpha and (nb < S(0.0) or t < nb):
+                            nb = t
+                if fD[i] > S(0.0) and d[i] != S(0.0):
+                    x0 = a[i] - faref[i]
+                    rf = floss[i] / fD[i]
+                    t1 = (rf - x0) / d[i]
+                    t2 = (-rf - x0) / d[i]
+                    if t1 > alpha and (nb < S(0.0) or t1 < nb):
+                        nb = t1
+                    if t2 > alpha and (nb < S(0.0) or t2 < nb):
+                        nb = t2
             mid = alpha + S(1.0)
             if nb > S(0.0):
                 mid = alpha + S(0.5) * (nb - alpha)
-            g, k = _dphi(mid, dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
+            # The cost's derivative g along d at mid and its slope k (piecewise linear).
+            g = dMr + mid * dMd
+            k = dMd
+            for i in range(n):
+                if ls[i] != S(0.0):
+                    dl = ls[i] * d[i]
+                    x = ls[i] * a[i] - laref[i] + mid * dl
+                    if x < S(0.0):
+                        g = g + dl * lD[i] * x
+                        k = k + dl * dl * lD[i]
+                if fD[i] > S(0.0):
+                    x = a[i] - faref[i] + mid * d[i]
+                    f = fD[i] * x
+                    if f >= floss[i]:
+                        g = g + d[i] * floss[i]
+                    elif f <= -floss[i]:
+                        g = g - d[i] * floss[i]
+                    else:
+                        g = g + d[i] * f
+                        k = k + d[i] * d[i] * fD[i]
             root = mid - g / k
             if nb < S(0.0) or root <= nb:
                 alpha = wp.max(root, alpha)
@@ -237,11 +256,7 @@ def constraint_funcs(dtype: str, n: int):
         return alpha
 
     return types.SimpleNamespace(
-        impedance=_impedance,
-        joint_rows=_joint_rows,
-        dphi=_dphi,
-        next_break=_next_break,
-        line_search=_line_search,
+        impedance=_impedance, joint_rows=_joint_rows, rows=_rows, line_search=_line_search
     )
 
 

@@ -3,6 +3,9 @@ vectors in Plücker form about the world origin, ``(angular, linear)``).
 
 * :func:`rotations`: a link's frame relative to its parent (Rodrigues' formula on
   precomputed matrices) and a quaternion's rotation matrix;
+* :func:`spatial`: one body's spatial algebra (inertia about the origin, inertia times a
+  motion, a hinge's velocity propagation, the Newton-Euler body force), shared by the
+  fixed-base and floating-base recursions;
 * :func:`tree`: fixed-base trees: mass matrix (composite rigid bodies, armature on the
   diagonal) and bias forces ``C(q, qd)`` (recursive Newton-Euler with the base accelerating
   at ``-g``), the 3-D path and the exact planar path, and the link frames;
@@ -18,6 +21,10 @@ read; the functions that take the struct are inlined (``inline=True``), so the c
 passes it without a copy, or are called once per step. Functions also bind each struct
 field they read to a local once (``damping = m.damping``): the adjoint then stores one
 adjoint struct field per array instead of one per access.
+
+The planar path (``terms_planar``) repeats the 3-D recursion's structure on scalars (an
+angle and in-plane components instead of rotation matrices and 3-vectors); sharing the code
+would make it run the 3-D algebra it exists to avoid, so the two stay separate.
 """
 
 import functools
@@ -61,6 +68,65 @@ def rotations(dtype: str):
 
 
 @functools.cache
+def spatial(dtype: str):
+    """Spatial algebra of one rigid body about the world origin, shared by the fixed-base
+    and floating-base recursions (cached per dtype).
+
+    Returns:
+        A namespace with ``inertia_mul(I, h, mass, w, v)`` (a spatial inertia, rotational
+        inertia ``I`` and first moment ``h`` about the origin, times the motion ``(w, v)``),
+        ``body(R, p, mass, com, inertia)`` (``(h, Io)``: a body's first moment and
+        rotational inertia about the origin), ``joint_motion(vw, vv, aw, av, ax,
+        sl, qd)`` (velocity and velocity-product acceleration past a hinge of axis ``(ax,
+        sl)``, qdd = 0) and ``rnea_force(Io, h, mass, vw, vv, aw, av)`` (the body force
+        ``I a + v x* (I v)``).
+    """
+    S = scalar(dtype)
+    vec3 = wp.types.vector(3, S)
+    mat33 = wp.types.matrix((3, 3), S)
+
+    @wp.func
+    def _inertia_mul(I: mat33, h: vec3, mass: S, w: vec3, v: vec3):
+        """(angular, linear) parts of the spatial inertia (I, h, mass) times (w, v)."""
+        return I @ w + wp.cross(h, v), mass * v - wp.cross(h, w)
+
+    @wp.func
+    def _body(R: mat33, p: vec3, mass: S, com: vec3, inertia: mat33):
+        """First moment and rotational inertia about the origin of a body at (R, p) with its
+        local centre of mass ``com`` and its inertia ``inertia`` about it."""
+        c = p + R @ com
+        h = mass * c
+        Io = R @ inertia @ wp.transpose(R) + mass * (
+            wp.dot(c, c) * wp.identity(n=3, dtype=S) - wp.outer(c, c)
+        )
+        return h, Io
+
+    @wp.func
+    def _joint_motion(vw: vec3, vv: vec3, aw: vec3, av: vec3, ax: vec3, sl: vec3, qd: S):
+        """Velocity and velocity-product acceleration (qdd = 0) past a hinge of world axis
+        ``ax`` and ``sl = p x ax`` turning at ``qd``."""
+        ua = ax * qd
+        ul = sl * qd
+        vw1 = vw + ua
+        vv1 = vv + ul
+        aw1 = aw + wp.cross(vw1, ua)
+        av1 = av + wp.cross(vw1, ul) + wp.cross(vv1, ua)
+        return vw1, vv1, aw1, av1
+
+    @wp.func
+    def _rnea_force(Io: mat33, h: vec3, mass: S, vw: vec3, vv: vec3, aw: vec3, av: vec3):
+        """Body force ``f = I a + v x* (I v)`` (angular, linear) of a body moving with
+        velocity (vw, vv) and acceleration (aw, av)."""
+        iva, ivl = _inertia_mul(Io, h, mass, vw, vv)
+        iaa, ial = _inertia_mul(Io, h, mass, aw, av)
+        return iaa + wp.cross(vw, iva) + wp.cross(vv, ivl), ial + wp.cross(vw, ivl)
+
+    return types.SimpleNamespace(
+        inertia_mul=_inertia_mul, body=_body, joint_motion=_joint_motion, rnea_force=_rnea_force
+    )
+
+
+@functools.cache
 def tree(dtype: str, nlink: int):
     """Dynamics terms of fixed-base trees of up to ``nlink`` links (cached per (dtype, nlink)).
 
@@ -81,6 +147,11 @@ def tree(dtype: str, nlink: int):
     matN3 = wp.types.matrix((N, 3), S)
     Model = fixed_model(dtype, N)
     _local_rot = rotations(dtype).local_rot
+    _sp = spatial(dtype)
+    _inertia_mul = _sp.inertia_mul
+    _body = _sp.body
+    _joint_motion = _sp.joint_motion
+    _rnea_force = _sp.rnea_force
 
     @wp.func
     def _terms(
@@ -140,27 +211,12 @@ def tree(dtype: str, nlink: int):
                     ax = R @ ax
                     R = R @ Lr
                 sl = wp.cross(p, ax)
-                # velocity and velocity-product acceleration (qdd = 0)
-                ua = ax * qd[i]
-                ul = sl * qd[i]
-                vw = vw + ua
-                vv = vv + ul
-                aw = aw + wp.cross(vw, ua)
-                av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
-                # body inertia about the world origin
+                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax, sl, qd[i])
                 mass = body_mass[w, i]
-                c = p + R @ body_com[w, i]
-                h = mass * c
-                Io = R @ body_inertia[w, i] @ wp.transpose(R) + mass * (
-                    wp.dot(c, c) * wp.identity(n=3, dtype=S) - wp.outer(c, c)
-                )
-                # f = I a + v x* (I v)
-                iva = Io @ vw + wp.cross(h, vv)
-                ivl = mass * vv - wp.cross(h, vw)
-                iaa = Io @ aw + wp.cross(h, av)
-                ial = mass * av - wp.cross(h, aw)
-                FA[i] = iaa + wp.cross(vw, iva) + wp.cross(vv, ivl)
-                FL[i] = ial + wp.cross(vw, ivl)
+                h, Io = _body(R, p, mass, body_com[w, i], body_inertia[w, i])
+                fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)
+                FA[i] = fa
+                FL[i] = fl
                 SA[i] = ax
                 SL[i] = sl
                 CM[i] = mass
@@ -203,8 +259,7 @@ def tree(dtype: str, nlink: int):
                 sa = SA[i]
                 sl = SL[i]
                 C[i] = wp.dot(sa, fa_i) + wp.dot(sl, fl_i)
-                fa = ci_i @ sa + wp.cross(ch_i, sl)
-                fl = cm_i * sl - wp.cross(ch_i, sa)
+                fa, fl = _inertia_mul(ci_i, ch_i, cm_i, sa, sl)
                 M[i, i] = wp.dot(sa, fa) + wp.dot(sl, fl) + armature[w, i]
                 limb = link_limb[w, i]
                 for j in range(wp.static(i)):
@@ -484,6 +539,11 @@ def floating(dtype: str, nleg: int):
     _local_rot = _rot.local_rot
     _quat_mat = _rot.quat_mat
     _contact_terms = _contact_mod.ground(dtype).contact_terms
+    _sp = spatial(dtype)
+    _inertia_mul = _sp.inertia_mul
+    _body = _sp.body
+    _joint_motion = _sp.joint_motion
+    _rnea_force = _sp.rnea_force
 
     @wp.func
     def _root_t(R0: mat33, p0: vec3, fa: vec3, fl: vec3) -> vec6:
@@ -524,7 +584,6 @@ def floating(dtype: str, nleg: int):
         bc = m.c_b[w]
         mu = m.c_mu[w]
         soft = m.c_soft[w]
-        eye = wp.identity(n=3, dtype=S)
         R = R0
         p = p0
         vw = V0w
@@ -556,23 +615,10 @@ def floating(dtype: str, nleg: int):
                 sl = wp.cross(p, ax)
                 LA[k] = ax
                 LL[k] = sl
-                qd = v[6 + s]
-                ua = ax * qd
-                ul = sl * qd
-                vw = vw + ua
-                vv = vv + ul
-                aw = aw + wp.cross(vw, ua)
-                av = av + wp.cross(vw, ul) + wp.cross(vv, ua)
+                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax, sl, v[6 + s])
                 mass = body_mass[w, s]
-                c = p + R @ body_com[w, s]
-                h = mass * c
-                Io = R @ body_inertia[w, s] @ wp.transpose(R) + mass * (
-                    wp.dot(c, c) * eye - wp.outer(c, c)
-                )
-                iva = Io @ vw + wp.cross(h, vv)
-                ivl = mass * vv - wp.cross(h, vw)
-                fa = Io @ aw + wp.cross(h, av) + wp.cross(vw, iva) + wp.cross(vv, ivl)
-                fl = mass * av - wp.cross(h, aw) + wp.cross(vw, ivl)
+                h, Io = _body(R, p, mass, body_com[w, s], body_inertia[w, s])
+                fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)
                 if contact == 1:
                     r = radius[w, s]
                     mc = c_mass[w, s]
@@ -619,8 +665,7 @@ def floating(dtype: str, nleg: int):
                 f3[k] = gl[k] + tau[s] - damping[w, d] * v[6 + s] - (
                     wp.dot(sa, tfa) + wp.dot(sl, tfl)
                 )
-                fa = tI @ sa + wp.cross(th, sl)
-                fl = tm * sl - wp.cross(th, sa)
+                fa, fl = _inertia_mul(tI, th, tm, sa, sl)
                 row = vec3()
                 for j in range(wp.static(K)):
                     if wp.static(j < k):
@@ -648,7 +693,6 @@ def floating(dtype: str, nleg: int):
         mu = m.c_mu[w]
         soft = m.c_soft[w]
         grav = m.gravity[w]
-        eye = wp.identity(n=3, dtype=S)
 
         p0 = vec3(x[0], x[1], x[2])
         R0 = _quat_mat(x[3], x[4], x[5], x[6])
@@ -659,15 +703,8 @@ def floating(dtype: str, nleg: int):
         A0w = vec3()
         A0v = wp.cross(vp, om) - grav
         m0 = m.torso_mass[w]
-        c0 = p0 + R0 @ m.torso_com[w]
-        h0 = m0 * c0
-        I0 = R0 @ m.torso_inertia[w] @ wp.transpose(R0) + m0 * (
-            wp.dot(c0, c0) * eye - wp.outer(c0, c0)
-        )
-        iva = I0 @ V0w + wp.cross(h0, V0v)
-        ivl = m0 * V0v - wp.cross(h0, V0w)
-        F0a = I0 @ A0w + wp.cross(h0, A0v) + wp.cross(V0w, iva) + wp.cross(V0v, ivl)
-        F0l = m0 * A0v - wp.cross(h0, A0w) + wp.cross(V0w, ivl)
+        h0, I0 = _body(R0, p0, m0, m.torso_com[w], m.torso_inertia[w])
+        F0a, F0l = _rnea_force(I0, h0, m0, V0w, V0v, A0w, A0v)
         C00 = mat66()
         g0 = vec6()
         if contact == 1:
@@ -712,8 +749,7 @@ def floating(dtype: str, nleg: int):
             else:
                 mw = vec3(R0[0, j - 3], R0[1, j - 3], R0[2, j - 3])
                 mv = wp.cross(p0, mw)
-            fa = CI0 @ mw + wp.cross(CH0, mv)
-            fl = CM0 * mv - wp.cross(CH0, mw)
+            fa, fl = _inertia_mul(CI0, CH0, CM0, mw, mv)
             col = _root_t(R0, p0, fa, fl)
             for i in range(wp.static(6)):
                 M00[i, j] = col[i] + C00[i, j]

@@ -73,11 +73,12 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     _frames = _tree.frames
     _mass_bias = _tree.mass_bias
     _terms_3d = _tree.terms_3d
-    _joint_rows = constraints.constraint_funcs(dtype, N).joint_rows
+    _rows = constraints.constraint_funcs(dtype, N).rows
     _solver = constraints.dense_solver(dtype, N)
     _classify = _solver.classify
     _piece = _solver.piece
     _solve_constraints = _solver.solve_constraints
+    _actuate = step.actuation(dtype)
 
     @wp.func(inline=True)
     def _acc(
@@ -96,33 +97,16 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         range_lo = m.range_lo
         M, C = _mass_bias(m, w, n, q, qd, grav)
         fs = vecN()
-        ls = vecN()
-        laref = vecN()
-        lD = vecN()
-        fD = vecN()
-        faref = vecN()
-        floss = vecN()
         damp = vecN()
-        has = wp.int32(0)
-        lk = lim_k[w]
-        lb = lim_b[w]
-        fb = fr_b[w]
         for i in range(wp.static(N)):
             if i < n:
                 dmp = damping[w, i]
                 damp[i] = dmp
                 fs[i] = tau[i] - dmp * qd[i] - C[i]
-                rh, rs, rla, rlD, rfD, rfa, rfl = _joint_rows(
-                    q[i], qd[i], invweight0[w, i], frictionloss[w, i], limited[w, i],
-                    range_lo[w, i], range_hi[w, i], lk, lb, fb,
-                )
-                has = has | rh
-                ls[i] = rs
-                laref[i] = rla
-                lD[i] = rlD
-                fD[i] = rfD
-                faref[i] = rfa
-                floss[i] = rfl
+        has, ls, laref, lD, fD, faref, floss = _rows(
+            w, n, q, qd, invweight0, frictionloss, limited, range_lo, range_hi, lim_k[w],
+            lim_b[w], fr_b[w],
+        )
         acc = vecN()
         cls = wp.vec3i(0, 0, 0)
         if has == 0:
@@ -172,6 +156,15 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         return qn, vn, c
 
     @wp.func
+    def _row(w: int, n: int, a: wp.array2d(dtype=S)) -> vecN:
+        """World w's leading ``n`` entries of a per-link array (zeros past them)."""
+        out = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                out[i] = a[w, i]
+        return out
+
+    @wp.func
     def _load(
         m: Model,
         w: int,
@@ -188,18 +181,16 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         gear = m.gear
         ndof = m.ndof
         n = ndof[w]
-        q = vecN()
-        qd = vecN()
+        q = _row(w, n, qpos_in)
+        qd = _row(w, n, qvel_in)
         tau = vecN()
         for i in range(wp.static(N)):
             if i < n:
-                q[i] = qpos_in[w, i]
-                qd[i] = qvel_in[w, i]
                 k = act_index[w, i]
                 if k >= 0:
-                    u = wp.clamp(ctrl_in[w, k], ctrl_lo[w, i], ctrl_hi[w, i])
-                    ctrl_out[w, k] = u
-                    tau[i] = gear[w, i] * u
+                    tau[i] = _actuate(
+                        ctrl_in, ctrl_out, w, k, ctrl_lo[w, i], ctrl_hi[w, i], gear[w, i]
+                    )
         return q, qd, tau, n
 
     @wp.func
@@ -258,11 +249,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         w = wp.tid()
         ndof = m.ndof
         n = ndof[w]
-        q = vecN()
-        for i in range(wp.static(N)):
-            if i < n:
-                q[i] = qpos[w, i]
-        _write_sites(m, w, n, q, site_out, xpos_out)
+        _write_sites(m, w, n, _row(w, n, qpos), site_out, xpos_out)
 
     @wp.kernel(enable_backward=backward, module=MODULE)
     def inertia(
@@ -349,12 +336,8 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         ndof = m.ndof
         timestep = m.timestep
         n = ndof[w]
-        q = vecN()
-        qd = vecN()
-        for i in range(wp.static(N)):
-            if i < n:
-                q[i] = qpos[w, i]
-                qd[i] = qvel[w, i]
+        q = _row(w, n, qpos)
+        qd = _row(w, n, qvel)
         grav = gravity[w]
         M, C = _mass_bias(m, w, n, q, qd, grav)
         acc, cls = _acc(m, w, n, q, qd, vecN(), grav, timestep[w], wp.vec3i(0, 0, 0))

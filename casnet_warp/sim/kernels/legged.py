@@ -17,6 +17,11 @@ arrow-shaped mass matrix by composite rigid bodies, solved by block elimination
 (:mod:`.linalg` ``arrow``); joint limits and friction loss minimised exactly over the active
 set (:mod:`.constraints`); MuJoCo's RK4 (``mj_RungeKutta``, quaternions integrated with
 ``mju_quatIntegrate``) inside the shared step kernel (:mod:`.step`).
+
+The physics step, the state's load and store and the tip sites keep the shape of the
+fixed-base builder's (the step kernel's interface) but not its algebra: positions integrate
+through the quaternion (``integrate``), and the state moves between MuJoCo's dof order and
+slots (``slot_dof``).
 """
 
 import functools
@@ -64,7 +69,7 @@ def build(dtype: str, nleg: int, backward: bool):
     Model = legged_model(dtype, NL)
     # The rows and the exact line search of the constraint solve, as the fixed-base kernels
     # use them (their loops run over NS at run time: the solve has no gradient).
-    _joint_rows = constraints.constraint_funcs(dtype, NS).joint_rows
+    _rows = constraints.constraint_funcs(dtype, NS).rows
     _active = constraints.arrow_solver(dtype, NL).active
     _piece_terms = constraints.active_set(dtype, NS).piece_terms
     _solve = _linalg.arrow(dtype, NL).solve
@@ -75,6 +80,7 @@ def build(dtype: str, nleg: int, backward: bool):
     _rot = dynamics.rotations(dtype)
     _local_rot = _rot.local_rot
     _quat_mat = _rot.quat_mat
+    _actuate = step.actuation(dtype)
     # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
     # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
     # loop does not replay its loop-carried variables (the gradients would be wrong). The
@@ -87,35 +93,15 @@ def build(dtype: str, nleg: int, backward: bool):
     def _acc(m: Model, w: int, x: vecQ, v: vecV, tau: vecS, guess: wp.vec3i):
         """qacc (a0 (6,), ah (NS,)) and the active set of the joint constraints."""
         M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, tau, m.c_enable[w])
-        frictionloss = m.frictionloss
-        invweight0 = m.invweight0
-        limited = m.limited
-        range_hi = m.range_hi
-        range_lo = m.range_lo
-        lk = m.lim_k[w]
-        lb = m.lim_b[w]
-        fb = m.fr_b[w]
-        ls = vecS()
-        laref = vecS()
-        lD = vecS()
-        fD = vecS()
-        faref = vecS()
-        floss = vecS()
-        has = wp.int32(0)
+        qh = vecS()
+        vh = vecS()
         for s in range(wp.static(NS)):
-            iw = invweight0[w, s]
-            if iw > S(0.0):
-                rh, rs, rla, rlD, rfD, rfa, rfl = _joint_rows(
-                    x[7 + s], v[6 + s], iw, frictionloss[w, s], limited[w, s],
-                    range_lo[w, s], range_hi[w, s], lk, lb, fb,
-                )
-                has = has | rh
-                ls[s] = rs
-                laref[s] = rla
-                lD[s] = rlD
-                fD[s] = rfD
-                faref[s] = rfa
-                floss[s] = rfl
+            qh[s] = x[7 + s]
+            vh[s] = v[6 + s]
+        has, ls, laref, lD, fD, faref, floss = _rows(
+            w, NS, qh, vh, m.invweight0, m.frictionloss, m.limited, m.range_lo, m.range_hi,
+            m.lim_k[w], m.lim_b[w], m.fr_b[w],
+        )
         cls = wp.vec3i(0, 0, 0)
         if has == 1:
             cls = _active(
@@ -182,29 +168,24 @@ def build(dtype: str, nleg: int, backward: bool):
                                            x[7 + s])
                 site_out[w, l] = p + R @ site_offset[w, l]
 
-    @wp.func
-    def _gather_q(m: Model, w: int, qpos: wp.array2d(dtype=S)) -> vecQ:
-        """World w's qpos row (MuJoCo's dof order) in slot order."""
-        x = vecQ()
-        for i in range(wp.static(7)):
-            x[i] = qpos[w, i]
-        for s in range(wp.static(NS)):
-            d = m.slot_dof[w, s]
-            if d >= 0:
-                x[7 + s] = qpos[w, 7 + d]
-        return x
+    def _gatherer(vecX, nfree: int):
+        @wp.func
+        def _gather(m: Model, w: int, rows: wp.array2d(dtype=S)) -> vecX:
+            """World w's qpos (or qvel) row, MuJoCo's dof order, in slot order: the free
+            joint's ``nfree`` entries, then the hinges."""
+            x = vecX()
+            for i in range(wp.static(nfree)):
+                x[i] = rows[w, i]
+            for s in range(wp.static(NS)):
+                d = m.slot_dof[w, s]
+                if d >= 0:
+                    x[nfree + s] = rows[w, nfree + d]
+            return x
 
-    @wp.func
-    def _gather_v(m: Model, w: int, qvel: wp.array2d(dtype=S)) -> vecV:
-        """World w's qvel row (MuJoCo's dof order) in slot order."""
-        v = vecV()
-        for i in range(wp.static(6)):
-            v[i] = qvel[w, i]
-        for s in range(wp.static(NS)):
-            d = m.slot_dof[w, s]
-            if d >= 0:
-                v[6 + s] = qvel[w, 6 + d]
-        return v
+        return _gather
+
+    _gather_q = _gatherer(vecQ, 7)
+    _gather_v = _gatherer(vecV, 6)
 
     @wp.func
     def _load(
@@ -224,9 +205,9 @@ def build(dtype: str, nleg: int, backward: bool):
             if d >= 0:
                 k = act_index[w, s]
                 if k >= 0:
-                    u = wp.clamp(ctrl_in[w, k], ctrl_lo[w, s], ctrl_hi[w, s])
-                    ctrl_out[w, k] = u
-                    tau[s] = gear[w, d] * u
+                    tau[s] = _actuate(
+                        ctrl_in, ctrl_out, w, k, ctrl_lo[w, s], ctrl_hi[w, s], gear[w, d]
+                    )
         return x, v, tau, m.nh[w]
 
     @wp.func

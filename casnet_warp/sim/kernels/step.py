@@ -9,6 +9,7 @@ loop-carried state of runtime loops.
 """
 
 import functools
+from typing import Any
 
 import warp as wp
 
@@ -70,6 +71,30 @@ def health(dtype: str, nq: int, nv: int, padded: bool):
     return _healthy
 
 
+@functools.cache
+def actuation(dtype: str):
+    """``actuate(ctrl_in, ctrl_out, w, k, lo, hi, gear) -> S``: the force of world w's
+    actuator ``k`` (its control clamped to ``[lo, hi]``, written to ``ctrl_out``, times
+    ``gear``) (cached)."""
+    S = scalar(dtype)
+
+    @wp.func
+    def _actuate(
+        ctrl_in: wp.array2d(dtype=S),
+        ctrl_out: wp.array2d(dtype=S),
+        w: int,
+        k: int,
+        lo: S,
+        hi: S,
+        gear: S,
+    ) -> S:
+        u = wp.clamp(ctrl_in[w, k], lo, hi)
+        ctrl_out[w, k] = u
+        return gear * u
+
+    return _actuate
+
+
 def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_step, healthy,
                 store, write_sites):
     """The step kernel of one builder configuration, in Warp module ``module``.
@@ -92,6 +117,27 @@ def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_st
     """
     S = scalar(dtype)
     vec3 = wp.types.vector(3, S)
+
+    @wp.func(inline=True)
+    def _advance(
+        m: Model, w: int, n: int, x: Any, v: Any, tau: Any, h: S, cls: wp.vec3i, bad: int,
+        vmax: S,
+    ):
+        """One physics step of a healthy world; a world whose new state is not healthy
+        keeps its last good state and is flagged bad."""
+        xo = x
+        vo = v
+        co = cls
+        bo = bad
+        if bad == 0:
+            xn, vn, c = physics_step(m, w, n, x, v, tau, h, cls)
+            if healthy(xn, vn, n, vmax) == 1:
+                xo = xn
+                vo = vn
+                co = c
+            else:
+                bo = 1
+        return xo, vo, co, bo
 
     @wp.kernel(enable_backward=backward, module=module)
     def step(
@@ -119,24 +165,10 @@ def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_st
         h = m.timestep[w]
         cls = cls_in[w]
         if wp.static(backward):
-            if bad == 0:
-                xn, vn, c = physics_step(m, w, n, x, v, tau, h, cls)
-                if healthy(xn, vn, n, vmax) == 1:
-                    x = xn
-                    v = vn
-                    cls = c
-                else:
-                    bad = 1
+            x, v, cls, bad = _advance(m, w, n, x, v, tau, h, cls, bad, vmax)
         else:
             for _s in range(nsub):
-                if bad == 0:
-                    xn, vn, c = physics_step(m, w, n, x, v, tau, h, cls)
-                    if healthy(xn, vn, n, vmax) == 1:
-                        x = xn
-                        v = vn
-                        cls = c
-                    else:
-                        bad = 1
+                x, v, cls, bad = _advance(m, w, n, x, v, tau, h, cls, bad, vmax)
         store(m, w, n, x, v, qpos_out, qvel_out)
         bad_out[w] = bad
         cls_out[w] = cls

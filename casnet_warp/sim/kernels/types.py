@@ -5,7 +5,9 @@ fixed-base arrays are ``(nworld, nlink_max)`` (link ``i`` of world ``w``, padded
 world's ``ndof``), legged arrays ``(nworld, nleg_max * K)`` by *slot* ``l * K + k`` (leg
 ``l``, link ``k``) or ``(nworld, nh_max)`` in MuJoCo's dof order (``damping``, ``gear``),
 torso arrays ``(nworld,)``. The host-side layout and the meaning of each field:
-:mod:`casnet_warp.sim.model_arrays` and ``LeggedWarpSimulator._compile``.
+:mod:`casnet_warp.sim.model_arrays` and ``LeggedWarpSimulator._compile``. The two structs
+declare some of the same fields (frames, inertias, joint and actuator data): they are field
+tables of different layouts (links vs slots), not shared logic.
 """
 
 import functools
