@@ -76,9 +76,9 @@ def spatial(dtype: str):
         A namespace with ``inertia_mul(I, h, mass, w, v)`` (a spatial inertia, rotational
         inertia ``I`` and first moment ``h`` about the origin, times the motion ``(w, v)``),
         ``body(R, p, mass, com, inertia)`` (``(h, Io)``: a body's first moment and
-        rotational inertia about the origin), ``joint_motion(vw, vv, aw, av, ax,
-        sl, qd)`` (velocity and velocity-product acceleration past a hinge of axis ``(ax,
-        sl)``, qdd = 0) and ``rnea_force(Io, h, mass, vw, vv, aw, av)`` (the body force
+        rotational inertia about the origin), ``joint_motion(vw, vv, aw, av, ua,
+        ul)`` (velocity and velocity-product acceleration past a hinge moving by ``(ua,
+        ul)``, qdd = 0) and ``rnea_force(Io, h, mass, vw, vv, aw, av)`` (the body force
         ``I a + v x* (I v)``).
     """
     S = scalar(dtype)
@@ -102,11 +102,9 @@ def spatial(dtype: str):
         return h, Io
 
     @wp.func
-    def _joint_motion(vw: vec3, vv: vec3, aw: vec3, av: vec3, ax: vec3, sl: vec3, qd: S):
-        """Velocity and velocity-product acceleration (qdd = 0) past a hinge of world axis
-        ``ax`` and ``sl = p x ax`` turning at ``qd``."""
-        ua = ax * qd
-        ul = sl * qd
+    def _joint_motion(vw: vec3, vv: vec3, aw: vec3, av: vec3, ua: vec3, ul: vec3):
+        """Velocity and velocity-product acceleration (qdd = 0) past a hinge whose motion is
+        ``(ua, ul)`` (its world axis and ``p x axis``, times its rate)."""
         vw1 = vw + ua
         vv1 = vv + ul
         aw1 = aw + wp.cross(vw1, ua)
@@ -211,7 +209,8 @@ def tree(dtype: str, nlink: int):
                     ax = R @ ax
                     R = R @ Lr
                 sl = wp.cross(p, ax)
-                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax, sl, qd[i])
+                # velocity and velocity-product acceleration (qdd = 0)
+                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax * qd[i], sl * qd[i])
                 mass = body_mass[w, i]
                 h, Io = _body(R, p, mass, body_com[w, i], body_inertia[w, i])
                 fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)
@@ -615,7 +614,8 @@ def floating(dtype: str, nleg: int):
                 sl = wp.cross(p, ax)
                 LA[k] = ax
                 LL[k] = sl
-                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax, sl, v[6 + s])
+                qd = v[6 + s]
+                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax * qd, sl * qd)
                 mass = body_mass[w, s]
                 h, Io = _body(R, p, mass, body_com[w, s], body_inertia[w, s])
                 fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)

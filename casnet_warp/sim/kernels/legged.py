@@ -67,8 +67,8 @@ def build(dtype: str, nleg: int, backward: bool):
     vecV = wp.types.vector(NV, S)
 
     Model = legged_model(dtype, NL)
-    # The rows and the exact line search of the constraint solve, as the fixed-base kernels
-    # use them (their loops run over NS at run time: the solve has no gradient).
+    # The rows (unrolled over NS) and the solve, as the fixed-base kernels use them (the
+    # solve's loops over the slots run at run time: the active set has no gradient).
     _rows = constraints.constraint_funcs(dtype, NS).rows
     _active = constraints.arrow_solver(dtype, NL).active
     _piece_terms = constraints.active_set(dtype, NS).piece_terms
