@@ -92,6 +92,9 @@ class Context:
     #: (:mod:`experiments.executors`); ``address``: a Ray cluster (None: a local Ray).
     executor: str = "local"
     address: str | None = None
+    #: a regeneration of the tables from the job records (no job runs; :mod:`experiments`
+    #: ``.regenerate``): meta.json keeps the study's own command, commit and versions.
+    report_only: bool = False
 
     def log(self, msg: str) -> None:
         line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {msg}"

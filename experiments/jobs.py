@@ -251,6 +251,9 @@ def _link(job: dict, out: Path, note: Note) -> dict:
         raise RuntimeError(f"{src} is not a finished job")
     note(f"reusing {src} (same configuration, trained by another study)")
     keep = {k: v for k, v in doc.items() if k not in ("status", "key", "kind", "params", "wall_s")}
+    # the commit and versions the run was trained with (None where the source predates
+    # per-job records), not those of this link
+    keep["commit"], keep["versions"] = doc.get("commit"), doc.get("versions")
     return {**keep, "linked_from": str(src)}
 
 
@@ -397,7 +400,12 @@ def execute(job: dict, out: str, q: Any) -> dict:
                 pass
 
     result = KINDS[job["kind"]](job, outp, note)
+    # Provenance of this job itself (a study's jobs can span commits); a linked job keeps its
+    # source's (``result`` carries them, and they win over this process's).
+    from experiments.core import git_commit, versions
+
     doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
-           "wall_s": time.perf_counter() - t0, **result}
+           "wall_s": time.perf_counter() - t0, "commit": git_commit(), "versions": versions(),
+           "finished": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()), **result}
     write_json(job_path(outp, job["key"]), doc)
     return doc

@@ -149,19 +149,29 @@ def bar_png(rows: Sequence[str], methods: Sequence[str],
 
 def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra: dict) -> Path:
     """meta.json: command, seeds, versions, git commit, wall time per job and of this
-    invocation, the history of invocations (so a resumed study shows what each one ran)."""
+    invocation, the history of invocations (so a resumed study shows what each one ran).
+
+    Per job: its own ``commit`` and ``versions`` (recorded by the job itself; None for jobs
+    that predate per-job records) and the ``params`` it ran with. The top-level ``git_commit``
+    and ``versions`` are those of the invocation that wrote the file; a report-only
+    regeneration (``ctx.report_only``) keeps the previous ones and adds itself to
+    ``invocations``."""
     path = ctx.out / "meta.json"
     history = []
+    old: dict = {}
     if path.is_file():
         try:
-            history = list(json.loads(path.read_text()).get("invocations", []))
-        except (json.JSONDecodeError, AttributeError):
-            history = []
+            old = dict(json.loads(path.read_text()))
+            history = list(old.get("invocations", []))
+        except (json.JSONDecodeError, AttributeError, TypeError, ValueError):
+            old, history = {}, []
+    report_only = bool(getattr(ctx, "report_only", False))
     wall = time.perf_counter() - t_start
     ran = [k for k, r in results.items() if r.get("_ran_now")]
     history.append({
         "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(time.time() - wall)),
-        "wall_s": wall, "command": command_line(ctx.argv or None), "ran": ran,
+        "wall_s": wall, "command": command_line(ctx.argv or None), "commit": git_commit(),
+        "report_only": report_only, "ran": ran,
         "skipped": [k for k in results if k not in ran],
     })
     jobs = {}
@@ -172,7 +182,9 @@ def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra
             "wall_s": r.get("wall_s"), "train_s": r.get("train_s"), "eval_s": r.get("eval_s"),
             "train_wall_total_s": r.get("train_wall_total_s"),
             "steps": r.get("steps"), "resumed_from": r.get("resumed_from"),
-            "linked_from": r.get("linked_from"), "params": j.params,
+            "linked_from": r.get("linked_from"), "commit": r.get("commit"),
+            # what the job ran with (its record), not what the current code would give it
+            "versions": r.get("versions"), "params": r.get("params", j.params),
         }
     doc = {
         "study": ctx.name,
@@ -190,4 +202,11 @@ def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra
         "invocations": history,
         **extra,
     }
+    if report_only and old:
+        # A regeneration from the job records: the study's command, commit, versions and wall
+        # time stay those of the invocations that ran it; this one is in ``invocations``.
+        for k in ("command", "smoke", "budget_scale", "workers", "executor", "versions",
+                  "git_commit", "wall_s"):
+            if k in old:
+                doc[k] = old[k]
     return write_json(path, doc)
