@@ -27,7 +27,8 @@ import numpy as np
 from scipy import stats as _st
 
 __all__ = ["PairedDiff", "RankingClaim", "WinCount", "paired_t", "ranking_claim", "t_975",
-           "win_count", "interval_verdict", "mean_interval"]
+           "win_count", "interval_verdict", "mean_interval",
+           "paired_values"]
 
 #: The comparisons' confidence level (two-sided).
 CONFIDENCE = 0.95
@@ -131,7 +132,7 @@ def ranking_claim(per_seed: Mapping[str, Mapping[int, float] | float],
         for lo in order[i + 1:]:
             if paper_means[hi] == paper_means[lo]:
                 continue  # the paper orders nothing between equal means
-            a, b = _paired_values(per_seed[hi], per_seed[lo])
+            a, b = paired_values(per_seed[hi], per_seed[lo])
             pairs.append(paired_t(a, b, hi, lo))
     signs = [p.sign for p in pairs]
     verdict = ("no" if -1 in signs else "yes" if signs and all(s == 1 for s in signs)
@@ -139,8 +140,12 @@ def ranking_claim(per_seed: Mapping[str, Mapping[int, float] | float],
     return RankingClaim(verdict, tuple(order), tuple(pairs))
 
 
-def _paired_values(a: Mapping[int, float] | float,
-                   b: Mapping[int, float] | float) -> tuple[list[float] | float, list[float] | float]:
+Seeded = Mapping[int, float] | float
+
+
+def paired_values(a: Seeded, b: Seeded) -> tuple[list[float] | float, list[float] | float]:
+    """Per-seed values of two methods for :func:`paired_t`: ``{seed: value}`` mappings paired
+    over the seeds both have (in seed order); a float (a baseline without seeds) as it is."""
     if isinstance(a, Mapping) and isinstance(b, Mapping):
         seeds = sorted(set(a) & set(b))
         return [float(a[s]) for s in seeds], [float(b[s]) for s in seeds]

@@ -10,7 +10,8 @@ Studies (:mod:`experiments.studies`): ``reachers``, ``crawlers``, ``manipulators
 (:mod:`experiments.executors`, ``executor="ray"``); finished jobs are skipped on a rerun and
 an interrupted training job resumes from its checkpoint, so rerunning the same command
 continues a study. The results (results.csv, table.md, plots, meta.json, log.txt) are written
-by the command itself.
+by the command itself; :mod:`experiments.regenerate` rewrites them from a study's job records
+without training (``casnet-warp experiment NAME --report-only``).
 
 Layering: ``robots -> kinematics -> casnet_warp -> analysis -> experiments``.
 """

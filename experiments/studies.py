@@ -20,6 +20,8 @@ DOV-sweep studies reuse the reachers study's finished runs when it sits beside t
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -27,6 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.claims import (
+    interval_verdict,
+    mean_interval,
+    paired_t,
+    paired_values,
+    ranking_claim,
+    t_975,
+    win_count,
+)
 from analysis.tables import Stat, mean_std
 from analysis.transfer import gap_trend, retraining_loss, sweep_summary
 from casnet_warp.config import TUNED_HPARAMS
@@ -38,7 +49,6 @@ from experiments.report import (
     eval_rows,
     fmt_stat,
     row_stats,
-    same_ranking,
     write_csv,
 )
 from experiments.timing import PARTS
@@ -49,9 +59,9 @@ from robots import registry
 
 __all__ = ["STUDIES", "Study"]
 
-METHOD = {"casnet": "CASNET", "hcp_i": "HCP-I", "expert": "Expert"}
 #: The zero-action baseline's method name (``casnet_warp.api.ZERO_METHOD``).
 ZERO = "Zero action"
+METHOD = {"casnet": "CASNET", "hcp_i": "HCP-I", "expert": "Expert", "zero": ZERO}
 EVAL_SEED = 12345
 #: DOV-sweep levels (percent widening of the training limits) and robots per level.
 SWEEP_LEVELS = (0.0, 25.0, 50.0, 75.0, 100.0)
@@ -252,17 +262,89 @@ def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
     return lines
 
 
-def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None) -> list[str]:
+def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None,
+            results: Mapping[str, dict] | None = None) -> list[str]:
+    """Title, command, budget (from the job records where given: what ran, not what the
+    current code would run) and provenance lines of a study's table.md."""
+    if results is not None:
+        su = _recorded_setup(su, results)
+    regen = ""
+    if ctx.report_only:
+        regen = (f" Tables regenerated from `jobs/` without training by `casnet-warp experiment "
+                 f"{ctx.name} --report-only --out {ctx.out}`.")
     lines = [f"# {title}", "",
              f"Written by `{command_line(ctx.argv or None)}` (seeds "
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
              "`meta.json` has the package versions, commit and wall time of every job, "
-             "`log.txt` the progress, `results.csv` every (method, seed, robot).", "",
+             f"`log.txt` the progress, `results.csv` every (method, seed, robot).{regen}", "",
              f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
              f"world{'' if su.worlds == 1 else 's'} per "
              f"robot), {_expert_budget(su)}; {su.episodes} evaluation episodes per "
              f"robot (seed {EVAL_SEED}, the same goals for every method)."]
+    if results is not None:
+        lines += ["", _provenance(ctx, results)]
     return lines + (extra or [])
+
+
+def _recorded_setup(su: Setup, results: Mapping[str, dict]) -> Setup:
+    """``su`` with the steps, worlds, episodes and Expert budget the job records ran with."""
+    def cfg(key: str) -> dict:
+        return ((results.get(key) or {}).get("params") or {}).get("config") or {}
+
+    seed_keys = sorted(k for k in results if k.startswith("casnet-s"))
+    c = cfg(seed_keys[0]) if seed_keys else {}
+    if not c:
+        return su
+    ev = (results[seed_keys[0]].get("params") or {}).get("eval") or []
+    exp = [results[k] for k in results if k.startswith("expert-")]
+    conv = su.expert_convergence
+    if exp:
+        # trained to convergence: the job had convergence parameters and its result says
+        # whether it converged (a link job keeps the result, not the parameters)
+        conv = su.expert_convergence if any(
+            "converged" in r or (r.get("params") or {}).get("convergence") for r in exp) else None
+    return dataclasses.replace(
+        su, steps=int(c.get("total_steps", su.steps)),
+        worlds=int(c.get("worlds_per_robot", su.worlds)),
+        episodes=int(ev[0]["episodes"]) if ev and "episodes" in ev[0] else su.episodes,
+        expert_convergence=conv)
+
+
+def _short(commit: str | None) -> str:
+    return "unknown" if not commit else commit[:7] + ("+dirty" if commit.endswith("+dirty")
+                                                      else "")
+
+
+def _provenance(ctx: Context, results: Mapping[str, dict]) -> str:
+    """Which commits the jobs ran at (each job's record; jobs that predate per-job records
+    have only the study's commit in meta.json), and whether their package versions differ."""
+    by: dict[str, list[str]] = {}
+    for k, r in results.items():
+        by.setdefault(r.get("commit") or "", []).append(k)
+    meta_commit = None
+    mp = ctx.out / "meta.json"
+    if mp.is_file():
+        try:
+            meta_commit = json.loads(mp.read_text()).get("git_commit")
+        except (json.JSONDecodeError, AttributeError):
+            meta_commit = None
+    old = by.pop("", [])
+    parts = []
+    if old:
+        parts.append(f"{'all' if not by else len(old)} jobs without a commit of their own "
+                     f"(commit recorded per study only: meta.json's {_short(meta_commit)}, the "
+                     "commit of the last invocation that ran the study command"
+                     + (", not necessarily of every job" if not by else "") + ")")
+    for c, keys in sorted(by.items(), key=lambda kv: -len(kv[1])):
+        parts.append(f"{', '.join(sorted(keys)) if len(keys) <= 3 else f'{len(keys)} jobs'} "
+                     f"at {_short(c)}")
+    n_commits = len(by) + (1 if old else 0)
+    vers = {json.dumps(r.get("versions"), sort_keys=True) for r in results.values()
+            if r.get("versions")}
+    head = ("Provenance: the jobs span commits: " if n_commits > 1
+            else "Provenance: ")
+    tail = "; package versions differ between jobs (jobs/*.json)" if len(vers) > 1 else ""
+    return head + "; ".join(parts) + tail + "."
 
 
 def _expert_budget(su: Setup) -> str:
@@ -309,15 +391,19 @@ def _comparison_jobs(ctx: Context, su: Setup) -> list[Job]:
     jobs.append(Job("random", "random", {"config": su.config("casnet", 1, su.train, 1),
                                          "eval": tags}, cost_s=_eval_cost(su, "random", tags),
                     label="random policy on the same episodes"))
-    if su.family in ("crawler", "manipulator"):
-        # standing still: a crawler's survival bonus without walking, an arm left at its start
-        jobs.append(Job("zero", "random", {"config": su.config("casnet", 1, su.train, 1),
-                                           "eval": tags, "policy": "zero"},
-                        cost_s=_eval_cost(su, "random", tags),
-                        label="zero-action policy (stand still) on the same episodes"))
+    # standing still: a crawler's survival bonus without walking, a reacher or an arm held
+    # where it starts
+    jobs.append(_zero_job(su, "zero", tags))
     jobs += _profile_jobs(ctx, su, [("casnet", su.train, su.steps), ("hcp_i", su.train, su.steps),
                                     ("expert", su.test, exp_steps)])
     return jobs
+
+
+def _zero_job(su: Setup, key: str, tags: list[dict]) -> Job:
+    what = "stand still" if su.family == "crawler" else "hold"
+    return Job(key, "random", {"config": su.config("casnet", 1, su.train, 1), "eval": tags,
+                               "policy": "zero"}, cost_s=_eval_cost(su, "random", tags),
+               label=f"zero-action policy ({what}) on the same episodes")
 
 
 def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
@@ -327,7 +413,7 @@ def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
             continue
         if key == "random" or key.startswith("random"):
             method, seed = "Random", None
-        elif key == "zero":
+        elif key == "zero" or key.startswith("zero-"):
             method, seed = ZERO, None
         else:
             pol, _, s = key.rpartition("-s")
@@ -339,33 +425,84 @@ def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
     return rows
 
 
+def _per_seed(rows: list[dict], method: str, row_key: str, value: str,
+              order: list[str]) -> dict[str, dict[int, float] | float]:
+    """Row name (and "Cumulative") -> {seed: that seed's mean over the row's test robots} of
+    ``method``; a baseline without seeds (one run) gives one float per row. Cumulative: the
+    mean over the rows, per seed (as the cumulative row's mean is the mean of the rows')."""
+    acc: dict[str, dict] = {}
+    for r in rows:
+        v = r.get(value)
+        if r["method"] != method or r["tag"] != "test" or v in ("", None):
+            continue
+        acc.setdefault(str(r[row_key]), {}).setdefault(r["seed"], []).append(float(v))
+    per = {n: {sd: float(np.mean(v)) for sd, v in acc[n].items()} for n in order if n in acc}
+    if per:
+        seeds = set.intersection(*(set(d) for d in per.values()))
+        per["Cumulative"] = {sd: float(np.mean([d[sd] for d in per.values()])) for sd in seeds}
+    return {n: (d[""] if set(d) == {""} else {int(k): v for k, v in d.items() if k != ""})
+            for n, d in per.items()}
+
+
+def _claims_md(ctx: Context, what: str) -> str:
+    n = len(ctx.seeds)
+    t = f"t(0.975, {n - 1}) = {t_975(n - 1):.2f}" if n > 1 else "one seed: nothing resolved"
+    return (f"**agrees?** judges the paper's ranking of the three (the order of its means) by a "
+            f"paired t over our {n} seeds (95 %, {t}) of each pair's per-seed difference (a "
+            f"seed's mean {what} over the row's test robots; the cumulative row: over the rows): "
+            "**yes** = every pair the paper orders is resolved in its direction, **no** = at "
+            "least one is resolved against it, **unresolved** otherwise; the cell lists each "
+            "pair's mean difference and 95 % interval (`analysis.claims`). The paper's ± are "
+            "its stds and are not used.")
+
+
 def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
                  paper_rows: Mapping[str, Mapping[str, tuple[float, float]]], value: str,
                  decimals: int, label: str) -> tuple[list[str], dict]:
     methods = ["Expert", "CASNET", "HCP-I"]
     stats, totals = {}, {}
-    # the zero-action column where the study has that baseline (crawlers, manipulators)
     base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
     for m in methods + base:
         sel = [r for r in rows if r["method"] == m and r["tag"] == "test"]
         stats[m], totals[m] = row_stats(sel, row_key, value, order)
+    per = {m: _per_seed(rows, m, row_key, value, order) for m in methods + base}
     lines = [f"| {label} | Expert | CASNET | HCP-I | " + " | ".join(base)
-             + " | paper Expert | paper CASNET | paper HCP-I | agrees? (ranking of the three) |",
+             + " | paper Expert | paper CASNET | paper HCP-I | agrees? (paired t over seeds) |",
              "|---|---:|---:|---:|" + "---:|" * len(base) + "---:|---:|---:|---|"]
     agree = {}
     for name in order + ["Cumulative"]:
         ours = {m: (totals[m] if name == "Cumulative" else stats[m].get(name)) for m in methods}
         bs = [totals[b] if name == "Cumulative" else stats[b].get(name) for b in base]
         pp = paper_rows.get(name, {})
-        verdict = same_ranking({m: (s.mean if s is not None else None) for m, s in ours.items()},
-                               {m: v[0] for m, v in pp.items()}, decimals) if pp else ""
-        agree[name] = verdict
+        verdict = ""
+        if pp:
+            claim = ranking_claim({m: per[m][name] for m in methods if name in per[m]},
+                                  {m: v[0] for m, v in pp.items()})
+            verdict = claim.text(decimals)
+            agree[name] = claim.verdict
         nm = f"**{name}**" if name == "Cumulative" else name
         lines.append(f"| {nm} | " + " | ".join(fmt_stat(ours[m], decimals) for m in methods)
                      + " | " + " | ".join(fmt_stat(b, decimals) for b in bs) + " | "
                      + " | ".join(fmt_stat(pp.get(m), decimals) for m in methods)
                      + f" | {verdict} |")
-    return lines, {"stats": stats, "totals": totals, "agrees": agree}
+    counts = [v for v in agree.values()]
+    lines += ["", f"Verdicts over the {len(order)} {label.lower()}s (cumulative row apart): "
+              + ", ".join(f"{sum(1 for k, v in agree.items() if k != 'Cumulative' and v == w)} "
+                          f"{w}" for w in ("yes", "no", "unresolved")) + "."]
+    wins = {}
+    pairs = [("CASNET", "HCP-I"), ("CASNET", "Expert"), ("HCP-I", "Expert")]
+    pairs += [("CASNET", b) for b in base]
+    for a, b in pairs:
+        diffs = [paired_t(*paired_values(per[a][n], per[b][n]), a, b) for n in order
+                 if n in per[a] and n in per[b]]
+        if diffs:
+            wins[f"{a} > {b}"] = win_count(diffs)
+    if wins:
+        lines += ["", f"Win counts over the {len(order)} {label.lower()}s by the mean, with how "
+                  "many the seeds resolve (paired t, 95 %, as above): "
+                  + "; ".join(w.text(f"{label.lower()}s") for w in wins.values()) + "."]
+    return lines, {"stats": stats, "totals": totals, "agrees": agree, "verdicts": counts,
+                   "wins": {k: dataclasses.asdict(w) for k, w in wins.items()}}
 
 
 def _write_common(ctx: Context, rows: list[dict], md: list[str]) -> None:
@@ -387,32 +524,33 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
     table, info = _paper_table(ctx, rows, "robot", order, paper.REACHERS, "mean_return", 1,
                                "Robot")
     md = _header(ctx, "Reachers (PPO): CASNET vs HCP-I vs Expert, zero-shot on the test "
-                 "reachers", su)
+                 "reachers", su, results=results)
     md += ["", "Average return ± std over seeds of each seed's mean return (the paper's "
            "format; Expert: one MLP per test robot trained on that robot alone; CASNET and "
            "HCP-I never saw these robots; the reward scale is ours, so compare rankings, not "
-           "values; Random: one run of the random policy, no training seed, so ± 0):", ""]
+           "values; Random and Zero action (hold: every control 0): one run each, no training "
+           "seed, so ± 0).", "", _claims_md(ctx, "return"), ""]
     md += table
     # CASNET on its training robots and the 6-DOF reachers (no HCP-I: it cannot act for 6).
     extra = []
+    base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
     for tag in ("train", "ood"):
-        sel = [r for r in rows if r["tag"] == tag and r["method"] in ("CASNET", "HCP-I",
-                                                                       "Random")]
+        cols = ["CASNET", "HCP-I"] + base
+        sel = [r for r in rows if r["tag"] == tag and r["method"] in cols]
         if not sel:
             continue
-        st = {m: row_stats([r for r in sel if r["method"] == m], "robot")[0]
-              for m in ("CASNET", "HCP-I", "Random")}
+        st = {m: row_stats([r for r in sel if r["method"] == m], "robot")[0] for m in cols}
         names = sorted({r["robot"] for r in sel})
         extra += ["", f"{'Training' if tag == 'train' else '6-DOF (never seen)'} reachers:", "",
-                  "| Robot | CASNET | HCP-I | Random |", "|---|---:|---:|---:|"]
+                  "| Robot | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
         extra += [f"| {n} | " + " | ".join(fmt_stat(st[m].get(n)) for m in st) + " |"
                   for n in names]
     md += extra + _breakdown_md(_breakdowns(results)) + ["", "![](returns.png)"]
     _write_common(ctx, rows, md)
     (ctx.out / "returns.png").write_bytes(bar_png(
-        order, ["Expert", "CASNET", "HCP-I", "Random"], info["stats"], "average return",
+        order, ["Expert", "CASNET", "HCP-I"] + base, info["stats"], "average return",
         "Test reachers (zero-shot for CASNET and HCP-I)"))
-    return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
+    return {"agrees": info["agrees"], "wins": info["wins"], "breakdown": _breakdowns(results)}
 
 
 # -- crawlers / manipulators ------------------------------------------------------------------
@@ -436,9 +574,12 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         table, info = _paper_table(ctx, rows, "group", order, paper_rows, value, decimals,
                                    "Group")
         what = "success ratio" if value == "success_ratio" else "average return"
-        md = _header(ctx, title, su)
+        md = _header(ctx, title, su, results=results)
+        still = "stand still" if family == "crawler" else "hold"
         md += ["", f"{what.capitalize()} ± std per DOV group over the (robot, seed) means of "
-               "its test robots (Expert: one MLP per test robot trained on it alone):", ""]
+               "its test robots (Expert: one MLP per test robot trained on it alone; Random and "
+               f"Zero action ({still}: every control 0): one run each, no training seed).", "",
+               _claims_md(ctx, what), ""]
         md += table + _distance_md(rows, order) + _walk_md(rows, order)
         md += _breakdown_md(_breakdowns(results))
         md += ["", "![](groups.png)"]
@@ -447,7 +588,8 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
             order, ["Expert", "CASNET", "HCP-I", "Random"]
             + ([ZERO] if info["stats"].get(ZERO) else []), info["stats"], what,
             f"Test {family}s by DOV group"))
-        return {"agrees": info["agrees"], "breakdown": _breakdowns(results)}
+        return {"agrees": info["agrees"], "wins": info["wins"],
+                "breakdown": _breakdowns(results)}
 
     return report
 
@@ -567,6 +709,7 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
                                          "eval": all_evals},
                     cost_s=_eval_cost(su, "random", all_evals),
                     label="random policy on the same episodes"))
+    jobs.append(_zero_job(su, "zero", all_evals))
     return jobs
 
 
@@ -575,8 +718,13 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     rnd = {}
     for ev in results["random"]["evals"].values():
         rnd.update(_means(ev))
+    zero = {}
+    for ev in (results.get("zero") or {}).get("evals", {}).values():
+        zero.update(_means(ev))
     earlier = su.train + su.test
     per_seed = []
+    per_seed_ret: list[float] = []
+    gain_seed: list[float] = []
     rows = []
     for seed in ctx.seeds:
         exp = {}
@@ -594,54 +742,73 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
                          "random_return": rnd[n], "expert_return": exp[n],
                          "casnet_before_return": before[n], "casnet_after_return": after[n],
                          "score_before_pct": _score(before[n], rnd[n], exp[n]),
-                         "score_after_pct": _score(after[n], rnd[n], exp[n])})
+                         "score_after_pct": _score(after[n], rnd[n], exp[n]),
+                         "zero_return": zero.get(n, ""),
+                         "score_zero_pct": _score(zero[n], rnd[n], exp[n]) if n in zero
+                         else ""})
         loss, _ = retraining_loss([before[n] for n in earlier], [after[n] for n in earlier],
                                   [rnd[n] for n in earlier], [exp[n] for n in earlier])
         per_seed.append(loss)
+        # the paper's unit: the drop in per cent of each earlier robot's return magnitude
+        per_seed_ret.append(float(np.mean([100.0 * (before[n] - after[n]) / abs(before[n])
+                                           for n in earlier])))
+        gain_seed.append(float(np.mean([_score(after[n], rnd[n], exp[n])
+                                        - _score(before[n], rnd[n], exp[n]) for n in su.ood])))
     cols = ["study", "seed", "robot", "group", "random_return", "expert_return",
             "casnet_before_return", "casnet_after_return", "score_before_pct",
-            "score_after_pct"]
+            "score_after_pct", "zero_return", "score_zero_pct"]
     write_csv(ctx.out / "results.csv", rows, cols)
 
     def stat(name: str, col: str):
-        return mean_std([r[col] for r in rows if r["robot"] == name])
+        vals = [r[col] for r in rows if r["robot"] == name and r[col] != ""]
+        return mean_std(vals) if vals else None
 
     retrain_steps = max(1, int(round(su.steps * RETRAIN_PCT / 100.0)))
     md = _header(ctx, "New DOF count: CASNET on 6-DOF reachers, zero-shot and after "
-                 "retraining on one of them", su)
+                 "retraining on one of them", su, results=results)
     md += ["", f"Retraining: {retrain_steps:,} env steps ({RETRAIN_PCT:g} % of the "
            f"{su.steps:,} training steps) on {_retrain_robot(su)}"
            " alone, starting from the CASNET policy of each seed (fresh Adam state). Score = "
            "100 (R - R_random) / (R_expert - R_random): 100 % = an Expert MLP trained on that "
-           "robot alone, 0 % = random actions; mean ± std over seeds.", "",
-           "| Robot | zero-shot score % | after retraining % | change (points) |",
-           "|---|---:|---:|---:|"]
+           "robot alone, 0 % = random actions; mean ± std over seeds. Zero action (hold: every "
+           "control 0; one run, scored against each seed's Expert).", "",
+           "| Robot | zero-shot score % | after retraining % | change (points) | zero action "
+           "score % |", "|---|---:|---:|---:|---:|"]
     for n in su.ood:
         b, a = stat(n, "score_before_pct"), stat(n, "score_after_pct")
+        z = fmt_stat(stat(n, "score_zero_pct"))
         md.append(f"| {n}{' (retrained on)' if n == _retrain_robot(su) else ''} | {fmt_stat(b)} | "
-                  f"{fmt_stat(a)} | {a.mean - b.mean:+.1f} |")
+                  f"{fmt_stat(a)} | {a.mean - b.mean:+.1f} | {z} |")
     for grp in ("train", "test"):
         names = su.train if grp == "train" else su.test
         b = float(np.mean([stat(n, "score_before_pct").mean for n in names]))
         a = float(np.mean([stat(n, "score_after_pct").mean for n in names]))
+        zs = [stat(n, "score_zero_pct") for n in names]
+        z = f"{np.mean([x.mean for x in zs]):.1f}" if all(zs) else "—"
         md.append(f"| mean of the {len(names)} {grp} reachers | {b:.1f} | {a:.1f} | "
-                  f"{a - b:+.1f} |")
+                  f"{a - b:+.1f} | {z} |")
     loss_m, loss_s = float(np.mean(per_seed)), float(np.std(per_seed))
-    ood_gain = float(np.mean([stat(n, "score_after_pct").mean - stat(n, "score_before_pct").mean
-                              for n in su.ood]))
-    # The paper gives one number; ours has a spread over seeds: agreement = the paper's value
-    # inside ours +- 2 std over seeds.
-    lo, hi = loss_m - 2 * loss_s, loss_m + 2 * loss_s
-    if lo <= paper.RETRAINING_LOSS_PCT <= hi:
-        verdict_loss = f"yes: {paper.RETRAINING_LOSS_PCT} lies in ours ± 2 std [{lo:.2f}, {hi:.2f}]"
-    else:
-        side = "larger" if lo > paper.RETRAINING_LOSS_PCT else "smaller"
-        verdict_loss = f"no: ours is {side} (± 2 std [{lo:.2f}, {hi:.2f}])"
-    md += ["", "| claim | paper | ours | agrees? |", "|---|---|---|---|",
-           f"| retraining loss on the earlier robots (score points, mean ± std over seeds) | "
-           f"{paper.RETRAINING_LOSS_PCT} % | {loss_m:.2f} ± {loss_s:.2f} | {verdict_loss} |",
-           f"| retraining improves the 6-DOF reachers | yes (figure) | {ood_gain:+.1f} points |"
-           f" {'yes' if ood_gain > 0 else 'no'} |",
+    ood_gain = float(np.mean(gain_seed))
+    # The paper gives one number, in per cent of return; ours: per-seed losses with a 95 % t
+    # interval over seeds, in both units (analysis.claims).
+    ci_pts, ci_ret = mean_interval(per_seed), mean_interval(per_seed_ret)
+    gain = mean_interval(gain_seed)
+    verdict_loss = interval_verdict(ci_ret.low, ci_ret.high, paper.RETRAINING_LOSS_PCT)
+    gain_verdict = {1: "yes", -1: "no", 0: "unresolved"}[gain.sign]
+    n = len(ctx.seeds)
+    md += ["", f"Intervals: 95 % t over the {n} seeds' values (t(0.975, {n - 1}); "
+           "`analysis.claims`). Retraining loss of a seed: the mean over the "
+           f"{len(earlier)} earlier reachers of the drop of their return in per cent of its "
+           "magnitude (100 (R_before - R_after) / |R_before|, the paper's unit), and of their "
+           "score in points; positive = lost.", "",
+           "| claim | paper | ours | agrees? |", "|---|---|---|---|",
+           f"| retraining loss on the earlier robots, % of return | "
+           f"{paper.RETRAINING_LOSS_PCT} % | {ci_ret.mean:.2f} % [{ci_ret.low:.2f}, "
+           f"{ci_ret.high:.2f}] | {verdict_loss} |",
+           f"| the same loss in score points | — | {ci_pts.mean:.2f} [{ci_pts.low:.2f}, "
+           f"{ci_pts.high:.2f}] (± std {loss_s:.2f}) | — |",
+           f"| retraining improves the 6-DOF reachers (score points) | yes (figure) | "
+           f"{gain.mean:+.1f} [{gain.low:+.1f}, {gain.high:+.1f}] | {gain_verdict} |",
            f"| retraining data | {paper.RETRAINING_DATA_PCT} % | {RETRAIN_PCT:g} % | by "
            "construction |", "", "![](new_dof.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
@@ -653,7 +820,10 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
                                                   "% of expert (0 % = random)",
                                                   "CASNET on 6-DOF reachers"))
     return {"retraining_loss_pct": loss_m, "retraining_loss_std": loss_s,
-            "ood_gain_points": ood_gain}
+            "retraining_loss_points_ci": [ci_pts.low, ci_pts.high],
+            "retraining_loss_return_pct": ci_ret.mean,
+            "retraining_loss_return_pct_ci": [ci_ret.low, ci_ret.high],
+            "ood_gain_points": ood_gain, "ood_gain_ci": [gain.low, gain.high]}
 
 
 # -- DOV sweep --------------------------------------------------------------------------------
@@ -700,6 +870,7 @@ def _dov_sweep_jobs(ctx: Context) -> list[Job]:
                     {"config": su.config("casnet", 1, su.train, 1), "eval": entries},
                     cost_s=_eval_cost(su, "random", entries),
                     label="random policy on the widened reachers"))
+    jobs.append(_zero_job(su, "zero-sweep", entries))
     return jobs
 
 
@@ -718,12 +889,15 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
     rows = []
     scores: dict[str, dict[float, list[float]]] = {"CASNET": {}, "HCP-I": {}}
     keyed: dict[str, dict[tuple, float]] = {"CASNET": {}, "HCP-I": {}}
+    pols = ["casnet", "hcp_i"] + (["zero"] if results.get("zero-sweep") else [])
     for seed in ctx.seeds:
         exp_by_dof: dict[int, list[float]] = {}
         for r in results[f"expert-s{seed}"]["evals"]["test"]["robots"]:
             exp_by_dof.setdefault(int(r["dof"]), []).append(float(np.mean(r["returns"])))
-        for pol in ("casnet", "hcp_i"):
-            evs = results[f"sweep-{pol}-s{seed}"]["evals"]
+        for pol in pols:
+            # the zero-action run has no seed: scored against each seed's Expert
+            evs = (results["zero-sweep"] if pol == "zero"
+                   else results[f"sweep-{pol}-s{seed}"])["evals"]
             for lv in levels:
                 tag = f"w{lv:g}"
                 rr = {r["robot"]: r for r in rnd[tag]["robots"]}
@@ -732,7 +906,10 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
                     m = float(np.mean(r["returns"]))
                     mr = float(np.mean(rr[r["robot"]]["returns"]))
                     by_dof.setdefault(int(r["dof"]), []).append((m, mr))
-                    rows.append({"study": ctx.name, "method": METHOD[pol], "seed": seed,
+                    if pol == "zero" and seed != ctx.seeds[0]:
+                        continue  # one row per zero-action robot in results.csv
+                    rows.append({"study": ctx.name, "method": METHOD[pol],
+                                 "seed": "" if pol == "zero" else seed,
                                  "level_pct": lv, "robot": r["robot"], "dof": int(r["dof"]),
                                  "episodes": len(r["returns"]), "mean_return": m,
                                  "random_return": mr})
@@ -744,31 +921,46 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
                     mr = float(np.mean([v[1] for v in vals]))
                     s = _score(m, mr, e)
                     if math.isfinite(s):
-                        scores[METHOD[pol]].setdefault(lv, []).append(s)
-                        keyed[METHOD[pol]][(seed, lv, dof)] = s
+                        scores.setdefault(METHOD[pol], {}).setdefault(lv, []).append(s)
+                        keyed.setdefault(METHOD[pol], {})[(seed, lv, dof)] = s
     cols = ["study", "method", "seed", "level_pct", "robot", "dof", "episodes", "mean_return",
             "random_return"]
     write_csv(ctx.out / "results.csv", rows, cols)
     summ = {m: sweep_summary(v) for m, v in scores.items() if v}
     md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on reachers drawn from widened limits",
-                 su)
+                 su, results=results)
     md += ["", f"Levels: the reacher DOV limits widened by {', '.join(f'{lv:g}' for lv in levels)}"
            f" % (`robots.ood.widened`), {n_robots} new robots per level, {per_dof} episodes "
            "per DOF. Score per (seed, DOF) = 100 (R - R_random) / (R_expert - R_random) with R "
            "and R_random averaged over that level's robots of that DOF (random policy on the "
            "same episodes) and R_expert the mean Expert return on the test reachers of that DOF "
            "(experts cannot be trained on unregistered robots through `train`, and 150 of them "
-           "would not fit the budget). Mean over (seed, DOF) with a 95 % bootstrap interval.",
-           "", "| widening % | CASNET score % | HCP-I score % | CASNET - HCP-I |",
-           "|---:|---:|---:|---:|"]
-    gaps = []
+           "would not fit the budget). Mean over (seed, DOF) with a 95 % bootstrap interval. "
+           "Zero action (hold: every control 0): one run, scored against each seed's Expert. "
+           f"CASNET - HCP-I: the paired t interval (95 %, over the {len(ctx.seeds)} seeds; "
+           "`analysis.claims`) of each seed's gap, its mean over DOFs.",
+           "", "| widening % | CASNET score % | HCP-I score % | zero action score % | "
+           "CASNET - HCP-I (paired over seeds) |", "|---:|---:|---:|---:|---:|"]
+    gaps, gap_ci = [], []
     for i, lv in enumerate(levels):
         c = summ["CASNET"].mean[i] if "CASNET" in summ else float("nan")
         h = summ["HCP-I"].mean[i] if "HCP-I" in summ else float("nan")
         gaps.append(float(c - h))
+        per = {m: {sd: float(np.mean([v for (s2, l2, _), v in keyed[m].items()
+                                       if s2 == sd and l2 == lv]))
+                   for sd in ctx.seeds
+                   if any(s2 == sd and l2 == lv for (s2, l2, _) in keyed[m])}
+               for m in ("CASNET", "HCP-I")}
+        d = paired_t(*paired_values(per["CASNET"], per["HCP-I"]), "CASNET", "HCP-I") \
+            if per["CASNET"] and per["HCP-I"] else None
+        gap_ci.append(d)
+        gtxt = f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}]" if d is not None else "—"
         md.append(f"| {lv:g} | {_ci(summ, 'CASNET', i)} | {_ci(summ, 'HCP-I', i)} | "
-                  f"{c - h:+.1f} |")
-    better = bool(all(g > 0 for g in gaps))
+                  f"{_ci(summ, ZERO, i)} | {gtxt} |")
+    signs = [d.sign for d in gap_ci if d is not None]
+    better_verdict = ("no" if -1 in signs else "yes" if signs and all(x == 1 for x in signs)
+                      else "unresolved")
+    better = better_verdict == "yes"
     # Does the gap grow? Slope of the paired (seed, level, DOF) gap against the widening, with
     # a bootstrap interval (analysis.transfer.gap_trend): "yes" only if the interval is > 0.
 
@@ -783,15 +975,16 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
     else:
         growing = bool(trend.ci_low > 0)
         per25 = 25.0 * trend.slope
-        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % interval "
+        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % bootstrap interval "
                     f"[{25 * trend.ci_low:+.1f}, {25 * trend.ci_high:+.1f}] ({trend.n} paired "
                     "(seed, level, DOF) scores)")
-        grow_verdict = ("yes" if growing else "no: it shrinks" if trend.ci_high < 0
-                        else "no: flat within the interval")
+        grow_verdict = ("yes" if growing else "no (it shrinks)" if trend.ci_high < 0
+                        else "unresolved (flat within the interval)")
     md += ["", "| claim (paper, figure \"Performance on robots drawn from outside the training "
            "domain\") | ours | agrees? |", "|---|---|---|",
            "| CASNET better than HCP-I at every widening | gaps "
-           f"{', '.join(f'{g:+.1f}' for g in gaps)} | {'yes' if better else 'no'} |",
+           f"{', '.join(f'{g:+.1f}' for g in gaps)}; resolved over seeds at "
+           f"{sum(x == 1 for x in signs)} of {len(levels)} levels | {better_verdict} |",
            f"| the gap grows with the widening | {grow_txt} | {grow_verdict} |",
            "", "![](sweep.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")

@@ -87,7 +87,7 @@ def test_list_and_bad_names(capsys):
 
 def test_reachers_smoke_files_and_values(reachers):
     out = reachers
-    meta = _check_common(out, n_jobs=7)
+    meta = _check_common(out, n_jobs=8)  # 3 methods, random, zero action, 3 profiles
     rows = _csv(out / "results.csv")
     assert list(rows[0]) == CSV_COLUMNS
     assert all(math.isfinite(float(r["mean_return"])) for r in rows)
@@ -134,7 +134,7 @@ def test_reachers_smoke_files_and_values(reachers):
     for b in bd.values():
         assert sum(b["seconds"].values()) == pytest.approx(b["total_s"], rel=1e-6)
         assert b["steps"] > 0 and b["seconds"]["backward"] > 0 and b["seconds"]["sim"] > 0
-    assert "[job 1/7] start" in (out / "log.txt").read_text()
+    assert "[job 1/8] start" in (out / "log.txt").read_text()
 
 
 def test_rerun_skips_finished_jobs(reachers):
@@ -144,9 +144,9 @@ def test_rerun_skips_finished_jobs(reachers):
     meta = _meta(t)
     last = meta["invocations"][-1]
     assert len(meta["invocations"]) == len(before) + 1
-    assert last["ran"] == [] and len(last["skipped"]) == 7
+    assert last["ran"] == [] and len(last["skipped"]) == 8
     assert last["wall_s"] < first["wall_s"] / 2
-    assert "7/7 jobs already finished" in (reachers / "log.txt").read_text()
+    assert "8/8 jobs already finished" in (reachers / "log.txt").read_text()
 
 
 def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
@@ -241,7 +241,7 @@ def test_grouped_studies_smoke(base, name, groups, value):
 
 def test_new_dof_smoke(base, reachers):
     out = experiments.run("new-dof", out=base / "new-dof", seeds=(1,), smoke=True, jobs=1)
-    meta = _check_common(out, n_jobs=5)
+    meta = _check_common(out, n_jobs=6)
     # The base CASNET and the test-robot experts come from the reachers study beside it.
     assert meta["jobs"]["casnet-s1"]["linked_from"].endswith("reachers/jobs/casnet-s1.json")
     rows = _csv(out / "results.csv")
@@ -292,7 +292,7 @@ def test_results_without_their_runs_are_not_reused(reachers, tmp_path):
 
 def test_dov_sweep_smoke(base, reachers):
     out = experiments.run("dov-sweep", out=base / "dov-sweep", seeds=(1,), smoke=True, jobs=1)
-    meta = _check_common(out, n_jobs=6)
+    meta = _check_common(out, n_jobs=7)
     rows = _csv(out / "results.csv")
     assert {float(r["level_pct"]) for r in rows} == {0.0, 50.0}
     for method in ("CASNET", "HCP-I"):
@@ -373,7 +373,7 @@ def test_ray_executor_gives_the_pools_results(reachers, tmp_path):
     assert "executor: Ray tasks on a local Ray (2 CPUs)" in log and "FAILED" not in log
     assert _meta(out)["executor"] == "ray"
     experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=2, executor="ray")
-    assert "7/7 jobs already finished" in (out / "log.txt").read_text()
+    assert "8/8 jobs already finished" in (out / "log.txt").read_text()
     assert _meta(out)["invocations"][-1]["ran"] == []
     with pytest.raises(ValueError, match="unknown executor 'slurm'"):
         experiments.run("reachers", out=out, smoke=True, executor="slurm")

@@ -2,12 +2,15 @@
 
     casnet-warp experiment NAME [--out results/NAME] [--seeds 1 2 3] [--jobs 2] [--smoke]
                            [--budget-scale X] [--executor local|ray [--address ADDRESS]]
+    casnet-warp experiment NAME --report-only [--out results/NAME]
     casnet-warp experiment --list
 
 NAME: ``reachers``, ``crawlers``, ``manipulators``, ``new-dof``, ``dov-sweep``. Rerunning the
 same command continues a study: finished jobs are skipped, an interrupted training job resumes
 from its checkpoint. Progress lines go to stderr and ``<out>/log.txt``; the results
-(results.csv, table.md, plots, meta.json) to ``--out``.
+(results.csv, table.md, plots, meta.json) to ``--out``. ``--report-only`` rewrites those from
+the study's ``jobs/*.json`` and ``meta.json`` without running any job (the committed results
+are regenerated this way when the report changes).
 
 ``--executor ray`` runs every job as a Ray task instead of in the embedded process pool: on a
 local Ray started for the study (no ``--address``) or on a running cluster (``--address auto``
@@ -53,6 +56,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="with --executor ray: the cluster (auto, ray://HOST:10001); default: "
                    "start a local Ray with --jobs CPUs for this study")
+    p.add_argument("--report-only", action="store_true",
+                   help="no training: rewrite results.csv, table.md, the plots and meta.json "
+                   "from the study's jobs/*.json and meta.json in --out (seeds and budget "
+                   "scale from meta.json)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
     return p
@@ -79,6 +86,18 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
 
+    if args.report_only:
+        from experiments.regenerate import regenerate
+        from experiments.studies import default_out
+
+        out = args.out if args.out is not None else default_out(args.name)
+        try:
+            out = regenerate(args.name, out, progress=progress)
+        except (RuntimeError, FileNotFoundError) as exc:
+            print(f"casnet-warp experiment: {exc}", file=sys.stderr)
+            return 1
+        print((out / "table.md").read_text())
+        return 0
     try:
         out = experiments.run(args.name, out=args.out, seeds=args.seeds, smoke=args.smoke,
                               jobs=args.jobs, budget_scale=args.budget_scale,
