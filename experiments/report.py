@@ -170,7 +170,10 @@ def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra
     ran = [k for k, r in results.items() if r.get("_ran_now")]
     history.append({
         "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(time.time() - wall)),
-        "wall_s": wall, "command": command_line(ctx.argv or None), "commit": git_commit(),
+        "wall_s": wall,
+        "command": (f"casnet-warp experiment {ctx.name} --report-only --out {ctx.out}"
+                    if report_only else command_line(ctx.argv or None)),
+        "commit": git_commit(),
         "report_only": report_only, "ran": ran,
         "skipped": [k for k in results if k not in ran],
     })

@@ -291,11 +291,6 @@ def _recorded_setup(su: Setup, results: Mapping[str, dict]) -> Setup:
     def cfg(key: str) -> dict:
         return ((results.get(key) or {}).get("params") or {}).get("config") or {}
 
-    seed_keys = sorted(k for k in results if k.startswith("casnet-s"))
-    c = cfg(seed_keys[0]) if seed_keys else {}
-    if not c:
-        return su
-    ev = (results[seed_keys[0]].get("params") or {}).get("eval") or []
     exp = [results[k] for k in results if k.startswith("expert-")]
     conv = su.expert_convergence
     if exp:
@@ -303,6 +298,11 @@ def _recorded_setup(su: Setup, results: Mapping[str, dict]) -> Setup:
         # whether it converged (a link job keeps the result, not the parameters)
         conv = su.expert_convergence if any(
             "converged" in r or (r.get("params") or {}).get("convergence") for r in exp) else None
+    seed_keys = sorted(k for k in results if k.startswith("casnet-s"))
+    c = cfg(seed_keys[0]) if seed_keys else {}
+    if not c:  # a link job: the steps are the study's own (the link requires the same config)
+        return dataclasses.replace(su, expert_convergence=conv)
+    ev = (results[seed_keys[0]].get("params") or {}).get("eval") or []
     return dataclasses.replace(
         su, steps=int(c.get("total_steps", su.steps)),
         worlds=int(c.get("worlds_per_robot", su.worlds)),

@@ -70,6 +70,8 @@ def test_report_only_reproduces_the_tables(study, tmp_path):
     meta = json.loads((out / "meta.json").read_text())
     assert meta["git_commit"] == meta0["git_commit"] and meta["command"] == meta0["command"]
     assert meta["invocations"][-1]["report_only"] is True
+    assert meta["invocations"][-1]["command"] == (f"casnet-warp experiment reachers "
+                                                 f"--report-only --out {out}")
     assert meta["invocations"][-1]["ran"] == []
 
 
