@@ -819,11 +819,14 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     (ctx.out / "new_dof.png").write_bytes(bar_png(su.ood, ["zero-shot", "retrained"], st,
                                                   "% of expert (0 % = random)",
                                                   "CASNET on 6-DOF reachers"))
+    def fin(x: float) -> float | None:  # meta.json is strict JSON: one seed gives +-inf
+        return float(x) if math.isfinite(x) else None
+
     return {"retraining_loss_pct": loss_m, "retraining_loss_std": loss_s,
-            "retraining_loss_points_ci": [ci_pts.low, ci_pts.high],
+            "retraining_loss_points_ci": [fin(ci_pts.low), fin(ci_pts.high)],
             "retraining_loss_return_pct": ci_ret.mean,
-            "retraining_loss_return_pct_ci": [ci_ret.low, ci_ret.high],
-            "ood_gain_points": ood_gain, "ood_gain_ci": [gain.low, gain.high]}
+            "retraining_loss_return_pct_ci": [fin(ci_ret.low), fin(ci_ret.high)],
+            "ood_gain_points": ood_gain, "ood_gain_ci": [fin(gain.low), fin(gain.high)]}
 
 
 # -- DOV sweep --------------------------------------------------------------------------------
