@@ -24,22 +24,20 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import platform
 import queue
 import re
 import shlex
-import subprocess
 import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from experiments.executors import make_executor, short_message
 from experiments.jobfiles import job_path, read_job, write_json
+from experiments.provenance import git_commit, versions
 
 __all__ = ["Job", "Context", "run_jobs", "read_job", "job_path", "versions", "git_commit",
            "write_json", "fmt_s", "simulate_schedule"]
@@ -116,32 +114,6 @@ def fmt_s(s: float) -> str:
     if s >= 60:
         return f"{int(s // 60)}m{int(s % 60):02d}s"
     return f"{s:.0f}s"
-
-
-def versions() -> dict[str, str]:
-    """Versions of the packages the results depend on."""
-    out = {"python": platform.python_version()}
-    for pkg in ("casnet-warp", "torch", "warp-lang", "mujoco", "mujoco-warp", "numpy",
-                "pytorch-kinematics", "gymnasium"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def git_commit(repo: Path | None = None) -> str | None:
-    """The repository's HEAD commit (with ``+dirty`` when tracked files differ), or None."""
-    root = repo or Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], check=True,
-                              capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
-                                "--untracked-files=no"], check=True, capture_output=True,
-                               text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head + ("+dirty" if dirty else "")
 
 
 # ----------------------------------------------------------------------------------------------

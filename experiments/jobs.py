@@ -39,6 +39,7 @@ import numpy as np
 from casnet_warp.config import TrainConfig
 from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments.jobfiles import job_path, read_job, write_json
+from experiments.provenance import git_commit, versions
 from experiments.timing import profile_training
 from robots import registry
 from robots.ood import widened
@@ -402,8 +403,6 @@ def execute(job: dict, out: str, q: Any) -> dict:
     result = KINDS[job["kind"]](job, outp, note)
     # Provenance of this job itself (a study's jobs can span commits); a linked job keeps its
     # source's (``result`` carries them, and they win over this process's).
-    from experiments.core import git_commit, versions
-
     doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
            "wall_s": time.perf_counter() - t0, "commit": git_commit(), "versions": versions(),
            "finished": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()), **result}
