@@ -55,4 +55,5 @@ def test_first_episode_totals_stops_counting_where_each_world_ended():
     torch.testing.assert_close(out.forward, torch.tensor([0.2, 0.4, 0.6], dtype=torch.float64))
     assert out.ended.tolist() == [True, True, True]
     short = first_episode_totals(_Scripted(), lambda o: torch.zeros(3, 1), steps=1)
-    assert short.returns.tolist() == [2.0, 2.0, 2.0] and short.ended.tolist() == [True, False, False]
+    assert short.returns.tolist() == [2.0, 2.0, 2.0]
+    assert short.ended.tolist() == [True, False, False]
