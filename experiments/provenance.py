@@ -24,13 +24,16 @@ def versions() -> dict[str, str]:
 
 
 def git_commit(repo: Path | None = None) -> str | None:
-    """The repository's HEAD commit (with ``+dirty`` when tracked files differ), or None."""
+    """The repository's HEAD commit (with ``+dirty`` when tracked files outside ``results/``
+    differ: the studies rewrite their own committed results, which says nothing about the code
+    that ran), or None."""
     root = repo or Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], check=True,
                               capture_output=True, text=True, timeout=10).stdout.strip()
         dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
-                                "--untracked-files=no"], check=True, capture_output=True,
+                                "--untracked-files=no", "--", ".", ":(exclude)results"],
+                               check=True, capture_output=True,
                                text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None

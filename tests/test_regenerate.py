@@ -115,3 +115,23 @@ def test_jobs_from_an_older_commit_are_named_in_the_header(study, tmp_path):
     assert "commit recorded per study only" in line
     with open(out / "results.csv", newline="") as f:
         assert {r["method"] for r in csv.DictReader(f)} >= {"Zero action", "Random"}
+
+
+def test_git_commit_is_dirty_for_code_changes_not_for_results(tmp_path):
+    import subprocess
+
+    def git(*a):
+        subprocess.run(["git", "-C", str(tmp_path), *a], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "table.md").write_text("a\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    clean = git_commit(tmp_path)
+    assert clean is not None and not clean.endswith("+dirty")
+    (tmp_path / "results" / "table.md").write_text("b\n")
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_commit(tmp_path) == clean + "+dirty"
