@@ -134,7 +134,8 @@ class WarpBatch(Simulator):
         self._graphs: list | None = None
 
     def _step_args(self, lo: int, hi: int) -> list:
-        """The step kernel's arguments over worlds [lo, hi) (views of the full arrays)."""
+        """The step kernel's arguments over worlds [lo, hi) (views of the full arrays).
+        Abstract: each Warp simulator passes its own arrays."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------ stepping
@@ -224,11 +225,13 @@ class WarpBatch(Simulator):
     _xpos_width = 1
 
     def _rollout_widths(self) -> tuple[int, int, int]:
-        """Per-world widths of a rollout's ``qpos0``, ``qvel0`` and of each parameter."""
+        """Per-world widths of a rollout's ``qpos0``, ``qvel0`` and of each parameter.
+        Abstract: each Warp simulator gives its own."""
         raise NotImplementedError
 
     def _rollout_kernels(self):
-        """The differentiable kernels (``backward=True``) of this simulator's configuration."""
+        """The differentiable kernels (``backward=True``) of this simulator's configuration.
+        Abstract: each Warp simulator builds its own."""
         raise NotImplementedError
 
     def _rollout_model(self, k, params: dict[str, wp.array]):
