@@ -21,8 +21,9 @@ still, so its ratio says little. Here:
   return_converged``, the rule of the studies' Experts); else at the cap. The run records which.
 * A method's final return is the mean of its evaluations in the last ``--window`` of its
   training (one evaluation dips; the plateau does not).
-* Target: standing still's return plus ``--fraction`` (default 0.95; 0.8 and 0.9 are printed
-  too) of the gap from standing still to the best method's final return, averaged over seeds.
+* Target: standing still's return plus ``--fraction`` (default 0.95; 0.5, 0.8 and 0.9 are
+  printed too) of the gap from standing still to the best method's final return, averaged over
+  seeds.
   One target for every seed and method.
 * Per seed, a method's steps (world-steps simulated, summed over worlds) and training wall time
   (evaluations excluded, kernels compiled before anything is timed) at its first evaluation at
@@ -57,7 +58,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from model_based import DEFAULT_ROBOTS, evaluate, make_env, warmup  # noqa: E402
 
 METHODS = ("ppo", "shac", "apg")
-FRACTIONS = (0.8, 0.9, 0.95)
+FRACTIONS = (0.5, 0.8, 0.9, 0.95)
 
 
 def parse_args(argv=None):
