@@ -148,8 +148,8 @@ def train_to_plateau(name, algo, cap, ev_env, args, log) -> dict:
         curve.append((algo.num_steps, st["train_s"], evaluate(ev_env, algo.predict)))
     S = curve[-1][0]
     final = float(np.mean([r for s, _, r in curve if s > (1 - args.window) * S]))
-    return {"curve": curve, "stop": st["stop"], "steps": S, "train_s": st["train_s"],
-            "final": final}
+    return {"curve": curve, "stop": st["stop"], "cap": int(cap), "steps": S,
+            "train_s": st["train_s"], "final": final}
 
 
 def first_reaching(curve, target):
@@ -240,7 +240,8 @@ def report(res: dict, fraction: float) -> str:
     for m in methods:
         runs = [res["runs"][m][str(s)] for s in seeds if str(s) in res["runs"][m]]
         f = [r["final"] for r in runs]
-        stops = ", ".join(r["stop"] for r in runs)
+        stops = ", ".join(r["stop"] + (f" ({r['cap']:,})" if r["stop"] == "cap" and "cap" in r
+                                      else "") for r in runs)
         L.append(f"| {m.upper()} | {settings[m]} | {np.mean(f):.2f} ± {np.std(f):.2f} | "
                  f"{', '.join(format(r['steps'], ',') for r in runs)} | {stops} | "
                  f"{', '.join(format(r['train_s'], '.0f') for r in runs)} |")
@@ -345,6 +346,7 @@ def main(argv=None) -> int:
                 log(f"  {m} seed {seed}: final {run['final']:.2f} after {run['steps']:,} "
                     f"steps ({run['stop']})")
                 res["runs"].setdefault(m, {})[str(seed)] = run
+                res["caps"][m] = args.caps[m]
                 path.write_text(json.dumps(res, indent=1))
     if res is None:
         print(f"no {path}: run without --report-only first", file=sys.stderr)
