@@ -199,7 +199,8 @@ def summarise(res: dict, fraction: float) -> dict:
                 if p is not None:
                     run_m = res["runs"][m][str(s)]
                     upper[s] = {"env_steps": p["steps"] / max(run_m["steps"], 1),
-                                "wall_time": p["wall_s"] / max(run_m["train_s"], 1e-9)}
+                                "wall_time": p["wall_s"] / max(run_m["train_s"], 1e-9),
+                                "stop": run_m["stop"]}
                 continue
             if p is None:  # PPO never reached it: the ratio is at least its steps over m's
                 bounds[s] = {"env_steps": run_p["steps"] / max(h["steps"], 1),
@@ -267,17 +268,25 @@ def report(res: dict, fraction: float) -> str:
             if b:
                 extra += f"; >{min(v['env_steps'] for v in b.values()):.1f}x on {len(b)} seed(s)"
                 extraw += f"; >{min(v['wall_time'] for v in b.values()):.1f}x on {len(b)} seed(s)"
-            if u:
-                extra += f"; <{max(v['env_steps'] for v in u.values()):.2f}x on {len(u)} seed(s)"
-                extraw += f"; <{max(v['wall_time'] for v in u.values()):.2f}x on {len(u)} seed(s)"
-            cells.append(_fmt_ratio(r["env_steps"]) + extra)
-            cells.append(_fmt_ratio(r["wall_time"]) + extraw)
+            capped = {k: v for k, v in u.items() if v.get("stop") != "plateau"}
+            if capped:
+                n = len(capped)
+                extra += f"; <{max(v['env_steps'] for v in capped.values()):.2f}x on {n} seed(s)"
+                extraw += f"; <{max(v['wall_time'] for v in capped.values()):.2f}x on {n} seed(s)"
+            if len(u) > len(capped):
+                never = f"; {m.upper()} never (plateaued below) on {len(u) - len(capped)} seed(s)"
+                extra += never
+                extraw += never
+            for iv, ext in ((r["env_steps"], extra), (r["wall_time"], extraw)):
+                cell = _fmt_ratio(iv) + ext
+                cells.append(cell[3:] if cell.startswith("-; ") else cell)
         L.append(f"| {fr:g} | {s['target']:.2f} | " + " | ".join(cells) + " |")
     L += ["", "Ratios: geometric mean over seeds with a 95 % Student-t interval on the log "
           "ratios over the seeds where both reached the target; `>` marks seeds where only the other "
           "method did (bound: PPO's steps trained over its steps to target), `<` seeds where "
-          "only PPO did (bound: PPO's steps to target over the other's steps trained); both "
-          "are left out of the interval.", "",
+          "only PPO did and the other stopped at its cap (bound: PPO's steps to target over "
+          "the other's steps trained); \"never\": only PPO did and the other stopped on its "
+          "plateau below the target. All three are left out of the interval.", "",
           "![](curves.png)", ""]
     return "\n".join(L)
 
