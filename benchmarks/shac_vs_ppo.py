@@ -2,7 +2,7 @@
 return stops improving, over several seeds; env steps and wall time to a common target, with
 95 % intervals over the seeds.
 
-    python benchmarks/shac_vs_ppo.py                       # 3 seeds, about 1 h on 2 cores
+    python benchmarks/shac_vs_ppo.py                       # 3 seeds, about 1.5 h on 2 cores
     python benchmarks/shac_vs_ppo.py --seeds 0 --quick     # smoke run, about a minute
     python benchmarks/shac_vs_ppo.py --report-only         # table again from results.json
 
@@ -27,8 +27,10 @@ still, so its ratio says little. Here:
   One target for every seed and method.
 * Per seed, a method's steps (world-steps simulated, summed over worlds) and training wall time
   (evaluations excluded, kernels compiled before anything is timed) at its first evaluation at
-  or above the target. The resolution is one iteration of the method: PPO's rollout is
-  ``300 x worlds`` steps, SHAC's window ``32 x worlds``.
+  or above the target. The resolution is the evaluation spacing (cap / ``--grid`` after the
+  early points: 100 k steps for PPO, 50 k for SHAC and 20 k for APG at the default caps;
+  the callback runs once per iteration, PPO's ``300 x worlds`` steps, SHAC's
+  ``32 x worlds``), so a ratio can be off by up to one spacing on either side.
 * Ratios PPO / SHAC and PPO / APG per seed; over seeds the geometric mean with a 95 % interval
   (Student t on the log ratios; one seed: no interval). A method that never reaches the target
   in a seed makes that seed's ratio a bound (``>`` the cap over the other's steps), reported as
@@ -69,7 +71,7 @@ def parse_args(argv=None):
     p.add_argument("--worlds", type=int, default=24, help="training worlds per robot")
     p.add_argument("--eval-worlds", type=int, default=8, help="evaluation worlds per robot")
     p.add_argument("--cap", nargs="*", default=[],
-                   help="env-step caps, e.g. ppo=3000000 shac=600000 apg=600000")
+                   help="env-step caps (default ppo=3000000 shac=1500000 apg=600000)")
     p.add_argument("--grid", type=int, default=30, help="linear-grid evaluations over a cap")
     p.add_argument("--early", type=int, default=10, help="log-spaced early evaluations")
     p.add_argument("--min-frac", type=float, default=0.25,
@@ -82,7 +84,7 @@ def parse_args(argv=None):
     p.add_argument("--out", default="results/shac_vs_ppo")
     p.add_argument("--report-only", action="store_true")
     a = p.parse_args(argv)
-    caps = {"ppo": 3_000_000, "shac": 600_000, "apg": 600_000}
+    caps = {"ppo": 3_000_000, "shac": 1_500_000, "apg": 600_000}
     if a.quick:
         caps = {"ppo": 4 * 300 * 4 * 2, "shac": 12 * 32 * 4 * 2, "apg": 4 * 300 * 4 * 2}
         a.worlds, a.eval_worlds, a.grid, a.early = 4, 2, 4, 2
