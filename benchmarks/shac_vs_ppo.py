@@ -226,6 +226,18 @@ def _fmt_ratio(iv) -> str:
     return f"{g:.1f}x [{lo:.1f}, {hi:.1f}]"
 
 
+def _commits(res: dict) -> str:
+    """Which commit ran which method (each run records its own)."""
+    by = {}
+    for m in METHODS:
+        for run in res["runs"].get(m, {}).values():
+            by.setdefault(run.get("commit", res.get("commit", "?")), set()).add(m.upper())
+    if len(by) == 1:
+        return f"Commit {next(iter(by))}."
+    return "Runs span commits: " + "; ".join(
+        f"{', '.join(sorted(ms))} at {c}" for c, ms in sorted(by.items())) + "."
+
+
 def report(res: dict, fraction: float) -> str:
     methods = [m for m in METHODS if m in res["runs"]]
     seeds = sorted({int(s) for m in methods for s in res["runs"][m]})
@@ -235,7 +247,7 @@ def report(res: dict, fraction: float) -> str:
          "rule, target, intervals). Robots " + ", ".join(res["robots"]) +
          f", {res['worlds']} training worlds each; {res['eval_worlds']} evaluation worlds per "
          f"robot; seeds {', '.join(map(str, seeds))}. Standing still (zero action) returns "
-         f"{res['idle_return']:.2f}. Commit {res.get('commit', '?')}.", "",
+         f"{res['idle_return']:.2f}. " + _commits(res), "",
          "| method | settings | final return (mean ± std over seeds) | steps trained | stopped "
          "by | train wall s |", "|---|---|---:|---:|---|---:|"]
     settings = {"ppo": "tuned (4 epochs x 16 minibatches, lr 1e-3)",
@@ -356,6 +368,7 @@ def main(argv=None) -> int:
                 run = train_to_plateau(m, algo, args.caps[m], ev, args, log)
                 log(f"  {m} seed {seed}: final {run['final']:.2f} after {run['steps']:,} "
                     f"steps ({run['stop']})")
+                run["commit"] = res["commit"]
                 res["runs"].setdefault(m, {})[str(seed)] = run
                 res["caps"][m] = args.caps[m]
                 path.write_text(json.dumps(res, indent=1))
