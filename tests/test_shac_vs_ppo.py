@@ -87,3 +87,11 @@ def test_eval_points_grid_and_early(svp):
     pts = svp.eval_points(1000, 4, 2)
     assert pts[-4:] == [250, 500, 750, 1000]
     assert pts[:2] == [2, 24]  # geomspace(2.5, 250, 3)[:-1] = 2.5, 25.0 (- rounding), truncated
+
+
+def test_report_names_the_commits_runs_span(svp):
+    res = {"runs": {"ppo": {"0": {"commit": "aaa"}}, "shac": {"0": {"commit": "bbb"}},
+                    "apg": {"0": {"commit": "aaa"}}}}
+    assert svp._commits(res) == "Runs span commits: APG, PPO at aaa; SHAC at bbb."
+    res["runs"]["shac"]["0"]["commit"] = "aaa"
+    assert svp._commits(res) == "Commit aaa."
