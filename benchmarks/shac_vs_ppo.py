@@ -38,7 +38,8 @@ still, so its ratio says little. Here:
 
 Every evaluation runs the same fixed episodes (``--eval-worlds`` per robot, one seed,
 deterministic actions). Output: ``table.md``, ``results.json`` (every curve) and
-``curves.png`` in ``--out`` (default ``results/shac_vs_ppo``).
+``curves.png`` in ``--out`` (default ``results/shac_vs_ppo``; with ``--quick``
+``runs/benchmarks/shac_vs_ppo_quick``).
 """
 
 from __future__ import annotations
@@ -81,7 +82,9 @@ def parse_args(argv=None):
     p.add_argument("--fraction", type=float, default=0.95,
                    help="target: this fraction of the gap from standing still to the best")
     p.add_argument("--quick", action="store_true", help="smoke run (tiny caps, 2 robots)")
-    p.add_argument("--out", default="results/shac_vs_ppo")
+    p.add_argument("--out", default=None,
+                   help="results/shac_vs_ppo (--quick: runs/benchmarks/shac_vs_ppo_quick, so a "
+                   "smoke run never touches the committed results)")
     p.add_argument("--report-only", action="store_true")
     a = p.parse_args(argv)
     caps = {"ppo": 3_000_000, "shac": 1_500_000, "apg": 600_000}
@@ -95,6 +98,8 @@ def parse_args(argv=None):
             p.error(f"--cap takes method=steps with method in {METHODS}, got {item!r}")
         caps[k] = int(v)
     a.caps = caps
+    if a.out is None:
+        a.out = "runs/benchmarks/shac_vs_ppo_quick" if a.quick else "results/shac_vs_ppo"
     return a
 
 
