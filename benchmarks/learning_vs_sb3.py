@@ -324,53 +324,56 @@ def report(out: Path) -> str:
         metrics = ["return"] + (["forward_distance", "mean_speed"] if task == "crawler" else [])
         if task == "arm":
             metrics = ["success", "final_distance", "return"]
-        budget = max(v["budget"] for v in have.values())
-        lines += [f"## {task}: {t['robot']}, {t['algo']}, budget {budget:,} env steps", "",
-                  "| policy | seeds | " + " | ".join(metrics) + " | wall s | updates |",
-                  "|---|---:|" + "---:|" * (len(metrics) + 2)]
-        finals: dict[str, dict[int, dict]] = {}
-        for impl in ("sb3", "ours"):
-            sel = {v["seed"]: v for v in have.values() if v["impl"] == impl
-                   and v["budget"] == budget}
-            if not sel:
-                continue
-            finals[impl] = {s: v["curve"][-1] for s, v in sel.items()}
-            cells = []
-            for m in metrics:
-                vals = [c[m] for c in finals[impl].values() if m in c]
-                cells.append(f"{np.mean(vals):.3g} ± {np.std(vals):.2g}" if vals else "")
-            wall = np.mean([v["wall_s"] for v in sel.values()])
-            upd = np.mean([v["n_updates"] for v in sel.values()])
-            name = "SB3" if impl == "sb3" else "ours (Expert)"
-            lines.append(f"| {name} | {len(sel)} | " + " | ".join(cells)
-                         + f" | {wall:.0f} | {upd:,.0f} |")
-        for name, row in (base.get(task) or {}).items():
-            lines.append(f"| {name} | - | " + " | ".join(
-                f"{row[m]:.3g}" if m in row else "" for m in metrics) + " | | |")
-        if "sb3" in finals and "ours" in finals:
-            seeds = sorted(set(finals["sb3"]) & set(finals["ours"]))
-            key = t["metric"]
-            o = [finals["ours"][s][key] for s in seeds]
-            r = [finals["sb3"][s][key] for s in seeds]
-            floor = float((base.get(task) or {}).get("Random", {}).get(key, 0.0))
-            m, hw, verdict = paired_verdict(o, r, floor)
-            lines += ["", f"Verdict on the final {key} ({len(seeds)} paired seeds; R0 = random "
-                      f"= {floor:.3g}): (ours - R0) - 0.9 (SB3 - R0) = {m:.3g} ± {hw:.3g} (95 %): "
-                      f"**{verdict}**. Per seed (ours, SB3): "
-                      + ", ".join(f"s{s} ({a:.3g}, {b:.3g})" for s, a, b in zip(seeds, o, r,
-                                                                                  strict=True))
-                      + "."]
-            # Robustness check: one evaluation snapshot dips on both sides (policy noise), so
-            # the same rule on the mean of every evaluation in the last 20 % of the budget.
-            late = {impl: {s: _late_mean(have[f"{task}-{impl}-s{s}"]["curve"], key, budget)
-                           for s in seeds} for impl in ("ours", "sb3")}
-            ol = [late["ours"][s] for s in seeds]
-            rl = [late["sb3"][s] for s in seeds]
-            ml, hwl, vl = paired_verdict(ol, rl, floor)
-            lines += ["", f"Same rule on the mean {key} of the evaluations in the last 20 % of "
-                      f"the budget: {ml:.3g} ± {hwl:.3g} (95 %): **{vl}**; ours "
-                      f"{np.mean(ol):.3g}, SB3 {np.mean(rl):.3g}."]
-        lines.append("")
+        # one section per budget, the smallest first (a pair at a larger budget sits beside
+        # the one it extends; run records are told apart by their "budget", not their name)
+        for budget in sorted({int(v["budget"]) for v in have.values()}):
+            lines += [f"## {task}: {t['robot']}, {t['algo']}, budget {budget:,} env steps", "",
+                      "| policy | seeds | " + " | ".join(metrics) + " | wall s | updates |",
+                      "|---|---:|" + "---:|" * (len(metrics) + 2)]
+            finals: dict[str, dict[int, dict]] = {}
+            curves: dict[str, dict[int, list]] = {}
+            for impl in ("sb3", "ours"):
+                sel = {v["seed"]: v for v in have.values() if v["impl"] == impl
+                       and v["budget"] == budget}
+                if not sel:
+                    continue
+                finals[impl] = {s: v["curve"][-1] for s, v in sel.items()}
+                curves[impl] = {s: v["curve"] for s, v in sel.items()}
+                cells = []
+                for m in metrics:
+                    vals = [c[m] for c in finals[impl].values() if m in c]
+                    cells.append(f"{np.mean(vals):.3g} ± {np.std(vals):.2g}" if vals else "")
+                wall = np.mean([v["wall_s"] for v in sel.values()])
+                upd = np.mean([v["n_updates"] for v in sel.values()])
+                name = "SB3" if impl == "sb3" else "ours (Expert)"
+                lines.append(f"| {name} | {len(sel)} | " + " | ".join(cells)
+                             + f" | {wall:.0f} | {upd:,.0f} |")
+            for name, row in (base.get(task) or {}).items():
+                lines.append(f"| {name} | - | " + " | ".join(
+                    f"{row[m]:.3g}" if m in row else "" for m in metrics) + " | | |")
+            if "sb3" in finals and "ours" in finals:
+                seeds = sorted(set(finals["sb3"]) & set(finals["ours"]))
+                key = t["metric"]
+                o = [finals["ours"][s][key] for s in seeds]
+                r = [finals["sb3"][s][key] for s in seeds]
+                floor = float((base.get(task) or {}).get("Random", {}).get(key, 0.0))
+                m, hw, verdict = paired_verdict(o, r, floor)
+                per_seed = ", ".join(f"s{s} ({a:.3g}, {b:.3g})"
+                                     for s, a, b in zip(seeds, o, r, strict=True))
+                lines += ["", f"Verdict on the final {key} ({len(seeds)} paired seeds; R0 = "
+                          f"random = {floor:.3g}): (ours - R0) - 0.9 (SB3 - R0) = {m:.3g} ± "
+                          f"{hw:.3g} (95 %): **{verdict}**. Per seed (ours, SB3): {per_seed}."]
+                # Robustness check: one evaluation snapshot dips on both sides (policy noise), so
+                # the same rule on the mean of every evaluation in the last 20 % of the budget.
+                late = {impl: {s: _late_mean(curves[impl][s], key, budget) for s in seeds}
+                        for impl in ("ours", "sb3")}
+                ol = [late["ours"][s] for s in seeds]
+                rl = [late["sb3"][s] for s in seeds]
+                ml, hwl, vl = paired_verdict(ol, rl, floor)
+                lines += ["", f"Same rule on the mean {key} of the evaluations in the last "
+                          f"20 % of the budget: {ml:.3g} ± {hwl:.3g} (95 %): **{vl}**; ours "
+                          f"{np.mean(ol):.3g}, SB3 {np.mean(rl):.3g}."]
+            lines.append("")
     lines.append("![](curves.png)")
     text = "\n".join(lines) + "\n"
     (out / "table.md").write_text(text)
