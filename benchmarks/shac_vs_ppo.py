@@ -303,10 +303,10 @@ def report(res: dict, fraction: float) -> str:
     L += ["", "Ratios: geometric mean over seeds with a 95 % Student-t interval on the log "
           "ratios over the seeds where both reached the target; `>` marks seeds where only "
           "the other method did (bound: PPO's steps trained over its steps to target), `<` "
-          "seeds where only PPO did and the other stopped at its cap (bound: PPO's steps to target over "
-          "the other's steps trained); \"never\": only PPO did and the other stopped on its "
-          "plateau below the target. All three are left out of the interval.", "",
-          "![](curves.png)", ""]
+          "seeds where only PPO did and the other stopped at its cap (bound: PPO's steps to "
+          "target over the other's steps trained); \"never\": only PPO did and the other "
+          "stopped on its plateau below the target. All three are left out of the interval.",
+          "", "![](curves.png)", ""]
     return "\n".join(L)
 
 
