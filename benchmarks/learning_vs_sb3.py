@@ -393,6 +393,7 @@ def _plot(out: Path, runs: dict, base: dict) -> None:
     fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.8), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         key = TASKS[task]["metric"]
+        several = len({v["budget"] for v in runs.values() if v["task"] == task}) > 1
         for impl, color in (("sb3", "tab:blue"), ("ours", "tab:orange")):
             for v in runs.values():
                 if v["task"] != task or v["impl"] != impl:
@@ -400,7 +401,8 @@ def _plot(out: Path, runs: dict, base: dict) -> None:
                 xs = [c["steps"] for c in v["curve"]]
                 ys = [c[key] for c in v["curve"]]
                 ax.plot(xs, ys, "-o", color=color, ms=3, alpha=0.8,
-                        label=("SB3" if impl == "sb3" else "ours") + f" s{v['seed']}")
+                        label=("SB3" if impl == "sb3" else "ours") + f" s{v['seed']}"
+                        + (f" ({v['budget'] // 1000}k)" if several else ""))
         for name, style in (("Zero action", "--"), ("Random", ":")):
             row = (base.get(task) or {}).get(name)
             if row and key in row:
