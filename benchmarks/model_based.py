@@ -205,6 +205,22 @@ def report_rl(res, log):
                 "PPO did not improve on it)")
 
 
+def style_return_axes(axes, target, target_label, idle, wall_log=False):
+    """The two panels of a return-vs-steps / return-vs-wall-time plot: target and standing
+    still lines, labels, grid, log step axis (log wall axis too with ``wall_log``)."""
+    for ax in axes:
+        ax.axhline(target, color="gray", ls="--", lw=1, label=target_label)
+        ax.axhline(idle, color="gray", ls=":", lw=1, label="standing still")
+        ax.set_ylabel("evaluation return")
+        ax.grid(alpha=0.3)
+    axes[0].set_xscale("log")
+    axes[0].set_xlabel("env steps (world-steps)")
+    if wall_log:
+        axes[1].set_xscale("log")
+    axes[1].set_xlabel("training wall time (s)")
+    axes[0].legend(loc="lower right", fontsize=8)
+
+
 def plot(res, path):
     import matplotlib
 
@@ -217,15 +233,7 @@ def plot(res, path):
         s, w, r = zip(*curve, strict=True)
         axes[0].plot(np.maximum(s, 1), r, "o-", ms=3, color=colors[k], label=k.upper())
         axes[1].plot(w, r, "o-", ms=3, color=colors[k], label=k.upper())
-    for ax in axes:
-        ax.axhline(res["target"], color="gray", ls="--", lw=1, label="PPO final")
-        ax.axhline(res["idle_return"], color="gray", ls=":", lw=1, label="standing still")
-        ax.set_ylabel("evaluation return")
-        ax.grid(alpha=0.3)
-    axes[0].set_xscale("log")
-    axes[0].set_xlabel("env steps (world-steps)")
-    axes[1].set_xlabel("training wall time (s)")
-    axes[0].legend(loc="lower right", fontsize=8)
+    style_return_axes(axes, res["target"], "PPO final", res["idle_return"])
     fig.suptitle(f"CASNET on {', '.join(res['robots'])}: SHAC / APG through the Warp "
                  "simulator vs PPO")
     fig.tight_layout()

@@ -58,7 +58,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from model_based import DEFAULT_ROBOTS, evaluate, make_env, warmup  # noqa: E402
+from model_based import (  # noqa: E402
+    DEFAULT_ROBOTS,
+    evaluate,
+    make_env,
+    style_return_axes,
+    warmup,
+)
 
 METHODS = ("ppo", "shac", "apg")
 FRACTIONS = (0.5, 0.8, 0.9, 0.95)
@@ -324,16 +330,7 @@ def plot(res: dict, target: float, path: Path) -> None:
             lab = m.upper() if i == 0 else None
             axes[0].plot(np.maximum(s, 1), r, "-", lw=1, color=colors[m], label=lab)
             axes[1].plot(w, r, "-", lw=1, color=colors[m], label=lab)
-    for ax in axes:
-        ax.axhline(target, color="gray", ls="--", lw=1, label="target")
-        ax.axhline(res["idle_return"], color="gray", ls=":", lw=1, label="standing still")
-        ax.set_ylabel("evaluation return")
-        ax.grid(alpha=0.3)
-    axes[0].set_xscale("log")
-    axes[0].set_xlabel("env steps (world-steps)")
-    axes[1].set_xscale("log")
-    axes[1].set_xlabel("training wall time (s)")
-    axes[0].legend(loc="lower right", fontsize=8)
+    style_return_axes(axes, target, "target", res["idle_return"], wall_log=True)
     fig.suptitle("CASNET on " + ", ".join(res["robots"]) + ": SHAC / APG vs tuned PPO, "
                  "one line per seed")
     fig.tight_layout()
