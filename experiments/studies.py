@@ -838,15 +838,31 @@ def _sweep_levels(ctx: Context) -> tuple[tuple[float, ...], int, int]:
     return SWEEP_LEVELS, SWEEP_ROBOTS, SWEEP_EPISODES_PER_DOF
 
 
-def _sweep_entries(ctx: Context) -> list[dict]:
+def _sweep_entries(ctx: Context, family: str = "reacher") -> list[dict]:
     levels, n, per_dof = _sweep_levels(ctx)
     # HCP-I cannot act for more actuators than its training robots had (the smoke run trains
     # on 1- and 2-DOF reachers only; the full one on 1-5 DOF, all that widened() draws).
-    cap = max(registry.get(r).dof for r in setup("reacher", ctx).train)
-    return [{"tag": f"w{lv:g}", "robots": [{"widened": {"family": "reacher", "percent": lv,
+    cap = max(registry.get(r).dof for r in setup(family, ctx).train)
+    return [{"tag": f"w{lv:g}", "robots": [{"widened": {"family": family, "percent": lv,
                                                         "n": n, "seed": SWEEP_SEED + i,
                                                         "max_dof": cap}}],
              "per_dof_episodes": per_dof, "seed": EVAL_SEED} for i, lv in enumerate(levels)]
+
+
+def _sweep_eval_jobs(ctx: Context, su: Setup, seed: int, entries: list[dict]) -> list[Job]:
+    """CASNET's and HCP-I's run of ``seed`` evaluated on the widened robots."""
+    return [Job(f"sweep-{pol}-s{seed}", "eval", {"run_job": f"{pol}-s{seed}", "eval": entries},
+                deps=(f"{pol}-s{seed}",), cost_s=_eval_cost(su, pol, entries),
+                label=f"{METHOD[pol]} seed {seed} on the widened {su.family}s")
+            for pol in ("casnet", "hcp_i")]
+
+
+def _sweep_baseline_jobs(su: Setup, entries: list[dict]) -> list[Job]:
+    return [Job("random-sweep", "random",
+                {"config": su.config("casnet", 1, su.train, 1), "eval": entries},
+                cost_s=_eval_cost(su, "random", entries),
+                label=f"random policy on the widened {su.family}s"),
+            _zero_job(su, "zero-sweep", entries)]
 
 
 def _dov_sweep_jobs(ctx: Context) -> list[Job]:
@@ -864,17 +880,29 @@ def _dov_sweep_jobs(ctx: Context) -> list[Job]:
         jobs.append(_train_job(ctx, su, "expert", seed, su.test,
                                max(1, int(round(per_robot * len(su.test)))),
                                [_ev("test", su.test, su.episodes)], reuse="reachers"))
-        for pol in ("casnet", "hcp_i"):
-            jobs.append(Job(f"sweep-{pol}-s{seed}", "eval",
-                            {"run_job": f"{pol}-s{seed}", "eval": entries},
-                            deps=(f"{pol}-s{seed}",), cost_s=_eval_cost(su, pol, entries),
-                            label=f"{METHOD[pol]} seed {seed} on the widened reachers"))
-    jobs.append(Job("random-sweep", "random",
-                    {"config": su.config("casnet", 1, su.train, 1), "eval": entries},
-                    cost_s=_eval_cost(su, "random", entries),
-                    label="random policy on the widened reachers"))
-    jobs.append(_zero_job(su, "zero-sweep", entries))
-    return jobs
+        jobs += _sweep_eval_jobs(ctx, su, seed, entries)
+    return jobs + _sweep_baseline_jobs(su, entries)
+
+
+def _manip_sweep_jobs(ctx: Context) -> list[Job]:
+    """The manipulator DOV sweep: CASNET and HCP-I trained as in the manipulators study (the
+    same job parameters, so its finished runs are taken when it sits beside with its run
+    directories), evaluated on arms drawn from the widened limits. No Experts: the sweep is
+    scored in success ratio, the manipulator family's own unit."""
+    su = setup("manipulator", ctx)
+    entries = _sweep_entries(ctx, "manipulator")
+    evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
+    jobs: list[Job] = []
+    for seed in ctx.seeds:
+        # the manipulators study's evaluation lists (_comparison_jobs): same params, so a
+        # link to its runs is possible
+        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps,
+                               evals_c + ([_ev("ood", su.ood, su.episodes)] if su.ood else []),
+                               reuse="manipulators"))
+        jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c,
+                               reuse="manipulators"))
+        jobs += _sweep_eval_jobs(ctx, su, seed, entries)
+    return jobs + _sweep_baseline_jobs(su, entries)
 
 
 def _ci(summ: Mapping, method: str, i: int) -> str:
@@ -882,6 +910,54 @@ def _ci(summ: Mapping, method: str, i: int) -> str:
         return "—"
     s = summ[method]
     return f"{s.mean[i]:.1f} [{s.ci_low[i]:.1f}, {s.ci_high[i]:.1f}]"
+
+
+def _sweep_claims(ctx: Context, levels, summ: Mapping, keyed: Mapping, what: str):
+    """The paper's two sweep claims from per-(seed, level, DOF) values of CASNET and HCP-I:
+    per level the paired t interval (over seeds) of the gap, its text, the claim rows of the
+    table, whether CASNET is better at every level and whether the gap grows (the slope of the
+    paired gap against the widening, bootstrap interval, ``analysis.transfer.gap_trend``:
+    "yes" only if the interval is > 0)."""
+    gaps, gap_ci, gap_txt = [], [], []
+    for i, lv in enumerate(levels):
+        c = summ["CASNET"].mean[i] if "CASNET" in summ else float("nan")
+        h = summ["HCP-I"].mean[i] if "HCP-I" in summ else float("nan")
+        gaps.append(float(c - h))
+        per = {m: {sd: float(np.mean([v for (s2, l2, _), v in keyed[m].items()
+                                       if s2 == sd and l2 == lv]))
+                   for sd in ctx.seeds
+                   if any(s2 == sd and l2 == lv for (s2, l2, _) in keyed[m])}
+               for m in ("CASNET", "HCP-I")}
+        d = paired_t(*paired_values(per["CASNET"], per["HCP-I"]), "CASNET", "HCP-I") \
+            if per["CASNET"] and per["HCP-I"] else None
+        gap_ci.append(d)
+        gap_txt.append(f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}]" if d is not None else "—")
+    signs = [d.sign for d in gap_ci if d is not None]
+    better_verdict = ("no" if -1 in signs else "yes" if signs and all(x == 1 for x in signs)
+                      else "unresolved")
+    pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
+    trend = None
+    if len({k[1] for k in pairs}) >= 2 and len(pairs) >= 3:
+        trend = gap_trend([k[1] for k in pairs], [keyed["CASNET"][k] for k in pairs],
+                          [keyed["HCP-I"][k] for k in pairs], method_a="CASNET",
+                          method_b="HCP-I")
+    if trend is None:
+        growing, grow_txt, grow_verdict = False, "too few points for a slope", "n/a"
+    else:
+        growing = bool(trend.ci_low > 0)
+        per25 = 25.0 * trend.slope
+        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % bootstrap interval "
+                    f"[{25 * trend.ci_low:+.1f}, {25 * trend.ci_high:+.1f}] ({trend.n} paired "
+                    f"(seed, level, DOF) {what})")
+        grow_verdict = ("yes" if growing else "no (it shrinks)" if trend.ci_high < 0
+                        else "unresolved (flat within the interval)")
+    claims = ["", "| claim (paper, figure \"Performance on robots drawn from outside the "
+              "training domain\") | ours | agrees? |", "|---|---|---|",
+              "| CASNET better than HCP-I at every widening | gaps "
+              f"{', '.join(f'{g:+.1f}' for g in gaps)}; resolved over seeds at "
+              f"{sum(x == 1 for x in signs)} of {len(levels)} levels | {better_verdict} |",
+              f"| the gap grows with the widening | {grow_txt} | {grow_verdict} |"]
+    return gap_txt, claims, better_verdict == "yes", growing, gaps
 
 
 def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
@@ -944,57 +1020,104 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
            "`analysis.claims`) of each seed's gap, its mean over DOFs.",
            "", "| widening % | CASNET score % | HCP-I score % | zero action score % | "
            "CASNET - HCP-I (paired over seeds) |", "|---:|---:|---:|---:|---:|"]
-    gaps, gap_ci = [], []
+    gap_txt, claims, better, growing, gaps = _sweep_claims(ctx, levels, summ, keyed, "scores")
     for i, lv in enumerate(levels):
-        c = summ["CASNET"].mean[i] if "CASNET" in summ else float("nan")
-        h = summ["HCP-I"].mean[i] if "HCP-I" in summ else float("nan")
-        gaps.append(float(c - h))
-        per = {m: {sd: float(np.mean([v for (s2, l2, _), v in keyed[m].items()
-                                       if s2 == sd and l2 == lv]))
-                   for sd in ctx.seeds
-                   if any(s2 == sd and l2 == lv for (s2, l2, _) in keyed[m])}
-               for m in ("CASNET", "HCP-I")}
-        d = paired_t(*paired_values(per["CASNET"], per["HCP-I"]), "CASNET", "HCP-I") \
-            if per["CASNET"] and per["HCP-I"] else None
-        gap_ci.append(d)
-        gtxt = f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}]" if d is not None else "—"
         md.append(f"| {lv:g} | {_ci(summ, 'CASNET', i)} | {_ci(summ, 'HCP-I', i)} | "
-                  f"{_ci(summ, ZERO, i)} | {gtxt} |")
-    signs = [d.sign for d in gap_ci if d is not None]
-    better_verdict = ("no" if -1 in signs else "yes" if signs and all(x == 1 for x in signs)
-                      else "unresolved")
-    better = better_verdict == "yes"
-    # Does the gap grow? Slope of the paired (seed, level, DOF) gap against the widening, with
-    # a bootstrap interval (analysis.transfer.gap_trend): "yes" only if the interval is > 0.
-
-    pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
-    trend = None
-    if len({k[1] for k in pairs}) >= 2 and len(pairs) >= 3:
-        trend = gap_trend([k[1] for k in pairs], [keyed["CASNET"][k] for k in pairs],
-                          [keyed["HCP-I"][k] for k in pairs], method_a="CASNET",
-                          method_b="HCP-I")
-    if trend is None:
-        growing, grow_txt, grow_verdict = False, "too few points for a slope", "n/a"
-    else:
-        growing = bool(trend.ci_low > 0)
-        per25 = 25.0 * trend.slope
-        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % bootstrap interval "
-                    f"[{25 * trend.ci_low:+.1f}, {25 * trend.ci_high:+.1f}] ({trend.n} paired "
-                    "(seed, level, DOF) scores)")
-        grow_verdict = ("yes" if growing else "no (it shrinks)" if trend.ci_high < 0
-                        else "unresolved (flat within the interval)")
-    md += ["", "| claim (paper, figure \"Performance on robots drawn from outside the training "
-           "domain\") | ours | agrees? |", "|---|---|---|",
-           "| CASNET better than HCP-I at every widening | gaps "
-           f"{', '.join(f'{g:+.1f}' for g in gaps)}; resolved over seeds at "
-           f"{sum(x == 1 for x in signs)} of {len(levels)} levels | {better_verdict} |",
-           f"| the gap grows with the widening | {grow_txt} | {grow_verdict} |",
-           "", "![](sweep.png)"]
+                  f"{_ci(summ, ZERO, i)} | {gap_txt[i]} |")
+    md += claims + ["", "![](sweep.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
     if summ:
         (ctx.out / "sweep.png").write_bytes(sweep_png(
             summ, xlabel="DOV limit widening over training (%)",
             ylabel="% of expert (0 % = random)", title="Reachers from widened DOV limits"))
+    return {"gaps": gaps, "casnet_better_everywhere": better, "gap_grows": growing}
+
+
+def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
+    """Success (per cent of episodes) and final distance per widening level, CASNET vs HCP-I,
+    random and zero action beside them; per (seed, DOF) the mean over that level's arms of
+    that DOF, mean over (seed, DOF) with a 95 % bootstrap interval."""
+    from analysis.plots import sweep_png
+    su = setup("manipulator", ctx)
+    levels, n_robots, per_dof = _sweep_levels(ctx)
+    runs = {"casnet": "sweep-casnet-s{}", "hcp_i": "sweep-hcp_i-s{}"}
+    keyed: dict[str, dict[tuple, float]] = {}  # method -> (seed, level, DOF) -> success %
+    dist: dict[str, dict[tuple, float]] = {}  # method -> (seed, level, DOF) -> final distance
+    rows = []
+    sources = [(pol, seed, results[runs[pol].format(seed)]) for seed in ctx.seeds
+               for pol in runs]
+    sources += [("random", None, results["random-sweep"])]
+    if results.get("zero-sweep"):
+        sources.append(("zero", None, results["zero-sweep"]))
+    for pol, seed, res in sources:
+        name = METHOD.get(pol, "Random")
+        for lv in levels:
+            by_dof: dict[int, list[tuple[float, float]]] = {}
+            for r in res["evals"][f"w{lv:g}"]["robots"]:
+                sr = 100.0 * float(np.mean(r["successes"]))
+                fd = float(np.mean(r["final_distances"]))
+                by_dof.setdefault(int(r["dof"]), []).append((sr, fd))
+                rows.append({"study": ctx.name, "method": name,
+                             "seed": "" if seed is None else seed, "level_pct": lv,
+                             "robot": r["robot"], "dof": int(r["dof"]),
+                             "episodes": len(r["returns"]),
+                             "mean_return": float(np.mean(r["returns"])),
+                             "success_pct": sr, "final_distance_m": fd})
+            for dof, vals in sorted(by_dof.items()):
+                k = (seed, lv, dof)
+                keyed.setdefault(name, {})[k] = float(np.mean([v[0] for v in vals]))
+                dist.setdefault(name, {})[k] = float(np.mean([v[1] for v in vals]))
+    write_csv(ctx.out / "results.csv", rows,
+              ["study", "method", "seed", "level_pct", "robot", "dof", "episodes",
+               "mean_return", "success_pct", "final_distance_m"])
+
+    def by_level(d: Mapping[tuple, float]) -> dict[float, list[float]]:
+        out: dict[float, list[float]] = {}
+        for (_, lv, _), v in d.items():
+            out.setdefault(lv, []).append(v)
+        return out
+
+    summ = {m: sweep_summary(by_level(v)) for m, v in keyed.items() if v}
+    dsumm = {m: sweep_summary(by_level(v)) for m, v in dist.items() if v}
+    paper_limit = [25 + lv for lv in levels]
+    md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on manipulators drawn from widened "
+                 "limits", su, results=results)
+    md[next(i for i, x in enumerate(md) if x.startswith("Budget:"))] = (
+        f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} world"
+        f"{'' if su.worlds == 1 else 's'} per arm, the manipulators study's runs); no Experts "
+        "(the sweep is scored in success, the family's own unit).")
+    md += ["", "Levels: the manipulator DOV limits (nominal +- 25 % in the paper, the training "
+           f"limits) widened by {', '.join(f'{lv:g}' for lv in levels)} %, i.e. nominal +- "
+           f"{', '.join(f'{x:g}' for x in paper_limit)} % (`robots.ood.widened`; lengths, "
+           f"dampings, friction losses and gears), {n_robots} new arms per level, {per_dof} "
+           "episodes per DOF. Success % per (seed, DOF) = the share of episodes that end "
+           "within the goal tolerance, averaged over that level's arms of that DOF; mean over "
+           "(seed, DOF) with a 95 % bootstrap interval. Random and zero action (hold: every "
+           "control 0) are one run each. CASNET - HCP-I: the paired t interval (95 %, over the "
+           f"{len(ctx.seeds)} seeds; `analysis.claims`) of each seed's gap in success "
+           "percentage points, its mean over DOFs. Final distance: hand to goal at the "
+           "episode's end, metres.",
+           "", "| widening % | limits | CASNET success % | HCP-I success % | random | "
+           "zero action | CASNET - HCP-I (paired over seeds) | final distance CASNET / HCP-I / "
+           "zero (m) |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    gap_txt, claims, better, growing, gaps = _sweep_claims(ctx, levels, summ, keyed,
+                                                           "success values")
+
+    def dcell(m: str, i: int) -> str:
+        return f"{dsumm[m].mean[i]:.3f}" if m in dsumm else "—"
+
+    for i, lv in enumerate(levels):
+        md.append(f"| {lv:g} | +- {paper_limit[i]:g} % | {_ci(summ, 'CASNET', i)} | "
+                  f"{_ci(summ, 'HCP-I', i)} | {_ci(summ, 'Random', i)} | {_ci(summ, ZERO, i)} "
+                  f"| {gap_txt[i]} | {dcell('CASNET', i)} / {dcell('HCP-I', i)} / "
+                  f"{dcell(ZERO, i)} |")
+    md += claims + ["", "![](sweep.png)"]
+    (ctx.out / "table.md").write_text("\n".join(md) + "\n")
+    plot = {m: summ[m] for m in ("CASNET", "HCP-I", "Random", ZERO) if m in summ}
+    if plot:
+        (ctx.out / "sweep.png").write_bytes(sweep_png(
+            plot, xlabel="DOV limit widening over training (%)", ylabel="success (%)",
+            title="Manipulators from widened DOV limits", reference_lines=(0.0,)))
     return {"gaps": gaps, "casnet_better_everywhere": better, "gap_grows": growing}
 
 
@@ -1016,6 +1139,9 @@ STUDIES: dict[str, Study] = {
     "dov-sweep": Study("dov-sweep", "reacher DOV limits widened 0-100 %: CASNET vs HCP-I",
                        "<= 4 h",
                        _dov_sweep_jobs, _dov_sweep_report),
+    "dov-sweep-manipulators": Study(
+        "dov-sweep-manipulators", "manipulator DOV limits widened 0-100 %: CASNET vs HCP-I",
+        "<= 2 h", _manip_sweep_jobs, _manip_sweep_report),
 }
 
 
