@@ -5,8 +5,8 @@
     >>> experiments.run("dov-sweep", smoke=True, out="/tmp/sweep")              # seconds
 
 Studies (:mod:`experiments.studies`): ``reachers``, ``crawlers``, ``manipulators``,
-``new-dof``, ``dov-sweep``. Each is a list of jobs run in a pool of worker processes
-(:mod:`experiments.core`) or as Ray tasks on a local Ray or a cluster
+``new-dof``, ``dov-sweep``, ``dov-sweep-manipulators``. Each is a list of jobs run in a pool
+of worker processes (:mod:`experiments.core`) or as Ray tasks on a local Ray or a cluster
 (:mod:`experiments.executors`, ``executor="ray"``); finished jobs are skipped on a rerun and
 an interrupted training job resumes from its checkpoint, so rerunning the same command
 continues a study. The results (results.csv, table.md, plots, meta.json, log.txt) are written
@@ -38,7 +38,7 @@ def projected_s(name: str, seeds: Sequence[int] = (1, 2, 3), jobs: int = 2,
                 budget_scale: float = 1.0, out: str | Path | None = None) -> float:
     """Projected wall time (s) of a full study from the measured throughput
     (:mod:`experiments.budgets`) and the scheduler, assuming nothing is finished yet (and, for
-    new-dof and dov-sweep, no reachers study beside ``out`` to reuse)."""
+    new-dof and the DOV sweeps, no reachers or manipulators study beside ``out`` to reuse)."""
     ctx = Context(name=name, out=Path(out) if out is not None else Path("/nonexistent") / name,
                   seeds=tuple(seeds), jobs=jobs, budget_scale=budget_scale)
     return simulate_schedule(STUDIES[name].jobs(ctx), jobs)

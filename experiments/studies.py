@@ -12,10 +12,14 @@
   (retraining loss), all as percent of expert performance (0 % = random policy).
 - ``dov-sweep``: reacher DOV limits widened 0-100 % in 25 % steps, 30 new robots per step,
   100 episodes per DOF; CASNET vs HCP-I as percent of expert performance.
+- ``dov-sweep-manipulators``: the same on the manipulator family, from its +- 25 % training
+  limits (the paper's "gradually increased from 25 %") to +- 125 %; success per cent and final
+  distance.
 
 Budgets and the throughput they were sized with: :mod:`experiments.budgets`. The new-DOF and
-DOV-sweep studies reuse the reachers study's finished runs when it sits beside them
-(``<out>/../reachers``) with the same configuration (``link`` jobs), else train their own.
+DOV-sweep studies reuse the reachers study's (the manipulator sweep: the manipulators study's)
+finished runs when it sits beside them (``<out>/../reachers``) with the same configuration
+(``link`` jobs), else train their own.
 """
 
 from __future__ import annotations

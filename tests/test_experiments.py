@@ -77,7 +77,8 @@ def test_list_and_bad_names(capsys):
 
     assert main(["experiment", "--list"]) == 0
     out = capsys.readouterr().out
-    for name in ("reachers", "crawlers", "manipulators", "new-dof", "dov-sweep"):
+    for name in ("reachers", "crawlers", "manipulators", "new-dof", "dov-sweep",
+                 "dov-sweep-manipulators"):
         assert re.search(rf"^{name}\s", out, re.M), name
     with pytest.raises(ValueError, match="unknown study 'reacher'.*reachers"):
         experiments.run("reacher", smoke=True)
@@ -312,6 +313,55 @@ def test_dov_sweep_smoke(base, reachers):
     assert re.search(r"^\| 0 \|", md, re.M) and re.search(r"^\| 50 \|", md, re.M)
     assert len(meta["summary"]["gaps"]) == 2
 
+
+
+def _level_mean(rows: list[dict], method: str, lv: float, col: str) -> float:
+    """Mean over DOFs of the per-DOF mean of ``col`` over one level's robots (one seed)."""
+    by: dict[int, list[float]] = {}
+    for r in rows:
+        if r["method"] == method and float(r["level_pct"]) == lv:
+            by.setdefault(int(r["dof"]), []).append(float(r[col]))
+    return float(np.mean([np.mean(v) for v in by.values()]))
+
+
+def test_dov_sweep_manipulators_smoke(base):
+    # the manipulators study beside it: the sweep takes its CASNET and HCP-I runs
+    experiments.run("manipulators", out=base / "manipulators", seeds=(1,), smoke=True, jobs=1)
+    out = experiments.run("dov-sweep-manipulators", out=base / "dov-sweep-manipulators",
+                          seeds=(1,), smoke=True, jobs=1)
+    meta = _check_common(out, n_jobs=6)  # 2 linked runs, 2 sweep evaluations, random, zero
+    for pol in ("casnet", "hcp_i"):
+        assert meta["jobs"][f"{pol}-s1"]["linked_from"].endswith(
+            f"manipulators/jobs/{pol}-s1.json")
+    rows = _csv(out / "results.csv")
+    from robots.ood import widened
+
+    for i, lv in enumerate((0.0, 50.0)):
+        drawn = sorted(r.name for r in widened("manipulator", lv, 2, 2024 + i))
+        for method in ("CASNET", "HCP-I", "Random", "Zero action"):
+            sel = [r for r in rows if r["method"] == method and float(r["level_pct"]) == lv]
+            assert sorted(r["robot"] for r in sel) == drawn, (method, lv)
+    # success % and final distance per robot are the job record's episodes, averaged
+    job = json.loads((out / "jobs" / "sweep-casnet-s1.json").read_text())
+    for r in job["evals"]["w50"]["robots"]:
+        (row,) = [x for x in rows if x["method"] == "CASNET" and x["robot"] == r["robot"]]
+        assert float(row["success_pct"]) == pytest.approx(100 * np.mean(r["successes"]))
+        assert float(row["final_distance_m"]) == pytest.approx(np.mean(r["final_distances"]),
+                                                               rel=1e-4)
+        assert 0.0 <= float(row["success_pct"]) <= 100.0
+    md = (out / "table.md").read_text()
+    for lv, limit in ((0.0, 25), (50.0, 75)):
+        (line,) = [x for x in md.splitlines() if x.startswith(f"| {lv:g} | +- {limit} % |")]
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        for col, method in ((2, "CASNET"), (3, "HCP-I"), (4, "Random"), (5, "Zero action")):
+            m = float(cells[col].split(" [")[0])
+            assert m == pytest.approx(_level_mean(rows, method, lv, "success_pct"), abs=0.051)
+        dists = [float(x) for x in cells[7].split(" / ")]
+        for d, method in zip(dists, ("CASNET", "HCP-I", "Zero action"), strict=True):
+            assert d == pytest.approx(_level_mean(rows, method, lv, "final_distance_m"),
+                                      abs=6e-4)
+    assert "nominal +- 25, 75 %" in md and "CASNET better than HCP-I" in md
+    assert len(meta["summary"]["gaps"]) == 2
 
 def test_killed_study_stops_its_workers_and_resumes(tmp_path):
     """SIGTERM to a running `casnet-warp experiment` (as `kill PID` sends it) ends the command

@@ -5,12 +5,12 @@
     casnet-warp experiment NAME --report-only [--out results/NAME]
     casnet-warp experiment --list
 
-NAME: ``reachers``, ``crawlers``, ``manipulators``, ``new-dof``, ``dov-sweep``. Rerunning the
-same command continues a study: finished jobs are skipped, an interrupted training job resumes
-from its checkpoint. Progress lines go to stderr and ``<out>/log.txt``; the results
-(results.csv, table.md, plots, meta.json) to ``--out``. ``--report-only`` rewrites those from
-the study's ``jobs/*.json`` and ``meta.json`` without running any job (the committed results
-are regenerated this way when the report changes).
+NAME: ``reachers``, ``crawlers``, ``manipulators``, ``new-dof``, ``dov-sweep``,
+``dov-sweep-manipulators``. Rerunning the same command continues a study: finished jobs are
+skipped, an interrupted training job resumes from its checkpoint. Progress lines go to stderr
+and ``<out>/log.txt``; the results (results.csv, table.md, plots, meta.json) to ``--out``.
+``--report-only`` rewrites those from the study's ``jobs/*.json`` and ``meta.json`` without
+running any job (the committed results are regenerated this way when the report changes).
 
 ``--executor ray`` runs every job as a Ray task instead of in the embedded process pool: on a
 local Ray started for the study (no ``--address``) or on a running cluster (``--address auto``
@@ -32,7 +32,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "experiment",
         help="reproduce one of the paper's experiments (reachers, crawlers, manipulators, "
-        "new-dof, dov-sweep)",
+        "new-dof, dov-sweep, dov-sweep-manipulators)",
         description="Run (or continue) one of the paper's studies: train every method and "
         "seed, evaluate zero-shot, write results.csv, table.md (the paper's format, with its "
         "numbers beside ours), plots and meta.json.",
@@ -70,8 +70,10 @@ def run(args: argparse.Namespace) -> int:
     from casnet_warp.sim import quiet_warp
 
     if args.list:
-        for name, what, budget in experiments.describe():
-            print(f"{name:<13} {what}  [{budget}]")
+        rows = experiments.describe()
+        width = max(len(r[0]) for r in rows)
+        for name, what, budget in rows:
+            print(f"{name:<{width}}  {what}  [{budget}]")
         return 0
     if not args.name:
         raise ValueError("give a study name (casnet-warp experiment --list shows them)")
