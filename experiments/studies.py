@@ -869,18 +869,24 @@ def _sweep_baseline_jobs(su: Setup, entries: list[dict]) -> list[Job]:
             _zero_job(su, "zero-sweep", entries)]
 
 
+def _shared_runs(ctx: Context, su: Setup, seed: int, reuse: str) -> list[Job]:
+    """CASNET's and HCP-I's training job of ``seed`` with the evaluation lists of the
+    comparison study ``reuse`` (``_comparison_jobs``): the same parameters, so its finished
+    runs are linked when it sits beside."""
+    evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
+    return [_train_job(ctx, su, "casnet", seed, su.train, su.steps,
+                       evals_c + ([_ev("ood", su.ood, su.episodes)] if su.ood else []),
+                       reuse=reuse),
+            _train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c, reuse=reuse)]
+
+
 def _dov_sweep_jobs(ctx: Context) -> list[Job]:
     su = setup("reacher", ctx)
     jobs: list[Job] = []
     per_robot = su.steps / max(1, len(su.train))
     entries = _sweep_entries(ctx)
-    evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
     for seed in ctx.seeds:
-        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps,
-                               evals_c + ([_ev("ood", su.ood, su.episodes)] if su.ood else []),
-                               reuse="reachers"))
-        jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c,
-                               reuse="reachers"))
+        jobs += _shared_runs(ctx, su, seed, "reachers")
         jobs.append(_train_job(ctx, su, "expert", seed, su.test,
                                max(1, int(round(per_robot * len(su.test)))),
                                [_ev("test", su.test, su.episodes)], reuse="reachers"))
@@ -895,16 +901,9 @@ def _manip_sweep_jobs(ctx: Context) -> list[Job]:
     scored in success ratio, the manipulator family's own unit."""
     su = setup("manipulator", ctx)
     entries = _sweep_entries(ctx, "manipulator")
-    evals_c = [_ev("test", su.test, su.episodes), _ev("train", su.train, su.episodes)]
     jobs: list[Job] = []
     for seed in ctx.seeds:
-        # the manipulators study's evaluation lists (_comparison_jobs): same params, so a
-        # link to its runs is possible
-        jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps,
-                               evals_c + ([_ev("ood", su.ood, su.episodes)] if su.ood else []),
-                               reuse="manipulators"))
-        jobs.append(_train_job(ctx, su, "hcp_i", seed, su.train, su.steps, evals_c,
-                               reuse="manipulators"))
+        jobs += _shared_runs(ctx, su, seed, "manipulators")
         jobs += _sweep_eval_jobs(ctx, su, seed, entries)
     return jobs + _sweep_baseline_jobs(su, entries)
 
