@@ -299,6 +299,24 @@ def paired_verdict(ours: list[float], ref: list[float], floor: float = 0.0
     return m, hw, "unresolved at this budget"
 
 
+def paired_gap(ours: list[float], ref: list[float]) -> tuple[float, float]:
+    """Mean of ours_s - ref_s over seeds and its 95 % half-width (t; inf with one seed)."""
+    d = np.asarray(ours, float) - np.asarray(ref, float)
+    if d.size < 2:
+        return (float(d.mean()) if d.size else float("nan")), float("inf")
+    return float(d.mean()), T_975.get(d.size - 1, 1.96) * float(d.std(ddof=1)) / math.sqrt(
+        d.size)
+
+
+def _distance_line(o: list[float], r: list[float]) -> str:
+    """Goal tasks: the paired final-distance gap (the metric a person checks for an arm)."""
+    m, hw = paired_gap(o, r)
+    what = ("ours closer, resolved" if m + hw < 0 else "SB3 closer, resolved" if m - hw > 0
+            else "unresolved")
+    return (f"Final distance, ours - SB3 (paired over the same seeds): {m:+.3g} ± {hw:.3g} m "
+            f"(95 %): **{what}**; ours {np.mean(o):.3g} m, SB3 {np.mean(r):.3g} m.")
+
+
 def _late_mean(curve: list[dict], key: str, budget: int) -> float:
     """Mean of ``key`` over the evaluations at >= 80 % of ``budget`` (the last one at least)."""
     late = [c[key] for c in curve if c["steps"] >= 0.8 * budget and key in c]
@@ -373,6 +391,10 @@ def report(out: Path) -> str:
                 lines += ["", f"Same rule on the mean {key} of the evaluations in the last "
                           f"20 % of the budget: {ml:.3g} ± {hwl:.3g} (95 %): **{vl}**; ours "
                           f"{np.mean(ol):.3g}, SB3 {np.mean(rl):.3g}."]
+                if all("final_distance" in finals[i][s] for i in ("ours", "sb3") for s in seeds):
+                    lines += ["", _distance_line(
+                        [finals["ours"][s]["final_distance"] for s in seeds],
+                        [finals["sb3"][s]["final_distance"] for s in seeds])]
             lines.append("")
     lines.append("![](curves.png)")
     text = "\n".join(lines) + "\n"

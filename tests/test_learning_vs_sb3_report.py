@@ -1,0 +1,71 @@
+"""The report arithmetic of ``benchmarks/learning_vs_sb3.py`` (the 90 % rule, the late-mean
+robustness line and the paired final-distance gap) on hand-made run records, with the values
+worked out by hand."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def lvs():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        spec = importlib.util.spec_from_file_location("learning_vs_sb3",
+                                                      ROOT / "benchmarks" / "learning_vs_sb3.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        yield mod
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+
+
+def _write_arm(out: Path, impl: str, seed: int, success: float, dist: float) -> None:
+    curve = [{"steps": 20_000, "return": 0.0, "success": 0.0, "final_distance": 1.0},
+             {"steps": 40_000, "return": 10 * success, "success": success,
+              "final_distance": dist}]
+    rec = {"curve": curve, "wall_s": 100.0, "n_updates": 32_000, "steps": 40_000,
+           "task": "arm", "impl": impl, "seed": seed, "budget": 40_000}
+    (out / "runs" / f"arm-{impl}-s{seed}.json").write_text(json.dumps(rec))
+
+
+def test_paired_rules_by_hand(lvs):
+    # d = ours - 0.9 sb3 = (0.32, 0.42, 0.52): mean 0.42, sd 0.1, half-width 4.303 * 0.1 / sqrt 3
+    m, hw, verdict = lvs.paired_verdict([0.5, 0.6, 0.7], [0.2, 0.2, 0.2])
+    assert m == pytest.approx(0.42) and hw == pytest.approx(0.24843, abs=1e-4)
+    assert verdict == "ours >= 90 % of SB3"
+    # with a floor (random's return R0 = -10): (ours + 10) - 0.9 (sb3 + 10)
+    m, hw, verdict = lvs.paired_verdict([0.0, 0.0], [20.0, 20.0], floor=-10.0)
+    assert m == pytest.approx(10 - 27) and hw == 0.0 and verdict == "ours below 90 % of SB3"
+    assert lvs.paired_verdict([1.0], [1.0])[2] == "unresolved (1 seed)"
+    m, hw = lvs.paired_gap([0.1, 0.2, 0.3], [0.5, 0.5, 0.8])
+    assert m == pytest.approx(-0.4) and hw == pytest.approx(0.24843, abs=1e-4)
+    assert lvs.paired_gap([0.1], [0.5])[1] == float("inf")
+
+
+def test_arm_report_lines(lvs, tmp_path):
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "baselines").mkdir()
+    (tmp_path / "baselines" / "arm.json").write_text(json.dumps(
+        {"Zero action": {"return": 0.0, "success": 0.0, "final_distance": 1.29},
+         "Random": {"return": 0.0, "success": 0.0, "final_distance": 1.42}}))
+    for seed, (so, do, sr, dr) in enumerate([(0.5, 0.1, 0.2, 0.5), (0.6, 0.2, 0.2, 0.5),
+                                             (0.7, 0.3, 0.2, 0.8)], start=1):
+        _write_arm(tmp_path, "ours", seed, so, do)
+        _write_arm(tmp_path, "sb3", seed, sr, dr)
+    text = lvs.report(tmp_path)
+    assert "## arm: Manipulator-v5-00, ddpg_her, budget 40,000 env steps" in text
+    assert "| ours (Expert) | 3 | 0.6 ± 0.082 | 0.2 ± 0.082 |" in text
+    assert "= 0.42 ± 0.248 (95 %): **ours >= 90 % of SB3**" in text
+    # the late mean (evaluations at >= 80 % of the budget) is the final one here
+    assert "last 20 % of the budget: 0.42 ± 0.248 (95 %)" in text
+    assert ("Final distance, ours - SB3 (paired over the same seeds): -0.4 ± 0.248 m (95 %): "
+            "**ours closer, resolved**; ours 0.2 m, SB3 0.6 m.") in text
+    assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
