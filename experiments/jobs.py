@@ -392,6 +392,10 @@ def execute(job: dict, out: str, q: Any) -> dict:
     worker_init(job_cpus(job))
     outp = Path(out)
     t0 = time.perf_counter()
+    # The commit as the job starts: the code it imports is this commit's, whatever is
+    # committed while it runs (a worker that ran an earlier job keeps the modules that job
+    # imported; the pool starts one worker per job slot).
+    commit = git_commit()
 
     def note(msg: str) -> None:
         if q is not None:
@@ -404,7 +408,7 @@ def execute(job: dict, out: str, q: Any) -> dict:
     # Provenance of this job itself (a study's jobs can span commits); a linked job keeps its
     # source's (``result`` carries them, and they win over this process's).
     doc = {"status": "done", "key": job["key"], "kind": job["kind"], "params": job["params"],
-           "wall_s": time.perf_counter() - t0, "commit": git_commit(), "versions": versions(),
+           "wall_s": time.perf_counter() - t0, "commit": commit, "versions": versions(),
            "finished": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()), **result}
     write_json(job_path(outp, job["key"]), doc)
     return doc

@@ -135,3 +135,21 @@ def test_git_commit_is_dirty_for_code_changes_not_for_results(tmp_path):
     assert git_commit(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
     assert git_commit(tmp_path) == clean + "+dirty"
+
+
+def test_a_job_records_the_commit_it_started_at(tmp_path, monkeypatch):
+    """A commit made while a job runs is not the job's: its record names the commit at start."""
+    import experiments.jobs as J
+
+    head = ["aaaaaaa"]
+
+    def commit_meanwhile(job, out, note):
+        head[0] = "bbbbbbb"  # a commit lands while the job runs
+        return {"evals": {}}
+
+    monkeypatch.setattr(J, "git_commit", lambda *a, **k: head[0])
+    monkeypatch.setitem(J.KINDS, "noop", commit_meanwhile)
+    monkeypatch.setattr(J, "worker_init", lambda *a, **k: None)
+    doc = J.execute({"key": "k", "kind": "noop", "params": {}, "deps": []}, str(tmp_path), None)
+    assert doc["commit"] == "aaaaaaa"
+    assert json.loads((tmp_path / "jobs" / "k.json").read_text())["commit"] == "aaaaaaa"
