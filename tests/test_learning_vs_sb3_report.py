@@ -4,27 +4,15 @@ worked out by hand."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def lvs():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        spec = importlib.util.spec_from_file_location("learning_vs_sb3",
-                                                      ROOT / "benchmarks" / "learning_vs_sb3.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        yield mod
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+def lvs(load_benchmark):
+    return load_benchmark("learning_vs_sb3")
 
 
 def _write_arm(out: Path, impl: str, seed: int, success: float, dist: float) -> None:

@@ -3,27 +3,14 @@ intervals) on hand-made curves, with the values worked out by hand."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def svp():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        spec = importlib.util.spec_from_file_location("shac_vs_ppo",
-                                                      ROOT / "benchmarks" / "shac_vs_ppo.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        yield mod
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+def svp(load_benchmark):
+    return load_benchmark("shac_vs_ppo")
 
 
 def _run(curve, final):
