@@ -267,9 +267,10 @@ def _breakdown_md(bd: Mapping[str, dict]) -> list[str]:
 
 
 def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None,
-            results: Mapping[str, dict] | None = None) -> list[str]:
+            results: Mapping[str, dict] | None = None, budget: str | None = None) -> list[str]:
     """Title, command, budget (from the job records where given: what ran, not what the
-    current code would run) and provenance lines of a study's table.md."""
+    current code would run; ``budget`` replaces the line for a study without Experts) and
+    provenance lines of a study's table.md."""
     if results is not None:
         su = _recorded_setup(su, results)
     regen = ""
@@ -281,7 +282,7 @@ def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None,
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
              "`meta.json` has the package versions, commit and wall time of every job, "
              f"`log.txt` the progress, `results.csv` every (method, seed, robot).{regen}", "",
-             f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
+             budget or f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
              f"world{'' if su.worlds == 1 else 's'} per "
              f"robot), {_expert_budget(su)}; {su.episodes} evaluation episodes per "
              f"robot (seed {EVAL_SEED}, the same goals for every method)."]
@@ -1084,11 +1085,10 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
     dsumm = {m: sweep_summary(by_level(v)) for m, v in dist.items() if v}
     paper_limit = [25 + lv for lv in levels]
     md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on manipulators drawn from widened "
-                 "limits", su, results=results)
-    md[next(i for i, x in enumerate(md) if x.startswith("Budget:"))] = (
-        f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} world"
-        f"{'' if su.worlds == 1 else 's'} per arm, the manipulators study's runs); no Experts "
-        "(the sweep is scored in success, the family's own unit).")
+                 "limits", su, results=results,
+                 budget=f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
+                 f"world{'' if su.worlds == 1 else 's'} per arm, the manipulators study's "
+                 "runs); no Experts (the sweep is scored in success, the family's own unit).")
     md += ["", "Levels: the manipulator DOV limits (nominal +- 25 % in the paper, the training "
            f"limits) widened by {', '.join(f'{lv:g}' for lv in levels)} %, i.e. nominal +- "
            f"{', '.join(f'{x:g}' for x in paper_limit)} % (`robots.ood.widened`; lengths, "
