@@ -64,8 +64,8 @@ def run(
         seeds: training seeds (the paper: 1, 2, 3).
         smoke: a few robots and tiny budgets (seconds; the test suite runs this).
         jobs: worker processes (2 on the 2-core development machine).
-        budget_scale: multiply every training budget (2.0 gives the reacher study the paper's
-            3 M steps).
+        budget_scale: multiply every training budget (1.0: the reacher study's 3 M steps are
+            the paper's; 0.5 halves every budget).
         progress: called with each progress line (the log lines of ``<out>/log.txt``).
         argv: the command line to record in meta.json (default ``sys.argv``).
         executor: ``"local"`` (a pool of ``jobs`` worker processes, the default) or ``"ray"``

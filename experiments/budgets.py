@@ -46,7 +46,7 @@ EVAL_RATES: dict[tuple[str, str], float] = {
 #: (``experiments.studies.Setup.expert_convergence``).
 EXPERT_CONVERGENCE = {"max_factor": 4.0, "window": 0.1, "tol": 0.01, "growth": 1.5}
 BUDGETS: dict[str, dict] = {
-    "reacher": {"steps": 1_500_000, "worlds": 8, "episodes": 20,
+    "reacher": {"steps": 3_000_000, "worlds": 8, "episodes": 20,
                 "expert_convergence": EXPERT_CONVERGENCE},
     "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64,
                 "expert_convergence": EXPERT_CONVERGENCE},

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import json
 import queue
 import re
 import shlex
@@ -120,10 +121,37 @@ def fmt_s(s: float) -> str:
 # Parent side
 
 
+def _first_difference(have, want, path: str = "params") -> str:
+    """Where two JSON documents first differ, as ``path: recorded X, now Y``."""
+    if isinstance(have, dict) and isinstance(want, dict):
+        for k in sorted(set(have) | set(want), key=str):
+            if k not in have:
+                return f"{path}.{k}: not recorded, now {_short(want[k])}"
+            if k not in want:
+                return f"{path}.{k}: recorded {_short(have[k])}, now absent"
+            if have[k] != want[k]:
+                return _first_difference(have[k], want[k], f"{path}.{k}")
+    if isinstance(have, list) and isinstance(want, list) and len(have) == len(want):
+        for i, (a, b) in enumerate(zip(have, want, strict=True)):
+            if a != b:
+                return _first_difference(a, b, f"{path}[{i}]")
+    return f"{path}: recorded {_short(have)}, now {_short(want)}"
+
+
+def _short(v) -> str:
+    t = f"{v:,}" if isinstance(v, int) and not isinstance(v, bool) else repr(v)
+    return t if len(t) <= 60 else t[:57] + "..."
+
+
 def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
     """Run every job not yet finished, ``ctx.jobs`` at a time; returns key -> result.
 
-    Raises RuntimeError naming the failed jobs (after letting the others finish)."""
+    A finished record (``<out>/jobs/<key>.json``) is the job's result only if it was run with
+    the job's parameters.
+
+    Raises:
+        ValueError: finished records with other parameters than their jobs' (nothing runs).
+        RuntimeError: naming the failed jobs (after letting the others finish)."""
     keys = [j.key for j in job_list]
     if len(set(keys)) != len(keys):
         raise ValueError(f"duplicate job keys: {sorted({k for k in keys if keys.count(k) > 1})}")
@@ -133,10 +161,23 @@ def run_jobs(ctx: Context, job_list: Sequence[Job]) -> dict[str, dict]:
         if missing:
             raise ValueError(f"job {j.key} depends on unknown jobs {missing}")
     results: dict[str, dict] = {}
+    stale: list[str] = []
     for j in job_list:
         r = read_job(ctx.out, j.key)
         if r is not None:
+            want = json.loads(json.dumps(j.params))  # as recorded: tuples are lists
+            if r.get("params") != want:
+                stale.append(f"{j.key} ({_first_difference(r.get('params'), want)})")
+                continue
             results[j.key] = r
+    if stale:
+        # A finished record made with other parameters (another --budget-scale, seeds' robots,
+        # an older study definition) is neither skipped, which would mix settings in one
+        # table, nor overwritten, which would lose it.
+        raise ValueError(
+            f"{ctx.out} holds finished jobs run with other parameters than this study's: "
+            f"{'; '.join(stale)}. Write to another --out, or move {ctx.out}/jobs/<key>.json "
+            "aside to run those jobs again")
     n = len(job_list)
     todo = [j for j in job_list if j.key not in results]
     if results:

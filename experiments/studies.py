@@ -1126,7 +1126,7 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
 
 STUDIES: dict[str, Study] = {
     "reachers": Study("reachers", "PPO: CASNET vs HCP-I vs Expert on the 10 test reachers",
-                      "<= 1 h", _reachers_jobs, _reachers_report),
+                      "<= 1 h 30 min", _reachers_jobs, _reachers_report),
     "crawlers": Study("crawlers", "SAC: 19 training, 37 test crawlers, by DOV group",
                       "<= 4 h", _crawlers_jobs,
                       _grouped_report("crawler", "Crawlers (SAC): CASNET vs HCP-I vs Expert by "

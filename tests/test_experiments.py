@@ -150,6 +150,22 @@ def test_rerun_skips_finished_jobs(reachers):
     assert "8/8 jobs already finished" in (reachers / "log.txt").read_text()
 
 
+def test_rerun_with_other_parameters_is_refused_and_loses_nothing(reachers, tmp_path):
+    """A finished record is a job's result only if it ran with the job's parameters: the same
+    directory under another budget is refused before anything runs (neither skipped, which
+    would mix budgets in one table, nor overwritten), naming the job and the field."""
+    import shutil
+
+    out = tmp_path / "reachers"
+    shutil.copytree(reachers / "jobs", out / "jobs")
+    before = {p.name: p.read_bytes() for p in (out / "jobs").iterdir()}
+    with pytest.raises(ValueError, match=r"casnet-s1 \(params\.config\.total_steps: "
+                                         r"recorded 1,200, now 2,400\)") as e:
+        experiments.run("reachers", out=out, seeds=(1,), smoke=True, jobs=1, budget_scale=2)
+    assert "another --out" in str(e.value) and "random" not in str(e.value)
+    assert {p.name: p.read_bytes() for p in (out / "jobs").iterdir()} == before
+    assert not (out / "runs").exists()
+
 def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
     """A CASNET job stopped after a checkpoint half way (its run directory trained to half the
     budget, as a killed job leaves it) continues from there and ends where the uninterrupted

@@ -48,8 +48,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--smoke", action="store_true",
                    help="a few robots and tiny budgets (seconds; what the tests run)")
     p.add_argument("--budget-scale", type=float, default=1.0,
-                   help="multiply every training budget (default 1; 2 gives the reacher study "
-                   "the paper's 3 M steps)")
+                   help="multiply every training budget (default 1: the paper's budgets, "
+                   "reachers 3 M steps; 0.5 halves them)")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="where jobs run: local (a pool of --jobs processes, default) or ray "
                    "(Ray tasks; pip install -e \".[ray]\")")
