@@ -41,6 +41,12 @@ evaluations in the last 20 % of the budget (one snapshot can dip on either side)
     python benchmarks/learning_vs_sb3.py --tasks crawler --impls sb3 --seeds 1   # one part
     python benchmarks/learning_vs_sb3.py --report-only
 
+``--action-l2 X`` (arm only) gives both sides the HER recipe's action penalty, X * mean(a^2)
+added to the actor loss (ours: ``DDPGHERConfig.action_l2``; SB3: ``sb3_action_penalty``); its
+runs are recorded apart (``arm-<impl>-s<seed>-b<budget>-l2_<X>.json``) and reported in their
+own section. Every evaluation also records ``saturated``, the share of action components at
+their bounds: an actor stalled with every action at +-1 holds one pose whatever the goal.
+
 Each (task, implementation, seed) writes ``<out>/runs/<task>-<impl>-s<seed>.json`` and is
 skipped when present with the same budget (rerun = resume); the table ``<out>/table.md`` and the
 plot ``<out>/curves.png`` are rebuilt from all present runs. Default out:
@@ -82,6 +88,8 @@ SETTINGS = {
             "gae_lambda": 0.95, "clip_range": 0.2, "hidden": [64, 64]},
 }
 EVAL_SEED = 10_000
+#: |a| at or above this counts as an action at its bound (tanh actors: pre-activation ~2.6).
+SATURATED = 0.99
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
          9: 2.262}
 
@@ -100,17 +108,20 @@ def make_env(task: str, flatten_goal: bool = False, monitor: bool = False):
 def evaluate(task: str, act, episodes: int) -> dict:
     """Deterministic episodes on ``CasnetEnv`` seeded EVAL_SEED + i; ``act(env, obs) ->
     action (nu,)``. Returns means of: return, success (last step), final distance (m),
-    forward distance (m), mean speed (m/s) where defined."""
+    forward distance (m), mean speed (m/s) where defined, and ``saturated``: the share of
+    action components at the bounds (|a| >= SATURATED) over the episode's steps."""
     env = make_env(task)
     base = env
     dt = float(base.vector_env.dt[0])
-    out: dict[str, list[float]] = {"return": []}
+    out: dict[str, list[float]] = {"return": [], "saturated": []}
     for i in range(episodes):
         obs, _ = env.reset(seed=EVAL_SEED + i)
-        ret, fwd, n = 0.0, 0.0, 0
+        ret, fwd, n, sat = 0.0, 0.0, 0, 0.0
         info: dict = {}
         while True:
-            obs, r, term, trunc, info = env.step(act(env, obs))
+            a = np.asarray(act(env, obs), dtype=np.float64)
+            sat += float(np.mean(np.abs(a) >= SATURATED))
+            obs, r, term, trunc, info = env.step(a.astype(np.float32))
             ret += r
             n += 1
             if "forward_speed" in info:
@@ -118,6 +129,7 @@ def evaluate(task: str, act, episodes: int) -> dict:
             if term or trunc:
                 break
         out["return"].append(ret)
+        out["saturated"].append(sat / max(1, n))
         if "is_success" in info:
             out.setdefault("success", []).append(float(info["is_success"]))
             out.setdefault("final_distance", []).append(float(info["distance"]))
@@ -143,7 +155,21 @@ def baseline_rows(task: str, episodes: int) -> dict:
 # ------------------------------------------------------------------------------------------
 # SB3
 
-def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int) -> dict:
+def sb3_action_penalty(critic, action_l2: float) -> None:
+    """Give an SB3 TD3/DDPG the HER recipe's action penalty: its actor loss is
+    ``-critic.q1_forward(obs, actor(obs)).mean()`` and ``q1_forward`` serves nothing else, so
+    returning ``Q1(s, a) - action_l2 * mean_j a_j^2`` from it makes the loss
+    ``-mean Q + action_l2 * mean(a^2)``, ours (``algos.ddpg_her.actor_loss``)."""
+    q1 = critic.q1_forward
+
+    def q1_penalised(obs, actions):
+        return q1(obs, actions) - action_l2 * (actions * actions).mean(dim=1, keepdim=True)
+
+    critic.q1_forward = q1_penalised
+
+
+def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int,
+            action_l2: float = 0.0) -> dict:
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -188,6 +214,8 @@ def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int)
                          replay_buffer_kwargs={"n_sampled_goal": s["replay_k"],
                                                "goal_selection_strategy": "future"},
                          policy_kwargs={"net_arch": list(s["hidden"])}, seed=seed, device="cpu")
+        if action_l2:
+            sb3_action_penalty(model.critic, action_l2)
     else:
         from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -213,7 +241,8 @@ def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int)
 # ------------------------------------------------------------------------------------------
 # ours
 
-def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int) -> dict:
+def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int,
+             action_l2: float = 0.0) -> dict:
     from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
 
@@ -240,7 +269,8 @@ def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int
                             episode_steps=s["episode_steps"],
                             updates_per_world_episode=float(s["updates_per_episode"]),
                             replay_k=s["replay_k"], noise_eps=s["noise"], random_eps=0.0,
-                            action_l2=0.0, normalize_obs=False, target_clip=None)
+                            action_l2=float(action_l2), normalize_obs=False,
+                            target_clip=None)
         net = {"policy": {"hidden": s["hidden"], "activation": "relu"},
                "q": {"hidden": s["hidden"], "activation": "relu"}}
         algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
@@ -323,6 +353,11 @@ def _late_mean(curve: list[dict], key: str, budget: int) -> float:
     return float(np.mean(late)) if late else float(curve[-1][key])
 
 
+def _l2(run: dict) -> float:
+    """A run record's action penalty (records before the option have none: 0)."""
+    return float(run.get("action_l2", 0.0))
+
+
 def report(out: Path) -> str:
     runs = {}
     for p in sorted((out / "runs").glob("*.json")):
@@ -341,18 +376,19 @@ def report(out: Path) -> str:
             continue
         metrics = ["return"] + (["forward_distance", "mean_speed"] if task == "crawler" else [])
         if task == "arm":
-            metrics = ["success", "final_distance", "return"]
+            metrics = ["success", "final_distance", "saturated", "return"]
         # one section per budget, the smallest first (a pair at a larger budget sits beside
         # the one it extends; run records are told apart by their "budget", not their name)
-        for budget in sorted({int(v["budget"]) for v in have.values()}):
-            lines += [f"## {task}: {t['robot']}, {t['algo']}, budget {budget:,} env steps", "",
+        for budget, l2 in sorted({(int(v["budget"]), _l2(v)) for v in have.values()}):
+            lines += [f"## {task}: {t['robot']}, {t['algo']}, budget {budget:,} env steps"
+                      + (f", action penalty {l2:g} on both sides" if l2 else ""), "",
                       "| policy | seeds | " + " | ".join(metrics) + " | wall s | updates |",
                       "|---|---:|" + "---:|" * (len(metrics) + 2)]
             finals: dict[str, dict[int, dict]] = {}
             curves: dict[str, dict[int, list]] = {}
             for impl in ("sb3", "ours"):
                 sel = {v["seed"]: v for v in have.values() if v["impl"] == impl
-                       and v["budget"] == budget}
+                       and v["budget"] == budget and _l2(v) == l2}
                 if not sel:
                     continue
                 finals[impl] = {s: v["curve"][-1] for s, v in sel.items()}
@@ -415,7 +451,7 @@ def _plot(out: Path, runs: dict, base: dict) -> None:
     fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.8), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         key = TASKS[task]["metric"]
-        several = len({v["budget"] for v in runs.values() if v["task"] == task}) > 1
+        several = len({(v["budget"], _l2(v)) for v in runs.values() if v["task"] == task}) > 1
         for impl, color in (("sb3", "tab:blue"), ("ours", "tab:orange")):
             for v in runs.values():
                 if v["task"] != task or v["impl"] != impl:
@@ -424,7 +460,8 @@ def _plot(out: Path, runs: dict, base: dict) -> None:
                 ys = [c[key] for c in v["curve"]]
                 ax.plot(xs, ys, "-o", color=color, ms=3, alpha=0.8,
                         label=("SB3" if impl == "sb3" else "ours") + f" s{v['seed']}"
-                        + (f" ({v['budget'] // 1000}k)" if several else ""))
+                        + (f" ({v['budget'] // 1000}k" + (f", l2 {_l2(v):g}" if _l2(v) else "")
+                           + ")" if several else ""))
         for name, style in (("Zero action", "--"), ("Random", ":")):
             row = (base.get(task) or {}).get(name)
             if row and key in row:
@@ -448,8 +485,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="env steps per task, e.g. crawler=20000 arm=20000 reacher=100000")
     ap.add_argument("--points", type=int, default=3, help="evaluations during training")
     ap.add_argument("--out", default=str(ROOT / "results" / "learning_vs_sb3"))
+    ap.add_argument("--action-l2", type=float, default=0.0,
+                    help="arm pair: the HER recipe's action penalty on both sides (ours: "
+                    "DDPGHERConfig.action_l2; SB3: sb3_action_penalty); default 0, none")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args(argv)
+    if args.action_l2 < 0 or (args.action_l2 and set(args.tasks) != {"arm"}):
+        ap.error("--action-l2 takes a value >= 0 and is for --tasks arm alone")
     torch.set_num_threads(1)
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -470,14 +512,18 @@ def main(argv: list[str] | None = None) -> int:
             points = [int(round(budget * (k + 1) / args.points)) for k in range(args.points)]
             for seed in args.seeds:
                 for impl in args.impls:
-                    path = out / "runs" / f"{task}-{impl}-s{seed}.json"
-                    if path.is_file() and json.loads(path.read_text()).get("budget") == budget:
+                    l2 = args.action_l2
+                    path = out / "runs" / (f"{task}-{impl}-s{seed}"
+                                           + (f"-b{budget}-l2_{l2:g}" if l2 else "") + ".json")
+                    if path.is_file() and (lambda d: d.get("budget") == budget and float(
+                            d.get("action_l2", 0.0)) == l2)(json.loads(path.read_text())):
                         continue
                     print(f"[{time.strftime('%H:%M:%S')}] {task} {impl} seed {seed}, "
-                          f"{budget:,} steps", flush=True)
+                          f"{budget:,} steps" + (f", action penalty {l2:g}" if l2 else ""),
+                          flush=True)
                     fn = run_sb3 if impl == "sb3" else run_ours
-                    res = fn(task, seed, budget, points, eps)
-                    res.update(task=task, impl=impl, seed=seed, budget=budget,
+                    res = fn(task, seed, budget, points, eps, **({"action_l2": l2} if l2 else {}))
+                    res.update(task=task, impl=impl, seed=seed, budget=budget, action_l2=l2,
                                settings=SETTINGS[TASKS[task]["algo"]], robot=TASKS[task]["robot"])
                     path.write_text(json.dumps(res, indent=1) + "\n")
                     last = res["curve"][-1]

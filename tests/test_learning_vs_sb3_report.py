@@ -57,3 +57,36 @@ def test_arm_report_lines(lvs, tmp_path):
     assert ("Final distance, ours - SB3 (paired over the same seeds): -0.4 ± 0.248 m (95 %): "
             "**ours closer, resolved**; ours 0.2 m, SB3 0.6 m.") in text
     assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sb3_action_penalty_is_in_sb3s_actor_loss(lvs):
+    """With ``sb3_action_penalty`` the actor loss SB3's DDPG trains on (``train/actor_loss``,
+    learning rate 0 so nothing moves) is -mean Q1(s, mu(s)) + l2 * mean(mu(s)^2) on the batch
+    it samples, ours' formula; without it, -mean Q1 alone."""
+    import gymnasium as gym
+    import numpy as np
+    import stable_baselines3 as sb3
+    import torch
+
+    def actor_loss(l2: float) -> tuple[float, float, float]:
+        env = gym.make("Pendulum-v1")
+        model = sb3.DDPG("MlpPolicy", env, learning_rate=0.0, learning_starts=200,
+                         batch_size=32, policy_kwargs={"net_arch": [16, 16]}, seed=3,
+                         device="cpu")
+        model.learn(200)  # fills the buffer; no gradient step before learning_starts
+        np.random.seed(7)
+        batch = model.replay_buffer.sample(32)
+        with torch.no_grad():
+            a = model.actor(batch.observations)
+            q = model.critic.q1_forward(batch.observations, a)
+        if l2:
+            lvs.sb3_action_penalty(model.critic, l2)
+        np.random.seed(7)
+        model.train(gradient_steps=1, batch_size=32)
+        return (float(model.logger.name_to_value["train/actor_loss"]), float(-q.mean()),
+                float((a * a).mean()))
+
+    got, neg_q, a2 = actor_loss(0.0)
+    assert got == pytest.approx(neg_q, rel=1e-5, abs=1e-6)
+    got, neg_q, a2 = actor_loss(2.0)
+    assert a2 > 1e-3 and got == pytest.approx(neg_q + 2.0 * a2, rel=1e-5, abs=1e-6)
