@@ -40,6 +40,7 @@ evaluations in the last 20 % of the budget (one snapshot can dip on either side)
     python benchmarks/learning_vs_sb3.py --budget crawler=6000 arm=5000 reacher=20000
     python benchmarks/learning_vs_sb3.py --tasks crawler --impls sb3 --seeds 1   # one part
     python benchmarks/learning_vs_sb3.py --report-only
+    python benchmarks/learning_vs_sb3.py --corners   # final distances of constant +-1 actions
 
 ``--action-l2 X`` (arm only) gives both sides the HER recipe's action penalty, X * mean(a^2)
 added to the actor loss (ours: ``DDPGHERConfig.action_l2``; SB3: ``sb3_action_penalty``); its
@@ -150,6 +151,22 @@ def baseline_rows(task: str, episodes: int) -> dict:
         "Random": evaluate(task, lambda e, o: rng.uniform(-1, 1, nu).astype(np.float32),
                            episodes),
     }
+
+
+def corner_rows(task: str, episodes: int) -> list[tuple[tuple[float, ...], dict]]:
+    """Every constant bang-bang policy (each control held at -1 or +1, the corners of the
+    action box) on the evaluation episodes: the final poses an actor saturated at its bounds
+    ends in, whatever the goal (``--corners``)."""
+    import itertools
+
+    env = make_env(task)
+    nu = env.action_space.shape[0]
+    env.close()
+    rows = []
+    for c in itertools.product((-1.0, 1.0), repeat=nu):
+        a = np.asarray(c, dtype=np.float32)
+        rows.append((c, evaluate(task, lambda e, o, a=a: a, episodes)))
+    return rows
 
 
 # ------------------------------------------------------------------------------------------
@@ -489,7 +506,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="arm pair: the HER recipe's action penalty on both sides (ours: "
                     "DDPGHERConfig.action_l2; SB3: sb3_action_penalty); default 0, none")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--corners", action="store_true",
+                    help="print the final distance of every constant +-1 action on the arm's "
+                    "evaluation episodes (the poses of a saturated actor) and exit")
     args = ap.parse_args(argv)
+    if args.corners:
+        for c, r in sorted(corner_rows("arm", TASKS["arm"]["episodes"]),
+                           key=lambda cr: cr[1]["final_distance"]):
+            print(" ".join(f"{v:+.0f}" for v in c), f"final distance {r['final_distance']:.3f} m,"
+                  f" success {r['success']:.2f}")
+        return 0
     if args.action_l2 < 0 or (args.action_l2 and set(args.tasks) != {"arm"}):
         ap.error("--action-l2 takes a value >= 0 and is for --tasks arm alone")
     torch.set_num_threads(1)
