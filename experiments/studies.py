@@ -683,6 +683,17 @@ def _retrain_robot(su: Setup) -> str:
     return RETRAIN_ROBOT if RETRAIN_ROBOT in su.ood else su.ood[0]
 
 
+def _reacher_expert_job(ctx: Context, su: Setup, seed: int) -> Job:
+    """The reachers study's Expert job of ``seed`` (trained to convergence on the test
+    reachers), so new-dof and dov-sweep score "% of expert" against the Experts of the reachers
+    table and take its finished runs when it sits beside."""
+    per_robot = su.steps / max(1, len(su.train))
+    return _train_job(ctx, su, "expert", seed, su.test,
+                      max(1, int(round(per_robot * len(su.test)))),
+                      [_ev("test", su.test, su.episodes)], reuse="reachers",
+                      convergence=_convergence(su, int(round(per_robot))))
+
+
 def _new_dof_jobs(ctx: Context) -> list[Job]:
     su = setup("reacher", ctx)
     jobs: list[Job] = []
@@ -694,14 +705,13 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
     for seed in ctx.seeds:
         jobs.append(_train_job(ctx, su, "casnet", seed, su.train, su.steps, all_evals,
                                reuse="reachers"))
-        jobs.append(_train_job(ctx, su, "expert", seed, su.test,
-                               max(1, int(round(per_robot * len(su.test)))),
-                               [_ev("test", su.test, su.episodes)], reuse="reachers"))
+        jobs.append(_reacher_expert_job(ctx, su, seed))
         more = su.train + su.ood
         jobs.append(_train_job(ctx, su, "expert", seed, more,
                                max(1, int(round(per_robot * len(more)))),
                                [_ev("train", su.train, su.episodes),
-                                _ev("ood", su.ood, su.episodes)], key=f"expert-more-s{seed}"))
+                                _ev("ood", su.ood, su.episodes)], key=f"expert-more-s{seed}",
+                               convergence=_convergence(su, int(round(per_robot)))))
         jobs.append(Job(f"retrain-s{seed}", "retrain",
                         {"base_job": f"casnet-s{seed}", "robots": [robot],
                          "steps": retrain_steps, "worlds": su.worlds, "eval": all_evals},
@@ -884,13 +894,10 @@ def _shared_runs(ctx: Context, su: Setup, seed: int, reuse: str) -> list[Job]:
 def _dov_sweep_jobs(ctx: Context) -> list[Job]:
     su = setup("reacher", ctx)
     jobs: list[Job] = []
-    per_robot = su.steps / max(1, len(su.train))
     entries = _sweep_entries(ctx)
     for seed in ctx.seeds:
         jobs += _shared_runs(ctx, su, seed, "reachers")
-        jobs.append(_train_job(ctx, su, "expert", seed, su.test,
-                               max(1, int(round(per_robot * len(su.test)))),
-                               [_ev("test", su.test, su.episodes)], reuse="reachers"))
+        jobs.append(_reacher_expert_job(ctx, su, seed))
         jobs += _sweep_eval_jobs(ctx, su, seed, entries)
     return jobs + _sweep_baseline_jobs(su, entries)
 
