@@ -20,12 +20,18 @@ RATES: dict[tuple[str, str], float] = {
     ("reacher", "casnet"): 2190.0,
     ("reacher", "hcp_i"): 9670.0,
     ("reacher", "expert"): 14900.0,
-    ("crawler", "casnet"): 154.0,
-    ("crawler", "hcp_i"): 810.0,
-    ("crawler", "expert"): 237.0,
+    # Re-measured 2026-12-18 from the seconds per gradient step with the per-world update
+    # ratios (two other jobs on the two cores, so pessimistic by up to ~2x): crawler CASNET
+    # 0.18 s per SAC step at one step per world step (HCP-I 0.034 s); crawler Expert 0.51 s
+    # per step of all 37 Experts at one step per Expert's world step (1/37 per world step);
+    # manipulator Expert 0.31 s per step at 0.4 per world step. docs/experiments.md, "Budgets
+    # and measured time".
+    ("crawler", "casnet"): 5.5,
+    ("crawler", "hcp_i"): 30.0,
+    ("crawler", "expert"): 60.0,
     ("manipulator", "casnet"): 480.0,
     ("manipulator", "hcp_i"): 1000.0,
-    ("manipulator", "expert"): 60.0,
+    ("manipulator", "expert"): 8.0,
 }
 
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per

@@ -114,6 +114,15 @@ class Setup:
         hp = dict(self.hparams)
         if policy == "expert" and self.expert_batch_per_robot:
             hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
+        if policy == "expert" and self.expert_batch_per_robot and self.family == "crawler":
+            # SAC's ratio counts each Expert's own world steps: one gradient step trains every
+            # Expert of the job on its share of the batch, so the job makes the recipe's ratio
+            # divided by the number of robots (otherwise each Expert would get len(robots)
+            # times the recipe's updates per step of its own data).
+            from casnet_warp.algos.sac import SACConfig
+
+            base = float(hp.get("updates_per_env_step", SACConfig.updates_per_env_step))
+            hp["updates_per_env_step"] = base / max(1, len(robots))
         if policy == "expert" and self.expert_same_updates and hp.get("updates_per_world_episode"):
             hp["updates_per_world_episode"] = (
                 float(hp["updates_per_world_episode"]) * len(self.train) / max(1, len(robots)))

@@ -254,6 +254,16 @@ def test_grouped_studies_smoke(base, name, groups, value):
     assert cfg["hparams"]["batch_size"] == 8 * 2
     casnet_hp = json.loads((out / "runs" / "casnet-s1" / "config.json").read_text())["hparams"]
     assert casnet_hp["batch_size"] == (8 if name == "crawlers" else 16)  # the smoke batch
+    if name == "crawlers":
+        # SAC's ratio is per Expert: each gradient step trains both Experts, so the job makes
+        # the recipe's 0.5 (smoke) per world step divided by its 2 robots, counted exactly.
+        assert casnet_hp["updates_per_env_step"] == 0.5
+        assert cfg["hparams"]["updates_per_env_step"] == 0.25
+        from casnet_warp.algos.checkpoint import load_checkpoint
+
+        t = load_checkpoint(out / "runs" / "expert-s1" / "checkpoint")[1]["model"]
+        learned = int(t["algo/learn_transitions"])
+        assert int(t["algo/n_updates"]) == learned // 4 and learned > 0
 
 
 def test_new_dof_smoke(base, reachers):
