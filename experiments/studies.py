@@ -44,7 +44,7 @@ from analysis.claims import (
 )
 from analysis.tables import Stat, mean_std
 from analysis.transfer import gap_trend, retraining_loss, sweep_summary
-from casnet_warp.config import TUNED_HPARAMS
+from casnet_warp.config import PAPER_ALGO, TUNED_HPARAMS
 from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
 from experiments.core import Context, Job, command_line, fmt_s, read_job, simulate_schedule
@@ -114,7 +114,7 @@ class Setup:
         hp = dict(self.hparams)
         if policy == "expert" and self.expert_batch_per_robot:
             hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
-        if policy == "expert" and self.expert_batch_per_robot and self.family == "crawler":
+        if policy == "expert" and self.expert_batch_per_robot and PAPER_ALGO[self.family] == "sac":
             # SAC's ratio counts each Expert's own world steps: one gradient step trains every
             # Expert of the job on its share of the batch, so the job makes the recipe's ratio
             # divided by the number of robots (otherwise each Expert would get len(robots)
