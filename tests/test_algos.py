@@ -599,3 +599,32 @@ def test_logger_writes_namespaced_csv_and_tensorboard(tmp_path):
     assert list(tmp_path.glob("events.out.tfevents.*"))
     with pytest.raises(ValueError, match="formats"):
         Logger(tmp_path, formats=("stdout",))
+
+
+def test_adam_helper_is_torch_adam_to_rounding_and_shares_its_state():
+    """``algos.utils.adam`` (fused where torch can) against torch's default Adam: the same
+    trajectory to float rounding over 200 steps, and each loads the other's state."""
+    import copy
+
+    from casnet_warp.algos.utils import adam
+    from casnet_warp.nn.casnet import mlp
+
+    torch.manual_seed(0)
+    a = mlp(12, (32, 32), 3, "relu")
+    b = copy.deepcopy(a)
+    opt_a = torch.optim.Adam(a.parameters(), lr=1e-3, eps=1e-5)
+    opt_b = adam(b.parameters(), lr=1e-3, eps=1e-5)
+    assert opt_b.defaults.get("fused"), "the CPU build of torch has a fused Adam"
+    g = torch.Generator().manual_seed(1)
+    for _ in range(200):
+        x = torch.randn(64, 12, generator=g)
+        for net, opt in ((a, opt_a), (b, opt_b)):
+            opt.zero_grad()
+            net(x).pow(2).mean().backward()
+            opt.step()
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=1e-6)
+    opt_c = adam(copy.deepcopy(a).parameters(), lr=1e-3, eps=1e-5)
+    opt_c.load_state_dict(opt_a.state_dict())
+    opt_a.load_state_dict(opt_b.state_dict())
+    assert int(opt_c.state_dict()["state"][0]["step"]) == 200

@@ -176,3 +176,47 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
     ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T)
     assert ret > zero_ret + 0.3, (ret, zero_ret)
     assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)
+
+
+def test_ddpg_her_expert_reaches_goals_with_a_two_joint_arm():
+    """DDPG+HER (Expert MLP 64x64, the HER recipe's learning rates 1e-3, batch 256, action
+    penalty 1, 40 gradient steps per world-episode, target update every 40) on a 2-DOF arm of
+    the manipulator family (yaw + pitch, the family's nominal link length 0.3 m, damping 30,
+    friction loss 10, gear 80), 2 worlds, 20,000 env steps = 400 episodes of 50 steps, 16,000
+    gradient steps; success = fingertip within 0.05 m of the goal at the last step, on 50
+    goals. Measured (``python benchmarks/arm_probe.py --sanity``: seeds 0, 1, 2, evaluated at
+    12k / 16k / 20k steps): success 0.66 / 0.70 / 0.36, 0.88 / 0.92 / 0.56 and 0.96 / 0.98 /
+    0.64; final distance at 20k 0.026 / 0.021 / 0.161 m against the zero action's 0.323 m
+    (success 0.04: a few goals lie near the start); 100-124 s each beside another job. The
+    test runs seed 0. Thresholds: success >= max(0.5, zero action + 0.4), final distance
+    <= half the zero action's (seed 2 meets it by 0.001 m).
+
+    The 5-7 DOF arms of the studies learn far slower (docs/learners.md, "Short sanity runs in
+    the test suite"): none reaches a success worth asserting in minutes."""
+    from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
+    from casnet_warp.algos.utils import seed_everything
+    from robots.manipulator import make_manipulator
+
+    seed, T, n_eval = 0, 50, 50
+    torch.set_num_threads(1)
+    robot = make_manipulator("Arm2-sanity", [0.3] * 2, [30.0] * 2, [10.0] * 2, [80.0] * 2)
+    task = {"max_steps": T, "distance_threshold": 0.05}
+    seed_everything(seed)
+    env = FamilyVecEnv([robot], 2, task=task)
+    cfg = DDPGHERConfig(lr_actor=1e-3, lr_critic=1e-3, batch_size=256, action_l2=1.0,
+                        updates_per_world_episode=40, target_update_every=40)
+    net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
+    algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+    algo.learn(20_000)
+    assert algo.n_updates == 40 * 20_000 // T == 16_000
+    ev = FamilyVecEnv([robot], n_eval, task=task)
+    ids = torch.zeros(n_eval, dtype=torch.long)
+    final = {}
+    for name, act in (("zero", lambda o: torch.zeros(n_eval, ev.max_actuators)),
+                      ("ddpg", lambda o: algo.predict(o, robot=ids))):
+        obs = ev.reset(seed=99)
+        for _ in range(T):
+            obs, _, _, _, info = ev.step(act(obs))
+        final[name] = (float(info["is_success"].mean()), float(info["distance"].mean()))
+    assert final["ddpg"][0] >= max(0.5, final["zero"][0] + 0.4), final
+    assert final["ddpg"][1] <= 0.5 * final["zero"][1], final

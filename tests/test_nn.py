@@ -116,6 +116,46 @@ def test_action_layout_matches_loop():
         links_to_actions(x, n_links, 4)
 
 
+def test_action_layout_with_features_nan_padding_and_gradients_matches_loop():
+    """The cached gather layout: trailing feature dims, NaN in every padded slot (never read,
+    zero gradient), repeated calls (cache hits) and a second layout of the same shape."""
+    g = torch.Generator().manual_seed(2)
+    B, L, K, F, A = 5, 3, 3, 2, 8
+    for n_links in (torch.tensor([[2, 3, 0], [1, 1, 1], [3, 0, 0], [3, 3, 2], [1, 2, 0]]),
+                    torch.tensor([[3, 3, 2], [2, 2, 2], [1, 0, 0], [1, 1, 0], [2, 0, 0]])):
+        real = torch.arange(K)[None, None] < n_links[..., None]
+        x = torch.randn(B, L, K, F, generator=g)
+        x = torch.where(real[..., None], x, torch.full((), float("nan"))).requires_grad_(True)
+        ref = torch.zeros(B, A, F)
+        for b in range(B):
+            j = 0
+            for l in range(L):
+                for k in range(int(n_links[b, l])):
+                    ref[b, j] = x[b, l, k].detach()
+                    j += 1
+        for _ in range(2):
+            out = links_to_actions(x, n_links, A)
+            torch.testing.assert_close(out, ref, rtol=0, atol=0)
+        out.sum().backward()
+        torch.testing.assert_close(x.grad, real[..., None].expand(B, L, K, F).float())
+        a = out.detach().clone()
+        a[a == 0] = float("nan")  # padded actuators are never read either
+        a.requires_grad_(True)
+        back = actions_to_links(a, n_links, K)
+        torch.testing.assert_close(back, torch.where(real[..., None], x.detach(), 0.0),
+                                   rtol=0, atol=0)
+        back.sum().backward()
+        n_act = n_links.sum(1)
+        assert torch.equal(a.grad[..., 0] != 0, torch.arange(A)[None] < n_act[:, None])
+    # a layout first built under inference mode serves autograd later
+    n_links = torch.tensor([[1, 2, 2], [3, 1, 0], [2, 2, 2], [1, 0, 0], [3, 3, 1]])
+    with torch.inference_mode():
+        links_to_actions(torch.randn(B, L, K, F), n_links, A)
+    x = torch.randn(B, L, K, F, requires_grad=True)
+    links_to_actions(x, n_links, A).sum().backward()
+    assert x.grad is not None
+
+
 # ---------------------------------------------------------------------------------------------
 # Shapes and batch independence
 

@@ -42,6 +42,7 @@ from .base import Algorithm
 from .her import HerReplayBuffer
 from .obs import obs_stack, obs_where
 from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .utils import adam
 
 #: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under DDPG+HER unless
 #: ``net_kwargs`` say otherwise: the HER baselines' three hidden layers of 256 with ReLU.
@@ -153,8 +154,8 @@ class DDPGHER(Algorithm):
         self.critic = self._make("q", net_cfgs, "critic")
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = adam(self.critic.parameters(), lr=cfg.lr_critic)
         env = self.env
         self.buffer = HerReplayBuffer(
             cfg.buffer_episodes,

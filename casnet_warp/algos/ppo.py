@@ -36,7 +36,7 @@ from .base import Algorithm
 from .gae import bootstrap_values, gae
 from .obs import obs_flatten, obs_stack
 from .updates import Reduce, explained_variance
-from .utils import update_threads
+from .utils import adam, update_threads
 
 
 @dataclass
@@ -157,7 +157,7 @@ class PPO(Algorithm):
         self.policy = self._make("policy", net_cfgs, "policy")
         self.value = self._make("value", net_cfgs, "value")
         params = list(self.policy.parameters()) + list(self.value.parameters())
-        self.optimizer = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
+        self.optimizer = adam(params, lr=self.config.lr, eps=self.config.adam_eps)
 
     def _modules(self):
         return {"policy": self.policy, "value": self.value}

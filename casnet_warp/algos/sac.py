@@ -41,6 +41,7 @@ from .base import Algorithm
 from .buffers import ReplayBuffer
 from .obs import obs_where
 from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .utils import adam
 
 # bounds on the (state-independent) log-std, as in SB3's SAC
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -153,11 +154,11 @@ class SAC(Algorithm):
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
         self.temperature = _Temperature(cfg.alpha).to(self.device)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = adam(
             list(self.q1.parameters()) + list(self.q2.parameters()), lr=cfg.lr
         )
-        self.alpha_opt = torch.optim.Adam(self.temperature.parameters(), lr=cfg.lr)
+        self.alpha_opt = adam(self.temperature.parameters(), lr=cfg.lr)
         self.buffer = ReplayBuffer(cfg.buffer_size, self.spec.max_actuators, self.device)
         self.n_updates = 0
         # transitions collected since learning started (the update schedule's clock)

@@ -61,6 +61,7 @@ from kinematics.cascade import CascadeObs
 
 from .base import Algorithm
 from .obs import obs_astype, obs_cat, obs_detach, obs_where
+from .utils import adam
 
 __all__ = ["SHAC", "SHACConfig", "APG", "APGConfig", "td_lambda_targets", "window_objective"]
 
@@ -208,7 +209,7 @@ class SHAC(Algorithm):
         self.policy = self._make("policy", net_cfgs, "policy", log_std_init=cfg.log_std_init)
         dtype = self._last_obs.link.dtype if self._last_obs is not None else torch.float32
         self.policy.to(dtype)
-        self.actor_optimizer = torch.optim.Adam(
+        self.actor_optimizer = adam(
             self.policy.parameters(), lr=cfg.actor_lr, betas=tuple(cfg.betas)
         )
         if cfg.critic:
@@ -216,7 +217,7 @@ class SHAC(Algorithm):
             self.target_value = copy.deepcopy(self.value)
             for p in self.target_value.parameters():
                 p.requires_grad_(False)
-            self.critic_optimizer = torch.optim.Adam(
+            self.critic_optimizer = adam(
                 self.value.parameters(), lr=cfg.critic_lr, betas=tuple(cfg.betas)
             )
 

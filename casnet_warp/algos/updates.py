@@ -30,6 +30,8 @@ def per_robot_mean(
     if robot is None:
         return x.mean()
     n = int(n_robots) if n_robots is not None else int(robot.max()) + 1
+    if n == 1:
+        return x.mean()
     sums = x.new_zeros(n).index_add(0, robot, x)
     counts = torch.bincount(robot, minlength=n).to(x.dtype)
     present = counts > 0

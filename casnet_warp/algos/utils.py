@@ -87,3 +87,18 @@ def update_threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(old)
+
+
+def adam(params, **kwargs) -> torch.optim.Optimizer:
+    """``torch.optim.Adam`` over ``params``, fused where torch has a fused kernel for them
+    (floating point on the CPU or CUDA): one kernel for every tensor instead of several per
+    tensor, about 3x faster per step for the learners' small networks on the CPU. The update
+    is Adam's to float rounding (1e-7 after 200 steps, ``tests/test_algos.py``), and its
+    state loads from an unfused optimizer's and back."""
+    params = list(params)
+    if params and all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params):
+        try:
+            return torch.optim.Adam(params, fused=True, **kwargs)
+        except (RuntimeError, ValueError):  # a dtype or device torch has no fused kernel for
+            pass
+    return torch.optim.Adam(params, **kwargs)

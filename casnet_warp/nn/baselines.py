@@ -36,7 +36,7 @@ import torch.nn as nn
 
 from kinematics.cascade import CascadeObs
 
-from .casnet import ObsSpec, links_to_actions, mlp, obs_as, validate_obs
+from .casnet import ObsSpec, _gather_layout, links_to_actions, mlp, obs_as, validate_obs
 
 ARCHS = ("expert", "hcp_e", "hcp_i")
 
@@ -171,6 +171,8 @@ class FlatBackbone(nn.Module):
         robot = self.check_robot(robot, B).to(x.device)
         if self.arch == "hcp_i":
             return self.net(torch.cat([x, self.embedding(robot)], dim=-1))
+        if len(self.nets) == 1:  # one Expert: every id is 0 (checked)
+            return self.nets[0](x)
         out = x.new_zeros(B, self.out_dim)
         for r in torch.unique(robot).tolist():
             idx = (robot == r).nonzero().squeeze(-1)
@@ -218,9 +220,18 @@ def _flat_config(
 
 def _zero_padding(values: torch.Tensor, obs: CascadeObs, num_actions: int) -> torch.Tensor:
     """(B, A) values with the entries past each robot's actuator count set to zero."""
+    if _every_actuator_real(obs, num_actions):
+        return values
     n = obs.n_actuators()
     mask = torch.arange(num_actions, device=n.device)[None] < n[:, None]
     return torch.where(mask, values, torch.zeros((), dtype=values.dtype, device=values.device))
+
+
+def _every_actuator_real(obs: CascadeObs, num_actions: int) -> bool:
+    """Whether every sample has ``num_actions`` actuators (no padding; cached on the CPU)."""
+    if obs.n_links.device.type != "cpu" or obs.batch_size == 0:
+        return False
+    return _gather_layout(obs.n_links, obs.link.shape[2], num_actions)[1]
 
 
 class MlpPolicy(nn.Module):

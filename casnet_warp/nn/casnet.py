@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import threading
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -226,19 +227,84 @@ def actuator_layout(n_links: torch.Tensor, max_links: int) -> tuple[torch.Tensor
     return index, real
 
 
+#: Gather layouts of ``links_to_actions`` / ``actions_to_links`` by link counts (CPU only):
+#: training batches show the same few robots over and over, and one DDPG/SAC update converts
+#: the same batch five or six times.
+_LAYOUTS: OrderedDict[tuple, tuple[torch.Tensor, ...]] = OrderedDict()
+_LAYOUTS_MAX = 32
+_LAYOUTS_LOCK = threading.Lock()
+
+
+def _gather_layout(n_links: torch.Tensor, max_links: int, width: int) -> tuple:
+    """Row indices that move values between the (B, L, K) link layout and the (B, width)
+    actuator order by one ``index_select`` (cached by the link counts on the CPU).
+
+    Returns ``(to_actions, every_actuator_real, to_links, every_link_real)``:
+        to_actions: (B * width,) rows of ``x.reshape(B * L * K, ...)`` in actuator order; an
+            actuator past a robot's count reads row ``B * L * K``, a zero row appended then.
+        every_actuator_real: no such padding (no zero row needed).
+        to_links: (B * L * K,) rows of ``a.reshape(B * width, ...)`` in link order, padding
+            slots reading the zero row ``B * width``.
+        every_link_real: no padded link slot.
+    Raises ValueError if a robot has more than ``width`` actuators.
+    """
+    key = None
+    if n_links.device.type == "cpu":
+        key = (tuple(n_links.shape), max_links, width, n_links.numpy().tobytes())
+        with _LAYOUTS_LOCK:
+            hit = _LAYOUTS.get(key)
+            if hit is not None:
+                _LAYOUTS.move_to_end(key)
+                return hit
+    # normal tensors even when first built under torch.inference_mode(): the cached layout
+    # is used later by calls that autograd records
+    with torch.inference_mode(False):
+        out = _build_gather_layout(n_links.clone() if n_links.is_inference() else n_links,
+                                   max_links, width)
+    if key is not None:
+        with _LAYOUTS_LOCK:
+            _LAYOUTS[key] = out
+            if len(_LAYOUTS) > _LAYOUTS_MAX:
+                _LAYOUTS.popitem(last=False)
+    return out
+
+
+def _build_gather_layout(n_links: torch.Tensor, max_links: int, width: int) -> tuple:
+    B, L = n_links.shape
+    K, dev = max_links, n_links.device
+    n = n_links.sum(1)
+    if B and int(n.max()) > width:
+        raise ValueError(f"a robot has {int(n.max())} actuators but the action width is {width}")
+    index, link_real = actuator_layout(n_links, K)
+    index, link_real = index.reshape(B, L * K), link_real.reshape(B, L * K)
+    # the real slots in (l, k) order are the actuators in order; the rest go to a spare column
+    pos = torch.where(link_real, index, torch.full_like(index, width))
+    slots = torch.arange(L * K, device=dev).expand(B, -1)
+    src = torch.zeros(B, width + 1, dtype=torch.long, device=dev).scatter(1, pos, slots)
+    act_real = torch.arange(width, device=dev)[None] < n[:, None]
+    b = torch.arange(B, device=dev)[:, None]
+    to_actions = torch.where(act_real, b * (L * K) + src[:, :width], B * L * K).reshape(-1)
+    to_links = torch.where(link_real, b * width + index.clamp_max(max(width - 1, 0)), B * width)
+    return to_actions, bool(act_real.all()), to_links.reshape(-1), bool(link_real.all())
+
+
+def _select_rows(x: torch.Tensor, rows: torch.Tensor, no_padding: bool) -> torch.Tensor:
+    """``x[rows]`` over its first dimension, where row ``len(x)`` is a zero row."""
+    if not no_padding:
+        x = torch.cat([x, x.new_zeros((1,) + tuple(x.shape[1:]))])
+    return x.index_select(0, rows)
+
+
 def links_to_actions(x: torch.Tensor, n_links: torch.Tensor, width: int) -> torch.Tensor:
     """Per-link values (B, L, K, *F) -> flat actuator order (B, width, *F), zero-padded.
 
-    Only real links are read, so padding (even NaN) never reaches the output."""
+    Only real links are read, so padding (even NaN) never reaches the output, and its gradient
+    is exactly zero."""
     B, L, K = x.shape[:3]
-    if B and int(n_links.sum(1).max()) > width:
-        raise ValueError(
-            f"a robot has {int(n_links.sum(1).max())} actuators but the action width is {width}"
-        )
-    index, real = actuator_layout(n_links, K)
-    bi, li, ki = real.nonzero(as_tuple=True)
-    out = x.new_zeros((B, width) + tuple(x.shape[3:]))
-    return out.index_put((bi, index[bi, li, ki]), x[bi, li, ki])
+    trailing = tuple(x.shape[3:])
+    rows, dense, _, _ = _gather_layout(n_links, K, width)
+    flat = x.reshape((B * L * K,) + trailing)
+    return _select_rows(flat, rows, dense).view((B, width) + trailing)
 
 
 def actions_to_links(a: torch.Tensor, n_links: torch.Tensor, max_links: int) -> torch.Tensor:
@@ -247,12 +313,10 @@ def actions_to_links(a: torch.Tensor, n_links: torch.Tensor, max_links: int) -> 
     Padded actuator entries of ``a`` are never read (their gradient is exactly zero)."""
     B, A = a.shape[:2]
     L = n_links.shape[1]
-    index, real = actuator_layout(n_links, max_links)
-    idx = torch.where(real, index, torch.zeros_like(index)).clamp_max(max(A - 1, 0))
-    b = torch.arange(B, device=a.device)[:, None, None].expand(B, L, max_links)
-    g = a[b, idx]
-    r = real.view(real.shape + (1,) * (a.dim() - 2))
-    return torch.where(r, g, torch.zeros((), dtype=a.dtype, device=a.device))
+    trailing = tuple(a.shape[2:])
+    _, _, rows, dense = _gather_layout(n_links, max_links, A)
+    flat = a.reshape((B * A,) + trailing)
+    return _select_rows(flat, rows, dense).view((B, L, max_links) + trailing)
 
 
 # ----------------------------------------------------------------------------------------------
