@@ -29,7 +29,8 @@ RATES: dict[tuple[str, str], float] = {
     ("crawler", "casnet"): 5.5,
     ("crawler", "hcp_i"): 30.0,
     ("crawler", "expert"): 60.0,
-    ("manipulator", "casnet"): 480.0,
+    # 250: measured 230-280 beside other jobs (2026-12-14 and -18); 480 was a first run alone
+    ("manipulator", "casnet"): 250.0,
     ("manipulator", "hcp_i"): 1000.0,
     ("manipulator", "expert"): 8.0,
 }
