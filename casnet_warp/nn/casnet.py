@@ -232,6 +232,9 @@ def actuator_layout(n_links: torch.Tensor, max_links: int) -> tuple[torch.Tensor
 #: the same batch five or six times.
 _LAYOUTS: OrderedDict[tuple, tuple[torch.Tensor, ...]] = OrderedDict()
 _LAYOUTS_MAX = 32
+#: Larger batches (PPO's minibatches, each a new mix of robots) are not cached: at most
+#: ~1 MB per entry.
+_LAYOUT_MAX_SLOTS = 65536
 _LAYOUTS_LOCK = threading.Lock()
 
 
@@ -249,7 +252,8 @@ def _gather_layout(n_links: torch.Tensor, max_links: int, width: int) -> tuple:
     Raises ValueError if a robot has more than ``width`` actuators.
     """
     key = None
-    if n_links.device.type == "cpu":
+    slots = n_links.numel() * max(max_links, width)
+    if n_links.device.type == "cpu" and slots <= _LAYOUT_MAX_SLOTS:
         key = (tuple(n_links.shape), max_links, width, n_links.numpy().tobytes())
         with _LAYOUTS_LOCK:
             hit = _LAYOUTS.get(key)
