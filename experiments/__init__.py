@@ -55,6 +55,7 @@ def run(
     argv: Sequence[str] | None = None,
     executor: str = "local",
     address: str | None = None,
+    device: str = "cpu",
 ) -> Path:
     """Run (or continue) study ``name``; returns its output directory.
 
@@ -74,6 +75,10 @@ def run(
         address: with ``executor="ray"``, the cluster to use (``"auto"``, ``"ray://host:10001"``);
             None starts a local Ray with ``jobs`` CPUs for the study and stops it afterwards.
             The output directory must be visible to every node (shared storage).
+        device: torch device of the training jobs' networks and updates (``"cuda"``,
+            ``"cuda:N"``; checked here before any job runs). The physics backends and the
+            evaluation stay where the study puts them. A job trained on another device is a
+            job with other parameters: finished CPU records are not reused for it.
 
     Raises:
         ValueError: unknown study or bad arguments.
@@ -92,15 +97,22 @@ def run(
         raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
     if address is not None and executor != "ray":
         raise ValueError("address is for the ray executor (executor='ray')")
+    from casnet_warp.config import ConfigError, check_device
+
+    try:
+        device = check_device(device)
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
     study = STUDIES[name]
     ctx = Context(name=name, out=Path(out) if out is not None else default_out(name),
                   seeds=seeds, smoke=bool(smoke), jobs=int(jobs),
                   budget_scale=float(budget_scale), progress=progress,
                   argv=list(argv) if argv is not None else [], executor=executor,
-                  address=address)
+                  address=address, device=device)
     t0 = time.perf_counter()
     ctx.log(f"study {name}: seeds {list(seeds)}, {'smoke, ' if smoke else ''}"
-            f"{jobs} workers ({executor}), budget scale {budget_scale:g}, output {ctx.out}")
+            f"{jobs} workers ({executor}), budget scale {budget_scale:g}, "
+            f"{'' if device == 'cpu' else f'training on {device}, '}output {ctx.out}")
     job_list = study.jobs(ctx)
     results = run_jobs(ctx, job_list)
     summary = study.report(ctx, job_list, results)

@@ -109,6 +109,9 @@ class Setup:
     #: over the last ``window`` of training (:func:`experiments.jobs.return_converged`), at
     #: most ``max_factor`` times the share. None: the share, fixed.
     expert_convergence: dict | None = None
+    #: the study's ``--device`` (``Context.device``); written into a job's config only when
+    #: it is not the CPU, so CPU job records keep their parameters
+    device: str = "cpu"
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
         hp = dict(self.hparams)
@@ -139,6 +142,8 @@ class Setup:
             # Pinned: the crawler budget was sized on MuJoCo C (the crawlers' default today;
             # the differentiable legged Warp backend is another, slower-to-compile engine).
             cfg["backend"] = "mujoco"
+        if self.device != "cpu":
+            cfg["device"] = self.device
         return cfg
 
 
@@ -178,7 +183,8 @@ def setup(family: str, ctx: Context) -> Setup:
                   "batch_size": 16}
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
-                 bool(full.get("expert_same_updates")), full.get("expert_convergence"))
+                 bool(full.get("expert_same_updates")), full.get("expert_convergence"),
+                 ctx.device)
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:

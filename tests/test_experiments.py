@@ -480,3 +480,28 @@ def test_ray_job_failure_is_reported_with_its_traceback(tmp_path):
     # Per-job resources: a Ray task reserves the job's torch threads as CPUs.
     assert job_cpus({"params": {"config": {"threads": 3}}}) == 3
     assert job_cpus({"params": {"source": "x"}}) == 1
+
+
+def test_study_device_goes_into_training_configs_only_off_the_cpu(tmp_path):
+    """``--device``: a CPU study's job parameters stay as before (finished records match); a
+    study on another device trains its networks there (``TrainConfig.device``) and so makes
+    jobs with other parameters; a device this machine lacks stops the study before any job
+    runs or any file is written."""
+    import dataclasses
+
+    from experiments.core import Context
+    from experiments.studies import setup
+
+    ctx = Context(name="t", out=tmp_path / "s", seeds=(1,), smoke=True)
+    for family in ("reacher", "crawler", "manipulator"):
+        su = setup(family, ctx)
+        cfg = su.config("casnet", 1, su.train, su.steps)
+        assert "device" not in cfg
+        on_gpu = setup(family, dataclasses.replace(ctx, device="cuda")).config(
+            "casnet", 1, su.train, su.steps)
+        assert on_gpu == {**cfg, "device": "cuda"}
+        assert TrainConfig.from_dict({**on_gpu, "out": str(tmp_path)}).device == "cuda"
+    with pytest.raises(ValueError, match="cuda:99"):
+        experiments.run("reachers", out=tmp_path / "gpu", seeds=(1,), smoke=True,
+                        device="cuda:99")
+    assert not (tmp_path / "gpu").exists()

@@ -1,7 +1,8 @@
 """``casnet-warp experiment``: reproduce one of the paper's experiments with one command.
 
     casnet-warp experiment NAME [--out results/NAME] [--seeds 1 2 3] [--jobs 2] [--smoke]
-                           [--budget-scale X] [--executor local|ray [--address ADDRESS]]
+                           [--budget-scale X] [--device cuda] [--executor local|ray
+                           [--address ADDRESS]]
     casnet-warp experiment NAME --report-only [--out results/NAME]
     casnet-warp experiment --list
 
@@ -50,6 +51,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--budget-scale", type=float, default=1.0,
                    help="multiply every training budget (default 1: the paper's budgets, "
                    "reachers 3 M steps; 0.5 halves them)")
+    p.add_argument("--device", default="cpu",
+                   help="torch device of the training jobs' networks and updates (cpu, cuda, "
+                   "cuda:N; default cpu); physics and evaluation stay where the study puts "
+                   "them")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="where jobs run: local (a pool of --jobs processes, default) or ray "
                    "(Ray tasks; pip install -e \".[ray]\")")
@@ -104,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         out = experiments.run(args.name, out=args.out, seeds=args.seeds, smoke=args.smoke,
                               jobs=args.jobs, budget_scale=args.budget_scale,
                               progress=progress, argv=sys.argv, executor=args.executor,
-                              address=args.address)
+                              address=args.address, device=args.device)
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue (finished jobs are kept, "
               "training resumes from its last checkpoint)", file=sys.stderr)
