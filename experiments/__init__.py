@@ -75,7 +75,7 @@ def run(
         address: with ``executor="ray"``, the cluster to use (``"auto"``, ``"ray://host:10001"``);
             None starts a local Ray with ``jobs`` CPUs for the study and stops it afterwards.
             The output directory must be visible to every node (shared storage).
-        device: torch device of the training jobs' networks and updates (``"cuda"``,
+        device: torch device of the training jobs' observations, networks and updates (``"cuda"``,
             ``"cuda:N"``; checked here before any job runs). The physics backends and the
             evaluation stay where the study puts them. A job trained on another device is a
             job with other parameters: finished CPU records are not reused for it.

@@ -94,8 +94,8 @@ class Context:
     #: a regeneration of the tables from the job records (no job runs; :mod:`experiments`
     #: ``.regenerate``): meta.json keeps the study's own command, commit and versions.
     report_only: bool = False
-    #: torch device of the training jobs (``"cuda"``, ``"cuda:N"``): their networks and
-    #: updates; the physics backends stay as the study sets them. Evaluation runs on the CPU.
+    #: torch device of the training jobs (``"cuda"``, ``"cuda:N"``): their observations,
+    #: networks and updates; the physics backends stay as the study sets them. Evaluation runs on the CPU.
     #: ``"cpu"`` leaves the job parameters as they always were (finished CPU records match).
     device: str = "cpu"
 

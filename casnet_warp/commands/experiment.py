@@ -52,9 +52,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="multiply every training budget (default 1: the paper's budgets, "
                    "reachers 3 M steps; 0.5 halves them)")
     p.add_argument("--device", default="cpu",
-                   help="torch device of the training jobs' networks and updates (cpu, cuda, "
-                   "cuda:N; default cpu); physics and evaluation stay where the study puts "
-                   "them")
+                   help="torch device of the training jobs' observations, networks and updates "
+                   "(cpu, cuda, cuda:N; default cpu); physics stays on the study's CPU "
+                   "backends, evaluation on the CPU")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="where jobs run: local (a pool of --jobs processes, default) or ray "
                    "(Ray tasks; pip install -e \".[ray]\")")
