@@ -95,8 +95,8 @@ class Context:
     #: ``.regenerate``): meta.json keeps the study's own command, commit and versions.
     report_only: bool = False
     #: torch device of the training jobs (``"cuda"``, ``"cuda:N"``): their observations,
-    #: networks and updates; the physics backends stay as the study sets them. Evaluation runs on the CPU.
-    #: ``"cpu"`` leaves the job parameters as they always were (finished CPU records match).
+    #: networks and updates; the physics backends stay as the study sets them. Evaluation
+    #: runs on the CPU. ``"cpu"`` leaves the job parameters as they always were (finished CPU records match).
     device: str = "cpu"
 
     def log(self, msg: str) -> None:
