@@ -96,7 +96,8 @@ class Context:
     report_only: bool = False
     #: torch device of the training jobs (``"cuda"``, ``"cuda:N"``): their observations,
     #: networks and updates; the physics backends stay as the study sets them. Evaluation
-    #: runs on the CPU. ``"cpu"`` leaves the job parameters as they always were (finished CPU records match).
+    #: runs on the CPU. ``"cpu"`` leaves the job parameters as they always were (finished
+    #: CPU records match).
     device: str = "cpu"
 
     def log(self, msg: str) -> None:
