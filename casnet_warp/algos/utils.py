@@ -93,7 +93,7 @@ def adam(params, **kwargs) -> torch.optim.Optimizer:
     """``torch.optim.Adam`` over ``params``, fused where torch has a fused kernel for them
     (floating point on the CPU or CUDA): one kernel for every tensor instead of several per
     tensor, about 3x faster per step for the learners' small networks on the CPU. The update
-    is Adam's to float rounding (1e-7 after 200 steps, ``tests/test_algos.py``), and its
+    is Adam's to float rounding (within 1e-6 after 200 steps, ``tests/test_algos.py``), and its
     state loads from an unfused optimizer's and back."""
     params = list(params)
     if params and all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params):
