@@ -29,6 +29,15 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+def final_step(ev, act, T: int) -> tuple[float, float]:
+    """Success and fingertip distance (m) at the last of ``T`` steps of ``act`` on the
+    evaluation goals of ``ev`` (seed 99), averaged over its worlds."""
+    obs = ev.reset(seed=99)
+    for _ in range(T):
+        obs, _, _, _, info = ev.step(act(obs))
+    return float(info["is_success"].mean()), float(info["distance"].mean())
+
+
 def main() -> int:
     from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
     from casnet_warp.algos.utils import seed_everything
@@ -58,13 +67,8 @@ def main() -> int:
         wall = time.perf_counter() - t0
         ev = FamilyVecEnv([robot], 20, task=task)
         ids = torch.zeros(20, dtype=torch.long)
-        res = {}
-        for name, act in (("zero", lambda o, ev=ev: torch.zeros(20, ev.max_actuators)),
-                          ("DDPG", lambda o, a=algo, ids=ids: a.predict(o, robot=ids))):
-            obs = ev.reset(seed=99)
-            for _ in range(T):
-                obs, _, _, _, info = ev.step(act(obs))
-            res[name] = (float(info["is_success"].mean()), float(info["distance"].mean()))
+        res = {"zero": final_step(ev, lambda o, ev=ev: torch.zeros(20, ev.max_actuators), T),
+               "DDPG": final_step(ev, lambda o, a=algo, ids=ids: a.predict(o, robot=ids), T)}
         print(f"seed {seed}: {wall:.0f} s, {algo.n_updates} updates; zero action success "
               f"{res['zero'][0]:.2f} ({res['zero'][1]:.3f} m), DDPG+HER {res['DDPG'][0]:.2f} "
               f"({res['DDPG'][1]:.3f} m)", flush=True)
@@ -89,18 +93,11 @@ def sanity(args) -> int:
         algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
         ev = FamilyVecEnv([robot], n_eval, task=task)
         ids = torch.zeros(n_eval, dtype=torch.long)
-
-        def final(act, ev=ev):
-            obs = ev.reset(seed=99)
-            for _ in range(T):
-                obs, _, _, _, info = ev.step(act(obs))
-            return float(info["is_success"].mean()), float(info["distance"].mean())
-
-        zero = final(lambda o, ev=ev: torch.zeros(n_eval, ev.max_actuators))
+        zero = final_step(ev, lambda o, ev=ev: torch.zeros(n_eval, ev.max_actuators), T)
         t0 = time.perf_counter()
         for steps in args.steps:
             algo.learn(steps)
-            s, d = final(lambda o, a=algo, ids=ids: a.predict(o, robot=ids))
+            s, d = final_step(ev, lambda o, a=algo, ids=ids: a.predict(o, robot=ids), T)
             print(f"seed {seed}: {algo.num_steps} env steps, {algo.n_updates} updates, "
                   f"{time.perf_counter() - t0:.0f} s: success {s:.2f}, final distance {d:.3f} m "
                   f"(zero action {zero[0]:.2f}, {zero[1]:.3f} m)", flush=True)
