@@ -4,8 +4,8 @@ every world of a family.
 Chains come from the URDF that :func:`robots.urdf.to_urdf` writes, loaded with
 ``pk.build_chain_from_urdf`` (pytorch-kinematics' MJCF loader is broken with MuJoCo 4 for hinge
 joints, so every robot, a user's MJCF robot included, goes model -> URDF -> chain: read the
-user's file with :func:`robots.mjcf.from_mjcf` or :func:`robots.urdf.from_urdf` first). Chains
-are cached per robot (robots are frozen, hashable dataclasses).
+user's file with :func:`robots.mjcf_reader.from_mjcf` or :func:`robots.urdf_reader.from_urdf`
+first). Chains are cached per robot (robots are frozen, hashable dataclasses).
 
 :class:`FamilyKinematics` compiles the chains of a family once into padded index tensors (frame
 parents, joint -> ``qpos`` column, static offsets, frames grouped by depth) and then computes

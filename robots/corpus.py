@@ -18,7 +18,7 @@ import numpy as np
 from lxml import etree
 
 from robots.io import format_of, load_robot
-from robots.mjcf import compiled_text
+from robots.mjcf_reader import compiled_text
 from robots.model import Robot, forward_kinematics
 from robots.xmlsafe import read_xml
 
@@ -67,7 +67,7 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     ``fixed`` joints, as the reader's option of that name does; ``inertiafromgeom`` sets that
     compiler attribute; ``kinematics_only`` replaces every URDF ``<inertial>`` by a unit one
     (for files whose tensors MuJoCo refuses even balanced: kinematics do not use them). MJCF:
-    the file as :func:`robots.mjcf.from_mjcf` compiles it."""
+    the file as :func:`robots.mjcf_reader.from_mjcf` compiles it."""
     import mujoco
     if format_of(path) == "mjcf":
         return mujoco.MjModel.from_xml_string(compiled_text(path))

@@ -1,7 +1,8 @@
 """Robot files: load and save MJCF / URDF, and compare robots read back from a file.
 
-``load_robot(path)`` dispatches on the suffix (``.xml`` / ``.mjcf``: :func:`robots.mjcf.from_mjcf`;
-``.urdf``: :func:`robots.urdf.from_urdf`); ``save_robot(robot, path, format)`` writes either.
+``load_robot(path)`` dispatches on the suffix (``.xml`` / ``.mjcf``:
+:func:`robots.mjcf_reader.from_mjcf`; ``.urdf``: :func:`robots.urdf_reader.from_urdf`);
+``save_robot(robot, path, format)`` writes either.
 
 Equality after a round trip. A file holds decimal numbers and a compiled model re-derives some
 of them (MuJoCo normalises quaternions and axes, stores inertia as principal moments plus a
@@ -61,7 +62,7 @@ def format_of(path: str | Path) -> str:
 def load_robot(path: str | Path, **options: Any) -> Robot:
     """Read a robot file (MJCF or URDF, by suffix) into the morphology model.
 
-    ``options`` go to the reader: for URDF those of :func:`robots.urdf.from_urdf`
+    ``options`` go to the reader: for URDF those of :func:`robots.urdf_reader.from_urdf`
     (``floating``, ``strict``, ``inertia_from_geometry``, ``fixed_joints``); MJCF takes
     ``inertia_from_geometry`` (no effect: MuJoCo already infers the mass of a body without
     ``<inertial>`` from its geoms) and none of the others.
@@ -75,14 +76,14 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
     if not Path(path).is_file():
         raise FileNotFoundError(f"robot file not found: {path}")
     if fmt == "mjcf":
-        from robots.mjcf import from_mjcf
+        from robots.mjcf_reader import from_mjcf
 
         other = sorted(k for k, v in options.items() if k != "inertia_from_geometry"
                        and v not in (None, (), [], False))
         if other:
             raise ValueError(f"options {other} apply to URDF files only, not to {path}")
         return from_mjcf(path)
-    from robots.urdf import from_urdf
+    from robots.urdf_reader import from_urdf
 
     return from_urdf(path, **options)
 

@@ -209,7 +209,7 @@ def test_writer_rejects_tags_that_are_not_json():
 @pytest.mark.parametrize("name", sorted(SAMPLES))
 def test_read_write_round_trip(name, tmp_path):
     from robots.io import robot_differences
-    from robots.mjcf import from_mjcf
+    from robots.mjcf_reader import from_mjcf
 
     robot = SAMPLES[name]()
     path = tmp_path / "robot.xml"
@@ -233,7 +233,7 @@ def test_read_write_round_trip(name, tmp_path):
 
 def test_without_mount_site_the_orientation_goes_to_the_first_link(tmp_path):
     from robots.io import robot_differences
-    from robots.mjcf import from_mjcf
+    from robots.mjcf_reader import from_mjcf
 
     robot = quadruped()
     xml = re.sub(r'\s*<site name="leg\d_mount"[^>]*/>', "", to_mjcf(robot))

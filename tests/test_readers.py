@@ -17,7 +17,8 @@ import torch
 from lxml import etree
 
 from robots.io import load_robot, robot_differences, save_robot
-from robots.mjcf import from_mjcf, to_mjcf
+from robots.mjcf import to_mjcf
+from robots.mjcf_reader import from_mjcf
 from robots.model import (
     axis_angle_quat,
     capsule_inertial,
@@ -25,7 +26,7 @@ from robots.model import (
     quat_to_mat,
     sphere_inertial,
 )
-from robots.urdf import DEFAULT_ARMATURE, from_urdf
+from robots.urdf_reader import DEFAULT_ARMATURE, from_urdf
 from robots.xmlsafe import RobotFileError
 
 DATA = Path(__file__).parent / "data"

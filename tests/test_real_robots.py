@@ -30,7 +30,7 @@ from robots.corpus import (
 from robots.io import load_robot
 from robots.mjcf import to_mjcf
 from robots.model import forward_kinematics
-from robots.urdf import from_urdf
+from robots.urdf_reader import from_urdf
 from robots.xmlsafe import RobotFileError
 
 REAL = Path(__file__).parent / "data" / "real"
@@ -131,7 +131,7 @@ def _trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
     va = [ref.jnt_dofadr[j] for j in jr]
     if path.suffix == ".urdf":
         # URDF cannot say armature: ours is the documented default, MuJoCo's import has none.
-        from robots.urdf import DEFAULT_ARMATURE
+        from robots.urdf_reader import DEFAULT_ARMATURE
 
         ref.dof_armature[va] = DEFAULT_ARMATURE
         mujoco.mj_setConst(ref, mujoco.MjData(ref))  # the compile-time constants that use it

@@ -18,9 +18,11 @@ from lxml import etree
 
 from robots import registry
 from robots.io import robot_differences
-from robots.mjcf import from_mjcf, to_mjcf
+from robots.mjcf import to_mjcf
+from robots.mjcf_reader import from_mjcf
 from robots.samples import SAMPLES, planar_reacher, quadruped, spatial_arm
-from robots.urdf import NS, from_urdf, to_urdf
+from robots.urdf import NS, to_urdf
+from robots.urdf_reader import from_urdf
 
 FK_TOL = 1e-6  # pytorch-kinematics builds joint offsets from rpy in float32
 
