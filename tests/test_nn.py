@@ -21,6 +21,7 @@ from casnet_warp.nn import (
     make_value,
     nearest_robot,
 )
+from casnet_warp.nn.casnet import set_rnn_path
 from casnet_warp.nn.distributions import (
     action_mask,
     gaussian_entropy,
@@ -260,8 +261,10 @@ class _Handle:
 
 def _record_packed(module):
     """Record what every RNN cell of ``module`` is fed: forward pre-hooks on the torch RNNs
-    (packed path: the input must be packed data) and a wrapper around the fast GRU's
-    recurrence (``fastrnn._gru_forward``, which receives the gathered steps)."""
+    (reference path: the input must be packed data), a wrapper around the packed GRU's
+    recurrence (``fastrnn._gru_forward``, which receives the gathered steps) and one around
+    the dense GRU's (``fastrnn._dense_forward``: the rows it is fed that are not all zero, which
+    must be the real ones, every padded row zeroed)."""
     from casnet_warp.nn import fastrnn
 
     fed = []
@@ -283,16 +286,25 @@ def _record_packed(module):
         return inner(xp, *args, **kwargs)
 
     fastrnn._gru_forward = recurrence
+    inner_dense = fastrnn._dense_forward
+
+    def dense(x, *args, **kwargs):
+        assert torch.isfinite(x).all(), "padding reached the dense recurrence"
+        fed.append(int((x != 0).any(-1).sum()))
+        return inner_dense(x, *args, **kwargs)
+
+    fastrnn._dense_forward = dense
 
     def undo():
         fastrnn._gru_forward = inner
+        fastrnn._dense_forward = inner_dense
 
     return fed, handles + [_Handle(undo)]
 
 
 @pytest.mark.parametrize("depth", [1, 2])
-@pytest.mark.parametrize("rnn", ["gru", "lstm"])
-def test_padding_never_enters_rnn(depth, rnn):
+@pytest.mark.parametrize("rnn,path", [("gru", "dense"), ("gru", "packed"), ("lstm", "dense")])
+def test_padding_never_enters_rnn(depth, rnn, path):
     torch.manual_seed(0)
     if depth == 1:
         mk = lambda v: chain_obs([1, 3, 5, 2], K=7, pad_value=v)  # noqa: E731
@@ -305,6 +317,8 @@ def test_padding_never_enters_rnn(depth, rnn):
         make_value("casnet", spec, rnn=rnn, encoder_hidden=8),
         make_q("casnet", spec, rnn=rnn, encoder_hidden=8),
     ]
+    for net in nets:
+        set_rnn_path(net, path)
     A = spec.max_actuators
     act = torch.randn(clean.batch_size, A)
     n_act = clean.n_actuators()

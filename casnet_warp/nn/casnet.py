@@ -53,7 +53,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from kinematics.cascade import CascadeObs
 
-from .fastrnn import SeqLayout, gru_supported, layout_for, run_gru
+from .fastrnn import dense_layout_for, gru_supported, layout_for, run_dense_gru, run_gru
 
 # ----------------------------------------------------------------------------------------------
 # Observation spec and validation
@@ -403,43 +403,139 @@ def run_packed(
     return out, last
 
 
-#: Whether :func:`run_rnn` takes the fast GRU path (``casnet_warp.nn.fastrnn``); the packed
-#: path (``run_packed``) is the reference it is tested against and serves LSTMs and
-#: bidirectional cells.
-FAST_RNN = True
+#: How CASNET runs its recurrent cells (a network's ``rnn_path``):
+#: ``"dense"``: right-padded whole-batch steps, every member of an ensemble in one batched
+#: product (``fastrnn.DenseGRU``); ``"packed"``: the valid steps only, gathered per network
+#: (``fastrnn.PackedGRU``; the path before the dense one, kept for ``benchmarks/update_cost.py``);
+#: ``"reference"``: ``torch.nn.GRU`` on ``pack_padded_sequence`` (``run_packed``), what the other
+#: two are tested against. LSTMs and bidirectional cells always take the reference path.
+RNN_PATHS = ("dense", "packed", "reference")
+
+
+def _check_path(path: str) -> str:
+    if path not in RNN_PATHS:
+        raise ValueError(f"unknown rnn_path {path!r}; choose from {RNN_PATHS}")
+    return path
+
+
+_GRU_WEIGHTS = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")
+
+
+def stack_members(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
+    """(E, ...) from ``E`` same-shaped tensors (a view for one member); differentiable, so the
+    gradient of an ensemble pass reaches each member's own parameter."""
+    return tensors[0][None] if len(tensors) == 1 else torch.stack(list(tensors))
 
 
 def run_rnn(
-    rnn: nn.RNNBase,
+    rnns: Sequence[nn.RNNBase],
     x: torch.Tensor,
     lengths: torch.Tensor,
-    layout: SeqLayout | None = None,
+    path: str = "dense",
     static: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`run_packed`'s contract (padding never enters a cell, zeros at padding), on the
-    fast GRU path when ``rnn`` is a plain GRU. ``layout`` (of ``lengths`` over x's T steps)
-    can be passed to reuse it between calls over the same robots. ``static`` (N, U): an input
-    of each sequence that every step reads before its own, i.e. the step input is
-    ``[static[i], x[i, t]]`` (the fast path projects it once per sequence)."""
-    if FAST_RNN and gru_supported(rnn):
-        lay = layout if layout is not None else layout_for(lengths, x.shape[1])
-        return run_gru(rnn, x, lay, static)
-    if static is not None:
-        N, T = x.shape[:2]
-        x = torch.cat([static[:, None].expand(N, T, static.shape[-1]), x], -1)
-    return run_packed(rnn, x, lengths)
+    """``E = len(rnns)`` cells of one shape over padded sequences, :func:`run_packed`'s
+    contract per member (padding reaches no output, zeros at padding, zero gradient to padded
+    inputs).
+
+    Args:
+        rnns: the members (batch-first GRUs / LSTMs of equal shapes).
+        x: (Ex, N, T, F), Ex = E (an input per member) or 1 (one input every member reads).
+        lengths: (N,) long valid lengths.
+        path: one of ``RNN_PATHS``.
+        static: (Ex, N, U) or None: an input of each sequence read at every step before its
+            own (the step input is ``[static[e, i], x[e, i, t]]``; projected once per sequence).
+    Returns:
+        out (E, N, T, D * H), last (E, N, D * H).
+    """
+    _check_path(path)
+    N, T = x.shape[1:3]
+    fast = all(gru_supported(r) for r in rnns)
+    if fast and path == "dense":
+        w = tuple(stack_members([getattr(r, n) for r in rnns]) for n in _GRU_WEIGHTS)
+        return run_dense_gru(w, x, dense_layout_for(lengths, T), static)
+    outs, lasts = [], []
+    lay = layout_for(lengths, T) if fast and path == "packed" else None
+    for e, rnn in enumerate(rnns):
+        xe = x[e if x.shape[0] > 1 else 0]
+        se = None if static is None else static[e if static.shape[0] > 1 else 0]
+        if lay is not None:
+            o, la = run_gru(rnn, xe, lay, se)
+        else:
+            if se is not None:
+                xe = torch.cat([se[:, None].expand(N, T, se.shape[-1]), xe], -1)
+            o, la = run_packed(rnn, xe, lengths)
+        outs.append(o)
+        lasts.append(la)
+    return stack_members(outs), stack_members(lasts)
+
+
+def set_rnn_path(module: nn.Module, path: str) -> None:
+    """Set ``rnn_path`` on every CASNET part of ``module`` (see ``RNN_PATHS``)."""
+    _check_path(path)
+    for m in module.modules():
+        if hasattr(m, "rnn_path"):
+            m.rnn_path = path
 
 
 @contextlib.contextmanager
-def packed_reference() -> Iterator[None]:
-    """Within this block every CASNET network runs on the packed reference path."""
-    global FAST_RNN
-    old = FAST_RNN
-    FAST_RNN = False
+def rnn_path(modules: nn.Module | Sequence[nn.Module], path: str) -> Iterator[None]:
+    """Within this block the CASNET parts of ``modules`` run on ``path``."""
+    mods = [modules] if isinstance(modules, nn.Module) else list(modules)
+    saved = [(m, m.rnn_path) for mod in mods for m in mod.modules() if hasattr(m, "rnn_path")]
     try:
+        for mod in mods:
+            set_rnn_path(mod, path)
         yield
     finally:
-        FAST_RNN = old
+        for m, p in saved:
+            m.rnn_path = p
+
+
+def apply_mlp(nets: Sequence[nn.Sequential], x: torch.Tensor) -> torch.Tensor:
+    """``E`` MLPs of one shape (``mlp``'s Linear / activation layers) on x (Ex, B, D), Ex in
+    {1, E}: (E, B, out), one batched product per layer (a plain call for one member)."""
+    if len(nets) == 1:
+        return nets[0](x[0])[None]
+    E = len(nets)
+    h = x.expand(E, *x.shape[1:]) if x.shape[0] == 1 else x
+    for layers in zip(*nets, strict=True):
+        first = layers[0]
+        if isinstance(first, nn.Linear):
+            w = stack_members([m.weight for m in layers])
+            b = stack_members([m.bias for m in layers])
+            h = torch.baddbmm(b[:, None], h, w.transpose(1, 2))
+        else:  # element-wise activation, the same in every member
+            h = first(h)
+    return h
+
+
+def _apply_linear(layers: Sequence[nn.Linear], x: torch.Tensor) -> torch.Tensor:
+    """``E`` Linear layers on x (E, B, D): (E, B, out) (a plain call for one member)."""
+    if len(layers) == 1:
+        return layers[0](x[0])[None]
+    w = stack_members([m.weight for m in layers])
+    b = stack_members([m.bias for m in layers])
+    return torch.baddbmm(b[:, None], x, w.transpose(1, 2))
+
+
+def _members(obs: CascadeObs | Sequence[CascadeObs]) -> list[CascadeObs]:
+    """An ensemble's observations: one for all members or one per member (same robots)."""
+    obs_list = [obs] if isinstance(obs, CascadeObs) else list(obs)
+    if not obs_list:
+        raise ValueError("an ensemble pass needs at least one observation")
+    first = obs_list[0]
+    for o in obs_list[1:]:
+        if o.link.shape != first.link.shape or not (
+            torch.equal(o.n_links, first.n_links) and torch.equal(o.n_limbs, first.n_limbs)
+        ):
+            raise ValueError("the members' observations of an ensemble pass must show the same "
+                             "robots (equal shapes, n_links and n_limbs)")
+    return obs_list
+
+
+def _stack_field(obs_list: Sequence[CascadeObs], name: str, dtype: torch.dtype) -> torch.Tensor:
+    return stack_members([getattr(o, name).to(dtype) for o in obs_list])
 
 
 def _saved_widths(value: int | Sequence[int]) -> int | list[int]:
@@ -470,6 +566,8 @@ class CascadeEncoder(nn.Module):
         bidirectional: bidirectional encoder cells.
         extra_link_dim: extra per-link inputs appended to the link features (Q critics feed
             each actuator's action here).
+        rnn_path: how the cells run (``RNN_PATHS``; an execution choice, not saved in
+            configs: every path computes the same function).
     """
 
     def __init__(
@@ -479,12 +577,14 @@ class CascadeEncoder(nn.Module):
         rnn: str = "gru",
         bidirectional: bool = False,
         extra_link_dim: int = 0,
+        rnn_path: str = "dense",
     ):
         super().__init__()
         self.spec = spec
         self.depth = spec.depth
         self.hidden = _per_level(hidden, spec.depth, "encoder_hidden")
         self.extra_link_dim = extra_link_dim
+        self.rnn_path = _check_path(rnn_path)
         D = 2 if bidirectional else 1
         self.link_rnn = make_rnn(rnn, spec.link_dim + extra_link_dim, self.hidden[0], bidirectional)
         self.link_out_dim = D * self.hidden[0]
@@ -517,38 +617,61 @@ class CascadeEncoder(nn.Module):
             limb_code: (B, L, H1) final level-1 hidden state per limb (0 for padded limbs).
             limb_hidden: (B, L, H2) level-2 hidden state per limb (depth 2 only).
         """
-        validate_obs(obs, self.spec)
-        obs = obs_as(obs, self.link_rnn.weight_ih_l0.dtype)
-        B, L, K, _ = obs.link.shape
-        x = obs.link
-        if self.extra_link_dim:
-            if extra_link is None or extra_link.shape != (B, L, K, self.extra_link_dim):
-                raise ValueError(
-                    "this encoder needs extra per-link inputs of shape "
-                    f"{(B, L, K, self.extra_link_dim)}"
-                )
-            x = torch.cat([x, extra_link.to(x.dtype)], dim=-1)
-        link_lay = layout_for(obs.n_links, K)
-        seq, last = run_rnn(self.link_rnn, x.reshape(B * L, K, -1), obs.n_links.reshape(-1),
-                            link_lay)
-        link_hidden = seq.view(B, L, K, -1)
-        limb_code = last.view(B, L, -1)
-        rep: dict[str, torch.Tensor] = {"link_hidden": link_hidden, "limb_code": limb_code}
-        if self.depth == 2:
-            limb_in = torch.cat([limb_code, obs.limb.to(limb_code.dtype)], dim=-1)
-            limb_hidden, robot = run_rnn(
-                self.limb_rnn, limb_in, obs.n_limbs, layout_for(obs.n_limbs, L)
-            )
-            rep["limb_hidden"] = limb_hidden
-            rep["robot"] = robot
-            rep["summary"] = torch.cat([robot, obs.external.to(robot.dtype)], dim=-1)
-        else:
-            robot = limb_code[:, 0]
-            rep["robot"] = robot
-            rep["summary"] = torch.cat(
-                [robot, obs.limb[:, 0].to(robot.dtype), obs.external.to(robot.dtype)], dim=-1
-            )
-        return rep
+        extra = None if extra_link is None else extra_link[None]
+        return {k: v[0] for k, v in encode([self], obs, extra).items()}
+
+
+def encode(
+    encoders: Sequence[CascadeEncoder],
+    obs: CascadeObs | Sequence[CascadeObs],
+    extra_link: torch.Tensor | None = None,
+) -> dict[str, torch.Tensor]:
+    """``E`` encoders of one shape in one pass: ``CascadeEncoder.forward``'s outputs with a
+    leading member dimension (E, B, ...).
+
+    Args:
+        encoders: the members (their ``rnn_path`` is the first member's).
+        obs: one CascadeObs every member reads, or one per member (the same robots).
+        extra_link: (Ex, B, L, K, extra_link_dim), Ex in {1, E}, or None.
+    """
+    enc = encoders[0]
+    E = len(encoders)
+    obs_list = _members(obs)
+    for o in obs_list:
+        validate_obs(o, enc.spec)
+    o0 = obs_list[0]
+    dtype = enc.link_rnn.weight_ih_l0.dtype
+    path = enc.rnn_path
+    B, L, K, _ = o0.link.shape
+    x = _stack_field(obs_list, "link", dtype)  # (Ex, B, L, K, F)
+    if enc.extra_link_dim:
+        want = (B, L, K, enc.extra_link_dim)
+        if extra_link is None or tuple(extra_link.shape[1:]) != want or \
+                extra_link.shape[0] not in (1, E):
+            raise ValueError(f"this encoder needs extra per-link inputs of shape {want}")
+        if x.shape[0] != extra_link.shape[0]:
+            n = max(x.shape[0], extra_link.shape[0])
+            x, extra_link = x.expand(n, *x.shape[1:]), extra_link.expand(n, *extra_link.shape[1:])
+        x = torch.cat([x, extra_link.to(dtype)], dim=-1)
+    seq, last = run_rnn([e.link_rnn for e in encoders], x.reshape(x.shape[0], B * L, K, -1),
+                        o0.n_links.reshape(-1), path)
+    link_hidden = seq.view(E, B, L, K, -1)
+    limb_code = last.view(E, B, L, -1)
+    rep: dict[str, torch.Tensor] = {"link_hidden": link_hidden, "limb_code": limb_code}
+    external = _stack_field(obs_list, "external", dtype).expand(E, B, -1)
+    if enc.depth == 2:
+        limb = _stack_field(obs_list, "limb", dtype).expand(E, B, L, -1)
+        limb_in = torch.cat([limb_code, limb], dim=-1)
+        limb_hidden, robot = run_rnn([e.limb_rnn for e in encoders], limb_in, o0.n_limbs, path)
+        rep["limb_hidden"] = limb_hidden
+        rep["robot"] = robot
+        rep["summary"] = torch.cat([robot, external], dim=-1)
+    else:
+        robot = limb_code[:, :, 0]
+        rep["robot"] = robot
+        limb0 = _stack_field(obs_list, "limb", dtype)[:, :, 0].expand(E, B, -1)
+        rep["summary"] = torch.cat([robot, limb0, external], dim=-1)
+    return rep
 
 
 # ----------------------------------------------------------------------------------------------
@@ -577,6 +700,7 @@ class CasnetPolicy(nn.Module):
         activation: str = "tanh",
         log_std_init: float = 0.0,
         mean_gain: float = 0.01,
+        rnn_path: str = "dense",
     ):
         super().__init__()
         self.spec = spec
@@ -592,7 +716,9 @@ class CasnetPolicy(nn.Module):
         )
         if not meta_hidden:
             raise ValueError("meta_hidden needs at least one layer")
-        self.encoder = CascadeEncoder(spec, encoder_hidden, rnn, bidirectional)
+        # rnn_path is how the cells run, not what they compute: not part of the saved config
+        self.encoder = CascadeEncoder(spec, encoder_hidden, rnn, bidirectional,
+                                      rnn_path=rnn_path)
         # meta-policy ends in an activation: its output is a code for the decoders, not an action
         self.meta_policy = mlp(self.encoder.summary_dim, meta_hidden, None, activation)
         meta_out = meta_hidden[-1]
@@ -607,6 +733,14 @@ class CasnetPolicy(nn.Module):
         nn.init.orthogonal_(self.action_head.weight, gain=mean_gain)
         nn.init.zeros_(self.action_head.bias)
         self.log_std = nn.Parameter(torch.full((1,), float(log_std_init)))
+
+    @property
+    def rnn_path(self) -> str:
+        return self.encoder.rnn_path
+
+    @rnn_path.setter
+    def rnn_path(self, path: str) -> None:
+        self.encoder.rnn_path = _check_path(path)
 
     def represent(
         self, obs: CascadeObs, robot: torch.Tensor | None = None
@@ -623,33 +757,51 @@ class CasnetPolicy(nn.Module):
         num_actions: int | None = None,
         return_repr: bool = False,
     ):
-        rep = self.represent(obs)
-        B, L, K, _ = obs.link.shape
-        meta = rep["meta"]
-        # the decoders' input from the level above is the same at every step of a sequence:
-        # passed as a per-sequence (static) input, not broadcast over the steps
-        if self.spec.depth == 2:
-            upper, _ = run_rnn(
-                self.limb_decoder, rep["limb_hidden"], obs.n_limbs,
-                layout_for(obs.n_limbs, L), static=meta,
-            )  # (B, L, D2)
-        else:
-            upper = meta[:, None].expand(B, L, meta.shape[-1])
-        dec1, _ = run_rnn(
-            self.link_decoder,
-            rep["link_hidden"].reshape(B * L, K, -1),
-            obs.n_links.reshape(-1),
-            layout_for(obs.n_links, K),
-            static=upper.reshape(B * L, -1),
-        )
-        mean_links = self.action_head(dec1).view(B, L, K)
-        A = self.spec.max_actuators if num_actions is None else int(num_actions)
-        mean = links_to_actions(mean_links, obs.n_links, A)
-        log_std = self.log_std.expand(B, A)
+        mean, log_std, rep = policy_forward([self], obs, num_actions)
         if return_repr:
-            rep["link_decoded"] = dec1.view(B, L, K, -1)
-            return mean, log_std, rep
-        return mean, log_std
+            return mean[0], log_std[0], {k: v[0] for k, v in rep.items()}
+        return mean[0], log_std[0]
+
+
+def policy_forward(
+    policies: Sequence[CasnetPolicy],
+    obs: CascadeObs | Sequence[CascadeObs],
+    num_actions: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    """``E`` CASNET policies of one shape in one pass (``obs``: one for all or one per member,
+    the same robots): mean (E, B, A), log_std (E, B, A) and the representations (E, B, ...)
+    (``represent``'s, plus ``link_decoded`` (E, B, L, K, D1))."""
+    pi = policies[0]
+    E = len(policies)
+    obs_list = _members(obs)
+    o0 = obs_list[0]
+    B, L, K, _ = o0.link.shape
+    path = pi.encoder.rnn_path
+    rep = encode([p.encoder for p in policies], obs_list)
+    meta = apply_mlp([p.meta_policy for p in policies], rep["summary"])
+    rep["meta"] = meta
+    # the decoders' input from the level above is the same at every step of a sequence:
+    # passed as a per-sequence (static) input, not broadcast over the steps
+    if pi.spec.depth == 2:
+        upper, _ = run_rnn([p.limb_decoder for p in policies], rep["limb_hidden"], o0.n_limbs,
+                           path, static=meta)  # (E, B, L, D2)
+    else:
+        upper = meta[:, :, None].expand(E, B, L, meta.shape[-1])
+    dec1, _ = run_rnn(
+        [p.link_decoder for p in policies],
+        rep["link_hidden"].reshape(E, B * L, K, -1),
+        o0.n_links.reshape(-1),
+        path,
+        static=upper.reshape(E, B * L, -1),
+    )
+    mean_links = _apply_linear([p.action_head for p in policies], dec1.reshape(E, B * L * K, -1))
+    A = pi.spec.max_actuators if num_actions is None else int(num_actions)
+    # links_to_actions moves the (B, L, K) layout with members as a trailing dimension
+    mean_links = mean_links.view(E, B, L, K).permute(1, 2, 3, 0)
+    mean = links_to_actions(mean_links, o0.n_links, A).permute(2, 0, 1)
+    log_std = stack_members([p.log_std for p in policies])[:, None].expand(E, B, A)
+    rep["link_decoded"] = dec1.view(E, B, L, K, -1)
+    return mean, log_std, rep
 
 
 class _CasnetCritic(nn.Module):
@@ -668,6 +820,7 @@ class _CasnetCritic(nn.Module):
         rnn: str = "gru",
         bidirectional: bool = False,
         activation: str | None = None,
+        rnn_path: str = "dense",
     ):
         super().__init__()
         activation = self.default_activation if activation is None else activation
@@ -680,7 +833,8 @@ class _CasnetCritic(nn.Module):
             activation=activation,
         )
         self.encoder = CascadeEncoder(
-            spec, encoder_hidden, rnn, bidirectional, extra_link_dim=self.extra_link_dim
+            spec, encoder_hidden, rnn, bidirectional, extra_link_dim=self.extra_link_dim,
+            rnn_path=rnn_path,
         )
         self.head = mlp(self.encoder.summary_dim, head_hidden, 1, activation, out_gain=1.0)
 
@@ -693,6 +847,14 @@ class CasnetValue(_CasnetCritic):
 
     def forward(self, obs: CascadeObs, robot: torch.Tensor | None = None) -> torch.Tensor:
         return self.head(self.encoder(obs)["summary"]).squeeze(-1)
+
+    @property
+    def rnn_path(self) -> str:
+        return self.encoder.rnn_path
+
+    @rnn_path.setter
+    def rnn_path(self, path: str) -> None:
+        self.encoder.rnn_path = _check_path(path)
 
 
 class CasnetQ(_CasnetCritic):
@@ -707,9 +869,36 @@ class CasnetQ(_CasnetCritic):
         self, obs: CascadeObs, actions: torch.Tensor, robot: torch.Tensor | None = None
     ) -> torch.Tensor:
         """obs: CascadeObs (B, ...); actions: (B, A) in actuator order -> (B,)."""
-        K = obs.link.shape[2]
-        a_links = actions_to_links(actions, obs.n_links, K)[..., None]
-        return self.head(self.encoder(obs, a_links)["summary"]).squeeze(-1)
+        return q_forward([self], obs, actions[None])[0]
+
+    @property
+    def rnn_path(self) -> str:
+        return self.encoder.rnn_path
+
+    @rnn_path.setter
+    def rnn_path(self, path: str) -> None:
+        self.encoder.rnn_path = _check_path(path)
+
+
+def q_forward(
+    critics: Sequence[CasnetQ],
+    obs: CascadeObs | Sequence[CascadeObs],
+    actions: torch.Tensor,
+) -> torch.Tensor:
+    """``E`` CASNET Q critics of one shape in one pass: (E, B).
+
+    Args:
+        critics: the members.
+        obs: one CascadeObs for all members or one per member (the same robots).
+        actions: (Ex, B, A), Ex in {1, E}, in actuator order.
+    """
+    obs_list = _members(obs)
+    o0 = obs_list[0]
+    K = o0.link.shape[2]
+    # actions_to_links moves (B, A) rows with the members as a trailing dimension
+    a_links = actions_to_links(actions.permute(1, 2, 0), o0.n_links, K).permute(3, 0, 1, 2)
+    rep = encode([q.encoder for q in critics], obs_list, a_links[..., None])
+    return apply_mlp([q.head for q in critics], rep["summary"]).squeeze(-1)
 
 
 def count_parameters(module: nn.Module) -> int:
@@ -724,7 +913,14 @@ __all__ = [
     "actions_to_links",
     "run_packed",
     "run_rnn",
-    "packed_reference",
+    "RNN_PATHS",
+    "set_rnn_path",
+    "rnn_path",
+    "encode",
+    "policy_forward",
+    "q_forward",
+    "apply_mlp",
+    "stack_members",
     "mlp",
     "CascadeEncoder",
     "CasnetPolicy",

@@ -28,6 +28,7 @@ sequences in float64 and the analytic backward against finite differences.
 
 from __future__ import annotations
 
+import threading
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -351,4 +352,274 @@ def run_gru(
     return out, last
 
 
-__all__ = ["SeqLayout", "layout_for", "PackedGRU", "gru_supported", "run_gru"]
+# ----------------------------------------------------------------------------------------------
+# Dense right-padded GRU over an ensemble of networks
+
+
+@dataclass(frozen=True)
+class DenseLayout:
+    """Masks of ``N`` right-padded sequences of padded length ``T``.
+
+    A unidirectional GRU's padded steps come after a sequence's last valid step, so computing
+    them cannot change a valid output: :class:`DenseGRU` runs every row for ``tmax`` steps
+    (the longest length) with whole-batch products and masks the padding afterwards, instead
+    of gathering the valid steps.
+
+    Attributes:
+        N, T: batch and padded length.
+        tmax: the longest length (steps actually computed).
+        lengths: (N,) long.
+        valid: (tmax, N, 1) bool, ``t < lengths[n]``.
+        is_last: (tmax, N, 1) bool, ``t == lengths[n] - 1`` (no entry for rows of length 0).
+    """
+
+    N: int
+    T: int
+    tmax: int
+    lengths: torch.Tensor
+    valid: torch.Tensor
+    is_last: torch.Tensor
+
+    @staticmethod
+    def build(lengths: torch.Tensor, T: int) -> DenseLayout:
+        lengths = lengths.reshape(-1).to(torch.int64)
+        N = int(lengths.numel())
+        lc = lengths.cpu()
+        if N and (int(lc.min()) < 0 or int(lc.max()) > T):
+            raise ValueError(f"sequence lengths must lie in [0, {T}], got {lc.tolist()}")
+        tmax = int(lc.max()) if N else 0
+        t = torch.arange(tmax, device=lengths.device)[:, None]
+        valid = (t < lengths[None, :])[..., None]
+        is_last = (t == lengths[None, :] - 1)[..., None]
+        return DenseLayout(N, T, tmax, lengths, valid, is_last)
+
+    def masks(self, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """``valid`` and ``is_last`` as 0/1 tensors of ``dtype`` (cached per dtype)."""
+        cache = self.__dict__.setdefault("_masks", {})
+        hit = cache.get(dtype)
+        if hit is None:
+            with torch.inference_mode(False):
+                hit = (self.valid.to(dtype), self.is_last.to(dtype))
+            cache[dtype] = hit
+        return hit
+
+
+_DENSE_CACHE: OrderedDict[tuple, DenseLayout] = OrderedDict()
+_DENSE_BY_ID: OrderedDict[tuple, tuple[weakref.ref, DenseLayout]] = OrderedDict()
+_DENSE_LOCK = threading.Lock()
+
+
+def dense_layout_for(lengths: torch.Tensor, T: int) -> DenseLayout:
+    """The :class:`DenseLayout` of ``lengths`` (N,) padded to ``T`` (cached like
+    :func:`layout_for`: by value for small batches, by tensor identity for large ones)."""
+    N = int(lengths.numel())
+    if N > _CACHE_MAX_ROWS:
+        key = (id(lengths), lengths._version, T)
+        with _DENSE_LOCK:
+            hit = _DENSE_BY_ID.get(key)
+        if hit is not None and hit[0]() is lengths:
+            return hit[1]
+        lay = DenseLayout.build(lengths, T)
+        with _DENSE_LOCK:
+            _DENSE_BY_ID[key] = (weakref.ref(lengths), lay)
+            if len(_DENSE_BY_ID) > _BY_ID_SIZE:
+                _DENSE_BY_ID.popitem(last=False)
+        return lay
+    lc = lengths.reshape(-1).to("cpu", torch.int64)
+    key = (T, str(lengths.device), lc.numpy().tobytes())
+    with _DENSE_LOCK:
+        hit = _DENSE_CACHE.get(key)
+        if hit is not None:
+            _DENSE_CACHE.move_to_end(key)
+            return hit
+    with torch.inference_mode(False):
+        lay = DenseLayout.build(lengths.clone() if lengths.is_inference() else lengths, T)
+    with _DENSE_LOCK:
+        _DENSE_CACHE[key] = lay
+        if len(_DENSE_CACHE) > _CACHE_SIZE:
+            _DENSE_CACHE.popitem(last=False)
+    return lay
+
+
+def _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout, keep: bool):
+    """The recurrence of :class:`DenseGRU` (time-major). ``x`` (Ex, tmax, N, F) already
+    zeroed at padding; weights (E, ...). Returns ``out`` (E, tmax, N, H) (not yet masked)
+    and, with ``keep``, ``rz`` (E, tmax, N, 2H), ``n`` (E, tmax, N, H), ``ghn`` (E, tmax, N, H)."""
+    E, G, _ = w_ih.shape
+    H = G // 3
+    Ex, tm, N, F = x.shape
+    U = 0 if static is None else static.shape[-1]
+    w_x = w_ih[:, :, U:].transpose(1, 2)
+    gi = torch.matmul(x.reshape(Ex, tm * N, F), w_x).view(E, tm, N, G)
+    if U:
+        gs = torch.baddbmm(b_ih[:, None], static.expand(E, N, U), w_ih[:, :, :U].transpose(1, 2))
+        gi = gi + gs[:, None]
+    else:
+        gi = gi + b_ih[:, None, None]
+    out = x.new_empty(E, tm, N, H)
+    if keep:
+        rz_all = x.new_empty(E, tm, N, 2 * H)
+        n_all = x.new_empty(E, tm, N, H)
+        ghn_all = x.new_empty(E, tm, N, H)
+    else:
+        rz_buf, n_buf = x.new_empty(E, N, 2 * H), x.new_empty(E, N, H)
+    gh = x.new_empty(E, N, G)
+    tmp = x.new_empty(E, N, H)
+    w_hT = w_hh.transpose(1, 2)
+    b_h = b_hh[:, None]
+    h = None
+    for t in range(tm):
+        g = gi[:, t]
+        rz = rz_all[:, t] if keep else rz_buf
+        n = n_all[:, t] if keep else n_buf
+        if h is None:  # h0 = 0: the hidden projection is its bias
+            ghv = b_h.expand(E, N, G)
+        else:
+            ghv = torch.baddbmm(b_h, h, w_hT, out=gh)
+        torch.add(g[..., : 2 * H], ghv[..., : 2 * H], out=rz)
+        rz.sigmoid_()
+        if keep:
+            ghn_all[:, t].copy_(ghv[..., 2 * H :])
+        torch.addcmul(g[..., 2 * H :], rz[..., :H], ghv[..., 2 * H :], out=n)
+        n.tanh_()
+        h_new = out[:, t]
+        z = rz[..., H:]
+        if h is None:
+            torch.mul(z, n, out=h_new)
+            torch.sub(n, h_new, out=h_new)
+        else:
+            d = torch.sub(h, n, out=tmp)
+            torch.addcmul(n, z, d, out=h_new)
+        h = h_new
+    if keep:
+        return out, rz_all, n_all, ghn_all
+    return out, None, None, None
+
+
+class DenseGRU(torch.autograd.Function):
+    """``E`` single-layer unidirectional GRUs at once on right-padded sequences.
+
+    ``apply(x, static, w_ih, w_hh, b_ih, b_hh, layout)``: ``x`` (Ex, tmax, N, F) time-major
+    (Ex = E, or 1 for an input every member reads), ``static`` (Ex, N, U) or None (read at every
+    step before x), weights (E, 3H, U + F), (E, 3H, H), (E, 3H), (E, 3H). Returns ``out``
+    (E, tmax, N, H), exact zeros at padding, and ``last`` (E, N, H), each row's state after its
+    last valid step (zero for length 0). Padded inputs are zeroed before use, so they (even NaN)
+    reach no output and get exactly zero gradient. The backward is the GRU's analytic adjoint
+    (the equations in the module docstring), step by step in reverse, with the weight
+    gradients in one batched product over all steps."""
+
+    @staticmethod
+    def forward(ctx, x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout):
+        valid, is_last = lay.masks(x.dtype)
+        xm = torch.where(lay.valid, x, x.new_zeros(()))
+        out, rz, n, ghn = _dense_forward(xm, static, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
+        out.mul_(valid)
+        last = (out * is_last).sum(1)
+        ctx.save_for_backward(xm, static, w_ih, w_hh, out, rz, n, ghn)
+        ctx.lay = lay
+        ctx.x_shared = x.shape[0] == 1 and w_ih.shape[0] > 1
+        ctx.s_shared = static is not None and static.shape[0] == 1 and w_ih.shape[0] > 1
+        return out, last
+
+    @staticmethod
+    def backward(ctx, g_out, g_last):
+        xm, static, w_ih, w_hh, out, rz, n, ghn = ctx.saved_tensors
+        lay: DenseLayout = ctx.lay
+        valid, is_last = lay.masks(xm.dtype)
+        E, G, _ = w_ih.shape
+        H = G // 3
+        Ex, tm, N, F = xm.shape
+        U = 0 if static is None else static.shape[-1]
+        dout = g_out * valid if g_out is not None else xm.new_zeros(E, tm, N, H)
+        if g_last is not None:
+            dout = dout + g_last[:, None] * is_last
+        r, z = rz[..., :H], rz[..., H:]
+        hprev = torch.zeros_like(out)
+        if tm > 1:
+            hprev[:, 1:] = out[:, :-1]
+        f_n = (1.0 - z) * (1.0 - n * n)
+        f_z = (hprev - n) * z * (1.0 - z)
+        f_r = ghn * r * (1.0 - r)
+        dgi = xm.new_empty(E, tm, N, G)
+        dghn = xm.new_empty(E, tm, N, H)
+        w_rz, w_n = w_hh[:, : 2 * H], w_hh[:, 2 * H :]
+        carry = None
+        for t in range(tm - 1, -1, -1):
+            dh = dout[:, t] if carry is None else dout[:, t] + carry
+            dgi_t = dgi[:, t]
+            dan = torch.mul(dh, f_n[:, t], out=dgi_t[..., 2 * H :])
+            torch.mul(dan, f_r[:, t], out=dgi_t[..., :H])
+            torch.mul(dh, f_z[:, t], out=dgi_t[..., H : 2 * H])
+            dghn_t = torch.mul(dan, r[:, t], out=dghn[:, t])
+            if t > 0:
+                carry = torch.baddbmm(dh * z[:, t], dgi_t[..., : 2 * H], w_rz)
+                carry.baddbmm_(dghn_t, w_n)
+        need_x, need_s, need_wih, need_whh, need_bih, need_bhh = ctx.needs_input_grad[:6]
+        dx = dstatic = dwih = dwhh = dbih = dbhh = None
+        flat = dgi.view(E, tm * N, G)
+        if need_x:
+            dx = torch.bmm(flat, w_ih[:, :, U:]).view(E, tm, N, F)
+            if ctx.x_shared:
+                dx = dx.sum(0, keepdim=True)
+        if U and (need_s or need_wih):
+            dsu = dgi.sum(1)  # (E, N, 3H): per-sequence sums
+            if need_s:
+                dstatic = torch.bmm(dsu, w_ih[:, :, :U])
+                if ctx.s_shared:
+                    dstatic = dstatic.sum(0, keepdim=True)
+        if need_wih:
+            dwih = torch.matmul(flat.transpose(1, 2), xm.reshape(Ex, tm * N, F))
+            if U:
+                dwih = torch.cat([torch.bmm(dsu.transpose(1, 2), static.expand(E, N, U)), dwih],
+                                 2)
+        if need_bih or need_bhh:
+            sums = flat.sum(1)
+        if need_bih:
+            dbih = sums
+        if need_bhh:
+            dbhh = torch.cat([sums[:, : 2 * H], dghn.sum((1, 2))], 1)
+        if need_whh:
+            dh_all = torch.cat([dgi[..., : 2 * H], dghn], -1).view(E, tm * N, G)
+            dwhh = torch.bmm(dh_all.transpose(1, 2), hprev.view(E, tm * N, H))
+        return dx, dstatic, dwih, dwhh, dbih, dbhh, None
+
+
+def run_dense_gru(
+    weights: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor],
+    x: torch.Tensor,
+    lay: DenseLayout,
+    static: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``E`` GRUs (``weights`` = stacked (w_ih, w_hh, b_ih, b_hh), each (E, ...)) over
+    right-padded batch-first ``x`` (Ex, N, T, F), Ex in {1, E}: (out (E, N, T, H), last
+    (E, N, H)), zeros at padding, as :func:`casnet_warp.nn.casnet.run_packed` returns them per
+    member. ``static`` (Ex, N, U): a per-sequence input read before every step's."""
+    w_ih, w_hh, b_ih, b_hh = weights
+    E, H = w_ih.shape[0], w_hh.shape[-1]
+    Ex, N, T, F = x.shape
+    if Ex not in (1, E):
+        raise ValueError(f"input has {Ex} members, the ensemble {E}")
+    if lay.N != N or lay.T != T:
+        raise ValueError(f"layout is for ({lay.N}, {lay.T}) sequences, input is ({N}, {T})")
+    if static is not None and (static.shape[0] not in (1, E) or static.shape[1] != N):
+        raise ValueError(f"static input {tuple(static.shape)} does not fit ({E}, {N}, U)")
+    if lay.tmax == 0:
+        return x.new_zeros(E, N, T, H), x.new_zeros(E, N, H)
+    xt = x[:, :, : lay.tmax].transpose(1, 2)  # time-major (Ex, tmax, N, F)
+    grads = x.requires_grad or (static is not None and static.requires_grad)
+    if torch.is_grad_enabled() and (grads or any(w.requires_grad for w in weights)):
+        out, last = DenseGRU.apply(xt, static, w_ih, w_hh, b_ih, b_hh, lay)
+    else:
+        valid, is_last = lay.masks(x.dtype)
+        xm = torch.where(lay.valid, xt, xt.new_zeros(()))
+        out, *_ = _dense_forward(xm, static, w_ih, w_hh, b_ih, b_hh, lay, keep=False)
+        out.mul_(valid)
+        last = (out * is_last).sum(1)
+    out = out.transpose(1, 2)
+    if lay.tmax < T:
+        out = torch.cat([out, out.new_zeros(E, N, T - lay.tmax, H)], 2)
+    return out, last
+
+
+__all__ = ["SeqLayout", "layout_for", "PackedGRU", "gru_supported", "run_gru", "DenseLayout",
+           "dense_layout_for", "DenseGRU", "run_dense_gru"]
