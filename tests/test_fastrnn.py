@@ -321,7 +321,8 @@ def test_casnet_ensemble_pass_equals_separate_reference_calls(depth):
         y = q_forward(qs, members, a_in)
         g1 = torch.autograd.grad((y * w).sum(), params)
         with rnn_path(qs, "reference"):
-            ys = [q(o, a_in[0 if shared else e]) for e, (q, o) in enumerate(zip(qs, each, strict=True))]
+            ys = [q(o, a_in[0 if shared else e])
+                  for e, (q, o) in enumerate(zip(qs, each, strict=True))]
         g2 = torch.autograd.grad(sum((v * w).sum() for v in ys), params, allow_unused=True)
         torch.testing.assert_close(y, torch.stack(ys), rtol=0, atol=1e-10)
         for a, b in zip(g1, g2, strict=True):
