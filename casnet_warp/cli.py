@@ -46,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from casnet_warp.safeio import keep_mujoco_log_out
+
+    keep_mujoco_log_out()  # no MUJOCO_LOG.TXT in the user's current directory
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into `head` and the like

@@ -50,6 +50,8 @@ __all__ = [
     "AlgorithmEntry",
     "POLICIES",
     "BACKENDS",
+    "MAX_EVAL_EPISODES",
+    "MAX_SEED",
     "SPLITS",
     "METHOD_NAMES",
     "TUNED_HPARAMS",
@@ -127,6 +129,11 @@ DIFF_ALGOS = tuple(k for k, a in ALGORITHMS.items() if a.differentiable)
 DIFF_FAMILIES = ("reacher", "manipulator", "crawler")
 POLICIES = ("casnet", "expert", "hcp_e", "hcp_i")
 BACKENDS = ("warp", "mjwarp", "mujoco")
+#: Largest training or evaluation seed: every seed derived from it (``seed + 1000003 *
+#: iteration``, torch's 64-bit generator seeds) stays inside a 64-bit integer.
+MAX_SEED = 2**32 - 1
+#: Most evaluation episodes per robot (each episode's results are held in memory).
+MAX_EVAL_EPISODES = 100_000
 SPLITS = ("train", "test", "ood")
 #: Display name of each policy architecture (the method column of the report's tables).
 METHOD_NAMES = {"casnet": "CASNET", "expert": "Expert", "hcp_e": "HCP-E", "hcp_i": "HCP-I"}
@@ -447,8 +454,8 @@ class TrainConfig:
             errors.append(
                 f"policy: unknown architecture {self.policy!r}; choose from {', '.join(POLICIES)}"
             )
-        if self.seed < 0:
-            errors.append(f"seed: must be >= 0, got {self.seed}")
+        if not 0 <= self.seed <= MAX_SEED:
+            errors.append(f"seed: must be in [0, {MAX_SEED}], got {self.seed}")
         if self.total_steps is not None and self.total_steps < 1:
             errors.append(f"total_steps: must be >= 1, got {self.total_steps}")
         if self.time_limit_s is not None and not (self.time_limit_s > 0):
@@ -487,10 +494,11 @@ class TrainConfig:
         bad_split = sorted(set(self.eval_splits) - set(SPLITS))
         if bad_split:
             errors.append(f"eval_splits: unknown {bad_split}; use {', '.join(SPLITS)}")
-        if self.eval_episodes < 1:
-            errors.append(f"eval_episodes: must be >= 1, got {self.eval_episodes}")
-        if self.eval_seed < 0:
-            errors.append(f"eval_seed: must be >= 0, got {self.eval_seed}")
+        if not 1 <= self.eval_episodes <= MAX_EVAL_EPISODES:
+            errors.append(f"eval_episodes: must be in [1, {MAX_EVAL_EPISODES}], got "
+                          f"{self.eval_episodes}")
+        if not 0 <= self.eval_seed <= MAX_SEED:
+            errors.append(f"eval_seed: must be in [0, {MAX_SEED}], got {self.eval_seed}")
         return errors
 
     def resolved(self) -> TrainConfig:

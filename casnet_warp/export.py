@@ -33,6 +33,15 @@ period.
 
 Only CASNET policies are exported (the MLP baselines need the whole family's padded flat
 layout and are not a deployment target here); the ``--robot`` must fit the run's family.
+
+Checks before anything is reported written: every policy weight and normaliser statistic is
+finite and every variance >= 0 (a NaN weight makes torch predict NaN while an ONNX runtime may
+return finite actions a controller would act on); the written graph, run by onnxruntime (or
+ONNX's reference evaluator without it), gives the torch module's actions within
+:data:`CHECK_TOLERANCE` on :data:`CHECK_SAMPLES` seeded random observations; the sidecar is
+strict JSON. The graph is written to a temporary file beside the target and renamed into
+place only then (:func:`casnet_warp.safeio.output_file`); a target that is a symbolic link,
+device, FIFO or directory is refused before any work.
 """
 
 from __future__ import annotations
@@ -49,14 +58,15 @@ import torch
 from casnet_warp.algos.normalize import CascadeNormalizer, IdentityNormalizer
 from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
 from casnet_warp.config import ALGORITHMS
-from casnet_warp.safeio import atomic_write
+from casnet_warp.safeio import atomic_write, check_output_target, output_file
 from kinematics.features import EXTERNAL_FEATURES, LIMB_FEATURES, LINK_FEATURES, ObsBuilder
 from robots import registry
 from robots.model import Robot
 
 # onnx is optional (the onnx extra): imported where an export starts, to fail with the hint.
 
-__all__ = ["export_onnx", "SIDECAR_FORMAT", "SIDECAR_VERSION", "SQUASH", "sidecar_path"]
+__all__ = ["export_onnx", "CHECK_SAMPLES", "CHECK_TOLERANCE", "ExportCheckError",
+           "SIDECAR_FORMAT", "SIDECAR_VERSION", "SQUASH", "sidecar_path"]
 
 SIDECAR_FORMAT = "casnet-warp-onnx-policy"
 SIDECAR_VERSION = 1
@@ -64,6 +74,83 @@ SIDECAR_VERSION = 1
 SQUASH = {name: a.squash for name, a in ALGORITHMS.items()}
 #: Opset of the exported graph (GRU/LSTM, Gather, Concat, Tanh, Clip; onnxruntime >= 1.14).
 OPSET = 17
+#: Observations on which the written graph must reproduce the torch module's actions.
+CHECK_SAMPLES = 64
+#: Largest |ONNX - torch| accepted on them (float32 graphs agree to ~1e-6 on actions in
+#: [-1, 1]; tests/test_export.py measures 1e-5 on real rollouts).
+CHECK_TOLERANCE = 1e-4
+
+
+class ExportCheckError(ValueError):
+    """The policy cannot be exported faithfully: non-finite weights or statistics, or the
+    written graph disagrees with torch."""
+
+
+def _check_finite(run: Path, algo, actor) -> None:
+    """Refuse a policy whose weights or normaliser hold NaN/inf or a negative variance."""
+    bad = []
+    for name, t in actor.state_dict().items():
+        if torch.is_floating_point(t) and not bool(torch.isfinite(t).all()):
+            bad.append(f"policy weight {name!r}")
+    norm = algo.normalizer
+    if isinstance(norm, CascadeNormalizer):
+        for part in ("link", "limb", "external"):
+            rms = getattr(norm, part)
+            for stat in ("mean", "var"):
+                t = getattr(rms, stat).detach()
+                if t.numel() and not bool(torch.isfinite(t).all()):
+                    bad.append(f"normaliser {part}.{stat}")
+            if rms.var.numel() and bool((rms.var < 0).any()):
+                bad.append(f"normaliser {part}.var (negative)")
+        for stat in ("eps", "clip"):
+            v = float(getattr(norm, stat))
+            if not (v > 0 and v < float("inf")):
+                bad.append(f"normaliser {stat} = {v}")
+    if bad:
+        raise ExportCheckError(
+            f"{run}: cannot export a policy that is not finite: {', '.join(bad[:6])}"
+            + (f" and {len(bad) - 6} more" if len(bad) > 6 else "")
+            + " hold NaN or inf values (a diverged or damaged run); torch predicts NaN for it")
+
+
+def _sample_inputs(example: dict, n: int) -> dict:
+    g = torch.Generator().manual_seed(0)
+    return {k: torch.randn((n, *v.shape[1:]), generator=g) for k, v in example.items()}
+
+
+def _run_onnx(path: Path, feeds: dict) -> Any:
+    """The graph's ``action`` output on ``feeds`` (name -> float32 array)."""
+    try:
+        import onnxruntime as ort
+
+        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        return sess.run(["action"], feeds)[0]
+    except ImportError:
+        from onnx.reference import ReferenceEvaluator
+
+        return ReferenceEvaluator(str(path)).run(["action"], feeds)[0]
+
+
+def _check_graph(path: Path, module, example: dict) -> float:
+    """Largest |ONNX - torch| of the written graph on seeded random inputs; refuses a graph
+    that disagrees or gives non-finite actions."""
+    import numpy as np
+
+    xs = _sample_inputs(example, CHECK_SAMPLES)
+    with torch.no_grad():
+        want = module(*xs.values()).double().numpy()
+    got = np.asarray(_run_onnx(path, {k: v.numpy() for k, v in xs.items()}), dtype=np.float64)
+    if got.shape != want.shape:
+        raise ExportCheckError(f"the written graph's actions have shape {got.shape}, torch's "
+                               f"{want.shape}: export refused")
+    if not (np.isfinite(want).all() and np.isfinite(got).all()):
+        raise ExportCheckError("the policy gives non-finite actions on sample observations: "
+                               "export refused")
+    err = float(np.max(np.abs(got - want))) if got.size else 0.0
+    if err > CHECK_TOLERANCE:
+        raise ExportCheckError(f"the written graph differs from torch by {err:.3g} (more than "
+                               f"{CHECK_TOLERANCE:g}) on sample observations: export refused")
+    return err
 
 
 def sidecar_path(onnx_path: str | os.PathLike) -> Path:
@@ -283,6 +370,8 @@ def export_onnx(
     if out.suffix.lower() != ".onnx":
         raise ValueError(f"the output file must end in .onnx, got {out}")
     side = sidecar_path(out)
+    check_output_target(out, "ONNX file")  # before any work: a link, FIFO, device, folder
+    check_output_target(side, "ONNX sidecar")
     if not overwrite:
         for p in (out, side):
             if p.exists():
@@ -307,19 +396,20 @@ def export_onnx(
         raise ValueError(f"robot {rob.name!r} gives observations (F_link, F_limb, F_ext, depth) "
                          f"= {got}; the run's network was built for {want}")
     module, example, squash = _static_policy(algo, rob, builder)
+    _check_finite(run, algo, module.actor)
     names = list(example)
     dyn = {n: {0: "N"} for n in names} | {"action": {0: "N"}}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    with torch.no_grad(), warnings.catch_warnings():
-        # The TorchScript-based exporter maps nn.GRU/nn.LSTM to the ONNX GRU/LSTM ops. Its
-        # deprecation notice and tracer warnings (Python-constant shapes: this graph is
-        # specialised to one robot on purpose) are not the user's concern.
-        warnings.simplefilter("ignore")
-        torch.onnx.export(module, tuple(example.values()), str(tmp), input_names=names,
-                          output_names=["action"], dynamic_axes=dyn, opset_version=OPSET,
-                          dynamo=False)
-    os.replace(tmp, out)
     doc = _sidecar(run, cfg, algo, rob, builder, squash, out.name, names)
-    atomic_write(side, (json.dumps(doc, indent=1) + "\n").encode(), "ONNX sidecar")
+    sidecar = (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode()
+    with output_file(out, "ONNX file") as tmp:
+        with torch.no_grad(), warnings.catch_warnings():
+            # The TorchScript-based exporter maps nn.GRU/nn.LSTM to the ONNX GRU/LSTM ops. Its
+            # deprecation notice and tracer warnings (Python-constant shapes: this graph is
+            # specialised to one robot on purpose) are not the user's concern.
+            warnings.simplefilter("ignore")
+            torch.onnx.export(module, tuple(example.values()), str(tmp), input_names=names,
+                              output_names=["action"], dynamic_axes=dyn, opset_version=OPSET,
+                              dynamo=False)
+        _check_graph(tmp, module, example)
+    atomic_write(side, sidecar, "ONNX sidecar")
     return out

@@ -31,7 +31,9 @@ import torch
 from lxml import etree
 
 from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
+from casnet_warp.config import MAX_SEED
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.safeio import atomic_write, check_output_target, output_file
 from robots import registry
 from robots.mjcf import to_mjcf
 
@@ -47,6 +49,37 @@ SUFFIXES = (".gif", ".mp4")
 GOAL_RGBA = (0.1, 0.85, 0.2, 0.9)
 LINK_RGBA = "0.9 0.55 0.2 1"
 BASE_RGBA = "0.25 0.45 0.8 1"
+#: Largest frame side in pixels (MuJoCo's offscreen buffer; 4096 is within every GL driver's
+#: renderbuffer limit) and the smallest.
+MAX_FRAME_SIDE = 4096
+MIN_FRAME_SIDE = 16
+#: Largest ``steps`` and ``every`` of a clip (a task's episode is at most a few thousand
+#: steps; a clip is drawn into memory, 230 kB per 320 x 240 frame).
+MAX_STEPS = 100_000
+#: A GIF frame's delay is a 16-bit count of 10 ms units.
+GIF_MAX_DELAY_MS = 655_350
+
+
+def check_clip_options(steps: int | None, every: int, seed: int | None, width: int,
+                       height: int, keyframes: int | None = None, *, prefix: str = "") -> None:
+    """Refuse counts and sizes out of range (ValueError naming the option, ``prefix`` before
+    its name: ``"--"`` for the command line), before any work."""
+    def whole(name: str, v, lo: int, hi: int) -> None:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+            raise ValueError(f"{prefix}{name} must be an integer in [{lo}, {hi}], got {v!r}")
+
+    whole("every", every, 1, MAX_STEPS)
+    if steps is not None:
+        whole("steps", steps, 1, MAX_STEPS)
+    if seed is not None:
+        whole("seed", seed, 0, MAX_SEED)
+    if keyframes is not None:
+        whole("keyframes", keyframes, 1, MAX_STEPS)
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not (
+                MIN_FRAME_SIDE <= v <= MAX_FRAME_SIDE):
+            raise ValueError(f"frame {name} must be {MIN_FRAME_SIDE}-{MAX_FRAME_SIDE} pixels, "
+                             f"got {v!r}")
 
 
 @dataclass
@@ -248,10 +281,7 @@ def rollout_frames(
         keyframes: render only this many states, evenly spread from the first to the last
             (a key-frame strip; ``every`` is then ignored and ``dt`` is the mean spacing).
     """
-    if every < 1:
-        raise ValueError(f"every must be >= 1, got {every}")
-    if width < 16 or height < 16:
-        raise ValueError(f"frames must be at least 16 x 16 pixels, got {width} x {height}")
+    check_clip_options(steps, every, seed, width, height, keyframes)
     cfg = load_run_config(run_dir)
     if isinstance(robot, str) and robot in registry.SPLITS:
         raise ValueError(f"give one robot to render, not the split {robot!r}")
@@ -306,7 +336,7 @@ def encode_gif(frames: np.ndarray, dt: float) -> bytes:
     timing has 10 ms steps; at least 20 ms, as browsers slow faster frames down)."""
     from PIL import Image
 
-    ms = max(20, int(round(dt * 100)) * 10)
+    ms = min(GIF_MAX_DELAY_MS, max(20, int(round(min(dt, 1e4) * 100)) * 10))
     images = [Image.fromarray(f) for f in frames]
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=ms,
@@ -325,7 +355,9 @@ def _write_mp4(path: Path, frames: np.ndarray, fps: float) -> None:
         raise ValueError(f"MP4 (H.264, yuv420p) needs even frame sizes, got {W} x {H}")
     writer = imageio_ffmpeg.write_frames(str(path), (W, H), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=1,
-                                         ffmpeg_log_level="error")
+                                         ffmpeg_log_level="error",
+                                         # the temporary name has no .mp4 suffix to go by
+                                         output_params=["-f", "mp4"])
     writer.send(None)
     try:
         for f in frames:
@@ -369,11 +401,16 @@ def render_rollout(
     out = Path(path)
     if out.suffix.lower() not in SUFFIXES:
         raise ValueError(f"the clip must end in {' or '.join(SUFFIXES)}, got {out}")
+    # Before the episode: a link, FIFO, device or folder there is refused, never written into.
+    check_output_target(out, "clip")
+    check_clip_options(steps, every, seed, width, height)
+    if out.suffix.lower() == ".mp4" and (width % 2 or height % 2):
+        raise ValueError(f"MP4 (H.264, yuv420p) needs even frame sizes, got {width} x {height}")
     ro = rollout_frames(run_dir, robot, steps=steps, every=every, seed=seed, width=width,
                         height=height, backend=backend)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".gif":
-        out.write_bytes(encode_gif(ro.frames, ro.dt))
+        atomic_write(out, encode_gif(ro.frames, ro.dt), "clip")
     else:
-        _write_mp4(out, ro.frames, fps=1.0 / ro.dt)
+        with output_file(out, "clip") as tmp:
+            _write_mp4(tmp, ro.frames, fps=1.0 / ro.dt)
     return out

@@ -17,6 +17,7 @@ pickle), so a run can be shared safely; every file is written atomically
       eval.json                    optional, per-robot evaluation episodes
       representations.safetensors  optional, robot-level representations for t-SNE/PCA
       baselines/<name>/            optional, run directories of baselines (config + eval only)
+      .lock                        the pid of the process writing the run (while it runs)
 
 config.json
     A JSON object: the resolved configuration of the run. Any keys; the report shows them (nested
@@ -64,6 +65,13 @@ eval.json
 
     Every per-episode list has as many entries as ``returns``. Values must be finite.
 
+.lock
+    One writer per run directory: ``train`` (the command and the library's training logger)
+    and ``experiment`` hold an exclusive ``flock`` on this file while they write, with their
+    pid in it; a second writer is refused with the holder's pid (:func:`lock_run_dir`). The
+    lock goes with the process (a killed run leaves a file no one holds: the next writer takes
+    it); the file stays.
+
 representations.safetensors
     Tensor ``"representations"``: float (N, D), one robot-level CASNET representation per row
     (several rows per robot are fine, e.g. one per evaluation state). Metadata (string -> string,
@@ -76,12 +84,14 @@ files, so training code does not need to know the layout.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+import stat
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,12 +112,15 @@ __all__ = [
     "PROGRESS",
     "REPRESENTATIONS",
     "EPISODE_FIELDS",
+    "LOCK",
+    "RunDirLocked",
     "EvalData",
     "RepresentationData",
     "RobotResult",
     "RunData",
     "RunDirError",
     "load_run",
+    "lock_run_dir",
     "read_config",
     "read_eval_json",
     "read_progress_csv",
@@ -122,6 +135,7 @@ PROGRESS = "progress.csv"
 EVAL = "eval.json"
 REPRESENTATIONS = "representations.safetensors"
 CHECKPOINT_DIR = "checkpoint"
+LOCK = ".lock"
 #: Where the quickstart puts its random-policy baseline run inside a run directory.
 BASELINE_DIR = "baselines"
 EVAL_FORMAT = "casnet-warp-eval"
@@ -132,6 +146,88 @@ EPISODE_FIELDS = ("final_distances", "forward_distances", "mean_speeds")
 
 class RunDirError(ValueError):
     """A run directory or one of its files does not follow the contract."""
+
+
+class RunDirLocked(RunDirError):
+    """Another process is writing the run directory (``pid``: its process id, or None)."""
+
+    def __init__(self, message: str, pid: int | None):
+        super().__init__(message)
+        self.pid = pid
+
+
+# Locks this process holds: real path of the lock file -> [fd, depth]. flock conflicts between
+# two descriptors of one process too, so a nested taker (the train command, then the training
+# logger inside it) shares the first one's lock.
+_HELD: dict[str, list[int]] = {}
+
+
+def _lock_holder(fd: int) -> int | None:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 64).decode("ascii", "replace").strip()
+        return int(text) if text.isdigit() else None
+    except OSError:
+        return None
+
+
+@contextlib.contextmanager
+def lock_run_dir(run_dir: str | os.PathLike, what: str = "run directory") -> Iterator[Path]:
+    """Hold the run directory's writer lock (``<run_dir>/.lock``, created with the directory)
+    for the block; a block of this process inside another shares its lock.
+
+    Raises:
+        RunDirLocked: another process holds it; the message names its pid.
+        RunDirError: ``.lock`` is a symbolic link, FIFO, device or directory.
+    """
+    import fcntl
+
+    root = Path(run_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK
+    flags = (os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+             | getattr(os, "O_CLOEXEC", 0))
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError as exc:
+        raise RunDirError(f"cannot take the writer lock {path}: "
+                          f"{'it is a symbolic link' if os.path.islink(path) else exc.strerror}"
+                          ) from None
+    key = os.path.realpath(path)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise RunDirError(f"writer lock {path} is not a regular file: refused")
+        held = _HELD.get(key)
+        if held is not None:
+            os.close(fd)
+            fd = -1
+            held[1] += 1
+        else:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pid = _lock_holder(fd)
+                raise RunDirLocked(
+                    f"{what} {root} is being written by another process (pid "
+                    f"{pid if pid is not None else 'unknown'}, holding {path}); wait for it to "
+                    "finish or stop it, or choose another directory", pid) from None
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            _HELD[key] = [fd, 1]
+    except BaseException:
+        if fd >= 0 and key not in _HELD:
+            os.close(fd)
+        raise
+    try:
+        yield path
+    finally:
+        held = _HELD[key]
+        held[1] -= 1
+        if held[1] == 0:
+            del _HELD[key]
+            os.close(held[0])  # releases the flock; the file stays (see the module docstring)
 
 
 def _episode_array(robot: str, key: str, v, n: int | None) -> np.ndarray:

@@ -86,13 +86,10 @@ def run(
     """
     if name not in STUDIES:
         raise ValueError(f"unknown study {name!r}; choose from {', '.join(STUDIES)}")
-    seeds = tuple(int(s) for s in seeds)
-    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
-        raise ValueError(f"seeds must be distinct integers >= 0, got {list(seeds)}")
-    if jobs < 1:
-        raise ValueError(f"jobs must be >= 1, got {jobs}")
-    if not (budget_scale > 0):
-        raise ValueError(f"budget_scale must be > 0, got {budget_scale}")
+    from experiments.jobfiles import check_study_options
+
+    seeds = tuple(seeds)
+    check_study_options(seeds, budget_scale, jobs)  # before anything is written
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
     if address is not None and executor != "ray":
@@ -109,13 +106,23 @@ def run(
                   budget_scale=float(budget_scale), progress=progress,
                   argv=list(argv) if argv is not None else [], executor=executor,
                   address=address, device=device)
-    t0 = time.perf_counter()
-    ctx.log(f"study {name}: seeds {list(seeds)}, {'smoke, ' if smoke else ''}"
-            f"{jobs} workers ({executor}), budget scale {budget_scale:g}, "
-            f"{'' if device == 'cpu' else f'training on {device}, '}output {ctx.out}")
-    job_list = study.jobs(ctx)
-    results = run_jobs(ctx, job_list)
-    summary = study.report(ctx, job_list, results)
-    write_meta(ctx, job_list, results, t0, {"summary": summary})
-    ctx.log(f"study {name} finished in {fmt_s(time.perf_counter() - t0)}: {ctx.out}/table.md")
+    from casnet_warp.rundir import lock_run_dir
+    from casnet_warp.safeio import check_outputs
+    from experiments.jobfiles import REPORT_OUTPUTS
+
+    # A link, FIFO or device at an output's name is refused before the first job runs; one
+    # study process per output directory (a second is refused with the first one's pid).
+    check_outputs(ctx.out, REPORT_OUTPUTS, "study output")
+    with lock_run_dir(ctx.out, "study directory"):
+        t0 = time.perf_counter()
+        ctx.log(f"study {name}: seeds {list(seeds)}, {'smoke, ' if smoke else ''}"
+                f"{jobs} workers ({executor}), budget scale {budget_scale:g}, "
+                f"{'' if device == 'cpu' else f'training on {device}, '}output {ctx.out}")
+        job_list = study.jobs(ctx)
+        results = run_jobs(ctx, job_list)
+        check_outputs(ctx.out, REPORT_OUTPUTS, "study output")
+        summary = study.report(ctx, job_list, results)
+        write_meta(ctx, job_list, results, t0, {"summary": summary})
+        ctx.log(f"study {name} finished in {fmt_s(time.perf_counter() - t0)}: "
+                f"{ctx.out}/table.md")
     return ctx.out

@@ -101,10 +101,11 @@ class Context:
     device: str = "cpu"
 
     def log(self, msg: str) -> None:
+        from casnet_warp.safeio import append_regular
+
         line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {msg}"
-        self.out.mkdir(parents=True, exist_ok=True)
-        with open(self.out / "log.txt", "a") as f:
-            f.write(line + "\n")
+        # never through a link or into a FIFO planted at log.txt
+        append_regular(self.out / "log.txt", (line + "\n").encode(), "study log")
         if self.progress is not None:
             self.progress(line)
 

@@ -377,8 +377,10 @@ def worker_init(threads: int = 1) -> None:
     # torch and Warp load here, in the worker, not when a study's parent imports this module
     import torch
 
+    from casnet_warp.safeio import keep_mujoco_log_out
     from casnet_warp.sim import quiet_warp
 
+    keep_mujoco_log_out()  # workers run in the user's current directory too
     torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)

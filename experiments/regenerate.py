@@ -15,13 +15,15 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+from casnet_warp.rundir import lock_run_dir
+from casnet_warp.safeio import check_outputs
 from experiments.core import Context, job_path, read_job, write_json
+from experiments.jobfiles import REPORT_OUTPUTS, read_meta
 from experiments.report import write_meta
 from experiments.studies import STUDIES
 
@@ -32,28 +34,32 @@ class BaselineMismatch(RuntimeError):
     """The current code does not reproduce a study's recorded random-policy returns."""
 
 
-def _meta(out: Path) -> dict:
-    p = out / "meta.json"
-    if not p.is_file():
-        raise FileNotFoundError(f"{p} not found: not a study directory written by "
-                                "`casnet-warp experiment`")
-    return json.loads(p.read_text())
-
-
 def regenerate(name: str, out: str | Path, progress: Callable[[str], None] | None = None,
                argv: list[str] | None = None) -> Path:
     """Rewrite study ``name``'s tables in ``out`` from its job records; returns ``out``.
 
+    Reads ``meta.json`` and the job records as untrusted files (regular files only, validated
+    field by field: :mod:`experiments.jobfiles`) and writes nothing until all are read; a
+    symbolic link, FIFO, device or hard-linked file at an output's name is refused. The
+    study directory's writer lock is held throughout (a running study is not rewritten).
+
     Raises:
-        ValueError: unknown study, or ``out`` holds another study.
+        ValueError: unknown study, ``out`` holds another study, a record or meta.json that does
+            not follow the format (:class:`experiments.jobfiles.JobRecordError`, naming the
+            file and field), an output name taken by something other than a regular file.
         RuntimeError: job records missing (run the study command to produce them).
     """
     if name not in STUDIES:
         raise ValueError(f"unknown study {name!r}; choose from {', '.join(STUDIES)}")
     out = Path(out)
-    meta = _meta(out)
+    meta = read_meta(out)
     if meta.get("study") not in (None, name):
         raise ValueError(f"{out} holds the {meta['study']!r} study, not {name!r}")
+    with lock_run_dir(out, "study directory"):
+        return _regenerate(name, out, meta, progress, argv)
+
+
+def _regenerate(name: str, out: Path, meta: dict, progress, argv) -> Path:
     t0 = time.perf_counter()
     study = STUDIES[name]
     ctx = Context(name=name, out=out, seeds=tuple(int(s) for s in meta["seeds"]),
@@ -67,6 +73,7 @@ def regenerate(name: str, out: str | Path, progress: Callable[[str], None] | Non
     if missing:
         raise RuntimeError(f"{out}: no finished record of the jobs {', '.join(missing)}; run "
                            f"the study command to produce them (the report needs them)")
+    check_outputs(out, REPORT_OUTPUTS, "study output")
     summary = study.report(ctx, job_list, results)
     write_meta(ctx, job_list, results, t0, {"summary": summary})
     return out

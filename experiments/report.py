@@ -11,8 +11,9 @@ rows (the paper's formula, checked against its printed numbers).
 from __future__ import annotations
 
 import csv
-import json
+import io
 import math
+import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.tables import Stat, cumulative, mean_std
+from casnet_warp.safeio import atomic_write
 from experiments.core import command_line, git_commit, versions, write_json
 
 __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "bar_png",
@@ -55,13 +57,13 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
 
 
 def write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str] = CSV_COLUMNS) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(columns), extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (_num(v) if isinstance(v, float) else v) for k, v in r.items()})
-    return path
+    """Write the rows atomically (:func:`casnet_warp.safeio.atomic_write`)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (_num(v) if isinstance(v, float) else v) for k, v in r.items()})
+    return atomic_write(path, buf.getvalue().encode(), "results table")
 
 
 def _num(x: float) -> str:
@@ -159,11 +161,13 @@ def write_meta(ctx, job_list, results: Mapping[str, dict], t_start: float, extra
     path = ctx.out / "meta.json"
     history = []
     old: dict = {}
-    if path.is_file():
-        try:
-            old = dict(json.loads(path.read_text()))
+    if os.path.lexists(path):
+        from casnet_warp.safeio import read_json
+
+        try:  # a regular file only (a link to another file is not read)
+            old = dict(read_json(path, "study metadata"))
             history = list(old.get("invocations", []))
-        except (json.JSONDecodeError, AttributeError, TypeError, ValueError):
+        except (AttributeError, TypeError, ValueError):
             old, history = {}, []
     report_only = bool(getattr(ctx, "report_only", False))
     wall = time.perf_counter() - t_start

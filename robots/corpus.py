@@ -20,7 +20,7 @@ from lxml import etree
 from robots.io import format_of, load_robot
 from robots.mjcf import compiled_text
 from robots.model import Robot, forward_kinematics
-from robots.xmlsafe import read_xml
+from robots.xmlsafe import read_file_bytes, read_xml
 
 # mujoco is imported where a file is compiled as the reference.
 
@@ -46,11 +46,15 @@ def robot_files(paths) -> list[Path]:
     that only hold parts (no ``<worldbody>``, e.g. dm_control's ``common/``) are left out."""
     out: list[Path] = []
     for p in map(Path, paths):
-        files = [p] if p.is_file() else sorted(
+        files = [p] if not p.is_dir() else sorted(
             f for f in p.rglob("*") if f.suffix.lower() in (".urdf", ".xml"))
         for f in files:
-            if f.suffix.lower() == ".xml" and b"<worldbody" not in f.read_bytes():
-                continue
+            if f.suffix.lower() == ".xml":
+                try:  # a regular file within the size cap, never a FIFO or device
+                    if b"<worldbody" not in read_file_bytes(f):
+                        continue
+                except (OSError, ValueError):
+                    pass  # kept: the survey lists it as refused, saying why
             out.append(f)
     return out
 

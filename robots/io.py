@@ -71,9 +71,10 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
         ValueError: unknown suffix, or the file is malformed / unsafe / not representable
             (:class:`robots.xmlsafe.RobotFileError`), or an option the format does not take.
     """
+    from robots.xmlsafe import check_regular
+
     fmt = format_of(path)
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"robot file not found: {path}")
+    check_regular(path)  # a directory or FIFO is named as such, not "not found"
     if fmt == "mjcf":
         from robots.mjcf import from_mjcf
 

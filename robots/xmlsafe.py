@@ -18,7 +18,10 @@ where known, the line (and column).
 
 from __future__ import annotations
 
+import errno
+import os
 import re
+import stat
 from pathlib import Path
 
 from lxml import etree
@@ -170,12 +173,68 @@ def read_xml(path: str | Path) -> etree._Element:
         RobotFileError: too large, unsafe or malformed (see :func:`parse_bytes`).
     """
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"robot file not found: {p}")
-    size = p.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise RobotFileError(p, f"file is {size} bytes, more than the {MAX_FILE_BYTES} allowed")
-    return parse_bytes(p.read_bytes(), p)
+    return parse_bytes(read_file_bytes(p), p)
+
+
+def check_regular(path: str | Path) -> None:
+    """Refuse a robot file path that is not a regular file (a directory, FIFO, device or
+    socket, also behind a symbolic link); FileNotFoundError if nothing is there."""
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"robot file not found: {p}") from None
+    except OSError as exc:
+        raise RobotFileError(p, f"cannot read the file: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise RobotFileError(p, f"is {_kind(st.st_mode)}, not a regular file: refused")
+
+
+def _kind(mode: int) -> str:
+    return ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else
+            "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else
+            "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+
+
+def read_file_bytes(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of the regular file ``path``, opened without blocking (a FIFO would hang a
+    plain ``open``) and refused unless it is a regular file of at most ``max_bytes`` (a
+    device such as ``/dev/zero`` reads forever). A symbolic link is followed: the user named
+    it; what it points at must be a regular file.
+
+    Raises:
+        FileNotFoundError: no such file.
+        RobotFileError: not a regular file, too large, unreadable.
+    """
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"robot file not found: {p}") from None
+    except OSError as exc:
+        if exc.errno == errno.EISDIR:
+            raise RobotFileError(p, "is a directory, not a regular file: refused") from None
+        raise RobotFileError(p, f"cannot read the file: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise RobotFileError(p, f"is {_kind(st.st_mode)}, not a regular file: refused")
+        if st.st_size > max_bytes:
+            raise RobotFileError(p, f"file is {st.st_size} bytes, more than the {max_bytes} "
+                                 "allowed")
+        os.set_blocking(fd, True)
+        chunks, left = [], st.st_size
+        while left > 0:  # at most the size fstat gave: a file growing meanwhile is cut there
+            b = os.read(fd, min(left, 1 << 24))
+            if not b:
+                break
+            chunks.append(b)
+            left -= len(b)
+        return b"".join(chunks)
+    except OSError as exc:
+        raise RobotFileError(p, f"cannot read the file: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
 
 
 def resolve_inside(folder: str | Path, ref: str, *, path: str | Path, line=None) -> Path:
@@ -211,5 +270,5 @@ def describe(el: etree._Element) -> str:
     return f"<{tag} name={name!r}>" if name else f"<{tag}>"
 
 
-__all__ = ["MAX_DEPTH", "MAX_ELEMENTS", "MAX_FILE_BYTES", "RobotFileError", "describe",
-           "parse_bytes", "read_xml", "resolve_inside"]
+__all__ = ["MAX_DEPTH", "MAX_ELEMENTS", "MAX_FILE_BYTES", "RobotFileError", "check_regular",
+           "describe", "parse_bytes", "read_file_bytes", "read_xml", "resolve_inside"]

@@ -139,9 +139,15 @@ def run(args: argparse.Namespace) -> int:
     )
     from casnet_warp.commands.robots import reader_options
     from casnet_warp.commands.train import ProgressBars
+    from casnet_warp.config import MAX_EVAL_EPISODES, MAX_SEED
     from casnet_warp.sim import quiet_warp
     from robots.io import load_robot
 
+    # Ranges first: nothing is read, run or written for a count out of range.
+    if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
+        raise ValueError(f"--episodes must be in [1, {MAX_EVAL_EPISODES}], got {args.episodes}")
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
     targets = list(args.robots) + list(args.robot_list or []) + list(args.split or [])
     if not targets:
         targets = ["test"]

@@ -82,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.name:
         raise ValueError("give a study name (casnet-warp experiment --list shows them)")
+    if not args.report_only:  # ranges by option name, before the output folder is made
+        from experiments.jobfiles import check_study_options
+
+        check_study_options(args.seeds, args.budget_scale, args.jobs, prefix="--")
     quiet_warp()
 
     def stop(signum, frame):  # `kill PID` stops the study like Ctrl-C (workers included)

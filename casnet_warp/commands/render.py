@@ -35,17 +35,24 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    from casnet_warp.render import MAX_FRAME_SIDE, MIN_FRAME_SIDE
+
+    m = re.fullmatch(r"\s*(\d{1,9})\s*[xX]\s*(\d{1,9})\s*", text)
     if not m:
         raise ValueError(f"--size must look like 320x240, got {text!r}")
-    return int(m.group(1)), int(m.group(2))
+    w, h = int(m.group(1)), int(m.group(2))
+    if not (MIN_FRAME_SIDE <= w <= MAX_FRAME_SIDE and MIN_FRAME_SIDE <= h <= MAX_FRAME_SIDE):
+        raise ValueError(f"--size: each side must be {MIN_FRAME_SIDE}-{MAX_FRAME_SIDE} pixels, "
+                         f"got {w}x{h}")
+    return w, h
 
 
 def run(args: argparse.Namespace) -> int:
-    from casnet_warp.render import render_rollout
+    from casnet_warp.render import check_clip_options, render_rollout
     from casnet_warp.sim import quiet_warp
 
     w, h = parse_size(args.size)
+    check_clip_options(args.steps, args.every, args.seed, w, h, prefix="--")
     quiet_warp()
     try:
         path = render_rollout(args.run, args.robot, args.output, steps=args.steps,

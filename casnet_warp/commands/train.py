@@ -235,15 +235,22 @@ def print_eval_summary(results, file=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import read_eval, train
+    from casnet_warp.rundir import lock_run_dir
     from casnet_warp.sim import quiet_warp
 
     cfg = config_from_args(args)
+    cfg.validate()  # every range (seeds, counts) before a file is written
     quiet_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
-    run_dir = interruptible(
-        lambda: train(cfg, resume=args.resume, progress_fn=bars), bars, cfg.out, "train"
-    )
+
+    def work():
+        # One writer per run directory, from before config.json is written to the end of the
+        # evaluation: a second `train --out` on it is refused with this process's pid.
+        with lock_run_dir(cfg.out):
+            return train(cfg, resume=args.resume, progress_fn=bars)
+
+    run_dir = interruptible(work, bars, cfg.out, "train")
     if run_dir is INTERRUPTED:
         return 130
     wall = time.perf_counter() - t0
