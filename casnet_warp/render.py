@@ -336,7 +336,11 @@ def encode_gif(frames: np.ndarray, dt: float) -> bytes:
     timing has 10 ms steps; at least 20 ms, as browsers slow faster frames down)."""
     from PIL import Image
 
-    ms = min(GIF_MAX_DELAY_MS, max(20, int(round(min(dt, 1e4) * 100)) * 10))
+    # Pillow merges identical consecutive frames, adding their delays: the whole clip's delay
+    # must fit the 16-bit field (only clips of very sparse frames, --every in the thousands,
+    # are shortened by this).
+    cap = max(20, GIF_MAX_DELAY_MS // max(1, len(frames)) // 10 * 10)
+    ms = min(cap, max(20, int(round(min(dt, 1e4) * 100)) * 10))
     images = [Image.fromarray(f) for f in frames]
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=ms,

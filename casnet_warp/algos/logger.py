@@ -20,7 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from casnet_warp.rundir import RunDirError, lock_run_dir
-from casnet_warp.safeio import append_regular, atomic_write, read_regular
+from casnet_warp.safeio import (
+    append_regular,
+    atomic_write,
+    check_output_target,
+    read_regular,
+)
 
 __all__ = ["Logger"]
 
@@ -61,6 +66,8 @@ class Logger:
         self.t0 = time.perf_counter()
         self.elapsed_offset = 0.0
         try:
+            if "csv" in self.formats:  # a link or FIFO there: refused now, not at the first row
+                check_output_target(self.csv_path, "training log")
             if resume_step is not None and "csv" in self.formats and os.path.lexists(
                     self.csv_path):
                 self._keep_rows_up_to(int(resume_step))
