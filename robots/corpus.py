@@ -91,9 +91,17 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
             el.set("type", "fixed")
             for sub in el.findall("mimic"):
                 el.remove(sub)
-    mj = etree.SubElement(root, "mujoco")
-    comp = etree.SubElement(mj, "compiler", fusestatic="false", discardvisual="true",
-                            balanceinertia="true" if balanceinertia else "false")
+    # A URDF may carry its own <mujoco> block (MuJoCo refuses two): reuse it and its compiler.
+    mj = root.find("mujoco")
+    if mj is None:
+        mj = etree.SubElement(root, "mujoco")
+    comp = mj.find("compiler")
+    if comp is None:
+        comp = etree.SubElement(mj, "compiler")
+    for attr in ("meshdir", "assetdir", "texturedir"):
+        comp.attrib.pop(attr, None)
+    comp.attrib.update({"fusestatic": "false", "discardvisual": "true",
+                        "balanceinertia": "true" if balanceinertia else "false"})
     if inertiafromgeom is not None:
         comp.set("inertiafromgeom", inertiafromgeom)
     return mujoco.MjModel.from_xml_string(etree.tostring(root, encoding="unicode"))
@@ -183,7 +191,12 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
                 continue
             # MuJoCo refuses some published inertia tensors (not positive definite): compare
             # the kinematics with unit inertials instead.
-            model = mujoco_reference(f, kinematics_only=True)
+            try:
+                model = mujoco_reference(f, kinematics_only=True)
+            except ValueError as exc2:
+                e.reference_error = str(exc2).strip().splitlines()[0]
+                out.append(e)
+                continue
         e.kinematics_error = kinematics_error(
             robot, model, random_configurations(robot, configurations))
         out.append(e)

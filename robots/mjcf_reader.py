@@ -110,6 +110,105 @@ class _Source:
             for k, child in enumerate(list(sub)):
                 parent.insert(idx + k, child)
 
+    # --- locked joints ---------------------------------------------------------------
+    def _joint_type(self, el: etree._Element) -> str:
+        """A <joint>'s type as MuJoCo resolves it: its own attribute, else its class's (the
+        element's ``class``, else the nearest body ``childclass``, else ``main``) up the
+        <default> nesting, else ``hinge``."""
+        if _tag(el) == "freejoint":
+            return "free"
+        if el.get("type"):
+            return el.get("type")
+        cls = el.get("class")
+        anc = el.getparent()
+        while cls is None and anc is not None:
+            cls = anc.get("childclass") if _tag(anc) in ("body", "frame") else None
+            anc = anc.getparent()
+        defaults = {d.get("class", "main"): d for d in _elements(self.root)
+                    if _tag(d) == "default"}
+        d = defaults.get(cls or "main")
+        while d is not None and _tag(d) == "default":
+            for child in d:
+                if isinstance(child.tag, str) and _tag(child) == "joint" and child.get("type"):
+                    return child.get("type")
+            d = d.getparent()
+        return "hinge"
+
+    def apply_locks(self, lock: tuple[str, ...]) -> list[str]:
+        """Lock joints before anything is checked or compiled: each locked ``<joint>`` is
+        removed, so its body is fused into its parent at the pose the file gives it (the joint's
+        reference position), as a jointless body is; actuators, tendons, equality constraints
+        and sensors on locked joints only go with them, and keyframes (whose ``qpos`` would no
+        longer fit). Besides ``lock`` (names), a fixed-base robot's slide joints with a hinge
+        above them and none below (gripper fingers) are locked by default. Returns the notes."""
+        joints = [el for el in _elements(self.root) if _tag(el) in ("joint", "freejoint")
+                  and el.getparent() is not None and _tag(el.getparent()) == "body"]
+        names = {el.get("name") for el in joints}
+        unknown = [n for n in lock if n not in names]
+        if unknown:
+            self.error(None, f"lock names joints that do not exist: {unknown}")
+        floating = any(self._joint_type(el) == "free" for el in joints)
+        chosen = [el for el in joints if el.get("name") in lock]
+        defaulted = []
+        if not floating:
+            for el in joints:
+                below = [j for j in el.getparent().iter() if isinstance(j.tag, str)
+                         and _tag(j) == "joint" and j is not el]
+                above = [j for b in el.getparent().iterancestors() if _tag(b) == "body"
+                         for j in b if isinstance(j.tag, str) and _tag(j) == "joint"]
+                # Fingers: at the end of an arm (a hinge above, none below).
+                if self._joint_type(el) == "slide" and el not in chosen and not any(
+                        self._joint_type(j) == "hinge" for j in below) and any(
+                        self._joint_type(j) == "hinge" for j in above):
+                    defaulted.append(el)
+        locked = chosen + defaulted
+        if not locked:
+            return []
+        gone = {el.get("name") for el in locked if el.get("name")}
+        for el in locked:
+            el.getparent().remove(el)
+        removed_tendons = set()
+        for ten in [e for e in _elements(self.root) if _tag(e) in ("fixed", "spatial")
+                    and e.getparent() is not None and _tag(e.getparent()) == "tendon"]:
+            refs = [c.get("joint") for c in ten if isinstance(c.tag, str)
+                    and _tag(c) == "joint"]
+            if refs and all(r in gone for r in refs):
+                removed_tendons.add(ten.get("name"))
+                ten.getparent().remove(ten)
+        dropped: list[str] = []
+        for el in list(_elements(self.root)):
+            parent = el.getparent()
+            ptag = _tag(parent) if parent is not None else ""
+            refs = {el.get(a) for a in ("joint", "joint1", "joint2", "tendon", "tendon1",
+                                        "tendon2") if el.get(a)}
+            if ptag in ("actuator", "equality", "sensor") and refs and refs <= (
+                    gone | removed_tendons):
+                dropped.append(f"<{_tag(el)}> {el.get('name') or ''}".strip())
+                parent.remove(el)
+            elif ptag == "keyframe":
+                dropped.append("keyframe " + repr(el.get("name") or ""))
+                parent.remove(el)
+        for el in [e for e in _elements(self.root) if _tag(e) in ("tendon", "equality",
+                                                                   "sensor", "keyframe")]:
+            if not any(isinstance(c.tag, str) for c in el):
+                el.getparent().remove(el)
+
+        def label(el):
+            return repr(el.get("name") or f"line {el.sourceline}")
+
+        notes = []
+        if chosen:
+            notes.append("joints locked at their reference position (bodies fused as fixed): "
+                         + ", ".join(label(el) for el in chosen))
+        if defaulted:
+            notes.append("slide joints at the end of a fixed-base arm (gripper fingers) locked "
+                         "at their reference position: "
+                         + ", ".join(label(el) for el in defaulted)
+                         + " (lock=... / --lock names joints to lock)")
+        if dropped:
+            notes.append("removed with the locked joints: " + ", ".join(dropped))
+        return notes
+
     def check_supported(self) -> None:
         compiler_dirs = {}
         for el in _elements(self.root):
@@ -399,9 +498,9 @@ class _MjcfReader:
                 repr(self.body_name(b)) for b in scene))
         return robot
 
-    def read(self, path: Path) -> Robot:
+    def read(self, path: Path, notes: list[str] | tuple[str, ...] = ()) -> Robot:
         m, mj = self.m, self.mj
-        self.notes: list[str] = []
+        self.notes: list[str] = list(notes)
         self.check_model()
         roots = self.robot_roots(self.children(0))
         if not roots:
@@ -586,6 +685,16 @@ class _MjcfReader:
         inertial = v.inertial
         if inertial is not None and not np.all(np.abs(rot - np.eye(3)) < 1e-15):
             inertial = rotated_inertial(inertial, rot)
+        if inertial is not None:
+            try:
+                inertial.validate()
+            except ValidationError:
+                # Welded to the world, the base never moves: MuJoCo compiles and ignores a
+                # zero (or otherwise invalid) tensor there, and so does the model.
+                self.notes.append(f"base body {self.body_name(v.body)!r}: its inertia "
+                                  f"{inertial.inertia} is not a valid tensor; ignored, as the "
+                                  "base is welded to the world")
+                inertial = None
         base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[v.body]),
                     radius=radius, inertial=inertial)
         return base, rot
@@ -899,7 +1008,7 @@ class _MjcfReader:
         return {"frame_skip": frame_skip, "family": family, "split": split, "tags": tags}
 
 
-def from_mjcf(path: str | Path) -> Robot:
+def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Robot:
     """Read a user's MJCF file into the morphology model.
 
     Supported: a serial arm (fixed base: a jointless base body, or hinge-jointed bodies straight
@@ -963,13 +1072,14 @@ def from_mjcf(path: str | Path) -> Robot:
 
     path = Path(path)
     src = _Source(path)
+    lock_notes = src.apply_locks(tuple(lock))
     src.check_supported()
     try:
         model = mujoco.MjModel.from_xml_string(src.compile_text())
     except ValueError as exc:
         msg = str(exc).strip().replace("\n", " ")
         raise RobotFileError(path, f"MuJoCo cannot compile the model: {msg}") from None
-    return _MjcfReader(src, model).read(path)
+    return _MjcfReader(src, model).read(path, lock_notes)
 
 
 def compiled_text(path: str | Path) -> str:

@@ -195,7 +195,9 @@ class _UrdfReader:
         known = {el.get("name") for el in self.root.findall("joint")}
         unknown = [n for n in self.fixed_joints if n not in known]
         if unknown:
-            self.error(self.root, f"fixed_joints names joints that do not exist: {unknown}")
+            self.error(self.root, f"lock / fixed_joints names joints that do not exist: "
+                                  f"{unknown}")
+        self.default_locks()
         meshes = sorted({el.get("name") for el in self.root.findall("link")
                          if el.find(".//geometry/mesh") is not None})
         if meshes:
@@ -253,6 +255,64 @@ class _UrdfReader:
                     if math.sqrt(sum(x * x for x in v)) < 1e-12:
                         self.error(axis, "zero joint axis")
 
+    def default_locks(self) -> None:
+        """On a fixed-base robot, lock prismatic joints with a revolute/continuous joint above
+        them and none below (gripper fingers) and joints that mimic a locked joint, with a note:
+        a reaching policy wants the arm, with the fingers held still."""
+        joints = [el for el in self.root.findall("joint") if el.get("name")]
+        if self.floating_arg or any(el.get("type") == "floating" for el in joints):
+            return
+        kids: dict[str, list[etree._Element]] = {}
+        for el in joints:
+            parent = el.find("parent")
+            if parent is not None:
+                kids.setdefault(parent.get("link"), []).append(el)
+
+        def below(el) -> list[etree._Element]:
+            out, stack = [], [el]
+            while stack:
+                child = stack.pop().find("child")
+                nxt = kids.get(child.get("link") if child is not None else None, [])
+                out += nxt
+                stack += nxt
+            return out
+
+        parent_joint = {el.find("child").get("link"): el for el in joints
+                        if el.find("child") is not None}
+
+        def above(el) -> list[etree._Element]:
+            out: list[etree._Element] = []
+            while True:
+                parent = el.find("parent")
+                el = parent_joint.get(parent.get("link") if parent is not None else None)
+                if el is None or el in out:
+                    return out
+                out.append(el)
+
+        locked = set(self.fixed_joints)
+        # Fingers: at the end of an arm (a revolute joint above, none below).
+        fingers = [el.get("name") for el in joints if el.get("type") == "prismatic"
+                   and el.get("name") not in locked
+                   and not any(j.get("type") in _MOVING for j in below(el))
+                   and any(j.get("type") in _MOVING for j in above(el))]
+        locked |= set(fingers)
+        mimics = []
+        changed = True
+        while changed:
+            changed = False
+            for el in joints:
+                m = el.find("mimic")
+                if m is not None and el.get("name") not in locked and m.get("joint") in locked:
+                    locked.add(el.get("name"))
+                    mimics.append(el.get("name"))
+                    changed = True
+        if fingers or mimics:
+            self.notes.append(
+                "prismatic joints at the end of a fixed-base arm (gripper fingers) and joints "
+                "mimicking a locked one locked at 0: "
+                f"{_short(fingers + mimics)} (lock=... / --lock names joints to lock)")
+        self.fixed_joints = self.fixed_joints + tuple(fingers + mimics)
+
     def extension(self) -> dict[str, Any]:
         ext = self.root.find(f".//{EXT}robot")
         out: dict[str, Any] = {"joints": {}, "limbs": {}}
@@ -306,20 +366,34 @@ class _UrdfReader:
         return out
 
     def transmissions(self) -> dict[str, float]:
-        """joint name -> mechanical reduction, from standard and old-style <transmission>s."""
+        """joint name -> mechanical reduction, from standard and old-style <transmission>s.
+
+        Transmissions describe ros_control hardware, not dynamics: one that names a single
+        joint with one numeric, non-zero reduction sets that actuator's gear (as before);
+        any other (several joints, a reduction given as a word, ...) is ignored with a note,
+        as are ``<gazebo>`` and ``<ros2_control>`` blocks."""
         out: dict[str, float] = {}
+        skipped: list[str] = []
         for tr in self.root.findall("transmission"):
             joints = tr.findall("joint")
             reds = tr.findall("actuator/mechanicalReduction") + tr.findall("mechanicalReduction")
-            if len(joints) != 1 or len(reds) > 1:
-                self.error(tr, "only transmissions of one joint are supported")
-            red = 1.0
+            red: float | None = 1.0
             if reds:
-                red = _floats(reds[0].text, 1, "mechanicalReduction",
-                              lambda m, el=reds[0]: self.error(el, m))[0]
-            if red == 0:
-                self.error(tr, "mechanicalReduction is zero")
+                red = _float_or_none((reds[0].text or "").strip())
+            if len(joints) != 1 or len(reds) > 1 or red is None or red == 0 or \
+                    not math.isfinite(red):
+                skipped.append(tr.get("name") or f"line {tr.sourceline}")
+                continue
             out[joints[0].get("name")] = red
+        if skipped:
+            self.notes.append(f"{len(skipped)} <transmission>s ignored ({_short(skipped)}): "
+                              "not one joint with one numeric non-zero mechanicalReduction; "
+                              "those joints' actuators come from <limit effort>")
+        for tag in ("gazebo", "ros2_control"):
+            n = len([el for el in self.root.findall(tag) if el.find(f".//{EXT}robot") is None])
+            if n:
+                self.notes.append(f"{n} <{tag}> elements ignored (simulator / controller "
+                                  "settings, not dynamics)")
         return out
 
     # --- model --------------------------------------------------------------------------
@@ -329,7 +403,8 @@ class _UrdfReader:
         ext = self.extension()
         trans = self.transmissions()
         clean = etree.fromstring(etree.tostring(self.root))
-        for g in clean.findall("gazebo"):
+        for g in clean.findall("gazebo") + clean.findall("ros2_control") + clean.findall(
+                "transmission"):
             clean.remove(g)
         try:
             model = yourdfpy.URDF.load(
@@ -404,6 +479,7 @@ class _UrdfReader:
         base_inertial = self.body_inertial(base_link)
         if base_inertial is not None and not floating:
             base_inertial = rotated_inertial(base_inertial, base_rot)
+            base_inertial = _welded_base_inertial(base_inertial, base_link, self.notes)
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
                     radius=self.base_radius(base_link, floating), inertial=base_inertial)
 
@@ -772,6 +848,19 @@ class _UrdfReader:
         return Link.radius if cyl is None else cyl[0]
 
 
+def _welded_base_inertial(inertial: Inertial, name: str, notes: list[str]) -> Inertial | None:
+    """A fixed base's mass properties, or ``None`` (with a note) when the tensor is not valid
+    (zero or not positive definite): a body welded to the world never moves, so its inertia
+    enters no equation (MuJoCo accepts and ignores it too)."""
+    try:
+        inertial.validate()
+    except ValidationError:
+        notes.append(f"base link {name!r}: its inertia {inertial.inertia} is not a valid "
+                     "tensor; ignored, as the base is welded to the world")
+        return None
+    return inertial
+
+
 def _quat_of(rot: np.ndarray) -> tuple[float, float, float, float]:
     q = mat_to_quat(rot)
     if np.abs(np.asarray(q) - np.asarray(IDENTITY_QUAT)).max() < 1e-14:
@@ -786,6 +875,7 @@ def from_urdf(
     strict: bool = True,
     inertia_from_geometry: bool = False,
     fixed_joints: tuple[str, ...] | list[str] = (),
+    lock: tuple[str, ...] | list[str] = (),
 ) -> Robot:
     """Read a user's URDF file into the morphology model.
 
@@ -831,6 +921,11 @@ def from_urdf(
             them.
         fixed_joints: names of joints read as ``fixed`` at position 0 (e.g. a gripper's
             prismatic or mimic finger joints).
+        lock: the same as ``fixed_joints`` (the name both readers share: locked joints'
+            bodies are fused as fixed joints' are). Without naming them, a fixed-base robot's
+            prismatic joints with no revolute joint below them (gripper fingers) and joints
+            mimicking a locked joint are locked by default, with a note (a prismatic joint
+            with a revolute one above it and none below).
 
     Raises:
         FileNotFoundError: no such file.
@@ -843,7 +938,7 @@ def from_urdf(
     path = Path(path)
     root = read_xml(path)
     return _UrdfReader(path, root, floating, strict, inertia_from_geometry,
-                       tuple(fixed_joints)).read()
+                       tuple(fixed_joints) + tuple(lock)).read()
 
 
 __all__ = ["DEFAULT_ARMATURE", "GEOMETRY_DENSITY", "PLAIN_URDF_OPTIONS", "TIP_NAMES", "from_urdf"]

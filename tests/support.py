@@ -1,8 +1,13 @@
 """Set-up shared by several test modules (the test directory is on ``sys.path`` under pytest):
-small network sizes, the two-robot chain family, the tiny training run, the CLI runner.
+small network sizes, the two-robot chain family, the tiny training run, the CLI runner, a
+robot file's trajectory against MuJoCo's compile of it.
 Sample robots built from the model live in :mod:`robots.samples`."""
 
 from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
 
 from casnet_warp import cli
 
@@ -33,3 +38,47 @@ def cli_run(capsys, *argv: str) -> tuple[int, str, str]:
     rc = cli.main(list(argv))
     out, err = capsys.readouterr()
     return rc, out, err
+
+
+def trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
+    """Max |qpos| difference between MuJoCo on the original file and on to_mjcf(read(file))
+    under the same random joint torques, contacts off (the model's fixed-base robots have
+    none)."""
+    import mujoco
+
+    from robots.corpus import joint_ids, mujoco_reference, random_configurations
+    from robots.io import load_robot
+    from robots.mjcf import to_mjcf
+
+    kw = {"fixed_joints": fixed} if path.suffix == ".urdf" else {}
+    robot = load_robot(path, **kw)
+    ref = mujoco_reference(path, balanceinertia=False, fixed_joints=fixed)
+    # A plain URDF gets MuJoCo's default options, as from MuJoCo's URDF loader.
+    integ = "RK4" if ref.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 else "Euler"
+    assert (robot.options.timestep, robot.options.integrator) == (ref.opt.timestep, integ)
+    ref.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    jr = joint_ids(robot, ref)
+    qa = [ref.jnt_qposadr[j] for j in jr]
+    va = [ref.jnt_dofadr[j] for j in jr]
+    if path.suffix == ".urdf":
+        # URDF cannot say armature: ours is the documented default, MuJoCo's import has none.
+        from robots.urdf_reader import DEFAULT_ARMATURE
+
+        ref.dof_armature[va] = DEFAULT_ARMATURE
+        mujoco.mj_setConst(ref, mujoco.MjData(ref))  # the compile-time constants that use it
+    dr, do = mujoco.MjData(ref), mujoco.MjData(ours)
+    rng = np.random.default_rng(0)
+    q0 = random_configurations(robot, 1, seed=1)[0]
+    dr.qpos[qa] = q0
+    do.qpos[:] = q0
+    err = 0.0
+    for _ in range(steps):
+        tau = rng.normal(0.0, 2.0, robot.dof)
+        dr.qfrc_applied[va] = tau
+        do.qfrc_applied[:] = tau
+        mujoco.mj_step(ref, dr)
+        mujoco.mj_step(ours, do)
+        err = max(err, float(np.abs(dr.qpos[qa] - do.qpos).max()))
+    assert np.abs(do.qpos - q0).max() > 0.05  # it moved
+    return err

@@ -371,10 +371,13 @@ def _mjcf(tmp_path: Path, body: str, extra: str = "", head: str = "") -> Path:
     return p
 
 
+SLIDE_INNER = ('<body name="l2" pos="0.1 0 0"><joint name="s" type="slide"/><geom size="0.01"/>'
+               '<body name="l3"><joint name="h"/><geom size="0.01"/></body></body>')
+
 UNSUPPORTED_MJCF = {
     "slide joint": (
-        ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="s" type="slide"/>'
-                              '<geom size="0.01"/></body>'),
+        # (a hinge below the slide: a gripper-like slide at the end is locked by default)
+        ARM_BODY.format(inner=SLIDE_INNER),
         "", "", r"<joint name='s'>.*slide joints are not supported",
     ),
     "ball joint": (
@@ -667,8 +670,7 @@ def test_errors_inside_an_included_file_name_that_file(tmp_path):
     (folder / "parts").mkdir(parents=True)
     (folder / "parts" / "arm.xml").write_text(
         "<mujoco>\n<worldbody>\n"
-        + ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="s" type="slide"/>'
-                                '<geom size="0.01"/></body>')
+        + ARM_BODY.format(inner=SLIDE_INNER)
         + "\n</worldbody>\n</mujoco>\n"
     )
     (folder / "robot.xml").write_text('<mujoco model="inc">\n<include file="parts/arm.xml"/>\n'

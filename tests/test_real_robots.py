@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from support import trajectory_error
 
 from robots.corpus import (
     joint_ids,
@@ -43,6 +44,7 @@ PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
 LOADS = {
     "bolt.urdf": (6, [3, 3]),
     "kinova.urdf": (6, [6]),
+    "panda.urdf": (7, [7]),  # its prismatic fingers locked by default
     "solo12.urdf": (12, [3, 3, 3, 3]),
     "ur10_robot.urdf": (6, [6]),
     "ur5_robot.urdf": (6, [6]),
@@ -56,8 +58,6 @@ LOADS = {
 }
 #: Files refused, with the element the message must name (file:line: <element>: reason).
 REFUSED = {
-    "panda.urdf": r"panda\.urdf:\d+: <joint name='panda_finger_joint1'>: unsupported joint "
-                  r"type 'prismatic'.*--fix-joint panda_finger_joint1",
     "half_cheetah.xml": r"half_cheetah\.xml:\d+: <joint name='rootx'>: slide joints",
     "hopper.xml": r"hopper\.xml:\d+: <joint name='rootx'>: slide joints",
     "walker2d.xml": r"walker2d\.xml:\d+: <joint name='rootx'>: slide joints",
@@ -114,42 +114,15 @@ def test_panda_loads_with_its_fingers_fixed_and_has_zero_length_links():
     assert kinematics_error(robot, model, random_configurations(robot, 20)) < 1e-9
 
 
-def _trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
-    """Max |qpos| difference between MuJoCo on the original file and on to_mjcf(read(file))
-    under the same random joint torques, contacts off (the model's fixed-base robots have
-    none)."""
-    kw = {"fixed_joints": fixed} if path.suffix == ".urdf" else {}
-    robot = load_robot(path, **kw)
-    ref = mujoco_reference(path, balanceinertia=False, fixed_joints=fixed)
-    # A plain URDF gets MuJoCo's default options, as from MuJoCo's URDF loader.
-    integ = "RK4" if ref.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 else "Euler"
-    assert (robot.options.timestep, robot.options.integrator) == (ref.opt.timestep, integ)
-    ref.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
-    jr = joint_ids(robot, ref)
-    qa = [ref.jnt_qposadr[j] for j in jr]
-    va = [ref.jnt_dofadr[j] for j in jr]
-    if path.suffix == ".urdf":
-        # URDF cannot say armature: ours is the documented default, MuJoCo's import has none.
-        from robots.urdf_reader import DEFAULT_ARMATURE
-
-        ref.dof_armature[va] = DEFAULT_ARMATURE
-        mujoco.mj_setConst(ref, mujoco.MjData(ref))  # the compile-time constants that use it
-    dr, do = mujoco.MjData(ref), mujoco.MjData(ours)
-    rng = np.random.default_rng(0)
-    q0 = random_configurations(robot, 1, seed=1)[0]
-    dr.qpos[qa] = q0
-    do.qpos[:] = q0
-    err = 0.0
-    for _ in range(steps):
-        tau = rng.normal(0.0, 2.0, robot.dof)
-        dr.qfrc_applied[va] = tau
-        do.qfrc_applied[:] = tau
-        mujoco.mj_step(ref, dr)
-        mujoco.mj_step(ours, do)
-        err = max(err, float(np.abs(dr.qpos[qa] - do.qpos).max()))
-    assert np.abs(do.qpos - q0).max() > 0.05  # it moved
-    return err
+def test_panda_fingers_are_locked_by_default_as_if_fixed():
+    robot = from_urdf(ERD / "panda.urdf")
+    for explicit in (from_urdf(ERD / "panda.urdf", lock=PANDA_FINGERS),
+                     from_urdf(ERD / "panda.urdf", fixed_joints=PANDA_FINGERS)):
+        assert robot.limbs == explicit.limbs and robot.base == explicit.base
+    assert any("gripper fingers" in n and "panda_finger_joint1" in n
+               for n in robot.tags["import_notes"])
+    model = mujoco_reference(ERD / "panda.urdf")  # fingers free at qpos 0 in MuJoCo's compile
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-9
 
 
 @pytest.mark.parametrize(
@@ -168,7 +141,7 @@ def _trajectory_error(path: Path, fixed=(), steps: int = 300) -> float:
     ids=lambda x: x.name if isinstance(x, Path) else "",
 )
 def test_written_mjcf_simulates_like_the_original(path, fixed):
-    assert _trajectory_error(path, fixed) < 1e-6
+    assert trajectory_error(path, fixed) < 1e-6
 
 
 def test_scene_objects_and_jointless_bodies(corpus):
@@ -221,7 +194,7 @@ def test_joint_offset_and_jointless_link_body_match_mujoco(tmp_path):
         mujoco.mj_kinematics(model, data)
         assert np.abs(forward_kinematics(robot, q)["arm_tip"][0] - data.site_xpos[site]).max() \
             < 1e-12
-    assert _trajectory_error(path) < 1e-9
+    assert trajectory_error(path) < 1e-9
 
 
 NO_INERTIA = """<robot name="boxes">

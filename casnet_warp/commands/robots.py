@@ -1,7 +1,7 @@
 """``casnet-warp robots``: list the registered robots, show one, export one as MJCF or URDF.
 
     casnet-warp robots list [--family F] [--split train|test|ood]
-    casnet-warp robots show NAME|FILE [--inertia-from-geometry] [--fix-joint J] [--floating]
+    casnet-warp robots show NAME|FILE [--inertia-from-geometry] [--lock J...] [--floating]
     casnet-warp robots export NAME|FILE --format mjcf|urdf -o PATH
     casnet-warp robots survey PATH...   # which robot files under PATH load, vs MuJoCo
 
@@ -80,6 +80,10 @@ def add_reader_options(p: argparse.ArgumentParser) -> None:
                         "collision (else visual) boxes, cylinders and spheres at 1000 kg/m^3")
     p.add_argument("--fix-joint", action="append", default=[], metavar="JOINT",
                    help="URDF: read this joint as fixed at 0 (e.g. gripper fingers); repeat")
+    p.add_argument("--lock", nargs="+", action="extend", default=[], metavar="JOINT",
+                   help="MJCF or URDF: lock these joints at their reference position, their "
+                        "bodies fused as fixed joints' are (a fixed-base arm's prismatic "
+                        "fingers are locked by default, with a note)")
     p.add_argument("--floating", action="store_true",
                    help="URDF: the base floats (legged robots; URDF has no free joint)")
 
@@ -91,6 +95,8 @@ def reader_options(args: argparse.Namespace) -> dict:
         opts["inertia_from_geometry"] = True
     if getattr(args, "fix_joint", None):
         opts["fixed_joints"] = tuple(args.fix_joint)
+    if getattr(args, "lock", None):
+        opts["lock"] = tuple(args.lock)
     if getattr(args, "floating", False):
         opts["floating"] = True
     return opts

@@ -1,0 +1,235 @@
+"""What vendors' robot files contain beyond the model, read as MuJoCo reads them: a base welded
+to the world with a zero or missing inertia, locked joints (gripper fingers by default, any
+joint by name), ROS elements that describe no dynamics. References: MuJoCo's own compile of the
+same file (kinematics, masses, 300-step trajectories)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from support import cli_run, trajectory_error
+
+from robots.corpus import joint_ids, kinematics_error, mujoco_reference, random_configurations
+from robots.io import load_robot
+from robots.mjcf_reader import from_mjcf
+from robots.urdf_reader import from_urdf
+from robots.xmlsafe import RobotFileError
+
+INERTIA = '<inertia ixx="{0}" iyy="{0}" izz="{0}" ixy="0" ixz="0" iyz="0"/>'
+LIMIT = '<limit lower="-1.5" upper="1.5" effort="10" velocity="1"/>'
+
+
+def _link(name: str, mass: float = 1.0, com: str = "0.1 0 0", inertia: float = 0.01) -> str:
+    return (f'<link name="{name}"><inertial><origin xyz="{com}"/><mass value="{mass}"/>'
+            f'{INERTIA.format(inertia)}</inertial></link>')
+
+
+def _joint(name: str, parent: str, child: str, xyz: str = "0 0 0", axis: str = "0 1 0",
+           kind: str = "revolute", extra: str = "") -> str:
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/>'
+            f'<child link="{child}"/><origin xyz="{xyz}"/><axis xyz="{axis}"/>{LIMIT}{extra}'
+            "</joint>")
+
+
+def _arm_urdf(base: str, extra: str = "") -> str:
+    return (
+        '<robot name="arm">\n<link name="world"/>\n'
+        '<joint name="weld" type="fixed"><parent link="world"/><child link="base_link"/>'
+        '<origin xyz="0 0 0.3"/></joint>\n'
+        f"{base}\n"
+        + _joint("j1", "base_link", "l1", axis="0 0 1") + "\n" + _link("l1") + "\n"
+        + _joint("j2", "l1", "l2", xyz="0.2 0 0") + "\n" + _link("l2") + "\n"
+        + _joint("j3", "l2", "l3", xyz="0.2 0 0") + "\n" + _link("l3") + "\n"
+        + extra + "\n</robot>\n"
+    )
+
+
+ZERO_BASE = (f'<link name="base_link"><inertial><mass value="2"/>{INERTIA.format(0)}'
+             "</inertial></link>")
+
+
+@pytest.mark.parametrize("base", [ZERO_BASE, '<link name="base_link"/>'],
+                         ids=["zero tensor", "no inertial"])
+def test_urdf_welded_base_without_valid_inertia_simulates_like_mujoco(tmp_path, base):
+    path = tmp_path / "arm.urdf"
+    path.write_text(_arm_urdf(base))
+    robot = from_urdf(path)
+    assert robot.base.inertial is None and not robot.base.floating
+    if base == ZERO_BASE:
+        assert any("welded to the world" in n for n in robot.tags["import_notes"])
+    assert trajectory_error(path) < 1e-9
+
+
+def test_mjcf_welded_base_with_zero_inertia_simulates_like_mujoco(tmp_path):
+    path = tmp_path / "arm.xml"
+    path.write_text(
+        '<mujoco model="arm"><worldbody><body name="base" pos="0 0 0.3">'
+        '<inertial pos="0 0 0" mass="2" diaginertia="0 0 0"/>'
+        '<body name="l1"><joint name="j1" axis="0 0 1"/>'
+        '<geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>'
+        '<body name="l2" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/>'
+        '<geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/><site name="tip" '
+        'pos="0.2 0 0"/></body></body></body></worldbody><actuator>'
+        '<motor joint="j1" ctrlrange="-1 1" ctrllimited="true"/>'
+        '<motor joint="j2" ctrlrange="-1 1" ctrllimited="true"/></actuator></mujoco>')
+    robot = from_mjcf(path)
+    assert robot.base.inertial is None
+    assert any("welded to the world" in n for n in robot.tags["import_notes"])
+    assert trajectory_error(path) < 1e-9
+
+
+def test_ros_elements_that_describe_no_dynamics_are_ignored_with_a_note(tmp_path):
+    ros = (
+        '<transmission name="t1"><type>transmission_interface/SimpleTransmission</type>'
+        '<joint name="j1"><hardwareInterface>hardware_interface/EffortJointInterface'
+        '</hardwareInterface></joint><actuator name="m1"><mechanicalReduction>one'
+        "</mechanicalReduction></actuator></transmission>\n"
+        '<transmission name="t2"><type>transmission_interface/DifferentialTransmission</type>'
+        '<joint name="j2"/><joint name="j3"/><actuator name="m2"/></transmission>\n'
+        '<ros2_control name="hw" type="system"><hardware><plugin>mock_components/GenericSystem'
+        '</plugin></hardware><joint name="j1"><command_interface name="position"/></joint>'
+        "</ros2_control>\n"
+        '<gazebo><plugin name="ros" filename="libgazebo_ros_control.so"/></gazebo>\n')
+    path = tmp_path / "arm.urdf"
+    path.write_text(_arm_urdf(ZERO_BASE, ros))
+    robot = from_urdf(path)
+    notes = " | ".join(robot.tags["import_notes"])
+    assert "2 <transmission>s ignored ('t1', 't2')" in notes
+    assert "1 <ros2_control> elements ignored" in notes and "1 <gazebo> elements ignored" in notes
+    # Without a usable transmission the actuators come from <limit effort>, as without any.
+    plain = tmp_path / "plain.urdf"
+    plain.write_text(_arm_urdf(ZERO_BASE))
+    assert [lk.actuator for lk in robot.links] == [lk.actuator for lk in from_urdf(plain).links]
+    assert all(lk.actuator.gear == 10.0 for lk in robot.links)
+
+
+def _gripper_urdf() -> str:
+    fingers = (
+        _joint("finger_left", "l3", "left", xyz="0.2 0.02 0", axis="0 1 0", kind="prismatic")
+        + _link("left", 0.1, "0 0 0", 1e-4)
+        + _joint("finger_right", "l3", "right", xyz="0.2 -0.02 0", axis="0 -1 0",
+                 kind="prismatic", extra='<mimic joint="finger_left"/>')
+        + _link("right", 0.1, "0 0 0", 1e-4)
+    )
+    return _arm_urdf(ZERO_BASE, fingers)
+
+
+def test_urdf_gripper_fingers_locked_by_default_like_mujoco(tmp_path):
+    path = tmp_path / "gripper.urdf"
+    path.write_text(_gripper_urdf())
+    robot = from_urdf(path)
+    assert robot.dof == 3
+    assert any("gripper fingers" in n and "'finger_left', 'finger_right'" in n
+               for n in robot.tags["import_notes"])
+    model = mujoco_reference(path)  # the fingers are slide joints at qpos 0 there
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-12
+    first = model.jnt_bodyid[joint_ids(robot, model)[0]]
+    assert abs(model.body_subtreemass[first] - sum(
+        lk.mass_properties().mass for lk in robot.links)) < 1e-12
+    # The last link carries the fingers' mass, fused as fixed joints are.
+    assert abs(robot.links[-1].mass_properties().mass - 1.2) < 1e-12
+    assert trajectory_error(path, fixed=("finger_left", "finger_right")) < 1e-9
+
+
+def test_urdf_lock_any_joint(tmp_path):
+    path = tmp_path / "arm.urdf"
+    path.write_text(_arm_urdf(ZERO_BASE))
+    robot = load_robot(path, lock=("j2",))
+    assert [lk.name for lk in robot.links] == ["l1", "l3"]
+    model = mujoco_reference(path)
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-12
+    assert trajectory_error(path, fixed=("j2",)) < 1e-9
+    with pytest.raises(RobotFileError, match=r"lock / fixed_joints names joints that do not "
+                                             r"exist: \['nope'\]"):
+        load_robot(path, lock=("nope",))
+
+
+GRIPPER_MJCF = """<mujoco model="gripper">
+  <default><default class="finger"><joint type="slide" range="0 0.04"/></default></default>
+  <worldbody>
+    <body name="base" pos="0 0 0.3">
+      <inertial pos="0 0 0" mass="2" diaginertia="0.01 0.01 0.01"/>
+      <body name="l1"><joint name="j1" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+        <body name="l2" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/>
+          <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+          <body name="hand" pos="0.2 0 0">
+            <inertial pos="0 0 0" mass="0.5" diaginertia="0.001 0.001 0.001"/>
+            <site name="grip" pos="0.05 0 0"/>
+            <body name="left" pos="0.05 0.02 0"><joint name="f1" class="finger" axis="0 1 0"/>
+              <geom type="box" size="0.01 0.01 0.02" mass="0.1"/></body>
+            <body name="right" pos="0.05 -0.02 0"><joint name="f2" class="finger" axis="0 -1 0"/>
+              <geom type="box" size="0.01 0.01 0.02" mass="0.1"/></body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <tendon><fixed name="split"><joint joint="f1" coef="0.5"/><joint joint="f2" coef="0.5"/>
+  </fixed></tendon>
+  <equality><joint joint1="f1" joint2="f2"/></equality>
+  <actuator>
+    <motor joint="j1" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor joint="j2" ctrlrange="-1 1" ctrllimited="true"/>
+    <general name="hand_act" tendon="split" ctrlrange="0 255" gainprm="0.01"/>
+  </actuator>
+  <keyframe><key name="home" qpos="0 0 0.02 0.02"/></keyframe>
+</mujoco>
+"""
+
+
+def test_mjcf_gripper_fingers_locked_by_default_like_mujoco(tmp_path):
+    path = tmp_path / "gripper.xml"
+    path.write_text(GRIPPER_MJCF)
+    robot = from_mjcf(path)
+    assert robot.dof == 2 and robot.nu == 2
+    notes = " | ".join(robot.tags["import_notes"])
+    assert "gripper fingers" in notes and "'f1', 'f2'" in notes
+    assert "<general> hand_act" in notes and "keyframe 'home'" in notes
+    model = mujoco.MjModel.from_xml_string(GRIPPER_MJCF)  # MuJoCo's compile, fingers at 0
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-12
+    first = model.jnt_bodyid[joint_ids(robot, model)[0]]
+    assert abs(model.body_subtreemass[first] - sum(
+        lk.mass_properties().mass for lk in robot.links)) < 1e-12
+    # The tip: the hand's only site, through the fused hand.
+    data = mujoco.MjData(model)
+    q = random_configurations(robot, 1, seed=4)[0]
+    data.qpos[:2] = q
+    mujoco.mj_kinematics(model, data)
+    from robots.model import forward_kinematics
+
+    tip = forward_kinematics(robot, q)[robot.limbs[0].tip_site][0]
+    assert np.abs(tip - data.site_xpos[0]).max() < 1e-12
+
+
+def test_mjcf_lock_a_hinge_by_name(tmp_path):
+    path = tmp_path / "gripper.xml"
+    path.write_text(GRIPPER_MJCF)
+    robot = load_robot(path, lock=["j2"])
+    assert [lk.name for lk in robot.links] == ["l1"]
+    model = mujoco.MjModel.from_xml_string(GRIPPER_MJCF)
+    assert kinematics_error(robot, model, random_configurations(robot, 10)) < 1e-12
+    with pytest.raises(RobotFileError, match=r"lock names joints that do not exist: \['x'\]"):
+        load_robot(path, lock=["x"])
+
+
+def test_cli_lock(capsys, tmp_path):
+    path = tmp_path / "arm.urdf"
+    path.write_text(_arm_urdf(ZERO_BASE))
+    rc, out, _ = cli_run(capsys, "robots", "show", str(path), "--lock", "j2", "j3")
+    assert rc == 0
+    assert "DOF 1," in out
+    out_file = tmp_path / "out.xml"
+    rc, _, _ = cli_run(capsys, "robots", "export", str(path), "--lock", "j3", "-o", str(out_file))
+    assert rc == 0 and from_mjcf(out_file).dof == 2
+
+
+def test_a_slider_alone_is_not_a_finger():
+    bad = Path(__file__).parent / "data" / "bad"
+    with pytest.raises(RobotFileError, match="unsupported joint type 'prismatic'"):
+        from_urdf(bad / "prismatic.urdf")
+    with pytest.raises(RobotFileError, match="slide joints"):
+        from_mjcf(bad / "slide.xml")
