@@ -47,7 +47,8 @@ from robots.ood import widened
 # casnet_warp.api, the algorithms and torch are imported inside the job functions: the study's
 # parent process imports this module (through experiments.executors) and never loads them.
 
-__all__ = ["KINDS", "execute", "job_cpus", "resolve_robot_list", "return_converged"]
+__all__ = ["AUTHORS_RETRAIN", "KINDS", "RETRAIN_RECIPES", "execute", "job_cpus",
+           "resolve_robot_list", "retrain_run", "retrain_settings", "return_converged"]
 
 Note = Callable[[str], None]
 #: Seconds between progress lines of a training job.
@@ -258,37 +259,103 @@ def _link(job: dict, out: Path, note: Note) -> dict:
     return {**keep, "linked_from": str(src)}
 
 
+#: The authors' retraining (their reacher trainer's ``train_6`` mode, ``1. Reacher/CASNET_Policy``)
+#: as separate settings, each a change to our retraining, so that each can be tried alone.
+#: Their mode: 150 PPO iterations of 300 steps on Reacher-v60 alone (one env), minibatches of 4
+#: steps, one epoch, ``optim.Adam(agent.parameters(), lr=3e-4)`` built anew every iteration
+#: (default eps 1e-8), no gradient clipping, the value loss clipped at the policy's clip range
+#: (0.2), entropy weight 0 (as ours), and no observation normaliser (ours has one, trained with
+#: the base run: frozen is the nearest to theirs; ours keeps updating it on the one robot).
+#: Keys: ``hparams`` (PPO overrides; ``minibatch_samples`` becomes ``n_minibatches``),
+#: ``worlds`` (per robot), ``fresh_adam``, ``freeze_normalizer``.
+AUTHORS_RETRAIN: dict[str, dict] = {
+    "one_world": {"worlds": 1},  # the same steps as 150 iterations of 300 steps
+    "minibatch_4_one_epoch": {"hparams": {"n_epochs": 1, "minibatch_samples": 4}},
+    "lr_3e-4": {"hparams": {"lr": 3e-4}},
+    "fresh_adam": {"fresh_adam": True},
+    "frozen_normalizer": {"freeze_normalizer": True},
+    "no_grad_clip_vf_clip": {"hparams": {"max_grad_norm": 1e6, "clip_range_vf": 0.2,
+                                         "adam_eps": 1e-8}},
+}
+#: Named retraining recipes: ``"ours"`` (the study's: the base run's PPO settings, one Adam for
+#: the whole retraining, the normaliser kept updating) and ``"authors"`` (every setting above).
+RETRAIN_RECIPES: dict[str, tuple[str, ...]] = {"ours": (), "authors": tuple(AUTHORS_RETRAIN)}
+
+
+def retrain_settings(recipe: str | list | tuple, worlds: int, n_steps: int) -> dict:
+    """What a retraining ``recipe`` changes: a name of :data:`RETRAIN_RECIPES` or a list of
+    :data:`AUTHORS_RETRAIN` setting names (applied to ours). ``worlds``: the study's worlds per
+    robot; ``n_steps``: the base run's rollout length (4-sample minibatches are counted from
+    both). Returns ``{"hparams", "worlds", "fresh_adam", "freeze_normalizer"}``."""
+    names = RETRAIN_RECIPES.get(recipe) if isinstance(recipe, str) else recipe
+    if names is None or not all(isinstance(n, str) and n in AUTHORS_RETRAIN for n in names):
+        raise ValueError(f"retraining recipe {recipe!r}: choose one of "
+                         f"{', '.join(RETRAIN_RECIPES)} or a list of settings from "
+                         f"{', '.join(AUTHORS_RETRAIN)}")
+    out = {"hparams": {}, "worlds": int(worlds), "fresh_adam": False,
+           "freeze_normalizer": False}
+    for n in names:
+        s = AUTHORS_RETRAIN[n]
+        out["hparams"].update(s.get("hparams", {}))
+        out["worlds"] = int(s.get("worlds", out["worlds"]))
+        out["fresh_adam"] = out["fresh_adam"] or bool(s.get("fresh_adam"))
+        out["freeze_normalizer"] = out["freeze_normalizer"] or bool(s.get("freeze_normalizer"))
+    per = out["hparams"].pop("minibatch_samples", None)
+    if per is not None:
+        out["hparams"]["n_minibatches"] = max(1, (int(n_steps) * out["worlds"]) // int(per))
+    return out
+
+
 def _retrain(job: dict, out: Path, note: Note) -> dict:
-    """Continue the base run's CASNET on ``params["robots"]`` for ``params["steps"]`` steps."""
-    import torch
-
-    from casnet_warp.algos.checkpoint import MANIFEST
-    from casnet_warp.api import Progress, load_algorithm, load_run_config
-    from casnet_warp.api import make_env as api_make_env
-
+    """Continue the base run's CASNET on ``params["robots"]`` for ``params["steps"]`` steps,
+    with ``params["recipe"]`` (:func:`retrain_settings`; absent: ``"ours"``)."""
     p = job["params"]
     base = _dep_run_dir(out, p["base_job"])
     run_dir = out / "runs" / job["key"]
+    t0 = time.perf_counter()
+    resumed_from = _checkpoint_step(run_dir)
+    retrain_run(base, run_dir, list(p["robots"]), int(p["steps"]), int(p["worlds"]),
+                p.get("recipe", "ours"), note)
+    train_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    evals = _evaluate(run_dir, p["eval"], note)
+    return {"run_dir": str(run_dir), "base_run": str(base), "train_s": train_s,
+            "eval_s": time.perf_counter() - t1, "steps": _checkpoint_step(run_dir),
+            "steps_asked": int(p["steps"]), "resumed_from": resumed_from, "evals": evals}
+
+
+def retrain_run(base: Path, run_dir: Path, robots: list, steps: int, worlds: int,
+                recipe: str | list | tuple = "ours", note: Note | None = None) -> Path:
+    """Retrain the CASNET PPO run in ``base`` on ``robots`` for ``steps`` env steps into
+    ``run_dir`` (a run directory: config.json, checkpoint), with the networks and observation
+    normaliser of the base run and a fresh optimiser; resumes ``run_dir``'s checkpoint."""
+    import torch
+
+    from casnet_warp.algos.checkpoint import MANIFEST
+    from casnet_warp.algos.utils import adam
+    from casnet_warp.api import Progress, load_algorithm, load_run_config
+    from casnet_warp.api import make_env as api_make_env
+
+    note = note or (lambda _m: None)
     base_cfg = load_run_config(base)
     if base_cfg.policy != "casnet":
         raise ValueError(f"retraining needs a CASNET run; {base} holds {base_cfg.method}")
-    robots = tuple(p["robots"])
-    cfg = base_cfg.replace(robots=robots, out=str(run_dir), total_steps=int(p["steps"]),
-                           worlds_per_robot=int(p["worlds"]), eval_splits=(), time_limit_s=None)
+    if base_cfg.algo != "ppo":
+        raise ValueError("retraining is implemented for PPO runs")
+    rs = retrain_settings(recipe, worlds, base_cfg.algo_config().n_steps)
+    cfg = base_cfg.replace(robots=tuple(robots), out=str(run_dir), total_steps=int(steps),
+                           worlds_per_robot=rs["worlds"], eval_splits=(), time_limit_s=None,
+                           hparams={**base_cfg.hparams, **rs["hparams"]})
     ckpt = run_dir / CHECKPOINT_DIR
-    t0 = time.perf_counter()
-    resumed_from = _checkpoint_step(run_dir)
     torch.set_num_threads(1)  # rollouts; updates: cfg.update_threads()
-    env = api_make_env(cfg, robots, cfg.worlds_per_robot)
+    env = api_make_env(cfg, cfg.robots, cfg.worlds_per_robot)
     try:
         if (ckpt / MANIFEST).is_file():
-            note(f"resuming the retraining at step {resumed_from:,}")
+            note(f"resuming the retraining at step {_checkpoint_step(run_dir):,}")
             algo = load_algorithm(run_dir, env=env)
         else:
             from casnet_warp.algos.ppo import PPO
 
-            if base_cfg.algo != "ppo":
-                raise ValueError("retraining is implemented for PPO runs")
             old = load_algorithm(base)
             torch.manual_seed(cfg.seed)
             algo = PPO(env, "casnet", cfg.net, cfg.algo_config(), cfg.seed, None)
@@ -298,19 +365,24 @@ def _retrain(job: dict, out: Path, note: Note) -> dict:
             run_dir.mkdir(parents=True, exist_ok=True)
             cfg.resolved().save(run_dir / "config.json")
         algo.update_threads = cfg.update_threads()
+        if rs["freeze_normalizer"]:
+            # the base run's statistics, unchanged (the authors' network sees raw inputs)
+            algo.normalizer.update = lambda _obs: None
         prog = _progress(note, "retrain")
-        algo.learn(int(p["steps"]),
-                   callback=lambda s, m: prog(Progress("train", s, int(p["steps"]), m)),
-                   checkpoint_dir=ckpt, checkpoint_every=cfg.checkpoint_every)
+        ac = algo.config
+
+        def callback(s: int, m: dict) -> None:
+            prog(Progress("train", s, int(steps), m))
+            if rs["fresh_adam"]:  # the authors build their Adam anew before every update
+                params = list(algo.policy.parameters()) + list(algo.value.parameters())
+                algo.optimizer = adam(params, lr=ac.lr, eps=ac.adam_eps)
+
+        algo.learn(int(steps), callback=callback, checkpoint_dir=ckpt,
+                   checkpoint_every=cfg.checkpoint_every)
         algo.save(ckpt)
     finally:
         env.close()
-    train_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    evals = _evaluate(run_dir, p["eval"], note)
-    return {"run_dir": str(run_dir), "base_run": str(base), "train_s": train_s,
-            "eval_s": time.perf_counter() - t1, "steps": _checkpoint_step(run_dir),
-            "steps_asked": int(p["steps"]), "resumed_from": resumed_from, "evals": evals}
+    return run_dir
 
 
 def _profile(job: dict, out: Path, note: Note) -> dict:

@@ -27,7 +27,7 @@ __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "ba
 
 CSV_COLUMNS = ("study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
                "mean_return", "std_return", "success_ratio", "final_distance",
-               "forward_distance", "mean_speed", "dov_distance")
+               "forward_distance", "mean_speed", "dov_distance", "failed")
 
 
 def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,

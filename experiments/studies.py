@@ -34,16 +34,17 @@ from pathlib import Path
 import numpy as np
 
 from analysis.claims import (
+    PAIRED,
+    UNPAIRED,
     interval_verdict,
     mean_interval,
-    paired_t,
-    paired_values,
     ranking_claim,
-    t_975,
+    seed_values,
+    welch_t,
     win_count,
 )
 from analysis.tables import Stat, mean_std
-from analysis.transfer import gap_trend, retraining_loss, sweep_summary
+from analysis.transfer import retraining_loss, sweep_summary
 from casnet_warp.config import PAPER_ALGO, TUNED_HPARAMS
 from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
@@ -445,6 +446,62 @@ def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
     return rows
 
 
+def failed_experts(results: Mapping[str, dict]) -> dict[tuple[str, str], dict]:
+    """Expert evaluations that end below the zero-action baseline on their own robot (mean
+    return over the same evaluation episodes, ``zero*`` job of the study): failed jobs, left
+    out of every mean and listed under the table. (job key, robot) -> {job, seed, tag, robot,
+    return, zero, retries}; ``retries``: the attempts the runner made for that robot (job
+    records written before the retry rule have none)."""
+    zero: dict[tuple[str, str], float] = {}
+    for k, r in results.items():
+        if (k == "zero" or k.startswith("zero-")) and "evals" in r:
+            for tag, ev in r["evals"].items():
+                for rr in ev["robots"]:
+                    zero[(tag, rr["robot"])] = float(np.mean(rr["returns"]))
+    out: dict[tuple[str, str], dict] = {}
+    for k, r in results.items():
+        if not k.startswith("expert") or "evals" not in r:
+            continue
+        _, _, sd = k.rpartition("-s")
+        tries = {t["robot"]: t for t in r.get("expert_retries", [])}
+        for tag, ev in r["evals"].items():
+            for rr in ev["robots"]:
+                z = zero.get((tag, rr["robot"]))
+                m = float(np.mean(rr["returns"]))
+                if z is not None and m < z:
+                    out[(k, rr["robot"])] = {
+                        "job": k, "seed": int(sd) if sd.isdigit() else None, "tag": tag,
+                        "robot": rr["robot"], "return": m, "zero": z,
+                        "retries": len((tries.get(rr["robot"]) or {}).get("attempts", []))}
+    return out
+
+
+def _failed_md(failed: Mapping[tuple[str, str], dict], what: str = "return") -> list[str]:
+    """The list of failed Expert evaluations under a table (empty: nothing)."""
+    if not failed:
+        return []
+    items = sorted(failed.values(), key=lambda f: (f["robot"], f["seed"] or 0))
+    return ["", f"**Failed Experts** ({len(items)} (robot, seed) evaluations, left out of every "
+            f"Expert mean and interval above): an Expert whose mean {what} on its own robot ends "
+            "below the zero-action policy's on the same episodes is a failed training job; "
+            "retried with a new seed by the runner where its record says so (job records "
+            "written before that rule were not retried): "
+            + "; ".join(f"{f['robot']} seed {f['seed']} {f['return']:.1f} vs zero action "
+                        f"{f['zero']:.1f}" + (f" after {f['retries']} retries" if f["retries"]
+                                              else "")
+                        for f in items) + "."]
+
+
+def _drop_failed(rows: list[dict], failed: Mapping[tuple[str, str], dict]) -> list[dict]:
+    """``rows`` without the failed Experts' (robot, seed) rows (results.csv keeps them,
+    marked in its ``failed`` column)."""
+    bad = {(f["seed"], f["robot"], f["tag"]) for f in failed.values()}
+    for r in rows:
+        if r["method"] == "Expert" and (r["seed"], r["robot"], r["tag"]) in bad:
+            r["failed"] = 1
+    return [r for r in rows if not r.get("failed")]
+
+
 def _per_seed(rows: list[dict], method: str, row_key: str, value: str,
               order: list[str]) -> dict[str, dict[int, float] | float]:
     """Row name (and "Cumulative") -> {seed: that seed's mean over the row's test robots} of
@@ -466,19 +523,22 @@ def _per_seed(rows: list[dict], method: str, row_key: str, value: str,
 
 def _claims_md(ctx: Context, what: str) -> str:
     n = len(ctx.seeds)
-    t = f"t(0.975, {n - 1}) = {t_975(n - 1):.2f}" if n > 1 else "one seed: nothing resolved"
     return (f"**agrees?** judges the paper's ranking of the three (the order of its means) by a "
-            f"paired t over our {n} seeds (95 %, {t}) of each pair's per-seed difference (a "
-            f"seed's mean {what} over the row's test robots; the cumulative row: over the rows): "
-            "**yes** = every pair the paper orders is resolved in its direction, **no** = at "
-            "least one is resolved against it, **unresolved** otherwise; the cell lists each "
-            "pair's mean difference and 95 % interval (`analysis.claims`). The paper's ± are "
-            "its stds and are not used.")
+            f"{UNPAIRED} interval ({n} seeds) of each pair's difference of means (a "
+            f"seed's value: its mean {what} over the row's test robots; the cumulative row: "
+            "over the rows). Unpaired: seed k of one method and seed k of another are unrelated "
+            "runs. A baseline without seeds (Random, Zero action: one run on the same episodes) "
+            "against a method: a one-sample t of the method's seeds. **yes** = every pair the "
+            "paper orders is resolved in its direction, **no** = at least one is resolved "
+            "against it, **unresolved** otherwise; the cell lists each pair's mean difference "
+            "and 95 % interval (`analysis.claims`). The paper's ± are its stds and are not "
+            "used.")
 
 
 def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
                  paper_rows: Mapping[str, Mapping[str, tuple[float, float]]], value: str,
-                 decimals: int, label: str) -> tuple[list[str], dict]:
+                 decimals: int, label: str, all_rows: list[dict] | None = None
+                 ) -> tuple[list[str], dict]:
     methods = ["Expert", "CASNET", "HCP-I"]
     stats, totals = {}, {}
     base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
@@ -487,8 +547,18 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
         stats[m], totals[m] = row_stats(sel, row_key, value, order)
     per = {m: _per_seed(rows, m, row_key, value, order) for m in methods + base}
     lines = [f"| {label} | Expert | CASNET | HCP-I | " + " | ".join(base)
-             + " | paper Expert | paper CASNET | paper HCP-I | agrees? (paired t over seeds) |",
+             + f" | paper Expert | paper CASNET | paper HCP-I | agrees? ({UNPAIRED}) |",
              "|---|---:|---:|---:|" + "---:|" * len(base) + "---:|---:|---:|---|"]
+    n_failed: dict[str, int] = {}
+    for r in all_rows or []:
+        if r.get("failed") and r["tag"] == "test":
+            n_failed[str(r[row_key])] = n_failed.get(str(r[row_key]), 0) + 1
+    n_failed["Cumulative"] = sum(n_failed.values())
+
+    def expert_cell(name: str, st) -> str:
+        k = n_failed.get(name, 0)
+        return fmt_stat(st, decimals) + (f" ({k} failed)" if k else "")
+
     agree = {}
     for name in order + ["Cumulative"]:
         ours = {m: (totals[m] if name == "Cumulative" else stats[m].get(name)) for m in methods}
@@ -501,7 +571,8 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
             verdict = claim.text(decimals)
             agree[name] = claim.verdict
         nm = f"**{name}**" if name == "Cumulative" else name
-        lines.append(f"| {nm} | " + " | ".join(fmt_stat(ours[m], decimals) for m in methods)
+        lines.append(f"| {nm} | " + " | ".join(expert_cell(name, ours[m]) if m == "Expert"
+                                               else fmt_stat(ours[m], decimals) for m in methods)
                      + " | " + " | ".join(fmt_stat(b, decimals) for b in bs) + " | "
                      + " | ".join(fmt_stat(pp.get(m), decimals) for m in methods)
                      + f" | {verdict} |")
@@ -511,15 +582,15 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
                           f"{w}" for w in ("yes", "no", "unresolved")) + "."]
     wins = {}
     pairs = [("CASNET", "HCP-I"), ("CASNET", "Expert"), ("HCP-I", "Expert")]
-    pairs += [("CASNET", b) for b in base]
+    pairs += [(m, b) for m in methods for b in base]
     for a, b in pairs:
-        diffs = [paired_t(*paired_values(per[a][n], per[b][n]), a, b) for n in order
+        diffs = [welch_t(seed_values(per[a][n]), seed_values(per[b][n]), a, b) for n in order
                  if n in per[a] and n in per[b]]
         if diffs:
             wins[f"{a} > {b}"] = win_count(diffs)
     if wins:
         lines += ["", f"Win counts over the {len(order)} {label.lower()}s by the mean, with how "
-                  "many the seeds resolve (paired t, 95 %, as above): "
+                  f"many the seeds resolve ({UNPAIRED}, as above): "
                   + "; ".join(w.text(f"{label.lower()}s") for w in wins.values()) + "."]
     return lines, {"stats": stats, "totals": totals, "agrees": agree, "verdicts": counts,
                    "wins": {k: dataclasses.asdict(w) for k, w in wins.items()}}
@@ -539,10 +610,13 @@ def _reachers_jobs(ctx: Context) -> list[Job]:
 
 def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
     su = setup("reacher", ctx)
-    rows = _rows(ctx, results)
+    all_rows = _rows(ctx, results)
+    failed = failed_experts(results)
+    rows = _drop_failed(all_rows, failed)
     order = [r for r in paper.REACHERS if r != "Cumulative" and r in su.test] or su.test
     table, info = _paper_table(ctx, rows, "robot", order, paper.REACHERS, "mean_return", 1,
-                               "Robot")
+                               "Robot", all_rows)
+    table += _failed_md(failed)
     md = _header(ctx, "Reachers (PPO): CASNET vs HCP-I vs Expert, zero-shot on the test "
                  "reachers", su, results=results)
     md += ["", "Average return ± std over seeds of each seed's mean return (the paper's "
@@ -566,7 +640,7 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
         extra += [f"| {n} | " + " | ".join(fmt_stat(st[m].get(n)) for m in st) + " |"
                   for n in names]
     md += extra + _breakdown_md(_breakdowns(results)) + ["", "![](returns.png)"]
-    _write_common(ctx, rows, md)
+    _write_common(ctx, all_rows, md)
     (ctx.out / "returns.png").write_bytes(bar_png(
         order, ["Expert", "CASNET", "HCP-I"] + base, info["stats"], "average return",
         "Test reachers (zero-shot for CASNET and HCP-I)"))
@@ -589,10 +663,13 @@ def _group_order(family: str, names: list[str]) -> list[str]:
 def _grouped_report(family: str, title: str, value: str, decimals: int, paper_rows: dict):
     def report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
         su = setup(family, ctx)
-        rows = _rows(ctx, results)
+        all_rows = _rows(ctx, results)
+        failed = failed_experts(results)
+        rows = _drop_failed(all_rows, failed)
         order = _group_order(family, su.test)
         table, info = _paper_table(ctx, rows, "group", order, paper_rows, value, decimals,
-                                   "Group")
+                                   "Group", all_rows)
+        table += _failed_md(failed)
         what = "success ratio" if value == "success_ratio" else "average return"
         md = _header(ctx, title, su, results=results)
         still = "stand still" if family == "crawler" else "hold"
@@ -603,7 +680,7 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         md += table + _distance_md(rows, order) + _walk_md(rows, order)
         md += _breakdown_md(_breakdowns(results))
         md += ["", "![](groups.png)"]
-        _write_common(ctx, rows, md)
+        _write_common(ctx, all_rows, md)
         (ctx.out / "groups.png").write_bytes(bar_png(
             order, ["Expert", "CASNET", "HCP-I", "Random"]
             + ([ZERO] if info["stats"].get(ZERO) else []), info["stats"], what,
@@ -756,11 +833,14 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     per_seed_ret: list[float] = []
     gain_seed: list[float] = []
     rows = []
+    failed = failed_experts(results)
+    bad = {(f["seed"], f["robot"]) for f in failed.values()}
     for seed in ctx.seeds:
         exp = {}
         for k in (f"expert-s{seed}", f"expert-more-s{seed}"):
             for ev in results[k]["evals"].values():
                 exp.update(_means(ev))
+        ok = [n for n in earlier if (seed, n) not in bad]  # robots with a working Expert
         before, after = {}, {}
         for ev in results[f"casnet-s{seed}"]["evals"].values():
             before.update(_means(ev))
@@ -768,25 +848,28 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
             after.update(_means(ev))
         for n in earlier + su.ood:
             group = "6-DOF" if n in su.ood else ("train" if n in su.train else "test")
+            fail = (seed, n) in bad  # no score against a failed Expert (listed instead)
             rows.append({"study": ctx.name, "seed": seed, "robot": n, "group": group,
                          "random_return": rnd[n], "expert_return": exp[n],
                          "casnet_before_return": before[n], "casnet_after_return": after[n],
-                         "score_before_pct": _score(before[n], rnd[n], exp[n]),
-                         "score_after_pct": _score(after[n], rnd[n], exp[n]),
+                         "score_before_pct": "" if fail else _score(before[n], rnd[n], exp[n]),
+                         "score_after_pct": "" if fail else _score(after[n], rnd[n], exp[n]),
                          "zero_return": zero.get(n, ""),
-                         "score_zero_pct": _score(zero[n], rnd[n], exp[n]) if n in zero
-                         else ""})
-        loss, _ = retraining_loss([before[n] for n in earlier], [after[n] for n in earlier],
-                                  [rnd[n] for n in earlier], [exp[n] for n in earlier])
+                         "score_zero_pct": _score(zero[n], rnd[n], exp[n])
+                         if n in zero and not fail else "",
+                         "expert_failed": 1 if fail else ""})
+        loss, _ = retraining_loss([before[n] for n in ok], [after[n] for n in ok],
+                                  [rnd[n] for n in ok], [exp[n] for n in ok])
         per_seed.append(loss)
         # the paper's unit: the drop in per cent of each earlier robot's return magnitude
         per_seed_ret.append(float(np.mean([100.0 * (before[n] - after[n]) / abs(before[n])
                                            for n in earlier])))
         gain_seed.append(float(np.mean([_score(after[n], rnd[n], exp[n])
-                                        - _score(before[n], rnd[n], exp[n]) for n in su.ood])))
+                                        - _score(before[n], rnd[n], exp[n]) for n in su.ood
+                                        if (seed, n) not in bad])))
     cols = ["study", "seed", "robot", "group", "random_return", "expert_return",
             "casnet_before_return", "casnet_after_return", "score_before_pct",
-            "score_after_pct", "zero_return", "score_zero_pct"]
+            "score_after_pct", "zero_return", "score_zero_pct", "expert_failed"]
     write_csv(ctx.out / "results.csv", rows, cols)
 
     def stat(name: str, col: str):
@@ -808,11 +891,12 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
         b, a = stat(n, "score_before_pct"), stat(n, "score_after_pct")
         z = fmt_stat(stat(n, "score_zero_pct"))
         md.append(f"| {n}{' (retrained on)' if n == _retrain_robot(su) else ''} | {fmt_stat(b)} | "
-                  f"{fmt_stat(a)} | {a.mean - b.mean:+.1f} | {z} |")
+                  f"{fmt_stat(a)} | {(a.mean - b.mean) if a and b else float('nan'):+.1f} | {z} |")
     for grp in ("train", "test"):
         names = su.train if grp == "train" else su.test
-        b = float(np.mean([stat(n, "score_before_pct").mean for n in names]))
-        a = float(np.mean([stat(n, "score_after_pct").mean for n in names]))
+        # each robot's mean over the seeds with a working Expert, then over the robots
+        b = float(np.mean([x.mean for n in names if (x := stat(n, "score_before_pct"))]))
+        a = float(np.mean([x.mean for n in names if (x := stat(n, "score_after_pct"))]))
         zs = [stat(n, "score_zero_pct") for n in names]
         z = f"{np.mean([x.mean for x in zs]):.1f}" if all(zs) else "—"
         md.append(f"| mean of the {len(names)} {grp} reachers | {b:.1f} | {a:.1f} | "
@@ -826,11 +910,14 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     verdict_loss = interval_verdict(ci_ret.low, ci_ret.high, paper.RETRAINING_LOSS_PCT)
     gain_verdict = {1: "yes", -1: "no", 0: "unresolved"}[gain.sign]
     n = len(ctx.seeds)
-    md += ["", f"Intervals: 95 % t over the {n} seeds' values (t(0.975, {n - 1}); "
-           "`analysis.claims`). Retraining loss of a seed: the mean over the "
+    md += _failed_md(failed)
+    md += ["", f"Intervals: {PAIRED} (t(0.975, {n - 1}); `analysis.claims`): each seed's "
+           "value compares the same CASNET run before and after its retraining, so the design "
+           "pairs them. Retraining loss of a seed: the mean over the "
            f"{len(earlier)} earlier reachers of the drop of their return in per cent of its "
            "magnitude (100 (R_before - R_after) / |R_before|, the paper's unit), and of their "
-           "score in points; positive = lost.", "",
+           "score in points (robots whose Expert of that seed failed left out); positive = "
+           "lost.", "",
            "| claim | paper | ours | agrees? |", "|---|---|---|---|",
            f"| retraining loss on the earlier robots, % of return | "
            f"{paper.RETRAINING_LOSS_PCT} % | {ci_ret.mean:.2f} % [{ci_ret.low:.2f}, "
@@ -938,49 +1025,61 @@ def _ci(summ: Mapping, method: str, i: int) -> str:
     return f"{s.mean[i]:.1f} [{s.ci_low[i]:.1f}, {s.ci_high[i]:.1f}]"
 
 
+def _seed_level_means(keyed: Mapping[tuple, float], seed, levels) -> list[tuple[float, float]]:
+    """(level, mean over DOFs) of one seed's (seed, level, DOF) -> value mapping."""
+    out = []
+    for lv in levels:
+        v = [x for (s2, l2, _), x in keyed.items() if s2 == seed and l2 == lv]
+        if v:
+            out.append((float(lv), float(np.mean(v))))
+    return out
+
+
 def _sweep_claims(ctx: Context, levels, summ: Mapping, keyed: Mapping, what: str):
-    """The paper's two sweep claims from per-(seed, level, DOF) values of CASNET and HCP-I:
-    per level the paired t interval (over seeds) of the gap, its text, the claim rows of the
-    table, whether CASNET is better at every level and whether the gap grows (the slope of the
-    paired gap against the widening, bootstrap interval, ``analysis.transfer.gap_trend``:
-    "yes" only if the interval is > 0)."""
+    """The paper's two sweep claims from per-(seed, level, DOF) values of CASNET and HCP-I,
+    unpaired over seeds (`analysis.claims`): per level the Welch t interval of the difference
+    of the two methods' per-seed values (a seed's mean over DOFs), its text, the claim rows of
+    the table, whether CASNET is better at every level, and whether the gap grows: each seed's
+    slope of its value against the widening (least squares over the levels' means), the Welch
+    interval of CASNET's slopes minus HCP-I's ("yes" only if it is > 0)."""
     gaps, gap_ci, gap_txt = [], [], []
     for i, lv in enumerate(levels):
         c = summ["CASNET"].mean[i] if "CASNET" in summ else float("nan")
         h = summ["HCP-I"].mean[i] if "HCP-I" in summ else float("nan")
         gaps.append(float(c - h))
-        per = {m: {sd: float(np.mean([v for (s2, l2, _), v in keyed[m].items()
-                                       if s2 == sd and l2 == lv]))
-                   for sd in ctx.seeds
-                   if any(s2 == sd and l2 == lv for (s2, l2, _) in keyed[m])}
+        per = {m: [v for sd in ctx.seeds
+                   for lv2, v in _seed_level_means(keyed[m], sd, [lv]) if lv2 == lv]
                for m in ("CASNET", "HCP-I")}
-        d = paired_t(*paired_values(per["CASNET"], per["HCP-I"]), "CASNET", "HCP-I") \
+        d = welch_t(per["CASNET"], per["HCP-I"], "CASNET", "HCP-I") \
             if per["CASNET"] and per["HCP-I"] else None
         gap_ci.append(d)
         gap_txt.append(f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}]" if d is not None else "—")
     signs = [d.sign for d in gap_ci if d is not None]
     better_verdict = ("no" if -1 in signs else "yes" if signs and all(x == 1 for x in signs)
                       else "unresolved")
-    pairs = sorted(set(keyed["CASNET"]) & set(keyed["HCP-I"]))
-    trend = None
-    if len({k[1] for k in pairs}) >= 2 and len(pairs) >= 3:
-        trend = gap_trend([k[1] for k in pairs], [keyed["CASNET"][k] for k in pairs],
-                          [keyed["HCP-I"][k] for k in pairs], method_a="CASNET",
-                          method_b="HCP-I")
+    slopes: dict[str, list[float]] = {"CASNET": [], "HCP-I": []}
+    for m in slopes:
+        for sd in ctx.seeds:
+            pts = _seed_level_means(keyed[m], sd, levels)
+            if len(pts) >= 2:
+                x, y = np.array(pts).T
+                slopes[m].append(float(np.polyfit(x, y, 1)[0]))
+    trend = (welch_t(slopes["CASNET"], slopes["HCP-I"], "CASNET", "HCP-I")
+             if slopes["CASNET"] and slopes["HCP-I"] else None)
     if trend is None:
         growing, grow_txt, grow_verdict = False, "too few points for a slope", "n/a"
     else:
-        growing = bool(trend.ci_low > 0)
-        per25 = 25.0 * trend.slope
-        grow_txt = (f"slope {per25:+.1f} points per 25 % widening, 95 % bootstrap interval "
-                    f"[{25 * trend.ci_low:+.1f}, {25 * trend.ci_high:+.1f}] ({trend.n} paired "
-                    f"(seed, level, DOF) {what})")
-        grow_verdict = ("yes" if growing else "no (it shrinks)" if trend.ci_high < 0
+        growing = bool(trend.low > 0)
+        grow_txt = (f"slope of the gap {25 * trend.mean:+.1f} points per 25 % widening, 95 % "
+                    f"Welch interval over the seeds' slopes [{25 * trend.low:+.1f}, "
+                    f"{25 * trend.high:+.1f}] ({trend.n} and {trend.n_b} seeds' slopes of "
+                    f"their {what} against the widening)")
+        grow_verdict = ("yes" if growing else "no (it shrinks)" if trend.high < 0
                         else "unresolved (flat within the interval)")
     claims = ["", "| claim (paper, figure \"Performance on robots drawn from outside the "
               "training domain\") | ours | agrees? |", "|---|---|---|",
               "| CASNET better than HCP-I at every widening | gaps "
-              f"{', '.join(f'{g:+.1f}' for g in gaps)}; resolved over seeds at "
+              f"{', '.join(f'{g:+.1f}' for g in gaps)}; resolved over seeds (Welch) at "
               f"{sum(x == 1 for x in signs)} of {len(levels)} levels | {better_verdict} |",
               f"| the gap grows with the widening | {grow_txt} | {grow_verdict} |"]
     return gap_txt, claims, better_verdict == "yes", growing, gaps
@@ -1042,10 +1141,11 @@ def _dov_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, dict
            "(experts cannot be trained on unregistered robots through `train`, and 150 of them "
            "would not fit the budget). Mean over (seed, DOF) with a 95 % bootstrap interval. "
            "Zero action (hold: every control 0): one run, scored against each seed's Expert. "
-           f"CASNET - HCP-I: the paired t interval (95 %, over the {len(ctx.seeds)} seeds; "
-           "`analysis.claims`) of each seed's gap, its mean over DOFs.",
+           f"CASNET - HCP-I: the difference of the two methods' means over the "
+           f"{len(ctx.seeds)} seeds of each seed's mean score over DOFs, with its {UNPAIRED} "
+           "interval (`analysis.claims`: seed k of CASNET and of HCP-I are unrelated runs).",
            "", "| widening % | CASNET score % | HCP-I score % | zero action score % | "
-           "CASNET - HCP-I (paired over seeds) |", "|---:|---:|---:|---:|---:|"]
+           f"CASNET - HCP-I ({UNPAIRED}) |", "|---:|---:|---:|---:|---:|"]
     gap_txt, claims, better, growing, gaps = _sweep_claims(ctx, levels, summ, keyed, "scores")
     for i, lv in enumerate(levels):
         md.append(f"| {lv:g} | {_ci(summ, 'CASNET', i)} | {_ci(summ, 'HCP-I', i)} | "
@@ -1118,12 +1218,12 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
            "episodes per DOF. Success % per (seed, DOF) = the share of episodes that end "
            "within the goal tolerance, averaged over that level's arms of that DOF; mean over "
            "(seed, DOF) with a 95 % bootstrap interval. Random and zero action (hold: every "
-           "control 0) are one run each. CASNET - HCP-I: the paired t interval (95 %, over the "
-           f"{len(ctx.seeds)} seeds; `analysis.claims`) of each seed's gap in success "
-           "percentage points, its mean over DOFs. Final distance: hand to goal at the "
-           "episode's end, metres.",
+           "control 0) are one run each. CASNET - HCP-I: the difference of the two methods' "
+           f"means over the {len(ctx.seeds)} seeds of each seed's success (percentage points, "
+           f"mean over DOFs), with its {UNPAIRED} interval (`analysis.claims`). Final "
+           "distance: hand to goal at the episode's end, metres.",
            "", "| widening % | limits | CASNET success % | HCP-I success % | random | "
-           "zero action | CASNET - HCP-I (paired over seeds) | final distance CASNET / HCP-I / "
+           f"zero action | CASNET - HCP-I ({UNPAIRED}) | final distance CASNET / HCP-I / "
            "zero (m) |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     gap_txt, claims, better, growing, gaps = _sweep_claims(ctx, levels, summ, keyed,
                                                            "success values")
