@@ -505,7 +505,7 @@ def write_report(
         (out / fig_dir).mkdir(exist_ok=True)
         for f in report.figures():
             p = out / fig_dir / _figure_files(report)[id(f)]
-            p.write_bytes(f.png)
+            atomic_write(p, f.png, "report figure")
             fig_paths.append(p)
     _write_text(md_path, render_markdown(report, fig_dir))
     return ReportPaths(html=html_path, markdown=md_path, figures=tuple(fig_paths))

@@ -366,10 +366,9 @@ class TrainConfig:
         return cls.from_dict(d, ignore=ignore)
 
     def save(self, path: str | os.PathLike) -> Path:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(self.to_json() + "\n")
-        return p
+        from casnet_warp.safeio import atomic_write
+
+        return atomic_write(Path(path), (self.to_json() + "\n").encode(), "config")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TrainConfig:

@@ -58,6 +58,7 @@ import torch
 from casnet_warp.algos.normalize import CascadeNormalizer, IdentityNormalizer
 from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
 from casnet_warp.config import ALGORITHMS
+from casnet_warp.rundir import check_config_family
 from casnet_warp.safeio import atomic_write, check_output_target, output_file
 from kinematics.features import EXTERNAL_FEATURES, LIMB_FEATURES, LINK_FEATURES, ObsBuilder
 from robots import registry
@@ -382,6 +383,7 @@ def export_onnx(
         raise ImportError('ONNX export needs the onnx package: pip install -e ".[onnx]"') from exc
     run = Path(run_dir)
     cfg = load_run_config(run)
+    check_config_family(cfg.family, cfg.robots, run)
     if cfg.policy != "casnet":
         raise ValueError(f"only CASNET policies can be exported; this run is {cfg.method} "
                          f"({cfg.policy!r})")

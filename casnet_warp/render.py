@@ -33,6 +33,7 @@ from lxml import etree
 from casnet_warp.api import load_algorithm, load_run_config, resolve_robots
 from casnet_warp.config import MAX_SEED
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.rundir import check_config_family
 from casnet_warp.safeio import atomic_write, check_output_target, output_file
 from robots import registry
 from robots.mjcf import to_mjcf
@@ -283,6 +284,7 @@ def rollout_frames(
     """
     check_clip_options(steps, every, seed, width, height, keyframes)
     cfg = load_run_config(run_dir)
+    check_config_family(cfg.family, cfg.robots, run_dir)
     if isinstance(robot, str) and robot in registry.SPLITS:
         raise ValueError(f"give one robot to render, not the split {robot!r}")
     ((rob, _),) = resolve_robots([robot], cfg)

@@ -119,6 +119,7 @@ __all__ = [
     "RobotResult",
     "RunData",
     "RunDirError",
+    "check_config_family",
     "load_run",
     "lock_run_dir",
     "read_config",
@@ -380,6 +381,24 @@ def read_config(run_dir: str | os.PathLike) -> dict:
         if key in config and not isinstance(config[key], str):
             raise RunDirError(f"{cfg_path}: {key!r} must be a string")
     return config
+
+
+def check_config_family(family: str, robots: Sequence[str] | None,
+                        run_dir: str | os.PathLike) -> None:
+    """Refuse a run whose config.json names another family than its registered training
+    robots' (an edited or damaged file: the network's input sizes are the training family's,
+    so acting would fail deep inside torch)."""
+    from robots import registry
+
+    for name in robots or ():
+        try:
+            fam = registry.get(name).family
+        except (KeyError, ValueError):
+            continue
+        if fam != family:
+            raise RunDirError(f"{Path(run_dir) / CONFIG}: family {family!r} does not match its "
+                              f"training robot {name!r}, a {fam}; the file was edited or is "
+                              "damaged")
 
 
 def write_config(run_dir: str | os.PathLike, doc: Mapping[str, Any]) -> Path:

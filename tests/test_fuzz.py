@@ -251,6 +251,97 @@ def test_mutated_run_directories_load_or_fail_cleanly(tiny_run, tmp_path):
     assert bad > RUN_CASES // 4
 
 
+# ----------------------------------------------------------------------------------------------
+# the newer commands: a study's job records and meta.json (--report-only), option ranges
+
+JOB_CASES = 80
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _use_record(doc: dict) -> None:
+    """What the report step does with a finished record's evaluations."""
+    from experiments.report import eval_rows
+
+    for tag, ev in (doc.get("evals") or {}).items():
+        for row in eval_rows("reachers", ev.get("method") or "x", 1, tag, ev):
+            assert row["episodes"] >= 1
+
+
+def fuzz_study_records(tmp_path: Path, cases: int = JOB_CASES) -> dict:
+    """Mutated copies of a committed job record and meta.json, read as --report-only reads
+    them; returns counts per outcome."""
+    from experiments.jobfiles import JobRecordError, read_job, read_meta
+
+    rng = random.Random(SEED)
+    src = REPO / "results" / "reachers"
+    out = tmp_path / "study"
+    (out / "jobs").mkdir(parents=True)
+    job = (src / "jobs" / "casnet-s1.json").read_bytes()
+    meta = (src / "meta.json").read_bytes()
+    counts = {"read": 0, "refused": 0, "unfinished": 0}
+    for k in range(cases):
+        which, original = (("jobs/casnet-s1.json", job) if k % 4 else ("meta.json", meta))
+        if rng.random() < 0.75:
+            doc = json.loads(original)
+            for _ in range(rng.randint(1, 3)):
+                doc = _json_mutations(doc, rng)
+            data = json.dumps(doc).encode()
+        else:
+            data = _mutate_bytes(original, rng)
+        (out / which).write_bytes(data)
+        (out / ("meta.json" if which != "meta.json" else "jobs/casnet-s1.json")).write_bytes(
+            meta if which != "meta.json" else job)
+        t0 = time.perf_counter()
+        try:
+            if which == "meta.json":
+                m = read_meta(out)
+                tuple(int(s) for s in m["seeds"]), float(m.get("budget_scale", 1.0))
+                counts["read"] += 1
+            else:
+                doc = read_job(out, "casnet-s1")
+                if doc is None:
+                    counts["unfinished"] += 1
+                else:
+                    _use_record(doc)
+                    counts["read"] += 1
+        except JobRecordError as exc:
+            assert str(exc) and str(out) in str(exc), f"case {k}: message names no file: {exc}"
+            counts["refused"] += 1
+        except Exception as exc:  # noqa: BLE001 - the defect this test looks for
+            pytest.fail(f"case {k} ({which}): {type(exc).__name__}: {exc}")
+        assert time.perf_counter() - t0 < 5.0, f"case {k} ({which}) took too long"
+    return counts
+
+
+def test_mutated_study_records_read_or_fail_cleanly(tmp_path):
+    counts = fuzz_study_records(tmp_path)
+    assert counts["refused"] > JOB_CASES // 4 and counts["read"] > 0
+
+
+OPTION_JUNK = [0, 1, 2, 16, 320, 4096, 4097, 100_000, 100_001, -1, -(2**63), 2**32 - 1, 2**32,
+               10**23, float("inf"), float("nan"), -0.0, 1e-300, 1000.0, 1000.5, True]
+
+
+def test_option_ranges_accept_or_name_the_option():
+    """Every count, size and seed of render and experiment, drawn from junk: accepted, or a
+    ValueError naming the option; never another exception."""
+    from casnet_warp.render import check_clip_options
+    from experiments.jobfiles import check_study_options
+
+    rng = random.Random(SEED)
+    names = {"steps", "every", "seed", "keyframes", "width", "height", "seeds", "budget-scale",
+             "jobs"}
+    for _ in range(400):
+        v = [rng.choice(OPTION_JUNK) for _ in range(6)]
+        for fn in (lambda v=v: check_clip_options(*v, prefix="--"),
+                   lambda v=v: check_study_options([v[0], v[1]], v[2], v[3], prefix="--")):
+            try:
+                fn()
+            except ValueError as exc:
+                msg = str(exc)
+                assert any(msg.startswith(f"--{n}") or f"frame {n}" in msg for n in names), msg
+
+
 if __name__ == "__main__":  # the figures quoted in docs/bad_input.md
     import tempfile
 
@@ -261,3 +352,7 @@ if __name__ == "__main__":  # the figures quoted in docs/bad_input.md
             print(f"{fmt}: {CASES_PER_FORMAT} mutated files, {counts['robot']} parsed, "
                   f"{counts['error']} RobotFileError, slowest {worst:.2f} s, "
                   f"all {time.perf_counter() - t0:.1f} s")
+        t0 = time.perf_counter()
+        counts = fuzz_study_records(Path(d))
+        print(f"study records: {JOB_CASES} mutated job records / meta.json, {counts}, "
+              f"all {time.perf_counter() - t0:.1f} s")

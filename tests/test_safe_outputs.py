@@ -322,6 +322,26 @@ def test_eval_episodes_and_seed_ranges(run, capsys):
         assert rc == 2 and needle in err and "Traceback" not in err, err
 
 
+def test_eval_refuses_an_edited_family_and_an_unknown_family_label(run, tmp_path, capsys):
+    from robots.io import robot_to_string
+    from robots.registry import get
+
+    edited = tmp_path / "edited"
+    shutil.copytree(run, edited)
+    cfg = json.loads((edited / "config.json").read_text())
+    (edited / "config.json").write_text(json.dumps({**cfg, "family": "crawler"}))
+    for cmd in (["eval", str(edited), "--episodes", "1", "--no-save"],
+                ["export", str(edited), "--robot", "Reacher-v21", "-o", str(tmp_path / "e.onnx")]):
+        rc, _, err = cli_run(capsys, *cmd)
+        assert rc == 2 and "config.json: family 'crawler' does not match its training robot" \
+            in err and "Traceback" not in err, err
+    f = tmp_path / "alien.xml"
+    f.write_text(robot_to_string(get("Reacher-v21").replace(name="my_arm"), "mjcf").replace(
+        'name="casnet_family" data="reacher"', 'name="casnet_family" data="alien"'))
+    rc, _, err = cli_run(capsys, "eval", str(run), str(f), "--episodes", "1", "--no-save")
+    assert rc == 2 and "labelled a 'alien'; this run was trained on the reacher" in err, err
+
+
 @pytest.mark.parametrize(("argv", "needle"), [
     (["--budget-scale", "inf"], "--budget-scale must be a number in (0, 1000]"),
     (["--budget-scale", "-1"], "--budget-scale must be a number in (0, 1000]"),

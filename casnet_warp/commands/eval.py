@@ -140,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
     from casnet_warp.commands.robots import reader_options
     from casnet_warp.commands.train import ProgressBars
     from casnet_warp.config import MAX_EVAL_EPISODES, MAX_SEED
+    from casnet_warp.rundir import check_config_family
     from casnet_warp.sim import quiet_warp
     from robots.io import load_robot
 
@@ -158,6 +159,13 @@ def run(args: argparse.Namespace) -> int:
                          "files, and no robot file was given")
     targets = [load_robot(t, **opts) if _looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
+    check_config_family(cfg.family, cfg.robots, args.run)
+    for t, name in zip(targets, [*args.robots, *(args.robot_list or []), *(args.split or [])],
+                       strict=False):
+        # the rule `export` and `render` apply: a file of the run's family or of none
+        if not isinstance(t, str) and t.family not in (cfg.family, "custom"):
+            raise ValueError(f"robot file {name}: its robot {t.name!r} is labelled a "
+                             f"{t.family!r}; this run was trained on the {cfg.family} family")
     seed = cfg.eval_seed if args.seed is None else args.seed
     quiet_warp()
     bars = ProgressBars(enabled=not args.no_progress)
