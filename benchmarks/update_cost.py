@@ -1,41 +1,48 @@
-"""Seconds per gradient step of the off-policy learners, before and after the update-path work.
+"""Cost of one off-policy gradient step, the old update path beside the new one in one run.
 
-    python benchmarks/update_cost.py             # default run (~3-5 min on 2 cores)
-    python benchmarks/update_cost.py --quick     # smoke run (under a minute)
+    python benchmarks/update_cost.py            # the study jobs + the SB3 SAC peer (~10 min)
+    python benchmarks/update_cost.py --quick    # smoke run (a few minutes)
+    python benchmarks/update_cost.py --cases crawler-casnet --steps 10
 
 Gradient steps, not physics, set the off-policy studies' training time (docs/experiments.md).
-This times one gradient step (``algo._update()``: replay sample, critic and actor steps) on a
-filled replay buffer, for
+For each case this builds the learner twice from the same seed, fills its replay without
+updates, and times ``algo._update()`` (replay sample, critic and actor steps, target update
+where the learner does it per step) on the
 
-- ``arm-expert-256``: DDPG+HER Expert, 3x256 networks, batch 256, on Manipulator-v5-00 (the
-  learner check's arm pair);
-- ``arm2-expert-64``: DDPG+HER Expert, 64x64, batch 256, on the 2-DOF arm of the test suite's
-  DDPG+HER sanity run;
-- ``crawler-expert-256``: SAC Expert, 256x256, batch 256, on Quadruped-v10 (the crawler pair);
-- ``crawler-casnet``: SAC CASNET (default networks), batch 256, on 4 training crawlers;
-- ``study-crawler-casnet``, ``study-manipulator-expert``: the crawlers study's CASNET job (19
-  training crawlers) and the manipulators study's Expert job (30 Experts, one per test arm,
-  batch 64 per arm), configured exactly as ``casnet-warp experiment`` runs them
+- ``old`` path: every network called on its own (twin critics, twin targets, target actor,
+  each of a study's Experts in a loop over robots) and CASNET's GRUs on the packed path
+  (``rnn_path="packed"``: the valid steps gathered per network, ``fastrnn.PackedGRU``);
+- ``new`` path: the defaults: twin critics / targets and DDPG+HER's target and online
+  networks as one stacked pass each (``nn.q_values``, ``nn.policy_means``), a study's
+  Experts as one batched ensemble (``FlatBackbone.grouped``), CASNET's GRUs dense and
+  right-padded with every ensemble member in one batched product (``fastrnn.DenseGRU``).
+
+Both paths compute the same function (``tests/test_fastrnn.py``, ``tests/test_algos.py``).
+Cases:
+
+- ``study-crawler-casnet``: the crawlers study's CASNET SAC job (19 training crawlers, batch
+  256), configured exactly as ``casnet-warp experiment`` runs it
   (``experiments.studies.setup(...).config``);
+- ``study-manipulator-expert``: the manipulators study's Expert DDPG+HER job (30 Experts, one
+  per test arm, batch 64 per arm);
+- ``study-manipulator-casnet``: the manipulators study's CASNET DDPG+HER job;
+- ``crawler-casnet``: SAC CASNET (default networks), batch 256, on 4 training crawlers;
+- ``sb3-sac``: Stable-Baselines3 SAC, MlpPolicy 256x256, batch 256, 64-dim observations,
+  12 actions: one ``model.train(gradient_steps=1)`` (the peer; one path only).
 
-each in two variants built from the same seed in this process, timed in alternating repeats:
-
-- ``before``: the update path as it was: torch's default (unfused, per-tensor) Adam, and the
-  link <-> actuator layout by ``nonzero`` + ``index_put`` / advanced indexing, rebuilt on
-  every call;
-- ``now``: ``casnet_warp.algos.utils.adam`` (torch's fused Adam on the CPU) and the cached
-  single-``index_select`` layout of ``casnet_warp.nn.casnet``.
-
-The one-Expert shortcut of ``FlatBackbone`` and ``per_robot_mean`` on one robot are in both
-variants, so the ratio understates the change since before them. Medians of ``--repeats``
-repeats of ``--steps`` gradient steps; torch on one thread. The machine is shared: compare the
-two columns of one run, not runs of different days.
+Per case and path: ms per gradient step (wall clock, median of ``--repeats`` repeats of
+``--steps`` steps, the two paths alternating) and the CPU ms of the timing thread (less
+disturbed by other work on a shared machine), aten calls per step and matrix-product GFLOP per step
+(``torch.profiler`` with FLOP counting over ``--profile-steps`` more steps: every ``aten::``
+call, nested ones included; FLOPs of ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm``), and the
+achieved GFLOP/s (those FLOPs over the step time). Torch on one thread unless
+``--threads``. The machine is shared: compare the columns of one run, not runs of
+different days.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import statistics
 import sys
 import time
@@ -45,57 +52,20 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def _index_put_links_to_actions(x, n_links, width):
-    """The layout before: nonzero + index_put, computed on every call."""
-    from casnet_warp.nn.casnet import actuator_layout
-
-    B, L, K = x.shape[:3]
-    if B and int(n_links.sum(1).max()) > width:
-        raise ValueError("too many actuators")
-    index, real = actuator_layout(n_links, K)
-    bi, li, ki = real.nonzero(as_tuple=True)
-    out = x.new_zeros((B, width) + tuple(x.shape[3:]))
-    return out.index_put((bi, index[bi, li, ki]), x[bi, li, ki])
+MATMULS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
 
 
-def _advanced_index_actions_to_links(a, n_links, max_links):
-    from casnet_warp.nn.casnet import actuator_layout
+def use_old_path(algo) -> None:
+    """Put ``algo`` on the update path before the stacked / dense one."""
+    from casnet_warp.nn.baselines import FlatBackbone
+    from casnet_warp.nn.casnet import set_rnn_path
 
-    B, A = a.shape[:2]
-    L = n_links.shape[1]
-    index, real = actuator_layout(n_links, max_links)
-    idx = torch.where(real, index, torch.zeros_like(index)).clamp_max(max(A - 1, 0))
-    b = torch.arange(B, device=a.device)[:, None, None].expand(B, L, max_links)
-    g = a[b, idx]
-    r = real.view(real.shape + (1,) * (a.dim() - 2))
-    return torch.where(r, g, torch.zeros((), dtype=a.dtype, device=a.device))
-
-
-@contextlib.contextmanager
-def before():
-    """Patch in the update path as it was (module attributes, restored on exit)."""
-    import casnet_warp.algos.ddpg_her as ddpg_mod
-    import casnet_warp.algos.sac as sac_mod
-    import casnet_warp.nn.baselines as base_mod
-    import casnet_warp.nn.casnet as cas_mod
-
-    patches = [
-        (ddpg_mod, "adam", torch.optim.Adam),
-        (sac_mod, "adam", torch.optim.Adam),
-        (cas_mod, "links_to_actions", _index_put_links_to_actions),
-        (cas_mod, "actions_to_links", _advanced_index_actions_to_links),
-        (base_mod, "links_to_actions", _index_put_links_to_actions),
-        (base_mod, "_every_actuator_real", lambda obs, n: False),
-    ]
-    saved = [(m, k, getattr(m, k)) for m, k, _ in patches]
-    try:
-        for m, k, v in patches:
-            setattr(m, k, v)
-        yield
-    finally:
-        for m, k, v in saved:
-            setattr(m, k, v)
+    algo.stack_networks = False
+    for net in algo._modules().values():
+        set_rnn_path(net, "packed")
+        for m in net.modules():
+            if isinstance(m, FlatBackbone):
+                m.grouped = False
 
 
 def build_study(case: str):
@@ -114,88 +84,141 @@ def build_study(case: str):
     cfg = cfg.resolved()
     env = make_env(cfg, cfg.robots, cfg.worlds_per_robot)
     algo = algorithm_class(cfg.algo)(env, cfg.policy, cfg.net, cfg.algo_config(), cfg.seed, None)
-    if cfg.algo == "ddpg_her":
-        algo._collect_episode()
-    else:  # rollouts only: no gradient step owed while filling
-        algo.updates_due = lambda: 0
-        while len(algo.buffer) < max(int(algo.config.learning_starts), algo.config.batch_size):
-            algo._iteration()
-        del algo.updates_due
+    fill(algo)
     return algo
 
 
-def build(case: str, fill: int):
+def fill(algo) -> None:
+    """Collect experience until a minibatch can be drawn, with no gradient step."""
+    if algo.algo_name == "ddpg_her":
+        algo._collect_episode()
+        return
+    algo.updates_due = lambda: 0
+    while len(algo.buffer) < max(int(algo.config.learning_starts), algo.config.batch_size):
+        algo._iteration()
+    del algo.updates_due
+
+
+def build(case: str):
     if case.startswith("study-"):
         return build_study(case)
-    from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
+    if case == "sb3-sac":
+        return build_sb3_sac()
     from casnet_warp.algos.sac import SAC, SACConfig
     from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
     from robots import registry
-    from robots.manipulator import make_manipulator
 
+    if case != "crawler-casnet":
+        raise SystemExit(f"unknown case {case!r}")
     seed_everything(0)
-    if case.startswith("arm"):
-        if case == "arm2-expert-64":
-            robot, hidden = make_manipulator("Arm2", [0.3] * 2, [30.0] * 2, [10.0] * 2,
-                                             [80.0] * 2), (64, 64)
-        else:
-            robot, hidden = "Manipulator-v5-00", (256, 256, 256)
-        env = FamilyVecEnv([robot], 2, task={"max_steps": 50})
-        cfg = DDPGHERConfig(lr_actor=1e-3, lr_critic=1e-3, batch_size=256, action_l2=1.0,
-                            updates_per_world_episode=1)
-        net = {"policy": {"hidden": hidden}, "q": {"hidden": hidden}}
-        algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=0)
-    else:
-        if case == "crawler-expert-256":
-            robots, arch, net = ["Quadruped-v10"], "expert", {
-                "policy": {"hidden": (256, 256)}, "q": {"hidden": (256, 256)}}
-        else:
-            robots, arch, net = registry.names("crawler", split="train")[:4], "casnet", None
-        env = FamilyVecEnv(robots, 2, backend="mujoco", task={"max_steps": 50})
-        cfg = SACConfig(batch_size=256, learning_starts=256, updates_per_env_step=0.01,
-                        steps_per_iteration=25)
-        algo = SAC(env, arch=arch, net_kwargs=net, config=cfg, seed=0)
-    algo.learn(fill)
+    robots = registry.names("crawler", split="train")[:4]
+    env = FamilyVecEnv(robots, 2, backend="mujoco", task={"max_steps": 50})
+    cfg = SACConfig(batch_size=256, learning_starts=256, steps_per_iteration=25)
+    algo = SAC(env, arch="casnet", config=cfg, seed=0)
+    fill(algo)
     return algo
 
 
-def time_steps(algo, steps: int) -> float:
-    t0 = time.perf_counter()
+class _Sb3Step:
+    """One SB3 SAC gradient step behind the learners' ``_update`` name."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def _update(self):
+        self.model.train(gradient_steps=1, batch_size=256)
+
+
+def build_sb3_sac():
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import SAC as SB3SAC
+
+    class Box64(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (64,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (12,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    model = SB3SAC("MlpPolicy", Box64(), batch_size=256, learning_starts=0, seed=0,
+                   policy_kwargs={"net_arch": [256, 256]}, device="cpu")
+    model.learn(300)  # fills the replay (and makes its first steps)
+    return _Sb3Step(model)
+
+
+def time_steps(algo, steps: int) -> tuple[float, float]:
+    """(wall seconds, this thread's CPU seconds) per step."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     for _ in range(steps):
         algo._update()
-    return (time.perf_counter() - t0) / steps
+    return (time.perf_counter() - t0) / steps, (time.thread_time() - c0) / steps
+
+
+def profile_steps(algo, steps: int) -> tuple[float, float]:
+    """(aten calls per step, matrix-product GFLOP per step)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        for _ in range(steps):
+            algo._update()
+    calls = flops = 0
+    for ev in prof.key_averages():
+        if ev.key.startswith("aten::"):
+            calls += ev.count
+            if ev.key in MATMULS:
+                flops += ev.flops
+    return calls / steps, flops / steps / 1e9
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", nargs="+", default=["arm-expert-256", "arm2-expert-64",
-                                                   "crawler-expert-256", "crawler-casnet",
-                                                   "study-crawler-casnet",
-                                                   "study-manipulator-expert"])
-    ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--cases", nargs="+", default=["study-crawler-casnet",
+                                                   "study-manipulator-expert",
+                                                   "study-manipulator-casnet", "sb3-sac"])
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--profile-steps", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     if args.quick:
-        args.steps, args.repeats = 5, 2
-    torch.set_num_threads(1)
-    print("| case | before: ms per gradient step | now | before / now |")
-    print("|---|---:|---:|---:|")
+        args.steps, args.repeats, args.profile_steps = 3, 2, 1
+    from casnet_warp.sim import quiet_warp
+
+    quiet_warp()
+    torch.set_num_threads(args.threads)
+    print(f"# update_cost: torch {torch.__version__}, {args.threads} thread(s), "
+          f"{args.steps} steps x {args.repeats} repeats, profile over {args.profile_steps}")
+    print("| case | path | ms per gradient step | CPU ms per step | aten calls per step | "
+          "GFLOP per step (matmul) | achieved GFLOP/s | old / new (CPU) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for case in args.cases:
-        with before():
-            old = build(case, 600)
-        new = build(case, 600)
-        times = {"before": [], "now": []}
-        with before():
-            time_steps(old, 2)
-        time_steps(new, 2)
+        if case == "sb3-sac":
+            variants = {"sb3": build(case)}
+        else:
+            old = build(case)
+            use_old_path(old)
+            variants = {"old": old, "new": build(case)}
+        for algo in variants.values():
+            time_steps(algo, 2)  # warm-up: layouts, allocator, Adam state
+        times: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
         for _ in range(args.repeats):
-            with before():
-                times["before"].append(time_steps(old, args.steps))
-            times["now"].append(time_steps(new, args.steps))
-        b, n = (statistics.median(times[k]) * 1e3 for k in ("before", "now"))
-        print(f"| {case} | {b:.2f} | {n:.2f} | {b / n:.2f}x |", flush=True)
+            for k, algo in variants.items():
+                times[k].append(time_steps(algo, args.steps))
+        ms = {k: statistics.median(w for w, _ in v) * 1e3 for k, v in times.items()}
+        cpu = {k: statistics.median(c for _, c in v) * 1e3 for k, v in times.items()}
+        for k, algo in variants.items():
+            calls, gflop = profile_steps(algo, args.profile_steps)
+            ratio = (f"{ms['old'] / ms['new']:.2f}x ({cpu['old'] / cpu['new']:.2f}x)"
+                     if k == "new" else "")
+            print(f"| {case} | {k} | {ms[k]:.1f} | {cpu[k]:.1f} | {calls:,.0f} | {gflop:.2f} | "
+                  f"{gflop / (ms[k] / 1e3):.1f} | {ratio} |", flush=True)
     return 0
 
 

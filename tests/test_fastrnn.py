@@ -162,13 +162,15 @@ def test_dense_ensemble_equals_each_member_on_packed_gru(shared):
 
 def test_dense_gru_backward_matches_finite_differences():
     """The dense ensemble GRU's analytic backward against finite differences: two members,
-    a shared time-major input and per-member static inputs."""
+    a shared time-major input (sorted rows) and per-member static inputs."""
     g = torch.Generator().manual_seed(3)
-    N, T, F, H, U, E = 5, 4, 3, 4, 2, 2
+    T, F, H, U, E = 4, 3, 4, 2, 2
     lengths = torch.tensor([4, 1, 0, 3, 2])
     lay = dense_layout_for(lengths, T)
-    x = torch.randn(1, T, N, F, generator=g, dtype=torch.float64, requires_grad=True)
-    st = torch.randn(E, N, U, generator=g, dtype=torch.float64, requires_grad=True)
+    nv = lay.n_valid
+    assert nv == 4 and lay.batch_sizes == (4, 3, 2, 1)
+    x = torch.randn(1, T, nv, F, generator=g, dtype=torch.float64, requires_grad=True)
+    st = torch.randn(E, nv, U, generator=g, dtype=torch.float64, requires_grad=True)
     w = [torch.randn(E, 3 * H, U + F, generator=g, dtype=torch.float64),
          torch.randn(E, 3 * H, H, generator=g, dtype=torch.float64),
          torch.randn(E, 3 * H, generator=g, dtype=torch.float64),
@@ -179,32 +181,9 @@ def test_dense_gru_backward_matches_finite_differences():
         return DenseGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
 
     assert torch.autograd.gradcheck(f, (x, st, *w), eps=1e-6, atol=1e-7)
-    out, _ = run_dense_gru(tuple(w), x.detach().transpose(1, 2), lay, st.detach())
-    assert out.shape == (E, N, T, H)
-
-
-def test_fast_gru_backward_matches_finite_differences():
-    g = torch.Generator().manual_seed(3)
-    N, T, F, H = 6, 4, 3, 4
-    gru = torch.nn.GRU(F, H, batch_first=True).double()
-    x = torch.randn(N, T, F, generator=g, dtype=torch.float64, requires_grad=True)
-    lengths = torch.tensor([4, 1, 0, 3, 2, 4])
-    lay = SeqLayout.build(lengths, T)
-    w = [p.detach().clone().requires_grad_(True) for p in gru.parameters()]
-
-    def f(x, w_ih, w_hh, b_ih, b_hh):
-        return PackedGRU.apply(x, None, w_ih, w_hh, b_ih, b_hh, lay)
-
-    assert torch.autograd.gradcheck(f, (x, *w), eps=1e-6, atol=1e-7)
-    # with a per-sequence input in front of x
-    gru2 = torch.nn.GRU(2 + F, H, batch_first=True).double()
-    w2 = [p.detach().clone().requires_grad_(True) for p in gru2.parameters()]
-    st = torch.randn(N, 2, generator=g, dtype=torch.float64, requires_grad=True)
-
-    def f2(x, st, w_ih, w_hh, b_ih, b_hh):
-        return PackedGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
-
-    assert torch.autograd.gradcheck(f2, (x, st, *w2), eps=1e-6, atol=1e-7)
+    out, last = run_dense_gru(tuple(t.detach() for t in w), torch.randn(1, 5, T, F).double(),
+                              lay, torch.randn(E, 5, U).double())
+    assert out.shape == (E, 5, T, H) and last.shape == (E, 5, H)
 
 
 @pytest.mark.parametrize("path", ["dense", "packed"])

@@ -279,16 +279,16 @@ def test_her_future_relabelling_tiny_episode():
     fut = torch.tensor([1, 3, 4, 4])
     s = buf.sample(4, gen, ep=ep, t=t, her_mask=her, future_t=fut)
     # goals: ag_1 = (1,0), ag_3 = (3,0), original (10,10), ag_4 = (4,0)
-    close(s["goal"].double(), [[1, 0], [3, 0], [10, 10], [4, 0]])
-    close(s["obs"].external.double(), s["goal"].double())
-    close(s["next_obs"].external.double(), s["goal"].double())
-    close(s["obs"].link[:, 0, 0, 0].double(), [0, 1, 2, 3])  # o_t
-    close(s["next_obs"].link[:, 0, 0, 0].double(), [1, 2, 3, 4])  # o_{t+1}
-    close(s["actions"][:, 0].double(), [0, 100, 200, 300])
+    close(s.goal.double(), [[1, 0], [3, 0], [10, 10], [4, 0]])
+    close(s.obs.external.double(), s.goal.double())
+    close(s.next_obs.external.double(), s.goal.double())
+    close(s.obs.link[:, 0, 0, 0].double(), [0, 1, 2, 3])  # o_t
+    close(s.next_obs.link[:, 0, 0, 0].double(), [1, 2, 3, 4])  # o_{t+1}
+    close(s.actions[:, 0].double(), [0, 100, 200, 300])
     # reward = compute_reward(ag_{t+1}, goal): ag_1 = goal -> 0; ag_2 vs (3,0) -> -1;
     # ag_3 vs (10,10) -> -1; ag_4 = goal -> 0
-    close(s["reward"].double(), [0, -1, -1, 0])
-    assert s["robot"].tolist() == [3, 3, 3, 3]
+    close(s.reward.double(), [0, -1, -1, 0])
+    assert s.robot.tolist() == [3, 3, 3, 3]
 
 
 def test_her_random_sampling_statistics():
@@ -296,15 +296,15 @@ def test_her_random_sampling_statistics():
     buf = _tiny_her(T)
     gen = torch.Generator().manual_seed(1)
     s = buf.sample(40000, gen)
-    t = s["obs"].link[:, 0, 0, 0].long()
+    t = s.obs.link[:, 0, 0, 0].long()
     # relabelled with probability 1 - 1/(1+k) = 0.8
-    assert abs(float(s["relabelled"].float().mean()) - 0.8) < 0.01
-    rel = s["relabelled"]
-    ft = s["future_t"][rel]
+    assert abs(float(s.relabelled.float().mean()) - 0.8) < 0.01
+    rel = s.relabelled
+    ft = s.future_t[rel]
     assert bool((ft > t[rel]).all()) and bool((ft <= T).all())
     # future index uniform over t+1..T: for t = 0 each of 1..4 has probability 1/4
     f0 = ft[t[rel] == 0]
     counts = torch.bincount(f0, minlength=T + 1)[1:].double() / len(f0)
     assert float((counts - 0.25).abs().max()) < 0.02
     # relabelled goals are the achieved goals ag_future = (future_t, 0)
-    close(s["goal"][rel][:, 0].double(), ft.double())
+    close(s.goal[rel][:, 0].double(), ft.double())

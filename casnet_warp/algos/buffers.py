@@ -4,7 +4,7 @@ DDPG+HER) shares. Buffers keep raw observations; learners normalise them when sa
 
 from __future__ import annotations
 
-from typing import Any
+from typing import NamedTuple
 
 import torch
 
@@ -12,7 +12,28 @@ from kinematics.cascade import CascadeObs
 
 from .obs import OBS_FIELDS, obs_from_tensors, obs_tensors
 
-__all__ = ["CircularStorage", "ReplayBuffer"]
+__all__ = ["CircularStorage", "ReplayBuffer", "Transitions"]
+
+
+class Transitions(NamedTuple):
+    """A replay sample of ``N`` transitions (raw observations; learners normalise them).
+
+    Attributes:
+        obs: CascadeObs (N, ...), the observation acted on.
+        next_obs: CascadeObs (N, ...), the true next observation (``final_obs`` where the
+            episode ended).
+        actions: (N, A) float32, in actuator order.
+        reward: (N,) float32.
+        terminated: (N,) bool.
+        robot: (N,) long robot ids.
+    """
+
+    obs: CascadeObs
+    next_obs: CascadeObs
+    actions: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    robot: torch.Tensor
 
 
 class CircularStorage:
@@ -108,21 +129,21 @@ class ReplayBuffer(CircularStorage):
         self.data["terminated"][idx] = terminated.detach().to(dev, torch.bool)
         self.data["robot"][idx] = robot.to(dev)
 
-    def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, Any]:
+    def sample(self, batch_size: int, generator: torch.Generator) -> Transitions:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = torch.randint(
             0, self.size, (batch_size,), generator=generator, device=generator.device
         ).to(self.device)
         get = {k: v[idx] for k, v in self.data.items()}
-        return {
-            "obs": obs_from_tensors({f: get["obs/" + f] for f in OBS_FIELDS}, self.depth),
-            "next_obs": obs_from_tensors({f: get["next_obs/" + f] for f in OBS_FIELDS}, self.depth),
-            "actions": get["actions"],
-            "reward": get["reward"],
-            "terminated": get["terminated"],
-            "robot": get["robot"],
-        }
+        return Transitions(
+            obs=obs_from_tensors({f: get["obs/" + f] for f in OBS_FIELDS}, self.depth),
+            next_obs=obs_from_tensors({f: get["next_obs/" + f] for f in OBS_FIELDS}, self.depth),
+            actions=get["actions"],
+            reward=get["reward"],
+            terminated=get["terminated"],
+            robot=get["robot"],
+        )
 
     def __len__(self) -> int:
         return self.size

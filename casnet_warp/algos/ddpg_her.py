@@ -36,12 +36,13 @@ from dataclasses import dataclass
 
 import torch
 
+from casnet_warp.nn import policy_means, q_values
 from casnet_warp.nn.distributions import action_mask, masked_sum
 
 from .base import Algorithm
 from .her import HerReplayBuffer
 from .obs import obs_stack, obs_where
-from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .updates import Reduce, polyak_update, updates_owed
 from .utils import adam
 
 #: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under DDPG+HER unless
@@ -147,6 +148,11 @@ class DDPGHER(Algorithm):
     mlp_net = MLP_NET
     # every vector episode starts with a reset of all worlds: no running episodes to track
     track_episodes = False
+    #: Run the target actor with the actor, and the target critic with the critic, as one
+    #: stacked pass each (``nn.policy_means`` / ``nn.q_values``; the actor's pass moves before
+    #: the critic step, which does not change the actor); False: one call per network, the
+    #: path before (same function, other rounding).
+    stack_networks = True
 
     def _build(self, net_cfgs):
         cfg = self.config
@@ -206,9 +212,7 @@ class DDPGHER(Algorithm):
     def _load_extra(self, t):
         super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
-        # checkpoints from before the per-world schedule: the episodes its updates imply
-        default = implied_count(self.n_updates, self.config.updates_per_world_episode)
-        self.world_episodes = int(t.get("algo/world_episodes", default))
+        self.world_episodes = int(t["algo/world_episodes"])
 
     def _env_fn(self, name: str) -> Callable:
         """The env's goal function ``name`` on algorithm-device tensors: arguments moved to the
@@ -223,7 +227,12 @@ class DDPGHER(Algorithm):
     def _act(self, net, obs_n, robot, A=None):
         A = self.spec.max_actuators if A is None else A
         mean, _ = net(obs_n, robot, A)
-        mask = action_mask(obs_n.n_actuators(), A)
+        return self._squash(mean, obs_n)
+
+    @staticmethod
+    def _squash(mean, obs_n):
+        """tanh(mean) at real actuators, 0 at padding; and the (B, A) actuator mask."""
+        mask = action_mask(obs_n.n_actuators(), mean.shape[-1])
         return torch.where(mask, torch.tanh(mean), mean.new_zeros(())), mask
 
     def _predict(self, obs, deterministic, robot, A):
@@ -306,26 +315,30 @@ class DDPGHER(Algorithm):
     def _update(self) -> dict[str, float]:
         cfg = self.config
         b = self.buffer.sample(cfg.batch_size, self.generator)
-        obs = self.normalizer.normalize(b["obs"])
-        nxt = self.normalizer.normalize(b["next_obs"])
-        robot = b["robot"]
+        obs = self.normalizer.normalize(b.obs)
+        nxt = self.normalizer.normalize(b.next_obs)
+        robot = b.robot
         reduce = self._reduce(robot)
-        with torch.no_grad():
-            a2, _ = self._act(self.actor_target, nxt, robot)
-            y = ddpg_target(
-                b["reward"],
-                b["terminated"],
-                self.critic_target(nxt, a2, robot),
-                cfg.gamma,
-                self.q_clip,
-            )
-        q = self.critic(obs, b["actions"], robot)
+        if self.stack_networks:
+            means, _ = policy_means([self.actor_target, self.actor], [nxt, obs], robot,
+                                    self.spec.max_actuators)
+            a2 = self._squash(means[0].detach(), nxt)[0]
+            a_pi, mask = self._squash(means[1], obs)
+            v = q_values([self.critic_target, self.critic], [nxt, obs], [a2, b.actions], robot)
+            next_q, q = v[0].detach(), v[1]
+        else:
+            with torch.no_grad():
+                a2, _ = self._act(self.actor_target, nxt, robot)
+                next_q = self.critic_target(nxt, a2, robot)
+            q = self.critic(obs, b.actions, robot)
+        y = ddpg_target(b.reward, b.terminated, next_q, cfg.gamma, self.q_clip)
         critic_loss = ddpg_critic_loss(q, y, reduce)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        a_pi, mask = self._act(self.actor, obs, robot)
+        if not self.stack_networks:
+            a_pi, mask = self._act(self.actor, obs, robot)
         self.critic.requires_grad_(False)
         actor_loss = ddpg_actor_loss(
             self.critic(obs, a_pi, robot), a_pi, mask, cfg.action_l2, reduce

@@ -16,7 +16,7 @@ vectorised, as ``compute_reward(ag_{t+1}, goal, info)`` with ``info = {"robot": 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import NamedTuple
 
 import torch
 
@@ -24,6 +24,23 @@ from kinematics.cascade import CascadeObs
 
 from .buffers import CircularStorage
 from .obs import OBS_FIELDS, obs_from_tensors, obs_tensors
+
+
+class HerTransitions(NamedTuple):
+    """A relabelled HER sample of ``N`` transitions: the fields of
+    :class:`~casnet_warp.algos.buffers.Transitions` (obs and next_obs carry the sampled goal),
+    then ``goal`` (N, G), ``relabelled`` (N,) bool and ``future_t`` (N,) long (the step of the
+    achieved goal used where relabelled)."""
+
+    obs: CascadeObs
+    next_obs: CascadeObs
+    actions: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    robot: torch.Tensor
+    goal: torch.Tensor
+    relabelled: torch.Tensor
+    future_t: torch.Tensor
 
 
 class HerReplayBuffer(CircularStorage):
@@ -121,11 +138,11 @@ class HerReplayBuffer(CircularStorage):
         t: torch.Tensor | None = None,
         her_mask: torch.Tensor | None = None,
         future_t: torch.Tensor | None = None,
-    ) -> dict[str, Any]:
+    ) -> HerTransitions:
         """Sample relabelled transitions; ``ep``, ``t``, ``her_mask``, ``future_t`` override
         the random draws (for tests).
 
-        Returns dict: obs, next_obs (CascadeObs with the sampled goal), actions (N, A),
+        Returns HerTransitions: obs, next_obs (CascadeObs with the sampled goal), actions (N, A),
         reward (N,), terminated (N,), robot (N,), goal (N, G), relabelled (N,) bool,
         future_t (N,) (index of the achieved goal used where relabelled).
         """
@@ -150,14 +167,14 @@ class HerReplayBuffer(CircularStorage):
         g = torch.where(her_mask[:, None], self.data["ag"][ep, future_t], self.data["g"][ep])
         robot = self.data["robot"][ep]
         reward = self.compute_reward(self.data["ag"][ep, t + 1], g, {"robot": robot})
-        return {
-            "obs": self.with_goal(self._obs_at(ep, t), g),
-            "next_obs": self.with_goal(self._obs_at(ep, t + 1), g),
-            "actions": self.data["actions"][ep, t],
-            "reward": reward.float(),
-            "terminated": self.data["terminated"][ep, t],
-            "robot": robot,
-            "goal": g,
-            "relabelled": her_mask,
-            "future_t": future_t,
-        }
+        return HerTransitions(
+            obs=self.with_goal(self._obs_at(ep, t), g),
+            next_obs=self.with_goal(self._obs_at(ep, t + 1), g),
+            actions=self.data["actions"][ep, t],
+            reward=reward.float(),
+            terminated=self.data["terminated"][ep, t],
+            robot=robot,
+            goal=g,
+            relabelled=her_mask,
+            future_t=future_t,
+        )

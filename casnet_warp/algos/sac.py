@@ -35,12 +35,13 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
+from casnet_warp.nn import q_values
 from casnet_warp.nn.distributions import action_mask, tanh_gaussian_rsample
 
 from .base import Algorithm
 from .buffers import ReplayBuffer
 from .obs import obs_where
-from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .updates import Reduce, polyak_update, updates_owed
 from .utils import adam
 
 # bounds on the (state-independent) log-std, as in SB3's SAC
@@ -145,6 +146,9 @@ class SAC(Algorithm):
     Config = SACConfig
     actor_name = "actor"
     mlp_net = MLP_NET
+    #: Run the twin critics (and the twin targets) as one stacked pass (``nn.q_values``);
+    #: False: one call per network, the path before (same function, other rounding).
+    stack_networks = True
 
     def _build(self, net_cfgs):
         cfg = self.config
@@ -190,9 +194,7 @@ class SAC(Algorithm):
     def _load_extra(self, t):
         super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
-        # checkpoints from before the per-world schedule: the transitions its updates imply
-        default = implied_count(self.n_updates, self.config.updates_per_env_step)
-        self.learn_transitions = int(t.get("algo/learn_transitions", default))
+        self.learn_transitions = int(t["algo/learn_transitions"])
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -255,13 +257,20 @@ class SAC(Algorithm):
         return updates_owed(self.config.updates_per_env_step, self.learn_transitions,
                             self.n_updates, "updates_per_env_step")
 
+    def _twin(self, qs, obs, actions, robot) -> tuple[torch.Tensor, torch.Tensor]:
+        """Q1, Q2 (B,) of the critic pair ``qs`` on the same inputs."""
+        if self.stack_networks:
+            v = q_values(qs, obs, actions, robot)
+            return v[0], v[1]
+        return qs[0](obs, actions, robot), qs[1](obs, actions, robot)
+
     def _update(self) -> dict[str, float]:
         cfg = self.config
         A = self.spec.max_actuators
         b = self.buffer.sample(cfg.batch_size, self.generator)
-        obs = self.normalizer.normalize(b["obs"])
-        nxt = self.normalizer.normalize(b["next_obs"])
-        robot = b["robot"]
+        obs = self.normalizer.normalize(b.obs)
+        nxt = self.normalizer.normalize(b.next_obs)
+        robot = b.robot
         reduce = self._reduce(robot)
         alpha = self.alpha
         mask_next = action_mask(nxt.n_actuators(), A)
@@ -269,16 +278,9 @@ class SAC(Algorithm):
             m2, ls2 = self.actor(nxt, robot, A)
             ls2 = ls2.clamp(LOG_STD_MIN, LOG_STD_MAX)
             a2, lp2 = tanh_gaussian_rsample(m2, ls2, mask_next, self.generator)
-            y = sac_target(
-                b["reward"],
-                b["terminated"],
-                self.q1_target(nxt, a2, robot),
-                self.q2_target(nxt, a2, robot),
-                lp2,
-                alpha,
-                cfg.gamma,
-            )
-        q1, q2 = self.q1(obs, b["actions"], robot), self.q2(obs, b["actions"], robot)
+            nq1, nq2 = self._twin([self.q1_target, self.q2_target], nxt, a2, robot)
+            y = sac_target(b.reward, b.terminated, nq1, nq2, lp2, alpha, cfg.gamma)
+        q1, q2 = self._twin([self.q1, self.q2], obs, b.actions, robot)
         critic_loss = sac_critic_loss(q1, q2, y, reduce)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -290,9 +292,8 @@ class SAC(Algorithm):
         a_pi, lp = tanh_gaussian_rsample(m, ls, mask, self.generator)
         self.q1.requires_grad_(False)
         self.q2.requires_grad_(False)
-        actor_loss = sac_actor_loss(
-            lp, self.q1(obs, a_pi, robot), self.q2(obs, a_pi, robot), alpha, reduce
-        )
+        actor_loss = sac_actor_loss(lp, *self._twin([self.q1, self.q2], obs, a_pi, robot),
+                                    alpha, reduce)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()

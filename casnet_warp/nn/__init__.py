@@ -14,9 +14,13 @@ rebuild them from JSON (``network_config`` / ``build_network``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
+import torch
 import torch.nn as nn
+
+from kinematics.cascade import CascadeObs
 
 from .baselines import ARCHS as BASELINE_ARCHS
 from .baselines import MlpPolicy, MlpQ, MlpValue, flat_observation, nearest_robot
@@ -29,6 +33,8 @@ from .casnet import (
     actions_to_links,
     actuator_layout,
     links_to_actions,
+    policy_forward,
+    q_forward,
     run_packed,
     validate_obs,
 )
@@ -91,7 +97,63 @@ def build_network(cfg: dict) -> nn.Module:
     return _make(role, arch, spec, kwargs)
 
 
+def _stackable(nets: Sequence[nn.Module], cls: type) -> bool:
+    """Whether ``nets`` can run as one CASNET ensemble pass: all of ``cls``, one shape."""
+    first = nets[0]
+    return len(nets) > 1 and all(
+        type(n) is cls and n.config == first.config and n.spec == first.spec
+        and next(n.parameters()).dtype == next(first.parameters()).dtype
+        for n in nets
+    )
+
+
+def _member(x, e: int):
+    return x if isinstance(x, CascadeObs) else x[e]
+
+
+def q_values(
+    qs: Sequence[nn.Module],
+    obs: CascadeObs | Sequence[CascadeObs],
+    actions: torch.Tensor | Sequence[torch.Tensor],
+    robot: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The values (E, B) of ``E`` Q networks: CASNET critics of one shape in one stacked pass
+    (``casnet.q_forward``), others one call each.
+
+    Args:
+        qs: the critics.
+        obs: one CascadeObs for all or one per critic (the same robots).
+        actions: (B, A) for all, or (E, B, A) / a sequence of E (B, A).
+        robot: (B,) robot ids (the baselines that need them).
+    """
+    per_member = not torch.is_tensor(actions) or actions.dim() == 3
+    if _stackable(qs, CasnetQ):
+        a = torch.stack(list(actions)) if per_member else actions[None]
+        return q_forward(qs, obs, a)
+    return torch.stack([
+        q(_member(obs, e), actions[e] if per_member else actions, robot) for e, q in enumerate(qs)
+    ])
+
+
+def policy_means(
+    policies: Sequence[nn.Module],
+    obs: CascadeObs | Sequence[CascadeObs],
+    robot: torch.Tensor | None = None,
+    num_actions: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """mean (E, B, A) and log_std (E, B, A) of ``E`` policies: CASNET policies of one shape in
+    one stacked pass (``casnet.policy_forward``), others one call each (``obs`` as in
+    :func:`q_values`)."""
+    if _stackable(policies, CasnetPolicy):
+        mean, log_std, _ = policy_forward(policies, obs, num_actions)
+        return mean, log_std
+    outs = [p(_member(obs, e), robot, num_actions) for e, p in enumerate(policies)]
+    return torch.stack([m for m, _ in outs]), torch.stack([s for _, s in outs])
+
+
 __all__ = [
+    "q_values",
+    "policy_means",
     "ARCHS",
     "ObsSpec",
     "validate_obs",

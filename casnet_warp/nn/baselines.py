@@ -36,7 +36,15 @@ import torch.nn as nn
 
 from kinematics.cascade import CascadeObs
 
-from .casnet import ObsSpec, _gather_layout, links_to_actions, mlp, obs_as, validate_obs
+from .casnet import (
+    ObsSpec,
+    _gather_layout,
+    apply_mlp,
+    links_to_actions,
+    mlp,
+    obs_as,
+    validate_obs,
+)
 
 ARCHS = ("expert", "hcp_e", "hcp_i")
 
@@ -83,6 +91,30 @@ def flat_observation(
     return torch.cat(parts, dim=-1)
 
 
+def _grouped_experts(nets: nn.ModuleList, x: torch.Tensor, robot: torch.Tensor) -> torch.Tensor:
+    """Each sample through its robot's MLP, the robots present in the batch as one ensemble:
+    samples grouped by robot into (R, M, D) (M = the largest group; short groups padded with
+    zero rows that no output reads), one batched product per layer, outputs back in sample
+    order (B, out). Robots absent from the batch get no gradient, as with one call each."""
+    B = x.shape[0]
+    present = torch.unique(robot)  # sorted
+    R = int(present.numel())
+    slot_of = torch.full((len(nets),), -1, dtype=torch.long, device=robot.device)
+    slot_of[present] = torch.arange(R, device=robot.device)
+    group = slot_of[robot]  # (B,) ensemble member of each sample
+    counts = torch.bincount(group, minlength=R)
+    M = int(counts.max())
+    order = torch.argsort(group, stable=True)
+    start = torch.cumsum(counts, 0) - counts
+    rank = torch.arange(B, device=x.device) - start[group[order]]
+    pos = torch.empty_like(order)
+    pos[order] = group[order] * M + rank  # row of each sample in the (R * M) layout
+    xg = x.new_zeros(R * M, x.shape[1]).index_copy(0, pos, x).view(R, M, -1)
+    members = [nets[int(r)] for r in present.tolist()]
+    out = apply_mlp(members, xg)
+    return out.reshape(R * M, -1).index_select(0, pos)
+
+
 def nearest_robot(distances: torch.Tensor, train_names: Sequence[str]) -> list[str]:
     """For each new robot (row of ``distances`` (n_new, n_train), e.g. DOV distances), the name
     of the nearest training robot."""
@@ -105,6 +137,10 @@ class FlatBackbone(nn.Module):
         embedding_dim: HCP-I embedding size.
         state_features: HCP-I state columns of the link features (default all).
     """
+
+    #: Experts: run the present robots' MLPs as one batched ensemble (``_grouped_experts``);
+    #: False: one call per robot, the path before (same function, other rounding).
+    grouped = True
 
     def __init__(
         self,
@@ -173,6 +209,8 @@ class FlatBackbone(nn.Module):
             return self.net(torch.cat([x, self.embedding(robot)], dim=-1))
         if len(self.nets) == 1:  # one Expert: every id is 0 (checked)
             return self.nets[0](x)
+        if self.grouped:
+            return _grouped_experts(self.nets, x, robot)
         out = x.new_zeros(B, self.out_dim)
         for r in torch.unique(robot).tolist():
             idx = (robot == r).nonzero().squeeze(-1)

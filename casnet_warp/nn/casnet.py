@@ -154,12 +154,17 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
         # rollouts and evaluation show the same robots at every step: check their counts once
         key = (L, K, obs.depth, obs.n_links.cpu().numpy().tobytes(),
                obs.n_limbs.cpu().numpy().tobytes())
-    if key is None or key not in _VALIDATED:
+    if key is not None:
+        with _VALIDATED_LOCK:
+            seen = key in _VALIDATED
+    if key is None or not seen:
         _check_counts(obs)
         if key is not None:
-            _VALIDATED[key] = None
-            if len(_VALIDATED) > 64:
-                _VALIDATED.popitem(last=False)
+            # rollout threads and the update thread validate at once: the cache is shared
+            with _VALIDATED_LOCK:
+                _VALIDATED[key] = None
+                if len(_VALIDATED) > 64:
+                    _VALIDATED.popitem(last=False)
     if spec is not None:
         got = (F, obs.limb.shape[-1], obs.external.shape[-1], obs.depth)
         want = (spec.link_dim, spec.limb_dim, spec.ext_dim, spec.depth)
@@ -172,6 +177,7 @@ def validate_obs(obs: CascadeObs, spec: ObsSpec | None = None) -> None:
 
 #: Link/limb counts already checked by ``validate_obs`` (small batches only).
 _VALIDATED: OrderedDict[tuple, None] = OrderedDict()
+_VALIDATED_LOCK = threading.Lock()
 _VALIDATED_MAX_ROWS = 8192
 
 

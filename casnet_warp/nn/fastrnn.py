@@ -358,50 +358,57 @@ def run_gru(
 
 @dataclass(frozen=True)
 class DenseLayout:
-    """Masks of ``N`` right-padded sequences of padded length ``T``.
+    """Right-padded sequences, rows sorted by length: what :class:`DenseGRU` runs on.
 
-    A unidirectional GRU's padded steps come after a sequence's last valid step, so computing
-    them cannot change a valid output: :class:`DenseGRU` runs every row for ``tmax`` steps
-    (the longest length) with whole-batch products and masks the padding afterwards, instead
-    of gathering the valid steps.
+    A unidirectional GRU's padded steps come after a sequence's last valid step and cannot
+    change a valid output. :class:`DenseGRU` keeps the sequences right-padded and time-major
+    (no per-step gather), the rows with length > 0 sorted longest first, so step ``t`` is one
+    slice ``[:batch_sizes[t]]`` of whole-batch products over every ensemble member at once.
 
     Attributes:
         N, T: batch and padded length.
-        tmax: the longest length (steps actually computed).
+        tmax: the longest length (steps computed).
         lengths: (N,) long.
-        valid: (tmax, N, 1) bool, ``t < lengths[n]``.
-        is_last: (tmax, N, 1) bool, ``t == lengths[n] - 1`` (no entry for rows of length 0).
+        order: (Nv,) long, the rows with length > 0, longest first (stable).
+        identity: ``order`` is ``arange(N)`` (no gather / scatter needed).
+        batch_sizes: rows still running at each step (tmax entries, non-increasing).
+        last: (Nv,) long, flat index ``(len - 1) * Nv + i`` of each sorted row's last step in a
+            (tmax, Nv) time-major layout.
+        valid: (1, Nv, T, 1) bool, ``t < len`` of each sorted row (zeroes padded inputs).
     """
 
     N: int
     T: int
     tmax: int
     lengths: torch.Tensor
+    order: torch.Tensor
+    identity: bool
+    batch_sizes: tuple[int, ...]
+    last: torch.Tensor
     valid: torch.Tensor
-    is_last: torch.Tensor
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.order.numel())
 
     @staticmethod
     def build(lengths: torch.Tensor, T: int) -> DenseLayout:
         lengths = lengths.reshape(-1).to(torch.int64)
+        device = lengths.device
         N = int(lengths.numel())
         lc = lengths.cpu()
         if N and (int(lc.min()) < 0 or int(lc.max()) > T):
             raise ValueError(f"sequence lengths must lie in [0, {T}], got {lc.tolist()}")
-        tmax = int(lc.max()) if N else 0
-        t = torch.arange(tmax, device=lengths.device)[:, None]
-        valid = (t < lengths[None, :])[..., None]
-        is_last = (t == lengths[None, :] - 1)[..., None]
-        return DenseLayout(N, T, tmax, lengths, valid, is_last)
-
-    def masks(self, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
-        """``valid`` and ``is_last`` as 0/1 tensors of ``dtype`` (cached per dtype)."""
-        cache = self.__dict__.setdefault("_masks", {})
-        hit = cache.get(dtype)
-        if hit is None:
-            with torch.inference_mode(False):
-                hit = (self.valid.to(dtype), self.is_last.to(dtype))
-            cache[dtype] = hit
-        return hit
+        srt, order = torch.sort(lc, descending=True, stable=True)
+        nv = int((srt > 0).sum())
+        order, srt = order[:nv], srt[:nv]
+        tmax = int(srt[0]) if nv else 0
+        bs = tuple(int((srt > t).sum()) for t in range(tmax))
+        last = (srt - 1) * nv + torch.arange(nv)
+        valid = (torch.arange(T)[None, :] < srt[:, None])[None, ..., None]
+        identity = nv == N and bool((order == torch.arange(N)).all())
+        return DenseLayout(N, T, tmax, lengths, order.to(device), identity, bs, last.to(device),
+                           valid.to(device))
 
 
 _DENSE_CACHE: OrderedDict[tuple, DenseLayout] = OrderedDict()
@@ -419,7 +426,8 @@ def dense_layout_for(lengths: torch.Tensor, T: int) -> DenseLayout:
             hit = _DENSE_BY_ID.get(key)
         if hit is not None and hit[0]() is lengths:
             return hit[1]
-        lay = DenseLayout.build(lengths, T)
+        with torch.inference_mode(False):
+            lay = DenseLayout.build(lengths.clone() if lengths.is_inference() else lengths, T)
         with _DENSE_LOCK:
             _DENSE_BY_ID[key] = (weakref.ref(lengths), lay)
             if len(_DENSE_BY_ID) > _BY_ID_SIZE:
@@ -442,135 +450,133 @@ def dense_layout_for(lengths: torch.Tensor, T: int) -> DenseLayout:
 
 
 def _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout, keep: bool):
-    """The recurrence of :class:`DenseGRU` (time-major). ``x`` (Ex, tmax, N, F) already
-    zeroed at padding; weights (E, ...). Returns ``out`` (E, tmax, N, H) (not yet masked)
-    and, with ``keep``, ``rz`` (E, tmax, N, 2H), ``n`` (E, tmax, N, H), ``ghn`` (E, tmax, N, H)."""
+    """The recurrence of :class:`DenseGRU`. ``x`` (Ex, tmax, Nv, F) time-major, sorted rows,
+    zero at padding; ``static`` (Ex, Nv, U) or None; weights (E, ...). Returns ``out``
+    (E, tmax, Nv, H) (zero where not computed) and, with ``keep``, ``rz`` (E, tmax, Nv, 2H),
+    ``n`` (E, tmax, Nv, H), ``ghn`` (E, tmax, Nv, H) (the n part of the hidden projection)."""
     E, G, _ = w_ih.shape
     H = G // 3
-    Ex, tm, N, F = x.shape
+    Ex, tm, Nv, F = x.shape
     U = 0 if static is None else static.shape[-1]
-    w_x = w_ih[:, :, U:].transpose(1, 2)
-    gi = torch.matmul(x.reshape(Ex, tm * N, F), w_x).view(E, tm, N, G)
+    gi = torch.matmul(x.reshape(Ex, tm * Nv, F), w_ih[:, :, U:].transpose(1, 2))
+    gi = gi.view(E, tm, Nv, G)
     if U:
-        gs = torch.baddbmm(b_ih[:, None], static.expand(E, N, U), w_ih[:, :, :U].transpose(1, 2))
-        gi = gi + gs[:, None]
+        gs = torch.baddbmm(b_ih[:, None], static.expand(E, Nv, U),
+                           w_ih[:, :, :U].transpose(1, 2))
+        gi += gs[:, None]
     else:
-        gi = gi + b_ih[:, None, None]
-    out = x.new_empty(E, tm, N, H)
+        gi += b_ih[:, None, None]
+    out = x.new_zeros(E, tm, Nv, H)
     if keep:
-        rz_all = x.new_empty(E, tm, N, 2 * H)
-        n_all = x.new_empty(E, tm, N, H)
-        ghn_all = x.new_empty(E, tm, N, H)
+        rz_all = x.new_empty(E, tm, Nv, 2 * H)
+        n_all = x.new_empty(E, tm, Nv, H)
+        ghn_all = x.new_zeros(E, tm, Nv, H)
     else:
-        rz_buf, n_buf = x.new_empty(E, N, 2 * H), x.new_empty(E, N, H)
-    gh = x.new_empty(E, N, G)
-    tmp = x.new_empty(E, N, H)
+        rz_buf, n_buf = x.new_empty(E, Nv, 2 * H), x.new_empty(E, Nv, H)
+    gh = x.new_empty(E, Nv, G)
+    tmp = x.new_empty(E, Nv, H)
     w_hT = w_hh.transpose(1, 2)
     b_h = b_hh[:, None]
     h = None
-    for t in range(tm):
-        g = gi[:, t]
-        rz = rz_all[:, t] if keep else rz_buf
-        n = n_all[:, t] if keep else n_buf
+    for t, b in enumerate(lay.batch_sizes):
+        g = gi[:, t, :b]
+        rz = rz_all[:, t, :b] if keep else rz_buf[:, :b]
+        n = n_all[:, t, :b] if keep else n_buf[:, :b]
         if h is None:  # h0 = 0: the hidden projection is its bias
-            ghv = b_h.expand(E, N, G)
+            ghv = b_h.expand(E, b, G)
         else:
-            ghv = torch.baddbmm(b_h, h, w_hT, out=gh)
+            ghv = torch.baddbmm(b_h, h[:, :b], w_hT, out=gh[:, :b])
         torch.add(g[..., : 2 * H], ghv[..., : 2 * H], out=rz)
         rz.sigmoid_()
         if keep:
-            ghn_all[:, t].copy_(ghv[..., 2 * H :])
+            ghn_all[:, t, :b] = ghv[..., 2 * H :]
         torch.addcmul(g[..., 2 * H :], rz[..., :H], ghv[..., 2 * H :], out=n)
         n.tanh_()
-        h_new = out[:, t]
+        h_new = out[:, t, :b]
         z = rz[..., H:]
-        if h is None:
+        if h is None:  # h' = n - z n
             torch.mul(z, n, out=h_new)
             torch.sub(n, h_new, out=h_new)
-        else:
-            d = torch.sub(h, n, out=tmp)
+        else:  # h' = n + z (h - n)
+            d = torch.sub(h[:, :b], n, out=tmp[:, :b])
             torch.addcmul(n, z, d, out=h_new)
-        h = h_new
+        h = out[:, t]
     if keep:
         return out, rz_all, n_all, ghn_all
     return out, None, None, None
 
 
 class DenseGRU(torch.autograd.Function):
-    """``E`` single-layer unidirectional GRUs at once on right-padded sequences.
+    """``E`` single-layer unidirectional GRUs at once on right-padded sorted sequences.
 
-    ``apply(x, static, w_ih, w_hh, b_ih, b_hh, layout)``: ``x`` (Ex, tmax, N, F) time-major
-    (Ex = E, or 1 for an input every member reads), ``static`` (Ex, N, U) or None (read at every
-    step before x), weights (E, 3H, U + F), (E, 3H, H), (E, 3H), (E, 3H). Returns ``out``
-    (E, tmax, N, H), exact zeros at padding, and ``last`` (E, N, H), each row's state after its
-    last valid step (zero for length 0). Padded inputs are zeroed before use, so they (even NaN)
-    reach no output and get exactly zero gradient. The backward is the GRU's analytic adjoint
-    (the equations in the module docstring), step by step in reverse, with the weight
-    gradients in one batched product over all steps."""
+    ``apply(x, static, w_ih, w_hh, b_ih, b_hh, layout)``: ``x`` (Ex, tmax, Nv, F) time-major
+    in the layout's sorted row order, zero at padding (Ex = E, or 1 for an input every member
+    reads), ``static`` (Ex, Nv, U) or None (read at every step before x), weights (E, 3H, U + F),
+    (E, 3H, H), (E, 3H), (E, 3H). Returns ``out`` (E, tmax, Nv, H), exact zeros at padding.
+    Step ``t`` computes only the ``batch_sizes[t]`` rows still running, so padding enters no
+    cell and gets exactly zero gradient. The backward is the GRU's analytic adjoint (the
+    module docstring's equations), step by step in reverse, with the weight gradients in one
+    batched product over all steps."""
 
     @staticmethod
     def forward(ctx, x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout):
-        valid, is_last = lay.masks(x.dtype)
-        xm = torch.where(lay.valid, x, x.new_zeros(()))
-        out, rz, n, ghn = _dense_forward(xm, static, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
-        out.mul_(valid)
-        last = (out * is_last).sum(1)
-        ctx.save_for_backward(xm, static, w_ih, w_hh, out, rz, n, ghn)
+        out, rz, n, ghn = _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
+        ctx.save_for_backward(x, static, w_ih, w_hh, out, rz, n, ghn)
         ctx.lay = lay
         ctx.x_shared = x.shape[0] == 1 and w_ih.shape[0] > 1
         ctx.s_shared = static is not None and static.shape[0] == 1 and w_ih.shape[0] > 1
-        return out, last
+        return out
 
     @staticmethod
-    def backward(ctx, g_out, g_last):
-        xm, static, w_ih, w_hh, out, rz, n, ghn = ctx.saved_tensors
+    def backward(ctx, g_out):
+        x, static, w_ih, w_hh, out, rz, n, ghn = ctx.saved_tensors
         lay: DenseLayout = ctx.lay
-        valid, is_last = lay.masks(xm.dtype)
         E, G, _ = w_ih.shape
         H = G // 3
-        Ex, tm, N, F = xm.shape
+        Ex, tm, Nv, F = x.shape
         U = 0 if static is None else static.shape[-1]
-        dout = g_out * valid if g_out is not None else xm.new_zeros(E, tm, N, H)
-        if g_last is not None:
-            dout = dout + g_last[:, None] * is_last
+        dout = g_out.clone()
         r, z = rz[..., :H], rz[..., H:]
         hprev = torch.zeros_like(out)
         if tm > 1:
             hprev[:, 1:] = out[:, :-1]
-        f_n = (1.0 - z) * (1.0 - n * n)
-        f_z = (hprev - n) * z * (1.0 - z)
-        f_r = ghn * r * (1.0 - r)
-        dgi = xm.new_empty(E, tm, N, G)
-        dghn = xm.new_empty(E, tm, N, H)
+        f_n = (1.0 - z) * (1.0 - n * n)  # dL/da_n = dh * f_n
+        f_z = (hprev - n) * z * (1.0 - z)  # dL/da_z = dh * f_z
+        f_r = ghn * r * (1.0 - r)  # dL/da_r = dL/da_n * f_r
+        dgi = x.new_zeros(E, tm, Nv, G)  # zero where no step ran: padding gets no gradient
+        dghn = x.new_zeros(E, tm, Nv, H)
         w_rz, w_n = w_hh[:, : 2 * H], w_hh[:, 2 * H :]
         carry = None
         for t in range(tm - 1, -1, -1):
-            dh = dout[:, t] if carry is None else dout[:, t] + carry
-            dgi_t = dgi[:, t]
-            dan = torch.mul(dh, f_n[:, t], out=dgi_t[..., 2 * H :])
-            torch.mul(dan, f_r[:, t], out=dgi_t[..., :H])
-            torch.mul(dh, f_z[:, t], out=dgi_t[..., H : 2 * H])
-            dghn_t = torch.mul(dan, r[:, t], out=dghn[:, t])
-            if t > 0:
-                carry = torch.baddbmm(dh * z[:, t], dgi_t[..., : 2 * H], w_rz)
+            b = lay.batch_sizes[t]
+            dh = dout[:, t, :b]
+            if carry is not None:
+                dh[:, : carry.shape[1]] += carry
+            dgi_t = dgi[:, t, :b]
+            dan = torch.mul(dh, f_n[:, t, :b], out=dgi_t[..., 2 * H :])
+            torch.mul(dan, f_r[:, t, :b], out=dgi_t[..., :H])
+            torch.mul(dh, f_z[:, t, :b], out=dgi_t[..., H : 2 * H])
+            dghn_t = torch.mul(dan, r[:, t, :b], out=dghn[:, t, :b])
+            if t > 0:  # dL/dh_{t-1}
+                carry = torch.baddbmm(dh * z[:, t, :b], dgi_t[..., : 2 * H], w_rz)
                 carry.baddbmm_(dghn_t, w_n)
         need_x, need_s, need_wih, need_whh, need_bih, need_bhh = ctx.needs_input_grad[:6]
         dx = dstatic = dwih = dwhh = dbih = dbhh = None
-        flat = dgi.view(E, tm * N, G)
+        flat = dgi.view(E, tm * Nv, G)
         if need_x:
-            dx = torch.bmm(flat, w_ih[:, :, U:]).view(E, tm, N, F)
+            dx = torch.bmm(flat, w_ih[:, :, U:]).view(E, tm, Nv, F)
             if ctx.x_shared:
                 dx = dx.sum(0, keepdim=True)
         if U and (need_s or need_wih):
-            dsu = dgi.sum(1)  # (E, N, 3H): per-sequence sums
+            dsu = dgi.sum(1)  # (E, Nv, 3H): per-sequence sums
             if need_s:
                 dstatic = torch.bmm(dsu, w_ih[:, :, :U])
                 if ctx.s_shared:
                     dstatic = dstatic.sum(0, keepdim=True)
         if need_wih:
-            dwih = torch.matmul(flat.transpose(1, 2), xm.reshape(Ex, tm * N, F))
+            dwih = torch.matmul(flat.transpose(1, 2), x.reshape(Ex, tm * Nv, F))
             if U:
-                dwih = torch.cat([torch.bmm(dsu.transpose(1, 2), static.expand(E, N, U)), dwih],
+                dwih = torch.cat([torch.bmm(dsu.transpose(1, 2), static.expand(E, Nv, U)), dwih],
                                  2)
         if need_bih or need_bhh:
             sums = flat.sum(1)
@@ -579,8 +585,9 @@ class DenseGRU(torch.autograd.Function):
         if need_bhh:
             dbhh = torch.cat([sums[:, : 2 * H], dghn.sum((1, 2))], 1)
         if need_whh:
-            dh_all = torch.cat([dgi[..., : 2 * H], dghn], -1).view(E, tm * N, G)
-            dwhh = torch.bmm(dh_all.transpose(1, 2), hprev.view(E, tm * N, H))
+            # h0 = 0: the first step adds nothing
+            dh_all = torch.cat([dgi[..., : 2 * H], dghn], -1).view(E, tm * Nv, G)
+            dwhh = torch.bmm(dh_all.transpose(1, 2), hprev.view(E, tm * Nv, H))
         return dx, dstatic, dwih, dwhh, dbih, dbhh, None
 
 
@@ -592,8 +599,9 @@ def run_dense_gru(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``E`` GRUs (``weights`` = stacked (w_ih, w_hh, b_ih, b_hh), each (E, ...)) over
     right-padded batch-first ``x`` (Ex, N, T, F), Ex in {1, E}: (out (E, N, T, H), last
-    (E, N, H)), zeros at padding, as :func:`casnet_warp.nn.casnet.run_packed` returns them per
-    member. ``static`` (Ex, N, U): a per-sequence input read before every step's."""
+    (E, N, H)), zeros at padding and for rows of length 0, as
+    :func:`casnet_warp.nn.casnet.run_packed` returns them per member. ``static`` (Ex, N, U):
+    a per-sequence input read before every step's."""
     w_ih, w_hh, b_ih, b_hh = weights
     E, H = w_ih.shape[0], w_hh.shape[-1]
     Ex, N, T, F = x.shape
@@ -605,20 +613,26 @@ def run_dense_gru(
         raise ValueError(f"static input {tuple(static.shape)} does not fit ({E}, {N}, U)")
     if lay.tmax == 0:
         return x.new_zeros(E, N, T, H), x.new_zeros(E, N, H)
-    xt = x[:, :, : lay.tmax].transpose(1, 2)  # time-major (Ex, tmax, N, F)
+    tm, nv = lay.tmax, lay.n_valid
+    if not lay.identity:
+        x = x.index_select(1, lay.order)
+        static = None if static is None else static.index_select(1, lay.order)
+    # zero the padding (even NaN must reach no product), time-major (Ex, tmax, Nv, F)
+    xt = torch.where(lay.valid[:, :, :tm], x[:, :, :tm], x.new_zeros(())).transpose(1, 2)
+    xt = xt.contiguous()
     grads = x.requires_grad or (static is not None and static.requires_grad)
     if torch.is_grad_enabled() and (grads or any(w.requires_grad for w in weights)):
-        out, last = DenseGRU.apply(xt, static, w_ih, w_hh, b_ih, b_hh, lay)
+        out = DenseGRU.apply(xt, static, w_ih, w_hh, b_ih, b_hh, lay)
     else:
-        valid, is_last = lay.masks(x.dtype)
-        xm = torch.where(lay.valid, xt, xt.new_zeros(()))
-        out, *_ = _dense_forward(xm, static, w_ih, w_hh, b_ih, b_hh, lay, keep=False)
-        out.mul_(valid)
-        last = (out * is_last).sum(1)
-    out = out.transpose(1, 2)
-    if lay.tmax < T:
-        out = torch.cat([out, out.new_zeros(E, N, T - lay.tmax, H)], 2)
-    return out, last
+        out = _dense_forward(xt, static, w_ih, w_hh, b_ih, b_hh, lay, keep=False)[0]
+    last = out.view(E, tm * nv, H).index_select(1, lay.last)
+    out = out.transpose(1, 2)  # (E, Nv, tmax, H)
+    if tm < T:
+        out = torch.cat([out, out.new_zeros(E, nv, T - tm, H)], 2)
+    if lay.identity:
+        return out, last
+    full = out.new_zeros(E, N, T, H).index_copy(1, lay.order, out)
+    return full, out.new_zeros(E, N, H).index_copy(1, lay.order, last)
 
 
 __all__ = ["SeqLayout", "layout_for", "PackedGRU", "gru_supported", "run_gru", "DenseLayout",
