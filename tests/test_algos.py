@@ -628,3 +628,44 @@ def test_adam_helper_is_torch_adam_to_rounding_and_shares_its_state():
     opt_c.load_state_dict(opt_a.state_dict())
     opt_a.load_state_dict(opt_b.state_dict())
     assert int(opt_c.state_dict()["state"][0]["step"]) == 200
+
+
+def _one_call_per_network(algo) -> None:
+    """The update path before the stacked one: each network on its own, CASNET's GRUs on the
+    packed path, Experts in a loop over robots."""
+    from casnet_warp.nn.baselines import FlatBackbone
+    from casnet_warp.nn.casnet import set_rnn_path
+
+    algo.stack_networks = False
+    for net in algo._modules().values():
+        set_rnn_path(net, "packed")
+        for m in net.modules():
+            if isinstance(m, FlatBackbone):
+                m.grouped = False
+
+
+def make_ddpg_expert(seed=0):
+    env = ChainReacher(FAM2, envs_per_robot=2, episode_steps=5, sparse=True)
+    cfg = DDPGHERConfig(episode_steps=5, updates_per_world_episode=0.75, batch_size=16,
+                        target_update_every=None)
+    nets = {"policy": {"hidden": (16, 16)}, "q": {"hidden": (16, 16)}}
+    return DDPGHER(env, arch="expert", net_kwargs=nets, config=cfg, seed=seed)
+
+
+@pytest.mark.parametrize("name", ["sac", "sac_depth2", "ddpg", "ddpg_expert"])
+def test_stacked_update_path_equals_one_call_per_network(name):
+    """The same seed on the stacked path (twin critics / targets in one pass, DDPG+HER's target
+    and online networks in one pass each, Experts as one batched ensemble, the dense GRU) and
+    on one call per network: the same run to float32 rounding (the same random draws in the
+    same order; only the order of floating-point sums differs)."""
+    make = make_ddpg_expert if name == "ddpg_expert" else MAKERS[name][0]
+    per_iter = 5 * 4
+    a, b = make(0), make(0)
+    _one_call_per_network(b)
+    for x in (a, b):
+        x.learn(4 * per_iter)
+    assert a.n_updates == b.n_updates > 0
+    for n, m in a._modules().items():
+        for (k, p), q in zip(m.state_dict().items(), b._modules()[n].state_dict().values(),
+                             strict=True):
+            torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5, msg=f"{n}.{k}")

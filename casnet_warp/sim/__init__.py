@@ -53,6 +53,7 @@ def make_simulator(
     robots: Sequence[Robot],
     worlds_per_robot: int | Sequence[int] = 1,
     backend: str = "auto",
+    device: str = "cpu",
     **kw,
 ) -> Simulator:
     """A simulator for ``worlds_per_robot`` worlds of each robot.
@@ -62,6 +63,10 @@ def make_simulator(
         worlds_per_robot: worlds of each robot (an int for all, or one per robot).
         backend: ``"auto"`` (:func:`default_backend`), ``"warp"``, ``"mjwarp"`` or
             ``"mujoco"``.
+        device: where the physics runs: ``"cpu"``, or a CUDA device (``"cuda"``,
+            ``"cuda:1"``) for the Warp and MuJoCo Warp backends (their arrays, kernels and
+            captured graphs, and the torch views of their state, live there). MuJoCo C runs on
+            the CPU only.
         **kw: passed to the backend's constructor.
 
     Returns:
@@ -77,6 +82,12 @@ def make_simulator(
         raise ValueError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     if backend == "auto":
         backend = default_backend(robots)
+    device = str(device)
+    if backend == "mujoco" and device != "cpu":
+        raise ValueError(f"backend 'mujoco' (MuJoCo C) runs on the CPU only, not on {device!r}: "
+                         "use backend='warp' or 'mjwarp' for a GPU")
+    if backend != "mujoco":
+        kw["device"] = device
     if backend == "warp":
         floating = [r.name for r in robots if r.base.floating]
         if floating:

@@ -27,8 +27,6 @@ import warp as wp
 
 from casnet_warp.sim.base import SimulationError
 
-_DEVICE = "cpu"
-
 
 @dataclass
 class _Buffers:
@@ -52,7 +50,7 @@ def _alloc(sim, k, T: int, own_params: bool) -> _Buffers:
     P = T * sim.frame_skip  # physics steps
 
     def z(shape, dtype=S, grad=True):
-        return wp.zeros(shape, dtype=dtype, device=_DEVICE, requires_grad=grad)
+        return wp.zeros(shape, dtype=dtype, device=sim.wp_device, requires_grad=grad)
 
     return _Buffers(
         ctrl=z((T, nw, sim.nu_max)),
@@ -101,7 +99,7 @@ def _record(sim, k, buf: _Buffers, T: int) -> tuple[wp.Tape, object]:
                     buf.site[t + 1],
                     buf.xpos[t + 1],
                 ],
-                device=_DEVICE,
+                device=sim.wp_device,
             )
     return tape, m
 

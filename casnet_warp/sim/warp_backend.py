@@ -30,10 +30,13 @@ from casnet_warp.sim.model_arrays import (
     ModelArrays,
     compile_model,
 )
-from casnet_warp.sim.warp_batch import CHUNKS_PER_THREAD, MIN_WORLDS_PER_THREAD, WarpBatch
+from casnet_warp.sim.warp_batch import (
+    CHUNKS_PER_THREAD,
+    MIN_WORLDS_PER_THREAD,
+    WarpBatch,
+    warp_device,
+)
 from robots.model import Robot
-
-_DEVICE = "cpu"
 
 # Model-struct fields that are float arrays of per-world data (cast to the sim's dtype).
 _FLOAT_FIELDS = (
@@ -109,9 +112,11 @@ class WarpSimulator(WarpBatch):
         nthread: int | None = None,
         capture: bool = True,
         planar: bool = True,
+        device: str = "cpu",
     ):
         quiet_warp()
         wp.init()
+        self.wp_device = warp_device(device)
         self.robots = list(robots)
         world_robot = expand_worlds(self.robots, worlds_per_robot)
         self.model: ModelArrays = compile_model(self.robots, world_robot, nlink_max, planar)
@@ -129,33 +134,38 @@ class WarpSimulator(WarpBatch):
         a = self.model.arrays
         nw, n = self.nworld, self.nlink_max
         self._wp: dict[str, wp.array] = {}
+        dev = self.wp_device
         for name in _FLOAT_FIELDS:
-            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._S)
+            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._S, device=dev)
         for name in _INT_FIELDS:
-            self._wp[name] = wp.array(a[name].astype(np.int32), dtype=int, device=_DEVICE)
-        self._wp["ndof"] = wp.array(a["ndof"].astype(np.int32), dtype=int, device=_DEVICE)
-        self._wp["planar"] = wp.array(a["planar"].astype(np.int32), dtype=int, device=_DEVICE)
+            self._wp[name] = wp.array(a[name].astype(np.int32), dtype=int,
+                                      device=self.wp_device)
+        self._wp["ndof"] = wp.array(a["ndof"].astype(np.int32), dtype=int,
+                                    device=self.wp_device)
+        self._wp["planar"] = wp.array(a["planar"].astype(np.int32), dtype=int,
+                                      device=self.wp_device)
         for name in _PLANAR_FLOAT:
-            self._wp[name] = wp.array(a[name], dtype=self._S)
+            self._wp[name] = wp.array(a[name], dtype=self._S, device=self.wp_device)
         for name in _PLANAR_VEC2:
-            self._wp[name] = wp.array(a[name], dtype=self._k.vec2)
+            self._wp[name] = wp.array(a[name], dtype=self._k.vec2, device=self.wp_device)
         for name in _PLANAR_VEC3:
-            self._wp[name] = wp.array(a[name], dtype=self._k.vec3)
+            self._wp[name] = wp.array(a[name], dtype=self._k.vec3, device=self.wp_device)
         for name in _VEC3_FIELDS:
-            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._k.vec3)
+            self._wp[_STRUCT_NAME.get(name, name)] = wp.array(a[name], dtype=self._k.vec3,
+                                                              device=dev)
         for name in ("frame_rot", "frame_qk", "frame_qk2"):
-            self._wp[name] = wp.array(a[name], dtype=self._k.mat33, device=_DEVICE)
-        self._wp["inertia_in"] = wp.array(a["inertia"], dtype=self._k.vec6, device=_DEVICE)
-        self._wp["body_mass"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._wp["body_com"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
-        self._wp["body_inertia"] = wp.zeros((nw, n), dtype=self._k.mat33, device=_DEVICE)
-        self._wp["invweight0"] = wp.zeros((nw, n), dtype=self._S, device=_DEVICE)
-        self._wp["body_planar"] = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
+            self._wp[name] = wp.array(a[name], dtype=self._k.mat33, device=self.wp_device)
+        self._wp["inertia_in"] = wp.array(a["inertia"], dtype=self._k.vec6, device=self.wp_device)
+        self._wp["body_mass"] = wp.zeros((nw, n), dtype=self._S, device=self.wp_device)
+        self._wp["body_com"] = wp.zeros((nw, n), dtype=self._k.vec3, device=self.wp_device)
+        self._wp["body_inertia"] = wp.zeros((nw, n), dtype=self._k.mat33, device=self.wp_device)
+        self._wp["invweight0"] = wp.zeros((nw, n), dtype=self._S, device=self.wp_device)
+        self._wp["body_planar"] = wp.zeros((nw, n), dtype=self._k.vec3, device=self.wp_device)
 
         # State.
         self._alloc_state(n, n)
         self._reset_views: tuple | None = None
-        self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=_DEVICE)
+        self._xpos = wp.zeros((nw, n), dtype=self._k.vec3, device=self.wp_device)
         self.xpos = wp.to_torch(self._xpos)
         self.params = {k: wp.to_torch(self._wp[k]) for k in PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])
@@ -199,9 +209,10 @@ class WarpSimulator(WarpBatch):
             dim=(self.nworld, self.nlink_max),
             inputs=[m],
             outputs=[w["body_mass"], w["body_com"], w["body_inertia"], w["body_planar"]],
-            device=_DEVICE,
+            device=self.wp_device,
         )
-        wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]])
+        wp.launch(self._k.invweight, dim=self.nworld, inputs=[m], outputs=[w["invweight0"]],
+                  device=self.wp_device)
         self._positions()
 
     def set_params(self, **values: torch.Tensor | np.ndarray | float) -> None:
@@ -240,7 +251,8 @@ class WarpSimulator(WarpBatch):
             # the kinematics launch recorded once (its arguments are these same arrays)
             kin = wp.launch(self._k.kinematics, dim=self.nworld,
                             inputs=[self._model_full, self._qpos],
-                            outputs=[self._site, self._xpos], device=_DEVICE, record_cmd=True)
+                            outputs=[self._site, self._xpos], device=self.wp_device,
+                            record_cmd=True)
             self._reset_views = (self._qpos.numpy(), self._qvel.numpy(), self._ctrl.numpy(),
                                  self._cls.numpy(), int(self.nq[0]), kin)
         qp, qv, ctrl, cls, n, kin = self._reset_views
@@ -259,7 +271,7 @@ class WarpSimulator(WarpBatch):
             dim=self.nworld,
             inputs=[self._model_full, self._qpos],
             outputs=[self._site, self._xpos],
-            device=_DEVICE,
+            device=self.wp_device,
         )
 
     # ------------------------------------------------------------------ stepping
@@ -301,18 +313,19 @@ class WarpSimulator(WarpBatch):
         qp = wp.from_torch(
             (
                 self.qpos if qpos is None else torch.as_tensor(qpos, dtype=self._torch_dtype)
-            ).contiguous()
+            ).to(self.qpos.device).contiguous()
         )
         qv = wp.from_torch(
             (
                 self.qvel if qvel is None else torch.as_tensor(qvel, dtype=self._torch_dtype)
-            ).contiguous()
+            ).to(self.qvel.device).contiguous()
         )
-        M = wp.zeros((nw, n, n), dtype=self._S)
-        C = wp.zeros((nw, n), dtype=self._S)
-        acc = wp.zeros((nw, n), dtype=self._S)
+        M = wp.zeros((nw, n, n), dtype=self._S, device=self.wp_device)
+        C = wp.zeros((nw, n), dtype=self._S, device=self.wp_device)
+        acc = wp.zeros((nw, n), dtype=self._S, device=self.wp_device)
         m = self.model_struct()
-        wp.launch(k.terms, dim=nw, inputs=[m, qp, qv], outputs=[M, C, acc])
+        wp.launch(k.terms, dim=nw, inputs=[m, qp, qv], outputs=[M, C, acc],
+                  device=self.wp_device)
         return wp.to_torch(M).clone(), wp.to_torch(C).clone(), wp.to_torch(acc).clone()
 
     # ------------------------------------------------------------------ rollout hooks
@@ -339,7 +352,7 @@ class WarpSimulator(WarpBatch):
         nw, n = self.nworld, self.nlink_max
 
         def z(dtype):
-            return wp.zeros((nw, n), dtype=dtype, device=_DEVICE, requires_grad=True)
+            return wp.zeros((nw, n), dtype=dtype, device=self.wp_device, requires_grad=True)
 
         d = {
             "body_mass": z(k.scalar),
@@ -354,9 +367,9 @@ class WarpSimulator(WarpBatch):
             dim=(nw, n),
             inputs=[m],
             outputs=[d["body_mass"], d["body_com"], d["body_inertia"], d["body_planar"]],
-            device=_DEVICE,
+            device=self.wp_device,
         )
-        wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=_DEVICE)
+        wp.launch(k.invweight, dim=nw, inputs=[m], outputs=[d["invweight0"]], device=self.wp_device)
         return m
 
 

@@ -21,7 +21,16 @@ import warp as wp
 from casnet_warp.sim.autograd import run_rollout, time_forward_backward
 from casnet_warp.sim.base import SimulationError, Simulator
 
-_DEVICE = "cpu"
+
+def warp_device(device) -> str:
+    """Warp's name of ``device`` (a torch device or a name: ``"cpu"``, ``"cuda"``,
+    ``"cuda:1"``), checked to exist here."""
+    name = str(device)
+    try:
+        return str(wp.get_device(name))
+    except Exception as exc:  # Warp raises a bare RuntimeError / ValueError
+        raise ValueError(f"device {name!r} is not available to Warp on this machine: {exc}") \
+            from None
 
 #: Below this many worlds per thread the hand-off to a second thread (tens of microseconds per
 #: step) outweighs what it saves (a world-step costs about a microsecond).
@@ -58,20 +67,22 @@ class WarpBatch(Simulator):
         """Zeroed state arrays (``nq`` positions, ``nv`` velocities per world), controls,
         health flags, constraint warm starts and sites, and their torch / numpy views."""
         nw, S = self.nworld, self._S
-        self._qpos = wp.zeros((nw, nq), dtype=S, device=_DEVICE)
-        self._qvel = wp.zeros((nw, nv), dtype=S, device=_DEVICE)
-        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
-        self._ctrl = wp.zeros((nw, self.nu_max), dtype=S, device=_DEVICE)
-        self._bad = wp.zeros(nw, dtype=int, device=_DEVICE)
-        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=_DEVICE)  # constraint warm start
-        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=_DEVICE)
+        self._qpos = wp.zeros((nw, nq), dtype=S, device=self.wp_device)
+        self._qvel = wp.zeros((nw, nv), dtype=S, device=self.wp_device)
+        self._ctrl_in = wp.zeros((nw, self.nu_max), dtype=S, device=self.wp_device)
+        self._ctrl = wp.zeros((nw, self.nu_max), dtype=S, device=self.wp_device)
+        self._bad = wp.zeros(nw, dtype=int, device=self.wp_device)
+        self._cls = wp.zeros(nw, dtype=wp.vec3i, device=self.wp_device)  # constraint warm start
+        self._site = wp.zeros((nw, self.nsite_max), dtype=self._k.vec3, device=self.wp_device)
         self.qpos = wp.to_torch(self._qpos)
         self.qvel = wp.to_torch(self._qvel)
         self.ctrl = wp.to_torch(self._ctrl)
         self._ctrl_in_t = wp.to_torch(self._ctrl_in)
         self._bad_t = wp.to_torch(self._bad)
-        self._ctrl_in_np = self._ctrl_in.numpy()
-        self._bad_np = self._bad.numpy()
+        # numpy views alias the arrays on the CPU only (step_row's fast path)
+        on_cpu = self.wp_device == "cpu"
+        self._ctrl_in_np = self._ctrl_in.numpy() if on_cpu else None
+        self._bad_np = self._bad.numpy() if on_cpu else None
         self.site_xpos = wp.to_torch(self._site)
 
     # --- reset ---------------------------------------------------------------------------------
@@ -120,6 +131,8 @@ class WarpBatch(Simulator):
         """Cut the batch into chunks for ``nthread`` threads (default: 2, or the CPU count
         if smaller, with at least ``2 * MIN_WORLDS_PER_THREAD`` worlds, else 1)."""
         nw = self.nworld
+        if self.wp_device != "cpu":  # a GPU runs the whole batch in one launch
+            nthread = 1
         if nthread is None:
             cpus = os.cpu_count() or 1
             nthread = min(2, cpus) if nw >= 2 * MIN_WORLDS_PER_THREAD else 1
@@ -160,6 +173,10 @@ class WarpBatch(Simulator):
         step. Used by the single-robot env."""
         if self.nworld != 1:
             raise ValueError(f"step_row needs a one-world simulator, this one has {self.nworld}")
+        if self._ctrl_in_np is None:  # a GPU: through the torch views
+            self._ctrl_in_t[0, : ctrl.shape[0]] = torch.as_tensor(ctrl, dtype=self._torch_dtype)
+            self._launch_step()
+            return bool(self._bad_t[0])
         self._ctrl_in_np[0, : ctrl.shape[0]] = ctrl
         self._launch_step()
         return bool(self._bad_np[0])
@@ -167,7 +184,7 @@ class WarpBatch(Simulator):
     def _launch_step(self) -> None:
         if self._capture and self._graphs is None:
             # Compile before capturing (loading a module inside a capture is not allowed).
-            wp.load_module(self._k.step.module, device=_DEVICE)
+            wp.load_module(self._k.step.module, device=self.wp_device)
             self._capture_graphs()
         if self._pool is None:
             self._launch_chunk(0)
@@ -183,8 +200,9 @@ class WarpBatch(Simulator):
     def _capture_graphs(self) -> None:
         graphs = []
         for i, (lo, hi) in enumerate(self._chunks):
-            with wp.ScopedCapture(device=_DEVICE) as cap:
-                wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+            with wp.ScopedCapture(device=self.wp_device) as cap:
+                wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i],
+                          device=self.wp_device)
             graphs.append(cap.graph)
         self._graphs = graphs
 
@@ -193,7 +211,7 @@ class WarpBatch(Simulator):
             wp.capture_launch(self._graphs[i])
             return
         lo, hi = self._chunks[i]
-        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=_DEVICE)
+        wp.launch(self._k.step, dim=hi - lo, inputs=self._chunk_args[i], device=self.wp_device)
 
     def _work(self, todo) -> None:
         while True:

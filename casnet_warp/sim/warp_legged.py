@@ -31,11 +31,9 @@ from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import legged as _kernels
 from casnet_warp.sim.kernels.types import K as _K
 from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
-from casnet_warp.sim.warp_batch import WarpBatch
+from casnet_warp.sim.warp_batch import WarpBatch, warp_device
 from robots.geometry import quat_mul
 from robots.model import Robot, quat_to_mat
-
-_DEVICE = "cpu"
 
 #: Parameters of a legged simulator that rollouts can differentiate (per world, per hinge).
 LEGGED_PARAMETERS = ("damping", "gear")
@@ -128,9 +126,11 @@ class LeggedWarpSimulator(WarpBatch):
         raise_on_bad: bool = False,
         capture: bool = True,
         nthread: int | None = None,
+        device: str = "cpu",
     ):
         quiet_warp()
         wp.init()
+        self.wp_device = warp_device(device)
         self.robots = list(robots)
         if not self.robots:
             raise ValueError("need at least one robot")
@@ -162,18 +162,18 @@ class LeggedWarpSimulator(WarpBatch):
         mat33 = wp.types.matrix((3, 3), S)
         for name, val in arrays.items():
             if val.dtype.kind == "i":
-                self._wp[name] = wp.array(val.astype(np.int32), dtype=int, device=_DEVICE)
+                self._wp[name] = wp.array(val.astype(np.int32), dtype=int, device=self.wp_device)
             elif name in _MAT33:
-                self._wp[name] = wp.array(val, dtype=mat33, device=_DEVICE)
+                self._wp[name] = wp.array(val, dtype=mat33, device=self.wp_device)
             elif name in _VEC3:
-                self._wp[name] = wp.array(val, dtype=vec3, device=_DEVICE)
+                self._wp[name] = wp.array(val, dtype=vec3, device=self.wp_device)
             else:
-                self._wp[name] = wp.array(val, dtype=S, device=_DEVICE)
-        self._wp["invweight0"] = wp.zeros((nw, _K * nleg), dtype=S, device=_DEVICE)
+                self._wp[name] = wp.array(val, dtype=S, device=self.wp_device)
+        self._wp["invweight0"] = wp.zeros((nw, _K * nleg), dtype=S, device=self.wp_device)
 
         self._alloc_state(self.nq_max, self.nv_max)
         # The step kernel's link-frame output, which the legged kernels do not write.
-        self._no_xpos = wp.zeros((nw, 1), dtype=vec3, device=_DEVICE)
+        self._no_xpos = wp.zeros((nw, 1), dtype=vec3, device=self.wp_device)
         self.params = {k: wp.to_torch(self._wp[k]) for k in LEGGED_PARAMETERS}
         self.timestep = wp.to_torch(self._wp["timestep"])
 
@@ -374,7 +374,7 @@ class LeggedWarpSimulator(WarpBatch):
 
     def _positions(self) -> None:
         wp.launch(self._k.sites, dim=self.nworld, inputs=[self._model, self._qpos],
-                  outputs=[self._site], device=_DEVICE)
+                  outputs=[self._site], device=self.wp_device)
 
     # ------------------------------------------------------------------ stepping
     def _step_args(self, lo: int = 0, hi: int | None = None) -> list:
@@ -403,14 +403,15 @@ class LeggedWarpSimulator(WarpBatch):
         """
         def arr(x, default):
             t = default if x is None else torch.as_tensor(x, dtype=self._torch_dtype)
-            return wp.from_torch(t.to(self._torch_dtype).contiguous())
+            return wp.from_torch(t.to(self.qpos.device, self._torch_dtype).contiguous())
 
         qp = arr(qpos, self.qpos)
         qv = arr(qvel, self.qvel)
-        M = wp.zeros((self.nworld, self.nv_max, self.nv_max), dtype=self._S)
-        f = wp.zeros((self.nworld, self.nv_max), dtype=self._S)
+        M = wp.zeros((self.nworld, self.nv_max, self.nv_max), dtype=self._S,
+                     device=self.wp_device)
+        f = wp.zeros((self.nworld, self.nv_max), dtype=self._S, device=self.wp_device)
         wp.launch(self._k.terms, dim=self.nworld, inputs=[self._model, qp, qv, int(contact)],
-                  outputs=[M, f], device=_DEVICE)
+                  outputs=[M, f], device=self.wp_device)
         return wp.to_torch(M).clone(), wp.to_torch(f).clone()
 
     # ------------------------------------------------------------------ rollout hooks
