@@ -3,7 +3,7 @@
     python benchmarks/train_throughput.py                  # default run (~15-25 min, 2 cores)
     python benchmarks/train_throughput.py --quick          # smoke run (a minute or two)
     python benchmarks/train_throughput.py --families reacher --policies casnet --settings paper
-    python benchmarks/train_throughput.py --compare-packed # also CASNET on the packed GRU path
+    python benchmarks/train_throughput.py --compare-packed # also the update path before stacking
 
 For each family's algorithm (reacher: PPO, crawler: SAC, manipulator: DDPG+HER) and each policy
 (casnet, hcp_i, expert) on the family's training robots, at the paper's settings and at the
@@ -18,8 +18,11 @@ settings the studies use (``experiments.studies``), it measures
 
 and, in the same process, Stable-Baselines3 (PPO, SAC, DDPG+HER through
 ``casnet_warp.envs.sb3``) on one robot of each family, plus SB3 PPO on gymnasium's MuJoCo
-``Reacher-v5`` (8 envs, MlpPolicy, default settings): what a user would pick instead. The last
-column of the end-to-end table is the rate over SB3 PPO on ``Reacher-v5``.
+``Reacher-v5`` (8 envs, MlpPolicy) twice: at SB3's default settings (n_steps 2048, 10 epochs
+of minibatch 64: ten times our gradient steps per sample) and like for like (8 envs, our
+reacher PPO's rollout length per env, epochs and minibatch size at the paper's settings; the
+minibatch capped at the rollout). The last two columns of the end-to-end table are the rate
+over those two rows.
 
 Rates are medians of ``--repeats`` timed repeats after a warm-up. The machine is shared and its
 speed varies 2-3x between days: compare rows of one run, not runs of different days.
@@ -30,7 +33,6 @@ the physics takes the other core); the default is the run's default (the machine
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import platform
 import statistics
@@ -143,10 +145,12 @@ def build(family: str, policy: str, which: str, quick: bool, seed: int = 1):
 
 
 def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int,
-                 threads: int | None) -> dict:
-    from casnet_warp.algos.utils import update_threads
+                 threads: int | None, old_path: bool = False) -> dict:
+    from casnet_warp.algos.utils import update_threads, use_one_call_per_network
 
     cfg, env, algo = build(family, policy, which, quick)
+    if old_path:
+        use_one_call_per_network(algo)
     algo.update_threads = int(threads) if threads is not None else cfg.update_threads()
     B = env.num_envs
     A = algo.spec.max_actuators
@@ -275,7 +279,21 @@ def measure_sb3(family: str, quick: bool, repeats: int) -> dict:
     return row
 
 
-def measure_sb3_gym_reacher(quick: bool, repeats: int) -> dict | None:
+def ppo_like_for_like(quick: bool) -> dict:
+    """Our reacher PPO's rollout length per env, epochs and minibatch size (paper settings)."""
+    cfg, env, algo = build("reacher", "casnet", "paper", quick)
+    try:
+        c = algo.config
+        n = c.n_steps * env.num_envs
+        return {"n_steps": c.n_steps, "n_epochs": c.n_epochs,
+                "batch_size": max(n // c.n_minibatches, 1)}
+    finally:
+        env.close()
+
+
+def measure_sb3_gym_reacher(quick: bool, repeats: int, like: dict | None = None) -> dict | None:
+    """SB3 PPO on gymnasium's Reacher-v5, 8 envs: SB3's defaults, or ``like`` (n_steps,
+    n_epochs, batch_size; the batch capped at the 8-env rollout)."""
     try:
         import gymnasium as gym
         from stable_baselines3 import PPO
@@ -287,7 +305,15 @@ def measure_sb3_gym_reacher(quick: bool, repeats: int) -> dict | None:
         return None
     torch.set_num_threads(1)
     env = make_vec_env("Reacher-v5", n_envs=8, seed=0)
-    model = PPO("MlpPolicy", env, n_steps=32 if quick else 2048, seed=0, device="cpu")
+    if like is None:
+        model = PPO("MlpPolicy", env, n_steps=32 if quick else 2048, seed=0, device="cpu")
+        label = "SB3 defaults (n_steps 2048, 10 epochs, minibatch 64)"
+    else:
+        batch = min(like["batch_size"], like["n_steps"] * 8)
+        model = PPO("MlpPolicy", env, n_steps=like["n_steps"], n_epochs=like["n_epochs"],
+                    batch_size=batch, seed=0, device="cpu")
+        label = (f"like for like (n_steps {like['n_steps']}, {like['n_epochs']} epochs, "
+                 f"minibatch {batch})")
     steps = model.n_steps * 8
     model.learn(steps)
 
@@ -295,8 +321,8 @@ def measure_sb3_gym_reacher(quick: bool, repeats: int) -> dict | None:
         model.learn(steps, reset_num_timesteps=False)
 
     return {"family": "reacher", "algo": "sb3 ppo", "policy": "MlpPolicy",
-            "settings": "gymnasium Reacher-v5", "robot": "Reacher-v5", "worlds": 8,
-            "e2e": median_rate(run, steps, max(1, repeats - 1))}
+            "settings": label, "robot": "Reacher-v5", "worlds": 8,
+            "like": like is not None, "e2e": median_rate(run, steps, max(1, repeats - 1))}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -322,7 +348,8 @@ def main(argv=None) -> int:
                    help="torch threads in updates (default: the run's default)")
     p.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
     p.add_argument("--compare-packed", action="store_true",
-                   help="also run CASNET on the packed GRU reference path")
+                   help="also run on the update path before stacking (one call per network, "
+                        "CASNET's packed GRU)")
     args = p.parse_args(argv)
     repeats = 2 if args.quick else args.repeats
 
@@ -333,7 +360,6 @@ def main(argv=None) -> int:
     # as casnet_warp.api.train does: rollouts on one torch thread (the physics takes the other
     # core), updates on ``update_threads``
     torch.set_num_threads(1)
-    from casnet_warp.nn import casnet as casnet_nn
 
     print(f"# train_throughput: {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, torch {torch.__version__}, quick={args.quick}")
@@ -341,18 +367,16 @@ def main(argv=None) -> int:
     for fam in args.families:
         for which in args.settings:
             for pol in args.policies:
-                paths = [("fast", contextlib.nullcontext)]
-                if args.compare_packed and pol == "casnet":
-                    paths.append(("packed", casnet_nn.packed_reference))
-                for path, ctx in paths:
+                paths = ["stacked"] + (["one call per network"] if args.compare_packed else [])
+                for path in paths:
                     log(f"{fam} {which} {pol} ({path}) ...")
                     try:
-                        with ctx():
-                            r = measure_ours(fam, pol, which, args.quick, repeats, args.threads)
+                        r = measure_ours(fam, pol, which, args.quick, repeats, args.threads,
+                                         old_path=path != "stacked")
                     except Exception as exc:  # report, go on with the other rows
                         r = {"family": fam, "policy": pol, "settings": which,
                              "algo": FAMILY_ALGO[fam], "error": f"{type(exc).__name__}: {exc}"}
-                    r["path"] = path if pol == "casnet" else ""
+                    r["path"] = path
                     rows.append(r)
                     log("   ", r)
     sb3_rows = []
@@ -366,33 +390,40 @@ def main(argv=None) -> int:
                                  "error": f"{type(exc).__name__}: {exc}"})
             log("   ", sb3_rows[-1])
         if "reacher" in args.families:
-            g = measure_sb3_gym_reacher(args.quick, repeats)
-            if g is not None:
-                sb3_rows.append(g)
-                log("   ", g)
-    ref = next((r["e2e"] for r in sb3_rows if r.get("robot") == "Reacher-v5" and "e2e" in r),
-               None)
+            for like in (None, ppo_like_for_like(args.quick)):
+                g = measure_sb3_gym_reacher(args.quick, repeats, like)
+                if g is not None:
+                    sb3_rows.append(g)
+                    log("   ", g)
+    gym_rows = [r for r in sb3_rows if r.get("robot") == "Reacher-v5" and "e2e" in r]
+    ref = next((r["e2e"] for r in gym_rows if not r["like"]), None)
+    ref_like = next((r["e2e"] for r in gym_rows if r["like"]), None)
+
+    def over(x):
+        return (f"{x / ref_like:.2f}" if ref_like else "n/a") + " | " + (
+            f"{x / ref:.2f}" if ref else "n/a")
 
     print()
-    print("| family | algo | policy | GRU path | settings | worlds | rollout env-steps/s | "
+    print("| family | algo | policy | update path | settings | worlds | rollout env-steps/s | "
           "batch | grad steps/s | samples/s | grad steps per iteration | "
-          "end-to-end env-steps/s | x SB3 PPO Reacher-v5 |")
-    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "end-to-end env-steps/s | x SB3 PPO Reacher-v5 like for like | "
+          "x SB3 PPO Reacher-v5 SB3 defaults |")
+    print("|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
             print(f"| {r['family']} | {r['algo']} | {r['policy']} | {r.get('path', '')} | "
-                  f"{r['settings']} | | {r['error']} | | | | | | |")
+                  f"{r['settings']} | | {r['error']} | | | | | | | |")
             continue
-        x = f"{r['e2e'] / ref:.2f}" if ref else "n/a"
+        x = over(r["e2e"])
         e2e = fmt(r["e2e"]) + (" (from parts)" if r.get("e2e_from_parts") else "")
         print(f"| {r['family']} | {r['algo']} | {r['policy']} | {r['path']} | {r['settings']} | "
               f"{r['worlds']} | {fmt(r['rollout'])} | {r['batch']} | {fmt(r['grad_steps'])} | "
               f"{fmt(r['samples'])} | {fmt(r['updates_per_iteration'])} | {e2e} | {x} |")
     for r in sb3_rows:
         if "error" in r:
-            print(f"| {r['family']} | {r['algo']} | | | | | {r['error']} | | | | | | |")
+            print(f"| {r['family']} | {r['algo']} | | | | | {r['error']} | | | | | | | |")
             continue
-        x = f"{r['e2e'] / ref:.2f}" if ref else "n/a"
+        x = over(r["e2e"])
         print(f"| {r['family']} | {r['algo']} ({r['robot']}) | {r['policy']} | | "
               f"{r['settings']} | {r['worlds']} | | | | | | {fmt(r['e2e'])} | {x} |")
     return 0

@@ -55,19 +55,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 MATMULS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
 
 
-def use_old_path(algo) -> None:
-    """Put ``algo`` on the update path before the stacked / dense one."""
-    from casnet_warp.nn.baselines import FlatBackbone
-    from casnet_warp.nn.casnet import set_rnn_path
-
-    algo.stack_networks = False
-    for net in algo._modules().values():
-        set_rnn_path(net, "packed")
-        for m in net.modules():
-            if isinstance(m, FlatBackbone):
-                m.grouped = False
-
-
 def build_study(case: str):
     """A study's training job as the study configures it, its replay filled without updates."""
     from casnet_warp.api import make_env
@@ -193,6 +180,8 @@ def main() -> int:
 
     quiet_warp()
     torch.set_num_threads(args.threads)
+    from casnet_warp.algos.utils import use_one_call_per_network
+
     print(f"# update_cost: torch {torch.__version__}, {args.threads} thread(s), "
           f"{args.steps} steps x {args.repeats} repeats, profile over {args.profile_steps}")
     print("| case | path | ms per gradient step | CPU ms per step | aten calls per step | "
@@ -203,7 +192,7 @@ def main() -> int:
             variants = {"sb3": build(case)}
         else:
             old = build(case)
-            use_old_path(old)
+            use_one_call_per_network(old)
             variants = {"old": old, "new": build(case)}
         for algo in variants.values():
             time_steps(algo, 2)  # warm-up: layouts, allocator, Adam state

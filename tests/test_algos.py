@@ -33,6 +33,7 @@ from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
 from casnet_warp.algos.logger import Logger
 from casnet_warp.algos.ppo import PPO, PPOConfig
 from casnet_warp.algos.sac import SAC, SACConfig
+from casnet_warp.algos.utils import use_one_call_per_network
 from casnet_warp.envs.protocol import check_env
 from casnet_warp.envs.toy import STAR_FAMILY, ChainReacher, evaluate
 from kinematics.cascade import CascadeObs
@@ -630,20 +631,6 @@ def test_adam_helper_is_torch_adam_to_rounding_and_shares_its_state():
     assert int(opt_c.state_dict()["state"][0]["step"]) == 200
 
 
-def _one_call_per_network(algo) -> None:
-    """The update path before the stacked one: each network on its own, CASNET's GRUs on the
-    packed path, Experts in a loop over robots."""
-    from casnet_warp.nn.baselines import FlatBackbone
-    from casnet_warp.nn.casnet import set_rnn_path
-
-    algo.stack_networks = False
-    for net in algo._modules().values():
-        set_rnn_path(net, "packed")
-        for m in net.modules():
-            if isinstance(m, FlatBackbone):
-                m.grouped = False
-
-
 def make_ddpg_expert(seed=0):
     env = ChainReacher(FAM2, envs_per_robot=2, episode_steps=5, sparse=True)
     cfg = DDPGHERConfig(episode_steps=5, updates_per_world_episode=0.75, batch_size=16,
@@ -661,7 +648,7 @@ def test_stacked_update_path_equals_one_call_per_network(name):
     make = make_ddpg_expert if name == "ddpg_expert" else MAKERS[name][0]
     per_iter = 5 * 4
     a, b = make(0), make(0)
-    _one_call_per_network(b)
+    use_one_call_per_network(b)
     for x in (a, b):
         x.learn(4 * per_iter)
     assert a.n_updates == b.n_updates > 0

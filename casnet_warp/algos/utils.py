@@ -20,7 +20,8 @@ import torch
 
 from kinematics.cascade import CascadeObs
 
-__all__ = ["resolve_device", "seed_everything", "to_device", "update_threads"]
+__all__ = ["resolve_device", "seed_everything", "to_device", "update_threads",
+           "use_one_call_per_network"]
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -102,3 +103,19 @@ def adam(params, **kwargs) -> torch.optim.Optimizer:
         except (RuntimeError, ValueError):  # a dtype or device torch has no fused kernel for
             pass
     return torch.optim.Adam(params, **kwargs)
+
+
+def use_one_call_per_network(algo) -> None:
+    """Put a learner on the update path before the stacked one (for benchmarks and the tests
+    that compare the two): every network called on its own (``stack_networks = False``),
+    CASNET's GRUs on the packed path (``rnn_path = "packed"``), a study's Experts in a loop
+    over robots (``FlatBackbone.grouped = False``). Both paths compute the same function."""
+    from casnet_warp.nn.baselines import FlatBackbone
+    from casnet_warp.nn.casnet import set_rnn_path
+
+    algo.stack_networks = False
+    for net in algo._modules().values():
+        set_rnn_path(net, "packed")
+        for m in net.modules():
+            if isinstance(m, FlatBackbone):
+                m.grouped = False
