@@ -146,6 +146,28 @@ def custom_numeric(model: Any, name: str) -> np.ndarray | None:
     return np.array(model.numeric_data[adr : adr + size], dtype=np.float64)
 
 
+def _actuator_attrs(link_name: str, a: Actuator) -> dict[str, str]:
+    """Attributes of the ``<motor>`` / ``<position>`` / ``<velocity>`` / ``<general>``
+    element of ``a`` (the element's tag is ``a.kind``)."""
+    attrs = {
+        "name": f"{link_name}_motor",
+        "joint": f"{link_name}_joint",
+        "gear": _f(a.gear),
+        "ctrllimited": "true",
+        "ctrlrange": _v(a.ctrlrange),
+    }
+    if a.kind == "position":
+        attrs.update(kp=_f(a.kp), kv=_f(a.kv))
+    elif a.kind == "velocity":
+        attrs["kv"] = _f(a.kv)
+    elif a.kind == "general":
+        attrs.update(gaintype="fixed", gainprm=_f(a.gain), biastype="affine",
+                     biasprm=_v(a.bias))
+    if a.forcerange is not None:
+        attrs.update(forcelimited="true", forcerange=_v(a.forcerange))
+    return attrs
+
+
 def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
     """MJCF text of ``robot`` (compiles with ``mujoco.MjModel.from_xml_string``).
 
@@ -249,6 +271,11 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
             jattrs.update(
                 damping=_f(j.damping), frictionloss=_f(j.frictionloss), armature=_f(j.armature)
             )
+            if j.stiffness != 0.0:
+                jattrs.update(stiffness=_f(j.stiffness), springref=_f(j.springref))
+            if j.actuatorfrcrange is not None:
+                jattrs.update(actuatorfrclimited="true",
+                              actuatorfrcrange=_v(j.actuatorfrcrange))
             _sub(lb, "joint", **jattrs)
             _inertial_el(lb, link.mass_properties())
             if link.length > 0:
@@ -274,15 +301,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         a = link.actuator
         if a is None:
             continue
-        _sub(
-            actuators,
-            "motor",
-            name=f"{link.name}_motor",
-            joint=f"{link.name}_joint",
-            gear=_f(a.gear),
-            ctrllimited="true",
-            ctrlrange=_v(a.ctrlrange),
-        )
+        _sub(actuators, a.kind, **_actuator_attrs(link.name, a))
 
     etree.indent(root, space="  ")
     return etree.tostring(root, encoding="unicode") + "\n"

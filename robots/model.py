@@ -92,6 +92,12 @@ class Joint:
         damping: viscous damping, N m s / rad (>= 0).
         frictionloss: dry friction torque, N m (>= 0).
         armature: rotor inertia added to the diagonal of the mass matrix, kg m^2 (>= 0).
+        stiffness: joint spring, N m / rad (>= 0): the passive torque
+            ``-stiffness * (q - springref)`` (MuJoCo's ``stiffness``).
+        springref: the spring's rest angle, rad (MuJoCo's ``springref``).
+        actuatorfrcrange: (lower, upper) clamp of the total actuator torque on the joint,
+            N m (MuJoCo's ``actuatorfrcrange``; after the actuator's gear), or ``None``.
+            It must contain 0 (MuJoCo clamps even a passive joint's zero torque into it).
     """
 
     axis: Vec3 = (0.0, 0.0, 1.0)
@@ -99,6 +105,9 @@ class Joint:
     damping: float = 0.0
     frictionloss: float = 0.0
     armature: float = 0.0
+    stiffness: float = 0.0
+    springref: float = 0.0
+    actuatorfrcrange: tuple[float, float] | None = None
 
     def validate(self, path: str = "joint") -> None:
         _check_unit(f"{path}.axis", self.axis, 3)
@@ -111,6 +120,10 @@ class Joint:
         _check_range(f"{path}.damping", self.damping, 0.0, math.inf)
         _check_range(f"{path}.frictionloss", self.frictionloss, 0.0, math.inf)
         _check_range(f"{path}.armature", self.armature, 0.0, math.inf)
+        _check_range(f"{path}.stiffness", self.stiffness, 0.0, math.inf)
+        _check_finite(f"{path}.springref", self.springref)
+        if self.actuatorfrcrange is not None:
+            _check_frc_range(f"{path}.actuatorfrcrange", self.actuatorfrcrange)
 
     @property
     def limited(self) -> bool:
@@ -122,17 +135,54 @@ class Joint:
         return math.inf if self.range is None else self.range[1] - self.range[0]
 
 
+def _check_frc_range(path: str, rng: tuple[float, float]) -> None:
+    if len(rng) != 2:
+        raise ValidationError(path, rng, "a (lower, upper) pair")
+    lo, hi = rng
+    _check_finite(f"{path}[0]", lo)
+    _check_finite(f"{path}[1]", hi)
+    if not lo <= 0.0 <= hi or not lo < hi:
+        raise ValidationError(path, rng, "lower <= 0 <= upper and lower < upper")
+
+
+#: Actuator kinds, as MuJoCo's ``<motor>``, ``<position>``, ``<velocity>`` and ``<general>``.
+ACTUATOR_KINDS = ("motor", "position", "velocity", "general")
+
+
 @dataclass(frozen=True)
 class Actuator:
-    """A motor on a joint: torque = gear * clamp(ctrl, ctrlrange).
+    """An actuator on a joint, MuJoCo's joint transmission without activation dynamics.
+
+    Its scalar force is ``gain * u + bias[0] + bias[1] * (gear q) + bias[2] * (gear qd)``
+    with ``u = clamp(ctrl, ctrlrange)`` (clamped to ``forcerange`` if given); the joint gets
+    ``gear`` times it (clamped to the joint's ``actuatorfrcrange`` if given). Per kind:
+
+    * ``"motor"``: gain 1, no bias: torque = gear * u.
+    * ``"position"`` (a PD servo towards ``u`` in units of ``gear q``): gain ``kp``, bias
+      ``(0, -kp, -kv)``.
+    * ``"velocity"``: gain ``kv``, bias ``(0, 0, -kv)``.
+    * ``"general"``: MuJoCo's fixed gain ``gain`` (``gainprm[0]``) and affine bias ``bias``
+      (``biasprm[0:3]``).
 
     Attributes:
-        gear: torque per unit control, N m (> 0).
+        gear: transmission ratio (> 0); a motor's torque per unit control, N m.
         ctrlrange: (lower, upper) control clamp.
+        kind: one of :data:`ACTUATOR_KINDS`.
+        kp: position gain (``"position"`` only, > 0), N m / rad at gear 1.
+        kv: velocity gain (``"position"``: >= 0, ``"velocity"``: > 0), N m s / rad at gear 1.
+        gain: ``"general"`` only: the fixed gain.
+        bias: ``"general"`` only: the affine bias (b0, b1, b2).
+        forcerange: (lower, upper) clamp of the scalar force (before gear), or ``None``.
     """
 
     gear: float = 1.0
     ctrlrange: tuple[float, float] = (-1.0, 1.0)
+    kind: Literal["motor", "position", "velocity", "general"] = "motor"
+    kp: float = 0.0
+    kv: float = 0.0
+    gain: float = 1.0
+    bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    forcerange: tuple[float, float] | None = None
 
     def validate(self, path: str = "actuator") -> None:
         _check_range(f"{path}.gear", self.gear, 0.0, math.inf, lo_open=True)
@@ -141,11 +191,70 @@ class Actuator:
         _check_finite(f"{path}.ctrlrange[1]", hi)
         if not lo < hi:
             raise ValidationError(f"{path}.ctrlrange", self.ctrlrange, "lower < upper")
+        if self.kind not in ACTUATOR_KINDS:
+            raise ValidationError(f"{path}.kind", self.kind,
+                                  ", ".join(map(repr, ACTUATOR_KINDS)))
+        _check_finite(f"{path}.kp", self.kp)
+        _check_finite(f"{path}.kv", self.kv)
+        _check_finite(f"{path}.gain", self.gain)
+        _check_vec(f"{path}.bias", self.bias, 3)
+        k = self.kind
+        if k == "position":
+            _check_range(f"{path}.kp", self.kp, 0.0, math.inf, lo_open=True)
+            _check_range(f"{path}.kv", self.kv, 0.0, math.inf)
+        elif k == "velocity":
+            _check_range(f"{path}.kv", self.kv, 0.0, math.inf, lo_open=True)
+            if self.kp != 0.0:
+                raise ValidationError(f"{path}.kp", self.kp, "0 for a velocity actuator")
+        else:
+            for name in ("kp", "kv"):
+                if getattr(self, name) != 0.0:
+                    raise ValidationError(f"{path}.{name}", getattr(self, name),
+                                          f"0 for a {k} actuator (gains of position and "
+                                          "velocity servos)")
+        if k != "general":
+            if self.gain != 1.0:
+                raise ValidationError(f"{path}.gain", self.gain,
+                                      f"1 for a {k} actuator (gain is the general kind's)")
+            if tuple(self.bias) != (0.0, 0.0, 0.0):
+                raise ValidationError(f"{path}.bias", self.bias,
+                                      f"(0, 0, 0) for a {k} actuator (bias is the general "
+                                      "kind's)")
+        if self.forcerange is not None:
+            fr = self.forcerange
+            if len(fr) != 2:
+                raise ValidationError(f"{path}.forcerange", fr, "a (lower, upper) pair")
+            _check_finite(f"{path}.forcerange[0]", fr[0])
+            _check_finite(f"{path}.forcerange[1]", fr[1])
+            if not fr[0] < fr[1]:
+                raise ValidationError(f"{path}.forcerange", fr, "lower < upper")
+
+    def gain_bias(self) -> tuple[float, tuple[float, float, float]]:
+        """MuJoCo's (``gainprm[0]``, ``biasprm[0:3]``) of this actuator."""
+        if self.kind == "motor":
+            return 1.0, (0.0, 0.0, 0.0)
+        if self.kind == "position":
+            return self.kp, (0.0, -self.kp, -self.kv)
+        if self.kind == "velocity":
+            return self.kv, (0.0, 0.0, -self.kv)
+        return self.gain, tuple(float(b) for b in self.bias)
+
+    @property
+    def is_motor(self) -> bool:
+        """A plain torque motor: torque = gear * clamp(ctrl), no state feedback, no clamp
+        of the force (the fast path of the Warp kernels)."""
+        return self.kind == "motor" and self.forcerange is None
 
     @property
     def torque_limit(self) -> float:
-        """Largest torque magnitude the actuator can apply (N m)."""
-        return self.gear * max(abs(self.ctrlrange[0]), abs(self.ctrlrange[1]))
+        """Largest torque magnitude the actuator applies at rest (N m): a motor's
+        ``gear * max |ctrlrange|``; a servo's ``gear * |gain u + bias[0]|`` at the control
+        extremes (its force at zero joint state), within ``forcerange`` if given."""
+        g, b = self.gain_bias()
+        f = max(abs(g * u + b[0]) for u in self.ctrlrange)
+        if self.forcerange is not None:
+            f = min(f, max(abs(x) for x in self.forcerange))
+        return self.gear * f
 
 
 @dataclass(frozen=True)
@@ -374,6 +483,9 @@ LIMITS: dict[str, tuple[float, float]] = {
     "gear": (0.0, 1e4),             # N m per unit of control
     "joint": (0.0, 1e4),            # damping, frictionloss, armature
     "ctrl": (0.0, 1e6),             # |ctrlrange| bounds
+    "stiffness": (0.0, 1e6),        # N m / rad, joint springs
+    "servo": (0.0, 1e6),            # kp, kv, gain, bias, forcerange, actuatorfrcrange,
+                                    # springref
     "gravity": (0.0, 1e3),          # m/s^2, |gravity|
     "links_per_limb": (1, 200),     # MJCF nests a limb's bodies; robot files nest <= 256 deep
 }
@@ -416,10 +528,21 @@ def _check_limits(robot: Robot, path: str) -> None:
             _limit(f"{p}.density", lk.density, "density")
             for key in ("damping", "frictionloss", "armature"):
                 _limit(f"{p}.joint.{key}", getattr(lk.joint, key), "joint")
-            if lk.actuator is not None:
-                _limit(f"{p}.actuator.gear", lk.actuator.gear, "gear")
+            _limit(f"{p}.joint.stiffness", lk.joint.stiffness, "stiffness")
+            _limit(f"{p}.joint.springref", lk.joint.springref, "servo")
+            for j, x in enumerate(lk.joint.actuatorfrcrange or ()):
+                _limit(f"{p}.joint.actuatorfrcrange[{j}]", x, "servo")
+            a = lk.actuator
+            if a is not None:
+                _limit(f"{p}.actuator.gear", a.gear, "gear")
                 for j in range(2):
-                    _limit(f"{p}.actuator.ctrlrange[{j}]", lk.actuator.ctrlrange[j], "ctrl")
+                    _limit(f"{p}.actuator.ctrlrange[{j}]", a.ctrlrange[j], "ctrl")
+                for key in ("kp", "kv", "gain"):
+                    _limit(f"{p}.actuator.{key}", getattr(a, key), "servo")
+                for j in range(3):
+                    _limit(f"{p}.actuator.bias[{j}]", a.bias[j], "servo")
+                for j, x in enumerate(a.forcerange or ()):
+                    _limit(f"{p}.actuator.forcerange[{j}]", x, "servo")
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,14 @@ passive joints, friction loss, a floating base on the ground).
 are checked on; :func:`limited_arm` keeps joint limits and friction loss active in most steps
 (gradient and bit-identity checks of the Warp simulator); :func:`inertial_arm` (one link with
 explicit, non-capsule inertia) and :func:`two_limb_tree` (a fixed base carrying two chains)
-are checked against MuJoCo C in the Warp simulator's tests.
+are checked against MuJoCo C in the Warp simulator's tests; :func:`servo_arm` and
+:func:`servo_quadruped` carry joint springs, joint actuator-force limits and every actuator
+kind (position and velocity servos, general gain/bias actuators, force ranges).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from robots.model import (
@@ -32,6 +35,8 @@ __all__ = [
     "limited_arm",
     "planar_reacher",
     "quadruped",
+    "servo_arm",
+    "servo_quadruped",
     "spatial_arm",
     "two_limb_tree",
 ]
@@ -257,6 +262,76 @@ def two_limb_tree(integrator: str = "RK4") -> Robot:
             timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, -3.0, -9.81)
         ),
     )
+
+
+def _servo_parts(i: int) -> tuple[Joint, Actuator | None]:
+    """Joint spring / actuator-force limit and actuator of link ``i`` (cycling through the
+    kinds): position servo, velocity servo with a force range, general affine actuator,
+    passive, motor."""
+    k = i % 5
+    joint = Joint(
+        stiffness=(40.0, 0.0, 25.0, 60.0, 10.0)[k],
+        springref=(0.3, 0.0, -0.4, 0.2, 0.0)[k],
+        actuatorfrcrange=((-30.0, 25.0), None, None, None, (-12.0, 15.0))[k],
+    )
+    act = [
+        Actuator(gear=2.0, ctrlrange=(-1.5, 1.5), kind="position", kp=40.0, kv=3.0),
+        Actuator(gear=1.5, ctrlrange=(-4.0, 4.0), kind="velocity", kv=6.0,
+                 forcerange=(-9.0, 8.0)),
+        Actuator(gear=3.0, ctrlrange=(-1.0, 1.0), kind="general", gain=20.0,
+                 bias=(1.5, -12.0, -2.0)),
+        None,
+        Actuator(gear=30.0, ctrlrange=(-1.0, 1.0)),
+    ][k]
+    return joint, act
+
+
+def servo_arm(integrator: str = "RK4", planar: bool = False, n: int = 5) -> Robot:
+    """``n`` (<= 5) links with joint springs, joint actuator-force limits and the actuator
+    kinds of :func:`_servo_parts` (all of them for 5 links, all but the motor for 4); 3-D
+    (tilted frames, alternating axes, limits, friction loss) or planar (all axes z, no
+    limits)."""
+    links = []
+    for i in range(n):
+        sj, act = _servo_parts(i)
+        if planar:
+            joint = dataclasses.replace(sj, axis=(0.0, 0.0, 1.0), damping=0.5, armature=0.05)
+            quat, direction = (1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0)
+        else:
+            joint = dataclasses.replace(
+                sj, axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0)][i],
+                range=(-1.2 + 0.1 * i, 1.1), damping=2.0 + i, frictionloss=0.5 * (i % 2),
+                armature=0.1)
+            quat = axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i)
+            direction = [(0, 0, 1.0), (0.6, 0, 0.8), (1.0, 0, 0), (0.6, 0.8, 0), (1.0, 0, 0)][i]
+        links.append(Link(name=f"s{i}", length=0.2 + 0.03 * i, joint=joint, actuator=act,
+                          direction=direction, quat=quat, radius=0.04, density=800.0))
+    return Robot(
+        name=f"ServoArm{n}" + ("-planar" if planar else ""),
+        family="custom",
+        limbs=(Limb("arm", tuple(links), tip_offset=0.02),),
+        base=Base(pos=(0.0, 0.0, 0.2)),
+        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2,
+                           gravity=(0.0, 0.0, 0.0) if planar else (0.0, 0.0, -9.81)),
+    )
+
+
+def servo_quadruped() -> Robot:
+    """:func:`quadruped` with joint springs, joint actuator-force limits and servos on the
+    legs (every kind of :func:`_servo_parts`, the passive one excepted)."""
+    r = quadruped()
+    kinds = [0, 1, 2, 4, 0, 2, 1, 4]
+
+    def edit(i: int, link: Link) -> Link:
+        sj, act = _servo_parts(kinds[i])
+        act = dataclasses.replace(act, gear=act.gear * (5.0 if act.kind == "motor" else 2.5))
+        frc = sj.actuatorfrcrange
+        joint = dataclasses.replace(
+            link.joint, stiffness=sj.stiffness * 5.0, springref=sj.springref,
+            actuatorfrcrange=None if frc is None else tuple(4.0 * x for x in frc))
+        return dataclasses.replace(link, joint=joint, actuator=act)
+
+    return r.map_links(edit).replace(name="ServoQuadruped")
 
 
 #: The samples every robot-file writer is checked on.

@@ -28,8 +28,8 @@ from casnet_warp.sim.base import SimulationError
 from casnet_warp.sim.warp_backend import WarpSimulator
 from robots import registry
 from robots.mjcf import to_mjcf
-from robots.model import Robot, forward_kinematics
-from robots.samples import inertial_arm, two_limb_tree
+from robots.model import Actuator, Robot, forward_kinematics
+from robots.samples import inertial_arm, servo_arm, two_limb_tree
 
 NLINK = 7
 REACHERS = registry.family("reacher").robots
@@ -447,3 +447,23 @@ def test_unsupported_robots_and_bad_input_are_rejected_clearly():
     with pytest.raises(ValueError, match="'length' must be > 0"):
         sim.set_params(length=0.0)
     assert math.isfinite(sim.max_qvel)
+
+
+# ---------------------------------------------------------------------------- servos, springs
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_springs_servos_and_actuator_force_limits_match_mujoco(integrator):
+    """Joint springs (stiffness, springref), joint actuatorfrcrange, position and velocity
+    servos, a general gain/bias actuator and an actuator forcerange (robots.samples.servo_arm,
+    3-D with limits and friction loss, and planar), against MuJoCo C over 300 steps."""
+    robots = [servo_arm(integrator), servo_arm(integrator, planar=True)]
+    err, ours, ref = compare_with_mujoco(robots, integrator, full=True)
+    assert err.max() <= 1e-6
+    err, _, _ = compare_with_mujoco(robots, integrator, full=False)
+    assert err.max() <= 1e-9
+    # Not luck: the servos and springs move the arm far from where motors alone would.
+    motors = [r.map_links(lambda _, lk: dataclasses.replace(
+        lk, joint=dataclasses.replace(lk.joint, stiffness=0.0, actuatorfrcrange=None),
+        actuator=None if lk.actuator is None else Actuator(gear=lk.actuator.gear)))
+        for r in robots]
+    _, plain, _ = compare_with_mujoco(motors, integrator, full=True)
+    assert np.abs(plain - ours).max() > 0.1

@@ -17,6 +17,7 @@ modules (forward and backward).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
@@ -30,6 +31,8 @@ from casnet_warp.sim.legged_check import compare
 from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 from robots import registry
 from robots.mjcf import to_mjcf
+from robots.model import Actuator
+from robots.samples import servo_quadruped
 
 NAMES = ["Quadruped-v10", "Hexapod-v10", "Hexapod-v53"]
 
@@ -316,3 +319,50 @@ def test_rollout_integrates_the_same_trajectory_as_step(sim):
         torch.testing.assert_close(sim.qpos, q_traj[t], rtol=0, atol=1e-12)
         torch.testing.assert_close(sim.qvel, v_traj[t], rtol=0, atol=1e-12)
     assert math.isfinite(float(q_traj.sum()))
+
+
+def _servo_pair():
+    """robots.samples.servo_quadruped (springs, actuatorfrcrange, position / velocity /
+    general servos, forcerange) without the ground and with one physics step per env step,
+    and the same robot with plain motors of the same gears and no springs."""
+    sq = servo_quadruped()
+    sq = sq.replace(options=dataclasses.replace(sq.options, ground=False, frame_skip=1))
+    plain = sq.map_links(lambda _, lk: dataclasses.replace(
+        lk, joint=dataclasses.replace(lk.joint, stiffness=0.0, actuatorfrcrange=None),
+        actuator=Actuator(gear=lk.actuator.gear))).replace(name="PlainQuadruped")
+    return [sq, plain]
+
+
+def test_springs_servos_and_actuator_force_limits_match_mujoco_in_flight():
+    # 300 steps (1.5 s) airborne from random hinge angles and rates, random controls beyond
+    # the control ranges. Measured: 1.5e-7 rad (hinges) and 2e-5 (torso) for the servo
+    # robot, 1.4e-5 / 6e-6 for the motor one (the free body's RK4 gap to mj_step, see
+    # test_free_flight_matches_mujocos_rk4_and_mj_step).
+    robots = _servo_pair()
+    sim = LeggedWarpSimulator(robots, 1, dtype="float64", nleg_max=6)
+    rng = np.random.default_rng(0)
+    qp = sim.initial_qpos().numpy()
+    qv = np.zeros((2, sim.nv_max))
+    for w in range(2):
+        qp[w, 7:15] = rng.uniform(-0.3, 0.3, 8)
+        qv[w, 6:14] = rng.normal(size=8)
+    steps = 300
+    ctrl = rng.uniform(-1.3, 1.3, (steps, 2, sim.nu_max))
+    sim.reset(qpos=torch.tensor(qp), qvel=torch.tensor(qv))
+    ours = []
+    for t in range(steps):
+        sim.step(torch.tensor(ctrl[t]))
+        ours.append(sim.qpos.numpy().copy())
+    ours = np.array(ours)
+    assert sim.bad_worlds() == []
+    for w, r in enumerate(robots):
+        m = mj_model(r)
+        d = mujoco.MjData(m)
+        d.qpos[:] = qp[w, :m.nq]
+        d.qvel[:] = qv[w, :m.nv]
+        for t in range(steps):
+            d.ctrl[:] = ctrl[t, w, :m.nu]
+            mujoco.mj_step(m, d)
+            assert np.abs(ours[t, w, :m.nq] - d.qpos).max() < 1e-4, (r.name, t)
+    # the servos and springs matter: the hinges move differently from the motor robot's
+    assert np.abs(ours[:, 0, 7:15] - ours[:, 1, 7:15]).max() > 0.1

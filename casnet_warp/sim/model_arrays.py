@@ -76,6 +76,17 @@ class ModelArrays:
         limited: (nworld, nlink_max) int; range_lo, range_hi: (nworld, nlink_max).
         act_index: (nworld, nlink_max) int, column of ``ctrl`` driving the joint, -1 if passive.
         gear: (nworld, nlink_max) (0 where passive); ctrl_lo, ctrl_hi: (nworld, nlink_max).
+        affine: (nworld, nlink_max) int, 1 if the link's actuator is not a plain motor
+            (:attr:`robots.model.Actuator.is_motor` false): its force is ``act_gain * u +
+            act_bias0 + act_bias1 gear q + act_bias2 gear qd``, clamped to ``[act_frc_lo,
+            act_frc_hi]``, times ``gear``; act_gain, act_bias0, act_bias1, act_bias2,
+            act_frc_lo, act_frc_hi: (nworld, nlink_max) (gain 1, bias 0, range +-inf for a
+            motor, a passive joint and padding).
+        jnt_frc_lo, jnt_frc_hi: (nworld, nlink_max) the joint's ``actuatorfrcrange`` (+-inf
+            where unlimited).
+        stiffness, springref: (nworld, nlink_max) the joint spring (N m / rad, rad).
+        extra: (nworld,) int, 1 if a world has any of: an affine actuator, a joint actuator
+            force limit, a spring (the kernels skip those terms in other worlds).
         site_link: (nworld, nsite_max) int, link carrying the tip site (-1 for padding).
         site_offset: (nworld, nsite_max) tip offset beyond the link end.
         timestep: (nworld,); gravity: (nworld, 3).
@@ -220,6 +231,7 @@ def compile_model(
         "gear": z(n),
         "ctrl_lo": z(n),
         "ctrl_hi": z(n),
+        **force_arrays(nr, n),
         "site_link": np.full((nr, nsite_max), -1, dtype=np.int64),
         "site_offset": z(nsite_max),
         "timestep": z(),
@@ -274,6 +286,7 @@ def compile_model(
                     a["gear"][ri, i] = link.actuator.gear
                     a["ctrl_lo"][ri, i], a["ctrl_hi"][ri, i] = link.actuator.ctrlrange
                     u += 1
+                force_rows(a, ri, i, link)
                 i += 1
             a["site_link"][ri, li] = i - 1
             a["site_offset"][ri, li] = limb.tip_offset
@@ -302,6 +315,51 @@ def compile_model(
         frame_skip=robots[0].options.frame_skip,
         arrays=per_world,
     )
+
+
+def force_rows(a: dict[str, np.ndarray], row: int, i: int, link) -> None:
+    """Fill the affine-actuator, joint-force-limit and spring entries of ``link`` at
+    ``a[...][row, i]`` (fixed-base link ``i`` or legged slot ``i``) and the world flag."""
+    act, j = link.actuator, link.joint
+    if act is not None and not act.is_motor:
+        gain, bias = act.gain_bias()
+        a["affine"][row, i] = 1
+        a["act_gain"][row, i] = gain
+        a["act_bias0"][row, i], a["act_bias1"][row, i], a["act_bias2"][row, i] = bias
+        if act.forcerange is not None:
+            a["act_frc_lo"][row, i], a["act_frc_hi"][row, i] = act.forcerange
+        a["extra"][row] = 1
+    if j.actuatorfrcrange is not None:
+        a["jnt_frc_lo"][row, i], a["jnt_frc_hi"][row, i] = j.actuatorfrcrange
+        a["extra"][row] = 1
+    if j.stiffness != 0.0:
+        a["stiffness"][row, i] = j.stiffness
+        a["springref"][row, i] = j.springref
+        a["extra"][row] = 1
+
+
+#: Per-link (legged: per-slot) float arrays of :func:`force_rows`, int ones, their fill.
+FORCE_FLOAT = ("act_gain", "act_bias0", "act_bias1", "act_bias2", "act_frc_lo", "act_frc_hi",
+               "jnt_frc_lo", "jnt_frc_hi", "stiffness", "springref")
+
+
+def force_arrays(nw: int, n: int) -> dict[str, np.ndarray]:
+    """Empty (motor, no limit, no spring) :func:`force_rows` arrays for ``nw`` rows of ``n``
+    links or slots."""
+    return {
+        "affine": np.zeros((nw, n), dtype=np.int64),
+        "act_gain": np.ones((nw, n)),
+        "act_bias0": np.zeros((nw, n)),
+        "act_bias1": np.zeros((nw, n)),
+        "act_bias2": np.zeros((nw, n)),
+        "act_frc_lo": np.full((nw, n), -np.inf),
+        "act_frc_hi": np.full((nw, n), np.inf),
+        "jnt_frc_lo": np.full((nw, n), -np.inf),
+        "jnt_frc_hi": np.full((nw, n), np.inf),
+        "stiffness": np.zeros((nw, n)),
+        "springref": np.zeros((nw, n)),
+        "extra": np.zeros(nw, dtype=np.int64),
+    }
 
 
 def _planar_rows(a: dict[str, np.ndarray], ri: int, dof: int, gravity) -> None:
@@ -369,6 +427,7 @@ def capsule_mass_properties(length, radius, density):
 
 __all__ = [
     "DEFAULT_MAX_QVEL",
+    "FORCE_FLOAT",
     "MAX_LINKS",
     "PARAMETERS",
     "SOLIMP",
@@ -376,5 +435,7 @@ __all__ = [
     "ModelArrays",
     "capsule_mass_properties",
     "compile_model",
+    "force_arrays",
+    "force_rows",
     "reference_constants",
 ]

@@ -26,6 +26,7 @@ from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import fixed as _kernels
 from casnet_warp.sim.model_arrays import (
     DEFAULT_MAX_QVEL,
+    FORCE_FLOAT,
     PARAMETERS,
     ModelArrays,
     compile_model,
@@ -54,8 +55,10 @@ _FLOAT_FIELDS = (
     "lim_k",
     "lim_b",
     "fr_b",
+    *FORCE_FLOAT,
 )
-_INT_FIELDS = ("link_root", "link_limb", "capsule", "limited", "act_index", "site_link")
+_INT_FIELDS = ("link_root", "link_limb", "capsule", "limited", "act_index", "site_link",
+               "affine")
 _PLANAR_FLOAT = ("pl_sign",)
 _PLANAR_VEC2 = ("pl_dir", "pl_root", "pl_grav")
 _PLANAR_VEC3 = ("pl_e1", "pl_e2", "pl_n")
@@ -135,6 +138,7 @@ class WarpSimulator(WarpBatch):
             self._wp[name] = wp.array(a[name].astype(np.int32), dtype=int, device=_DEVICE)
         self._wp["ndof"] = wp.array(a["ndof"].astype(np.int32), dtype=int, device=_DEVICE)
         self._wp["planar"] = wp.array(a["planar"].astype(np.int32), dtype=int, device=_DEVICE)
+        self._wp["extra"] = wp.array(a["extra"].astype(np.int32), dtype=int, device=_DEVICE)
         for name in _PLANAR_FLOAT:
             self._wp[name] = wp.array(a[name], dtype=self._S)
         for name in _PLANAR_VEC2:

@@ -30,7 +30,13 @@ from casnet_warp.sim.autograd import rollout
 from casnet_warp.sim.base import expand_worlds, quiet_warp
 from casnet_warp.sim.kernels import legged as _kernels
 from casnet_warp.sim.kernels.types import K as _K
-from casnet_warp.sim.model_arrays import DEFAULT_MAX_QVEL, SOLREF, reference_constants
+from casnet_warp.sim.model_arrays import (
+    DEFAULT_MAX_QVEL,
+    SOLREF,
+    force_arrays,
+    force_rows,
+    reference_constants,
+)
 from casnet_warp.sim.warp_batch import WarpBatch
 from robots.geometry import quat_mul
 from robots.model import Robot, quat_to_mat
@@ -249,6 +255,7 @@ class LeggedWarpSimulator(WarpBatch):
             "c_mu": f(),
             "c_soft": f(),
             "c_enable": i_(),
+            **force_arrays(nw, ns),
         }
         from robots.mjcf import LINK_FRICTION
 
@@ -295,6 +302,7 @@ class LeggedWarpSimulator(WarpBatch):
                         a["gear"][w, d] = link.actuator.gear
                         a["ctrl_lo"][w, s], a["ctrl_hi"][w, s] = link.actuator.ctrlrange
                         u += 1
+                    force_rows(a, w, s, link)
                     a["c_mass"][w, s] = total / len(r.limbs)
                     d += 1
                 last = limb.links[-1]
@@ -435,6 +443,7 @@ _FIELDS = (
     "invweight0", "c_mass", "damping", "gear", "torso_mass", "torso_com", "torso_inertia",
     "torso_radius", "torso_c_mass", "site_slot", "site_offset", "timestep", "gravity",
     "lim_k", "lim_b", "fr_b", "c_k", "c_b", "c_mu", "c_soft", "c_enable",
+    *force_arrays(1, 1),
 )
 
 #: The legged simulator's rollout (the same function: :func:`casnet_warp.sim.autograd.rollout`

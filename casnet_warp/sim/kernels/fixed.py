@@ -9,7 +9,9 @@ launch and only does its own work.
 
 Per stage: kinematics and dynamics terms (:mod:`.dynamics`: mass matrix by composite rigid
 bodies plus armature, bias forces by recursive Newton-Euler), ``qacc = M^-1 (gear *
-clamp(ctrl) - damping * qd - C + qfrc_constraint)`` by Cholesky (:mod:`.linalg`), joint
+clamp(ctrl) - damping * qd - C + qfrc_constraint)`` by Cholesky (in worlds with servos,
+joint actuator force limits or springs, ``gear * clamp(ctrl)`` becomes
+:func:`.step.joint_force` of the stage's state) (:mod:`.linalg`), joint
 limits and friction loss solved exactly (:mod:`.constraints`), then MuJoCo's RK4 (4 stages,
 everything recomputed per stage) or its semi-implicit Euler with implicit joint damping
 ``(M + h D) qacc = ...`` inside the shared step kernel (:mod:`.step`).
@@ -79,6 +81,32 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     _piece = _solver.piece
     _solve_constraints = _solver.solve_constraints
     _actuate = step.actuation(dtype)
+    _joint_force = step.joint_force(dtype)
+
+    @wp.func
+    def _forces(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN) -> vecN:
+        """Actuator and spring forces of a world with affine actuators, joint actuator
+        force limits or springs (:func:`.step.joint_force`); ``tau`` as ``_load`` made it."""
+        act_bias0 = m.act_bias0
+        act_bias1 = m.act_bias1
+        act_bias2 = m.act_bias2
+        act_frc_hi = m.act_frc_hi
+        act_frc_lo = m.act_frc_lo
+        affine = m.affine
+        gear = m.gear
+        jnt_frc_hi = m.jnt_frc_hi
+        jnt_frc_lo = m.jnt_frc_lo
+        springref = m.springref
+        stiffness = m.stiffness
+        out = vecN()
+        for i in range(wp.static(N)):
+            if i < n:
+                out[i] = _joint_force(
+                    tau[i], q[i], qd[i], gear[w, i], affine[w, i], act_bias0[w, i],
+                    act_bias1[w, i], act_bias2[w, i], act_frc_lo[w, i], act_frc_hi[w, i],
+                    jnt_frc_lo[w, i], jnt_frc_hi[w, i], stiffness[w, i], springref[w, i],
+                )
+        return out
 
     @wp.func(inline=True)
     def _acc(
@@ -96,13 +124,16 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         range_hi = m.range_hi
         range_lo = m.range_lo
         M, C = _mass_bias(m, w, n, q, qd, grav)
+        tq = tau
+        if m.extra[w] == 1:
+            tq = _forces(m, w, n, q, qd, tau)
         fs = vecN()
         damp = vecN()
         for i in range(wp.static(N)):
             if i < n:
                 dmp = damping[w, i]
                 damp[i] = dmp
-                fs[i] = tau[i] - dmp * qd[i] - C[i]
+                fs[i] = tq[i] - dmp * qd[i] - C[i]
         has, ls, laref, lD, fD, faref, floss = _rows(
             w, n, q, qd, invweight0, frictionloss, limited, range_lo, range_hi, lim_k[w],
             lim_b[w], fr_b[w],
@@ -175,7 +206,9 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
     ):
         """World w's (qpos, qvel, gear * clamped ctrl, ndof); padded entries are ignored and
         ``ctrl_out`` gets the clamped controls."""
+        act_gain = m.act_gain
         act_index = m.act_index
+        affine = m.affine
         ctrl_hi = m.ctrl_hi
         ctrl_lo = m.ctrl_lo
         gear = m.gear
@@ -188,9 +221,12 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             if i < n:
                 k = act_index[w, i]
                 if k >= 0:
-                    tau[i] = _actuate(
-                        ctrl_in, ctrl_out, w, k, ctrl_lo[w, i], ctrl_hi[w, i], gear[w, i]
-                    )
+                    # A motor's torque gear * u; an affine actuator's gain * u (the rest of
+                    # its force depends on the state: _forces, every stage).
+                    mul = gear[w, i]
+                    if affine[w, i] == 1:
+                        mul = act_gain[w, i]
+                    tau[i] = _actuate(ctrl_in, ctrl_out, w, k, ctrl_lo[w, i], ctrl_hi[w, i], mul)
         return q, qd, tau, n
 
     @wp.func

@@ -81,6 +81,7 @@ def build(dtype: str, nleg: int, backward: bool):
     _local_rot = _rot.local_rot
     _quat_mat = _rot.quat_mat
     _actuate = step.actuation(dtype)
+    _joint_force = step.joint_force(dtype)
     # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
     # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
     # loop does not replay its loop-carried variables (the gradients would be wrong). The
@@ -90,9 +91,39 @@ def build(dtype: str, nleg: int, backward: bool):
     wp.set_module_options({"max_unroll": NQ + 1}, module=MODULE)
 
     @wp.func
+    def _forces(m: Model, w: int, x: vecQ, v: vecV, tau: vecS) -> vecS:
+        """Actuator and spring forces (slot order) of a world with affine actuators, joint
+        actuator force limits or springs (:func:`.step.joint_force`)."""
+        act_bias0 = m.act_bias0
+        act_bias1 = m.act_bias1
+        act_bias2 = m.act_bias2
+        act_frc_hi = m.act_frc_hi
+        act_frc_lo = m.act_frc_lo
+        affine = m.affine
+        gear = m.gear
+        jnt_frc_hi = m.jnt_frc_hi
+        jnt_frc_lo = m.jnt_frc_lo
+        slot_dof = m.slot_dof
+        springref = m.springref
+        stiffness = m.stiffness
+        out = vecS()
+        for s in range(wp.static(NS)):
+            d = slot_dof[w, s]
+            if d >= 0:
+                out[s] = _joint_force(
+                    tau[s], x[7 + s], v[6 + s], gear[w, d], affine[w, s], act_bias0[w, s],
+                    act_bias1[w, s], act_bias2[w, s], act_frc_lo[w, s], act_frc_hi[w, s],
+                    jnt_frc_lo[w, s], jnt_frc_hi[w, s], stiffness[w, s], springref[w, s],
+                )
+        return out
+
+    @wp.func
     def _acc(m: Model, w: int, x: vecQ, v: vecV, tau: vecS, guess: wp.vec3i):
         """qacc (a0 (6,), ah (NS,)) and the active set of the joint constraints."""
-        M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, tau, m.c_enable[w])
+        tq = tau
+        if m.extra[w] == 1:
+            tq = _forces(m, w, x, v, tau)
+        M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, tq, m.c_enable[w])
         qh = vecS()
         vh = vecS()
         for s in range(wp.static(NS)):
@@ -192,7 +223,9 @@ def build(dtype: str, nleg: int, backward: bool):
         m: Model, w: int, qpos_in: wp.array2d(dtype=S), qvel_in: wp.array2d(dtype=S),
         ctrl_in: wp.array2d(dtype=S), ctrl_out: wp.array2d(dtype=S),
     ):
+        act_gain = m.act_gain
         act_index = m.act_index
+        affine = m.affine
         ctrl_hi = m.ctrl_hi
         ctrl_lo = m.ctrl_lo
         gear = m.gear
@@ -205,9 +238,11 @@ def build(dtype: str, nleg: int, backward: bool):
             if d >= 0:
                 k = act_index[w, s]
                 if k >= 0:
-                    tau[s] = _actuate(
-                        ctrl_in, ctrl_out, w, k, ctrl_lo[w, s], ctrl_hi[w, s], gear[w, d]
-                    )
+                    # gear * u of a motor, gain * u of an affine actuator (as fixed-base).
+                    mul = gear[w, d]
+                    if affine[w, s] == 1:
+                        mul = act_gain[w, s]
+                    tau[s] = _actuate(ctrl_in, ctrl_out, w, k, ctrl_lo[w, s], ctrl_hi[w, s], mul)
         return x, v, tau, m.nh[w]
 
     @wp.func

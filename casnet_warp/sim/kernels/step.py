@@ -95,6 +95,33 @@ def actuation(dtype: str):
     return _actuate
 
 
+@functools.cache
+def joint_force(dtype: str):
+    """``joint_force(tau, q, qd, gear, affine, b0, b1, b2, flo, fhi, jlo, jhi, k, ref) -> S``:
+    the generalised force of one hinge from its actuator and spring (cached).
+
+    ``tau``: what the step's ``load`` computed from the clamped control: ``gear * u`` for a
+    motor (``affine == 0``), ``gain * u`` for an affine actuator, whose force then follows
+    MuJoCo's ``mj_fwdActuation`` with a joint transmission (actuator length ``gear q``,
+    velocity ``gear qd``): ``gear * clamp(gain u + b0 + b1 gear q + b2 gear qd, flo, fhi)``.
+    The sum is clamped to the joint's actuator force range ``[jlo, jhi]`` (+-inf where
+    unlimited), and the spring's passive ``-k (q - ref)`` is added (``mj_passive``).
+    """
+    S = scalar(dtype)
+
+    @wp.func
+    def _joint_force(
+        tau: S, q: S, qd: S, gear: S, affine: int, b0: S, b1: S, b2: S, flo: S, fhi: S,
+        jlo: S, jhi: S, k: S, ref: S,
+    ) -> S:
+        f = tau
+        if affine == 1:
+            f = gear * wp.clamp(tau + b0 + b1 * (gear * q) + b2 * (gear * qd), flo, fhi)
+        return wp.clamp(f, jlo, jhi) - k * (q - ref)
+
+    return _joint_force
+
+
 def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_step, healthy,
                 store, write_sites):
     """The step kernel of one builder configuration, in Warp module ``module``.
