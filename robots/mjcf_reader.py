@@ -735,32 +735,71 @@ class _MjcfReader:
                                          "(the model's motor is torque = gear * ctrl)")
             if int(m.actuator_gaintype[a]) != int(mj.mjtGain.mjGAIN_FIXED) or \
                     np.any(m.actuator_gainprm[a, 1:]):
-                self.fail("actuator", a, "only a fixed gain is supported (motor)")
-            if int(m.actuator_biastype[a]) != int(mj.mjtBias.mjBIAS_NONE) and \
-                    np.any(m.actuator_biasprm[a]):
-                self.fail("actuator", a, "actuator bias (position/velocity servos) is not "
-                                         "supported: use a motor")
+                self.fail("actuator", a, "only a fixed gain is supported (gaintype fixed, "
+                                         "gainprm[1:] zero)")
+            btype = int(m.actuator_biastype[a])
+            bias = np.asarray(m.actuator_biasprm[a], dtype=np.float64)
+            if btype == int(mj.mjtBias.mjBIAS_NONE):
+                bias = np.zeros_like(bias)
+            elif btype != int(mj.mjtBias.mjBIAS_AFFINE):
+                self.fail("actuator", a, "only an affine bias (biastype affine or none) is "
+                                         "supported")
+            elif np.any(bias[3:]):
+                self.fail("actuator", a, "biasprm[3:] is not supported (MuJoCo's affine "
+                                         "bias uses biasprm[0:3])")
             if not m.actuator_ctrllimited[a]:
-                self.fail("actuator", a, "control is not limited: the model's motor clamps "
-                                         "control to ctrlrange, give ctrlrange")
-            if m.actuator_forcelimited[a]:
-                self.fail("actuator", a, "forcerange is not supported")
+                self.fail("actuator", a, "control is not limited: the model clamps control "
+                                         "to ctrlrange, give ctrlrange")
             for extra in ("actuator_armature", "actuator_damping"):
                 if hasattr(m, extra) and np.any(getattr(m, extra)[a]):
                     self.fail("actuator", a, f"{extra.split('_')[1]} on an actuator is not "
                                              "supported: put it on the joint")
-            gear = float(m.actuator_gear[a, 0] * m.actuator_gainprm[a, 0])
-            lo, hi = (float(x) for x in m.actuator_ctrlrange[a])
-            if gear < 0:  # torque = g * c = (-g) * (-c): the same motor
-                gear, lo, hi = -gear, -hi, -lo
-            if gear == 0:
-                self.fail("actuator", a, "gear * gain is zero")
             jname = self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}"
             if jname in out:
                 self.fail("actuator", a, f"a second actuator on joint {jname!r} is not "
                                          "supported")
-            out[jname] = (a, Actuator(gear=gear, ctrlrange=(lo, hi)))
+            try:
+                act = self._actuator(a, bias[:3])
+            except ValidationError as e:
+                self.fail("actuator", a, str(e))
+            out[jname] = (a, act)
         return out
+
+    def _actuator(self, a: int, bias: np.ndarray) -> Actuator:
+        """The model's Actuator of MuJoCo actuator ``a`` (fixed gain, affine bias ``bias``
+        (3,), joint transmission): a motor (gain folded into gear) when it has no bias and no
+        force range, else a position / velocity servo where the gain and bias have that form,
+        else a general actuator. A negative gear is turned positive (a motor's control range
+        flips; otherwise gain, bias[0] and the force range change sign, the same forces)."""
+        m = self.m
+        g0 = float(m.actuator_gainprm[a, 0])
+        gear = float(m.actuator_gear[a, 0])
+        lo, hi = (float(x) for x in m.actuator_ctrlrange[a])
+        frc = None
+        if m.actuator_forcelimited[a]:
+            frc = tuple(float(x) for x in m.actuator_forcerange[a])
+        b0, b1, b2 = (float(x) for x in bias)
+        if gear == 0 or g0 == 0 and not np.any(bias):
+            self.fail("actuator", a, "gear * gain is zero")
+        if frc is None and not np.any(bias):
+            gear *= g0
+            if gear < 0:  # torque = g * c = (-g) * (-c): the same motor
+                gear, lo, hi = -gear, -hi, -lo
+            return Actuator(gear=gear, ctrlrange=(lo, hi))
+        if gear < 0:
+            # gear * (g0 u + b0 + b1 gear q + b2 gear qd) with gear -> -gear
+            gear, g0, b0 = -gear, -g0, -b0
+            frc = None if frc is None else (-frc[1], -frc[0])
+        if b0 == 0 and g0 > 0 and b1 == -g0 and b2 <= 0:
+            return Actuator(gear=gear, ctrlrange=(lo, hi), kind="position", kp=g0, kv=-b2,
+                            forcerange=frc)
+        if b0 == 0 and b1 == 0 and g0 > 0 and b2 == -g0:
+            return Actuator(gear=gear, ctrlrange=(lo, hi), kind="velocity", kv=g0,
+                            forcerange=frc)
+        if not np.any(bias) and g0 == 1.0:
+            return Actuator(gear=gear, ctrlrange=(lo, hi), forcerange=frc)
+        return Actuator(gear=gear, ctrlrange=(lo, hi), kind="general", gain=g0,
+                        bias=(b0, b1, b2), forcerange=frc)
 
     def read_limb(self, root: _VLink, k: int, n_limbs: int, base: Base, base_v: _VLink,
                   base_rot: np.ndarray, ground: bool, act_of) -> Limb:
@@ -874,16 +913,22 @@ class _MjcfReader:
         if m.qpos0[m.jnt_qposadr[j]] != 0:
             self.fail("joint", j, "a joint reference angle (ref) other than 0 is not "
                                   "supported", owner_body=b)
-        if m.jnt_stiffness[j] or (hasattr(m, "jnt_stiffnesspoly")
-                                   and np.any(m.jnt_stiffnesspoly[j])):
-            if not {"spring", "passive"} & self.disabled:
-                self.fail("joint", j, "joint stiffness (springs) is not supported",
-                          owner_body=b)
+        no_spring = bool({"spring", "passive"} & self.disabled)
+        if hasattr(m, "jnt_stiffnesspoly") and np.any(m.jnt_stiffnesspoly[j]) \
+                and not no_spring:
+            self.fail("joint", j, "nonlinear joint stiffness (stiffnesspoly) is not "
+                                  "supported", owner_body=b)
+        stiffness = 0.0 if no_spring else float(m.jnt_stiffness[j])
+        springref = float(m.qpos_spring[m.jnt_qposadr[j]]) if stiffness else 0.0
         d = m.jnt_dofadr[j]
         if hasattr(m, "dof_dampingpoly") and np.any(m.dof_dampingpoly[d]):
             self.fail("joint", j, "nonlinear damping is not supported", owner_body=b)
+        frc = None
         if hasattr(m, "jnt_actfrclimited") and m.jnt_actfrclimited[j]:
-            self.fail("joint", j, "actuatorfrcrange is not supported", owner_body=b)
+            frc = tuple(float(x) for x in m.jnt_actfrcrange[j])
+            if not frc[0] <= 0.0 <= frc[1] or not frc[0] < frc[1]:
+                self.fail("joint", j, f"actuatorfrcrange {frc} must contain 0 and have "
+                                      "lower < upper", owner_body=b)
         rng = None
         no_limit = {"limit", "constraint"} & self.disabled
         if m.jnt_limited[j] and not no_limit:
@@ -901,6 +946,9 @@ class _MjcfReader:
             damping=damping,
             frictionloss=friction,
             armature=float(m.dof_armature[d]),
+            stiffness=stiffness,
+            springref=springref,
+            actuatorfrcrange=frc,
         )
 
     def capsule(self, v: _VLink):
@@ -1015,8 +1063,11 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     on the world) or a legged robot (one torso body with a free joint), every limb a chain of
     bodies each with exactly one hinge joint (a joint offset from its body origin moves the
     link frame to the joint); bodies without a joint are fused into their parent (mass and
-    inertia combined, as MuJoCo's ``fusestatic``); motors (or ``general`` actuators with a
-    fixed gain and no bias) on those joints, with ``ctrlrange``; an optional horizontal ground
+    inertia combined, as MuJoCo's ``fusestatic``); on those joints, with ``ctrlrange``,
+    motors, position and velocity servos and ``general`` actuators with a fixed gain and an
+    affine (or no) bias, optionally with a ``forcerange``
+    (:class:`robots.model.Actuator`); joint springs (``stiffness``, ``springref``) and
+    ``actuatorfrcrange``; an optional horizontal ground
     plane at z = 0 under a floating robot. The world's other children that carry no actuated
     joint (targets, objects) and other world geometry (tables, a floor under a fixed base) are
     scene objects: skipped, named in ``tags["import_notes"]``, as are disabled option flags
@@ -1048,12 +1099,13 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     (friction, solref, ...) and self-collision settings are not carried over.
 
     Refused, each with an error naming the element (tag, name, file and line) and the reason:
-    slide/ball joints, several joints in one body, branching limbs, joint ``ref``/stiffness,
+    slide/ball joints, several joints in one body, branching limbs, joint ``ref``, nonlinear
+    stiffness or damping (``stiffnesspoly``/``dampingpoly``),
     tendons, equality constraints, explicit contact pairs, moving bodies whose mass would come
     from mesh geoms, height fields, flex/skin/composite, plugins, other integrators than
     RK4/Euler, disabled option flags without an equivalent (``clampctrl``, ``actuation``, ...),
-    fluid forces, actuators that are not plain torque motors on hinges or have no
-    ``ctrlrange``.
+    fluid forces, actuators that are not on a hinge, have activation dynamics, a gain that
+    is not fixed, a bias that is not affine, actuator armature/damping, or no ``ctrlrange``.
 
     Security: the file is parsed by :mod:`robots.xmlsafe` (no entity declarations, no DTD, no
     network). ``<include>`` is expanded here, only for files inside the robot file's folder;

@@ -45,6 +45,7 @@ from casnet_warp.sim.mjwarp_backend import MjWarpSimulator
 from casnet_warp.sim.mujoco_backend import MujocoSimulator
 from robots import registry
 from robots.mjcf import to_mjcf
+from robots.samples import servo_arm, servo_quadruped
 
 STEPS = 300
 CRAWLER_STEPS = 200
@@ -248,3 +249,37 @@ def test_ctrl_is_clamped_and_float32():
     sw.step(torch.tensor([[3.0, -0.5], [-2.0, 0.25]]))
     assert sw.qpos.dtype == torch.float32
     assert sw.ctrl.tolist() == [[1.0, -0.5], [-1.0, 0.25]]
+
+
+def test_springs_servos_and_actuator_force_limits_match_mujoco():
+    """Joint springs, joint actuatorfrcrange, position / velocity / general servos and an
+    actuator forcerange (robots.samples.servo_arm, RK4 in 3-D and Euler planar, and
+    servo_quadruped in flight), 300 steps from random states under random controls beyond
+    the control ranges. Measured: free-running |dqpos| 1.5e-6 (arms) and 9.4e-6 (quadruped),
+    one step 1.9e-6."""
+    sq = servo_quadruped()
+    sq = sq.replace(options=dataclasses.replace(sq.options, ground=False, frame_skip=1))
+    robots = [servo_arm("RK4"), servo_arm("Euler", planar=True), sq]
+    sw = MjWarpSimulator(robots, 1)
+    sc = MujocoSimulator(robots, 1)
+    shadow = MujocoSimulator(robots, 1)
+    rng = np.random.default_rng(0)
+    qp = sc.qpos.numpy().copy()
+    qv = np.zeros(tuple(sc.qvel.shape))
+    for w, r in enumerate(robots):
+        q0, v0 = (7, 6) if r.base.floating else (0, 0)
+        qp[w, q0:q0 + r.dof] = rng.uniform(-0.3, 0.3, r.dof)
+        qv[w, v0:v0 + r.dof] = rng.normal(size=r.dof)
+    qp, qv = _f32(qp), _f32(qv)
+    for s in (sw, sc):
+        s.reset(qpos=torch.from_numpy(qp), qvel=torch.from_numpy(qv))
+    free = one = 0.0
+    for _ in range(STEPS):
+        u = torch.from_numpy(_f32(rng.uniform(-1.3, 1.3, tuple(sc.ctrl.shape))))
+        shadow.reset(qpos=sw.qpos.double(), qvel=sw.qvel.double())
+        for s in (sw, sc, shadow):
+            s.step(u)
+        free = max(free, float((sw.qpos.double() - sc.qpos).abs().max()))
+        one = max(one, float((sw.qpos.double() - shadow.qpos).abs().max()))
+    assert sw.bad_worlds() == [] and sc.bad_worlds() == []
+    assert free <= 1e-4 and one <= 1e-5, (free, one)
