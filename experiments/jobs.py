@@ -47,8 +47,9 @@ from robots.ood import widened
 # casnet_warp.api, the algorithms and torch are imported inside the job functions: the study's
 # parent process imports this module (through experiments.executors) and never loads them.
 
-__all__ = ["AUTHORS_RETRAIN", "KINDS", "RETRAIN_RECIPES", "execute", "job_cpus",
-           "resolve_robot_list", "retrain_run", "retrain_settings", "return_converged"]
+__all__ = ["AUTHORS_RETRAIN", "EXPERT_RETRIES", "KINDS", "RETRAIN_RECIPES", "below_zero",
+           "execute", "job_cpus", "resolve_robot_list", "retrain_run", "retrain_settings",
+           "return_converged"]
 
 Note = Callable[[str], None]
 #: Seconds between progress lines of a training job.
@@ -156,10 +157,99 @@ def _train_eval(job: dict, out: Path, note: Note) -> dict:
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     evals = _evaluate(run_dir, p.get("eval", []), note)
-    return {"run_dir": str(run_dir), "train_s": train_s, "eval_s": time.perf_counter() - t1,
+    eval_s = time.perf_counter() - t1
+    extra: dict = {}
+    if cfg.policy == "expert" and p.get("eval"):
+        extra = _retry_failed_experts(job, out, cfg, evals, note)
+    return {"run_dir": str(run_dir), "train_s": train_s, "eval_s": eval_s,
             "steps": _checkpoint_step(run_dir), "resumed_from": resumed_from, "evals": evals,
             "train_wall_total_s": _progress_elapsed(run_dir),
-            **({"converged": converged} if conv else {})}
+            **({"converged": converged} if conv else {}), **extra}
+
+
+#: Retries of an Expert that ends below the zero-action baseline on its own robot (a failed
+#: training job), each with a new seed; a job's ``params["expert_retries"]`` overrides it.
+EXPERT_RETRIES = 2
+#: The seed of retry k of a job with seed s: s + k * EXPERT_RETRY_SEED_STEP.
+EXPERT_RETRY_SEED_STEP = 1000
+
+
+def below_zero(evals: dict, zero: dict) -> list[tuple[str, str, float, float]]:
+    """(tag, robot, mean return, zero-action mean return) of every robot of ``evals`` (tag ->
+    EvalResults dict) whose mean return is below the zero-action policy's in ``zero`` (the same
+    entries evaluated with every control 0)."""
+    out = []
+    for tag, ev in evals.items():
+        z = {r["robot"]: float(np.mean(r["returns"])) for r in zero.get(tag, {}).get("robots", [])}
+        for r in ev["robots"]:
+            m = float(np.mean(r["returns"]))
+            if r["robot"] in z and m < z[r["robot"]]:
+                out.append((tag, r["robot"], m, z[r["robot"]]))
+    return out
+
+
+def _retry_failed_experts(job: dict, out: Path, cfg: TrainConfig, evals: dict,
+                          note: Note) -> dict:
+    """Evaluate the zero-action policy on the Expert job's evaluation entries; retrain every
+    robot whose Expert ends below it, alone, with a new seed (at most ``EXPERT_RETRIES`` times,
+    the job's own per-robot budget and convergence rule) and put the first retry that ends at
+    or above it in ``evals`` in place of the failed one. Returns the record's fields:
+    ``zero_check`` (tag -> robot -> zero-action mean return) and ``expert_retries`` (per failed
+    robot: its return and the zero action's, its attempts (seed, run_dir, return, ok) and
+    whether one ``replaced`` it)."""
+    from casnet_warp.api import train
+
+    p = job["params"]
+    entries = [e for e in p["eval"] if not e.get("per_dof_episodes")]
+    zero = _evaluate(Path(cfg.out), entries, note, random_cfg=cfg, baseline="zero")
+    check = {tag: {r["robot"]: float(np.mean(r["returns"])) for r in ev["robots"]}
+             for tag, ev in zero.items()}
+    failed = below_zero(evals, zero)
+    if not failed:
+        return {"zero_check": check, "expert_retries": []}
+    if cfg.algo != "ppo":
+        # An off-policy Expert job sizes its replay batch and update ratio for all its robots
+        # (experiments.studies.Setup), so one robot alone would not get the same training.
+        note(f"{len(failed)} Expert(s) below zero action; retrying is implemented for PPO "
+             "Experts only: reported as failed")
+        return {"zero_check": check, "expert_retries": [
+            {"robot": r, "tag": t, "attempts": [], "replaced": False,
+             "note": f"not retried: retrying {cfg.algo} Experts is not supported yet"}
+            for t, r, _, _ in failed]}
+    n = len(cfg.robots or ()) or 1
+    max_retries = int(p.get("expert_retries", EXPERT_RETRIES))
+    conv = p.get("convergence")
+    log = []
+    for tag, robot, ret, z in failed:
+        entry = next(e for e in entries if e["tag"] == tag)
+        one = {**entry, "robots": [robot]}
+        rec = {"robot": robot, "tag": tag, "return": ret, "zero": z, "attempts": [],
+               "replaced": False}
+        for k in range(1, max_retries + 1):
+            seed = int(cfg.seed) + k * EXPERT_RETRY_SEED_STEP
+            rdir = out / "runs" / f"{job['key']}-retry{k}-{robot}"
+            rcfg = cfg.replace(robots=(robot,), seed=seed, out=str(rdir),
+                               total_steps=max(1, int(cfg.total_steps) // n))
+            note(f"Expert on {robot} ends at {ret:.1f}, below zero action {z:.1f}: retry {k} "
+                 f"with seed {seed}")
+            if conv:
+                _train_to_convergence(rcfg, conv, note)
+            else:
+                train(rcfg.replace(eval_splits=()), resume=True,
+                      progress_fn=_progress(note, "retry"))
+            # a world's episodes depend on its robot's name, the seed and its replica only
+            # (casnet_warp.envs.vector), so the robot alone gets the entry's episodes
+            ev = _evaluate(rdir, [one], note)[tag]
+            m = float(np.mean(ev["robots"][0]["returns"]))
+            ok = m >= z
+            rec["attempts"].append({"seed": seed, "run_dir": str(rdir), "return": m, "ok": ok})
+            if ok:
+                evals[tag]["robots"] = [ev["robots"][0] if r["robot"] == robot else r
+                                        for r in evals[tag]["robots"]]
+                rec["replaced"] = True
+                break
+        log.append(rec)
+    return {"zero_check": check, "expert_retries": log}
 
 
 def _train_to_convergence(cfg, conv: dict, note: Note) -> bool:
