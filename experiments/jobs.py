@@ -246,8 +246,14 @@ def _eval(job: dict, out: Path, note: Note) -> dict:
 
 
 def _link(job: dict, out: Path, note: Note) -> dict:
+    from casnet_warp.safeio import read_json
+    from experiments.jobfiles import JobRecordError, check_job_record
+
     src = Path(job["params"]["source"])
-    doc = json.loads(src.read_text())
+    doc = read_json(src, "job record", error=JobRecordError)  # a regular file, strict JSON
+    if not isinstance(doc, dict):
+        raise JobRecordError(f"job record {src}: top level must be a JSON object")
+    check_job_record(doc, src)
     if doc.get("status") != "done":
         raise RuntimeError(f"{src} is not a finished job")
     note(f"reusing {src} (same configuration, trained by another study)")
