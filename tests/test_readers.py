@@ -420,20 +420,21 @@ UNSUPPORTED_MJCF = {
         ARM_BODY.format(inner=""), "", '<option><flag clampctrl="disable"/></option>',
         r"disabled flags \['clampctrl'\]",
     ),
-    "position servo": (
+    "affine gain": (
         ARM_BODY.format(inner=""),
-        '<actuator><position name="servo" joint="j1" kp="10" ctrlrange="-1 1"/></actuator>', "",
-        r"<position name='servo'>.*bias",
+        '<actuator><general name="servo" joint="j1" gaintype="affine" gainprm="1 2 0" '
+        'ctrlrange="-1 1"/></actuator>', "",
+        r"<general name='servo'>.*fixed gain",
     ),
     "unlimited control": (
         ARM_BODY.format(inner=""),
         '<actuator><motor name="free_motor" joint="j1" ctrllimited="false"/></actuator>', "",
         r"<motor name='free_motor'>.*not limited",
     ),
-    "joint stiffness": (
+    "actuatorfrcrange without 0": (
         ARM_BODY.format(inner='<body name="l2" pos="0.1 0 0"><joint name="spring" '
-                              'stiffness="3"/><geom size="0.01"/></body>'),
-        "", "", r"<joint name='spring'>.*stiffness",
+                              'actuatorfrcrange="1 4"/><geom size="0.01"/></body>'),
+        "", "", r"<joint name='spring'>.*actuatorfrcrange .* must contain 0",
     ),
 }
 
