@@ -79,6 +79,7 @@ from casnet_warp.config import (
     check_device,
 )
 from casnet_warp.envs import FamilyVecEnv
+from casnet_warp.envs.rollout import SuccessTracker
 from casnet_warp.envs.tasks import make_task
 from casnet_warp.rundir import (
     BASELINE_DIR,
@@ -454,12 +455,16 @@ class RobotEval:
         split: ``"train"``, ``"test"``, ``"ood"`` or ``"custom"`` (module docstring).
         group: DOV group label (e.g. ``"Reacher-v2x"``: the 2-DOF reachers).
         returns: (episodes,) undiscounted episode returns.
-        successes: (episodes,) success at the episode's end (goal tasks), else None.
+        successes: (episodes,) goal tasks: success at any step of the episode (the goal
+            reached after at least one step: the authors' rule, the paper's success ratios),
+            else None (``casnet_warp.envs.rollout``).
         dov_distance: DOV distance to the nearest training robot (None if undefined).
         nearest_train: that training robot's name.
         dof: the robot's number of actuated joints.
         final_distances: (episodes,) distance of the fingertip to the goal (m) at the
             episode's end (goal tasks), else None: how close a policy came when it failed.
+        final_successes: (episodes,) goal tasks: success at the episode's last step, else
+            None (results written before it existed: None, their ``successes`` being this).
         sim_errors: episodes whose simulation blew up; they are kept in ``returns``, scored
             with the task's failure value (``FamilyVecEnv.failure_reward`` for every step left:
             the reward's lower bound for reachers, 0 for manipulators, a fall for crawlers).
@@ -483,6 +488,7 @@ class RobotEval:
     sim_errors: int = 0
     forward_distances: np.ndarray | None = None
     mean_speeds: np.ndarray | None = None
+    final_successes: np.ndarray | None = None
 
     @property
     def mean(self) -> float:
@@ -496,7 +502,7 @@ class RobotEval:
         d = dataclasses.asdict(self)
         d["returns"] = [float(x) for x in self.returns]
         d["successes"] = None if self.successes is None else [float(x) for x in self.successes]
-        for k in ("final_distances", "forward_distances", "mean_speeds"):
+        for k in ("final_distances", "forward_distances", "mean_speeds", "final_successes"):
             v = getattr(self, k)
             d[k] = None if v is None else [float(x) for x in v]
         return d
@@ -664,23 +670,22 @@ def _run_episodes(
     represent: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, list[tuple[np.ndarray, np.ndarray]],
            np.ndarray | None, np.ndarray, dict[str, np.ndarray]]:
-    """One episode per world. Returns returns (B,), successes (B,) or None, the
+    """One episode per world. Returns returns (B,), successes at any step (B,) or None, the
     representation samples [(world ids (n,), rows (n, D))], for goal tasks the final
-    distances to the goal (B,) (else None), which episodes blew up (B,) bool and, for
-    crawlers (rewards with a ``forward_speed`` term), ``{"forward_distances": (B,),
-    "mean_speeds": (B,)}`` (else {})."""
+    distances to the goal (B,) (else None), which episodes blew up (B,) bool and per-episode
+    extras: for crawlers (rewards with a ``forward_speed`` term) ``"forward_distances"``,
+    ``"mean_speeds"``, for goal tasks ``"final_successes"`` (success at the last step), each
+    (B,)."""
     obs = env.reset(seed=seed)
     B = env.num_envs
     T = int(env.task.max_steps)
     ret = torch.zeros(B, dtype=torch.float64)
     done = torch.zeros(B, dtype=torch.bool)
-    success = torch.zeros(B, dtype=torch.float64)
-    final_dist = torch.zeros(B, dtype=torch.float64)
+    success = SuccessTracker(B)
     forward = torch.zeros(B, dtype=torch.float64)
     duration = torch.zeros(B, dtype=torch.float64)
     has_forward = False
     dt = getattr(env, "dt", None)
-    has_success = False
     blown = torch.zeros(B, dtype=torch.bool)
     sim_errors: dict[str, int] = {}
     reps: list[tuple[np.ndarray, np.ndarray]] = []
@@ -711,13 +716,7 @@ def _run_episodes(
                                       torch.as_tensor(dt, dtype=torch.float64).cpu())
                 forward += info["forward_speed"].detach().cpu().double() * live_dt
                 duration += live_dt
-            if "is_success" in info:
-                has_success = True
-                s = info["is_success"].detach().cpu().double()
-                success = torch.where(ended, s, success)
-                if "distance" in info:
-                    dist = info["distance"].detach().cpu().double()
-                    final_dist = torch.where(ended, dist, final_dist)
+            success.update(info, ~done, ended)
             done |= ended
             t += 1
             if progress_fn is not None:
@@ -726,8 +725,10 @@ def _run_episodes(
     if has_forward:
         walk = {"forward_distances": forward.numpy(),
                 "mean_speeds": (forward / duration.clamp_min(1e-12)).numpy()}
-    return (ret.numpy(), (success.numpy() if has_success else None), reps,
-            (final_dist.numpy() if has_success else None), blown.numpy(), walk)
+    if success.seen:
+        walk["final_successes"] = success.last_step.numpy()
+    return (ret.numpy(), (success.any_step.numpy() if success.seen else None), reps,
+            (success.final_distance.numpy() if success.seen else None), blown.numpy(), walk)
 
 
 def _results(
@@ -967,7 +968,7 @@ def _as_result(r: RobotEval) -> RobotResult:
     return RobotResult(
         r.robot, r.returns, r.successes, r.split if r.split in ("train", "test") else None,
         r.group, final_distances=r.final_distances, forward_distances=r.forward_distances,
-        mean_speeds=r.mean_speeds, sim_errors=r.sim_errors,
+        mean_speeds=r.mean_speeds, sim_errors=r.sim_errors, final_successes=r.final_successes,
     )
 
 
@@ -1013,6 +1014,7 @@ def read_eval(run_dir: str | os.PathLike) -> EvalResults:
                 sim_errors=e.sim_errors,
                 forward_distances=e.forward_distances,
                 mean_speeds=e.mean_speeds,
+                final_successes=e.final_successes,
             )
         )
     return EvalResults(doc.method or cfg.method, out, episodes, cfg.eval_seed)

@@ -13,9 +13,19 @@ family        algorithm   budget (``total_steps`` default, env steps summed over
 ============  ==========  =============================================================
 reacher       PPO         "Total episodes 2000", read as 2000 episodes per training robot:
                           2000 x 300 steps x n_robots (3 M for the 5 training reachers)
-crawler       SAC         "Total num-steps 200000"
-manipulator   DDPG+HER    "Total num-steps 625000"
+crawler       SAC         "Total num-steps 200000", steps of *every* training robot as the
+                          authors' trainer counts them: 200,000 x n_robots (3.8 M for the
+                          19 training crawlers; 200,000 SAC updates)
+manipulator   DDPG+HER    "Total num-steps 625000" = the authors' 250 epochs x 50 cycles x
+                          one 50-step episode of every training arm: 625,000 x n_robots
+                          (150 M for the 240 training arms; 500,000 DDPG updates)
 ============  ==========  =============================================================
+
+The off-policy learners' update clocks count in the same unit (``update_unit =
+"all_robots"``, ``casnet_warp.algos.updates.UPDATE_UNITS``): SAC one gradient step per step of
+all training robots, DDPG+HER 40 per episode of all training robots. With one world per robot
+(the authors' setting and the studies') that is one vector step / vector episode; with W worlds
+per robot a vector step is W ticks, so the budget and the updates do not depend on W.
 
 The algorithm hyperparameters default to the algorithm's own config dataclass
 (:class:`casnet_warp.algos.ppo.PPOConfig`, ``SACConfig``, ``DDPGHERConfig``), whose defaults are
@@ -53,6 +63,7 @@ __all__ = [
     "SPLITS",
     "METHOD_NAMES",
     "TUNED_HPARAMS",
+    "AUTHORS_PROTOCOL",
     "ConfigError",
     "TrainConfig",
     "algo_config_class",
@@ -82,8 +93,9 @@ class AlgorithmEntry:
         module: the module defining both classes, e.g. ``"casnet_warp.algos.ppo"``.
         algorithm: the algorithm class's name (``learn``, ``save``, ``load``, ``predict``).
         config: its hyperparameter dataclass's name.
-        paper_steps: the paper's budget in env steps summed over worlds, or None for a budget
-            of ``budget_fraction`` x :data:`PAPER_REACHER_EPISODES` episodes per training robot.
+        paper_steps: the paper's budget in steps of every training robot (the total is
+            ``paper_steps x n_robots`` env steps summed over worlds), or None for a budget of
+            ``budget_fraction`` x :data:`PAPER_REACHER_EPISODES` episodes per training robot.
         budget_fraction: see ``paper_steps``.
         differentiable: learns through the simulator's gradients (needs the ``warp`` backend).
         goal: needs goal-conditioned envs (hindsight relabelling).
@@ -144,14 +156,35 @@ TUNED_HPARAMS: dict[str, dict[str, Any]] = {
     # minutes than the paper's 4 minibatches, 1 epoch, lr 3e-4 (sized for 2000 episodes per
     # robot); clip, gamma, lambda and the 300-step rollouts are the paper's.
     "reacher": {"n_epochs": 4, "n_minibatches": 16, "lr": 1e-3},
-    # DDPG+HER on manipulators (a deviation: with the paper's lr 1e-4, action_l2 1 and 40
-    # updates per vector episode no method learned): 2.5 gradient steps per episode collected
-    # (a 240-arm vector episode: 600 steps), target networks soft-updated every 40 steps (the
-    # paper's cycle), learning rates 1e-3, a weaker action penalty and batch 128.
+    # DDPG+HER on manipulators, tuned for a CPU budget (a deviation; the studies use the
+    # authors' protocol since, docs/experiments.md "The authors' protocol"): with the paper's lr
+    # 1e-4, action_l2 1 and 40 updates per vector episode on 2.6 k steps per arm no method
+    # learned; 2.5 gradient steps per episode of one world (a 240-arm vector episode: 600
+    # steps), target networks soft-updated every 40 steps, learning rates 1e-3, a weaker action
+    # penalty and batch 128.
     "manipulator": {
         "lr_actor": 1e-3, "lr_critic": 1e-3, "action_l2": 0.05, "batch_size": 128,
         "updates_per_world_episode": 2.5, "target_update_every": 40,
     },
+}
+#: The authors' training protocol of the off-policy families, read from their public trainers
+#: (docs/experiments.md, "The authors' protocol"); the studies train by it. ``hparams``: the
+#: shared policies' (CASNET, HCP) settings beyond the algorithm's defaults, which are the
+#: authors' already (SAC: lr 3e-4, batch 256, tau 0.05, gamma 0.99, fixed alpha 0.2, random
+#: actions until 2,560 transitions, buffer 1.5 M, one update per step of all training robots;
+#: DDPG+HER: lr 1e-4, batch 64, polyak 0.95 once per cycle, gamma 0.98, replay_k 4, noise 0.2,
+#: random actions 30 %, action L2 1, target clipped to the return range, 40 updates per
+#: episode of all training robots). ``expert``: what the authors' Expert trainer set
+#: differently for its one-robot Experts; ``expert_per_robot``: Expert settings per robot, times
+#: the robots of an Expert job (one replay holds all of a seed's Experts).
+AUTHORS_PROTOCOL: dict[str, dict[str, dict[str, Any]]] = {
+    # Expert_policies/main.py (one SAC per test crawler, 200,000 steps): tau 0.005, replay
+    # 100,000, uniform random actions for its first 10,000 steps; batch 256 (experiments.budgets)
+    "crawler": {"hparams": {}, "expert": {"tau": 0.005},
+                "expert_per_robot": {"buffer_size": 100_000, "learning_starts": 10_000}},
+    # Expert_policy/trainer.py: the CASNET trainer's settings on one arm, 250 x 50 cycles of one
+    # episode each, 40 updates of batch 64 per cycle (experiments.budgets)
+    "manipulator": {"hparams": {}, "expert": {}, "expert_per_robot": {}},
 }
 #: Keys that config.json holds beside the TrainConfig fields (the run-directory contract's
 #: ``method``, ``train_robots``, ``test_robots``; provenance).
@@ -186,10 +219,12 @@ def algorithm_class(algo: str) -> type:
 
 
 def paper_total_steps(algo: str, n_robots: int, episode_steps: int) -> int:
-    """The paper's training budget in env steps summed over all worlds (module docstring)."""
+    """The paper's training budget in env steps summed over all worlds (module docstring):
+    ``paper_steps`` steps of every one of the ``n_robots`` training robots for SAC and
+    DDPG+HER, 2000 episodes per robot (times ``budget_fraction``) for the others."""
     entry = _entry(algo)
     if entry.paper_steps is not None:
-        return entry.paper_steps
+        return entry.paper_steps * max(n_robots, 1)
     episodes = PAPER_REACHER_EPISODES * episode_steps * max(n_robots, 1)
     return max(1, int(episodes * entry.budget_fraction))
 
@@ -636,10 +671,11 @@ _HPARAM_RANGES: dict[str, tuple] = {
     **dict.fromkeys(
         ("n_steps", "n_epochs", "n_minibatches", "buffer_size", "batch_size", "train_freq",
          "gradient_steps", "steps_per_iteration", "episode_steps", "updates_per_episode",
-         "updates_per_world_episode", "target_update_every", "buffer_episodes",
+         "target_update_every", "buffer_episodes",
          "episodes_per_iteration", "critic_iterations", "critic_minibatches"), _POS_INT),
     **dict.fromkeys(("learning_starts", "replay_k", "horizon", "vf_coef", "ent_coef", "alpha",
-                     "noise_eps", "action_l2"), _NONNEG),
+                     "noise_eps", "action_l2", "updates_per_step", "updates_per_episode",
+                     "updates_per_env_step", "updates_per_world_episode"), _NONNEG),
     **dict.fromkeys(("lr", "lr_actor", "lr_critic", "actor_lr", "critic_lr", "clip_range",
                      "clip_range_vf", "max_grad_norm", "adam_eps", "obs_clip", "target_kl",
                      "target_clip", "reward_scale"), _POS),
@@ -711,6 +747,10 @@ def _hparam_problems(algo: str, hparams: dict) -> list[str]:
         err = _range_problem(k, v)
         if err:
             errors.append(err)
+        choices = getattr(cls, "CHOICES", {}).get(k)
+        if choices is not None and v not in choices:
+            errors.append(f"hparams.{k}: must be one of {', '.join(map(repr, choices))}, got "
+                          f"{v!r}")
     return errors
 
 

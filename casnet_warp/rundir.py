@@ -46,6 +46,10 @@ eval.json
             {"robot": "Reacher-v12",                # required, unique
              "returns": [-33.1, -35.0, ...],        # required: undiscounted episode returns
              "successes": [1, 0, 1, ...],           # optional: per-episode success in [0, 1]
+                                                    #   (goal tasks: at any step, the
+                                                    #   authors' rule)
+             "final_successes": [0, 0, 1, ...],     # optional: goal tasks, success at the
+                                                    #   episode's last step
              "final_distances": [0.01, ...],        # optional: goal tasks, distance to the
                                                     #   goal at the episode's end (m)
              "forward_distances": [1.2, ...],       # optional: crawlers, travel along +y (m)
@@ -63,6 +67,8 @@ eval.json
     first element of the (distance, name) pair it returns), 0 for training robots.
 
     Every per-episode list has as many entries as ``returns``. Values must be finite.
+    Goal-task files written before ``final_successes`` existed have none, and their
+    ``successes`` are at the last step (``casnet_warp.envs.rollout``: the two rules).
 
 representations.safetensors
     Tensor ``"representations"``: float (N, D), one robot-level CASNET representation per row
@@ -127,7 +133,9 @@ BASELINE_DIR = "baselines"
 EVAL_FORMAT = "casnet-warp-eval"
 EVAL_VERSION = 1
 #: Optional per-episode lists of an eval.json entry besides ``returns`` and ``successes``.
-EPISODE_FIELDS = ("final_distances", "forward_distances", "mean_speeds")
+EPISODE_FIELDS = ("final_distances", "forward_distances", "mean_speeds", "final_successes")
+#: Of those, the fields whose values are shares in [0, 1].
+_UNIT_FIELDS = ("final_successes",)
 
 
 class RunDirError(ValueError):
@@ -158,6 +166,8 @@ class RobotResult:
         group: DOV group label (e.g. "H_1x"), or None.
         final_distances: (n_episodes,) goal tasks: distance to the goal at the episode's end
             (m), else None.
+        final_successes: (n_episodes,) goal tasks: success at the episode's last step in
+            [0, 1] (``successes`` is at any step), else None.
         forward_distances: (n_episodes,) crawlers: travel along +y (m), else None.
         mean_speeds: (n_episodes,) crawlers: forward distance over the episode's duration
             (m/s), else None.
@@ -173,6 +183,7 @@ class RobotResult:
     forward_distances: np.ndarray | None = None
     mean_speeds: np.ndarray | None = None
     sim_errors: int = 0
+    final_successes: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ret = _episode_array(self.robot, "returns", self.returns, None)
@@ -185,7 +196,10 @@ class RobotResult:
         for key in EPISODE_FIELDS:
             v = getattr(self, key)
             if v is not None:
-                object.__setattr__(self, key, _episode_array(self.robot, key, v, ret.size))
+                arr = _episode_array(self.robot, key, v, ret.size)
+                if key in _UNIT_FIELDS and np.any((arr < 0) | (arr > 1)):
+                    raise ValueError(f"{self.robot}: {key} must lie in [0, 1]")
+                object.__setattr__(self, key, arr)
         if self.split not in (None, "train", "test"):
             raise ValueError(
                 f"{self.robot}: split must be 'train', 'test' or None, got {self.split!r}"
@@ -376,9 +390,14 @@ def _entry(entry: Any, i: int, p: Path, seen: set[str]) -> tuple[RobotResult, fl
     per_episode = {}
     for key in EPISODE_FIELDS:
         if entry.get(key) is not None:
-            arr = _finite_list(entry[key], f"{where}.{key}")
+            raw = entry[key]
+            if key in _UNIT_FIELDS and isinstance(raw, list):
+                raw = [float(x) if isinstance(x, bool) else x for x in raw]
+            arr = _finite_list(raw, f"{where}.{key}")
             if arr.shape != returns.shape:
                 raise RunDirError(f"{where}: {arr.size} {key} for {returns.size} returns")
+            if key in _UNIT_FIELDS and np.any((arr < 0) | (arr > 1)):
+                raise RunDirError(f"{where}.{key} must lie in [0, 1]")
             per_episode[key] = arr
     split = entry.get("split")
     if split not in (None, "train", "test"):

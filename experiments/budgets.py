@@ -13,7 +13,8 @@ docs/experiments.md, "Budgets and measured time".
 
 from __future__ import annotations
 
-__all__ = ["RATES", "EVAL_RATES", "BUDGETS", "estimate_s", "eval_estimate_s"]
+__all__ = ["RATES", "ROLLOUT_RATES", "UPDATE_S", "EVAL_RATES", "BUDGETS", "estimate_s",
+           "eval_estimate_s"]
 
 #: (family, policy) -> training steps/s of one job with a second beside it (module docstring).
 RATES: dict[tuple[str, str], float] = {
@@ -35,6 +36,16 @@ RATES: dict[tuple[str, str], float] = {
     ("manipulator", "expert"): 8.0,
 }
 
+#: The authors' protocol (crawlers, manipulators): the training time is env steps at
+#: ``ROLLOUT_RATES`` (env steps/s of acting with exploration and stepping, replay writes
+#: included, no updates) plus gradient steps at ``UPDATE_S`` (seconds per gradient step at the
+#: protocol's batch: 256 crawler, 64 arm, Experts that per robot), both measured by
+#: ``python benchmarks/protocol_rates.py`` on the study jobs' own configurations, one process
+#: on the 2-core development machine beside other work (docs/experiments.md, "The authors'
+#: protocol").
+ROLLOUT_RATES: dict[tuple[str, str], float] = {}
+UPDATE_S: dict[tuple[str, str], float] = {}
+
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
 #: episode, all robots in one vector env). "random" = the random policy.
 EVAL_RATES: dict[tuple[str, str], float] = {
@@ -46,36 +57,47 @@ EVAL_RATES: dict[tuple[str, str], float] = {
     ("manipulator", "expert"): 10000.0, ("manipulator", "random"): 30000.0,
 }
 
-#: Full-study settings per family: total steps of CASNET/HCP-I, worlds per robot, eval
-#: episodes per robot.
-#: ``expert_convergence``: the Experts train past the shared policy's per-robot share until
-#: their training return improves < 1 % over the last 10 % of training, at most 4x that share
-#: (``experiments.studies.Setup.expert_convergence``).
+#: Full-study settings per family: the CASNET/HCP-I budget (``steps``: env steps summed over
+#: worlds, or ``steps_per_robot``: steps of every training robot, the authors' unit, times the
+#: training robots), worlds per robot, eval episodes per robot.
+#: Crawlers and manipulators follow the authors' protocol (``casnet_warp.config.
+#: AUTHORS_PROTOCOL``; docs/experiments.md, "The authors' protocol"): 200,000 steps of all 19
+#: training crawlers (3.8 M robot-steps, 200,000 SAC updates) and 625,000 steps of all 240
+#: training arms (250 epochs x 50 cycles of one 50-step episode each: 150 M arm-steps,
+#: 500,000 DDPG+HER updates), one world per robot as the authors ran them; each Expert the
+#: same steps of its own robot (their Expert trainers).
+#: ``expert_convergence`` (reachers): the Experts train past the shared policy's per-robot
+#: share until their training return improves < 1 % over the last 10 % of training, at most
+#: 4x that share (``experiments.studies.Setup.expert_convergence``).
 EXPERT_CONVERGENCE = {"max_factor": 4.0, "window": 0.1, "tol": 0.01, "growth": 1.5}
 BUDGETS: dict[str, dict] = {
     "reacher": {"steps": 3_000_000, "worlds": 8, "episodes": 20,
                 "expert_convergence": EXPERT_CONVERGENCE},
-    "crawler": {"steps": 300_000, "worlds": 2, "episodes": 10, "expert_batch_per_robot": 64,
-                "expert_convergence": EXPERT_CONVERGENCE},
-    "manipulator": {"steps": 625_000, "worlds": 1, "episodes": 10,
-                    "expert_batch_per_robot": 64, "expert_same_updates": True,
-                    "expert_convergence": EXPERT_CONVERGENCE},
+    "crawler": {"steps_per_robot": 200_000, "worlds": 1, "episodes": 10,
+                "expert_batch_per_robot": 256},
+    "manipulator": {"steps_per_robot": 625_000, "worlds": 1, "episodes": 10,
+                    "expert_batch_per_robot": 64},
 }
 
 #: Smoke settings: a few robots, a tiny budget.
 SMOKE: dict[str, dict] = {
     "reacher": {"steps": 1200, "worlds": 2, "episodes": 2},
-    "crawler": {"steps": 300, "worlds": 1, "episodes": 1, "expert_batch_per_robot": 8,
-                "expert_convergence": {"max_factor": 2.0, "window": 0.1, "tol": 0.01,
-                                       "growth": 1.5}},
-    "manipulator": {"steps": 400, "worlds": 1, "episodes": 2, "expert_batch_per_robot": 8,
-                    "expert_same_updates": True},
+    "crawler": {"steps_per_robot": 150, "worlds": 1, "episodes": 1,
+                "expert_batch_per_robot": 8},
+    "manipulator": {"steps_per_robot": 200, "worlds": 1, "episodes": 2,
+                    "expert_batch_per_robot": 8},
 }
 
 
-def estimate_s(family: str, policy: str, steps: int) -> float:
-    """Seconds a training of ``steps`` env steps should take (for scheduling and the ETA)."""
-    return float(steps) / RATES.get((family, policy), 1000.0) + 20.0
+def estimate_s(family: str, policy: str, steps: int, updates: int = 0) -> float:
+    """Seconds a training of ``steps`` env steps and ``updates`` gradient steps should take
+    (for scheduling and the ETA): where :data:`UPDATE_S` has the method, ``steps`` at its
+    :data:`ROLLOUT_RATES` plus ``updates`` at its seconds each; else ``steps`` at the
+    end-to-end :data:`RATES`."""
+    key = (family, policy)
+    if key in UPDATE_S and key in ROLLOUT_RATES:
+        return float(steps) / ROLLOUT_RATES[key] + float(updates) * UPDATE_S[key] + 20.0
+    return float(steps) / RATES.get(key, 1000.0) + 20.0
 
 
 def eval_estimate_s(family: str, policy: str, episode_steps: int) -> float:

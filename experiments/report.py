@@ -26,7 +26,8 @@ __all__ = ["CSV_COLUMNS", "eval_rows", "write_csv", "row_stats", "fmt_stat", "ba
            "write_meta", "ranking", "same_ranking"]
 
 CSV_COLUMNS = ("study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
-               "mean_return", "std_return", "success_ratio", "final_distance",
+               "mean_return", "std_return", "success_ratio", "final_success_ratio",
+               "final_distance",
                "forward_distance", "mean_speed", "dov_distance")
 
 
@@ -36,7 +37,8 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
     out = []
     for r in ev["robots"]:
         ret = np.asarray(r["returns"], dtype=np.float64)
-        succ = r.get("successes")
+        succ = r.get("successes")  # goal tasks: at any step (the authors' rule)
+        last = r.get("final_successes")
         dist = r.get("final_distances")
         fwd, speed = r.get("forward_distances"), r.get("mean_speeds")
         out.append({
@@ -46,6 +48,7 @@ def eval_rows(study: str, method: str, seed: int | None, tag: str, ev: Mapping,
             "episodes": int(ret.size), "mean_return": float(ret.mean()),
             "std_return": float(ret.std()),
             "success_ratio": "" if succ is None else float(np.mean(succ)),
+            "final_success_ratio": "" if last is None else float(np.mean(last)),
             "final_distance": "" if dist is None else float(np.mean(dist)),
             "forward_distance": "" if fwd is None else float(np.mean(fwd)),
             "mean_speed": "" if speed is None else float(np.mean(speed)),

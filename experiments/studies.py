@@ -44,7 +44,7 @@ from analysis.claims import (
 )
 from analysis.tables import Stat, mean_std
 from analysis.transfer import gap_trend, retraining_loss, sweep_summary
-from casnet_warp.config import PAPER_ALGO, TUNED_HPARAMS
+from casnet_warp.config import AUTHORS_PROTOCOL, TUNED_HPARAMS
 from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
 from experiments.core import Context, Job, command_line, fmt_s, read_job, simulate_schedule
@@ -92,16 +92,17 @@ class Setup:
     hparams: dict
     checkpoint_every: int
     #: Off-policy Experts (SAC, DDPG+HER): replay samples per robot in each gradient step.
-    #: All experts of a seed train in one run on one replay batch; a batch of the paper's size
-    #: would leave each of the 30-37 experts a handful of samples, so the batch grows with
-    #: the number of robots (module docstring of experiments.budgets). None: no change (PPO's
+    #: All experts of a seed train in one run on one replay batch, each on its own robot's
+    #: share (the authors' Expert batch: 256 crawler, 64 arm); None: no change (PPO's
     #: minibatches already hold the same samples per robot as a run on that robot alone).
+    #: With the update clock counting steps of all the job's robots (``update_unit =
+    #: "all_robots"``) every Expert makes the authors' one SAC update per step of its robot,
+    #: or 40 DDPG+HER updates per episode of it.
     expert_batch_per_robot: int | None = None
-    #: Off-policy Experts whose gradient steps scale with the episodes collected
-    #: (``updates_per_world_episode``): scale that ratio by (training robots / expert robots)
-    #: so that the Experts, which get the same steps per robot as CASNET per training robot
-    #: (hence fewer episodes in all), make as many gradient steps as CASNET and HCP-I.
-    expert_same_updates: bool = False
+    #: Hyperparameters of the Expert jobs beyond ``hparams`` (the authors' Expert trainers,
+    #: ``casnet_warp.config.AUTHORS_PROTOCOL``), and settings per Expert, times its robots.
+    expert_hparams: dict = dataclasses.field(default_factory=dict)
+    expert_per_robot: dict = dataclasses.field(default_factory=dict)
     #: Experts trained to convergence (their own budget, not the shared policy's per-robot
     #: share): ``{"max_factor": F, "window": 0.1, "tol": 0.01, "growth": 1.5}``: start at the
     #: shared policy's per-robot share, then keep training (x ``growth`` each round, resumed
@@ -115,20 +116,11 @@ class Setup:
 
     def config(self, policy: str, seed: int, robots: list[str], steps: int) -> dict:
         hp = dict(self.hparams)
-        if policy == "expert" and self.expert_batch_per_robot:
-            hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
-        if policy == "expert" and self.expert_batch_per_robot and PAPER_ALGO[self.family] == "sac":
-            # SAC's ratio counts each Expert's own world steps: one gradient step trains every
-            # Expert of the job on its share of the batch, so the job makes the recipe's ratio
-            # divided by the number of robots (otherwise each Expert would get len(robots)
-            # times the recipe's updates per step of its own data).
-            from casnet_warp.algos.sac import SACConfig
-
-            base = float(hp.get("updates_per_env_step", SACConfig.updates_per_env_step))
-            hp["updates_per_env_step"] = base / max(1, len(robots))
-        if policy == "expert" and self.expert_same_updates and hp.get("updates_per_world_episode"):
-            hp["updates_per_world_episode"] = (
-                float(hp["updates_per_world_episode"]) * len(self.train) / max(1, len(robots)))
+        if policy == "expert":
+            hp.update(self.expert_hparams)
+            hp.update({k: int(v) * len(robots) for k, v in self.expert_per_robot.items()})
+            if self.expert_batch_per_robot:
+                hp["batch_size"] = int(self.expert_batch_per_robot) * len(robots)
         cfg = {
             "family": self.family, "policy": policy, "seed": int(seed), "robots": list(robots),
             "total_steps": int(steps), "worlds_per_robot": self.worlds, "task": dict(self.task),
@@ -149,20 +141,21 @@ class Setup:
 
 def setup(family: str, ctx: Context) -> Setup:
     full = budgets.SMOKE[family] if ctx.smoke else budgets.BUDGETS[family]
-    steps = max(1, int(round(full["steps"] * ctx.budget_scale)))
     names = {s: registry.names(family, s) for s in ("train", "test", "ood")}
     task: dict = {}
     hp: dict = {}
+    exp_hp: dict = {}
+    exp_per: dict = {}
     if family == "reacher":
         hp = dict(TUNED_HPARAMS["reacher"])
         ckpt = 20
-    elif family == "crawler":
-        ckpt = 50
     else:
-        # Deviation from the paper's DDPG+HER settings (DDPGHERConfig keeps them): see
-        # TUNED_HPARAMS and docs/experiments.md, "Manipulators: what we changed and why".
-        hp = dict(TUNED_HPARAMS["manipulator"])
-        ckpt = 10
+        # the authors' protocol (casnet_warp.config.AUTHORS_PROTOCOL; docs/experiments.md,
+        # "The authors' protocol"); the algorithms' defaults are their settings
+        proto = AUTHORS_PROTOCOL[family]
+        hp, exp_hp, exp_per = (dict(proto["hparams"]), dict(proto["expert"]),
+                               dict(proto["expert_per_robot"]))
+        ckpt = 50 if family == "crawler" else 10
     if ctx.smoke:
         ckpt = 1
         if family == "reacher":
@@ -173,18 +166,25 @@ def setup(family: str, ctx: Context) -> Setup:
             names = {"train": ["Quadruped-v10", "Hexapod-v16"],
                      "test": ["Quadruped-v12", "Hexapod-v12"], "ood": []}
             task = {"max_steps": 20}
-            hp = {"learning_starts": 8, "batch_size": 8, "steps_per_iteration": 5,
-                  "updates_per_env_step": 0.5}
+            # the protocol's clock (one update per step of all training robots), small sizes
+            hp = {**hp, "learning_starts": 8, "batch_size": 8, "steps_per_iteration": 5,
+                  "buffer_size": 10_000}
+            exp_per = {"buffer_size": 5_000, "learning_starts": 4}
         else:
             names = {"train": ["Manipulator-v5-00", "Manipulator-v7-00"],
                      "test": ["Manipulator-v5-80", "Manipulator-v7-80"], "ood": []}
             task = {"max_steps": 10}
-            hp = {**hp, "episode_steps": 10, "updates_per_world_episode": 1.0,
-                  "batch_size": 16}
+            # the protocol's clock (40 updates, one soft target update per cycle), smaller
+            hp = {**hp, "episode_steps": 10, "updates_per_episode": 4.0,
+                  "target_update_every": 4, "batch_size": 16, "buffer_episodes": 1000}
+    if "steps_per_robot" in full:
+        full_steps = full["steps_per_robot"] * len(names["train"])
+    else:
+        full_steps = full["steps"]
+    steps = max(1, int(round(full_steps * ctx.budget_scale)))
     return Setup(family, names["train"], names["test"], names["ood"], steps, full["worlds"],
                  full["episodes"], task, hp, ckpt, full.get("expert_batch_per_robot"),
-                 bool(full.get("expert_same_updates")), full.get("expert_convergence"),
-                 ctx.device)
+                 exp_hp, exp_per, full.get("expert_convergence"), ctx.device)
 
 
 def _ev(tag: str, robots: list, episodes: int) -> dict:
@@ -213,8 +213,9 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
         params["convergence"] = dict(convergence)
         steps = int(convergence["max_steps"]) * len(robots)  # the cost estimate: worst case
         label += f" until converged (at most {steps:,})"
+    n_up = _updates(su, steps / max(1, len(robots))) or 0
     job = Job(key, "train_eval", params,
-              cost_s=budgets.estimate_s(su.family, policy, steps)
+              cost_s=budgets.estimate_s(su.family, policy, steps, n_up)
               + _eval_cost(su, policy, evals),
               label=label)
     if reuse:
@@ -297,10 +298,9 @@ def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None,
              f"{', '.join(map(str, ctx.seeds))}{', smoke run' if ctx.smoke else ''}); "
              "`meta.json` has the package versions, commit and wall time of every job, "
              f"`log.txt` the progress, `results.csv` every (method, seed, robot).{regen}", "",
-             budget or f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
-             f"world{'' if su.worlds == 1 else 's'} per "
-             f"robot), {_expert_budget(su)}; {su.episodes} evaluation episodes per "
-             f"robot (seed {EVAL_SEED}, the same goals for every method)."]
+             budget or f"Budget: {_steps_text(su)}, {_expert_budget(su)}; {su.episodes} "
+             f"evaluation episodes per robot (seed {EVAL_SEED}, the same goals for every "
+             "method)."]
     if results is not None:
         lines += ["", _provenance(ctx, results)]
     return lines + (extra or [])
@@ -367,10 +367,50 @@ def _provenance(ctx: Context, results: Mapping[str, dict]) -> str:
     return head + "; ".join(parts) + tail + "."
 
 
+def _updates(su: Setup, steps_per_robot: float) -> int | None:
+    """Gradient steps the update clock of ``su``'s off-policy algorithm makes in
+    ``steps_per_robot`` steps of every robot when it counts per step (or episode) of all the
+    run's robots (the authors' protocol), None for other clocks or algorithms. SAC: one per
+    step after the random-action warm-up (counted as if none: an upper bound by its length)."""
+    from casnet_warp.config import TrainConfig
+
+    cfg = TrainConfig(family=su.family, hparams=dict(su.hparams)).algo_config()
+    if not hasattr(cfg, "schedule"):
+        return None
+    ratio, unit = cfg.schedule()
+    if unit != "all_robots":
+        return None
+    ticks = steps_per_robot / getattr(cfg, "episode_steps", 1)
+    return int(math.floor(ratio * ticks + 1e-9))
+
+
+def _steps_text(su: Setup) -> str:
+    """The shared policies' budget: env steps, and for the authors' protocol the steps of
+    every training robot and the gradient updates they give."""
+    worlds = f"{su.worlds} world{'' if su.worlds == 1 else 's'} per robot"
+    per = su.steps / max(1, len(su.train))
+    n_up = _updates(su, per)
+    if n_up is None:
+        return f"{su.steps:,} env steps per CASNET/HCP-I run ({worlds})"
+    return (f"the authors' protocol: {per:,.0f} steps of every training robot per CASNET/HCP-I "
+            f"run ({su.steps:,} env steps over the {len(su.train)} robots, {worlds}), "
+            f"{n_up:,} gradient updates ({_clock_text(su)})")
+
+
+def _clock_text(su: Setup) -> str:
+    if su.family == "crawler":
+        return "one per step of all training robots, after the random-action warm-up"
+    return "per episode of all training robots, then one soft target update"
+
+
 def _expert_budget(su: Setup) -> str:
     """The Experts' budget as the table header states it."""
     share = su.steps / max(1, len(su.train))
     if not su.expert_convergence:
+        n_up = _updates(su, share)
+        if n_up is not None:
+            return (f"each Expert the same {share:,.0f} steps of its own robot and {n_up:,} "
+                    f"updates of its own batch of {su.expert_batch_per_robot}")
         return f"Expert the same steps per robot ({share:,.0f})"
     c = _convergence(su, int(round(share)))
     return (f"Expert trained to convergence: from {c['min_steps']:,} steps per robot until the "
@@ -594,11 +634,14 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         table, info = _paper_table(ctx, rows, "group", order, paper_rows, value, decimals,
                                    "Group")
         what = "success ratio" if value == "success_ratio" else "average return"
+        rule = (" (the goal reached after any step of the episode: the authors' rule, as the "
+                "paper's values)" if value == "success_ratio" else "")
         md = _header(ctx, title, su, results=results)
         still = "stand still" if family == "crawler" else "hold"
-        md += ["", f"{what.capitalize()} ± std per DOV group over the (robot, seed) means of "
-               "its test robots (Expert: one MLP per test robot trained on it alone; Random and "
-               f"Zero action ({still}: every control 0): one run each, no training seed).", "",
+        md += ["", f"{what.capitalize()}{rule} ± std per DOV group over the (robot, seed) "
+               "means of its test robots (Expert: one MLP per test robot trained on it alone; "
+               f"Random and Zero action ({still}: every control 0): one run each, no training "
+               "seed).", "",
                _claims_md(ctx, what), ""]
         md += table + _distance_md(rows, order) + _walk_md(rows, order)
         md += _breakdown_md(_breakdowns(results))
@@ -622,16 +665,21 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
     if not have:
         return []
     methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
-    out = ["", "Final distance of the fingertip to the goal (m; mean ± std over the (robot, seed) "
-           "means; success means < 0.05 m at the last step):", "",
-           "| Group | split | " + " | ".join(methods) + " |",
-           "|---|---|" + "---:|" * len(methods)]
+    out = ["", "At the episode's last step: success ratio (fingertip < 0.05 m from the goal "
+           "after the last of the 50 steps; the table above counts an episode whose fingertip "
+           "came that close after any step, the authors' rule) and the fingertip's distance to "
+           "the goal (m); mean ± std over the (robot, seed) means (runs evaluated before the "
+           "last-step ratio was recorded show as —):", "",
+           "| Group | split | metric | " + " | ".join(methods) + " |",
+           "|---|---|---|" + "---:|" * len(methods)]
     for tag in ("test", "train"):
-        st = {m: row_stats([r for r in have if r["method"] == m and r["tag"] == tag], "group",
-                           "final_distance", order) for m in methods}
-        if not any(s[0] for s in st.values()):
-            continue
-        out += _group_rows(st, order, methods, [tag])
+        for value, label in (("final_success_ratio", "success, last step"),
+                             ("final_distance", "distance m")):
+            st = {m: row_stats([r for r in have if r["method"] == m and r["tag"] == tag],
+                               "group", value, order) for m in methods}
+            if not any(s[0] for s in st.values()):
+                continue
+            out += _group_rows(st, order, methods, [tag, label])
     return out
 
 
@@ -1069,6 +1117,7 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
     runs = {"casnet": "sweep-casnet-s{}", "hcp_i": "sweep-hcp_i-s{}"}
     keyed: dict[str, dict[tuple, float]] = {}  # method -> (seed, level, DOF) -> success %
     dist: dict[str, dict[tuple, float]] = {}  # method -> (seed, level, DOF) -> final distance
+    last: dict[str, dict[tuple, float]] = {}  # method -> (seed, level, DOF) -> last-step %
     rows = []
     sources = [(pol, seed, results[runs[pol].format(seed)]) for seed in ctx.seeds
                for pol in runs]
@@ -1080,22 +1129,28 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
         for lv in levels:
             by_dof: dict[int, list[tuple[float, float]]] = {}
             for r in res["evals"][f"w{lv:g}"]["robots"]:
-                sr = 100.0 * float(np.mean(r["successes"]))
+                sr = 100.0 * float(np.mean(r["successes"]))  # any step: the authors' rule
                 fd = float(np.mean(r["final_distances"]))
-                by_dof.setdefault(int(r["dof"]), []).append((sr, fd))
+                # last step (None: evaluated before it was recorded)
+                ls = (None if r.get("final_successes") is None
+                      else 100.0 * float(np.mean(r["final_successes"])))
+                by_dof.setdefault(int(r["dof"]), []).append((sr, fd, ls))
                 rows.append({"study": ctx.name, "method": name,
                              "seed": "" if seed is None else seed, "level_pct": lv,
                              "robot": r["robot"], "dof": int(r["dof"]),
                              "episodes": len(r["returns"]),
                              "mean_return": float(np.mean(r["returns"])),
-                             "success_pct": sr, "final_distance_m": fd})
+                             "success_pct": sr, "final_success_pct": "" if ls is None else ls,
+                             "final_distance_m": fd})
             for dof, vals in sorted(by_dof.items()):
                 k = (seed, lv, dof)
                 keyed.setdefault(name, {})[k] = float(np.mean([v[0] for v in vals]))
                 dist.setdefault(name, {})[k] = float(np.mean([v[1] for v in vals]))
+                if all(v[2] is not None for v in vals):
+                    last.setdefault(name, {})[k] = float(np.mean([v[2] for v in vals]))
     write_csv(ctx.out / "results.csv", rows,
               ["study", "method", "seed", "level_pct", "robot", "dof", "episodes",
-               "mean_return", "success_pct", "final_distance_m"])
+               "mean_return", "success_pct", "final_success_pct", "final_distance_m"])
 
     def by_level(d: Mapping[tuple, float]) -> dict[float, list[float]]:
         out: dict[float, list[float]] = {}
@@ -1105,6 +1160,7 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
 
     summ = {m: sweep_summary(by_level(v)) for m, v in keyed.items() if v}
     dsumm = {m: sweep_summary(by_level(v)) for m, v in dist.items() if v}
+    lsumm = {m: sweep_summary(by_level(v)) for m, v in last.items() if v}
     paper_limit = [25 + lv for lv in levels]
     md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on manipulators drawn from widened "
                  "limits", su, results=results,
@@ -1115,27 +1171,33 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
            f"limits) widened by {', '.join(f'{lv:g}' for lv in levels)} %, i.e. nominal +- "
            f"{', '.join(f'{x:g}' for x in paper_limit)} % (`robots.ood.widened`; lengths, "
            f"dampings, friction losses and gears), {n_robots} new arms per level, {per_dof} "
-           "episodes per DOF. Success % per (seed, DOF) = the share of episodes that end "
-           "within the goal tolerance, averaged over that level's arms of that DOF; mean over "
+           "episodes per DOF. Success % per (seed, DOF) = the share of episodes whose fingertip "
+           "came within the goal tolerance after any of their steps (the authors' rule, as "
+           "the paper's), averaged over that level's arms of that DOF; mean over "
            "(seed, DOF) with a 95 % bootstrap interval. Random and zero action (hold: every "
            "control 0) are one run each. CASNET - HCP-I: the paired t interval (95 %, over the "
            f"{len(ctx.seeds)} seeds; `analysis.claims`) of each seed's gap in success "
-           "percentage points, its mean over DOFs. Final distance: hand to goal at the "
-           "episode's end, metres.",
+           "percentage points, its mean over DOFs. At the last step: success % within the "
+           "tolerance after the episode's last step (— for runs evaluated before it was "
+           "recorded) and the hand's distance to the goal then, metres.",
            "", "| widening % | limits | CASNET success % | HCP-I success % | random | "
-           "zero action | CASNET - HCP-I (paired over seeds) | final distance CASNET / HCP-I / "
-           "zero (m) |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "zero action | CASNET - HCP-I (paired over seeds) | last-step success % CASNET / "
+           "HCP-I | final distance CASNET / HCP-I / zero (m) |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     gap_txt, claims, better, growing, gaps = _sweep_claims(ctx, levels, summ, keyed,
                                                            "success values")
 
     def dcell(m: str, i: int) -> str:
         return f"{dsumm[m].mean[i]:.3f}" if m in dsumm else "—"
 
+    def lcell(m: str, i: int) -> str:
+        return f"{lsumm[m].mean[i]:.1f}" if m in lsumm else "—"
+
     for i, lv in enumerate(levels):
         md.append(f"| {lv:g} | +- {paper_limit[i]:g} % | {_ci(summ, 'CASNET', i)} | "
                   f"{_ci(summ, 'HCP-I', i)} | {_ci(summ, 'Random', i)} | {_ci(summ, ZERO, i)} "
-                  f"| {gap_txt[i]} | {dcell('CASNET', i)} / {dcell('HCP-I', i)} / "
-                  f"{dcell(ZERO, i)} |")
+                  f"| {gap_txt[i]} | {lcell('CASNET', i)} / {lcell('HCP-I', i)} | "
+                  f"{dcell('CASNET', i)} / {dcell('HCP-I', i)} / {dcell(ZERO, i)} |")
     md += claims + ["", "![](sweep.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
     plot = {m: summ[m] for m in ("CASNET", "HCP-I", "Random", ZERO) if m in summ}
@@ -1150,11 +1212,13 @@ STUDIES: dict[str, Study] = {
     "reachers": Study("reachers", "PPO: CASNET vs HCP-I vs Expert on the 10 test reachers",
                       "<= 1 h 30 min", _reachers_jobs, _reachers_report),
     "crawlers": Study("crawlers", "SAC: 19 training, 37 test crawlers, by DOV group",
-                      "<= 4 h", _crawlers_jobs,
+                      "the authors' protocol: 200 k steps of all 19 crawlers, 200 k updates "
+                      "per run", _crawlers_jobs,
                       _grouped_report("crawler", "Crawlers (SAC): CASNET vs HCP-I vs Expert by "
                                       "DOV group", "mean_return", 1, paper.CRAWLERS)),
     "manipulators": Study("manipulators", "DDPG+HER: success ratio per DOF group (5x, 6x, 7x)",
-                          "<= 4 h", _manipulators_jobs,
+                          "the authors' protocol: 625 k steps of all 240 arms, 500 k updates "
+                          "per run", _manipulators_jobs,
                           _grouped_report("manipulator", "Manipulators (DDPG+HER): success "
                                           "ratio by DOF group", "success_ratio", 2,
                                           paper.MANIPULATORS)),
@@ -1166,7 +1230,7 @@ STUDIES: dict[str, Study] = {
                        _dov_sweep_jobs, _dov_sweep_report),
     "dov-sweep-manipulators": Study(
         "dov-sweep-manipulators", "manipulator DOV limits widened 0-100 %: CASNET vs HCP-I",
-        "<= 2 h", _manip_sweep_jobs, _manip_sweep_report),
+        "the manipulators study's runs", _manip_sweep_jobs, _manip_sweep_report),
 }
 
 

@@ -386,8 +386,37 @@ def test_ddpg_updates_per_world_episode_whatever_the_worlds(monkeypatch, worlds)
     assert algo.world_episodes == 3 * n
     # two networks (actor, critic) per soft update, at 4, 8, ...
     assert calls == [m for m in range(4, counts[-1] + 1, 4) for _ in range(2)]
-    # the paper's 40 updates per episode, per world
-    assert DDPGHERConfig().updates_per_world_episode == 40
+    # the legacy per-world field wins over the default clock
+    assert DDPGHERConfig(updates_per_world_episode=1.5).schedule() == (1.5, "world")
+
+
+@pytest.mark.parametrize("worlds", [1, 3])
+def test_ddpg_cycle_counts_episodes_of_all_robots(monkeypatch, worlds):
+    # The authors' cycle in miniature: one episode of every training robot (2 robots x
+    # `worlds` worlds), then `updates_per_episode` gradient steps and one soft update of the
+    # target networks. With one world per robot a vector episode is one cycle; with 3 it is 3.
+    import casnet_warp.algos.ddpg_her as mod
+
+    env = ChainReacher(FAM2, envs_per_robot=worlds, episode_steps=4, sparse=True)
+    cfg = DDPGHERConfig(episode_steps=4, batch_size=8, updates_per_episode=5,
+                        target_update_every=5)
+    assert cfg.schedule() == (5.0, "all_robots")
+    algo = DDPGHER(env, net_kwargs=SMALL, config=cfg, seed=0)
+    calls = []
+    real = mod.polyak_update
+    monkeypatch.setattr(mod, "polyak_update",
+                        lambda src, dst, tau: (calls.append((algo.n_updates, tau)),
+                                               real(src, dst, tau)))
+    algo.learn(3 * 4 * env.num_envs)  # 3 vector episodes = 3 x `worlds` cycles
+    cycles = 3 * worlds
+    assert algo.num_steps == 3 * 4 * 2 * worlds and algo.world_episodes == 2 * cycles
+    assert algo.n_updates == 5 * cycles
+    # one soft update (actor and critic, weight 0.05 on the online network) per cycle
+    assert calls == [(5 * c, pytest.approx(0.05)) for c in range(1, cycles + 1) for _ in (0, 1)]
+    # the authors' defaults: 40 updates per cycle, a soft update once per 40
+    d = DDPGHERConfig()
+    assert (d.updates_per_episode, d.update_unit, d.target_update_every) == (40, "all_robots", 40)
+    assert d.schedule() == (40.0, "all_robots")
 
 
 def test_ddpg_target_clip_from_the_reward_range():
@@ -428,7 +457,35 @@ def test_sac_updates_per_world_step_whatever_the_worlds(fam, worlds, ratio):
         learned = max(0, it * 5 - start_vec + 1) * n
         assert algo.n_updates == math.floor(ratio * learned), (it, algo.n_updates)
     assert algo.n_updates > 0
-    assert SACConfig().updates_per_env_step == 1.0
+    assert SACConfig(updates_per_env_step=ratio).schedule() == (ratio, "world")
+
+
+@pytest.mark.parametrize("worlds", [1, 3])
+def test_sac_updates_per_step_of_all_robots(monkeypatch, worlds):
+    # The authors' clock: one gradient step (and one soft update of both target critics,
+    # weight 0.05 on the online one) per step of every training robot: 2 robots x `worlds`
+    # worlds, so a vector step is `worlds` ticks; counted from the vector step at which the
+    # buffer first holds learning_starts = 24 transitions.
+    import casnet_warp.algos.sac as mod
+
+    env = ChainReacher(FAM2, envs_per_robot=worlds, episode_steps=6)
+    n = env.num_envs
+    cfg = SACConfig(batch_size=8, learning_starts=24, steps_per_iteration=5)
+    assert cfg.schedule() == (1.0, "all_robots")
+    algo = SAC(env, net_kwargs=SMALL, config=cfg, seed=0)
+    calls = []
+    real = mod.polyak_update
+    monkeypatch.setattr(mod, "polyak_update",
+                        lambda src, dst, tau: (calls.append(tau), real(src, dst, tau)))
+    algo.learn(4 * 5 * n)  # 20 vector steps
+    start_vec = -(-24 // n)  # 12 (one world per robot) or 4 (three)
+    assert algo.num_steps == 20 * n
+    assert algo.n_updates == (20 - start_vec + 1) * worlds  # 9 or 51
+    assert calls == [pytest.approx(0.05)] * (2 * algo.n_updates)
+    d = SACConfig()
+    assert (d.updates_per_step, d.update_unit, d.batch_size, d.tau, d.alpha, d.learn_alpha,
+            d.learning_starts, d.buffer_size) == (1.0, "all_robots", 256, 0.05, 0.2, False,
+                                                   2560, 1_500_000)
 
 
 def test_ddpg_refuses_episodes_shorter_than_configured():

@@ -101,15 +101,27 @@ def test_resolved_defaults_follow_the_paper():
     hp = cfg.hparams
     assert (hp["lr"], hp["clip_range"], hp["gamma"], hp["gae_lambda"]) == (3e-4, 0.2, 0.99, 0.95)
     assert hp["n_minibatches"] == 4  # the paper's "batch size 4"
+    # The authors' budgets: steps of every training robot (19 crawlers, 240 arms), their
+    # update clocks counting in the same unit.
     crawler = TrainConfig(family="crawler").resolved()
-    assert crawler.algo == "sac" and crawler.total_steps == 200_000
+    assert crawler.algo == "sac" and crawler.total_steps == 200_000 * 19
     assert (crawler.hparams["lr"], crawler.hparams["batch_size"], crawler.hparams["tau"],
             crawler.hparams["gamma"], crawler.hparams["alpha"]) == (3e-4, 256, 0.05, 0.99, 0.2)
+    assert (crawler.hparams["learn_alpha"], crawler.hparams["learning_starts"],
+            crawler.hparams["buffer_size"]) == (False, 2560, 1_500_000)
+    assert (crawler.hparams["updates_per_step"], crawler.hparams["update_unit"],
+            crawler.hparams["updates_per_env_step"]) == (1.0, "all_robots", None)
     manip = TrainConfig(family="manipulator").resolved()
-    assert manip.algo == "ddpg_her" and manip.total_steps == 625_000
-    assert (manip.hparams["lr_actor"], manip.hparams["batch_size"], manip.hparams["polyak"],
-            manip.hparams["gamma"], manip.hparams["replay_k"],
-            manip.hparams["updates_per_world_episode"]) == (1e-4, 64, 0.95, 0.98, 4, 40)
+    assert manip.algo == "ddpg_her" and manip.total_steps == 625_000 * 240
+    assert (manip.hparams["lr_actor"], manip.hparams["lr_critic"], manip.hparams["batch_size"],
+            manip.hparams["polyak"], manip.hparams["gamma"], manip.hparams["replay_k"],
+            manip.hparams["noise_eps"], manip.hparams["random_eps"],
+            manip.hparams["action_l2"]) == (1e-4, 1e-4, 64, 0.95, 0.98, 4, 0.2, 0.3, 1.0)
+    assert (manip.hparams["updates_per_episode"], manip.hparams["update_unit"],
+            manip.hparams["target_update_every"],
+            manip.hparams["updates_per_world_episode"]) == (40, "all_robots", 40, None)
+    with pytest.raises(ConfigError, match="update_unit: must be one of"):
+        TrainConfig(family="crawler", hparams={"update_unit": "vector"}).validate()
     # An override changes only its field; episodes of another length scale the PPO budget.
     short = TrainConfig(hparams={"n_steps": 50}, task={"max_steps": 100}).resolved()
     assert short.hparams["n_steps"] == 50 and short.hparams["lr"] == 3e-4
@@ -399,20 +411,30 @@ def test_other_families_and_algorithms(tmp_path, family, algo, extra):
     assert data.progress["time/steps"][-1] >= 80
     # Manipulators report success (sparse goal reward); the others do not.
     assert all((r.successes is not None) == (family == "manipulator") for r in data.eval.results)
-    # ... and the fingertip's final distance to the goal, consistent with the success flag
-    # (success = closer than the task's 0.05 m at the last step), also in eval.json.
+    # ... at any step and at the last step, with the fingertip's final distance to the goal,
+    # consistent with the last-step flag (closer than the task's 0.05 m), also in eval.json.
     raw = json.loads((run / "eval.json").read_text())["robots"]
     assert all(("final_distances" in e) == (family == "manipulator") for e in raw)
+    assert all(("final_successes" in e) == (family == "manipulator") for e in raw)
+    assert all((r.final_successes is not None) == (family == "manipulator")
+               for r in data.eval.results)
     if family == "manipulator":
         ev = evaluate(run, ["Manipulator-v5-00"], episodes=3, seed=4)
         (r,) = ev.robots
         assert r.final_distances.shape == r.returns.shape == (3,)
         assert np.all(r.final_distances > 0) and np.all(r.final_distances < 3.0)
-        np.testing.assert_array_equal(r.successes, (r.final_distances < 0.05).astype(float))
+        np.testing.assert_array_equal(r.final_successes,
+                                      (r.final_distances < 0.05).astype(float))
+        # the reward is 1 for each step within the tolerance: a success at any step is a
+        # positive return
+        np.testing.assert_array_equal(r.successes, (r.returns > 0).astype(float))
+        assert np.all(r.successes >= r.final_successes)
         rnd = evaluate_random(run, ["Manipulator-v5-00"], episodes=3, seed=4).robots[0]
         assert rnd.final_distances.shape == (3,) and np.all(rnd.final_distances > 0)
+        np.testing.assert_array_equal(rnd.successes, (rnd.returns > 0).astype(float))
         from casnet_warp.commands.eval import results_table
 
         table = results_table(ev).splitlines()
-        assert "success" in table[0] and "final dist. (m)" in table[0]
+        assert "success (any step)" in table[0] and "success (last step)" in table[0]
+        assert "final dist. (m)" in table[0]
         assert f"{r.final_distances.mean():.3f}" in table[2]

@@ -21,8 +21,8 @@ from casnet_warp.api import evaluate_random, train
 from casnet_warp.config import TrainConfig
 
 CSV_COLUMNS = ["study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
-               "mean_return", "std_return", "success_ratio", "final_distance",
-               "forward_distance", "mean_speed", "dov_distance"]
+               "mean_return", "std_return", "success_ratio", "final_success_ratio",
+               "final_distance", "forward_distance", "mean_speed", "dov_distance"]
 
 
 def _csv(path: Path) -> list[dict]:
@@ -227,43 +227,52 @@ def test_grouped_studies_smoke(base, name, groups, value):
         assert "Forward travel of the torso" in md
     else:
         assert all(d == "" for d in fwd) and "Forward travel" not in md
-    # Goal tasks also report how close each policy came (m); the others leave it empty.
+    # Goal tasks also report success at the last step and how close each policy came (m);
+    # the others leave both empty. Success at any step is at least the last step's.
     dists = [r["final_distance"] for r in rows]
     if value == "success_ratio":
         assert all(0.0 < float(d) < 3.0 for d in dists)
-        assert "Final distance of the fingertip" in md
+        assert all(float(r["success_ratio"]) >= float(r["final_success_ratio"]) for r in rows)
+        assert "At the episode's last step" in md and "the authors' rule" in md
         sel = [float(r["final_distance"]) for r in rows if r["method"] == "CASNET"
                and r["tag"] == "test" and r["group"] == groups[0]]
-        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {groups[0]} | test |"))
-        assert float(line.split("|")[4].split("±")[0]) == pytest.approx(sel[0], abs=6e-4)
+        line = next(ln for ln in md.splitlines()
+                    if ln.startswith(f"| {groups[0]} | test | distance m |"))
+        assert float(line.split("|")[5].split("±")[0]) == pytest.approx(sel[0], abs=6e-4)
     else:
-        assert all(d == "" for d in dists) and "Final distance" not in md
-    # Crawler Experts train to convergence (smoke: at most 2x the shared per-robot share, 150)
+        assert all(d == "" for d in dists) and "last step" not in md
+        assert all(r["final_success_ratio"] == "" for r in rows)
+    # The authors' protocol: no convergence rounds; every Expert gets the shared policies'
+    # steps per robot of its own robot (smoke: 150 crawler, 200 arm steps).
     exp_job = json.loads((out / "jobs" / "expert-s1.json").read_text())
-    if name == "crawlers":
-        assert "trained to convergence" in md
-        assert isinstance(exp_job["converged"], bool)
-        conv = exp_job["params"]["convergence"]
-        assert (conv["min_steps"], conv["max_steps"]) == (150, 300)
-        assert 2 * 150 <= exp_job["steps"] <= 2 * 300 + 100  # two test robots (+ an iteration)
-    else:
-        assert "convergence" not in exp_job["params"] and "converged" not in exp_job
+    assert "convergence" not in exp_job["params"] and "converged" not in exp_job
+    per_robot = 150 if name == "crawlers" else 200
+    assert exp_job["params"]["config"]["total_steps"] == per_robot * 2
+    assert "steps of every training robot" in md
     # One replay batch feeds all experts: it holds expert_batch_per_robot (smoke: 8) per robot.
     cfg = json.loads((out / "runs" / "expert-s1" / "config.json").read_text())
     assert cfg["policy"] == "expert" and len(cfg["robots"]) == 2
     assert cfg["hparams"]["batch_size"] == 8 * 2
     casnet_hp = json.loads((out / "runs" / "casnet-s1" / "config.json").read_text())["hparams"]
     assert casnet_hp["batch_size"] == (8 if name == "crawlers" else 16)  # the smoke batch
-    if name == "crawlers":
-        # SAC's ratio is per Expert: each gradient step trains both Experts, so the job makes
-        # the recipe's 0.5 (smoke) per world step divided by its 2 robots, counted exactly.
-        assert casnet_hp["updates_per_env_step"] == 0.5
-        assert cfg["hparams"]["updates_per_env_step"] == 0.25
-        from casnet_warp.algos.checkpoint import load_checkpoint
+    assert casnet_hp["update_unit"] == cfg["hparams"]["update_unit"] == "all_robots"
+    from casnet_warp.algos.checkpoint import load_checkpoint
 
-        t = load_checkpoint(out / "runs" / "expert-s1" / "checkpoint")[1]["model"]
-        learned = int(t["algo/learn_transitions"])
-        assert int(t["algo/n_updates"]) == learned // 4 and learned > 0
+    for key in ("casnet-s1", "expert-s1"):
+        t = load_checkpoint(out / "runs" / key / "checkpoint")[1]["model"]
+        if name == "crawlers":
+            # one gradient step per step of both robots (2 transitions), counted from the
+            # vector step that filled the buffer to learning_starts (8; Experts: 4 per robot)
+            learned = int(t["algo/learn_transitions"])
+            assert int(t["algo/n_updates"]) == learned // 2 and learned > 0
+            assert learned == (per_robot - 4 + 1) * 2  # the buffer holds 8 after 4 steps
+        else:
+            # 4 updates per cycle (one 10-step episode of both arms): 20 cycles
+            assert int(t["algo/world_episodes"]) == 2 * per_robot // 10
+            assert int(t["algo/n_updates"]) == 4 * per_robot // 10
+    if name == "crawlers":
+        assert cfg["hparams"]["tau"] == 0.005 and casnet_hp["tau"] == 0.05  # authors' Experts
+        assert cfg["hparams"]["learning_starts"] == 4 * 2
 
 
 def test_new_dof_smoke(base, reachers):
@@ -505,3 +514,46 @@ def test_study_device_goes_into_training_configs_only_off_the_cpu(tmp_path):
         experiments.run("reachers", out=tmp_path / "gpu", seeds=(1,), smoke=True,
                         device="cuda:99")
     assert not (tmp_path / "gpu").exists()
+
+
+def test_full_studies_train_by_the_authors_protocol(tmp_path):
+    """At ``--budget-scale 1`` the crawler and manipulator studies' jobs are the authors'
+    trainers in their units: steps of every training robot, SAC one update of batch 256 per
+    such step (200,000), DDPG+HER 40 updates of batch 64 and one soft update per episode of
+    every arm (250 x 50 cycles: 500,000), one world per robot; every Expert as many steps of
+    its own robot and updates of its own batch (the authors' Expert trainers)."""
+    from experiments.core import Context
+    from experiments.studies import _updates, setup
+
+    ctx = Context(name="t", out=tmp_path / "s", seeds=(1,))
+    cr = setup("crawler", ctx)
+    assert (len(cr.train), len(cr.test), cr.worlds) == (19, 37, 1)
+    assert cr.steps == 200_000 * 19 == 3_800_000
+    assert _updates(cr, cr.steps / 19) == 200_000
+    hp = TrainConfig.from_dict({**cr.config("casnet", 1, cr.train, cr.steps),
+                                "out": str(tmp_path)}).resolved().hparams
+    assert (hp["lr"], hp["batch_size"], hp["tau"], hp["gamma"], hp["alpha"], hp["learn_alpha"],
+            hp["learning_starts"], hp["buffer_size"], hp["updates_per_step"],
+            hp["update_unit"], hp["updates_per_env_step"]) == (
+        3e-4, 256, 0.05, 0.99, 0.2, False, 2560, 1_500_000, 1.0, "all_robots", None)
+    ex = cr.config("expert", 1, cr.test, 200_000 * 37)
+    assert ex["hparams"]["batch_size"] == 256 * 37 and ex["hparams"]["tau"] == 0.005
+    assert ex["hparams"]["buffer_size"] == 100_000 * 37
+    assert ex["hparams"]["learning_starts"] == 10_000 * 37
+    mp = setup("manipulator", ctx)
+    assert (len(mp.train), len(mp.test), mp.worlds) == (240, 30, 1)
+    assert mp.steps == 625_000 * 240 == 250 * 50 * 50 * 240
+    assert _updates(mp, mp.steps / 240) == 250 * 50 * 40 == 500_000
+    hp = TrainConfig.from_dict({**mp.config("casnet", 1, mp.train, mp.steps),
+                                "out": str(tmp_path)}).resolved().hparams
+    assert (hp["lr_actor"], hp["lr_critic"], hp["batch_size"], hp["gamma"], hp["polyak"],
+            hp["replay_k"], hp["noise_eps"], hp["random_eps"], hp["action_l2"],
+            hp["episode_steps"], hp["updates_per_episode"], hp["update_unit"],
+            hp["target_update_every"], hp["updates_per_world_episode"]) == (
+        1e-4, 1e-4, 64, 0.98, 0.95, 4, 0.2, 0.3, 1.0, 50, 40.0, "all_robots", 40, None)
+    assert mp.config("expert", 1, mp.test, 1)["hparams"]["batch_size"] == 64 * 30
+    # the tables say so
+    from experiments.studies import _steps_text
+
+    assert "200,000 steps of every training robot" in _steps_text(cr)
+    assert "500,000 gradient updates" in _steps_text(mp)

@@ -6,7 +6,8 @@ from dataclasses import replace
 
 import torch
 
-from casnet_warp.envs.rollout import first_episode_totals
+from casnet_warp.envs.rollout import SuccessTracker, first_episode_totals
+from casnet_warp.envs.tasks import make_task
 from robots import registry
 
 
@@ -57,3 +58,54 @@ def test_first_episode_totals_stops_counting_where_each_world_ended():
     short = first_episode_totals(_Scripted(), lambda o: torch.zeros(3, 1), steps=1)
     assert short.returns.tolist() == [2.0, 2.0, 2.0]
     assert short.ended.tolist() == [True, False, False]
+
+
+class _Arm:
+    """Two worlds of a goal task along a hand-made trajectory of fingertip-goal distances
+    (m), one row per step: world 0 reaches the goal at step 2 and leaves it, world 1 reaches
+    it at the last step; is_success and the sparse reward by the manipulator task's rule."""
+
+    num_envs = 2
+    dt = None
+
+    def __init__(self, distances):
+        self.d = torch.tensor(distances, dtype=torch.float64)
+        self.task = make_task("manipulator", max_steps=len(distances))
+
+    def reset(self, seed=None):
+        self.t = 0
+        return torch.zeros(2)
+
+    def step(self, action):
+        d = self.d[self.t]
+        self.t += 1
+        # fingertips at (d, 0, 0), goals at the origin: the task's own success rule
+        tip = torch.stack([d, torch.zeros(2, dtype=d.dtype), torch.zeros(2, dtype=d.dtype)], 1)
+        r = self.task.compute_reward(tip, torch.zeros_like(tip))
+        done = torch.full((2,), self.t == len(self.d))
+        info = {"is_success": r.clone(), "distance": d.clone()}
+        return torch.zeros(2), r, torch.zeros(2, dtype=torch.bool), done, info
+
+
+def test_success_at_any_step_and_at_the_last_step():
+    # world 0: 0.30 -> 0.04 (reached) -> 0.20 (left); world 1: 0.30 -> 0.20 -> 0.01
+    arm = _Arm([[0.30, 0.30], [0.04, 0.20], [0.20, 0.01]])
+    out = first_episode_totals(arm, lambda o: torch.zeros(2, 1))
+    assert out.successes.tolist() == [1.0, 1.0]  # the authors' rule: any step
+    assert out.final_successes.tolist() == [0.0, 1.0]  # the last step only
+    torch.testing.assert_close(out.final_distances,
+                               torch.tensor([0.20, 0.01], dtype=torch.float64))
+    assert out.returns.tolist() == [1.0, 1.0]
+    # an episode cut after 2 steps ends at its second step for both rules
+    cut = first_episode_totals(_Arm([[0.30, 0.30], [0.04, 0.20], [0.20, 0.01]]),
+                               lambda o: torch.zeros(2, 1), steps=2)
+    assert cut.successes.tolist() == [1.0, 0.0] and cut.final_successes.tolist() == [1.0, 0.0]
+    # the tracker alone: a world that ended at step 1 stops counting
+    tr = SuccessTracker(2)
+    tr.update({"is_success": torch.tensor([0.0, 0.0])}, torch.tensor([True, True]),
+              torch.tensor([True, False]))
+    tr.update({"is_success": torch.tensor([1.0, 1.0])}, torch.tensor([False, True]),
+              torch.tensor([False, True]))
+    assert tr.any_step.tolist() == [0.0, 1.0] and tr.last_step.tolist() == [0.0, 1.0]
+    # a task without goals reports no success
+    assert first_episode_totals(_Scripted(), lambda o: torch.zeros(3, 1), 3).successes is None

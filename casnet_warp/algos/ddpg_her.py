@@ -4,16 +4,19 @@ Paper's manipulator table: learning rate 1e-4, 40 updates per episode, 50 steps 
 batch 64, "Polyak 0.95", gamma 0.98, replay_k 4. Polyak convention: as in the HER baselines and
 the authors' code, 0.95 is the weight of the *target*: ``target <- 0.95 target + 0.05 online``.
 
-Update-to-data ratio, as the HER recipe counts it: gradient steps per episode collected *per
-worker* (OpenAI baselines: each worker collects 2 episodes per cycle, then 40 gradient steps
-and one soft target update). Here every world is a worker: ``updates_per_world_episode`` (the
-paper's 40) times the worlds of a vector episode, so the ratio per env step is the same for 1
-or 240 worlds; the target networks move every ``target_update_every`` (40) gradient steps, also
-independent of the number of worlds.
+Update-to-data ratio, as the authors' manipulator trainer counts it: a *cycle* is one
+50-step episode of every training arm at once, then 40 gradient steps of batch 64, then one
+soft target update; 250 epochs x 50 cycles = 625,000 steps of every arm and 500,000 gradient
+steps. Here ``updates_per_episode`` (40) gradient steps per tick of ``update_unit =
+"all_robots"`` (one episode of every training robot: one vector episode with one world per
+robot) and a soft target update every ``target_update_every`` (40) gradient steps, i.e. once
+per cycle. ``update_unit = "world"`` counts per episode of one world instead (the HER
+baselines' per-worker count: 40 x the worlds of a vector episode); the legacy
+``updates_per_world_episode`` sets that ratio.
 
 Left open by the paper, from the authors' code / the HER baselines: Gaussian exploration noise
 0.2 and random actions with probability 0.3, an action L2 penalty of weight 1 in the actor loss,
-running normalisation of observations (clip 5), 3x256 ReLU MLPs for the Expert / HCP
+running normalisation of observations (clip 10, the authors'), 3x256 ReLU MLPs for the Expert / HCP
 baselines (``MLP_NET``; CASNET keeps its own widths), and the TD target clipped to the range of
 returns the reward allows (``target_clip="reward_range"``: ``[min(0, r_lo), max(0, r_hi)] /
 (1 - gamma)`` from the env's ``reward_range``; the baselines' ``[-1 / (1 - gamma), 0]`` for
@@ -41,7 +44,7 @@ from casnet_warp.nn.distributions import action_mask, masked_sum
 from .base import Algorithm
 from .her import HerReplayBuffer
 from .obs import obs_stack, obs_where
-from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .updates import UPDATE_UNITS, Reduce, clock_ticks, implied_count, polyak_update, updates_owed
 from .utils import adam
 
 #: Widths of the MLP baselines' networks (Expert, HCP-E, HCP-I) under DDPG+HER unless
@@ -75,14 +78,22 @@ class DDPGHERConfig:
     """Weight of the target network in the soft update (paper; HER convention)."""
     episode_steps: int = 50
     """Steps per episode (paper)."""
-    updates_per_world_episode: float = 40.0
-    """Gradient steps per episode collected by one world (the paper's "40 updates per
-    episode", per worker as the HER recipe counts it). A vector episode of N worlds is followed
-    by ``floor(updates_per_world_episode * episodes collected) - n_updates`` steps, so after
-    E world-episodes ``n_updates == floor(updates_per_world_episode * E)`` for any N."""
+    updates_per_episode: float = 40.0
+    """Gradient steps per tick of the update clock ``update_unit`` (the paper's "40 updates per
+    episode"). A vector episode is followed by ``floor(updates_per_episode * ticks) -
+    n_updates`` steps, ticks counting the world-episodes collected in ``update_unit``."""
+    update_unit: str = "all_robots"
+    """What a tick of the update clock is (``casnet_warp.algos.updates.UPDATE_UNITS``):
+    ``"all_robots"``: one episode of every training robot (n_robots world-episodes; one vector
+    episode with one world per robot: the authors' cycle), ``"world"``: one world's episode
+    (the HER baselines' per-worker count)."""
+    updates_per_world_episode: float | None = None
+    """Legacy: gradient steps per episode of one world; when set it replaces
+    ``updates_per_episode`` and ``update_unit`` (``"world"``), as runs configured before the
+    clock had a unit did. After E world-episodes ``n_updates == floor(ratio * E)``."""
     target_update_every: int | None = 40
-    """Soft-update the target networks after every this many gradient steps (HER: once per
-    cycle of 40); None: once after each vector episode's updates (depends on N)."""
+    """Soft-update the target networks after every this many gradient steps (the authors:
+    once per cycle of 40); None: once after each vector episode's updates."""
     replay_k: int = 4
     """HER future-goal ratio (paper)."""
     buffer_episodes: int = 20_000
@@ -98,12 +109,25 @@ class DDPGHERConfig:
     docstring; no clamp when the env has none), explicit bounds (lo, hi), or None."""
     normalize_obs: bool = True
     """Running observation normalisation."""
-    obs_clip: float = 5.0
-    """Clip of normalised observations."""
+    obs_clip: float = 10.0
+    """Clip of normalised observations (the authors' ``clip_range`` 10; the HER baselines'
+    5)."""
     episodes_per_iteration: int = 1
     """Vector episodes per ``learn`` iteration."""
     per_robot_loss: bool = True
     """Average losses per robot, then over robots (objective normalisation)."""
+
+    #: allowed values of the string fields (checked by the config and at construction)
+    CHOICES = {"update_unit": UPDATE_UNITS}
+
+    def schedule(self) -> tuple[float, str]:
+        """The update clock in force: (gradient steps per tick, unit)."""
+        if self.updates_per_world_episode is not None:
+            return float(self.updates_per_world_episode), "world"
+        if self.update_unit not in UPDATE_UNITS:
+            raise ValueError(f"update_unit must be one of {', '.join(UPDATE_UNITS)}, got "
+                             f"{self.update_unit!r}")
+        return float(self.updates_per_episode), self.update_unit
 
 
 def ddpg_target(
@@ -207,7 +231,9 @@ class DDPGHER(Algorithm):
         super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
         # checkpoints from before the per-world schedule: the episodes its updates imply
-        default = implied_count(self.n_updates, self.config.updates_per_world_episode)
+        ratio, unit = self.config.schedule()
+        per = max(self.spec.n_robots, 1) if unit == "all_robots" else 1
+        default = implied_count(self.n_updates, ratio) * per
         self.world_episodes = int(t.get("algo/world_episodes", default))
 
     def _env_fn(self, name: str) -> Callable:
@@ -298,10 +324,12 @@ class DDPGHER(Algorithm):
         return out
 
     def updates_due(self) -> int:
-        """Gradient steps owed after the episodes collected so far:
-        ``floor(updates_per_world_episode * world_episodes) - n_updates``."""
-        return updates_owed(self.config.updates_per_world_episode, self.world_episodes,
-                            self.n_updates, "updates_per_world_episode")
+        """Gradient steps owed after the episodes collected so far: ``floor(ratio * ticks) -
+        n_updates`` with (ratio, unit) = ``config.schedule()`` and ticks = ``world_episodes``
+        in that unit."""
+        ratio, unit = self.config.schedule()
+        ticks = clock_ticks(unit, self.world_episodes, self.spec.n_robots)
+        return updates_owed(ratio, ticks, self.n_updates, "updates_per_episode")
 
     def _update(self) -> dict[str, float]:
         cfg = self.config

@@ -3,13 +3,15 @@
 Paper's crawler table: learning rate 3e-4, batch 256, "Polyak 0.05", gamma 0.99, alpha 0.2.
 Polyak convention: the authors' code updates ``target <- (1 - 0.05) * target + 0.05 * online``
 (``tau = 0.05`` is the weight of the online network), after every gradient step; we do the same.
-Left open by the paper: the update-to-data ratio and the network widths. From SAC's paper
-(Haarnoja et al. 2018) and SB3: one gradient step per *world* step (``updates_per_env_step =
-1``: a vector step over N worlds collects N transitions and is followed by N gradient steps, so
-the ratio does not change with the number of worlds; the authors' code made one per vector step,
-1/N of that), 2x256 ReLU MLPs for the Expert / HCP baselines' actor and critics (``MLP_NET``;
-CASNET keeps its own widths). From the authors' code: uniform random actions until the buffer
-holds ``learning_starts`` transitions (they used 10 batches).
+Left open by the paper, from the authors' crawler trainer: the update-to-data ratio, one
+gradient step of batch 256 after each step of *all* training robots (``updates_per_step = 1``
+per tick of ``update_unit = "all_robots"``: n_robots transitions; their 19 crawlers, one world
+each, made 200,000 such steps and 200,000 updates), uniform random actions until the buffer
+holds ``learning_starts`` = 2,560 transitions (their 10 batches) and a buffer of 1.5 M
+transitions. ``update_unit = "world"`` counts per world step instead (SAC's paper and SB3 on
+one env: a vector step over N worlds is followed by N gradient steps); the legacy
+``updates_per_env_step`` sets that ratio. 2x256 ReLU MLPs for the Expert / HCP baselines'
+actor and critics (``MLP_NET``; CASNET keeps its own widths).
 
 - Twin Q critics with action input per actuator (``CasnetQ`` feeds each actuator's action into
   its link's encoder input; the authors' Q networks ignored the action), target critics,
@@ -40,7 +42,7 @@ from casnet_warp.nn.distributions import action_mask, tanh_gaussian_rsample
 from .base import Algorithm
 from .buffers import ReplayBuffer
 from .obs import obs_where
-from .updates import Reduce, implied_count, polyak_update, updates_owed
+from .updates import UPDATE_UNITS, Reduce, clock_ticks, implied_count, polyak_update, updates_owed
 from .utils import adam
 
 # bounds on the (state-independent) log-std, as in SB3's SAC
@@ -58,8 +60,8 @@ class SACConfig:
 
     lr: float = 3e-4
     """Adam learning rate of actor, critics and temperature (paper)."""
-    buffer_size: int = 1_000_000
-    """Replay capacity in transitions."""
+    buffer_size: int = 1_500_000
+    """Replay capacity in transitions (the authors' crawler trainer: 1.5 M)."""
     batch_size: int = 256
     """Minibatch size (paper)."""
     gamma: float = 0.99
@@ -74,10 +76,19 @@ class SACConfig:
     """Target entropy per actuator when learning alpha."""
     learning_starts: int = 2560
     """Transitions collected with uniform random actions before learning."""
-    updates_per_env_step: float = 1.0
-    """Gradient steps per transition collected (per world step, SAC's paper: 1). After
-    learning starts, ``n_updates == floor(updates_per_env_step * transitions collected since)``
-    at the end of every vector step, whatever the number of worlds."""
+    updates_per_step: float = 1.0
+    """Gradient steps per tick of the update clock ``update_unit`` (the authors': 1). After
+    learning starts, ``n_updates == floor(updates_per_step * ticks)`` at the end of every vector
+    step, ticks counting the transitions collected since (the step that started it included)
+    in ``update_unit``."""
+    update_unit: str = "all_robots"
+    """What a tick of the update clock is (``casnet_warp.algos.updates.UPDATE_UNITS``):
+    ``"all_robots"``: one step of every training robot (n_robots transitions; one vector step
+    with one world per robot; the authors' crawler trainer), ``"world"``: one world step (one
+    transition; SAC's paper, SB3)."""
+    updates_per_env_step: float | None = None
+    """Legacy: gradient steps per *world* step; when set it replaces ``updates_per_step`` and
+    ``update_unit`` (``"world"``), as runs configured before the clock had a unit did."""
     steps_per_iteration: int = 50
     """Vector-env steps per ``learn`` iteration (logging / checkpoint granularity)."""
     per_robot_loss: bool = True
@@ -86,6 +97,18 @@ class SACConfig:
     """Running observation normalisation (the authors' SAC used none)."""
     obs_clip: float = 10.0
     """Clip of normalised observations."""
+
+    #: allowed values of the string fields (checked by the config and at construction)
+    CHOICES = {"update_unit": UPDATE_UNITS}
+
+    def schedule(self) -> tuple[float, str]:
+        """The update clock in force: (gradient steps per tick, unit)."""
+        if self.updates_per_env_step is not None:
+            return float(self.updates_per_env_step), "world"
+        if self.update_unit not in UPDATE_UNITS:
+            raise ValueError(f"update_unit must be one of {', '.join(UPDATE_UNITS)}, got "
+                             f"{self.update_unit!r}")
+        return float(self.updates_per_step), self.update_unit
 
 
 def sac_target(
@@ -191,7 +214,9 @@ class SAC(Algorithm):
         super()._load_extra(t)
         self.n_updates = int(t["algo/n_updates"])
         # checkpoints from before the per-world schedule: the transitions its updates imply
-        default = implied_count(self.n_updates, self.config.updates_per_env_step)
+        ratio, unit = self.config.schedule()
+        per = max(self.spec.n_robots, 1) if unit == "all_robots" else 1
+        default = implied_count(self.n_updates, ratio) * per
         self.learn_transitions = int(t.get("algo/learn_transitions", default))
 
     @property
@@ -250,10 +275,12 @@ class SAC(Algorithm):
         return out
 
     def updates_due(self) -> int:
-        """Gradient steps owed now: ``floor(updates_per_env_step * learn_transitions) -
-        n_updates`` (exact in integers for ratios like 1, 0.25 or 2)."""
-        return updates_owed(self.config.updates_per_env_step, self.learn_transitions,
-                            self.n_updates, "updates_per_env_step")
+        """Gradient steps owed now: ``floor(ratio * ticks) - n_updates`` with (ratio, unit) =
+        ``config.schedule()`` and ticks = ``learn_transitions`` in that unit (exact in integers
+        for ratios like 1, 0.25 or 2)."""
+        ratio, unit = self.config.schedule()
+        ticks = clock_ticks(unit, self.learn_transitions, self.spec.n_robots)
+        return updates_owed(ratio, ticks, self.n_updates, "updates_per_step")
 
     def _update(self) -> dict[str, float]:
         cfg = self.config

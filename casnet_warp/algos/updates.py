@@ -1,7 +1,7 @@
 """Numerics shared by the learners' update steps: the paper's objective normalisation
 (:func:`per_robot_mean`, the ``reduce`` every loss takes), target-network averaging
 (:func:`polyak_update`), the value fit's explained variance, and the update-to-data schedule
-(:func:`updates_owed`)."""
+(:func:`updates_owed`, counted in one of :data:`UPDATE_UNITS`)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,17 @@ from collections.abc import Callable
 import torch
 import torch.nn as nn
 
-__all__ = ["Reduce", "explained_variance", "implied_count", "per_robot_mean", "polyak_update",
-           "updates_owed"]
+__all__ = ["UPDATE_UNITS", "Reduce", "clock_ticks", "explained_variance", "implied_count",
+           "per_robot_mean", "polyak_update", "updates_owed"]
+
+#: What one tick of an off-policy learner's update clock is (``update_unit`` of SAC and
+#: DDPG+HER): ``"all_robots"``: one step (SAC) or one episode (DDPG+HER) of *every* training
+#: robot, i.e. ``n_robots`` transitions or world-episodes; with one world per robot that is one
+#: vector step or vector episode (the authors' trainers: one SAC update after each step of
+#: their 19 crawlers; 40 DDPG updates after each 50-step episode of their 240 arms).
+#: ``"world"``: one step or episode of one world (SAC's paper and SB3 on a single env; the HER
+#: baselines' per-worker count). Both are the same for one robot in one world.
+UPDATE_UNITS = ("all_robots", "world")
 
 #: A loss reduction (N,) -> scalar: ``torch.mean`` or :func:`per_robot_mean` bound to the
 #: batch's robot ids.
@@ -57,7 +66,7 @@ def polyak_update(online: nn.Module, target: nn.Module, tau: float) -> None:
             p_t.copy_(p)
 
 
-def updates_owed(ratio: float, collected: int, done: int, name: str) -> int:
+def updates_owed(ratio: float, collected: float, done: int, name: str) -> int:
     """Gradient steps owed by an update-to-data schedule: ``floor(ratio * collected) - done``
     (never negative), ``collected`` counting what the ratio is per (transitions, episodes).
     Exact in integers for ratios like 1, 0.25 or 2; ValueError naming the setting ``name`` for
@@ -67,6 +76,17 @@ def updates_owed(ratio: float, collected: int, done: int, name: str) -> int:
         raise ValueError(f"{name} must be a finite number >= 0, got {r}")
     # the small epsilon keeps e.g. 0.29 * 100 (28.999999999999996) from flooring to 28
     return max(0, int(math.floor(r * collected + 1e-9)) - done)
+
+
+def clock_ticks(unit: str, count: int, n_robots: int) -> float:
+    """``count`` (transitions or world-episodes collected) in ticks of the update clock
+    ``unit`` (:data:`UPDATE_UNITS`): ``count`` for ``"world"``, ``count / n_robots`` for
+    ``"all_robots"`` (a whole number whenever every robot has the same number of worlds)."""
+    if unit == "world":
+        return float(count)
+    if unit == "all_robots":
+        return count / max(int(n_robots), 1)
+    raise ValueError(f"update_unit must be one of {', '.join(UPDATE_UNITS)}, got {unit!r}")
 
 
 def implied_count(n_updates: int, ratio: float) -> int:

@@ -78,7 +78,8 @@ def _fmt(x: float | None, spec: str = ".1f") -> str:
 
 def results_table(results, random_results=None, best=None) -> str:
     """Per-robot table: robot, split, DOF, return mean +- std, [random, score], [goal tasks:
-    success ratio, final distance to the goal], DOV distance."""
+    success ratio at any step and at the last step, final distance to the goal], DOV
+    distance."""
     from casnet_warp.api import compare_with_random
 
     header = ["robot", "split", "DOF", f"{results.method} return"]
@@ -88,7 +89,9 @@ def results_table(results, random_results=None, best=None) -> str:
         cmp = {c.robot: c for c in compare_with_random(results, random_results, best)}
     goal = any(r.successes is not None for r in results.robots)
     if goal:
-        header += ["success", "final dist. (m)"]
+        # any step: the authors' rule (the paper's success ratios); last step, and the
+        # distance left there
+        header += ["success (any step)", "success (last step)", "final dist. (m)"]
     blown = any(r.sim_errors for r in results.robots)
     if blown:
         header.append("blown up")
@@ -101,8 +104,9 @@ def results_table(results, random_results=None, best=None) -> str:
             row += [_fmt(c.random_mean), _fmt(c.score, ".0f")]
         if goal:
             succ = None if r.successes is None else float(r.successes.mean())
+            last = None if r.final_successes is None else float(r.final_successes.mean())
             dist = None if r.final_distances is None else float(r.final_distances.mean())
-            row += [_fmt(succ, ".2f"), _fmt(dist, ".3f")]
+            row += [_fmt(succ, ".2f"), _fmt(last, ".2f"), _fmt(dist, ".3f")]
         if blown:
             row.append(f"{r.sim_errors}/{len(r.returns)}" if r.sim_errors else "")
         row.append(_fmt(r.dov_distance, ".3f"))
