@@ -483,3 +483,24 @@ def test_knn_agreement_matches_sklearn_neighbours() -> None:
     assert np.all(idx[:, 0] == np.arange(40))
     expected = np.mean(labels[idx[:, 1:]] == labels[:, None])
     assert knn_label_agreement(x, labels, k=3) == pytest.approx(expected)
+
+
+def test_eval_json_final_successes_beside_successes(tmp_path) -> None:
+    # goal tasks: success at any step (successes) and at the last step (final_successes)
+    p = tmp_path / "eval.json"
+    write_eval_json(p, [RobotResult("a", [3.0, 0.0], [1, 0], final_successes=[0.0, 0.0],
+                                    final_distances=[0.2, 0.9])])
+    (a,) = read_eval_json(p).results
+    np.testing.assert_array_equal(a.successes, [1.0, 0.0])
+    np.testing.assert_array_equal(a.final_successes, [0.0, 0.0])
+    assert json.loads(p.read_text())["robots"][0]["final_successes"] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="final_successes must lie in"):
+        RobotResult("x", [1.0], final_successes=[2.0])
+    p.write_text(json.dumps({"robots": [{"robot": "a", "returns": [1, 2],
+                                         "final_successes": [True, 1.5]}]}))
+    with pytest.raises(RunDirError, match=r"final_successes must lie in \[0, 1\]"):
+        read_eval_json(p)
+    p.write_text(json.dumps({"robots": [{"robot": "a", "returns": [1, 2],
+                                         "final_successes": [1]}]}))
+    with pytest.raises(RunDirError, match="1 final_successes for 2 returns"):
+        read_eval_json(p)
