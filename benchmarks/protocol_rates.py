@@ -124,7 +124,7 @@ def main() -> int:
         key = tuple(job.split("-"))
         rates[key] = time_rollout(algo, args.quick)
         per_update[key] = time_update(algo, n_up)
-        ups = _updates(su, steps / len(robots)) or 0
+        ups = _updates(su, job.split("-")[1], robots, steps) or 0
         t = steps / rates[key] + ups * per_update[key]
         print(f"{job:22s} {len(robots):6d} {steps:12,d} {ups:9,d} {rates[key]:10.0f} "
               f"{per_update[key]:9.3f} {t / 3600:9.1f} h", flush=True)

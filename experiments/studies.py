@@ -213,7 +213,7 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
         params["convergence"] = dict(convergence)
         steps = int(convergence["max_steps"]) * len(robots)  # the cost estimate: worst case
         label += f" until converged (at most {steps:,})"
-    n_up = _updates(su, steps / max(1, len(robots))) or 0
+    n_up = _updates(su, policy, robots, steps) or 0
     job = Job(key, "train_eval", params,
               cost_s=budgets.estimate_s(su.family, policy, steps, n_up)
               + _eval_cost(su, policy, evals),
@@ -367,20 +367,28 @@ def _provenance(ctx: Context, results: Mapping[str, dict]) -> str:
     return head + "; ".join(parts) + tail + "."
 
 
-def _updates(su: Setup, steps_per_robot: float) -> int | None:
-    """Gradient steps the update clock of ``su``'s off-policy algorithm makes in
-    ``steps_per_robot`` steps of every robot when it counts per step (or episode) of all the
-    run's robots (the authors' protocol), None for other clocks or algorithms. SAC: one per
-    step after the random-action warm-up (counted as if none: an upper bound by its length)."""
+def _updates(su: Setup, policy: str, robots: list[str], steps: int) -> int | None:
+    """Gradient steps a job of ``su`` (``policy`` on ``robots``, ``steps`` env steps) makes
+    when its update clock counts per step (or episode) of all the job's robots (the authors'
+    protocol); None for other clocks or algorithms. SAC: one per tick from the vector step at
+    which the replay first holds ``learning_starts`` transitions (that step included),
+    DDPG+HER: ``updates_per_episode`` per episode of every robot."""
     from casnet_warp.config import TrainConfig
 
-    cfg = TrainConfig(family=su.family, hparams=dict(su.hparams)).algo_config()
+    job = su.config(policy, 1, list(robots), int(steps))
+    cfg = TrainConfig.from_dict({**job, "out": "unused"}).algo_config()
     if not hasattr(cfg, "schedule"):
         return None
     ratio, unit = cfg.schedule()
     if unit != "all_robots":
         return None
-    ticks = steps_per_robot / getattr(cfg, "episode_steps", 1)
+    n, w = max(1, len(robots)), max(1, su.worlds)
+    vec = math.ceil(int(steps) / (n * w))  # vector steps
+    if hasattr(cfg, "episode_steps"):
+        ticks = (vec // int(cfg.episode_steps)) * w
+    else:
+        start = math.ceil(int(cfg.learning_starts) / (n * w))
+        ticks = max(0, vec - start + 1) * w
     return int(math.floor(ratio * ticks + 1e-9))
 
 
@@ -389,7 +397,7 @@ def _steps_text(su: Setup) -> str:
     every training robot and the gradient updates they give."""
     worlds = f"{su.worlds} world{'' if su.worlds == 1 else 's'} per robot"
     per = su.steps / max(1, len(su.train))
-    n_up = _updates(su, per)
+    n_up = _updates(su, "casnet", su.train, su.steps)
     if n_up is None:
         return f"{su.steps:,} env steps per CASNET/HCP-I run ({worlds})"
     return (f"the authors' protocol: {per:,.0f} steps of every training robot per CASNET/HCP-I "
@@ -399,15 +407,16 @@ def _steps_text(su: Setup) -> str:
 
 def _clock_text(su: Setup) -> str:
     if su.family == "crawler":
-        return "one per step of all training robots, after the random-action warm-up"
-    return "per episode of all training robots, then one soft target update"
+        return ("one per step of all training robots once the replay holds the random-action "
+                "warm-up")
+    return "40 per episode of all training robots, then one soft target update"
 
 
 def _expert_budget(su: Setup) -> str:
     """The Experts' budget as the table header states it."""
     share = su.steps / max(1, len(su.train))
     if not su.expert_convergence:
-        n_up = _updates(su, share)
+        n_up = _updates(su, "expert", su.test, int(round(share)) * len(su.test))
         if n_up is not None:
             return (f"each Expert the same {share:,.0f} steps of its own robot and {n_up:,} "
                     f"updates of its own batch of {su.expert_batch_per_robot}")

@@ -529,7 +529,10 @@ def test_full_studies_train_by_the_authors_protocol(tmp_path):
     cr = setup("crawler", ctx)
     assert (len(cr.train), len(cr.test), cr.worlds) == (19, 37, 1)
     assert cr.steps == 200_000 * 19 == 3_800_000
-    assert _updates(cr, cr.steps / 19) == 200_000
+    # one per step of all 19 from the 135th, whose random actions fill the replay to 2,565
+    assert _updates(cr, "casnet", cr.train, cr.steps) == 200_000 - 135 + 1 == 199_866
+    # an Expert's clock starts after its 10,000 random steps
+    assert _updates(cr, "expert", cr.test, 200_000 * 37) == 190_001
     hp = TrainConfig.from_dict({**cr.config("casnet", 1, cr.train, cr.steps),
                                 "out": str(tmp_path)}).resolved().hparams
     assert (hp["lr"], hp["batch_size"], hp["tau"], hp["gamma"], hp["alpha"], hp["learn_alpha"],
@@ -543,7 +546,8 @@ def test_full_studies_train_by_the_authors_protocol(tmp_path):
     mp = setup("manipulator", ctx)
     assert (len(mp.train), len(mp.test), mp.worlds) == (240, 30, 1)
     assert mp.steps == 625_000 * 240 == 250 * 50 * 50 * 240
-    assert _updates(mp, mp.steps / 240) == 250 * 50 * 40 == 500_000
+    assert _updates(mp, "casnet", mp.train, mp.steps) == 250 * 50 * 40 == 500_000
+    assert _updates(mp, "expert", mp.test, 625_000 * 30) == 500_000
     hp = TrainConfig.from_dict({**mp.config("casnet", 1, mp.train, mp.steps),
                                 "out": str(tmp_path)}).resolved().hparams
     assert (hp["lr_actor"], hp["lr_critic"], hp["batch_size"], hp["gamma"], hp["polyak"],
@@ -557,3 +561,4 @@ def test_full_studies_train_by_the_authors_protocol(tmp_path):
 
     assert "200,000 steps of every training robot" in _steps_text(cr)
     assert "500,000 gradient updates" in _steps_text(mp)
+    assert "199,866 gradient updates" in _steps_text(cr)
