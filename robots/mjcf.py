@@ -48,6 +48,7 @@ from robots.geometry import (
 )
 from robots.model import (
     IDENTITY_QUAT,
+    Actuator,
     Inertial,
     Robot,
 )

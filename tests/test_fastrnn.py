@@ -19,7 +19,6 @@ from casnet_warp.nn.casnet import (
 )
 from casnet_warp.nn.fastrnn import (
     DenseGRU,
-    PackedGRU,
     SeqLayout,
     dense_layout_for,
     layout_for,
