@@ -454,7 +454,7 @@ class TrainConfig:
                 f"policy: unknown architecture {self.policy!r}; choose from {', '.join(POLICIES)}"
             )
         if not 0 <= self.seed <= MAX_SEED:
-            errors.append(f"seed: must be in [0, {MAX_SEED}], got {self.seed}")
+            errors.append(f"seed: must be >= 0 and <= {MAX_SEED}, got {self.seed}")
         if self.total_steps is not None and self.total_steps < 1:
             errors.append(f"total_steps: must be >= 1, got {self.total_steps}")
         if self.time_limit_s is not None and not (self.time_limit_s > 0):
@@ -494,10 +494,10 @@ class TrainConfig:
         if bad_split:
             errors.append(f"eval_splits: unknown {bad_split}; use {', '.join(SPLITS)}")
         if not 1 <= self.eval_episodes <= MAX_EVAL_EPISODES:
-            errors.append(f"eval_episodes: must be in [1, {MAX_EVAL_EPISODES}], got "
+            errors.append(f"eval_episodes: must be >= 1 and <= {MAX_EVAL_EPISODES}, got "
                           f"{self.eval_episodes}")
         if not 0 <= self.eval_seed <= MAX_SEED:
-            errors.append(f"eval_seed: must be in [0, {MAX_SEED}], got {self.eval_seed}")
+            errors.append(f"eval_seed: must be >= 0 and <= {MAX_SEED}, got {self.eval_seed}")
         return errors
 
     def resolved(self) -> TrainConfig:

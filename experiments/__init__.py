@@ -88,8 +88,8 @@ def run(
         raise ValueError(f"unknown study {name!r}; choose from {', '.join(STUDIES)}")
     from experiments.jobfiles import check_study_options
 
-    seeds = tuple(seeds)
-    check_study_options(seeds, budget_scale, jobs)  # before anything is written
+    check_study_options(tuple(seeds), budget_scale, jobs)  # before anything is written
+    seeds, jobs = tuple(int(s) for s in seeds), int(jobs)
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose from {', '.join(EXECUTORS)}")
     if address is not None and executor != "ray":

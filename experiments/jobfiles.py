@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -79,8 +80,13 @@ def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+def _is_integral(v: Any) -> bool:
+    """An integer of any kind (numpy's too), not a boolean."""
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
 def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _fail(p: Path, field: str, problem: str) -> None:
@@ -215,7 +221,7 @@ def check_study_options(seeds: Sequence[Any], budget_scale: Any, jobs: Any = 1,
     """Refuse seeds, budget scale or worker count out of range (ValueError naming the option,
     ``prefix`` before it: ``"--"`` for the command line), before anything is written."""
     seeds = list(seeds)
-    if not seeds or any(not _is_int(s) or not 0 <= s <= MAX_SEED for s in seeds):
+    if not seeds or any(not _is_integral(s) or not 0 <= s <= MAX_SEED for s in seeds):
         raise ValueError(f"{prefix}seeds must be integers in [0, {MAX_SEED}], got "
                          f"{_short(seeds)}")
     if len(set(seeds)) != len(seeds):
@@ -225,7 +231,7 @@ def check_study_options(seeds: Sequence[Any], budget_scale: Any, jobs: Any = 1,
                          f"got {budget_scale!r}" if prefix else
                          f"budget_scale must be a number in (0, {MAX_BUDGET_SCALE:g}], got "
                          f"{budget_scale!r}")
-    if not _is_int(jobs) or not 1 <= jobs <= MAX_JOBS:
+    if not _is_integral(jobs) or not 1 <= jobs <= MAX_JOBS:
         raise ValueError(f"{prefix}jobs must be an integer in [1, {MAX_JOBS}], got {jobs!r}")
 
 

@@ -306,7 +306,7 @@ def test_training_seed_out_of_range_writes_nothing(tmp_path, capsys):
     out = tmp_path / "run"
     rc, _, err = cli_run(capsys, "train", "--out", str(out), "--seed",
                          "99999999999999999999999", "--no-progress")
-    assert rc == 2 and "seed: must be in [0, 4294967295]" in err and "Traceback" not in err
+    assert rc == 2 and "seed: must be >= 0 and <= 4294967295" in err and "Traceback" not in err
     assert not out.exists()
 
 
