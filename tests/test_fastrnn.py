@@ -1,4 +1,4 @@
-"""The fast GRU paths (casnet_warp.nn.fastrnn: the dense ensemble GRU and the packed GRU)
+"""The fast GRU paths (casnet_warp.nn.fastrnn: the ensemble GRU and the packed GRU)
 against PyTorch's packed GRU and finite differences; whole CASNET networks, alone and as
 ensembles, on the fast paths against the packed reference path."""
 
@@ -18,12 +18,11 @@ from casnet_warp.nn.casnet import (
     set_rnn_path,
 )
 from casnet_warp.nn.fastrnn import (
-    DenseGRU,
+    EnsembleGRU,
     PackedGRU,
     SeqLayout,
-    dense_layout_for,
     layout_for,
-    run_dense_gru,
+    run_ensemble_gru,
 )
 from kinematics.cascade import CascadeObs
 
@@ -61,7 +60,7 @@ def _run(gru, x, lengths, path, static=None):
     return out[0], last[0]
 
 
-@pytest.mark.parametrize("path", ["dense", "packed"])
+@pytest.mark.parametrize("path", ["ensemble", "packed"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_fast_gru_equals_packed_gru_outputs_and_gradients(seed, path):
     g = torch.Generator().manual_seed(seed)
@@ -91,7 +90,7 @@ def test_fast_gru_equals_packed_gru_outputs_and_gradients(seed, path):
     assert bool((l2[lengths == 0] == 0).all())
 
 
-@pytest.mark.parametrize("path", ["dense", "packed"])
+@pytest.mark.parametrize("path", ["ensemble", "packed"])
 def test_static_input_equals_broadcast_input(path):
     """A per-sequence input read at every step (the decoders'): fast path with ``static`` equals
     the packed GRU on the broadcast concatenation, outputs and all gradients, float64."""
@@ -117,8 +116,8 @@ def test_static_input_equals_broadcast_input(path):
 
 
 @pytest.mark.parametrize("shared", [True, False])
-def test_dense_ensemble_equals_each_member_on_packed_gru(shared):
-    """Three GRUs in one dense pass, on one input they all read or one input each, with a
+def test_ensemble_gru_equals_each_member_on_packed_gru(shared):
+    """Three GRUs in one ensemble pass, on one input they all read or one input each, with a
     per-sequence input: outputs, final states and every gradient equal each member's own
     packed ``torch.nn.GRU`` (float64, 1e-6 and tighter); padding: zero out, zero gradient in,
     and a NaN there changes nothing."""
@@ -134,7 +133,7 @@ def test_dense_ensemble_equals_each_member_on_packed_gru(shared):
     wo = torch.randn(E, N, T, H, generator=g, dtype=torch.float64)
     wl = torch.randn(E, N, H, generator=g, dtype=torch.float64)
     params = [x, st] + [p for gru in grus for p in gru.parameters()]
-    out, last = run_rnn(grus, x, lengths, "dense", static=st)
+    out, last = run_rnn(grus, x, lengths, "ensemble", static=st)
     g1 = torch.autograd.grad((out * wo).sum() + (last * wl).sum(), params)
     ref_loss, ref_out, ref_last = 0.0, [], []
     for e, gru in enumerate(grus):
@@ -152,7 +151,7 @@ def test_dense_ensemble_equals_each_member_on_packed_gru(shared):
     assert bool((out[:, pad] == 0).all()) and bool((g1[0][:, pad] == 0).all())
     dirty = x.detach().clone()
     dirty[:, pad] = float("nan")
-    out_d, last_d = run_rnn(grus, dirty.requires_grad_(True), lengths, "dense", static=st)
+    out_d, last_d = run_rnn(grus, dirty.requires_grad_(True), lengths, "ensemble", static=st)
     torch.testing.assert_close(out_d, out, rtol=0, atol=0)
     gd = torch.autograd.grad((out_d * wo).sum() + (last_d * wl).sum(), [dirty] + params[1:])
     assert bool((gd[0][:, pad] == 0).all())
@@ -160,17 +159,40 @@ def test_dense_ensemble_equals_each_member_on_packed_gru(shared):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-def test_dense_gru_backward_matches_finite_differences():
-    """The dense ensemble GRU's analytic backward against finite differences: two members,
-    a shared time-major input (sorted rows) and per-member static inputs."""
+def test_fast_gru_backward_matches_finite_differences():
+    g = torch.Generator().manual_seed(3)
+    N, T, F, H = 6, 4, 3, 4
+    gru = torch.nn.GRU(F, H, batch_first=True).double()
+    x = torch.randn(N, T, F, generator=g, dtype=torch.float64, requires_grad=True)
+    lengths = torch.tensor([4, 1, 0, 3, 2, 4])
+    lay = SeqLayout.build(lengths, T)
+    w = [p.detach().clone().requires_grad_(True) for p in gru.parameters()]
+
+    def f(x, w_ih, w_hh, b_ih, b_hh):
+        return PackedGRU.apply(x, None, w_ih, w_hh, b_ih, b_hh, lay)
+
+    assert torch.autograd.gradcheck(f, (x, *w), eps=1e-6, atol=1e-7)
+    # with a per-sequence input in front of x
+    gru2 = torch.nn.GRU(2 + F, H, batch_first=True).double()
+    w2 = [p.detach().clone().requires_grad_(True) for p in gru2.parameters()]
+    st = torch.randn(N, 2, generator=g, dtype=torch.float64, requires_grad=True)
+
+    def f2(x, st, w_ih, w_hh, b_ih, b_hh):
+        return PackedGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
+
+    assert torch.autograd.gradcheck(f2, (x, st, *w2), eps=1e-6, atol=1e-7)
+
+
+def test_ensemble_gru_backward_matches_finite_differences():
+    """The ensemble GRU's analytic backward against finite differences: two members, a shared
+    packed input and per-member static inputs."""
     g = torch.Generator().manual_seed(3)
     T, F, H, U, E = 4, 3, 4, 2, 2
     lengths = torch.tensor([4, 1, 0, 3, 2])
-    lay = dense_layout_for(lengths, T)
-    nv = lay.n_valid
-    assert nv == 4 and lay.batch_sizes == (4, 3, 2, 1)
-    x = torch.randn(1, T, nv, F, generator=g, dtype=torch.float64, requires_grad=True)
-    st = torch.randn(E, nv, U, generator=g, dtype=torch.float64, requires_grad=True)
+    lay = SeqLayout.build(lengths, T)
+    P = lay.packed_size
+    x = torch.randn(1, P, F, generator=g, dtype=torch.float64, requires_grad=True)
+    st = torch.randn(E, 5, U, generator=g, dtype=torch.float64, requires_grad=True)
     w = [torch.randn(E, 3 * H, U + F, generator=g, dtype=torch.float64),
          torch.randn(E, 3 * H, H, generator=g, dtype=torch.float64),
          torch.randn(E, 3 * H, generator=g, dtype=torch.float64),
@@ -178,15 +200,15 @@ def test_dense_gru_backward_matches_finite_differences():
     w = [(0.5 * t).requires_grad_(True) for t in w]
 
     def f(x, st, w_ih, w_hh, b_ih, b_hh):
-        return DenseGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
+        return EnsembleGRU.apply(x, st, w_ih, w_hh, b_ih, b_hh, lay)
 
     assert torch.autograd.gradcheck(f, (x, st, *w), eps=1e-6, atol=1e-7)
-    out, last = run_dense_gru(tuple(t.detach() for t in w), torch.randn(1, 5, T, F).double(),
-                              lay, torch.randn(E, 5, U).double())
+    out, last = run_ensemble_gru(tuple(t.detach() for t in w), torch.randn(1, 5, T, F).double(),
+                                 lay, torch.randn(E, 5, U).double())
     assert out.shape == (E, 5, T, H) and last.shape == (E, 5, H)
 
 
-@pytest.mark.parametrize("path", ["dense", "packed"])
+@pytest.mark.parametrize("path", ["ensemble", "packed"])
 def test_inference_path_equals_autograd_path(path):
     g = torch.Generator().manual_seed(4)
     gru = torch.nn.GRU(5, 8, batch_first=True)
@@ -229,7 +251,7 @@ def _net_outputs_and_grads(nets, obs, act):
     return outs, grads
 
 
-@pytest.mark.parametrize("path", ["dense", "packed"])
+@pytest.mark.parametrize("path", ["ensemble", "packed"])
 @pytest.mark.parametrize("depth", [1, 2])
 def test_casnet_fast_path_equals_packed_path(depth, path):
     """Policy, value and Q networks on a batch mixing 1-7 DOF chains (depth 1) or legged robots

@@ -261,10 +261,9 @@ class _Handle:
 
 def _record_packed(module):
     """Record what every RNN cell of ``module`` is fed: forward pre-hooks on the torch RNNs
-    (reference path: the input must be packed data), a wrapper around the packed GRU's
-    recurrence (``fastrnn._gru_forward``, which receives the gathered steps) and one around
-    the dense GRU's (``fastrnn._dense_forward``: the rows it is fed that are not all zero, which
-    must be the real ones, every padded row zeroed)."""
+    (reference path: the input must be packed data) and wrappers around the recurrences of
+    the packed GRU (``fastrnn._gru_forward``) and of the ensemble GRU (``fastrnn._ens_forward``),
+    which receive the gathered steps."""
     from casnet_warp.nn import fastrnn
 
     fed = []
@@ -286,24 +285,23 @@ def _record_packed(module):
         return inner(xp, *args, **kwargs)
 
     fastrnn._gru_forward = recurrence
-    inner_dense = fastrnn._dense_forward
+    inner_ens = fastrnn._ens_forward
 
-    def dense(x, *args, **kwargs):
-        assert torch.isfinite(x).all(), "padding reached the dense recurrence"
-        fed.append(int((x != 0).any(-1).sum()))
-        return inner_dense(x, *args, **kwargs)
+    def ensemble(xp, *args, **kwargs):
+        fed.append(xp.shape[1])
+        return inner_ens(xp, *args, **kwargs)
 
-    fastrnn._dense_forward = dense
+    fastrnn._ens_forward = ensemble
 
     def undo():
         fastrnn._gru_forward = inner
-        fastrnn._dense_forward = inner_dense
+        fastrnn._ens_forward = inner_ens
 
     return fed, handles + [_Handle(undo)]
 
 
 @pytest.mark.parametrize("depth", [1, 2])
-@pytest.mark.parametrize("rnn,path", [("gru", "dense"), ("gru", "packed"), ("lstm", "dense")])
+@pytest.mark.parametrize("rnn,path", [("gru", "ensemble"), ("gru", "packed"), ("lstm", "ensemble")])
 def test_padding_never_enters_rnn(depth, rnn, path):
     torch.manual_seed(0)
     if depth == 1:

@@ -53,7 +53,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
 from kinematics.cascade import CascadeObs
 
-from .fastrnn import dense_layout_for, gru_supported, layout_for, run_dense_gru, run_gru
+from .fastrnn import gru_supported, layout_for, run_ensemble_gru, run_gru
 
 # ----------------------------------------------------------------------------------------------
 # Observation spec and validation
@@ -410,12 +410,13 @@ def run_packed(
 
 
 #: How CASNET runs its recurrent cells (a network's ``rnn_path``):
-#: ``"dense"``: right-padded whole-batch steps, every member of an ensemble in one batched
-#: product (``fastrnn.DenseGRU``); ``"packed"``: the valid steps only, gathered per network
-#: (``fastrnn.PackedGRU``; the path before the dense one, kept for ``benchmarks/update_cost.py``);
-#: ``"reference"``: ``torch.nn.GRU`` on ``pack_padded_sequence`` (``run_packed``), what the other
-#: two are tested against. LSTMs and bidirectional cells always take the reference path.
-RNN_PATHS = ("dense", "packed", "reference")
+#: ``"ensemble"``: the valid steps, every member of an ensemble pass in one batched product
+#: (``fastrnn.EnsembleGRU``); ``"packed"``: the valid steps, one network at a time
+#: (``fastrnn.PackedGRU``; the path before the ensemble one, kept for
+#: ``benchmarks/update_cost.py``); ``"reference"``: ``torch.nn.GRU`` on
+#: ``pack_padded_sequence`` (``run_packed``), what the other two are tested against. LSTMs and
+#: bidirectional cells always take the reference path.
+RNN_PATHS = ("ensemble", "packed", "reference")
 
 
 def _check_path(path: str) -> str:
@@ -437,7 +438,7 @@ def run_rnn(
     rnns: Sequence[nn.RNNBase],
     x: torch.Tensor,
     lengths: torch.Tensor,
-    path: str = "dense",
+    path: str = "ensemble",
     static: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``E = len(rnns)`` cells of one shape over padded sequences, :func:`run_packed`'s
@@ -457,9 +458,9 @@ def run_rnn(
     _check_path(path)
     N, T = x.shape[1:3]
     fast = all(gru_supported(r) for r in rnns)
-    if fast and path == "dense":
+    if fast and path == "ensemble":
         w = tuple(stack_members([getattr(r, n) for r in rnns]) for n in _GRU_WEIGHTS)
-        return run_dense_gru(w, x, dense_layout_for(lengths, T), static)
+        return run_ensemble_gru(w, x, layout_for(lengths, T), static)
     outs, lasts = [], []
     lay = layout_for(lengths, T) if fast and path == "packed" else None
     for e, rnn in enumerate(rnns):
@@ -583,7 +584,7 @@ class CascadeEncoder(nn.Module):
         rnn: str = "gru",
         bidirectional: bool = False,
         extra_link_dim: int = 0,
-        rnn_path: str = "dense",
+        rnn_path: str = "ensemble",
     ):
         super().__init__()
         self.spec = spec
@@ -706,7 +707,7 @@ class CasnetPolicy(nn.Module):
         activation: str = "tanh",
         log_std_init: float = 0.0,
         mean_gain: float = 0.01,
-        rnn_path: str = "dense",
+        rnn_path: str = "ensemble",
     ):
         super().__init__()
         self.spec = spec
@@ -826,7 +827,7 @@ class _CasnetCritic(nn.Module):
         rnn: str = "gru",
         bidirectional: bool = False,
         activation: str | None = None,
-        rnn_path: str = "dense",
+        rnn_path: str = "ensemble",
     ):
         super().__init__()
         activation = self.default_activation if activation is None else activation

@@ -28,7 +28,6 @@ sequences in float64 and the analytic backward against finite differences.
 
 from __future__ import annotations
 
-import threading
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -353,135 +352,45 @@ def run_gru(
 
 
 # ----------------------------------------------------------------------------------------------
-# Dense right-padded GRU over an ensemble of networks
+# The packed GRU over an ensemble of networks
 
 
-@dataclass(frozen=True)
-class DenseLayout:
-    """Right-padded sequences, rows sorted by length: what :class:`DenseGRU` runs on.
-
-    A unidirectional GRU's padded steps come after a sequence's last valid step and cannot
-    change a valid output. :class:`DenseGRU` keeps the sequences right-padded and time-major
-    (no per-step gather), the rows with length > 0 sorted longest first, so step ``t`` is one
-    slice ``[:batch_sizes[t]]`` of whole-batch products over every ensemble member at once.
-
-    Attributes:
-        N, T: batch and padded length.
-        tmax: the longest length (steps computed).
-        lengths: (N,) long.
-        order: (Nv,) long, the rows with length > 0, longest first (stable).
-        identity: ``order`` is ``arange(N)`` (no gather / scatter needed).
-        batch_sizes: rows still running at each step (tmax entries, non-increasing).
-        last: (Nv,) long, flat index ``(len - 1) * Nv + i`` of each sorted row's last step in a
-            (tmax, Nv) time-major layout.
-        valid: (1, Nv, T, 1) bool, ``t < len`` of each sorted row (zeroes padded inputs).
-    """
-
-    N: int
-    T: int
-    tmax: int
-    lengths: torch.Tensor
-    order: torch.Tensor
-    identity: bool
-    batch_sizes: tuple[int, ...]
-    last: torch.Tensor
-    valid: torch.Tensor
-
-    @property
-    def n_valid(self) -> int:
-        return int(self.order.numel())
-
-    @staticmethod
-    def build(lengths: torch.Tensor, T: int) -> DenseLayout:
-        lengths = lengths.reshape(-1).to(torch.int64)
-        device = lengths.device
-        N = int(lengths.numel())
-        lc = lengths.cpu()
-        if N and (int(lc.min()) < 0 or int(lc.max()) > T):
-            raise ValueError(f"sequence lengths must lie in [0, {T}], got {lc.tolist()}")
-        srt, order = torch.sort(lc, descending=True, stable=True)
-        nv = int((srt > 0).sum())
-        order, srt = order[:nv], srt[:nv]
-        tmax = int(srt[0]) if nv else 0
-        bs = tuple(int((srt > t).sum()) for t in range(tmax))
-        last = (srt - 1) * nv + torch.arange(nv)
-        valid = (torch.arange(T)[None, :] < srt[:, None])[None, ..., None]
-        identity = nv == N and bool((order == torch.arange(N)).all())
-        return DenseLayout(N, T, tmax, lengths, order.to(device), identity, bs, last.to(device),
-                           valid.to(device))
-
-
-_DENSE_CACHE: OrderedDict[tuple, DenseLayout] = OrderedDict()
-_DENSE_BY_ID: OrderedDict[tuple, tuple[weakref.ref, DenseLayout]] = OrderedDict()
-_DENSE_LOCK = threading.Lock()
-
-
-def dense_layout_for(lengths: torch.Tensor, T: int) -> DenseLayout:
-    """The :class:`DenseLayout` of ``lengths`` (N,) padded to ``T`` (cached like
-    :func:`layout_for`: by value for small batches, by tensor identity for large ones)."""
-    N = int(lengths.numel())
-    if N > _CACHE_MAX_ROWS:
-        key = (id(lengths), lengths._version, T)
-        with _DENSE_LOCK:
-            hit = _DENSE_BY_ID.get(key)
-        if hit is not None and hit[0]() is lengths:
-            return hit[1]
-        with torch.inference_mode(False):
-            lay = DenseLayout.build(lengths.clone() if lengths.is_inference() else lengths, T)
-        with _DENSE_LOCK:
-            _DENSE_BY_ID[key] = (weakref.ref(lengths), lay)
-            if len(_DENSE_BY_ID) > _BY_ID_SIZE:
-                _DENSE_BY_ID.popitem(last=False)
-        return lay
-    lc = lengths.reshape(-1).to("cpu", torch.int64)
-    key = (T, str(lengths.device), lc.numpy().tobytes())
-    with _DENSE_LOCK:
-        hit = _DENSE_CACHE.get(key)
-        if hit is not None:
-            _DENSE_CACHE.move_to_end(key)
-            return hit
-    with torch.inference_mode(False):
-        lay = DenseLayout.build(lengths.clone() if lengths.is_inference() else lengths, T)
-    with _DENSE_LOCK:
-        _DENSE_CACHE[key] = lay
-        if len(_DENSE_CACHE) > _CACHE_SIZE:
-            _DENSE_CACHE.popitem(last=False)
-    return lay
-
-
-def _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout, keep: bool):
-    """The recurrence of :class:`DenseGRU`. ``x`` (Ex, tmax, Nv, F) time-major, sorted rows,
-    zero at padding; ``static`` (Ex, Nv, U) or None; weights (E, ...). Returns ``out``
-    (E, tmax, Nv, H) (zero where not computed) and, with ``keep``, ``rz`` (E, tmax, Nv, 2H),
-    ``n`` (E, tmax, Nv, H), ``ghn`` (E, tmax, Nv, H) (the n part of the hidden projection)."""
+def _ens_forward(xp, static, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout, keep: bool):
+    """The recurrence of :class:`EnsembleGRU` on packed steps. ``xp`` (Ex, P, F), ``static``
+    (Ex, N, U) or None, weights (E, ...). Returns packed outputs (E, P, H) and, with ``keep``,
+    ``rz`` (E, P, 2H), ``n`` (E, P, H), ``ghn`` (E, P, H) (the n part of the hidden
+    projection)."""
     E, G, _ = w_ih.shape
     H = G // 3
-    Ex, tm, Nv, F = x.shape
+    P = xp.shape[1]
     U = 0 if static is None else static.shape[-1]
-    gi = torch.matmul(x.reshape(Ex, tm * Nv, F), w_ih[:, :, U:].transpose(1, 2))
-    gi = gi.view(E, tm, Nv, G)
+    gi = torch.matmul(xp, w_ih[:, :, U:].transpose(1, 2))
+    if gi.shape[0] != E:
+        gi = gi.expand(E, P, G).contiguous()
     if U:
-        gs = torch.baddbmm(b_ih[:, None], static.expand(E, Nv, U),
+        gs = torch.baddbmm(b_ih[:, None], static.expand(E, *static.shape[1:]),
                            w_ih[:, :, :U].transpose(1, 2))
-        gi += gs[:, None]
+        gi += gs.index_select(1, lay.rows)
     else:
-        gi += b_ih[:, None, None]
-    out = x.new_zeros(E, tm, Nv, H)
+        gi += b_ih[:, None]
+    out = xp.new_empty(E, P, H)
+    b0 = lay.batch_sizes[0]
     if keep:
-        rz_all = x.new_empty(E, tm, Nv, 2 * H)
-        n_all = x.new_empty(E, tm, Nv, H)
-        ghn_all = x.new_zeros(E, tm, Nv, H)
+        rz_all = xp.new_empty(E, P, 2 * H)
+        n_all = xp.new_empty(E, P, H)
+        ghn_all = xp.new_empty(E, P, H)
     else:
-        rz_buf, n_buf = x.new_empty(E, Nv, 2 * H), x.new_empty(E, Nv, H)
-    gh = x.new_empty(E, Nv, G)
-    tmp = x.new_empty(E, Nv, H)
+        rz_buf, n_buf = xp.new_empty(E, b0, 2 * H), xp.new_empty(E, b0, H)
+    gh = xp.new_empty(E, b0, G)
+    tmp = xp.new_empty(E, b0, H)
     w_hT = w_hh.transpose(1, 2)
     b_h = b_hh[:, None]
     h = None
     for t, b in enumerate(lay.batch_sizes):
-        g = gi[:, t, :b]
-        rz = rz_all[:, t, :b] if keep else rz_buf[:, :b]
-        n = n_all[:, t, :b] if keep else n_buf[:, :b]
+        s = lay.offsets[t]
+        g = gi[:, s : s + b]
+        rz = rz_all[:, s : s + b] if keep else rz_buf[:, :b]
+        n = n_all[:, s : s + b] if keep else n_buf[:, :b]
         if h is None:  # h0 = 0: the hidden projection is its bias
             ghv = b_h.expand(E, b, G)
         else:
@@ -489,10 +398,10 @@ def _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout, keep: bo
         torch.add(g[..., : 2 * H], ghv[..., : 2 * H], out=rz)
         rz.sigmoid_()
         if keep:
-            ghn_all[:, t, :b] = ghv[..., 2 * H :]
+            ghn_all[:, s : s + b] = ghv[..., 2 * H :]
         torch.addcmul(g[..., 2 * H :], rz[..., :H], ghv[..., 2 * H :], out=n)
         n.tanh_()
-        h_new = out[:, t, :b]
+        h_new = out[:, s : s + b]
         z = rz[..., H:]
         if h is None:  # h' = n - z n
             torch.mul(z, n, out=h_new)
@@ -500,108 +409,112 @@ def _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout, keep: bo
         else:  # h' = n + z (h - n)
             d = torch.sub(h[:, :b], n, out=tmp[:, :b])
             torch.addcmul(n, z, d, out=h_new)
-        h = out[:, t]
+        h = h_new
     if keep:
         return out, rz_all, n_all, ghn_all
     return out, None, None, None
 
 
-class DenseGRU(torch.autograd.Function):
-    """``E`` single-layer unidirectional GRUs at once on right-padded sorted sequences.
+class EnsembleGRU(torch.autograd.Function):
+    """``E`` single-layer unidirectional GRUs of one shape at once on the valid steps of
+    padded sequences (:class:`PackedGRU` with a leading member dimension: every product is one
+    batched product over the members).
 
-    ``apply(x, static, w_ih, w_hh, b_ih, b_hh, layout)``: ``x`` (Ex, tmax, Nv, F) time-major
-    in the layout's sorted row order, zero at padding (Ex = E, or 1 for an input every member
-    reads), ``static`` (Ex, Nv, U) or None (read at every step before x), weights (E, 3H, U + F),
-    (E, 3H, H), (E, 3H), (E, 3H). Returns ``out`` (E, tmax, Nv, H), exact zeros at padding.
-    Step ``t`` computes only the ``batch_sizes[t]`` rows still running, so padding enters no
-    cell and gets exactly zero gradient. The backward is the GRU's analytic adjoint (the
-    module docstring's equations), step by step in reverse, with the weight gradients in one
-    batched product over all steps."""
+    ``apply(xp, static, w_ih, w_hh, b_ih, b_hh, layout)``: ``xp`` (Ex, P, F) the packed valid
+    steps (``layout.gather``; Ex = E, or 1 for an input every member reads), ``static``
+    (Ex, N, U) or None (a per-sequence input read at every step before x), weights
+    (E, 3H, U + F), (E, 3H, H), (E, 3H), (E, 3H). Returns the packed outputs (E, P, H). The
+    backward is the GRU's analytic adjoint (the module docstring's equations), step by step in
+    reverse, the weight gradients in one batched product over all steps."""
 
     @staticmethod
-    def forward(ctx, x, static, w_ih, w_hh, b_ih, b_hh, lay: DenseLayout):
-        out, rz, n, ghn = _dense_forward(x, static, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
-        ctx.save_for_backward(x, static, w_ih, w_hh, out, rz, n, ghn)
+    def forward(ctx, xp, static, w_ih, w_hh, b_ih, b_hh, lay: SeqLayout):
+        outp, rz, n, ghn = _ens_forward(xp, static, w_ih, w_hh, b_ih, b_hh, lay, keep=True)
+        ctx.save_for_backward(xp, static, w_ih, w_hh, outp, rz, n, ghn)
         ctx.lay = lay
-        ctx.x_shared = x.shape[0] == 1 and w_ih.shape[0] > 1
-        ctx.s_shared = static is not None and static.shape[0] == 1 and w_ih.shape[0] > 1
-        return out
+        return outp
 
     @staticmethod
-    def backward(ctx, g_out):
-        x, static, w_ih, w_hh, out, rz, n, ghn = ctx.saved_tensors
-        lay: DenseLayout = ctx.lay
+    def backward(ctx, g_outp):
+        xp, static, w_ih, w_hh, outp, rz, n, ghn = ctx.saved_tensors
+        lay: SeqLayout = ctx.lay
         E, G, _ = w_ih.shape
         H = G // 3
-        Ex, tm, Nv, F = x.shape
+        Ex, P, F = xp.shape
         U = 0 if static is None else static.shape[-1]
-        dout = g_out.clone()
+        b0 = lay.batch_sizes[0]
+        dout = g_outp.clone()
         r, z = rz[..., :H], rz[..., H:]
-        hprev = torch.zeros_like(out)
-        if tm > 1:
-            hprev[:, 1:] = out[:, :-1]
+        hprev = torch.zeros_like(outp)
+        if P > b0:
+            hprev[:, b0:] = outp.index_select(1, lay.prev)
         f_n = (1.0 - z) * (1.0 - n * n)  # dL/da_n = dh * f_n
         f_z = (hprev - n) * z * (1.0 - z)  # dL/da_z = dh * f_z
         f_r = ghn * r * (1.0 - r)  # dL/da_r = dL/da_n * f_r
-        dgi = x.new_zeros(E, tm, Nv, G)  # zero where no step ran: padding gets no gradient
-        dghn = x.new_zeros(E, tm, Nv, H)
+        dgi = xp.new_empty(E, P, G)
+        dghn = xp.new_empty(E, P, H)
         w_rz, w_n = w_hh[:, : 2 * H], w_hh[:, 2 * H :]
         carry = None
-        for t in range(tm - 1, -1, -1):
+        for t in range(len(lay.batch_sizes) - 1, -1, -1):
             b = lay.batch_sizes[t]
-            dh = dout[:, t, :b]
+            s = lay.offsets[t]
+            dh = dout[:, s : s + b]
             if carry is not None:
                 dh[:, : carry.shape[1]] += carry
-            dgi_t = dgi[:, t, :b]
-            dan = torch.mul(dh, f_n[:, t, :b], out=dgi_t[..., 2 * H :])
-            torch.mul(dan, f_r[:, t, :b], out=dgi_t[..., :H])
-            torch.mul(dh, f_z[:, t, :b], out=dgi_t[..., H : 2 * H])
-            dghn_t = torch.mul(dan, r[:, t, :b], out=dghn[:, t, :b])
+            dgi_t = dgi[:, s : s + b]
+            dan = torch.mul(dh, f_n[:, s : s + b], out=dgi_t[..., 2 * H :])
+            torch.mul(dan, f_r[:, s : s + b], out=dgi_t[..., :H])
+            torch.mul(dh, f_z[:, s : s + b], out=dgi_t[..., H : 2 * H])
+            dghn_t = torch.mul(dan, r[:, s : s + b], out=dghn[:, s : s + b])
             if t > 0:  # dL/dh_{t-1}
-                carry = torch.baddbmm(dh * z[:, t, :b], dgi_t[..., : 2 * H], w_rz)
+                carry = torch.baddbmm(dh * z[:, s : s + b], dgi_t[..., : 2 * H], w_rz)
                 carry.baddbmm_(dghn_t, w_n)
         need_x, need_s, need_wih, need_whh, need_bih, need_bhh = ctx.needs_input_grad[:6]
-        dx = dstatic = dwih = dwhh = dbih = dbhh = None
-        flat = dgi.view(E, tm * Nv, G)
+        dxp = dstatic = dwih = dwhh = dbih = dbhh = None
         if need_x:
-            dx = torch.bmm(flat, w_ih[:, :, U:]).view(E, tm, Nv, F)
-            if ctx.x_shared:
-                dx = dx.sum(0, keepdim=True)
+            dxp = torch.bmm(dgi, w_ih[:, :, U:])
+            if Ex == 1 and E > 1:
+                dxp = dxp.sum(0, keepdim=True)
         if U and (need_s or need_wih):
-            dsu = dgi.sum(1)  # (E, Nv, 3H): per-sequence sums
+            dsu = xp.new_zeros(E, lay.N, G).index_add_(1, lay.rows, dgi)  # per-sequence sums
             if need_s:
                 dstatic = torch.bmm(dsu, w_ih[:, :, :U])
-                if ctx.s_shared:
+                if static.shape[0] == 1 and E > 1:
                     dstatic = dstatic.sum(0, keepdim=True)
         if need_wih:
-            dwih = torch.matmul(flat.transpose(1, 2), x.reshape(Ex, tm * Nv, F))
+            dwih = torch.matmul(dgi.transpose(1, 2), xp)
             if U:
-                dwih = torch.cat([torch.bmm(dsu.transpose(1, 2), static.expand(E, Nv, U)), dwih],
-                                 2)
+                dwih = torch.cat(
+                    [torch.bmm(dsu.transpose(1, 2), static.expand(E, *static.shape[1:])), dwih],
+                    2)
         if need_bih or need_bhh:
-            sums = flat.sum(1)
+            sums = dgi.sum(1)
         if need_bih:
             dbih = sums
         if need_bhh:
-            dbhh = torch.cat([sums[:, : 2 * H], dghn.sum((1, 2))], 1)
+            dbhh = torch.cat([sums[:, : 2 * H], dghn.sum(1)], 1)
         if need_whh:
-            # h0 = 0: the first step adds nothing
-            dh_all = torch.cat([dgi[..., : 2 * H], dghn], -1).view(E, tm * Nv, G)
-            dwhh = torch.bmm(dh_all.transpose(1, 2), hprev.view(E, tm * Nv, H))
-        return dx, dstatic, dwih, dwhh, dbih, dbhh, None
+            # h0 = 0: only steps t >= 1 contribute
+            dwhh = torch.zeros_like(w_hh)
+            if P > b0:
+                hp = hprev[:, b0:]
+                dwhh[:, : 2 * H] = torch.bmm(dgi[:, b0:, : 2 * H].transpose(1, 2), hp)
+                dwhh[:, 2 * H :] = torch.bmm(dghn[:, b0:].transpose(1, 2), hp)
+        return dxp, dstatic, dwih, dwhh, dbih, dbhh, None
 
 
-def run_dense_gru(
+def run_ensemble_gru(
     weights: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor],
     x: torch.Tensor,
-    lay: DenseLayout,
+    lay: SeqLayout,
     static: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``E`` GRUs (``weights`` = stacked (w_ih, w_hh, b_ih, b_hh), each (E, ...)) over
-    right-padded batch-first ``x`` (Ex, N, T, F), Ex in {1, E}: (out (E, N, T, H), last
+    """``E`` GRUs (``weights`` = stacked (w_ih, w_hh, b_ih, b_hh), each (E, ...)) over padded
+    batch-first ``x`` (Ex, N, T, F), Ex in {1, E}, with layout ``lay``: (out (E, N, T, H), last
     (E, N, H)), zeros at padding and for rows of length 0, as
-    :func:`casnet_warp.nn.casnet.run_packed` returns them per member. ``static`` (Ex, N, U):
-    a per-sequence input read before every step's."""
+    :func:`casnet_warp.nn.casnet.run_packed` returns them per member. Padded inputs are never
+    read (even NaN there reaches nothing; their gradient is exactly zero). ``static``
+    (Ex, N, U): a per-sequence input read before every step's."""
     w_ih, w_hh, b_ih, b_hh = weights
     E, H = w_ih.shape[0], w_hh.shape[-1]
     Ex, N, T, F = x.shape
@@ -611,29 +524,17 @@ def run_dense_gru(
         raise ValueError(f"layout is for ({lay.N}, {lay.T}) sequences, input is ({N}, {T})")
     if static is not None and (static.shape[0] not in (1, E) or static.shape[1] != N):
         raise ValueError(f"static input {tuple(static.shape)} does not fit ({E}, {N}, U)")
-    if lay.tmax == 0:
+    if lay.n_valid == 0:
         return x.new_zeros(E, N, T, H), x.new_zeros(E, N, H)
-    tm, nv = lay.tmax, lay.n_valid
-    if not lay.identity:
-        x = x.index_select(1, lay.order)
-        static = None if static is None else static.index_select(1, lay.order)
-    # zero the padding (even NaN must reach no product), time-major (Ex, tmax, Nv, F)
-    xt = torch.where(lay.valid[:, :, :tm], x[:, :, :tm], x.new_zeros(())).transpose(1, 2)
-    xt = xt.contiguous()
+    xp = x.reshape(Ex, N * T, F).index_select(1, lay.gather)
     grads = x.requires_grad or (static is not None and static.requires_grad)
     if torch.is_grad_enabled() and (grads or any(w.requires_grad for w in weights)):
-        out = DenseGRU.apply(xt, static, w_ih, w_hh, b_ih, b_hh, lay)
+        outp = EnsembleGRU.apply(xp, static, w_ih, w_hh, b_ih, b_hh, lay)
     else:
-        out = _dense_forward(xt, static, w_ih, w_hh, b_ih, b_hh, lay, keep=False)[0]
-    last = out.view(E, tm * nv, H).index_select(1, lay.last)
-    out = out.transpose(1, 2)  # (E, Nv, tmax, H)
-    if tm < T:
-        out = torch.cat([out, out.new_zeros(E, nv, T - tm, H)], 2)
-    if lay.identity:
-        return out, last
-    full = out.new_zeros(E, N, T, H).index_copy(1, lay.order, out)
-    return full, out.new_zeros(E, N, H).index_copy(1, lay.order, last)
+        outp = _ens_forward(xp, static, w_ih, w_hh, b_ih, b_hh, lay, keep=False)[0]
+    out = outp.new_zeros(E, N * T, H).index_copy(1, lay.gather, outp).view(E, N, T, H)
+    last = outp.new_zeros(E, N, H).index_copy(1, lay.order, outp.index_select(1, lay.last))
+    return out, last
 
-
-__all__ = ["SeqLayout", "layout_for", "PackedGRU", "gru_supported", "run_gru", "DenseLayout",
-           "dense_layout_for", "DenseGRU", "run_dense_gru"]
+__all__ = ["SeqLayout", "layout_for", "PackedGRU", "gru_supported", "run_gru", "EnsembleGRU",
+           "run_ensemble_gru"]
