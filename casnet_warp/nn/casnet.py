@@ -411,9 +411,9 @@ def run_packed(
 
 #: How CASNET runs its recurrent cells (a network's ``rnn_path``):
 #: ``"ensemble"``: the valid steps, every member of an ensemble pass in one batched product
-#: (``fastrnn.EnsembleGRU``); ``"packed"``: the valid steps, one network at a time
-#: (``fastrnn.PackedGRU``; the path before the ensemble one, kept for
-#: ``benchmarks/update_cost.py``); ``"reference"``: ``torch.nn.GRU`` on
+#: (``fastrnn.EnsembleGRU``; a single network runs as on ``"packed"``); ``"packed"``: the
+#: valid steps, one network at a time (``fastrnn.PackedGRU``; the path before the ensemble
+#: one, kept for ``benchmarks/update_cost.py``); ``"reference"``: ``torch.nn.GRU`` on
 #: ``pack_padded_sequence`` (``run_packed``), what the other two are tested against. LSTMs and
 #: bidirectional cells always take the reference path.
 RNN_PATHS = ("ensemble", "packed", "reference")
@@ -458,11 +458,13 @@ def run_rnn(
     _check_path(path)
     N, T = x.shape[1:3]
     fast = all(gru_supported(r) for r in rnns)
-    if fast and path == "ensemble":
+    if fast and path == "ensemble" and len(rnns) > 1:
         w = tuple(stack_members([getattr(r, n) for r in rnns]) for n in _GRU_WEIGHTS)
         return run_ensemble_gru(w, x, layout_for(lengths, T), static)
     outs, lasts = [], []
-    lay = layout_for(lengths, T) if fast and path == "packed" else None
+    # one network: PackedGRU's 2-D products (faster than a batch of one here; the same
+    # rounding as before the ensemble path)
+    lay = layout_for(lengths, T) if fast and path != "reference" else None
     for e, rnn in enumerate(rnns):
         xe = x[e if x.shape[0] > 1 else 0]
         se = None if static is None else static[e if static.shape[0] > 1 else 0]
