@@ -155,6 +155,8 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
             )
             j = link.joint
             effort = 0.0 if link.actuator is None else float(link.actuator.torque_limit)
+            if j.actuatorfrcrange is not None:
+                effort = min(effort, max(abs(x) for x in j.actuatorfrcrange))
             limit = yourdfpy.Limit(effort=effort, velocity=VELOCITY_LIMIT)
             if j.range is not None:
                 limit.lower, limit.upper = float(j.range[0]), float(j.range[1])
@@ -231,15 +233,53 @@ def _extension(robot: Robot) -> etree._Element:
     for limb in robot.limbs:
         _sub(ext, EXT + "limb", name=limb.name, base_quat=_v(limb.base_quat))
     for link in robot.links:
-        attrs = {"name": f"{link.name}_joint", "armature": _f(link.joint.armature)}
-        if link.actuator is None:
+        j = link.joint
+        attrs = {"name": f"{link.name}_joint", "armature": _f(j.armature)}
+        if j.stiffness != 0.0:
+            attrs.update(stiffness=_f(j.stiffness), springref=_f(j.springref))
+        if j.actuatorfrcrange is not None:
+            attrs["actuatorfrcrange"] = _v(j.actuatorfrcrange)
+        a = link.actuator
+        if a is None:
             attrs["actuated"] = "false"
         else:
-            attrs.update(
-                actuated="true", gear=_f(link.actuator.gear), ctrlrange=_v(link.actuator.ctrlrange)
-            )
+            attrs.update(actuated="true", gear=_f(a.gear), ctrlrange=_v(a.ctrlrange))
+            if a.kind != "motor":
+                attrs["kind"] = a.kind
+            if a.kind == "position":
+                attrs.update(kp=_f(a.kp), kv=_f(a.kv))
+            elif a.kind == "velocity":
+                attrs["kv"] = _f(a.kv)
+            elif a.kind == "general":
+                attrs.update(gain=_f(a.gain), bias=_v(a.bias))
+            if a.forcerange is not None:
+                attrs["forcerange"] = _v(a.forcerange)
         _sub(ext, EXT + "joint", **attrs)
     return gazebo
+
+
+def export_notes(robot: Robot, extension: bool = True) -> list[str]:
+    """What of ``robot`` plain URDF cannot say: joint springs, joint actuator force limits,
+    servo gains and actuator force ranges. :func:`to_urdf` keeps them in the casnet
+    extension (read back by :func:`robots.urdf_reader.from_urdf`); other URDF tools (ROS,
+    MuJoCo's URDF compile) ignore it, so they see unsprung joints driven by plain effort
+    limits. One line per kind of dropped feature, naming the joints."""
+    where = ("kept only in the casnet extension (other URDF tools ignore it)" if extension
+             else "dropped (no casnet extension)")
+    found: dict[str, list[str]] = {}
+    for lk in robot.links:
+        j, a = lk.joint, lk.actuator
+        name = f"{lk.name}_joint"
+        if j.stiffness != 0.0:
+            found.setdefault("joint springs (stiffness, springref)", []).append(name)
+        if j.actuatorfrcrange is not None:
+            found.setdefault("joint actuatorfrcrange", []).append(name)
+        if a is not None and a.kind != "motor":
+            found.setdefault(f"{a.kind} actuators (gains and bias)", []).append(name)
+        if a is not None and a.forcerange is not None:
+            found.setdefault("actuator forceranges", []).append(name)
+    return [f"URDF has no {what}: {where}; joints {', '.join(names)}"
+            for what, names in found.items()]
 
 
 __all__ = ["NS", "VELOCITY_LIMIT", "to_urdf"]

@@ -359,9 +359,26 @@ class _UrdfReader:
             f = fail_on(el)
             j: dict[str, Any] = {"armature": _floats(el.get("armature", "0"), 1, "armature", f)[0]}
             j["actuated"] = el.get("actuated", "true") == "true"
+            spring = {}
+            if el.get("stiffness") is not None:
+                spring["stiffness"] = _floats(el.get("stiffness"), 1, "stiffness", f)[0]
+                spring["springref"] = _floats(el.get("springref", "0"), 1, "springref", f)[0]
+            if el.get("actuatorfrcrange") is not None:
+                spring["actuatorfrcrange"] = _floats(el.get("actuatorfrcrange"), 2,
+                                                     "actuatorfrcrange", f)
+            j["spring"] = spring
             if j["actuated"]:
                 j["gear"] = _floats(el.get("gear"), 1, "gear", f)[0]
                 j["ctrlrange"] = _floats(el.get("ctrlrange"), 2, "ctrlrange", f)
+                servo: dict[str, Any] = {"kind": el.get("kind", "motor")}
+                for key in ("kp", "kv", "gain"):
+                    if el.get(key) is not None:
+                        servo[key] = _floats(el.get(key), 1, key, f)[0]
+                if el.get("bias") is not None:
+                    servo["bias"] = _floats(el.get("bias"), 3, "bias", f)
+                if el.get("forcerange") is not None:
+                    servo["forcerange"] = _floats(el.get("forcerange"), 2, "forcerange", f)
+                j["servo"] = servo
             out["joints"][el.get("name")] = j
         return out
 
@@ -780,16 +797,23 @@ class _UrdfReader:
         dyn = j.dynamics
         damping = float(dyn.damping) if dyn is not None and dyn.damping is not None else 0.0
         friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
-        armature = ext["joints"].get(j.name, {}).get("armature", DEFAULT_ARMATURE)
-        return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
-                     armature=float(armature))
+        e = ext["joints"].get(j.name, {})
+        armature = e.get("armature", DEFAULT_ARMATURE)
+        try:
+            return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
+                         armature=float(armature), **e.get("spring", {}))
+        except ValidationError as exc:
+            self.error(el, f"casnet extension of joint {j.name!r}: {exc}")
 
     def read_actuator(self, j, ext: dict, trans: dict[str, float]) -> Actuator | None:
         e = ext["joints"].get(j.name)
         if e is not None:
             if not e["actuated"]:
                 return None
-            return Actuator(gear=e["gear"], ctrlrange=e["ctrlrange"])
+            try:
+                return Actuator(gear=e["gear"], ctrlrange=e["ctrlrange"], **e["servo"])
+            except ValidationError as exc:
+                self.error(None, f"casnet extension of joint {j.name!r}: {exc}")
         effort = 0.0
         if j.limit is not None and j.limit.effort is not None:
             effort = abs(float(j.limit.effort))

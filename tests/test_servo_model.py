@@ -168,3 +168,21 @@ def test_torque_limit_of_servos():
     pos = Actuator(gear=2.0, ctrlrange=(-1.0, 3.0), kind="position", kp=10.0)
     assert pos.torque_limit == 60.0  # at q = 0
     assert dataclasses.replace(pos, forcerange=(-5.0, 4.0)).torque_limit == 10.0
+
+
+def test_urdf_round_trip_keeps_them_in_the_extension_and_notes_say_so(tmp_path):
+    from robots.urdf import export_notes, to_urdf
+    from robots.urdf_reader import from_urdf
+
+    for robot in (servo_arm(), servo_quadruped()):
+        path = tmp_path / f"{robot.name}.urdf"
+        path.write_text(to_urdf(robot))
+        back = from_urdf(path)
+        assert [lk.joint for lk in back.links] == [lk.joint for lk in robot.links]
+        assert [lk.actuator for lk in back.links] == [lk.actuator for lk in robot.links]
+    notes = export_notes(servo_arm())
+    assert len(notes) == 6 and all("casnet extension" in n for n in notes)
+    assert any("position actuators" in n and "s0_joint" in n for n in notes)
+    assert "dropped" in export_notes(servo_arm(), extension=False)[0]
+    assert export_notes(servo_arm().map_links(lambda _, lk: dataclasses.replace(
+        lk, joint=Joint(axis=lk.joint.axis), actuator=Actuator()))) == []

@@ -272,4 +272,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     robot = resolve_robot(args.robot, **reader_options(args))
     save_robot(robot, out, fmt)
     print(f"wrote {robot.name} as {fmt.upper()} to {out}")
+    if fmt == "urdf":
+        from robots.urdf import export_notes
+
+        for note in export_notes(robot):
+            print(f"  note: {note}")
     return 0
