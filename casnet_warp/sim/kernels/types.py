@@ -38,6 +38,84 @@ def fixed_model(dtype: str, nlink: int):
 
     @wp.struct
     class Model:
+        """Per-world fixed-base model arrays (host side: :mod:`..model_arrays`). Shapes:
+        ``(nworld,)`` per world, ``(nworld, nlink)`` per link (link ``i`` in
+        ``Robot.links`` order, padded past ``ndof[w]``), ``(nworld, nsite)`` per tip site.
+        Units SI: m, kg, s, rad, N m.
+
+        Attributes:
+            ndof: (nworld,) links (hinge DOF) of the world.
+            link_root: (nworld, nlink) 1 if the link is the first of its limb (parent: base).
+            link_limb: (nworld, nlink) limb index of the link, -1 for padding.
+            frame_rot: (nworld, nlink) 3x3, link frame at q = 0 relative to its parent link
+                frame (a limb's first link: relative to the world).
+            frame_qk, frame_qk2: (nworld, nlink) 3x3, ``frame_rot @ K`` and
+                ``frame_rot @ K @ K`` (K: cross-product matrix of the joint axis; the
+                joint rotation by Rodrigues' formula).
+            frame_axis: (nworld, nlink) 3, ``frame_rot @ axis`` (parent frame).
+            root_pos: (nworld, nlink) 3, m, world position of a limb's attachment point.
+            axis: (nworld, nlink) 3, unit joint axis in the link frame.
+            direction: (nworld, nlink) 3, unit vector along which the link extends.
+            length: (nworld, nlink) m, link length (a differentiable parameter).
+            radius: (nworld, nlink) m, capsule radius.
+            density: (nworld, nlink) kg/m^3, capsule density.
+            capsule: (nworld, nlink) 1: mass properties from the capsule at ``length``;
+                0: the explicit ``mass_in``/``com_in``/``inertia_in``.
+            mass_in: (nworld, nlink) kg, explicit mass.
+            com_in: (nworld, nlink) 3, m, explicit centre of mass in the link frame.
+            inertia_in: (nworld, nlink) 6, kg m^2, explicit inertia about the com
+                (xx, yy, zz, xy, xz, yz).
+            body_mass: (nworld, nlink) kg, the mass used (set-up kernel ``inertia``).
+            body_com: (nworld, nlink) 3, m, the com used, link frame.
+            body_inertia: (nworld, nlink) 3x3, kg m^2, the inertia used, about the com.
+            invweight0: (nworld, nlink) 1/(kg m^2), diag(M(q = 0)^-1) (MuJoCo's
+                ``dof_invweight0``), the scale of the constraint rows.
+            armature: (nworld, nlink) kg m^2, rotor inertia on the mass matrix diagonal.
+            damping: (nworld, nlink) N m s/rad, joint damping (a differentiable parameter).
+            frictionloss: (nworld, nlink) N m, dry friction.
+            limited: (nworld, nlink) 1 if the joint has a range.
+            range_lo, range_hi: (nworld, nlink) rad, joint range.
+            act_index: (nworld, nlink) column of ``ctrl`` driving the joint, -1 if passive.
+            gear: (nworld, nlink) transmission ratio (N m per unit control of a motor; a
+                differentiable parameter; 0 where passive).
+            ctrl_lo, ctrl_hi: (nworld, nlink) control clamp.
+            affine: (nworld, nlink) 1 if the actuator is not a plain motor (gain / bias
+                / force range; :func:`.step.joint_force`).
+            act_gain: (nworld, nlink) fixed gain (MuJoCo's ``gainprm[0]``; N m per unit
+                control at gear 1), 1 for motors.
+            act_bias0: (nworld, nlink) N m at gear 1, constant bias (``biasprm[0]``).
+            act_bias1: (nworld, nlink) N m per (gear rad), bias on the actuator length
+                ``gear q`` (``biasprm[1]``; ``-kp`` for a position servo).
+            act_bias2: (nworld, nlink) N m s per (gear rad), bias on the actuator velocity
+                ``gear qd`` (``biasprm[2]``; ``-kv``).
+            act_frc_lo, act_frc_hi: (nworld, nlink) clamp of the actuator force before the
+                gear (``forcerange``), +-inf where unlimited.
+            jnt_frc_lo, jnt_frc_hi: (nworld, nlink) N m, clamp of the joint's actuator
+                torque (``actuatorfrcrange``), +-inf where unlimited.
+            stiffness: (nworld, nlink) N m/rad, joint spring.
+            springref: (nworld, nlink) rad, the spring's rest angle.
+            extra: (nworld,) 1 if the world has affine actuators, joint actuator force
+                limits or springs (otherwise those terms are skipped).
+            site_link: (nworld, nsite) link carrying tip site s, -1 for padding.
+            site_offset: (nworld, nsite) m, the site's distance beyond its link's end.
+            timestep: (nworld,) s, physics step.
+            gravity: (nworld,) 3, m/s^2.
+            lim_k: (nworld,) 1/s^2, joint limits' reference stiffness (MuJoCo's K from
+                ``solref``/``solimp``).
+            lim_b: (nworld,) 1/s, joint limits' reference damping (B).
+            fr_b: (nworld,) 1/s, friction-loss rows' reference damping.
+            planar: (nworld,) 1 if all joint axes are parallel to one normal n (planar
+                dynamics).
+            pl_sign: (nworld, nlink) +-1, the joint axis along +n or -n.
+            pl_dir: (nworld, nlink) 2, the link direction in the plane at q = 0.
+            pl_e1, pl_e2, pl_n: (nworld, nlink) 3, the plane basis in each link frame at
+                q = 0.
+            pl_root: (nworld, nlink) 2, m, a limb's attachment point in the plane.
+            pl_grav: (nworld,) 2, m/s^2, gravity in the plane.
+            body_planar: (nworld, nlink) 3, (kg m^2, m, m): inertia about n through the com
+                and the com in the plane (set-up kernel ``inertia``).
+        """
+
         ndof: wp.array(dtype=int)
         link_root: wp.array2d(dtype=int)
         link_limb: wp.array2d(dtype=int)
@@ -110,6 +188,58 @@ def legged_model(dtype: str, nleg: int):
 
     @wp.struct
     class LeggedModel:
+        """Per-world legged model arrays (host side: ``LeggedWarpSimulator._compile``).
+        Shapes: ``(nworld,)`` per world; ``(nworld, nleg * K)`` per slot ``l * K + k`` (leg
+        ``l``, link ``k``); ``(nworld, nh_max)`` per hinge in MuJoCo's dof order
+        (``damping``, ``gear``: the differentiable parameters); ``(nworld, nleg)`` per leg.
+        Units SI: m, kg, s, rad, N m.
+
+        Attributes:
+            nh: (nworld,) hinges of the world.
+            leg_n: (nworld, nleg) links of leg l (0 for padding).
+            slot_dof: (nworld, nleg * K) hinge (dof order) of slot s, -1 for padding.
+            frame_pos: (nworld, nleg * K) 3, m, link frame origin in its parent frame (a
+                leg's first link: in the torso frame).
+            frame_rot: (nworld, nleg * K) 3x3, link frame at q = 0 relative to its parent.
+            frame_qk, frame_qk2: (nworld, nleg * K) 3x3, ``frame_rot @ K``, ``frame_rot @
+                K @ K`` (K: cross-product matrix of the joint axis).
+            frame_axis: (nworld, nleg * K) 3, the joint axis in the parent frame.
+            seg: (nworld, nleg * K) 3, m, the link's end (capsule end) in its frame.
+            radius: (nworld, nleg * K) m, capsule radius (contact).
+            body_mass: (nworld, nleg * K) kg.
+            body_com: (nworld, nleg * K) 3, m, centre of mass in the link frame.
+            body_inertia: (nworld, nleg * K) 3x3, kg m^2, about the com, link frame.
+            armature: (nworld, nleg * K) kg m^2.
+            frictionloss: (nworld, nleg * K) N m.
+            limited: (nworld, nleg * K) 1 if the joint has a range.
+            range_lo, range_hi: (nworld, nleg * K) rad.
+            act_index: (nworld, nleg * K) column of ``ctrl``, -1 if passive.
+            ctrl_lo, ctrl_hi: (nworld, nleg * K) control clamp.
+            invweight0: (nworld, nleg * K) 1/(kg m^2), MuJoCo's ``dof_invweight0`` of the
+                hinge (the constraint rows' scale).
+            c_mass: (nworld, nleg * K) kg, mass scale of the link's contact force.
+            damping: (nworld, nh_max) N m s/rad, dof order.
+            gear: (nworld, nh_max) transmission ratio, dof order.
+            torso_mass: (nworld,) kg; torso_com: (nworld,) 3, m, torso frame;
+                torso_inertia: (nworld,) 3x3, kg m^2 about the com.
+            torso_radius: (nworld,) m, torso sphere (contact).
+            torso_c_mass: (nworld,) kg, mass scale of the torso's contact force.
+            site_slot: (nworld, nleg) slot carrying leg l's tip site.
+            site_offset: (nworld, nleg) 3, m, the tip site in that link's frame.
+            timestep: (nworld,) s; gravity: (nworld,) 3, m/s^2.
+            lim_k: (nworld,) 1/s^2; lim_b, fr_b: (nworld,) 1/s: the joint-limit and
+                friction-loss reference constants (as fixed-base).
+            c_k: (nworld,) 1/s^2, c_b: (nworld,) 1/s: the contact's reference stiffness and
+                damping (``contact_constants``).
+            c_mu: (nworld,) sliding friction coefficient.
+            c_soft: (nworld,) m, softplus length of the contact penetration onset.
+            c_enable: (nworld,) 1 if the world has ground contact.
+            affine, act_gain, act_bias0, act_bias1, act_bias2, act_frc_lo, act_frc_hi,
+                jnt_frc_lo, jnt_frc_hi, stiffness, springref: (nworld, nleg * K), slot
+                order, as the fixed-base struct's fields of those names.
+            extra: (nworld,) as the fixed-base struct's.
+        """
+
         nh: wp.array(dtype=int)
         leg_n: wp.array2d(dtype=int)
         slot_dof: wp.array2d(dtype=int)
