@@ -251,11 +251,18 @@ def robot_differences(
             d.num(f"{q}.joint.damping", ja.damping, jb.damping)
             d.num(f"{q}.joint.frictionloss", ja.frictionloss, jb.frictionloss)
             d.num(f"{q}.joint.armature", ja.armature, jb.armature)
+            d.num(f"{q}.joint.stiffness", ja.stiffness, jb.stiffness)
+            d.num(f"{q}.joint.springref", ja.springref, jb.springref)
+            d.num(f"{q}.joint.actuatorfrcrange", ja.actuatorfrcrange, jb.actuatorfrcrange)
             if (ka.actuator is None) != (kb.actuator is None):
                 d.eq(f"{q}.actuator", ka.actuator, kb.actuator)
             elif ka.actuator is not None:
-                d.num(f"{q}.actuator.gear", ka.actuator.gear, kb.actuator.gear)
-                d.num(f"{q}.actuator.ctrlrange", ka.actuator.ctrlrange, kb.actuator.ctrlrange)
+                aa, ab = ka.actuator, kb.actuator
+                d.num(f"{q}.actuator.gear", aa.gear, ab.gear)
+                d.num(f"{q}.actuator.ctrlrange", aa.ctrlrange, ab.ctrlrange)
+                d.eq(f"{q}.actuator.kind", aa.kind, ab.kind)
+                for key in ("kp", "kv", "gain", "bias", "forcerange"):
+                    d.num(f"{q}.actuator.{key}", getattr(aa, key), getattr(ab, key))
             d.inertial(f"{q}.inertial", ka.mass_properties(), kb.mass_properties())
     return d.out
 
