@@ -3,8 +3,11 @@
 Writer: :func:`to_mjcf` turns a :class:`~robots.model.Robot` into MJCF that
 ``mujoco.MjModel.from_xml_string`` compiles. Every other layer relies on its names:
 
-* body = ``link.name``; hinge joint ``"<link>_joint"``; motor ``"<link>_motor"``; capsule geom
-  ``"<link>_geom"``; end-effector site ``Limb.tip_site`` (``"<limb>_tip"``);
+* body = ``link.name``; hinge joint ``"<link>_joint"``; actuator ``"<link>_motor"`` (a
+  ``<motor>``, ``<position>``, ``<velocity>`` or ``<general>`` element by
+  ``Actuator.kind``, with ``forcerange`` if set; joint springs and ``actuatorfrcrange`` on the
+  joint); capsule geom ``"<link>_geom"``; end-effector site ``Limb.tip_site``
+  (``"<limb>_tip"``);
 * floating base: body ``"torso"`` with free joint ``"root"``; fixed base: body ``"base"``;
 * joints and actuators in ``Robot.links`` order, so MuJoCo's hinge ``qpos`` equals ours (for a
   floating base after the 7 free-joint coordinates).
@@ -48,6 +51,7 @@ from robots.geometry import (
 )
 from robots.model import (
     IDENTITY_QUAT,
+    Actuator,
     Inertial,
     Robot,
 )

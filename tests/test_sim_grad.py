@@ -67,7 +67,28 @@ def make_loss(sim: WarpSimulator, T: int, seed: int = 1):
 
 @pytest.mark.parametrize("integrator", ["RK4", "Euler"])
 def test_gradients_match_finite_differences(integrator):
-    sim = make_sim(integrator)
+    check_gradients(make_sim(integrator))
+
+
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_gradients_through_springs_servos_and_force_limits(integrator):
+    """Joint springs, position / velocity / general servos, an actuator forcerange and a
+    joint actuatorfrcrange (robots.samples.servo_arm, 4 links, 3-D and planar)."""
+    robots = [samples.servo_arm(integrator, n=4), samples.servo_arm(integrator, True, n=4)]
+    sim = WarpSimulator(robots, 1, dtype="float64", nlink_max=NLINK)
+    check_gradients(sim)
+    # The velocity servo's forcerange clamp was both active and inactive in the rollout
+    # (so both branches of the clamp are on the tape): force = kv (u - gear qd), range
+    # (-9, 8), on the second joint.
+    ctrl, q0, v0 = inputs(sim, 12)[:3]
+    _, qvel = rollout(sim, ctrl, q0, v0)
+    a = robots[0].links[1].actuator
+    f = a.kv * (ctrl[:, :, 1] - a.gear * qvel[:, :, 1])
+    assert ((f < a.forcerange[0]) | (f > a.forcerange[1])).any()
+    assert ((f > a.forcerange[0]) & (f < a.forcerange[1])).any()
+
+
+def check_gradients(sim: WarpSimulator) -> None:
     T = 12
     args = inputs(sim, T)
     loss = make_loss(sim, T)

@@ -5,8 +5,9 @@ thread per world) of fixed-base trees (planar reachers, 3-D manipulators) with M
 semantics for everything :func:`robots.mjcf.to_mjcf` writes: timestep, RK4 or semi-implicit
 Euler (implicit damping), joint damping, armature, friction loss and joint limits (MuJoCo's
 soft constraints with the default ``solref``/``solimp``, solved exactly), gear, control
-clamping and gravity. See ``docs/sim.md`` for the model and the measured agreement with
-MuJoCo C.
+clamping, gravity, joint springs, joint actuator force limits and position / velocity /
+general (fixed gain, affine bias) actuators with force ranges. See ``docs/sim.md`` for the
+model and the measured agreement with MuJoCo C.
 
 State tensors are ``torch`` views of the Warp arrays (zero copy, CPU), padded as described
 in :mod:`casnet_warp.sim.base`. Gradients: :meth:`WarpSimulator.rollout`

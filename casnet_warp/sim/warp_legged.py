@@ -4,7 +4,8 @@ joint, hinge legs, smooth differentiable ground contact.
 :class:`LeggedWarpSimulator` steps a mixed batch of crawlers (quadrupeds and hexapods, any
 leg DOF up to 3) on the CPU, one Warp thread per world, with MuJoCo's semantics for what
 :func:`robots.mjcf.to_mjcf` writes (free joint conventions, RK4, gravity, armature, damping,
-gear, control clamping, joint limits and friction loss as MuJoCo's soft constraints) except
+gear, control clamping, joint springs and actuator force limits, servo and general
+affine actuators, joint limits and friction loss as MuJoCo's soft constraints) except
 the ground contact, which is a smooth penalty model instead of MuJoCo's constraint solver
 (``docs/sim.md``, "Floating base and ground contact", gives the equations, the parameters
 derived from MuJoCo's default ``solref`` and the measured gap to MuJoCo C).
