@@ -17,8 +17,9 @@ reacher      Reacher-v20         PPO, MlpPolicy 64x64 tanh,         ``algos.ppo.
 ===========  ==================  =================================  ===========================
 
 Settings shared by both sides (``SETTINGS``), chosen where SB3 and our learner can be set
-alike: SAC lr 3e-4, batch 256, gamma 0.99, tau 0.005, learned temperature (initial 1, target
--|A|), 1,000 random-action steps, one gradient step per env step; DDPG+HER lr 1e-3, batch 256,
+alike: SAC the authors' Expert settings: lr 3e-4, batch 256, gamma 0.99, tau 0.005, fixed
+temperature 0.2, 10,000 random-action steps, one gradient step per env step; DDPG+HER lr
+1e-3, batch 256,
 gamma 0.98, tau 0.005 after every gradient step, Gaussian noise 0.2, no random actions, no
 action penalty, no observation normalisation, no target clipping (SB3 has none of these), 40
 gradient steps per 50-step episode (the paper's ratio); PPO lr 3e-4, 256 steps x 8 envs per
@@ -80,8 +81,10 @@ TASKS = {
 }
 
 SETTINGS = {
-    "sac": {"lr": 3e-4, "batch_size": 256, "gamma": 0.99, "tau": 0.005, "alpha_init": 1.0,
-            "learning_starts": 1000, "updates_per_env_step": 1.0, "hidden": [256, 256]},
+    # The authors' Expert SAC (``2. Crawlers/Expert_policies/main.py``): fixed temperature 0.2,
+    # tau 0.005, 10,000 random-action steps, one update per step, 256 x 256.
+    "sac": {"lr": 3e-4, "batch_size": 256, "gamma": 0.99, "tau": 0.005, "alpha": 0.2,
+            "learning_starts": 10_000, "updates_per_env_step": 1.0, "hidden": [256, 256]},
     "ddpg_her": {"lr": 1e-3, "batch_size": 256, "gamma": 0.98, "tau": 0.005, "noise": 0.2,
                  "updates_per_episode": 40, "episode_steps": 50, "replay_k": 4,
                  "hidden": [256, 256, 256]},
@@ -185,6 +188,19 @@ def sb3_action_penalty(critic, action_l2: float) -> None:
     critic.q1_forward = q1_penalised
 
 
+#: Where the evaluations of the run in progress go as they come (one JSON line each), so a run
+#: cut short still leaves its curve; set by main per run.
+PROGRESS: dict[str, Path | None] = {"path": None}
+
+
+def _progress(row: dict) -> dict:
+    p = PROGRESS["path"]
+    if p is not None:
+        with p.open("a") as f:
+            f.write(json.dumps({"time": time.strftime("%H:%M:%S"), **row}) + "\n")
+    return row
+
+
 def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int,
             action_l2: float = 0.0) -> dict:
     import stable_baselines3 as sb3
@@ -205,14 +221,14 @@ def run_sb3(task: str, seed: int, budget: int, points: list[int], episodes: int,
         def _on_step(self) -> bool:
             while self.todo and self.num_timesteps >= self.todo[0]:
                 self.todo.pop(0)
-                curve.append({"steps": int(self.num_timesteps),
-                              **evaluate(task, act(self.model), episodes)})
+                curve.append(_progress({"steps": int(self.num_timesteps),
+                                        **evaluate(task, act(self.model), episodes)}))
             return True
 
     if t["algo"] == "sac":
         env = make_env(task, monitor=True)
         model = sb3.SAC("MlpPolicy", env, learning_rate=s["lr"], batch_size=s["batch_size"],
-                        gamma=s["gamma"], tau=s["tau"], ent_coef=f"auto_{s['alpha_init']}",
+                        gamma=s["gamma"], tau=s["tau"], ent_coef=s["alpha"],
                         learning_starts=s["learning_starts"], train_freq=1,
                         gradient_steps=int(s["updates_per_env_step"]),
                         policy_kwargs={"net_arch": list(s["hidden"])}, seed=seed, device="cpu")
@@ -272,7 +288,7 @@ def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int
         from casnet_warp.algos.sac import SAC, SACConfig
 
         cfg = SACConfig(lr=s["lr"], batch_size=s["batch_size"], gamma=s["gamma"], tau=s["tau"],
-                        alpha=s["alpha_init"], learn_alpha=True,
+                        alpha=s["alpha"], learn_alpha=False,
                         learning_starts=s["learning_starts"],
                         updates_per_env_step=s["updates_per_env_step"], steps_per_iteration=50)
         net = {"policy": {"hidden": s["hidden"], "activation": "relu"},
@@ -312,7 +328,7 @@ def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int
     def cb(step, metrics):
         while todo and step >= todo[0]:
             todo.pop(0)
-            curve.append({"steps": int(step), **evaluate(task, act, episodes)})
+            curve.append(_progress({"steps": int(step), **evaluate(task, act, episodes)}))
 
     t0 = time.perf_counter()
     algo.learn(budget, callback=cb)
@@ -449,6 +465,19 @@ def report(out: Path) -> str:
                         [finals["ours"][s]["final_distance"] for s in seeds],
                         [finals["sb3"][s]["final_distance"] for s in seeds])]
             lines.append("")
+    partial = [p for p in sorted((out / "runs").glob("*.progress.jsonl"))
+               if not p.with_name(p.name.replace(".progress.jsonl", ".json")).is_file()]
+    if partial:
+        lines += ["## Runs in progress or cut short (their evaluations so far)", "",
+                  "| run | evaluation at env steps | return | forward distance (m) | time |",
+                  "|---|---:|---:|---:|---|"]
+        for p in partial:
+            for row in (json.loads(x) for x in p.read_text().splitlines() if x.strip()):
+                fwd = row.get("forward_distance")
+                lines.append(f"| {p.name.replace('.progress.jsonl', '')} | {row['steps']:,} | "
+                             f"{row['return']:.1f} | {'' if fwd is None else f'{fwd:.2f}'} | "
+                             f"{row.get('time', '')} |")
+        lines.append("")
     lines.append("![](curves.png)")
     text = "\n".join(lines) + "\n"
     (out / "table.md").write_text(text)
@@ -548,6 +577,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{budget:,} steps" + (f", action penalty {l2:g}" if l2 else ""),
                           flush=True)
                     fn = run_sb3 if impl == "sb3" else run_ours
+                    PROGRESS["path"] = path.with_suffix(".progress.jsonl")
                     res = fn(task, seed, budget, points, eps, **({"action_l2": l2} if l2 else {}))
                     res.update(task=task, impl=impl, seed=seed, budget=budget, action_l2=l2,
                                settings=SETTINGS[TASKS[task]["algo"]], robot=TASKS[task]["robot"])

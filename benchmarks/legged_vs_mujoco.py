@@ -1,7 +1,7 @@
 """Measured gaps between the legged warp simulator and MuJoCo C (docs/sim.md, "Floating base
 and ground contact"): the scenarios of tests/test_sim_warp_legged.py, 2 s each.
 
-    python benchmarks/legged_vs_mujoco.py                  # the three test robots
+    python benchmarks/legged_vs_mujoco.py                  # the four test robots
     python benchmarks/legged_vs_mujoco.py --robots Quadruped-v10 Hexapod-v26
 
 Prints one markdown table per scenario (float64 unless ``--dtype float32``, one world per
@@ -19,7 +19,9 @@ import time
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robots", nargs="+",
-                    default=["Quadruped-v10", "Hexapod-v10", "Hexapod-v53"])
+                    default=["Quadruped-v10", "Hexapod-v10", "Hexapod-v53", "Quadruped-v20"])
+    ap.add_argument("--amplitude", type=float, default=0.05,
+                    help="the gait's control amplitude (the tests' 0.05)")
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     ap.add_argument("--no-friction", action="store_true",
@@ -40,7 +42,7 @@ def main(argv=None) -> int:
             "yaw_mj", "dxy_final", "travel", "travel_mj", "freefall_err"]
     for sc in SCENARIOS:
         t0 = time.perf_counter()
-        res = compare(sim, sc, args.seconds)
+        res = compare(sim, sc, args.seconds, amplitude=args.amplitude)
         print(f"\n### {sc} ({args.seconds:g} s, {time.perf_counter() - t0:.1f} s to run)\n")
         print("| robot | " + " | ".join(cols) + " |")
         print("|---" * (len(cols) + 1) + "|")

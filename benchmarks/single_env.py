@@ -114,6 +114,7 @@ def peer_env_class():
             dim = m.nq + m.nv
             if self.family == "crawler":
                 self.z_lo, self.z_hi = healthy_band(r)
+                self.n_legs = r.n_legs
             else:
                 dim += 6
                 self.scratch = mujoco.MjData(m)
@@ -135,9 +136,9 @@ def peer_env_class():
                 y, z = d.qpos[1], d.qpos[2]
                 speed = (y - y0) / self.dt
                 healthy = float(self.z_lo <= z <= self.z_hi)
-                rms = np.sqrt(cc)
-                reward = 2.0 * speed + healthy - 0.5 * rms
-                info = {"forward_speed": speed, "survive": healthy, "ctrl_rms": rms}
+                cost = cc * len(action) / self.n_legs  # sum(a^2) / n_legs, the authors' rule
+                reward = 2.0 * speed + healthy - 0.5 * cost
+                info = {"forward_speed": speed, "survive": healthy, "ctrl_cost": cost}
                 return self._obs(), reward, bool(z < self.z_lo) and self.terminate, False, info
             dist = float(np.linalg.norm(d.site_xpos[self.tip] - self.goal))
             reward = float(dist < 0.05)

@@ -149,8 +149,11 @@ PAPER_LIMITS: dict[str, DOVLimits] = {
         dof_per_leg=(2, 3),
         n_legs=(4, 6),
         symmetry=("bilateral", "radial", "irregular"),
-        joint_span=Interval(0.7, 1.6),
-        link_length=Interval(0.07, 0.17),
+        # Not the paper's table ([0.7, 1.6] rad, [0.07, 0.17] m, which none of the authors'
+        # crawler files use) but the span of the authors' 56 files: joint ranges 20..100 deg
+        # wide, links 0.17..0.80 m (rounded out to 0.16); docs/robots.md, "Crawlers".
+        joint_span=Interval(math.radians(20.0), math.radians(100.0)),
+        link_length=Interval(0.16, 0.80),
     ),
     "manipulator": DOVLimits(
         family="manipulator",

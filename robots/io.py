@@ -218,6 +218,9 @@ def robot_differences(
     d.eq("base.floating", a.base.floating, b.base.floating)
     d.num("base.pos", a.base.pos, b.base.pos)
     d.num("base.radius", a.base.radius, b.base.radius)
+    d.eq("base.box is None", a.base.box is None, b.base.box is None)
+    if a.base.box is not None and b.base.box is not None:
+        d.num("base.box", a.base.box, b.base.box)
     d.inertial("base.inertial", a.base.inertial, b.base.inertial)
     d.eq("len(limbs)", len(a.limbs), len(b.limbs))
     for i, (la, lb) in enumerate(zip(a.limbs, b.limbs, strict=False)):

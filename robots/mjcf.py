@@ -213,8 +213,8 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         body,
         "geom",
         name=f"{base_name}_geom",
-        type="sphere",
-        size=_f(base.radius),
+        type="sphere" if base.box is None else "box",
+        size=_f(base.radius) if base.box is None else _v(base.box),
         **_geom_contact(ground),
     )
 
@@ -836,9 +836,9 @@ class _MjcfReader:
                 np.any(m.dof_frictionloss[d:d + 6]):
             self.fail("joint", j, "damping, armature or friction loss on the free joint is "
                                   "not supported", owner_body=b)
-        radius = self.base_radius(v, ground, floating=True)
+        radius, box = self.base_shape(v, ground, floating=True)
         return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
-                    inertial=v.inertial)
+                    inertial=v.inertial, box=box)
 
     def read_fixed_base(self, v: _VLink, ground: bool):
         m = self.m
@@ -852,25 +852,40 @@ class _MjcfReader:
         return base, rot
 
     def base_radius(self, v: _VLink, ground: bool, floating: bool) -> float:
+        return self.base_shape(v, ground, floating)[0]
+
+    def base_shape(self, v: _VLink, ground: bool,
+                   floating: bool) -> tuple[float, tuple[float, float, float] | None]:
+        """(radius, box half extents or None) of the torso: a sphere, or for a floating
+        torso an axis-aligned box, centred at the body origin."""
         m, mj = self.m, self.mj
         radius = None
+        box = None
         dropped = []
-        for g, _, p, _ in v.geoms:
-            is_sphere = int(m.geom_type[g]) == int(mj.mjtGeom.mjGEOM_SPHERE)
+        for g, rot, p, _ in v.geoms:
+            gtype = int(m.geom_type[g])
+            is_sphere = gtype == int(mj.mjtGeom.mjGEOM_SPHERE)
+            is_box = gtype == int(mj.mjtGeom.mjGEOM_BOX)
             centred = np.abs(p).max() < _TOL
+            aligned = np.abs(np.asarray(rot) - np.eye(3)).max() < _TOL
             if is_sphere and centred and radius is None:
                 radius = float(m.geom_size[g][0])
+            elif is_box and floating and centred and aligned and radius is None:
+                box = tuple(float(x) for x in m.geom_size[g][:3])
+                radius = min(box)
             elif ground and self.colliding(g):
                 dropped.append(self.name(mj.mjtObj.mjOBJ_GEOM, g) or f"geom#{g}")
         if dropped:
             self.notes.append("torso collision geoms not simulated (the model's torso is one "
-                              "sphere at its origin): " + ", ".join(repr(x) for x in dropped))
+                              "sphere or box at its origin): "
+                              + ", ".join(repr(x) for x in dropped))
         if radius is None:
             if ground and floating:
-                self.fail_body(v.body, "with a ground plane the torso needs a sphere geom at "
-                                       "its origin (the model's torso shape)")
+                self.fail_body(v.body, "with a ground plane the torso needs a sphere (or an "
+                                       "unrotated box) geom at its origin (the model's torso "
+                                       "shape)")
             radius = Base.radius
-        return radius
+        return radius, box
 
     def read_actuators(self) -> dict[str, tuple[int, Actuator]]:
         """joint name -> (actuator id, Actuator)."""

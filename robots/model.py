@@ -210,6 +210,15 @@ def capsule_inertial(length: float, radius: float, density: float, direction: Ve
     return Inertial(mass=mass, com=com, inertia=tuple(float(x) for x in inertia))
 
 
+def box_inertial(half: Vec3, density: float) -> Inertial:
+    """Mass properties of a solid box of half extents ``half`` centred at the origin."""
+    a, b, c = (float(x) for x in half)
+    m = density * 8.0 * a * b * c
+    return Inertial(mass=m, com=(0.0, 0.0, 0.0),
+                    inertia=(m * (b * b + c * c) / 3.0, m * (a * a + c * c) / 3.0,
+                             m * (a * a + b * b) / 3.0, 0.0, 0.0, 0.0))
+
+
 def sphere_inertial(radius: float, density: float | None = None, mass: float | None = None):
     """Mass properties of a solid sphere centred at the origin (give density or mass)."""
     vol = 4.0 / 3.0 * math.pi * radius**3
@@ -318,16 +327,24 @@ class Base:
         pos: initial position of the base in the world, m.
         radius: radius of the torso sphere (floating) or of the base marker geom (fixed).
         inertial: mass properties of the torso (required when ``floating``).
+        box: half extents (3,) of a box torso centred at the origin, m, or ``None`` for the
+            sphere of ``radius`` (a box torso's contact and geometry is the box; ``radius``
+            is then only a size hint).
     """
 
     floating: bool = False
     pos: Vec3 = (0.0, 0.0, 0.0)
     radius: float = 0.02
     inertial: Inertial | None = None
+    box: Vec3 | None = None
 
     def validate(self, path: str = "base") -> None:
         _check_vec(f"{path}.pos", self.pos, 3)
         _check_range(f"{path}.radius", self.radius, 0.0, math.inf, lo_open=True)
+        if self.box is not None:
+            _check_vec(f"{path}.box", self.box, 3)
+            for i, h in enumerate(self.box):
+                _check_range(f"{path}.box[{i}]", h, 0.0, math.inf, lo_open=True)
         if self.floating and self.inertial is None:
             raise ValidationError(f"{path}.inertial", None, "mass properties for a floating base")
         if self.inertial is not None:
@@ -394,6 +411,8 @@ def _check_limits(robot: Robot, path: str) -> None:
     for i, x in enumerate(b.pos):
         _limit(f"{path}.base.pos[{i}]", x, "length")
     _limit(f"{path}.base.radius", b.radius, "length")
+    for i, h in enumerate(b.box or ()):
+        _limit(f"{path}.base.box[{i}]", h, "length")
     for where, inertial in [(f"{path}.base.inertial", b.inertial)] + [
             (f"{path}.limbs[{i}] ({lb.name!r}).links[{k}] ({lk.name!r}).inertial",
              lk.mass_properties()) for i, lb in enumerate(robot.limbs)

@@ -7,10 +7,11 @@ training domain).
 * :func:`widened`: robots of any family with the continuous DOV limits widened by a percentage
   (the paper widens in 25 % steps). "Widened by p %" is :meth:`robots.dov.Interval.widened`:
   each interval grows by p % of its centre on both sides (manipulators: nominal +- 25 % becomes
-  nominal +- (25 + p) %; reacher and crawler link lengths [0.07, 0.17] become
-  [0.07 - 0.0012 p, 0.17 + 0.0012 p]; crawler joint spans [0.7, 1.6] become
-  [0.7 - 0.0115 p, 1.6 + 0.0115 p]), floored at 10 % of the centre; discrete DOVs (DOF counts,
-  number of legs, DOF per leg, symmetry) keep the paper's sets.
+  nominal +- (25 + p) %; reacher link lengths [0.07, 0.17] become
+  [0.07 - 0.0012 p, 0.17 + 0.0012 p]; crawler link lengths [0.16, 0.80] (the span of the
+  authors' crawler files) become [0.16 - 0.0048 p, 0.80 + 0.0048 p] and joint spans
+  [20, 100] deg become [20 - 0.6 p, 100 + 0.6 p] deg), floored at 10 % of the centre; discrete
+  DOVs (DOF counts, number of legs, DOF per leg, symmetry) keep the paper's sets.
 
 Every robot carries ``tags["widened_percent"]`` (so :func:`robots.dov.check_dov_limits`
 checks it against the widened limits), ``tags["ood"] = True``, ``tags["seed"]`` and
@@ -114,7 +115,7 @@ def _sample_crawler(rng, lim: DOVLimits, name_prefix: str, tags: dict) -> Robot:
         parts = ("C", "F", "T") if dof == 3 else ("C", "T")
         for part in parts:
             mods.append(Mod("length", f"{part}{k}", float(_uniform(rng, lim.link_length, 1)[0])))
-            mods.append(Mod("range", f"{part}{k}", float(_uniform(rng, lim.joint_span, 1)[0])))
+            mods.append(Mod("span", f"{part}{k}", float(_uniform(rng, lim.joint_span, 1)[0])))
     kind = "Quadruped" if n_legs == 4 else "Hexapod"
     # The DOF per leg is drawn leg by leg; the tag says "mixed" unless all legs agree.
     per_leg = leg_dofs[0] if len(set(leg_dofs)) == 1 else "mixed"
@@ -153,7 +154,8 @@ def widened(
     uniform in its widened interval. Reachers: DOF, link lengths. Manipulators: DOF, lengths,
     dampings, friction losses, gears (one array each). Crawlers: legs (4/6), symmetry
     (radial/bilateral), then per leg its DOF (2/3) and per link its length and range span;
-    a span scales the nominal range about q = 0 like the paper crawlers' range modifications.
+    a span is a range of that width about the nominal range's centre (hip and knee 0, ankle
+    50 deg).
 
     Names: ``<Kind>-w<percent>-s<seed>-<i>``, e.g. ``Reacher-w25-s0-007``, ``Hexapod-w50-s1-003``.
     """

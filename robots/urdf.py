@@ -152,9 +152,10 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
 
     links: list[yourdfpy.Link] = []
     joints: list[yourdfpy.Joint] = []
-    vis, col = _geoms(
-        _pose((0, 0, 0)), yourdfpy.Geometry(sphere=yourdfpy.Sphere(float(robot.base.radius)))
-    )
+    base_geom = (yourdfpy.Geometry(sphere=yourdfpy.Sphere(float(robot.base.radius)))
+                 if robot.base.box is None else
+                 yourdfpy.Geometry(box=yourdfpy.Box(np.array([2.0 * h for h in robot.base.box]))))
+    vis, col = _geoms(_pose((0, 0, 0)), base_geom)
     links.append(
         yourdfpy.Link(base_name, inertial=_inertial(robot.base.inertial), visuals=vis,
                       collisions=col)
@@ -632,8 +633,9 @@ class _UrdfReader:
         base_inertial = self.body_inertial(base_link)
         if base_inertial is not None and not floating:
             base_inertial = rotated_inertial(base_inertial, base_rot)
+        radius, box = self.base_shape(base_link, floating)
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
-                    radius=self.base_radius(base_link, floating), inertial=base_inertial)
+                    radius=radius, inertial=base_inertial, box=box)
 
         limb_joints = self.moving_from[base_link]
         if not limb_joints:
@@ -805,25 +807,40 @@ class _UrdfReader:
                 out.append(("cylinder", float(g.cylinder.radius), a, b))
             elif g.sphere is not None:
                 out.append(("sphere", float(g.sphere.radius), t[:3, 3], t[:3, 3]))
+            elif g.box is not None and np.abs(t[:3, :3] - np.eye(3)).max() < _TOL:
+                half = tuple(0.5 * float(x) for x in g.box.size)
+                out.append(("box", half, t[:3, 3], t[:3, 3]))
             else:
                 kind = "box" if g.box is not None else "mesh"
                 out.append((kind, 0.0, t[:3, 3], t[:3, 3]))
         return out
 
     def base_radius(self, name: str, floating: bool) -> float:
+        return self.base_shape(name, floating)[0]
+
+    def base_shape(self, name: str,
+                   floating: bool) -> tuple[float, tuple[float, float, float] | None]:
+        """(radius, box half extents or None): a sphere, or for a floating base an unrotated
+        box, at the base origin."""
         radius = None
+        box = None
         for kind, r, a, _ in self.collisions(name):
-            if kind == "sphere" and np.linalg.norm(a) < _TOL and radius is None:
+            centred = np.linalg.norm(a) < _TOL
+            if kind == "sphere" and centred and radius is None:
                 radius = r
+            elif kind == "box" and isinstance(r, tuple) and floating and centred \
+                    and radius is None:
+                box, radius = r, min(r)
             elif self.ground:
                 self.error(self.link_el[name], f"a {kind} collision on the base: with ground "
-                                               "contact the torso is one sphere at its origin")
+                                               "contact the torso is one sphere or one "
+                                               "unrotated box at its origin")
         if radius is None:
             if self.ground and floating:
                 self.error(self.link_el[name], "with ground contact the torso needs a sphere "
-                                               "collision at its origin")
+                                               "(or unrotated box) collision at its origin")
             radius = Base.radius
-        return radius
+        return radius, box
 
     def read_limb(self, first, t_first: np.ndarray, k: int, n_limbs: int, floating: bool,
                   base_rot: np.ndarray, ext: dict, trans: dict[str, float]) -> Limb:

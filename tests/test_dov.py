@@ -33,8 +33,9 @@ def test_paper_limits_transcribed():
     r, c, m = paper_limits("reacher"), paper_limits("crawler"), paper_limits("manipulator")
     assert r.dof == (1, 2, 3, 4, 5) and (r.link_length.lo, r.link_length.hi) == (0.07, 0.17)
     assert c.n_legs == (4, 6) and c.dof_per_leg == (2, 3)
-    assert (c.joint_span.lo, c.joint_span.hi) == (0.7, 1.6)
-    assert (c.link_length.lo, c.link_length.hi) == (0.07, 0.17)
+    # the span of the authors' crawler files (docs/robots.md), not the paper's table
+    assert (c.joint_span.lo, c.joint_span.hi) == (math.radians(20), math.radians(100))
+    assert (c.link_length.lo, c.link_length.hi) == (0.16, 0.80)
     assert m.dof == (5, 6, 7)
     assert (m.link_length.lo, m.link_length.hi) == pytest.approx((0.225, 0.375))
     assert (m.damping.lo, m.damping.hi) == pytest.approx((22.5, 37.5))
@@ -51,9 +52,10 @@ def test_paper_limits_transcribed():
         ("manipulator", "gear", 50, (20.0, 140.0)),  # 80 +- 75 %
         ("manipulator", "damping", 25, (15.0, 45.0)),
         ("reacher", "link_length", 25, (0.04, 0.20)),  # centre 0.12: +- 0.03 more
-        ("crawler", "joint_span", 25, (0.4125, 1.8875)),  # centre 1.15
+        ("crawler", "joint_span", 25, (0.1 * math.pi / 3, 5 * math.pi / 9 + math.pi / 12)),
+        ("crawler", "link_length", 25, (0.048, 0.92)),  # centre 0.48: +- 0.12, floored at 0.048
         ("reacher", "link_length", 100, (0.012, 0.29)),  # lower bound floored at 0.1 * 0.12
-        ("crawler", "joint_span", 1000, (0.115, 2 * math.pi)),  # capped at a full turn
+        ("crawler", "joint_span", 1000, (0.1 * math.pi / 3, 2 * math.pi)),  # capped: full turn
     ],
 )
 def test_widening_by_hand(family, dov, percent, expected):
@@ -95,20 +97,26 @@ def test_distance_by_hand_reachers():
 
 def test_distance_by_hand_crawlers():
     g = registry.get
-    # radial vs bilateral quadruped: only the four headings differ, 45 deg each, weight 0.5
+    w = 0.64  # link-length width of the crawler limits, m
+    span_lo, span_w = math.radians(20), math.radians(80)
+    # radial vs bilateral quadruped: per leg the base (+-0.2, +-0.2) -> (+-0.25, +-0.55) m,
+    # the heading 45 deg (weight 0.5) and the coxa / tibia lengths 0.2 sqrt 2 -> 0.3, 0.4 sqrt 2
+    # -> 0.6 m; the ranges agree
     chord = 2 * math.sin(math.radians(45) / 2)
+    per_leg = ((0.05 / w) ** 2 + (0.35 / w) ** 2 + (0.5 * chord) ** 2
+               + ((0.3 - 0.2 * math.sqrt(2)) / w) ** 2 + ((0.6 - 0.4 * math.sqrt(2)) / w) ** 2)
     assert distance(g("Quadruped-v10"), g("Quadruped-v20")) == pytest.approx(
-        math.sqrt(4 * (0.5 * chord) ** 2)
+        math.sqrt(4 * per_leg)
     )
-    # a femur added to L1: dof term 1/10, femur slot missing -> present (1, u_len, u_span)
-    u_len = (0.10 - 0.07) / 0.10
-    u_span = (1.0 - 0.7) / 0.9
+    # a knee added to L1: dof term 1/10, knee slot missing -> present (1, u_len, u_span)
+    u_len = (0.2 * math.sqrt(2) - 0.16) / w
+    u_span = (math.radians(60) - span_lo) / span_w
     expected = math.sqrt(0.1**2 + 1.0 + (u_len - 0.5) ** 2 + (u_span - 0.5) ** 2)
     assert distance(g("Quadruped-v10"), g("Quadruped-v11")) == pytest.approx(expected)
     # ranges of three joints: span changes only
     a, b = g("Quadruped-v20"), g("Quadruped-v31")
-    d2 = sum(((la.joint.span - lb.joint.span) / 0.9) ** 2 for la, lb in zip(a.links, b.links,
-                                                                          strict=True))
+    d2 = sum(((la.joint.span - lb.joint.span) / span_w) ** 2
+             for la, lb in zip(a.links, b.links, strict=True))
     assert distance(a, b) == pytest.approx(math.sqrt(d2))
 
 

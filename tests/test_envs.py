@@ -237,18 +237,20 @@ def test_reacher_reward_by_hand():
 def test_crawler_reward_by_hand():
     y0 = torch.tensor([0.0, 1.0], dtype=torch.float64)
     y1 = torch.tensor([0.05, 0.9], dtype=torch.float64)
-    z = torch.tensor([0.15, 0.05], dtype=torch.float64)
-    ctrl = torch.tensor([[0.6, 0.8, 0.0], [1.0, 1.0, 1.0]], dtype=torch.float64)
-    nu = torch.tensor([2, 3])
+    z = torch.tensor([0.25, 0.15], dtype=torch.float64)
+    ctrl = torch.tensor([[0.6, 0.8, 0.5], [1.0, 1.0, 1.0]], dtype=torch.float64)
+    nu = torch.tensor([2, 3])  # world 0's third entry is padding
+    n_legs = torch.tensor([4, 6])
     dt = torch.tensor([0.05, 0.05], dtype=torch.float64)
-    lo = torch.tensor([0.08, 0.08], dtype=torch.float64)
-    hi = torch.tensor([1.0, 1.0], dtype=torch.float64)
-    r, t = crawler_reward(y0, y1, z, ctrl, nu, dt, lo, hi)
-    # world 0: v = 1.0 m/s -> 2.0; healthy +1; rms = sqrt((0.36 + 0.64) / 2) -> -0.5 sqrt(0.5)
-    # world 1: v = -2 m/s -> -4; fallen 0; rms = 1 -> -0.5
-    want = torch.tensor([2.0 + 1.0 - 0.5 * math.sqrt(0.5), -4.0 - 0.5], dtype=torch.float64)
+    lo = torch.tensor([0.2, 0.2], dtype=torch.float64)
+    hi = torch.tensor([math.inf, math.inf], dtype=torch.float64)
+    r, t = crawler_reward(y0, y1, z, ctrl, nu, dt, lo, hi, n_legs=n_legs)
+    # world 0: v = 1.0 m/s -> 2.0; healthy +1; cost (0.36 + 0.64) / 4 legs -> -0.5 * 0.25
+    # world 1: v = -2 m/s -> -4; fallen 0; cost 3 / 6 legs -> -0.5 * 0.5
+    want = torch.tensor([2.0 + 1.0 - 0.125, -4.0 - 0.25], dtype=torch.float64)
     assert torch.allclose(r, want)
     assert torch.allclose(t["survive"], torch.tensor([1.0, 0.0], dtype=torch.float64))
+    assert torch.allclose(t["ctrl_cost"], torch.tensor([0.25, 0.5], dtype=torch.float64))
 
 
 def test_manipulator_reward_by_hand():
@@ -286,10 +288,10 @@ def test_env_rewards_equal_hand_computation_on_set_states():
 
     # Crawler: a torso below the band earns no survival bonus and, by default (the paper's
     # 512-step episodes), does not end the episode; with terminate_when_unhealthy it does. The
-    # reward is then 2 * (y_after - y_before) / dt - 0.5 * rms(ctrl).
+    # reward is then 2 * (y_after - y_before) / dt - 0.5 * sum(ctrl^2) / n_legs.
     base = registry.get("Quadruped-v10")
     # A survival band above the start height: the torso is "fallen" from the first step.
-    crawler = base.replace(tags={**base.tags, "healthy_min_z": 0.5, "healthy_max_z": 1.0})
+    crawler = base.replace(tags={**base.tags, "healthy_min_z": 0.8, "healthy_max_z": 1.0})
     dt = crawler.options.timestep * crawler.options.frame_skip
     for autoreset, stop in ((False, True), (True, True), (False, False)):
         cenv = FamilyVecEnv([crawler], 1, backend="mujoco", autoreset=autoreset,
@@ -305,15 +307,15 @@ def test_env_rewards_equal_hand_computation_on_set_states():
         _, r, term, trunc, info = cenv.step(a)
         assert bool(term[0]) == stop and not bool(trunc[0])
         assert float(info["survive"][0]) == 0.0
-        rms = math.sqrt((0.36 + 0.64) / crawler.nu)
+        cost = (0.36 + 0.64) / crawler.n_legs
         if not autoreset:
             y1 = float(cenv.sim.qpos[0, 1])
-            assert abs(float(r[0]) - (2.0 * (y1 - y0) / dt - 0.5 * rms)) < 1e-5
+            assert abs(float(r[0]) - (2.0 * (y1 - y0) / dt - 0.5 * cost)) < 1e-5
         else:
             assert bool(info["_final_obs"][0])
             # reset in the same step: the torso is back at its start height
             assert abs(float(cenv.sim.qpos[0, 2]) - crawler.base.pos[2]) < 1e-9
-            assert abs(float(info["ctrl_rms"][0]) - rms) < 1e-6
+            assert abs(float(info["ctrl_cost"][0]) - cost) < 1e-6
 
 
 def test_goal_is_reachable_fingertip_of_a_configuration():

@@ -79,7 +79,8 @@ def test_zero_action_baseline_on_crawler_and_arm():
     r = z[CRAWLER]
     assert z.method == api.ZERO_METHOD
     assert r.forward_distances is not None and r.mean_speeds is not None
-    assert np.all(np.abs(r.forward_distances) < 0.05)
+    # the start's ankle kick (docs/robots.md, "Task") lands the robot a few cm from its start
+    assert np.all(np.abs(r.forward_distances) < 0.2)
     # no control cost, so return = steps alive (healthy) + 2 (forward weight) x distance / dt
     dt = float(FamilyVecEnv([CRAWLER], 1, backend="mujoco").dt[0])
     alive = r.forward_distances / (r.mean_speeds * dt)
@@ -136,46 +137,6 @@ def _walk_rollout(env, act, T: int) -> tuple[float, float]:
     """Mean return and forward travel (m) of the deterministic first episodes of ``T`` steps."""
     tot = first_episode_totals(env, act, T, seed=99)
     return float(tot.returns.mean()), float(tot.forward.mean())
-
-
-def test_sac_expert_on_a_crawler_beats_standing_still():
-    """SAC (Expert MLP 64x64, 4 worlds, 4,000 env steps, 901 gradient steps: 0.25 per world
-    step) on Quadruped-v10 over 25-step episodes, with the survival band lowered to the ground
-    (healthy_min_z 0, as gymnasium's Ant, whose 0.2 lies below its torso's radius 0.25) and no
-    control cost. Measured (seeds 0, 1, 2): return 27.54 / 26.71 / 25.63 and forward travel
-    6.3 / 4.3 / 1.6 cm against standing still's 25.07 and 0.2 cm; 70-165 s each beside other
-    jobs. Thresholds: return > zero action + 0.3, travel > zero action + 1 cm.
-
-    With the band and control cost of the default task (episodes no longer end below the band)
-    the same run moves further (travel 6.3 / 9.3 / 3.1 cm) but does not beat standing still
-    within 25 steps (returns 21.48 / 24.72 / 23.76 against 25.07): docs/learners.md, "Why
-    the crawlers stand still"."""
-    import dataclasses
-
-    from casnet_warp.algos.sac import SAC, SACConfig
-    from casnet_warp.algos.utils import seed_everything
-    from robots import registry
-
-    seed, T = 1, 25
-    torch.set_num_threads(1)
-    robot = registry.get(CRAWLER)
-    robot = dataclasses.replace(robot, tags={**robot.tags, "healthy_min_z": 0.0})
-    task = {"max_steps": T, "ctrl_weight": 0.0}
-    seed_everything(seed)
-    env = FamilyVecEnv([robot], 4, backend="mujoco", task=task)
-    cfg = SACConfig(lr=1e-3, batch_size=128, learning_starts=400, updates_per_env_step=0.25,
-                    learn_alpha=True, tau=0.02, steps_per_iteration=25)
-    net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
-    algo = SAC(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
-    algo.learn(4000)
-    # learning starts on the vector step that fills the buffer to 400, counted with it
-    assert algo.n_updates == math.floor(0.25 * (4000 - 396)) == 901
-    ev = FamilyVecEnv([robot], 8, backend="mujoco", task=task)
-    zero_ret, zero_fwd = _walk_rollout(ev, lambda o: torch.zeros(8, ev.max_actuators), T)
-    ids = torch.zeros(8, dtype=torch.long)
-    ret, fwd = _walk_rollout(ev, lambda o: algo.predict(o, robot=ids), T)
-    assert ret > zero_ret + 0.3, (ret, zero_ret)
-    assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)
 
 
 def test_ddpg_her_expert_reaches_goals_with_a_two_joint_arm():

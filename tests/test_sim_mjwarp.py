@@ -189,8 +189,8 @@ def test_crawlers_standing_default_pyramidal_cone():
     worst = int(np.argmax(err))
     assert err.max() <= 0.1, f"{robots[worst].name}: torso off by {err.max():.3f} m"
     assert np.median(err) <= 1e-4
-    # they did stand on the ground, not fall through it or fly off
-    assert (sc.qpos[:, 2] > 0.05).all() and (sc.qpos[:, 2] < 0.3).all()
+    # they did stand on the ground, not fall through it or fly off (start: 0.75 m)
+    assert (sc.qpos[:, 2] > 0.2).all() and (sc.qpos[:, 2] < 0.8).all()
 
 
 def test_crawlers_one_step_elliptic_cone():

@@ -9,8 +9,9 @@ bounds of the contact scenarios sit a little above the gaps measured with
 ``python benchmarks/legged_vs_mujoco.py`` (docs/sim.md, "Floating base and ground contact"),
 and a run without friction must break them.
 
-Robots: Quadruped-v10 (radial, 2-DOF legs), Hexapod-v10 (radial hexapod) and Hexapod-v53
-(asymmetric: a moved leg base, changed ranges and a shorter tibia), all in one mixed batch;
+Robots (the authors' designs): Quadruped-v10 (the Ant: sphere torso, 2-DOF legs), Hexapod-v10
+(radial hexapod), Hexapod-v53 (asymmetric: a moved leg base, changed ranges, 3-DOF legs) and
+Quadruped-v20 (bilateral: a box torso, whose corners are its contacts), all in one mixed batch;
 every simulator here is float64 with ``nleg_max=6`` so that the tests share two compiled
 modules (forward and backward).
 """
@@ -31,7 +32,7 @@ from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 from robots import registry
 from robots.mjcf import to_mjcf
 
-NAMES = ["Quadruped-v10", "Hexapod-v10", "Hexapod-v53"]
+NAMES = ["Quadruped-v10", "Hexapod-v10", "Hexapod-v53", "Quadruped-v20"]
 
 
 def make(names=NAMES, **kw) -> LeggedWarpSimulator:
@@ -72,9 +73,10 @@ def test_make_simulator_builds_a_mixed_legged_batch():
     s = make_simulator([registry.get(n) for n in NAMES], 2, backend="warp", dtype="float64",
                        nleg_max=6)
     assert isinstance(s, LeggedWarpSimulator)
-    assert s.qpos.shape == (6, 7 + 12) and s.qvel.shape == (6, 6 + 12)
-    torch.testing.assert_close(s.qpos[:, 3], torch.ones(6, dtype=torch.float64))
-    for w in range(6):
+    nw = 2 * len(NAMES)
+    assert s.qpos.shape == (nw, 7 + 18) and s.qvel.shape == (nw, 6 + 18)
+    torch.testing.assert_close(s.qpos[:, 3], torch.ones(nw, dtype=torch.float64))
+    for w in range(nw):
         r = s.robots[int(s.world_robot[w])]
         m = mj_model(r)
         d = mujoco.MjData(m)
@@ -173,55 +175,59 @@ def test_free_flight_matches_mujocos_rk4_and_mj_step(sim):
         assert np.abs(sim.qvel[w, :m.nv].numpy() - d.qvel).max() < 1e-3
 
 
-# Bounds of the contact scenarios (2 s each); measured gaps in docs/sim.md.
-STAND_DZ = 0.008  # m, |torso height difference| at any env step
-STAND_TILT = 0.012  # rad, torso up axes at the end
-STAND_XY = 0.005  # m
+# Bounds of the contact scenarios (2 s each); measured gaps in docs/sim.md. The robots start
+# with their ankles 10 deg outside the range (the authors' start): the limit kicks the legs
+# down within 0.2 s, an impact the penalty contact and MuJoCo's solver resolve differently in
+# detail (the transient height gap), before both settle standing on their legs.
+STAND_DZ_FINAL = 0.010  # m, torso height difference at the end
+STAND_DZ = 0.08  # m, at any env step (the kick's transient)
+STAND_TILT = 0.02  # rad, torso up axes at the end
+STAND_XY = 0.2  # m (Hexapod-v53 slides 0.17 m in warp during the kick, 0.03 m in MuJoCo)
 DROP_FREEFALL = 1e-6  # max |qpos, qvel difference| before MuJoCo's first contact
-DROP_DZ = 0.012  # m, after the first contact
-GAIT_DZ = 0.025  # m
-GAIT_YAW = 0.8  # rad, final heading
-GAIT_XY = 0.25  # m, final torso positions
+GAIT_AMPLITUDE = 0.05  # the open-loop gait's control amplitude (gear 150: 7.5 N m)
+GAIT_DZ = 0.15  # m
+GAIT_DZ_FINAL = 0.06  # m
+GAIT_YAW = 0.4  # rad, final heading
+GAIT_XY = 0.55  # m, final torso positions
 
 
 def test_standing_matches_mujoco(sim):
     for name, r in zip(NAMES, compare(sim, "stand"), strict=True):
-        assert r["dz_max"] < STAND_DZ, (name, r)
+        assert r["dz_final"] < STAND_DZ_FINAL and r["dz_max"] < STAND_DZ, (name, r)
         assert r["tilt_final"] < STAND_TILT, (name, r)
         assert r["dxy_final"] < STAND_XY, (name, r)
-        assert 0.12 < r["z_final"] < 0.2, (name, r)  # standing, not lying on the belly
+        assert 0.35 < r["z_final"] < 0.7, (name, r)  # standing on its legs, not on the torso
 
 
 def test_drop_free_fall_and_settling_match_mujoco(sim):
     for name, r in zip(NAMES, compare(sim, "drop"), strict=True):
         assert r["freefall_steps"] >= 4, (name, r)
         assert r["freefall_err"] < DROP_FREEFALL, (name, r)
-        assert r["dz_max"] < DROP_DZ, (name, r)
+        assert r["dz_final"] < STAND_DZ_FINAL and r["dz_max"] < STAND_DZ, (name, r)
         assert r["tilt_final"] < STAND_TILT, (name, r)
-        assert 0.12 < r["z_final"] < 0.2, (name, r)
+        assert 0.35 < r["z_final"] < 0.7, (name, r)
 
 
 def gait_ok(res):
     fails = []
     for name, r in zip(NAMES, res, strict=True):
-        if not (r["dz_max"] < GAIT_DZ and r["dyaw_final"] < GAIT_YAW
-                and r["dxy_final"] < GAIT_XY):
+        if not (r["dz_max"] < GAIT_DZ and r["dz_final"] < GAIT_DZ_FINAL
+                and r["dyaw_final"] < GAIT_YAW and r["dxy_final"] < GAIT_XY):
             fails.append((name, r))
     return fails
 
 
 def test_open_loop_gait_matches_mujoco_within_the_documented_gap(sim):
-    res = compare(sim, "gait")
+    res = compare(sim, "gait", amplitude=GAIT_AMPLITUDE)
     assert not gait_ok(res), gait_ok(res)
-    # the gait turns the radial robots by more than a radian in 2 s in both simulators
-    for name, r in zip(NAMES[:2], res[:2], strict=True):
-        assert r["yaw"] < -1.0 and r["yaw_mj"] < -1.0, (name, r)
+    for name, r in zip(NAMES, res, strict=True):  # the gait moves every robot in both
+        assert r["travel"] > 0.04 and r["travel_mj"] > 0.04, (name, r)
 
 
 def test_the_gait_bounds_catch_missing_friction():
     s = make()
     s._wp["c_mu"].zero_()
-    assert gait_ok(compare(s, "gait"))
+    assert gait_ok(compare(s, "gait", amplitude=GAIT_AMPLITUDE))
 
 
 # ---------------------------------------------------------------------------- gradients

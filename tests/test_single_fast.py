@@ -129,7 +129,7 @@ def test_fast_path_terminates_as_vector_env_path():
     """A crawler whose healthy band starts above its standing height terminates at the first
     step on both paths, with the same reward (no survival bonus)."""
     base = registry.get("Quadruped-v10")
-    robot = dataclasses.replace(base, tags={**base.tags, "healthy_min_z": 0.6,
+    robot = dataclasses.replace(base, tags={**base.tags, "healthy_min_z": 0.8,
                                                   "healthy_max_z": 1.0})
     task = {"terminate_when_unhealthy": True}
     slow = CasnetEnv(robot, fast=False, task=task)

@@ -18,7 +18,7 @@ as many steps as the caller keeps the graph for. It is the same task as the wrap
   differentiable manipulator uses the dense variant ``-|tip - goal| - w mean(ctrl^2)`` in 3-D
   (``w = dense_ctrl_weight``, 0 by default) and reports success beside it. The crawler's is
   its task reward (:func:`crawler_diff_reward`: ``forward_weight * torso y velocity +
-  survive_bonus * healthy - ctrl_weight * rms(ctrl)``, the same values as
+  survive_bonus * healthy - ctrl_weight * sum(ctrl^2) / n_legs``, the same values as
   :func:`casnet_warp.envs.tasks.crawler_reward`); its gradient comes from the forward velocity
   and the control cost (the healthy indicator is piecewise constant), and a crawler episode
   ends as in the wrapped env (below the healthy band only with ``terminate_when_unhealthy``).
@@ -43,7 +43,6 @@ from casnet_warp.envs.tasks import (
     CrawlerTask,
     ManipulatorTask,
     ReacherTask,
-    _mean_over_actuators,
     reacher_reward,
 )
 from kinematics.cascade import CascadeObs
@@ -72,19 +71,19 @@ def crawler_diff_reward(
     y_before: torch.Tensor, y_after: torch.Tensor, z_after: torch.Tensor, ctrl: torch.Tensor,
     nu: torch.Tensor, dt: torch.Tensor, z_lo: torch.Tensor, z_hi: torch.Tensor,
     forward_weight: float = 2.0, survive_bonus: float = 1.0, ctrl_weight: float = 0.5,
+    *, n_legs: torch.Tensor,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The crawler task reward (B,) as a differentiable torch function (same arguments and
-    values as :func:`casnet_warp.envs.tasks.crawler_reward`): the forward speed is
-    differentiable through the torso position, the healthy indicator has zero gradient, and
-    the root-mean-square control cost uses ``sqrt(max(mean(ctrl^2), 1e-12))`` so that its
-    gradient at zero control is 0 instead of NaN (values differ by at most 1e-6)."""
+    values as :func:`casnet_warp.envs.tasks.crawler_reward`): the forward speed and the
+    control cost ``sum(ctrl^2) / n_legs`` are differentiable, the healthy indicator has zero
+    gradient."""
     speed = (y_after - y_before) / dt.to(y_after.dtype)
     healthy = ((z_after >= z_lo.to(z_after)) & (z_after <= z_hi.to(z_after))).detach()
-    ms = _mean_over_actuators(ctrl * ctrl, nu)
-    rms = torch.sqrt(torch.clamp_min(ms, 1e-12))
+    valid = torch.arange(ctrl.shape[1], device=ctrl.device)[None, :] < nu[:, None]
+    cost = ((ctrl * ctrl) * valid).sum(1) / n_legs.clamp_min(1).to(ctrl.dtype)
     survive = survive_bonus * healthy.to(speed.dtype)
-    reward = forward_weight * speed + survive - ctrl_weight * rms
-    return reward, {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
+    reward = forward_weight * speed + survive - ctrl_weight * cost
+    return reward, {"forward_speed": speed, "survive": survive, "ctrl_cost": cost}
 
 
 class DiffEnv:
@@ -263,6 +262,7 @@ class DiffEnv:
             reward, terms = crawler_diff_reward(
                 q0[:, 1], q[:, 1], q[:, 2], ctrl, self.nu, env.dt, env._z_lo, env._z_hi,
                 self.task.forward_weight, self.task.survive_bonus, self.task.ctrl_weight,
+                n_legs=env._n_legs,
             )
             low = q[:, 2].detach() < env._z_lo.to(q.dtype)
             terminated = (low & self.task.terminate_when_unhealthy) | bad

@@ -179,6 +179,7 @@ class CasnetEnv(gym.Env):
         self._dt = float(vec.dt[0])
         if isinstance(self.task, CrawlerTask):
             self._z_lo, self._z_hi = float(vec._z_lo[0]), float(vec._z_hi[0])
+            self._n_legs = int(vec._n_legs[0])
         self._step_row = getattr(sim, "step_row", None)
         self._ctrl_buf = torch.zeros(1, self._nu_max, dtype=sim.qpos.dtype)
         self._ctrl_np = self._ctrl_buf.numpy()
@@ -269,10 +270,7 @@ class CasnetEnv(gym.Env):
         self._own_draws = (cls.start_hinges is Task.start_hinges
                            and cls.sample_goal_configuration is Task.sample_goal_configuration)
         links = robot.links
-        self._start_lo = np.array([lk.joint.range[0] if lk.joint.limited else -np.inf
-                                   for lk in links])
-        self._start_hi = np.array([lk.joint.range[1] if lk.joint.limited else np.inf
-                                   for lk in links])
+        self._start_lo, self._start_hi = task.start_bounds(robot)
         self._start_q = np.clip(np.zeros(robot.dof), self._start_lo, self._start_hi)
         self._start_nv = robot.dof + (6 if floating else 0)
         glo = np.array([lk.joint.range[0] if lk.joint.limited else -math.pi for lk in links])
@@ -437,12 +435,12 @@ class CasnetEnv(gym.Env):
             y, z = float(qpos[1]), float(qpos[2])
             speed = (y - y_before) / self._dt
             healthy = self._z_lo <= z <= self._z_hi
-            rms = math.sqrt(cc)
+            cost = cc * self.nu / self._n_legs
             survive = task.survive_bonus * float(healthy)
-            reward = task.forward_weight * speed + survive - task.ctrl_weight * rms
+            reward = task.forward_weight * speed + survive - task.ctrl_weight * cost
             info["forward_speed"] = float(f32(speed))
             info["survive"] = float(f32(survive))
-            info["ctrl_rms"] = float(f32(rms))
+            info["ctrl_cost"] = float(f32(cost))
             terminated = z < self._z_lo and bool(task.terminate_when_unhealthy)
         elif kind == "manipulator":
             tip = self._site_np[0, 0, :3]

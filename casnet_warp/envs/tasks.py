@@ -8,9 +8,10 @@ and crawler actuator the same limit, so normalised and raw torque differ by one 
 
 Normalisation per number of subsystems (the paper's "objective function design"): no reward
 term sums over links or legs. Distances, speeds and the survival bonus are per robot; torque
-penalties are means over the robot's actuators (mean of squares for reachers, root of the mean
-of squares for crawlers); the manipulator reward is a per-robot success indicator. A robot with
-six links and one with two thus earn comparable rewards for comparable behaviour.
+penalties are means over the robot's actuators for reachers (mean of squares) and per leg for
+crawlers (sum of squares over the number of legs, the authors' rule); the manipulator
+reward is a per-robot success indicator. A robot with six links and one with two thus earn
+comparable rewards for comparable behaviour.
 
 Reacher (paper, appendix "Planar reachers"): ``r = -|fingertip - goal| - mean_j(ctrl_j^2)``
 ("negative sum of the distance between the robot's finger and the goal and squared average
@@ -22,20 +23,25 @@ unlimited: [-pi, pi)), as the authors' code does (it draws absolute link angles 
 which differs only in the |q| > 3 rad band that the limited joints cannot reach), so every goal
 is reachable; 2-D (x, y).
 
-Crawler (paper, appendix "Crawling robots"): ``r = w_fwd * v_y + b * [z_lo <= z <= z_hi] -
-w_ctrl * sqrt(mean_j ctrl_j^2)`` with ``v_y`` the torso's average +y velocity over the env
-step ((y_after - y_before) / (timestep * frame_skip)), ``z`` the torso height after the step,
-``b = 1`` the survival bonus ("+1 for each time-step the COM is not too close or far from the
-surface"), ``w_fwd = 2`` and ``w_ctrl = 0.5`` (the authors' weights). The band is ``z_lo =
-robot.tags["healthy_min_z"]`` (the torso sphere touching the ground; 0.2 m if the robot does
-not say) and ``z_hi = robot.tags.get("healthy_max_z", 1.0)``. 512 steps, no termination: the
-paper's episodes "last 512 time-steps" and a torso outside the band earns "0 otherwise", so a
-crawler that fell keeps acting (and can get up); ``terminate_when_unhealthy=True`` ends the
-episode instead when the torso falls below ``z_lo`` (gymnasium Ant's rule; measured to cut
-SAC's exploration short: docs/learners.md). Start: torso at ``Robot.base.pos`` upright,
-hinges at 0 clipped into their ranges, plus uniform noise of +-``reset_noise`` rad on the
-hinges (clipped to the ranges) and ``reset_noise`` * N(0, 1) on every velocity (gymnasium
-Ant's scheme, without moving the torso).
+Crawler (paper, appendix "Crawling robots"; the authors' env ``Quadruped_10.py`` and its
+siblings): ``r = w_fwd * v_y + b * [z_lo <= z <= z_hi] - w_ctrl * sum_j(ctrl_j^2) / n_legs``
+with ``v_y`` the torso's average +y velocity over the env step ((y_after - y_before) /
+(timestep * frame_skip); the authors' ``speed * cos(angle to the goal [0, 1])`` is the same
+number), ``z`` the torso height after the step, ``b = 1`` the survival bonus, ``w_fwd = 2``
+and ``w_ctrl = 0.5`` (the authors' weights; their control cost divides the sum of squares by
+the number of legs, not of actuators). The band is ``z_lo = robot.tags["healthy_min_z"]``
+(the authors' 0.2 m; also the default) and ``z_hi = robot.tags.get("healthy_max_z", inf)``
+(the authors have no upper bound). 512 steps (the paper's episodes "last 512 time-steps";
+the authors' trainers run 1,000), no termination: the authors end an episode when
+``z < 0.2``, but their torsos (a sphere of radius 0.25, a box of half height 0.07 whose legs
+hold it up) hardly ever get there, and a torso outside the band earns 0 in either rule;
+``terminate_when_unhealthy=True`` gives the authors' ending. Start: torso at
+``Robot.base.pos`` upright (z = 0.75 for the paper's crawlers), hinges at 0 as the authors
+start them, not clipped into their ranges (``clip_start=False``): the ankles start 10 deg
+outside theirs and the limit kicks them in; in the authors' Ant and here that swings the legs
+down and the robot lands standing, the torso near 0.62 m. Plus uniform noise of
++-``reset_noise`` rad on the hinges and ``reset_noise`` * N(0, 1) on every velocity
+(gymnasium Ant's scheme, without moving the torso; the authors' env starts without noise).
 
 Manipulator (paper: "sparse reward setting of +1 reward for reaching the goal and 0
 otherwise"): ``r = 1[|fingertip - goal| < 0.05 m]`` (the authors' distance threshold), 50 steps,
@@ -68,7 +74,7 @@ __all__ = [
 ]
 
 DEFAULT_HEALTHY_MIN_Z = 0.2
-DEFAULT_HEALTHY_MAX_Z = 1.0
+DEFAULT_HEALTHY_MAX_Z = math.inf
 
 
 def _mean_over_actuators(x: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
@@ -99,22 +105,25 @@ def crawler_reward(
     y_before: torch.Tensor, y_after: torch.Tensor, z_after: torch.Tensor, ctrl: torch.Tensor,
     nu: torch.Tensor, dt: torch.Tensor, z_lo: torch.Tensor, z_hi: torch.Tensor,
     forward_weight: float = 2.0, survive_bonus: float = 1.0, ctrl_weight: float = 0.5,
+    *, n_legs: torch.Tensor,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Crawler reward (B,) and its terms (see the module docstring).
 
     Args:
         y_before, y_after: (B,) torso y before / after the env step, m.
         z_after: (B,) torso height after the step, m.
-        ctrl: (B, nu_max) clamped controls; nu: (B,) actuators per world.
+        ctrl: (B, nu_max) clamped controls; nu: (B,) actuators per world (padding ignored).
         dt: (B,) env-step duration (timestep * frame_skip), s.
         z_lo, z_hi: (B,) survival band of the torso height, m.
+        n_legs: (B,) legs per world (the control cost is ``sum(ctrl^2) / n_legs``).
     """
     speed = (y_after - y_before) / dt
     healthy = (z_after >= z_lo) & (z_after <= z_hi)
-    rms = torch.sqrt(_mean_over_actuators(ctrl * ctrl, nu))
+    valid = torch.arange(ctrl.shape[1], device=ctrl.device)[None, :] < nu[:, None]
+    cost = ((ctrl * ctrl) * valid).sum(1) / n_legs.clamp_min(1).to(ctrl.dtype)
     survive = survive_bonus * healthy.to(speed.dtype)
-    reward = forward_weight * speed + survive - ctrl_weight * rms
-    return reward, {"forward_speed": speed, "survive": survive, "ctrl_rms": rms}
+    reward = forward_weight * speed + survive - ctrl_weight * cost
+    return reward, {"forward_speed": speed, "survive": survive, "ctrl_cost": cost}
 
 
 def manipulator_reward(
@@ -151,17 +160,28 @@ class Task:
         max_steps: episode length (truncation), env steps.
         goal_dim: G, 0 when the task has no goal.
         reset_noise: scale of the start-state noise (see the module docstring).
+        clip_start: whether start hinge angles are clipped into the joint ranges (else a
+            hinge may start outside its range and the limit pushes it in, as in the authors'
+            crawler envs).
     """
 
     family: str = ""
     max_steps: int = 1
     goal_dim: int = 0
     reset_noise: float = 0.0
+    clip_start: bool = True
+
+    def start_bounds(self, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (dof,) the start hinge angles are clipped to (+-inf: not clipped)."""
+        if not self.clip_start:
+            return np.full(robot.dof, -np.inf), np.full(robot.dof, np.inf)
+        lo = np.array([lk.joint.range[0] if lk.joint.limited else -np.inf for lk in robot.links])
+        hi = np.array([lk.joint.range[1] if lk.joint.limited else np.inf for lk in robot.links])
+        return lo, hi
 
     def start_hinges(self, robot: Robot, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Start hinge angles (dof,) and velocities (nv,) (nv includes a free joint's 6)."""
-        lo = np.array([lk.joint.range[0] if lk.joint.limited else -np.inf for lk in robot.links])
-        hi = np.array([lk.joint.range[1] if lk.joint.limited else np.inf for lk in robot.links])
+        lo, hi = self.start_bounds(robot)
         q = np.clip(np.zeros(robot.dof), lo, hi)
         nv = robot.dof + (6 if robot.base.floating else 0)
         v = np.zeros(nv)
@@ -192,6 +212,7 @@ class CrawlerTask(Task):
     max_steps: int = 512
     goal_dim: int = 0
     reset_noise: float = 0.1
+    clip_start: bool = False
     forward_weight: float = 2.0
     survive_bonus: float = 1.0
     ctrl_weight: float = 0.5

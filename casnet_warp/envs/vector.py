@@ -185,6 +185,8 @@ class FamilyVecEnv:
         if isinstance(self.task, CrawlerTask):
             band = torch.tensor([healthy_band(r) for r in self.robots], dtype=torch.float64)
             self._z_lo, self._z_hi = band[self.world_robot, 0], band[self.world_robot, 1]
+            self._n_legs = torch.tensor([r.n_legs for r in self.robots],
+                                        dtype=torch.long)[self.world_robot]
         self.failure_reward = self._failure_rewards()
         self.goal_dim = self.task.goal_dim
         #: Bounds of every step's reward where the task fixes them (the manipulators' 0/1
@@ -351,6 +353,7 @@ class FamilyVecEnv:
             reward, terms = crawler_reward(
                 y_before, qpos[:, 1], qpos[:, 2], ctrl, nu, self.dt, self._z_lo, self._z_hi,
                 self.task.forward_weight, self.task.survive_bonus, self.task.ctrl_weight,
+                n_legs=self._n_legs,
             )
             terminated = (qpos[:, 2] < self._z_lo) & self.task.terminate_when_unhealthy
         elif isinstance(self.task, ManipulatorTask):

@@ -58,10 +58,12 @@ def _wrap(a: float) -> float:
 
 
 def compare(
-    sim, scenario: str, seconds: float = 2.0, mujoco_tolerance: float | None = None
+    sim, scenario: str, seconds: float = 2.0, mujoco_tolerance: float | None = None,
+    amplitude: float = 0.5,
 ) -> list[dict[str, float]]:
     """Run ``scenario`` on every world of ``sim`` (a LeggedWarpSimulator, one world per robot)
-    and on MuJoCo C (``mujoco.mj_step`` on ``to_mjcf(robot)``).
+    and on MuJoCo C (``mujoco.mj_step`` on ``to_mjcf(robot)``); ``amplitude``: the gait's
+    (:func:`gait_ctrl`).
 
     Returns:
         one dict per world: ``z_final`` / ``z_final_mj`` (torso height at the end, m),
@@ -103,8 +105,8 @@ def compare(
         c = torch.zeros(sim.nworld, sim.nu_max, dtype=tdt)
         for w, r in enumerate(robots):
             m, d, _ = models[w]
-            u = gait_ctrl(r, t * sim.frame_skip * m.opt.timestep) if scenario == "gait" else (
-                np.zeros(m.nu))
+            u = gait_ctrl(r, t * sim.frame_skip * m.opt.timestep, amplitude) if (
+                scenario == "gait") else np.zeros(m.nu)
             d.ctrl[:] = u
             for _ in range(sim.frame_skip):
                 mujoco.mj_step(m, d)

@@ -236,6 +236,7 @@ class LeggedWarpSimulator(WarpBatch):
             "torso_com": f(3),
             "torso_inertia": f(3, 3),
             "torso_radius": f(),
+            "torso_box": f(3),
             "torso_c_mass": f(),
             "site_slot": np.full((nw, nl), -1, dtype=np.int64),
             "site_offset": f(nl, 3),
@@ -306,6 +307,8 @@ class LeggedWarpSimulator(WarpBatch):
             a["torso_com"][w] = base.inertial.com
             a["torso_inertia"][w] = base.inertial.matrix()
             a["torso_radius"][w] = base.radius
+            if base.box is not None:
+                a["torso_box"][w] = base.box
             a["torso_c_mass"][w] = total
             o = r.options
             a["timestep"][w] = o.timestep
@@ -427,13 +430,14 @@ class LeggedWarpSimulator(WarpBatch):
 
 
 _MAT33 = ("frame_rot", "frame_qk", "frame_qk2", "body_inertia", "torso_inertia")
-_VEC3 = ("frame_pos", "frame_axis", "seg", "body_com", "torso_com", "site_offset", "gravity")
+_VEC3 = ("frame_pos", "frame_axis", "seg", "body_com", "torso_com", "torso_box", "site_offset",
+         "gravity")
 _FIELDS = (
     "nh", "leg_n", "slot_dof", "frame_pos", "frame_rot", "frame_qk", "frame_qk2",
     "frame_axis", "seg", "radius", "body_mass", "body_com", "body_inertia", "armature",
     "frictionloss", "limited", "range_lo", "range_hi", "act_index", "ctrl_lo", "ctrl_hi",
     "invweight0", "c_mass", "damping", "gear", "torso_mass", "torso_com", "torso_inertia",
-    "torso_radius", "torso_c_mass", "site_slot", "site_offset", "timestep", "gravity",
+    "torso_radius", "torso_box", "torso_c_mass", "site_slot", "site_offset", "timestep", "gravity",
     "lim_k", "lim_b", "fr_b", "c_k", "c_b", "c_mu", "c_soft", "c_enable",
 )
 

@@ -708,12 +708,31 @@ def floating(dtype: str, nleg: int):
         C00 = mat66()
         g0 = vec6()
         if contact == 1:
-            ta, tl, C00, dr, dl, g0, dgl = _contact_terms(
-                p0, m.torso_radius[w], V0w, V0v, m.torso_c_mass[w], kc, bc, mu, soft, R0, p0,
-                mat33(), mat33(),
-            )
-            F0a = F0a - ta
-            F0l = F0l - tl
+            hb = m.torso_box[w]
+            if hb[0] > S(0.0):
+                # A box touches the plane first at its corners: one point contact each,
+                # sharing the weight like four feet (docs/sim.md).
+                cm = m.torso_c_mass[w] * S(0.25)
+                for c in range(wp.static(8)):
+                    sx = S(1.0) if (c & 1) == 0 else S(-1.0)
+                    sy = S(1.0) if (c & 2) == 0 else S(-1.0)
+                    sz = S(1.0) if (c & 4) == 0 else S(-1.0)
+                    corner = p0 + R0 @ vec3(sx * hb[0], sy * hb[1], sz * hb[2])
+                    ta, tl, cc, dr, dl, gc, dgl = _contact_terms(
+                        corner, S(0.0), V0w, V0v, cm, kc, bc, mu, soft, R0, p0,
+                        mat33(), mat33(),
+                    )
+                    F0a = F0a - ta
+                    F0l = F0l - tl
+                    C00 = C00 + cc
+                    g0 = g0 + gc
+            else:
+                ta, tl, C00, dr, dl, g0, dgl = _contact_terms(
+                    p0, m.torso_radius[w], V0w, V0v, m.torso_c_mass[w], kc, bc, mu, soft, R0,
+                    p0, mat33(), mat33(),
+                )
+                F0a = F0a - ta
+                F0l = F0l - tl
         CM0 = m0
         CH0 = h0
         CI0 = I0

@@ -127,6 +127,7 @@ def legged_model(dtype: str, nleg: int):
         torso_com: wp.array(dtype=vec3)
         torso_inertia: wp.array(dtype=mat33)
         torso_radius: wp.array(dtype=S)
+        torso_box: wp.array(dtype=vec3)
         torso_c_mass: wp.array(dtype=S)
         site_slot: wp.array2d(dtype=int)
         site_offset: wp.array2d(dtype=vec3)
