@@ -220,8 +220,8 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         body,
         "geom",
         name=f"{base_name}_geom",
-        type="sphere",
-        size=_f(base.radius),
+        type="sphere" if base.box is None else "box",
+        size=_f(base.radius) if base.box is None else _v(base.box),
         **_geom_contact(ground),
     )
 

@@ -128,9 +128,10 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
 
     links: list[yourdfpy.Link] = []
     joints: list[yourdfpy.Joint] = []
-    vis, col = _geoms(
-        _pose((0, 0, 0)), yourdfpy.Geometry(sphere=yourdfpy.Sphere(float(robot.base.radius)))
-    )
+    base_geom = (yourdfpy.Geometry(sphere=yourdfpy.Sphere(float(robot.base.radius)))
+                 if robot.base.box is None else
+                 yourdfpy.Geometry(box=yourdfpy.Box(np.array([2.0 * h for h in robot.base.box]))))
+    vis, col = _geoms(_pose((0, 0, 0)), base_geom)
     links.append(
         yourdfpy.Link(base_name, inertial=_inertial(robot.base.inertial), visuals=vis,
                       collisions=col)
