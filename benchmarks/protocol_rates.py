@@ -18,16 +18,19 @@ the other in this process, torch on one thread:
 The SAC jobs' replay is capped at ``BUFFER_CAP`` transitions for the timing (their full 1.5 M
 and 3.7 M would take 2.4 and 6 GB here; a step's cost does not depend on the capacity).
 
-It prints both, the job's training time they project (env steps / rollout rate + updates x
-seconds per update) and, with ``experiments.budgets.ROLLOUT_RATES`` / ``UPDATE_S`` replaced by
-the measured values, each study's projected wall time (3 seeds, 2 workers: the scheduler's
-simulation, ``experiments.projected_s``) for the values to put into ``experiments/budgets.py``.
-The machine is shared: rates vary 2-3x between days.
+Both as wall-clock and as CPU time of this process (``time.process_time``: what the work
+costs on a core of its own, the better estimate on a shared machine; torch runs on one
+thread). It prints both, the job's training time the CPU-time rates project (env steps /
+rollout rate + updates x seconds per update) and, with ``experiments.budgets.ROLLOUT_RATES``
+and ``UPDATE_S`` replaced by the measured values, each study's projected wall time (3 seeds,
+2 workers: the scheduler's simulation, ``experiments.projected_s``) for the values to put
+into ``experiments/budgets.py``. The machine is shared: rates vary 2-3x between days.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -69,35 +72,40 @@ def build(job: str):
     return algo, su, robots, steps
 
 
-def time_rollout(algo, quick: bool) -> float:
-    """Env steps/s without gradient steps (module docstring)."""
+def _clocks() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def time_rollout(algo, quick: bool) -> tuple[float, float]:
+    """Env steps/s without gradient steps (module docstring): (wall, CPU)."""
     algo.updates_due = lambda: 0
     if hasattr(algo, "_collect_episode"):
         algo._collect_episode()  # warm-up (first-call costs)
-        n = 1 if quick else 2
-        t0 = time.perf_counter()
-        s0 = algo.num_steps
-        for _ in range(n):
-            algo._collect_episode()
-        return (algo.num_steps - s0) / (time.perf_counter() - t0)
-    # SAC: fill until the policy acts (random actions before learning_starts are cheaper)
-    while len(algo.buffer) < algo.config.learning_starts:
+        run = algo._collect_episode
+    else:
+        # SAC: fill until the policy acts (random actions before learning_starts are cheaper)
+        while len(algo.buffer) < algo.config.learning_starts:
+            algo._iteration()
         algo._iteration()
-    algo._iteration()
-    t0 = time.perf_counter()
+        run = algo._iteration
+    w0, c0 = _clocks()
     s0 = algo.num_steps
     for _ in range(1 if quick else 2):
-        algo._iteration()
-    return (algo.num_steps - s0) / (time.perf_counter() - t0)
+        run()
+    w1, c1 = _clocks()
+    n = algo.num_steps - s0
+    return n / (w1 - w0), n / max(c1 - c0, 1e-9)
 
 
-def time_update(algo, n: int) -> float:
+def time_update(algo, n: int) -> tuple[float, float]:
+    """Seconds per gradient step: (wall, CPU)."""
     del algo.updates_due
     algo._update()  # warm-up
-    t0 = time.perf_counter()
+    w0, c0 = _clocks()
     for _ in range(n):
         algo._update()
-    return (time.perf_counter() - t0) / n
+    w1, c1 = _clocks()
+    return (w1 - w0) / n, (c1 - c0) / n
 
 
 def main() -> int:
@@ -113,8 +121,9 @@ def main() -> int:
 
     n_up = 5 if args.quick else args.updates
     rates, per_update = {}, {}
-    print(f"{'job':22s} {'robots':>6s} {'env steps':>12s} {'updates':>9s} {'rollout/s':>10s} "
-          f"{'s/update':>9s} {'projected':>10s}")
+    print(f"{'job':22s} {'robots':>6s} {'env steps':>12s} {'updates':>9s} "
+          f"{'rollout/s wall':>14s} {'CPU':>7s} {'s/update wall':>13s} {'CPU':>7s} "
+          f"{'projected (CPU)':>15s}")
     for job in args.jobs:
         # SAC's random-action warm-up (2,560 transitions; the Experts' 10,000 steps of each of
         # 37 crawlers) is not what is timed: the policy acts once the replay holds a batch
@@ -122,16 +131,18 @@ def main() -> int:
         if hasattr(algo.config, "learning_starts"):
             algo.config.learning_starts = algo.config.batch_size
         key = tuple(job.split("-"))
-        rates[key] = time_rollout(algo, args.quick)
-        per_update[key] = time_update(algo, n_up)
+        (rw, rc), (uw, uc) = time_rollout(algo, args.quick), time_update(algo, n_up)
+        rates[key], per_update[key] = rc, uc
         ups = _updates(su, job.split("-")[1], robots, steps) or 0
-        t = steps / rates[key] + ups * per_update[key]
-        print(f"{job:22s} {len(robots):6d} {steps:12,d} {ups:9,d} {rates[key]:10.0f} "
-              f"{per_update[key]:9.3f} {t / 3600:9.1f} h", flush=True)
+        t = steps / rc + ups * uc
+        print(f"{job:22s} {len(robots):6d} {steps:12,d} {ups:9,d} {rw:14.0f} {rc:7.0f} "
+              f"{uw:13.3f} {uc:7.3f} {t / 3600:13.1f} h", flush=True)
         algo.env.close()
     budgets.ROLLOUT_RATES.update(rates)
     budgets.UPDATE_S.update(per_update)
-    print("\nprojected wall time at --budget-scale 1, seeds 1-3, 2 workers (measured rates):")
+    print(f"\nload average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; projected wall "
+          "time at --budget-scale 1, seeds 1-3, 2 workers, from the CPU-time rates (a core "
+          "of its own per job):")
     for name in ("crawlers", "manipulators", "dov-sweep-manipulators"):
         fams = {"crawlers": "crawler"}.get(name, "manipulator")
         if all((fams, p) in rates for p in ("casnet", "hcp_i")):

@@ -406,10 +406,14 @@ def _steps_text(su: Setup) -> str:
 
 
 def _clock_text(su: Setup) -> str:
+    from casnet_warp.config import TrainConfig
+
+    cfg = TrainConfig(family=su.family, hparams=dict(su.hparams)).algo_config()
+    ratio = f"{cfg.schedule()[0]:g}"
     if su.family == "crawler":
-        return ("one per step of all training robots once the replay holds the random-action "
-                "warm-up")
-    return "40 per episode of all training robots, then one soft target update"
+        return (f"{ratio} per step of all training robots once the replay holds the "
+                "random-action warm-up")
+    return f"{ratio} per episode of all training robots, then one soft target update"
 
 
 def _expert_budget(su: Setup) -> str:
@@ -675,7 +679,7 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
         return []
     methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
     out = ["", "At the episode's last step: success ratio (fingertip < 0.05 m from the goal "
-           "after the last of the 50 steps; the table above counts an episode whose fingertip "
+           "after the episode's last step; the table above counts an episode whose fingertip "
            "came that close after any step, the authors' rule) and the fingertip's distance to "
            "the goal (m); mean ± std over the (robot, seed) means (runs evaluated before the "
            "last-step ratio was recorded show as —):", "",
