@@ -262,12 +262,13 @@ def win_count(diffs: Sequence[Diff]) -> WinCount:
 
 def interval_verdict(low: float, high: float, value: float) -> str:
     """A claimed value against our 95 % interval: ``no (ours larger|smaller)`` when the interval
-    excludes it, else ``unresolved`` (consistent with it, which a few seeds cannot confirm)."""
+    excludes it, else ``unresolved`` (the interval contains it, which with a few seeds says
+    little: a wide interval contains values far from ours too)."""
     if low > value:
         return "no (ours larger)"
     if high < value:
         return "no (ours smaller)"
-    return "unresolved (consistent with it)"
+    return "unresolved (the interval contains it)"
 
 
 def mean_interval(values: Sequence[float]) -> Diff:

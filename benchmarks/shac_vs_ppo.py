@@ -19,6 +19,10 @@ still, so its ratio says little. Here:
   the mean return over the last ``--window`` of the steps so far improved on the mean over the
   window before it by less than ``--tol`` of its magnitude (``experiments.jobs.
   return_converged``, the rule of the studies' Experts); else at the cap. The run records which.
+  A method named in ``--until-plateau`` (default: PPO) is not stopped by its cap: past the cap
+  it keeps training and evaluating every grid spacing until the same rule holds, up to a
+  safety ceiling of ``--ceiling`` x its cap (default 4; a run that reaches it is recorded as
+  stopped by the ``ceiling``, not by a plateau).
 * A method's final return is the mean of its evaluations in the last ``--window`` of its
   training (one evaluation dips; the plateau does not).
 * Target: standing still's return plus ``--fraction`` (default 0.95; 0.5, 0.8 and 0.9 are
@@ -85,6 +89,10 @@ def parse_args(argv=None):
                    help="no plateau stop before this fraction of the cap")
     p.add_argument("--window", type=float, default=0.25)
     p.add_argument("--tol", type=float, default=0.01)
+    p.add_argument("--until-plateau", nargs="*", choices=METHODS, default=["ppo"],
+                   help="methods trained past their cap until the plateau rule holds")
+    p.add_argument("--ceiling", type=float, default=4.0,
+                   help="--until-plateau methods: stop at this multiple of the cap regardless")
     p.add_argument("--fraction", type=float, default=0.95,
                    help="target: this fraction of the gap from standing still to the best")
     p.add_argument("--quick", action="store_true", help="smoke run (tiny caps, 2 robots)")
@@ -134,15 +142,21 @@ def train_to_plateau(name, algo, cap, ev_env, args, log) -> dict:
 
     points = eval_points(cap, args.grid, args.early)
     grid_step = cap / args.grid
+    past_cap = name in getattr(args, "until_plateau", ())
+    # the cap is a soft one for --until-plateau methods: grid evaluations go on past it
+    ceiling = int(round(cap * float(getattr(args, "ceiling", 4.0)))) if past_cap else cap
     curve = [(0, 0.0, evaluate(ev_env, algo.predict))]
-    st = {"train_s": 0.0, "t": time.perf_counter(), "streak": 0, "stop": "cap"}
+    st = {"train_s": 0.0, "t": time.perf_counter(), "streak": 0,
+          "stop": "ceiling" if past_cap else "cap"}
 
     def cb(step, metrics):
         st["train_s"] += time.perf_counter() - st["t"]
-        if points and step >= points[0] or step >= cap:
+        if points and step >= points[0] or step >= ceiling:
             on_grid = any(p >= grid_step * 0.999 for p in points if p <= step)
             while points and points[0] <= step:
                 points.pop(0)
+            if past_cap and not points and step < ceiling:
+                points.append(min(ceiling, int(round(step + grid_step))))
             ret = evaluate(ev_env, algo.predict)
             curve.append((step, st["train_s"], ret))
             log(f"  {name:4s} {step:>9,d} steps {st['train_s']:7.1f} s  return {ret:8.2f}")
@@ -156,13 +170,14 @@ def train_to_plateau(name, algo, cap, ev_env, args, log) -> dict:
         st["t"] = time.perf_counter()
         return True
 
-    algo.learn(cap, callback=cb)
+    algo.learn(ceiling, callback=cb)
     if curve[-1][0] != algo.num_steps:
         curve.append((algo.num_steps, st["train_s"], evaluate(ev_env, algo.predict)))
     S = curve[-1][0]
     final = float(np.mean([r for s, _, r in curve if s > (1 - args.window) * S]))
     return {"curve": curve, "stop": st["stop"], "cap": int(cap), "steps": S,
-            "train_s": st["train_s"], "final": final}
+            "train_s": st["train_s"], "final": final,
+            **({"ceiling": ceiling} if past_cap else {})}
 
 
 def first_reaching(curve, target):
@@ -267,6 +282,7 @@ def report(res: dict, fraction: float) -> str:
         runs = [res["runs"][m][str(s)] for s in seeds if str(s) in res["runs"][m]]
         f = [r["final"] for r in runs]
         stops = ", ".join(r["stop"] + (f" ({r['cap']:,})" if r["stop"] == "cap" and "cap" in r
+                                      else f" ({r['ceiling']:,})" if r["stop"] == "ceiling"
                                       else "") for r in runs)
         L.append(f"| {m.upper()} | {settings[m]} | {np.mean(f):.2f} ± {np.std(f):.2f} | "
                  f"{', '.join(format(r['steps'], ',') for r in runs)} | {stops} | "

@@ -209,6 +209,10 @@ def _train_job(ctx: Context, su: Setup, policy: str, seed: int, robots: list[str
     key = key or f"{policy}-s{seed}"
     cfg = su.config(policy, seed, robots, steps)
     params = {"config": cfg, "eval": evals}
+    if policy == "expert" and ctx.smoke:
+        # a smoke run's Experts train a few iterations and end below zero action: retrying
+        # them would only multiply the smoke run's time (tests/test_expert_retry.py checks it)
+        params["expert_retries"] = 0
     label = f"{METHOD[policy]} seed {seed}, {len(robots)} {su.family}s, {steps:,} steps"
     if convergence:
         params["convergence"] = dict(convergence)
@@ -579,7 +583,7 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
     counts = [v for v in agree.values()]
     lines += ["", f"Verdicts over the {len(order)} {label.lower()}s (cumulative row apart): "
               + ", ".join(f"{sum(1 for k, v in agree.items() if k != 'Cumulative' and v == w)} "
-                          f"{w}" for w in ("yes", "no", "unresolved")) + "."]
+                          f"{w}" for w in ("yes", "no", "unresolved", "incomplete")) + "."]
     wins = {}
     pairs = [("CASNET", "HCP-I"), ("CASNET", "Expert"), ("HCP-I", "Expert")]
     pairs += [(m, b) for m in methods for b in base]
@@ -921,7 +925,8 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
            "| claim | paper | ours | agrees? |", "|---|---|---|---|",
            f"| retraining loss on the earlier robots, % of return | "
            f"{paper.RETRAINING_LOSS_PCT} % | {ci_ret.mean:.2f} % [{ci_ret.low:.2f}, "
-           f"{ci_ret.high:.2f}] | {verdict_loss} |",
+           f"{ci_ret.high:.2f}]; seeds {', '.join(f'{x:.1f}' for x in per_seed_ret)} % | "
+           f"{verdict_loss} |",
            f"| the same loss in score points | — | {ci_pts.mean:.2f} [{ci_pts.low:.2f}, "
            f"{ci_pts.high:.2f}] (± std {loss_s:.2f}) | — |",
            f"| retraining improves the 6-DOF reachers (score points) | yes (figure) | "

@@ -41,12 +41,17 @@ def test_every_job_records_its_commit_and_versions(study):
 
 def test_claim_cells_and_baseline_columns(study):
     md = (study / "table.md").read_text()
-    assert "paired t over our 2 seeds (95 %, t(0.975, 1) = 12.71)" in md
+    assert "Welch t, unpaired over seeds, 95 % interval (2 seeds)" in md
     assert "| Zero action |" in md.splitlines()[md.splitlines().index(
         next(ln for ln in md.splitlines() if ln.startswith("| Robot | Expert")))]
     rows = [ln for ln in md.splitlines() if ln.startswith("| Reacher-v11 |")]
-    assert re.search(r"\| (yes|no|unresolved) \(paper CASNET > HCP-I > Expert; CASNET−HCP-I ",
-                     rows[0])
+    # a smoke run's Experts (a few iterations) may end below zero action: failed, left out,
+    # and the row's ranking is then incomplete
+    if "| incomplete |" in rows[0]:
+        assert "**Failed Experts**" in md and "Reacher-v11 seed" in md
+    else:
+        assert re.search(r"\| (yes|no|unresolved) \(paper CASNET > HCP-I > Expert; "
+                         r"CASNET−HCP-I ", rows[0])
     assert re.search(r"CASNET > HCP-I in \d of 2 robots \(\d resolved; \d resolved the other "
                      r"way\)", md)
     assert "CASNET > Zero action in" in md

@@ -82,3 +82,50 @@ def test_report_names_the_commits_runs_span(svp):
     assert svp._commits(res) == "Runs span commits: APG, PPO at aaa; SHAC at bbb."
     res["runs"]["shac"]["0"]["commit"] = "aaa"
     assert svp._commits(res) == "Commit aaa."
+
+
+class _FakeAlgo:
+    """learn() in iterations of 100 steps; the evaluation return is ``ret(num_steps)``."""
+
+    def __init__(self):
+        self.num_steps = 0
+
+    def predict(self, obs):
+        return obs
+
+    def learn(self, total, callback):
+        while self.num_steps < total:
+            self.num_steps += 100
+            if callback(self.num_steps, {}) is False:
+                break
+
+
+def _args(svp, until):
+    a = svp.parse_args(["--grid", "10", "--early", "0", "--ceiling", "10",
+                        "--until-plateau", *until])
+    return a
+
+
+@pytest.mark.parametrize("until", [["ppo"], []])
+def test_past_the_cap_until_the_plateau(svp, monkeypatch, until):
+    # the return improves linearly to step 3000, then stays flat; cap 1000, grid step 100
+    algo = _FakeAlgo()
+    monkeypatch.setattr(svp, "evaluate",
+                        lambda env, pred: -100.0 + 50.0 * min(algo.num_steps, 3000) / 3000)
+    run = svp.train_to_plateau("ppo", algo, 1000, None, _args(svp, until), lambda _m: None)
+    if until:
+        # not converged while it improves; flat from 3000: the rule (last quarter of the steps
+        # vs the quarter before, < 1 %, twice running) holds once the quarter before lies
+        # nearly all past 3000 (about S = 5600 by hand), well before the ceiling
+        assert run["stop"] == "plateau" and 5000 < run["steps"] < 7000
+        assert run["ceiling"] == 10_000
+    else:
+        assert run["stop"] == "cap" and run["steps"] == 1000
+
+
+def test_ceiling_stops_a_run_that_never_plateaus(svp, monkeypatch):
+    algo = _FakeAlgo()
+    monkeypatch.setattr(svp, "evaluate", lambda env, pred: -100.0 + 0.01 * algo.num_steps)
+    run = svp.train_to_plateau("ppo", algo, 1000, None, _args(svp, ["ppo"]), lambda _m: None)
+    assert run["stop"] == "ceiling" and run["steps"] == 10_000
+    assert [s for s, _, _ in run["curve"]][-3:] == [9800, 9900, 10_000]
