@@ -11,11 +11,12 @@ Modules (import the one you need; nothing heavy is imported here):
   cumulative row, as markdown and HTML.
 - ``analysis.plots``: matplotlib figures (Agg canvas, no pyplot) returned as PNG bytes.
 - ``analysis.report``: one self-contained HTML report plus a markdown summary.
-- ``analysis.rundir``: re-exports the run-directory contract, :mod:`casnet_warp.rundir`
-  (config.json, progress.csv, eval.json, representations.safetensors: readers and writers).
+
+The run directories these read (config.json, progress.csv, eval.json,
+representations.safetensors) are :mod:`casnet_warp.rundir`'s contract.
 
 Everything takes plain numpy arrays and small dataclasses, and every random draw comes from an
 explicit seed, so the analysis runs (and is tested) without a trained policy at hand.
 """
 
-__all__ = ["plots", "report", "representations", "rundir", "tables", "transfer"]
+__all__ = ["plots", "report", "representations", "tables", "transfer"]

@@ -693,6 +693,10 @@ def _results_part(
         groups = [("Test robots", ("test",))]
         if "train" in splits:
             groups.append(("Training robots", ("train",)))
+        if "ood" in splits:
+            groups.append(("Robots outside the family's DOV limits", ("ood",)))
+        if "custom" in splits:
+            groups.append(("Robots from files", ("custom",)))
         if None in splits:
             groups.append(("Robots without a train/test split", (None,)))
     elif splits == {"test"}:

@@ -21,11 +21,10 @@ from typing import Literal
 
 import numpy as np
 
-from casnet_warp.rundir import RobotResult  # the eval.json entry, one type for both
+from casnet_warp.rundir import RobotResult
 
 __all__ = [
     "ResultsTable",
-    "RobotResult",
     "Stat",
     "cumulative",
     "mean_std",

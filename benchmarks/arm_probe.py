@@ -38,9 +38,21 @@ def final_step(ev, act, T: int) -> tuple[float, float]:
     return float(info["is_success"].mean()), float(info["distance"].mean())
 
 
-def main() -> int:
+def expert(robot, worlds: int, task: dict, seed: int, **config):
+    """A seeded DDPG+HER Expert (MLP 64x64, lr 1e-3) on ``worlds`` worlds of ``robot``;
+    ``config``: the other DDPGHERConfig fields."""
     from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
     from casnet_warp.algos.utils import seed_everything
+    from casnet_warp.envs import FamilyVecEnv
+
+    seed_everything(seed)
+    env = FamilyVecEnv([robot], worlds, task=task)
+    cfg = DDPGHERConfig(lr_actor=1e-3, lr_critic=1e-3, **config)
+    net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
+    return DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+
+
+def main() -> int:
     from casnet_warp.envs import FamilyVecEnv
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -56,12 +68,8 @@ def main() -> int:
     robot, T = "Manipulator-v5-00", 50
     task = {"max_steps": T, "distance_threshold": args.threshold}
     for seed in args.seeds:
-        seed_everything(seed)
-        env = FamilyVecEnv([robot], 4, task=task)
-        cfg = DDPGHERConfig(lr_actor=1e-3, lr_critic=1e-3, batch_size=128, action_l2=0.05,
-                            updates_per_world_episode=10, target_update_every=40)
-        net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
-        algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+        algo = expert(robot, 4, task, seed, batch_size=128, action_l2=0.05,
+                      updates_per_world_episode=10, target_update_every=40)
         t0 = time.perf_counter()
         algo.learn(args.episodes * 4 * T)
         wall = time.perf_counter() - t0
@@ -76,8 +84,6 @@ def main() -> int:
 
 
 def sanity(args) -> int:
-    from casnet_warp.algos.ddpg_her import DDPGHER, DDPGHERConfig
-    from casnet_warp.algos.utils import seed_everything
     from casnet_warp.envs import FamilyVecEnv
     from robots.manipulator import make_manipulator
 
@@ -85,12 +91,8 @@ def sanity(args) -> int:
     robot = make_manipulator("Arm2-sanity", [0.3] * 2, [30.0] * 2, [10.0] * 2, [80.0] * 2)
     task = {"max_steps": T, "distance_threshold": args.threshold}
     for seed in args.seeds:
-        seed_everything(seed)
-        env = FamilyVecEnv([robot], 2, task=task)
-        cfg = DDPGHERConfig(lr_actor=1e-3, lr_critic=1e-3, batch_size=256, action_l2=1.0,
-                            updates_per_world_episode=40, target_update_every=40)
-        net = {"policy": {"hidden": (64, 64)}, "q": {"hidden": (64, 64)}}
-        algo = DDPGHER(env, arch="expert", net_kwargs=net, config=cfg, seed=seed)
+        algo = expert(robot, 2, task, seed, batch_size=256, action_l2=1.0,
+                      updates_per_world_episode=40, target_update_every=40)
         ev = FamilyVecEnv([robot], n_eval, task=task)
         ids = torch.zeros(n_eval, dtype=torch.long)
         zero = final_step(ev, lambda o, ev=ev: torch.zeros(n_eval, ev.max_actuators), T)

@@ -52,6 +52,8 @@ __all__ = [
     "BACKENDS",
     "SPLITS",
     "METHOD_NAMES",
+    "RANDOM_METHOD",
+    "ZERO_METHOD",
     "TUNED_HPARAMS",
     "ConfigError",
     "TrainConfig",
@@ -126,10 +128,18 @@ DIFF_ALGOS = tuple(k for k, a in ALGORITHMS.items() if a.differentiable)
 #: ground contact).
 DIFF_FAMILIES = ("reacher", "manipulator", "crawler")
 POLICIES = ("casnet", "expert", "hcp_e", "hcp_i")
+#: The simulator backends (``casnet_warp.sim.make_simulator`` also takes ``"auto"``).
 BACKENDS = ("warp", "mjwarp", "mujoco")
 SPLITS = ("train", "test", "ood")
-#: Display name of each policy architecture (the method column of the report's tables).
-METHOD_NAMES = {"casnet": "CASNET", "expert": "Expert", "hcp_e": "HCP-E", "hcp_i": "HCP-I"}
+#: Method name of the random-policy baseline (``casnet_warp.evaluation.evaluate_random``).
+RANDOM_METHOD = "Random"
+#: Method name of the zero-action baseline (``casnet_warp.evaluation.evaluate_zero``).
+ZERO_METHOD = "Zero action"
+#: Display name of each method (the method column of results, tables and reports): the policy
+#: architectures (``POLICIES``) and the two baselines without training (keys ``"random"``,
+#: ``"zero"``, as the study jobs name them). The one table of method names.
+METHOD_NAMES = {"casnet": "CASNET", "expert": "Expert", "hcp_e": "HCP-E", "hcp_i": "HCP-I",
+                "random": RANDOM_METHOD, "zero": ZERO_METHOD}
 #: The paper's algorithm per family (appendix hyperparameter tables).
 PAPER_ALGO = {"reacher": "ppo", "crawler": "sac", "manipulator": "ddpg_her"}
 #: Algorithms that need goal-conditioned envs (hindsight relabelling).

@@ -28,8 +28,8 @@ Optimisers (``method``):
   every window's Jacobian at once. The damping is isotropic in the log-parameters, each step
   carries a geodesic acceleration (Transtrum & Sethna's correction for curved valleys, one
   extra forward pass), and a rejected step is retried at half and a quarter of its length
-  before the damping grows. Without these a 7-DOF arm crawled for 100+ iterations; with them
-  the held-out arms tried converge in 17-35 (docs/model_based.md has the numbers).
+  before the damping grows. Without these, plain LM crawls along curved valleys on 7-DOF arms
+  (docs/model_based.md has the measured iteration counts).
 * ``"lbfgs"`` and ``"adam"``: plain gradient descent on the squared residuals (torch
   optimisers, the same gradients). They are here for comparison: on arms whose consecutive links
   are collinear (a roll joint about the link's own axis) the split of length between those

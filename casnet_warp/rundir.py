@@ -51,10 +51,13 @@ eval.json
              "forward_distances": [1.2, ...],       # optional: crawlers, travel along +y (m)
              "mean_speeds": [0.4, ...],             # optional: crawlers, forward distance
                                                     #   over the episode's duration (m/s)
-             "split": "test",                       # optional: "train" | "test"
+             "split": "test",                       # optional: "train" | "test" | "ood"
+                                                    #   | "custom" (ROBOT_SPLITS)
              "group": "v1x",                        # optional: DOV group label
              "dov_distance": 0.42,                  # optional: DOV distance to nearest
                                                     #   training robot
+             "nearest_train": "Reacher-v11",        # optional: that training robot
+             "dof": 2,                              # optional: actuated joints
              "sim_errors": 0}                       # optional: episodes whose simulation
           ]                                         #   blew up (kept in "returns")
         }
@@ -104,6 +107,7 @@ __all__ = [
     "EPISODE_FIELDS",
     "EvalData",
     "RepresentationData",
+    "ROBOT_SPLITS",
     "RobotResult",
     "RunData",
     "RunDirError",
@@ -145,23 +149,39 @@ def _episode_array(robot: str, key: str, v, n: int | None) -> np.ndarray:
     return arr
 
 
+#: Labels of an evaluated robot (``RobotResult.split``): a robot the run trained on, another
+#: robot of the family's paper table (zero-shot), a registered robot outside the paper's DOV
+#: limits (the 6-DOF reachers), a robot read from a user's file.
+ROBOT_SPLITS = ("train", "test", "ood", "custom")
+
+
 @dataclass(frozen=True)
 class RobotResult:
-    """Evaluation episodes of one method on one robot: one entry of eval.json.
+    """Evaluation episodes of one method on one robot: one entry of eval.json, and what
+    :func:`casnet_warp.evaluate` returns per robot.
 
     Attributes:
         robot: robot name, e.g. "Reacher-v11".
         returns: (n_episodes,) undiscounted episode returns.
         successes: (n_episodes,) per-episode success in [0, 1] (bool or fraction) for tasks with
             a success criterion (manipulators reaching a goal), else None.
-        split: "train" for robots in the training family, "test" for zero-shot robots, or None.
-        group: DOV group label (e.g. "H_1x"), or None.
-        final_distances: (n_episodes,) goal tasks: distance to the goal at the episode's end
-            (m), else None.
-        forward_distances: (n_episodes,) crawlers: travel along +y (m), else None.
-        mean_speeds: (n_episodes,) crawlers: forward distance over the episode's duration
-            (m/s), else None.
-        sim_errors: episodes whose simulation blew up (kept in ``returns``).
+        split: one of ``ROBOT_SPLITS`` (``"train"``, ``"test"``, ``"ood"``, ``"custom"``), or
+            None where unknown (a file written by other code).
+        group: DOV group label (e.g. ``"Reacher-v2x"``: the 2-DOF reachers), or None.
+        final_distances: (n_episodes,) goal tasks: distance of the fingertip to the goal at the
+            episode's end (m), else None: how close a policy came when it failed.
+        forward_distances: (n_episodes,) crawlers: the torso's travel along +y over the episode
+            (m; the sum of the reward's forward speed times the step's duration, up to the step
+            that ended it), else None.
+        mean_speeds: (n_episodes,) crawlers: forward distance over the episode's duration (m/s;
+            a fall ends the episode early, so a short episode's speed is over its own length),
+            else None.
+        sim_errors: episodes whose simulation blew up; they are kept in ``returns``, scored with
+            the task's failure value (``FamilyVecEnv.failure_reward`` for every step left).
+        dov_distance: DOV distance to the nearest training robot (0 for training robots), or
+            None where undefined or not recorded.
+        nearest_train: that training robot's name, or None.
+        dof: the robot's number of actuated joints (0: not recorded).
     """
 
     robot: str
@@ -173,6 +193,9 @@ class RobotResult:
     forward_distances: np.ndarray | None = None
     mean_speeds: np.ndarray | None = None
     sim_errors: int = 0
+    dov_distance: float | None = None
+    nearest_train: str | None = None
+    dof: int = 0
 
     def __post_init__(self) -> None:
         ret = _episode_array(self.robot, "returns", self.returns, None)
@@ -186,14 +209,48 @@ class RobotResult:
             v = getattr(self, key)
             if v is not None:
                 object.__setattr__(self, key, _episode_array(self.robot, key, v, ret.size))
-        if self.split not in (None, "train", "test"):
+        if self.split is not None and self.split not in ROBOT_SPLITS:
             raise ValueError(
-                f"{self.robot}: split must be 'train', 'test' or None, got {self.split!r}"
+                f"{self.robot}: split must be one of {', '.join(ROBOT_SPLITS)} or None, got "
+                f"{self.split!r}"
             )
         n = self.sim_errors
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
             raise ValueError(f"{self.robot}: sim_errors must be a non-negative integer, got {n!r}")
         object.__setattr__(self, "sim_errors", int(n))
+        d = self.dov_distance
+        if d is not None:
+            if isinstance(d, bool) or not math.isfinite(float(d)) or float(d) < 0:
+                raise ValueError(f"{self.robot}: dov_distance must be a finite number >= 0, "
+                                 f"got {d!r}")
+            object.__setattr__(self, "dov_distance", float(d))
+        object.__setattr__(self, "dof", int(self.dof))
+
+    @property
+    def mean(self) -> float:
+        """Mean episode return."""
+        return float(np.mean(self.returns))
+
+    @property
+    def std(self) -> float:
+        """Standard deviation of the episode returns (population, ddof 0)."""
+        return float(np.std(self.returns))
+
+    def to_dict(self) -> dict:
+        """Every field as JSON-ready values (lists of floats for the per-episode arrays); the
+        form the study job records (``jobs/*.json``) store."""
+
+        def floats(v: np.ndarray | None) -> list[float] | None:
+            return None if v is None else [float(x) for x in v]
+
+        return {
+            "robot": self.robot, "split": self.split, "group": self.group,
+            "returns": floats(self.returns), "successes": floats(self.successes),
+            "dov_distance": self.dov_distance, "nearest_train": self.nearest_train,
+            "dof": self.dof, "final_distances": floats(self.final_distances),
+            "sim_errors": self.sim_errors, "forward_distances": floats(self.forward_distances),
+            "mean_speeds": floats(self.mean_speeds),
+        }
 
 
 @dataclass(frozen=True)
@@ -203,12 +260,15 @@ class EvalData:
     Attributes:
         method: method name (column in tables), or None if the file does not say.
         results: one RobotResult per robot, in file order.
-        dov_distance: robot -> DOV distance to the nearest training robot, where given.
     """
 
     method: str | None
     results: tuple[RobotResult, ...]
-    dov_distance: dict[str, float]
+
+    @property
+    def dov_distance(self) -> dict[str, float]:
+        """Robot -> DOV distance to the nearest training robot, where given."""
+        return {r.robot: r.dov_distance for r in self.results if r.dov_distance is not None}
 
 
 @dataclass(frozen=True)
@@ -351,7 +411,7 @@ def _finite_list(v, where: str) -> np.ndarray:
     return arr
 
 
-def _entry(entry: Any, i: int, p: Path, seen: set[str]) -> tuple[RobotResult, float | None]:
+def _entry(entry: Any, i: int, p: Path, seen: set[str]) -> RobotResult:
     where = f"{p}: robots[{i}]"
     if not isinstance(entry, dict):
         raise RunDirError(f"{where} must be an object")
@@ -381,8 +441,9 @@ def _entry(entry: Any, i: int, p: Path, seen: set[str]) -> tuple[RobotResult, fl
                 raise RunDirError(f"{where}: {arr.size} {key} for {returns.size} returns")
             per_episode[key] = arr
     split = entry.get("split")
-    if split not in (None, "train", "test"):
-        raise RunDirError(f"{where}.split must be 'train' or 'test', got {split!r}")
+    if split is not None and split not in ROBOT_SPLITS:
+        raise RunDirError(f"{where}.split must be one of {', '.join(ROBOT_SPLITS)}, got "
+                          f"{split!r}")
     group = entry.get("group")
     if group is not None and not isinstance(group, str):
         raise RunDirError(f"{where}.group must be a string")
@@ -398,8 +459,14 @@ def _entry(entry: Any, i: int, p: Path, seen: set[str]) -> tuple[RobotResult, fl
         if d < 0:
             raise RunDirError(f"{where}.dov_distance must be >= 0, got {d}")
         dist = float(d)
+    nearest = entry.get("nearest_train")
+    if nearest is not None and not isinstance(nearest, str):
+        raise RunDirError(f"{where}.nearest_train must be a string")
+    dof = entry.get("dof", 0)
+    if not isinstance(dof, int) or isinstance(dof, bool) or dof < 0:
+        raise RunDirError(f"{where}.dof must be a non-negative integer, got {dof!r}")
     return RobotResult(name, returns, successes, split, group, sim_errors=sim_errors,
-                       **per_episode), dist
+                       dov_distance=dist, nearest_train=nearest, dof=dof, **per_episode)
 
 
 def read_eval_json(path: str | os.PathLike) -> EvalData:
@@ -420,16 +487,12 @@ def read_eval_json(path: str | os.PathLike) -> EvalData:
     robots = doc.get("robots")
     if not isinstance(robots, list) or not robots:
         raise RunDirError(f"{p}: 'robots' must be a non-empty list")
-    results, dist, seen = [], {}, set()
-    for i, raw in enumerate(robots):
-        r, d = _entry(raw, i, p, seen)
-        results.append(r)
-        if d is not None:
-            dist[r.robot] = d
-    return EvalData(method=method, results=tuple(results), dov_distance=dist)
+    seen: set[str] = set()
+    results = tuple(_entry(raw, i, p, seen) for i, raw in enumerate(robots))
+    return EvalData(method=method, results=results)
 
 
-def _to_json_entry(r: RobotResult, dov_distance: float | None) -> dict:
+def _to_json_entry(r: RobotResult) -> dict:
     e: dict = {"robot": r.robot, "returns": [float(x) for x in r.returns]}
     if r.successes is not None:
         e["successes"] = [float(x) for x in r.successes]
@@ -441,8 +504,12 @@ def _to_json_entry(r: RobotResult, dov_distance: float | None) -> dict:
         e["split"] = r.split
     if r.group is not None:
         e["group"] = r.group
-    if dov_distance is not None:
-        e["dov_distance"] = float(dov_distance)
+    if r.dov_distance is not None:
+        e["dov_distance"] = float(r.dov_distance)
+    if r.nearest_train is not None:
+        e["nearest_train"] = r.nearest_train
+    if r.dof:
+        e["dof"] = int(r.dof)
     e["sim_errors"] = int(r.sim_errors)
     return e
 
@@ -452,7 +519,6 @@ def write_eval_json(
     results: Sequence[RobotResult],
     *,
     method: str | None = None,
-    dov_distance: Mapping[str, float] | None = None,
     merge: bool = False,
 ) -> Path:
     """Write eval.json atomically; the inverse of :func:`read_eval_json`.
@@ -461,17 +527,12 @@ def write_eval_json(
         path: file path (usually ``<run>/eval.json``).
         results: one RobotResult per robot.
         method: method name for comparison tables.
-        dov_distance: robot -> distance to the nearest training robot, optional.
         merge: keep the entries of other robots already in the file (those of the same robots
             are replaced, in place); a file there that does not follow the contract is
             replaced whole.
     """
-    dov_distance = dict(dov_distance or {})
-    unknown = set(dov_distance) - {r.robot for r in results}
-    if unknown:
-        raise RunDirError(f"dov_distance names robots without results: {sorted(unknown)}")
     p = Path(path)
-    new = {r.robot: _to_json_entry(r, dov_distance.get(r.robot)) for r in results}
+    new = {r.robot: _to_json_entry(r) for r in results}
     entries: list[dict] = []
     if merge and os.path.lexists(p):
         try:
@@ -479,7 +540,7 @@ def write_eval_json(
         except RunDirError:
             old = None
         if old is not None:
-            entries = [_to_json_entry(r, old.dov_distance.get(r.robot)) for r in old.results]
+            entries = [_to_json_entry(r) for r in old.results]
     merged = [new.pop(e["robot"]) if e["robot"] in new else e for e in entries]
     merged += list(new.values())
     doc: dict = {"format": EVAL_FORMAT, "version": EVAL_VERSION}

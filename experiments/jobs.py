@@ -377,14 +377,14 @@ def worker_init(threads: int = 1) -> None:
     # torch and Warp load here, in the worker, not when a study's parent imports this module
     import torch
 
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set in this process
         pass
-    quiet_warp()
+    init_warp()
 
 
 def execute(job: dict, out: str, q: Any) -> dict:

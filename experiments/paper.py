@@ -6,10 +6,13 @@ retraining"). (mean, std) per row and method; "Cumulative" is the paper's bottom
 
 from __future__ import annotations
 
+from casnet_warp.config import METHOD_NAMES
+
 __all__ = ["REACHERS", "CRAWLERS", "MANIPULATORS", "RETRAINING_LOSS_PCT", "RETRAINING_DATA_PCT",
            "METHODS"]
 
-METHODS = ("Expert", "CASNET", "HCP-I")
+#: The methods of the paper's tables, in its column order (names: ``config.METHOD_NAMES``).
+METHODS = tuple(METHOD_NAMES[p] for p in ("expert", "casnet", "hcp_i"))
 
 #: Table "Performance comparison: Reacher domain" (average return +- std, test reachers).
 REACHERS: dict[str, dict[str, tuple[float, float]]] = {

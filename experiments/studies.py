@@ -44,7 +44,13 @@ from analysis.claims import (
 )
 from analysis.tables import Stat, mean_std
 from analysis.transfer import gap_trend, retraining_loss, sweep_summary
-from casnet_warp.config import PAPER_ALGO, TUNED_HPARAMS
+from casnet_warp.config import (
+    METHOD_NAMES,
+    PAPER_ALGO,
+    RANDOM_METHOD,
+    TUNED_HPARAMS,
+    ZERO_METHOD,
+)
 from casnet_warp.rundir import CHECKPOINT_DIR
 from experiments import budgets, paper
 from experiments.core import Context, Job, command_line, fmt_s, read_job, simulate_schedule
@@ -63,9 +69,10 @@ from robots import registry
 
 __all__ = ["STUDIES", "Study"]
 
-#: The zero-action baseline's method name (``casnet_warp.api.ZERO_METHOD``).
-ZERO = "Zero action"
-METHOD = {"casnet": "CASNET", "hcp_i": "HCP-I", "expert": "Expert", "zero": ZERO}
+# Method names are casnet_warp.config's (METHOD_NAMES); short names for the tables' code.
+ZERO = ZERO_METHOD
+RANDOM = RANDOM_METHOD
+METHOD = METHOD_NAMES
 EVAL_SEED = 12345
 #: DOV-sweep levels (percent widening of the training limits) and robots per level.
 SWEEP_LEVELS = (0.0, 25.0, 50.0, 75.0, 100.0)
@@ -432,7 +439,7 @@ def _rows(ctx: Context, results: Mapping[str, dict]) -> list[dict]:
         if "evals" not in r:
             continue
         if key == "random" or key.startswith("random"):
-            method, seed = "Random", None
+            method, seed = RANDOM, None
         elif key == "zero" or key.startswith("zero-"):
             method, seed = ZERO, None
         else:
@@ -481,7 +488,7 @@ def _paper_table(ctx: Context, rows: list[dict], row_key: str, order: list[str],
                  decimals: int, label: str) -> tuple[list[str], dict]:
     methods = ["Expert", "CASNET", "HCP-I"]
     stats, totals = {}, {}
-    base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
+    base = [RANDOM] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
     for m in methods + base:
         sel = [r for r in rows if r["method"] == m and r["tag"] == "test"]
         stats[m], totals[m] = row_stats(sel, row_key, value, order)
@@ -553,7 +560,7 @@ def _reachers_report(ctx: Context, job_list: list[Job], results: dict[str, dict]
     md += table
     # CASNET on its training robots and the 6-DOF reachers (no HCP-I: it cannot act for 6).
     extra = []
-    base = ["Random"] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
+    base = [RANDOM] + ([ZERO] if any(r["method"] == ZERO for r in rows) else [])
     for tag in ("train", "ood"):
         cols = ["CASNET", "HCP-I"] + base
         sel = [r for r in rows if r["tag"] == tag and r["method"] in cols]
@@ -605,7 +612,7 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
         md += ["", "![](groups.png)"]
         _write_common(ctx, rows, md)
         (ctx.out / "groups.png").write_bytes(bar_png(
-            order, ["Expert", "CASNET", "HCP-I", "Random"]
+            order, [*paper.METHODS, RANDOM]
             + ([ZERO] if info["stats"].get(ZERO) else []), info["stats"], what,
             f"Test {family}s by DOV group"))
         return {"agrees": info["agrees"], "wins": info["wins"],
@@ -621,7 +628,7 @@ def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
     have = [r for r in rows if r.get("final_distance") not in ("", None)]
     if not have:
         return []
-    methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
+    methods = [*paper.METHODS, RANDOM, ZERO]
     out = ["", "Final distance of the fingertip to the goal (m; mean ± std over the (robot, seed) "
            "means; success means < 0.05 m at the last step):", "",
            "| Group | split | " + " | ".join(methods) + " |",
@@ -654,7 +661,7 @@ def _walk_md(rows: list[dict], order: list[str]) -> list[str]:
     have = [r for r in rows if r.get("forward_distance") not in ("", None)]
     if not have:
         return []
-    methods = ["Expert", "CASNET", "HCP-I", "Random", ZERO]
+    methods = [*paper.METHODS, RANDOM, ZERO]
     out = ["", "Forward travel of the torso along +y per episode (m) and mean forward speed "
            "(m/s), mean ± std over the (robot, seed) means (methods evaluated before these "
            "were recorded show as —):", "",
@@ -1076,7 +1083,7 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
     if results.get("zero-sweep"):
         sources.append(("zero", None, results["zero-sweep"]))
     for pol, seed, res in sources:
-        name = METHOD.get(pol, "Random")
+        name = METHOD.get(pol, RANDOM)
         for lv in levels:
             by_dof: dict[int, list[tuple[float, float]]] = {}
             for r in res["evals"][f"w{lv:g}"]["robots"]:
@@ -1133,12 +1140,12 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
 
     for i, lv in enumerate(levels):
         md.append(f"| {lv:g} | +- {paper_limit[i]:g} % | {_ci(summ, 'CASNET', i)} | "
-                  f"{_ci(summ, 'HCP-I', i)} | {_ci(summ, 'Random', i)} | {_ci(summ, ZERO, i)} "
+                  f"{_ci(summ, 'HCP-I', i)} | {_ci(summ, RANDOM, i)} | {_ci(summ, ZERO, i)} "
                   f"| {gap_txt[i]} | {dcell('CASNET', i)} / {dcell('HCP-I', i)} / "
                   f"{dcell(ZERO, i)} |")
     md += claims + ["", "![](sweep.png)"]
     (ctx.out / "table.md").write_text("\n".join(md) + "\n")
-    plot = {m: summ[m] for m in ("CASNET", "HCP-I", "Random", ZERO) if m in summ}
+    plot = {m: summ[m] for m in (METHOD["casnet"], METHOD["hcp_i"], RANDOM, ZERO) if m in summ}
     if plot:
         (ctx.out / "sweep.png").write_bytes(sweep_png(
             plot, xlabel="DOV limit widening over training (%)", ylabel="success (%)",

@@ -1,17 +1,13 @@
 """The learners' shared parts, each against hand-derived values: the update-to-data schedule,
 the circular replay storage, CascadeObs stacking, the per-robot loss reduction the base class
-gives every learner; the env protocol is its own name beside the concrete family env, and the
-compatibility module names the same objects as their own modules."""
+gives every learner; and the env protocol is its own name beside the concrete family env."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from casnet_warp.algos import common
-from casnet_warp.algos.base import Algorithm
 from casnet_warp.algos.buffers import ReplayBuffer
-from casnet_warp.algos.checkpoint import CheckpointError, save_checkpoint
 from casnet_warp.algos.normalize import CascadeNormalizer, IdentityNormalizer, make_normalizer
 from casnet_warp.algos.obs import obs_flatten, obs_stack
 from casnet_warp.algos.ppo import PPO, PPOConfig
@@ -89,14 +85,3 @@ def test_protocol_is_its_own_name_and_the_envs_satisfy_it():
     assert isinstance(toy, VecEnvLike) and isinstance(toy, GoalVecEnvLike)
     check_env(toy, goal=True)
     assert not isinstance(object(), VecEnvLike)
-
-
-def test_compatibility_module_names_the_owning_modules_objects(tmp_path):
-    assert common.Algorithm is Algorithm
-    assert common.CheckpointError is CheckpointError
-    assert common.FamilyVecEnv is VecEnvLike
-    assert common.save_checkpoint is save_checkpoint
-    assert common.check_env is check_env
-    # the compatibility atomic write still writes (identify.py's trajectories use it)
-    common.atomic_write_bytes(tmp_path / "x.bin", b"abc")
-    assert (tmp_path / "x.bin").read_bytes() == b"abc"

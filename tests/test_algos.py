@@ -180,6 +180,7 @@ def test_ppo_rollout_bootstraps_truncation_from_final_obs():
 # Learning
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_ppo_casnet_learns_toy_reacher():
     env = ChainReacher(envs_per_robot=8, episode_steps=50)
     ev = ChainReacher(envs_per_robot=8, episode_steps=50)
@@ -195,6 +196,7 @@ def test_ppo_casnet_learns_toy_reacher():
     assert ret > -30, f"PPO-CASNET return {ret:.1f} (zero action {zero:.1f}) in {elapsed:.0f}s"
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_sac_casnet_learns_toy_reacher():
     env = ChainReacher(FAM2, envs_per_robot=4, episode_steps=50)
     ev = ChainReacher(FAM2, envs_per_robot=8, episode_steps=50)
@@ -210,6 +212,7 @@ def test_sac_casnet_learns_toy_reacher():
     assert ret > -30, f"SAC-CASNET return {ret:.1f}"
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_ddpg_her_casnet_learns_sparse_goal_reaching():
     T = 15
 

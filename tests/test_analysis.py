@@ -3,6 +3,7 @@ own tables, and second implementations (numpy SVD, scipy's Spearman, plain loops
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 
@@ -21,16 +22,7 @@ from analysis.representations import (
     knn_label_agreement,
     silhouette_by_group,
 )
-from analysis.rundir import (
-    RunDirError,
-    load_run,
-    read_eval_json,
-    read_progress_csv,
-    read_representations,
-    write_eval_json,
-    write_representations,
-)
-from analysis.tables import RobotResult, Stat, cumulative, mean_std, results_table
+from analysis.tables import Stat, cumulative, mean_std, results_table
 from analysis.transfer import (
     analyze_transfer,
     compare_transfer,
@@ -40,6 +32,16 @@ from analysis.transfer import (
     retraining_loss,
     spearman_bootstrap,
     sweep_summary,
+)
+from casnet_warp.rundir import (
+    RobotResult,
+    RunDirError,
+    load_run,
+    read_eval_json,
+    read_progress_csv,
+    read_representations,
+    write_eval_json,
+    write_representations,
 )
 
 
@@ -356,24 +358,28 @@ def test_results_table_success_and_splits() -> None:
 
 def test_eval_json_round_trip(tmp_path) -> None:
     res = _results()["CASNET"]
-    p = write_eval_json(tmp_path / "eval.json", res, method="CASNET",
-                        dov_distance={"R-2": 0.3, "R-3": 0.0})  # fmt: skip
+    dist = {"R-2": 0.3, "R-3": 0.0}
+    res = [dataclasses.replace(r, dov_distance=dist.get(r.robot)) for r in res]
+    p = write_eval_json(tmp_path / "eval.json", res, method="CASNET")
     ev = read_eval_json(p)
     assert ev.method == "CASNET" and ev.dov_distance == {"R-2": 0.3, "R-3": 0.0}
     for a, b in zip(res, ev.results, strict=True):
         assert a.robot == b.robot and a.split == b.split
         np.testing.assert_array_equal(a.returns, b.returns)
         assert (a.successes is None) == (b.successes is None)
-    with pytest.raises(RunDirError, match="without results"):
-        write_eval_json(tmp_path / "e2.json", res, dov_distance={"nope": 1.0})
+    with pytest.raises(ValueError, match="dov_distance must be a finite number >= 0"):
+        RobotResult("x", [1.0], dov_distance=-1.0)
 
 
 def test_eval_json_keeps_every_field_and_merges(tmp_path) -> None:
     p = tmp_path / "eval.json"
     first = [RobotResult("a", [1.0, 2.0], [1, 0], "test", "g", final_distances=[0.1, 0.2],
-                         sim_errors=1),
-             RobotResult("b", [3.0], forward_distances=[1.5], mean_speeds=[0.25])]
-    write_eval_json(p, first, method="M", dov_distance={"a": 0.5})
+                         sim_errors=1, dov_distance=0.5, nearest_train="t", dof=3),
+             RobotResult("b", [3.0], forward_distances=[1.5], mean_speeds=[0.25], split="ood")]
+    write_eval_json(p, first, method="M")
+    ev = read_eval_json(p)
+    assert [r.split for r in ev.results] == ["test", "ood"]
+    assert ev.results[0].nearest_train == "t" and ev.results[0].dof == 3
     write_eval_json(p, [RobotResult("b", [4.0]), RobotResult("c", [0.0])], method="M",
                     merge=True)
     ev = read_eval_json(p)

@@ -16,7 +16,6 @@ import pytest
 import torch
 from support import TINY_TRAIN
 
-from analysis.rundir import load_run
 from casnet_warp.api import (
     CHECKPOINT_DIR,
     compare_with_random,
@@ -27,6 +26,7 @@ from casnet_warp.api import (
     train,
 )
 from casnet_warp.config import ConfigError, TrainConfig
+from casnet_warp.rundir import load_run
 from robots import registry
 from robots.dov import distance
 from robots.registry import nearest_train_distance

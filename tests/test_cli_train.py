@@ -11,9 +11,9 @@ import pytest
 import torch
 from support import cli_run
 
-from analysis.rundir import load_run
 from casnet_warp import cli
 from casnet_warp.config import TrainConfig
+from casnet_warp.rundir import load_run
 
 TINY = ["--worlds", "2", "--task", "max_steps=20", "--set", "n_steps=20", "--backend", "mujoco",
         "--episodes", "1", "--no-progress"]
@@ -123,6 +123,17 @@ def test_quickstart_smoke(tmp_path, capsys):
     assert {r.robot for r in random_run.eval.results} == {r.robot for r in run_data.eval.results}
     assert random_run.eval.dov_distance == {}  # left out of the transfer analysis
     assert set(run_data.eval.dov_distance) == {r.robot for r in run_data.eval.results}
+
+
+@pytest.mark.parametrize(
+    ("cores", "load", "threads"),
+    [(2, 0.3, 2), (2, 0.99, 2), (2, 1.0, 1), (2, 13.6, 1), (1, 0.0, 1), (16, 10.0, 2),
+     (None, 0.0, 1), (2, None, 1)],
+)
+def test_quickstart_takes_the_second_core_only_while_it_is_idle(cores, load, threads):
+    from casnet_warp.commands.quickstart import update_threads_for
+
+    assert update_threads_for(cores, load) == threads
 
 
 @pytest.mark.parametrize(

@@ -205,8 +205,8 @@ def tiny_run(tmp_path_factory) -> Path:
 def _open_run(run: Path) -> None:
     """What ``eval``/``report`` read from a run before any episode: config, checkpoint
     (manifest, weights, cross-checks), eval.json, the analysis reader."""
-    from analysis.rundir import load_run
     from casnet_warp.api import load_algorithm, read_eval
+    from casnet_warp.rundir import load_run
 
     load_algorithm(run)
     read_eval(run)

@@ -126,17 +126,63 @@ def test_imports_point_down(graph):
     assert up == []
 
 
-def test_where_things_live_names_files_that_exist():
-    """Every file or folder the map in docs/CONTRIBUTING.md names exists in the tree."""
-    import re
-
+def _map_rows() -> list[str]:
+    """The rows of the "Where things live" table in docs/CONTRIBUTING.md."""
     text = (ROOT / "docs" / "CONTRIBUTING.md").read_text()
     table = text[text.index("## Where things live"):]
     table = table[: table.index("\n\n", table.index("| concept |"))]
-    files = {p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*")
-             if ".git" not in p.parts and "__pycache__" not in p.parts}
-    named = [t for t in re.findall(r"`([^`\s]+)`", table) if t.endswith((".py", "/"))]
-    assert len(named) > 30
-    missing = [t for t in named
-               if not any(f == t.rstrip("/") or f.endswith("/" + t.rstrip("/")) for f in files)]
+    return [ln for ln in table.splitlines() if ln.startswith("|")]
+
+
+def _named_paths(row: str, files: set[str]) -> tuple[set[str], list[str]]:
+    """The files and folders a map row names, and the names that match nothing.
+
+    A name with a folder in it (``sim/warp_batch.py``) is the one file whose path ends with it;
+    a bare file name (``sac.py``) is read in the folder the row named last
+    (``casnet_warp/algos/ppo.py``, ``sac.py``), as a reader reads the row."""
+    import re
+
+    found, missing = set(), []
+    folder = ""
+    for t in re.findall(r"`([^`\s]+)`", row):
+        if not t.endswith((".py", "/")):
+            continue
+        name = t.rstrip("/")
+        if "/" not in name and folder and f"{folder}/{name}" in files:
+            hits = {f"{folder}/{name}"}
+        else:
+            hits = {f for f in files if f == name or f.endswith("/" + name)}
+        if not hits:
+            missing.append(t)
+            continue
+        found |= hits
+        if len(hits) == 1:
+            (hit,) = hits
+            folder = hit if t.endswith("/") else hit.rpartition("/")[0]
+    return found, missing
+
+
+def _tree_files() -> set[str]:
+    return {p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*")
+            if ".git" not in p.parts and "__pycache__" not in p.parts}
+
+
+def test_where_things_live_names_files_that_exist():
+    """Every file or folder the map in docs/CONTRIBUTING.md names exists in the tree."""
+    files = _tree_files()
+    rows = _map_rows()
+    missing = [t for row in rows for t in _named_paths(row, files)[1]]
+    assert sum(len(_named_paths(row, files)[0]) for row in rows) > 30
     assert missing == []
+
+
+def test_where_things_live_names_every_module():
+    """Every module of the packages has its row in the map (package ``__init__`` files only
+    where they hold code a row is about), so a new module cannot go unmapped."""
+    files = _tree_files()
+    named: set[str] = set()
+    for row in _map_rows():
+        named |= _named_paths(row, files)[0]
+    modules = sorted(p.relative_to(ROOT).as_posix() for pkg in PACKAGES
+                     for p in (ROOT / pkg).rglob("*.py") if p.name != "__init__.py")
+    assert [m for m in modules if m not in named] == []

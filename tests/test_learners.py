@@ -19,6 +19,7 @@ from casnet_warp import api
 from casnet_warp.config import TrainConfig
 from casnet_warp.envs import FamilyVecEnv
 from casnet_warp.envs.rollout import first_episode_totals
+from casnet_warp.evaluation import run_episodes
 
 CRAWLER = "Quadruped-v10"
 T = 40
@@ -47,8 +48,8 @@ def test_forward_distance_and_speed_match_the_torso_displacement():
         step[0] += 1
         return a
 
-    rets, succ, _, dist, _, walk = api._run_episodes(env, act, 7, "eval", None)
-    assert succ is None and dist is None
+    stats = run_episodes(env, act, 7, "eval", None)
+    assert stats.successes is None and stats.final_distances is None
     ref = FamilyVecEnv([CRAWLER], B, backend="mujoco", task={"max_steps": T}, autoreset=False)
     ref.reset(seed=7)
     y0 = ref.sim.qpos[:, 1].detach().double().clone()
@@ -64,9 +65,9 @@ def test_forward_distance_and_speed_match_the_torso_displacement():
         if bool(done.all()):
             break
     moved = (y_end - y0).numpy()
-    np.testing.assert_allclose(walk["forward_distances"], moved, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(stats.forward_distances, moved, rtol=1e-5, atol=1e-6)
     dt = float(ref.dt[0])
-    np.testing.assert_allclose(walk["mean_speeds"], moved / (steps.numpy() * dt), rtol=1e-5,
+    np.testing.assert_allclose(stats.mean_speeds, moved / (steps.numpy() * dt), rtol=1e-5,
                                atol=1e-6)
     assert np.abs(moved).max() > 1e-3  # the pattern does move the torso
 
@@ -138,6 +139,7 @@ def _walk_rollout(env, act, T: int) -> tuple[float, float]:
     return float(tot.returns.mean()), float(tot.forward.mean())
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_sac_expert_on_a_crawler_beats_standing_still():
     """SAC (Expert MLP 64x64, 4 worlds, 4,000 env steps, 901 gradient steps: 0.25 per world
     step) on Quadruped-v10 over 25-step episodes, with the survival band lowered to the ground
@@ -178,6 +180,7 @@ def test_sac_expert_on_a_crawler_beats_standing_still():
     assert fwd > zero_fwd + 0.01, (fwd, zero_fwd)
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_ddpg_her_expert_reaches_goals_with_a_two_joint_arm():
     """DDPG+HER (Expert MLP 64x64, the HER recipe's learning rates 1e-3, batch 256, action
     penalty 1, 40 gradient steps per world-episode, target update every 40) on a 2-DOF arm of

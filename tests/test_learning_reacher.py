@@ -13,6 +13,7 @@ same evaluation episodes, so the comparison does not rest on those numbers).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from casnet_warp import TrainConfig, evaluate, train
@@ -41,6 +42,7 @@ def _zero_action_returns(run_dir, cfg: TrainConfig) -> dict[str, float]:
     return {n: float(total[torch.as_tensor(names == n)].mean()) for n in ROBOTS}
 
 
+@pytest.mark.slow  # a learning check: the slow tier (pyproject addopts)
 def test_ppo_casnet_learns_1dof_and_2dof_reachers(tmp_path):
     cfg = TrainConfig(
         family="reacher",

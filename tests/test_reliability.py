@@ -249,8 +249,8 @@ def test_manifest_cannot_name_files_outside_or_special(run_dir, tmp_path, target
 def test_run_files_must_be_regular_files(run_dir, tmp_path, what, kind):
     import os
 
-    from analysis.rundir import load_run
     from casnet_warp.api import read_eval
+    from casnet_warp.rundir import load_run
 
     run = copy_run(run_dir, tmp_path)
     if what == "eval.json":

@@ -1,14 +1,17 @@
 """The HTML report: self-contained, and renders in a real browser with every image loaded.
 
-The rendering test drives headless Chromium (Debian package ``chromium``; CI installs it with
-``apt-get update && apt-get install -y chromium``). Without a browser the test fails: a report
-nobody has seen render is not tested. Set CASNET_CHROMIUM to a browser binary to use another one,
-and CASNET_REPORT_ARTIFACTS to a folder to keep the rendered report and its screenshot.
+The rendering test drives headless Chromium (Debian package ``chromium``; ``.ci/run`` installs it
+and sets ``CI=true``). Under CI a missing browser fails the test: a report nobody has seen
+render is not tested. Elsewhere (a fresh clone without Chromium) the browser tests are skipped
+with the reason shown in pytest's summary. Set CASNET_CHROMIUM to a browser binary to use
+another one, and CASNET_REPORT_ARTIFACTS to a folder to keep the rendered report and its
+screenshot.
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import os
 import re
@@ -31,9 +34,8 @@ from analysis.report import (
     render_html,
     write_report,
 )
-from analysis.rundir import write_eval_json, write_representations
-from analysis.tables import RobotResult
 from analysis.transfer import sweep_summary
+from casnet_warp.rundir import RobotResult, write_eval_json, write_representations
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 METHODS = ("Expert", "CASNET", "HCP-I")
@@ -213,8 +215,9 @@ def test_report_from_run_directories(tmp_path: Path) -> None:
             pairs = zip(logs["time/steps"], logs["rollout/ep_return_mean"], strict=True)
             lines += [f"{a},{b},x" for a, b in pairs]
             (run / "progress.csv").write_text("\n".join(lines) + "\n")
-            dist = {r.robot: d["dist"][r.robot] for r in d["results"][m] if r.split == "test"}
-            write_eval_json(run / "eval.json", d["results"][m], method=m, dov_distance=dist)
+            rows = [dataclasses.replace(r, dov_distance=d["dist"][r.robot])
+                    if r.split == "test" else r for r in d["results"][m]]
+            write_eval_json(run / "eval.json", rows, method=m)
             if m == "CASNET":
                 rep = d["representations"]
                 write_representations(run / "representations.safetensors",
@@ -255,10 +258,27 @@ def _chromium() -> str:
         found = shutil.which(name)
         if found:
             return found
-    pytest.fail(
-        "headless Chromium is required for the report rendering test and was not found on PATH; "
-        "install it with: apt-get update && apt-get install -y chromium"
-    )
+    how = "install it with: apt-get update && apt-get install -y chromium (or run .ci/run)"
+    if _in_ci():
+        pytest.fail("headless Chromium is required under CI for the report rendering tests and "
+                    f"was not found on PATH; {how}")
+    pytest.skip(f"no headless Chromium on PATH, so the report is not rendered in a browser; {how} "
+                "(under CI=true this fails)")
+
+
+def _in_ci() -> bool:
+    """Whether the tests run under CI (``CI`` set, as .ci/run and CI services set it)."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+@pytest.mark.parametrize("ci", ["", "true"])
+def test_a_missing_browser_skips_outside_ci_and_fails_under_ci(monkeypatch, tmp_path, ci):
+    monkeypatch.delenv("CASNET_CHROMIUM", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no browser on PATH
+    monkeypatch.setenv("CI", ci)
+    outcome = pytest.fail.Exception if ci else pytest.skip.Exception
+    with pytest.raises(outcome, match="Chromium"):
+        _chromium()
 
 
 def _run_browser(exe: str, profile: Path, *args: str) -> subprocess.CompletedProcess:

@@ -131,7 +131,6 @@ def dov_notes(results, robots, family: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import (
-        _looks_like_path,
         evaluate,
         evaluate_random,
         load_run_config,
@@ -139,21 +138,22 @@ def run(args: argparse.Namespace) -> int:
     )
     from casnet_warp.commands.robots import reader_options
     from casnet_warp.commands.train import ProgressBars
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.evaluation import looks_like_path
+    from casnet_warp.warpinit import init_warp
     from robots.io import load_robot
 
     targets = list(args.robots) + list(args.robot_list or []) + list(args.split or [])
     if not targets:
         targets = ["test"]
     opts = reader_options(args)
-    files = [t for t in targets if _looks_like_path(t)]
+    files = [t for t in targets if looks_like_path(t)]
     if opts and not files:
         raise ValueError("--inertia-from-geometry / --fix-joint / --floating apply to robot "
                          "files, and no robot file was given")
-    targets = [load_robot(t, **opts) if _looks_like_path(t) else t for t in targets]
+    targets = [load_robot(t, **opts) if looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     seed = cfg.eval_seed if args.seed is None else args.seed
-    quiet_warp()
+    init_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     try:
         res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,

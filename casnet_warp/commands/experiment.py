@@ -72,7 +72,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     import experiments
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     if args.list:
         rows = experiments.describe()
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.name:
         raise ValueError("give a study name (casnet-warp experiment --list shows them)")
-    quiet_warp()
+    init_warp()
 
     def stop(signum, frame):  # `kill PID` stops the study like Ctrl-C (workers included)
         raise KeyboardInterrupt

@@ -34,9 +34,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
-    quiet_warp()
+    init_warp()
     try:
         from casnet_warp.export import export_onnx, sidecar_path
     except ImportError as exc:  # pragma: no cover - the module itself imports nothing heavy

@@ -22,6 +22,7 @@ perfection. (The paper's score uses expert policies as 100 %; the quickstart tra
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -54,11 +55,32 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=10,
                    help="evaluation episodes per robot (default 10)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads of PPO's update (default: 2 where a second core is "
+                   "idle, by the load average at the start; else 1)")
     p.add_argument("--backend", default=None, help="physics backend (default: warp)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
+
+
+def update_threads_for(cores: int | None, load: float | None) -> int:
+    """Torch threads of the quickstart's update: 2 where the machine has a second core that
+    nothing else is using (1-minute load average below ``cores - 1``), else 1. Two OpenMP
+    threads made PPO-CASNET's update 1.48x and the whole run 1.15x as fast on the idle 2-core
+    machine, but 3.6-6x slower wherever another job shares the cores (docs/throughput.md,
+    "Two torch threads"; ``python benchmarks/quickstart_threads.py`` measures both)."""
+    if not cores or cores < 2 or load is None:
+        return 1
+    return 2 if load < cores - 1 else 1
+
+
+def _load_average() -> float | None:
+    try:
+        return os.getloadavg()[0]
+    except (OSError, AttributeError):  # not on every platform
+        return None
 
 
 def quickstart_config(args: argparse.Namespace):
@@ -68,6 +90,9 @@ def quickstart_config(args: argparse.Namespace):
     if args.minutes <= 0:
         raise ValueError(f"--minutes must be > 0, got {args.minutes}")
     train_s = max(30.0, args.minutes * 60.0 - RESERVE_S)
+    threads = getattr(args, "threads", None)
+    if threads is None:
+        threads = update_threads_for(os.cpu_count(), _load_average())
     return TrainConfig(
         family="reacher",
         algo="ppo",
@@ -82,6 +107,7 @@ def quickstart_config(args: argparse.Namespace):
         hparams=dict(TUNED_HPARAMS["reacher"]),
         eval_splits=("train", "test", "ood"),
         eval_episodes=args.episodes,
+        threads=threads,
     )
 
 
@@ -143,14 +169,15 @@ def run(args: argparse.Namespace) -> int:
     )
     from casnet_warp.commands import report as report_cmd
     from casnet_warp.commands.train import INTERRUPTED, ProgressBars, interruptible
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     t0 = time.perf_counter()
     cfg = quickstart_config(args)
-    quiet_warp()
+    init_warp()
     print(f"quickstart: CASNET + PPO on {', '.join(cfg.resolved().robots)} "
           f"({cfg.worlds_per_robot} worlds each), up to {cfg.total_steps:,} steps or "
-          f"{cfg.time_limit_s / 60:.1f} min of training", file=sys.stderr)
+          f"{cfg.time_limit_s / 60:.1f} min of training, {cfg.threads} torch thread"
+          f"{'s' if cfg.threads != 1 else ''} in the update", file=sys.stderr)
     bars = ProgressBars(enabled=not args.no_progress)
 
     def work():

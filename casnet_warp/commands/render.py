@@ -43,10 +43,10 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.render import render_rollout
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     w, h = parse_size(args.size)
-    quiet_warp()
+    init_warp()
     try:
         path = render_rollout(args.run, args.robot, args.output, steps=args.steps,
                               every=args.every, seed=args.seed, width=w, height=h,

@@ -235,10 +235,10 @@ def print_eval_summary(results, file=None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import read_eval, train
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     cfg = config_from_args(args)
-    quiet_warp()
+    init_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
     run_dir = interruptible(

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from casnet_warp.config import BACKENDS
 from casnet_warp.sim.base import SimulationError, Simulator, expand_worlds, quiet_warp
 from robots.model import Robot
 
@@ -35,7 +36,7 @@ __all__ = [
     "quiet_warp",
 ]
 
-BACKENDS = ("auto", "warp", "mjwarp", "mujoco")
+# BACKENDS (the one table of backend names) is casnet_warp.config's; "auto" picks one of them.
 
 
 def has_contact(robot: Robot) -> bool:
@@ -73,8 +74,9 @@ def make_simulator(
     for i, r in enumerate(robots):
         if not isinstance(r, Robot):
             raise TypeError(f"robots[{i}] is a {type(r).__name__}, not a robots.model.Robot")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if backend != "auto" and backend not in BACKENDS:
+        raise ValueError(
+            f"unknown backend {backend!r}: use one of auto, {', '.join(BACKENDS)}")
     if backend == "auto":
         backend = default_backend(robots)
     if backend == "warp":

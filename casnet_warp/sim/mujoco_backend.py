@@ -6,12 +6,10 @@ per group of robots whose models give ``MjData`` the same layout (same sizes) an
 ``frame_skip`` (cut into pieces, one thread each, stepped by a Python thread pool when
 ``nthread > 1``: see :class:`MujocoSimulator`), each simulation running on its own robot's
 model (``Batch.set_models``). ``Batch`` is bit-identical to a loop of ``mj_step`` over one
-``MjData`` per world at any thread count. Measured on the shared 2-core development machine
-(192 worlds of 4-link reachers, RK4, 2 threads, best of 15 runs; medians swing 2x with the
-machine's load): ``Batch`` 143k world-steps/s, ``mujoco.rollout`` over a list of models 140-166k,
-a Python thread pool over ``MjData`` 130k, one thread 112k. ``Batch`` and ``rollout`` are equal
-within that noise; ``Batch`` keeps the state in place between calls (``rollout`` copies it in and
-out and cannot give ``site_xpos`` at the new state) and reports failing simulations one by one.
+``MjData`` per world at any thread count. It is as fast as ``mujoco.rollout`` (docs/sim.md,
+"MuJoCo C backend: why mujoco.batch"), keeps the state in place between calls (``rollout``
+copies it in and out and cannot give ``site_xpos`` at the new state) and reports failing
+simulations one by one.
 
 State is float64 (MuJoCo's ``mjtNum``): ``qpos``, ``qvel``, ``ctrl`` and ``site_xpos`` are
 padded torch tensors over numpy buffers (see :mod:`casnet_warp.sim.base`), refreshed after every
@@ -463,12 +461,11 @@ class MujocoWorld(_PaddedState, Simulator):
 
     The single-robot gymnasium env's simulator. :class:`MujocoSimulator` hands every call to a
     ``mujoco.batch.Batch`` thread pool, which costs several times a one-world step of the small
-    models here (measured 0.48 ms against 0.05 ms for a reacher on the loaded development
-    machine, ``benchmarks/single_env.py``). The results are the same bit for bit (a
-    ``Batch`` is a loop of ``mj_step`` over state rows; ``tests/test_single_fast.py``), and so
-    are the semantics: controls clamped by MuJoCo, ``site_xpos`` at the new state, a world
-    whose step raises MuJoCo's bad-state warnings keeps its pre-step state, is frozen and
-    listed by :meth:`bad_worlds` until reset.
+    models here (docs/sim.md, "MuJoCo C backend: why mujoco.batch"). The results are the same
+    bit for bit (a ``Batch`` is a loop of ``mj_step`` over state rows;
+    ``tests/test_single_fast.py``), and so are the semantics: controls clamped by MuJoCo,
+    ``site_xpos`` at the new state, a world whose step raises MuJoCo's bad-state warnings
+    keeps its pre-step state, is frozen and listed by :meth:`bad_worlds` until reset.
 
     Args:
         robot: the robot.
