@@ -14,8 +14,7 @@ splits its ``common/``:
 - ``checkpoint``: the checkpoint format (safetensors + verified JSON manifest) and the state
   it saves;
 - ``obs``: CascadeObs batch helpers; ``updates``: per-robot loss reduction, Polyak averaging,
-  update-to-data schedules; ``utils``: devices, seeding, torch threads;
-- ``common``: compatibility names for the former catch-all module (no code of its own).
+  update-to-data schedules; ``utils``: devices, seeding, torch threads.
 
 The environments the learners are tested on live in :mod:`casnet_warp.envs` (``toy``: the
 pure-torch chain reacher; ``diffenv``: the differentiable Warp tasks SHAC trains on).
