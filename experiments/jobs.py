@@ -546,7 +546,7 @@ def worker_init(threads: int = 1) -> None:
     import torch
 
     from casnet_warp.safeio import keep_mujoco_log_out
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     keep_mujoco_log_out()  # workers run in the user's current directory too
     torch.set_num_threads(threads)
@@ -554,7 +554,7 @@ def worker_init(threads: int = 1) -> None:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set in this process
         pass
-    quiet_warp()
+    init_warp()
 
 
 def execute(job: dict, out: str, q: Any) -> dict:

@@ -135,7 +135,6 @@ def dov_notes(results, robots, family: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import (
-        _looks_like_path,
         evaluate,
         evaluate_random,
         load_run_config,
@@ -144,8 +143,9 @@ def run(args: argparse.Namespace) -> int:
     from casnet_warp.commands.robots import reader_options
     from casnet_warp.commands.train import ProgressBars
     from casnet_warp.config import MAX_EVAL_EPISODES, MAX_SEED
+    from casnet_warp.evaluation import looks_like_path
     from casnet_warp.rundir import check_config_family
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
     from robots.io import load_robot
 
     # Ranges first: nothing is read, run or written for a count out of range.
@@ -157,11 +157,11 @@ def run(args: argparse.Namespace) -> int:
     if not targets:
         targets = ["test"]
     opts = reader_options(args)
-    files = [t for t in targets if _looks_like_path(t)]
+    files = [t for t in targets if looks_like_path(t)]
     if opts and not files:
         raise ValueError("--inertia-from-geometry / --fix-joint / --floating apply to robot "
                          "files, and no robot file was given")
-    targets = [load_robot(t, **opts) if _looks_like_path(t) else t for t in targets]
+    targets = [load_robot(t, **opts) if looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     check_config_family(cfg.family, cfg.robots, args.run)
     for t, name in zip(targets, [*args.robots, *(args.robot_list or []), *(args.split or [])],
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"robot file {name}: its robot {t.name!r} is labelled a "
                              f"{t.family!r}; this run was trained on the {cfg.family} family")
     seed = cfg.eval_seed if args.seed is None else args.seed
-    quiet_warp()
+    init_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     try:
         res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,

@@ -72,7 +72,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     import experiments
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     if args.list:
         rows = experiments.describe()
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         from experiments.jobfiles import check_study_options
 
         check_study_options(args.seeds, args.budget_scale, args.jobs, prefix="--")
-    quiet_warp()
+    init_warp()
 
     def stop(signum, frame):  # `kill PID` stops the study like Ctrl-C (workers included)
         raise KeyboardInterrupt

@@ -49,11 +49,11 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.render import check_clip_options, render_rollout
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     w, h = parse_size(args.size)
     check_clip_options(args.steps, args.every, args.seed, w, h, prefix="--")
-    quiet_warp()
+    init_warp()
     try:
         path = render_rollout(args.run, args.robot, args.output, steps=args.steps,
                               every=args.every, seed=args.seed, width=w, height=h,

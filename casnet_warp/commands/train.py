@@ -236,11 +236,11 @@ def print_eval_summary(results, file=None) -> None:
 def run(args: argparse.Namespace) -> int:
     from casnet_warp.api import read_eval, train
     from casnet_warp.rundir import lock_run_dir
-    from casnet_warp.sim import quiet_warp
+    from casnet_warp.warpinit import init_warp
 
     cfg = config_from_args(args)
     cfg.validate()  # every range (seeds, counts) before a file is written
-    quiet_warp()
+    init_warp()
     bars = ProgressBars(enabled=not args.no_progress)
     t0 = time.perf_counter()
 
