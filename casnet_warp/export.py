@@ -222,7 +222,7 @@ def _sidecar(run: Path, cfg, algo, robot, builder, squash: str, onnx_name: str,
     for lb in robot.limbs:
         for lk in lb.links:
             act = lk.actuator
-            actuators.append({"limb": lb.name, "link": lk.name, "joint": f"{lk.name}_joint",
+            actuators.append({"limb": lb.name, "link": lk.name, "joint": lk.joint_name,
                               "actuator": f"{lk.name}_motor", "ctrlrange": list(act.ctrlrange),
                               "gear": float(act.gear)})
     return {

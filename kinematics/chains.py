@@ -75,7 +75,7 @@ def robot_chain(
     Treat the returned chain as read-only: it is shared.
     """
     chain = _chain(robot, dtype, str(device))
-    expected = [f"{lk.name}_joint" for lk in robot.links]
+    expected = [lk.joint_name for lk in robot.links]
     got = chain.get_joint_parameter_names()
     if got != expected:
         raise ValueError(

@@ -11,6 +11,7 @@ for URDF, each limb's end effector against the body MuJoCo makes of the chosen t
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +40,11 @@ class SurveyEntry:
     kinematics_error: float | None = None
     reference_error: str = ""
     notes: list[str] = field(default_factory=list)
+    #: Largest distance (m) between the link frames and tips of MuJoCo's compile of
+    #: ``to_mjcf(robot)`` and those of MuJoCo's compile of the original (``None``: not checked).
+    export_error: float | None = None
+    #: What export -> read (MJCF and URDF) renamed (:func:`name_changes`); empty: every name kept.
+    renamed: list[str] = field(default_factory=list)
 
 
 def robot_files(paths) -> list[Path]:
@@ -143,6 +149,75 @@ def kinematics_error(robot: Robot, model, qpos_list) -> float:
     return err
 
 
+def export_error(robot: Robot, model, qpos_list) -> float:
+    """Largest distance (m) between MuJoCo's compile of ``to_mjcf(robot)`` and ``model``
+    (MuJoCo's compile of the original file) over ``qpos_list``: each link's joint anchor, found
+    by the joint's name in the export and by :func:`joint_ids` in the original, and each limb's
+    tip site against the original's tip body (``tags["tip_links"]``) or site of that name."""
+    import mujoco
+
+    from robots.mjcf import to_mjcf
+
+    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    do, dr = mujoco.MjData(ours), mujoco.MjData(model)
+    jr = joint_ids(robot, model)
+    jo = [mujoco.mj_name2id(ours, mujoco.mjtObj.mjOBJ_JOINT, lk.joint_name) for lk in robot.links]
+    tips = []
+    for limb in robot.limbs:
+        s = mujoco.mj_name2id(ours, mujoco.mjtObj.mjOBJ_SITE, limb.tip_site)
+        link = dict(robot.tags.get("tip_links", {})).get(limb.name)
+        b = -1 if link is None else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
+        if b >= 0:
+            tips.append((s, "body", b))
+        elif limb.tip_name is not None:
+            rs = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, limb.tip_name)
+            if rs >= 0:
+                tips.append((s, "site", rs))
+    err = 0.0
+    for q in qpos_list:
+        dr.qpos[:] = model.qpos0
+        dr.qpos[[model.jnt_qposadr[j] for j in jr]] = q
+        do.qpos[:] = ours.qpos0
+        do.qpos[[ours.jnt_qposadr[j] for j in jo]] = q
+        free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if robot.base.floating and free:  # the torso where the original's free joint puts it
+            do.qpos[:7] = dr.qpos[model.jnt_qposadr[free[0]]:model.jnt_qposadr[free[0]] + 7]
+        mujoco.mj_kinematics(model, dr)
+        mujoco.mj_kinematics(ours, do)
+        for a, b in zip(jo, jr, strict=True):
+            err = max(err, float(np.linalg.norm(do.xanchor[a] - dr.xanchor[b])))
+        for s, kind, i in tips:
+            ref = dr.xpos[i] if kind == "body" else dr.site_xpos[i]
+            err = max(err, float(np.linalg.norm(do.site_xpos[s] - ref)))
+    return err
+
+
+def robot_names(robot: Robot) -> dict[str, list[str]]:
+    """The names a robot file gets from the robot: bodies (base, links), joints, tip sites."""
+    joints = [lk.joint_name for lk in robot.links]
+    if robot.base.floating:
+        joints = [robot.base.free_joint_name] + joints
+    return {"bodies": [robot.base.body_name] + [lk.name for lk in robot.links],
+            "joints": joints, "sites": [lb.tip_site for lb in robot.limbs]}
+
+
+def name_changes(robot: Robot, folder: str | Path) -> list[str]:
+    """Names that change through export -> read, MJCF and URDF (files written in ``folder``):
+    ``"<format> <kind>: <before> -> <after>"``; empty when every body, joint and site keeps
+    its name."""
+    from robots.io import save_robot
+
+    out = []
+    before = robot_names(robot)
+    for fmt, suffix in (("mjcf", ".xml"), ("urdf", ".urdf")):
+        again = load_robot(save_robot(robot, Path(folder) / f"names{suffix}", fmt))
+        after = robot_names(again)
+        for kind in before:
+            if before[kind] != after[kind]:
+                out.append(f"{fmt} {kind}: {before[kind]} -> {after[kind]}")
+    return out
+
+
 def joint_ids(robot: Robot, model) -> list[int]:
     """MuJoCo's joint id for each of our links (``robot.links`` order): the joint of the body
     named like the link, else (an unnamed MJCF body) the next hinge in MuJoCo's order."""
@@ -197,11 +272,17 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
                 e.reference_error = str(exc2).strip().splitlines()[0]
                 out.append(e)
                 continue
-        e.kinematics_error = kinematics_error(
-            robot, model, random_configurations(robot, configurations))
+        qs = random_configurations(robot, configurations)
+        e.kinematics_error = kinematics_error(robot, model, qs)
+        try:
+            e.export_error = export_error(robot, model, qs)
+            with tempfile.TemporaryDirectory() as tmp:
+                e.renamed = name_changes(robot, tmp)
+        except ValueError as exc:  # a written file MuJoCo or a reader refuses: say so
+            e.renamed = [f"export failed: {str(exc).strip().splitlines()[0]}"]
         out.append(e)
     return out
 
 
-__all__ = ["SurveyEntry", "joint_ids", "kinematics_error", "mujoco_reference",
-           "random_configurations", "robot_files", "survey"]
+__all__ = ["SurveyEntry", "export_error", "joint_ids", "kinematics_error", "mujoco_reference",
+           "name_changes", "random_configurations", "robot_files", "robot_names", "survey"]

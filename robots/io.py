@@ -12,9 +12,9 @@ link with its explicit mass properties (``Link.inertial``), because the file hol
 the density they came from. :func:`robot_differences` compares two robots in that normalised
 form, within a tolerance:
 
-* names, family, split, options, base (floating, position, radius, mass properties), limbs
-  (name, attachment position, tip offset), links (name, length, direction, radius, joint,
-  actuator);
+* names, family, split, options, base (floating, body and free-joint names, position, radius,
+  mass properties), limbs (name, tip site name, attachment position, tip offset), links (name,
+  joint name, length, direction, radius, joint, actuator);
 * mass properties via ``Link.mass_properties()`` (so ``inertial=None`` at a density equals the
   explicit tensor it implies); ``Link.density`` itself is not compared;
 * orientations as rotation matrices (``q`` and ``-q`` are one rotation), the first link of a
@@ -219,6 +219,9 @@ def robot_differences(
     d.num("options.gravity", oa.gravity, ob.gravity)
     d.eq("options.ground", oa.ground, ob.ground)
     d.eq("base.floating", a.base.floating, b.base.floating)
+    d.eq("base.body_name", a.base.body_name, b.base.body_name)
+    if a.base.floating and b.base.floating:
+        d.eq("base.free_joint_name", a.base.free_joint_name, b.base.free_joint_name)
     d.num("base.pos", a.base.pos, b.base.pos)
     d.num("base.radius", a.base.radius, b.base.radius)
     d.inertial("base.inertial", a.base.inertial, b.base.inertial)
@@ -226,6 +229,7 @@ def robot_differences(
     for i, (la, lb) in enumerate(zip(a.limbs, b.limbs, strict=False)):
         p = f"limbs[{i}]"
         d.eq(f"{p}.name", la.name, lb.name)
+        d.eq(f"{p}.tip_site", la.tip_site, lb.tip_site)
         d.num(f"{p}.base_pos", la.base_pos, lb.base_pos)
         d.num(f"{p}.tip_offset", la.tip_offset, lb.tip_offset, atol=max(atol, 1e-12))
         if split_quats:
@@ -234,6 +238,7 @@ def robot_differences(
         for k, (ka, kb) in enumerate(zip(la.links, lb.links, strict=False)):
             q = f"{p}.links[{k}]"
             d.eq(f"{q}.name", ka.name, kb.name)
+            d.eq(f"{q}.joint_name", ka.joint_name, kb.joint_name)
             d.num(f"{q}.length", ka.length, kb.length)
             d.num(f"{q}.direction", ka.direction, kb.direction)
             d.num(f"{q}.radius", ka.radius, kb.radius)

@@ -3,9 +3,11 @@
 Writer: :func:`to_mjcf` turns a :class:`~robots.model.Robot` into MJCF that
 ``mujoco.MjModel.from_xml_string`` compiles. Every other layer relies on its names:
 
-* body = ``link.name``; hinge joint ``"<link>_joint"``; motor ``"<link>_motor"``; capsule geom
-  ``"<link>_geom"``; end-effector site ``Limb.tip_site`` (``"<limb>_tip"``);
-* floating base: body ``"torso"`` with free joint ``"root"``; fixed base: body ``"base"``;
+* body = ``link.name``; hinge joint ``Link.joint_name`` (``"<link>_joint"`` unless the joint
+  has a name from a file); motor ``"<link>_motor"``; capsule geom ``"<link>_geom"``;
+  end-effector site ``Limb.tip_site`` (``"<limb>_tip"`` unless named from a file);
+* floating base: body ``"torso"`` with free joint ``"root"``; fixed base: body ``"base"``
+  (``Base.body_name`` / ``Base.free_joint_name``: a file's names when read from one);
 * joints and actuators in ``Robot.links`` order, so MuJoCo's hinge ``qpos`` equals ours (for a
   floating base after the 7 free-joint coordinates).
 
@@ -184,10 +186,10 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         )
 
     base = robot.base
-    base_name = "torso" if base.floating else "base"
+    base_name = base.body_name
     body = _sub(world, "body", name=base_name, pos=_v(base.pos))
     if base.floating:
-        _sub(body, "freejoint", name="root")
+        _sub(body, "freejoint", name=base.free_joint_name)
     if base.inertial is not None:
         _inertial_el(body, base.inertial)
     _sub(
@@ -219,7 +221,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
             lb = _sub(parent, "body", **attrs)
             j = link.joint
             jattrs = {
-                "name": f"{link.name}_joint",
+                "name": link.joint_name,
                 "type": "hinge",
                 "pos": "0 0 0",
                 "axis": _v(j.axis),
@@ -259,7 +261,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
             actuators,
             "motor",
             name=f"{link.name}_motor",
-            joint=f"{link.name}_joint",
+            joint=link.joint_name,
             gear=_f(a.gear),
             ctrllimited="true",
             ctrlrange=_v(a.ctrlrange),

@@ -561,7 +561,9 @@ class _MjcfReader:
         name = self.src.root.get("model") or path.stem
         tags = dict(custom["tags"])
         if self.notes:
-            tags["import_notes"] = list(tags.get("import_notes", [])) + self.notes
+            # A file written from an imported robot carries its notes: each once.
+            tags["import_notes"] = list(dict.fromkeys([*tags.get("import_notes", []),
+                                                       *self.notes]))
         try:
             return Robot(
                 name=name,
@@ -663,7 +665,7 @@ class _MjcfReader:
         return ground
 
     def read_floating_base(self, v: _VLink, ground: bool) -> Base:
-        m = self.m
+        m, mj = self.m, self.mj
         b = v.body
         if clean_quat(m.body_quat[b]) != IDENTITY_QUAT:
             self.fail_body(b, "a rotated floating torso is not supported: the model's torso "
@@ -675,8 +677,10 @@ class _MjcfReader:
             self.fail("joint", j, "damping, armature or friction loss on the free joint is "
                                   "not supported", owner_body=b)
         radius = self.base_radius(v, ground, floating=True)
+        body, joint = self.name(mj.mjtObj.mjOBJ_BODY, b), self.name(mj.mjtObj.mjOBJ_JOINT, j)
         return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
-                    inertial=v.inertial)
+                    inertial=v.inertial, name=None if body == "torso" else body,
+                    joint_name=None if joint == "root" else joint)
 
     def read_fixed_base(self, v: _VLink, ground: bool):
         m = self.m
@@ -695,8 +699,9 @@ class _MjcfReader:
                                   f"{inertial.inertia} is not a valid tensor; ignored, as the "
                                   "base is welded to the world")
                 inertial = None
+        body = self.name(self.mj.mjtObj.mjOBJ_BODY, v.body)
         base = Base(floating=False, pos=tuple(float(x) for x in m.body_pos[v.body]),
-                    radius=radius, inertial=inertial)
+                    radius=radius, inertial=inertial, name=None if body == "base" else body)
         return base, rot
 
     def base_radius(self, v: _VLink, ground: bool, floating: bool) -> float:
@@ -834,6 +839,9 @@ class _MjcfReader:
                     < 1e-15:
                 quat = tuple(float(x) for x in m.body_quat[v.body])  # as written, exactly
             name = self.name(mj.mjtObj.mjOBJ_BODY, v.body) or f"{limb_name}_link{i}"
+            file_jname = self.name(mj.mjtObj.mjOBJ_JOINT, j)
+            if file_jname and file_jname != f"{name}_joint":  # keep the file's joint name
+                joint = dataclasses.replace(joint, name=file_jname)
             act = act_of.get(jname)
             links.append(Link(
                 name=name,
@@ -861,12 +869,18 @@ class _MjcfReader:
                 base_quat = clean_quat(quat_mul(mat_to_quat(base_rot), sq))
         first_quat = clean_quat(quat_mul(quat_conj(base_quat), q0))
         links[0] = dataclasses.replace(links[0], quat=first_quat)
+        tip_name = None
+        if tip is not None:
+            sname = self.name(mj.mjtObj.mjOBJ_SITE, tip[0])
+            if sname and sname != f"{limb_name}_tip":  # keep the file's site name
+                tip_name = sname
         return Limb(
             name=limb_name,
             links=tuple(links),
             base_pos=tuple(float(x) for x in pos0),
             base_quat=base_quat,
             tip_offset=float(last_offset),
+            tip_name=tip_name,
         )
 
     def read_joint(self, j: int, b: int) -> Joint:

@@ -121,6 +121,10 @@ class Joint:
         """Width of the joint range (rad); ``inf`` when unlimited."""
         return math.inf if self.range is None else self.range[1] - self.range[0]
 
+    #: The joint's name in robot files (a vendor's ``"j1"``); ``None``: the generated
+    #: ``"<link>_joint"`` (see :attr:`Link.joint_name`). Only naming, no physics.
+    name: str | None = None
+
 
 @dataclass(frozen=True)
 class Actuator:
@@ -259,6 +263,11 @@ class Link:
             self.actuator.validate(f"{path}.actuator")
         self.mass_properties().validate(f"{path}.inertial")
 
+    @property
+    def joint_name(self) -> str:
+        """The hinge's name in MJCF / URDF: ``joint.name``, else ``"<link>_joint"``."""
+        return self.joint.name or f"{self.name}_joint"
+
     def mass_properties(self) -> Inertial:
         if self.inertial is not None:
             return self.inertial
@@ -306,7 +315,12 @@ class Limb:
 
     @property
     def tip_site(self) -> str:
-        return f"{self.name}_tip"
+        """The end-effector site (MJCF) / tip link (URDF): ``tip_name``, else ``"<limb>_tip"``."""
+        return self.tip_name or f"{self.name}_tip"
+
+    #: The end effector's name in robot files (a vendor's ``"attachment_site"``); ``None``: the
+    #: generated ``"<limb>_tip"``. Only naming.
+    tip_name: str | None = None
 
 
 @dataclass(frozen=True)
@@ -332,6 +346,22 @@ class Base:
             raise ValidationError(f"{path}.inertial", None, "mass properties for a floating base")
         if self.inertial is not None:
             self.inertial.validate(f"{path}.inertial")
+
+    @property
+    def body_name(self) -> str:
+        """The base body / root link in MJCF / URDF: ``name``, else ``"torso"`` (floating) or
+        ``"base"``."""
+        return self.name or ("torso" if self.floating else "base")
+
+    @property
+    def free_joint_name(self) -> str:
+        """A floating base's free joint in MJCF: ``joint_name``, else ``"root"``."""
+        return self.joint_name or "root"
+
+    #: Names in robot files (a vendor's ``"base_link"``, ``"floating_base_joint"``); ``None``:
+    #: the generated ones (:attr:`body_name`, :attr:`free_joint_name`). Only naming.
+    name: str | None = None
+    joint_name: str | None = None
 
 
 @dataclass(frozen=True)
@@ -464,6 +494,16 @@ class Robot:
                 if n in names:
                     raise ValidationError(f"{path}: name", n, "names unique within the robot")
                 names.add(n)
+        # Names from files: a named base body among the links, tip sites, joints: each once.
+        bodies = ([self.base.name] if self.base.name else []) + [lk.name for lk in self.links]
+        joints = [lk.joint_name for lk in self.links] + (
+            [self.base.free_joint_name] if self.base.floating else [])
+        for kind, group in (("body", bodies), ("tip site", [lb.tip_site for lb in self.limbs]),
+                            ("joint", joints)):
+            dup = sorted({n for n in group if group.count(n) > 1})
+            if dup:
+                raise ValidationError(f"{path}: {kind} names", dup, "names unique within the "
+                                                                   "robot")
         _check_limits(self, path)
 
     # --- convenience -------------------------------------------------------------------

@@ -8,7 +8,8 @@ serialise it; the result loads in yourdfpy and in pytorch-kinematics
   joint, so a floating robot's URDF is its kinematic tree with the torso as root (forward
   kinematics relative to the torso); that the base floats, and its initial position, are
   stated in the extension below.
-* Link ``name`` for every model link, joint ``"<link>_joint"``; the URDF joint frame is the
+* Link ``name`` for every model link, joint ``Link.joint_name`` (``"<link>_joint"`` unless named
+  from a file), root link ``Base.body_name``; the URDF joint frame is the
   model's link frame: ``origin xyz`` = the parent link's end (``Limb.base_pos`` for a limb's
   first link), ``rpy`` from ``Link.quat`` (composed with ``Limb.base_quat`` for a first link).
 * ``revolute`` with ``<limit lower upper>`` for a limited joint, ``continuous`` for an unlimited
@@ -116,7 +117,7 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
         The XML document as a string.
     """
     # No robot.validate(): a Robot is validated when built and is frozen.
-    base_name = "torso" if robot.base.floating else "base"
+    base_name = robot.base.body_name
     names = {base_name} | {lk.name for lk in robot.links}
     for limb in robot.limbs:
         if limb.tip_site in names:
@@ -160,7 +161,7 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
                 limit.lower, limit.upper = float(j.range[0]), float(j.range[1])
             joints.append(
                 yourdfpy.Joint(
-                    name=f"{link.name}_joint",
+                    name=link.joint_name,
                     type="revolute" if j.limited else "continuous",
                     parent=parent,
                     child=link.name,
@@ -198,7 +199,7 @@ def to_urdf(robot: Robot, extension: bool = True) -> str:
             continue
         tr = _sub(root, "transmission", name=f"{link.name}_transmission")
         _sub(tr, "type").text = TRANSMISSION_TYPE
-        tj = _sub(tr, "joint", name=f"{link.name}_joint")
+        tj = _sub(tr, "joint", name=link.joint_name)
         _sub(tj, "hardwareInterface").text = HARDWARE_INTERFACE
         ta = _sub(tr, "actuator", name=f"{link.name}_motor")
         _sub(ta, "mechanicalReduction").text = _f(link.actuator.gear)
@@ -227,11 +228,13 @@ def _extension(robot: Robot) -> etree._Element:
         ground="true" if o.ground else "false",
     )
     b = robot.base
-    _sub(ext, EXT + "base", floating="true" if b.floating else "false", pos=_v(b.pos))
+    base_el = _sub(ext, EXT + "base", floating="true" if b.floating else "false", pos=_v(b.pos))
+    if b.floating and b.joint_name:  # URDF has no free joint: its name from a file goes here
+        base_el.set("joint_name", b.joint_name)
     for limb in robot.limbs:
         _sub(ext, EXT + "limb", name=limb.name, base_quat=_v(limb.base_quat))
     for link in robot.links:
-        attrs = {"name": f"{link.name}_joint", "armature": _f(link.joint.armature)}
+        attrs = {"name": link.joint_name, "armature": _f(link.joint.armature)}
         if link.actuator is None:
             attrs["actuated"] = "false"
         else:

@@ -201,8 +201,10 @@ class _UrdfReader:
         meshes = sorted({el.get("name") for el in self.root.findall("link")
                          if el.find(".//geometry/mesh") is not None})
         if meshes:
+            read = "only read for links without <inertial> (inertia_from_geometry)" if \
+                self.from_geometry else "not read"
             self.notes.append(
-                f"mesh geometry of {len(meshes)} links not read ({_short(meshes)}): the "
+                f"mesh geometry of {len(meshes)} links {read} ({_short(meshes)}): the "
                 "dynamics use the links' <inertial>s; the link shape is the model's capsule")
         for el in self.root.findall("joint"):
             name = el.get("name")
@@ -350,6 +352,8 @@ class _UrdfReader:
         b = ext.find(EXT + "base")
         if b is not None:
             out["floating"] = b.get("floating") == "true"
+            if b.get("joint_name"):
+                out["free_joint"] = b.get("joint_name")
             out["base_pos"] = _floats(b.get("pos", "0 0 0"), 3, "pos", fail_on(b))
         for el in ext.findall(EXT + "limb"):
             out["limbs"][el.get("name")] = _floats(
@@ -480,8 +484,13 @@ class _UrdfReader:
         if base_inertial is not None and not floating:
             base_inertial = rotated_inertial(base_inertial, base_rot)
             base_inertial = _welded_base_inertial(base_inertial, base_link, self.notes)
+        free_joint = ext.get("free_joint")
+        if root == "world" and self.child_joints[root][0].type == "floating":
+            free_joint = self.child_joints[root][0].name
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
-                    radius=self.base_radius(base_link, floating), inertial=base_inertial)
+                    radius=self.base_radius(base_link, floating), inertial=base_inertial,
+                    name=None if base_link == ("torso" if floating else "base") else base_link,
+                    joint_name=free_joint if floating and free_joint != "root" else None)
 
         limb_joints = self.moving_from[base_link]
         if not limb_joints:
@@ -490,12 +499,15 @@ class _UrdfReader:
         limbs = [self.read_limb(j, t, k, len(limb_joints), floating, base_rot, ext, trans)
                  for k, (j, t) in enumerate(limb_joints)]
         tags = dict(ext.get("tags", {}))
-        if self.tips:
+        # (A file written by to_urdf names its tip links after Limb.tip_site: nothing to say.)
+        if self.tips and "family" not in ext:
             tags["tip_links"] = dict(self.tips)
             self.notes.append("end effectors at the fixed links " + ", ".join(
                 f"{v!r} (limb {k!r})" for k, v in self.tips.items()))
         if self.notes:
-            tags["import_notes"] = list(tags.get("import_notes", [])) + self.notes
+            # A file written from an imported robot carries its notes: each once.
+            tags["import_notes"] = list(dict.fromkeys([*tags.get("import_notes", []),
+                                                       *self.notes]))
         try:
             return Robot(
                 name=self.root.get("name"),
@@ -579,8 +591,8 @@ class _UrdfReader:
         hint = ("give them an <inertial>, or estimate it from their collision/visual "
                 "primitives with inertia_from_geometry=True (--inertia-from-geometry)")
         if self.from_geometry:
-            hint = ("their geometry has no box, cylinder or sphere to estimate it from "
-                    "(meshes are not read): give them an <inertial>")
+            hint = ("their geometry has no box, cylinder, sphere or mesh to estimate it "
+                    "from: give them an <inertial>")
         self.error(self.link_el[massless[0]],
                    f"{len(massless)} moving links have no mass: {_short(massless)} (without "
                    f"<inertial>: {_short(without) if without else 'none'}); {hint}")
@@ -592,19 +604,34 @@ class _UrdfReader:
         lk = self.links[name]
         for kind, items in (("collision", lk.collisions), ("visual", lk.visuals)):
             out = None
+            meshes = []
             for c in items:
                 part = _primitive_inertial(c.geometry, GEOMETRY_DENSITY)
+                if part is None and c.geometry is not None and c.geometry.mesh is not None:
+                    part = self.mesh_inertial(name, c.geometry.mesh)
+                    meshes.append(Path(c.geometry.mesh.filename).name)
                 if part is None:
                     continue
                 t = np.eye(4) if c.origin is None else np.asarray(c.origin, dtype=np.float64)
                 part = rotated_inertial(part, t[:3, :3], t[:3, 3])
                 out = part if out is None else merge_inertial(out, part)
             if out is not None:
-                self.notes.append(f"link {name!r}: inertia estimated from its {kind} "
-                                  f"primitives at {GEOMETRY_DENSITY:g} kg/m^3 "
+                what = "primitives" + (f" and meshes ({_short(meshes, 3)})" if meshes else "")
+                self.notes.append(f"link {name!r}: inertia estimated from its {kind} {what} "
+                                  f"as solids of {GEOMETRY_DENSITY:g} kg/m^3 "
                                   f"(mass {out.mass:.4g} kg)")
                 return out
         return None
+
+    def mesh_inertial(self, name: str, mesh) -> Inertial:
+        """A mesh geom's solid at :data:`GEOMETRY_DENSITY`, in the geom's frame (the file is
+        read only inside the robot file's folder tree, size-capped: :mod:`robots.meshes`)."""
+        from robots.meshes import mesh_inertial, mesh_path
+
+        line = self.link_el[name].sourceline
+        target = mesh_path(mesh.filename, self.path, line=line)
+        return mesh_inertial(target, mesh.scale, GEOMETRY_DENSITY, robot_file=self.path,
+                             line=line)
 
     def check_acyclic(self, root: str) -> None:
         seen = {root}
@@ -739,6 +766,7 @@ class _UrdfReader:
             base_pos=tuple(float(x) for x in pos0),
             base_quat=base_quat,
             tip_offset=float(last_offset),
+            tip_name=None if tip is None or tip[0] == f"{limb_name}_tip" else tip[0],
         )
 
     def tip_frame(self, body: str) -> tuple[str, np.ndarray] | None:
@@ -782,7 +810,8 @@ class _UrdfReader:
         friction = float(dyn.friction) if dyn is not None and dyn.friction is not None else 0.0
         armature = ext["joints"].get(j.name, {}).get("armature", DEFAULT_ARMATURE)
         return Joint(axis=axis, range=rng, damping=damping, frictionloss=friction,
-                     armature=float(armature))
+                     armature=float(armature),
+                     name=None if j.name == f"{j.child}_joint" else j.name)
 
     def read_actuator(self, j, ext: dict, trans: dict[str, float]) -> Actuator | None:
         e = ext["joints"].get(j.name)
@@ -905,7 +934,8 @@ def from_urdf(
     the family ``"custom"``. Velocity limits are
     not represented (the model has none) and are dropped; the tip frame's own orientation is
     dropped (the model's tip frame is its link's). Geometry is only read from ``<collision>``;
-    no mesh or other referenced file is ever opened.
+    no mesh or other referenced file is opened, except meshes of links without ``<inertial>``
+    with ``inertia_from_geometry``.
 
     Args:
         path: the ``.urdf`` file.
@@ -917,8 +947,12 @@ def from_urdf(
             default.
         inertia_from_geometry: a link without ``<inertial>`` gets mass properties from its
             collision (else visual) boxes, cylinders and spheres at :data:`GEOMETRY_DENSITY`
-            (MuJoCo's formulas); without it, moving links without mass are an error naming
-            them.
+            (MuJoCo's formulas) and its meshes (STL/OBJ/DAE read with trimesh, each as a
+            solid of that density, as MuJoCo computes a mesh geom's; only files inside the
+            robot file's folder tree, size-capped: :mod:`robots.meshes`); without it, moving
+            links without mass are an error naming them. Opt-in, not a default: a mesh at
+            water density is a guess (vendors' links are hollow shells of metal and plastic,
+            motors inside), which a user should choose knowingly, not meet as a note.
         fixed_joints: names of joints read as ``fixed`` at position 0 (e.g. a gripper's
             prismatic or mimic finger joints).
         lock: the same as ``fixed_joints`` (the name both readers share: locked joints'

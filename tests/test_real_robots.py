@@ -85,10 +85,28 @@ def test_corpus_loads_or_refuses_with_the_element(corpus):
         assert (e.dof, list(e.limbs)) == (dof, limbs), name
         # Every link frame and chosen tool frame where MuJoCo's compile puts it.
         assert e.kinematics_error is not None and e.kinematics_error < 1e-6, name
+        # Exported as MJCF, it compiles to the same body positions as the original; every
+        # body, joint and site keeps its name through export (MJCF and URDF) -> read.
+        assert e.export_error is not None and e.export_error < 1e-9, name
+        assert e.renamed == [], (name, e.renamed)
     for name, pattern in REFUSED.items():
         e = corpus[name]
         assert e.status == "refused", name
         assert re.search(pattern, e.reason), (name, e.reason)
+
+
+def test_joint_and_body_names_are_the_files_own(corpus):
+    """The names the reader keeps are the original file's: each link's joint is MuJoCo's joint
+    of that name, moving the body of the link's name (the export keeps them: the test above)."""
+    for name in LOADS:
+        e = corpus[name]
+        robot = load_robot(e.path, **({"strict": False} if name.endswith(".urdf") else {}))
+        model = mujoco_reference(e.path, kinematics_only=name.endswith(".urdf"))
+        for lk, j in zip(robot.links, joint_ids(robot, model), strict=True):
+            assert mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) in (
+                lk.joint_name, None), (name, lk.name)
+            assert mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY,
+                                     model.jnt_bodyid[j]) in (lk.name, None), name
 
 
 def test_fixed_joints_fuse_tool_frames_and_masses_like_mujoco():
@@ -305,7 +323,8 @@ def test_warp_backend_and_features_on_imported_arms():
             for k, lk in enumerate(r.limbs[0].links):
                 np.testing.assert_allclose(res.link_pos[w, 0, k].numpy(), ref[lk.name][0],
                                            atol=1e-6)
-            np.testing.assert_allclose(res.tip_pos[w, 0].numpy(), ref["arm_tip"][0], atol=1e-6)
+            np.testing.assert_allclose(res.tip_pos[w, 0].numpy(), ref[r.limbs[0].tip_site][0],
+                                       atol=1e-6)
     # The observation layout (the manipulator family's paper features) on these arms.
     from kinematics.features import ObsBuilder
 
@@ -318,7 +337,7 @@ def test_warp_backend_and_features_on_imported_arms():
     for w, r in enumerate(arms):  # external = (goal, fingertip where our kinematics put it)
         np.testing.assert_allclose(obs.external[w, :3].numpy(), goal[w].numpy())
         np.testing.assert_allclose(obs.external[w, 3:6].numpy(),
-                                   forward_kinematics(r, q[w])["arm_tip"][0], atol=1e-6)
+                                   forward_kinematics(r, q[w])[r.limbs[0].tip_site][0], atol=1e-6)
         # the link rows: qpos first, then qvel, then the link length (0 for a spherical wrist)
         np.testing.assert_allclose(obs.link[w, 0, : r.dof, 0].numpy(), q[w], atol=1e-12)
         np.testing.assert_allclose(obs.link[w, 0, : r.dof, 2].numpy(),

@@ -243,19 +243,26 @@ def cmd_survey(args: argparse.Namespace) -> int:
             if e.reference_error:
                 kin += " (MuJoCo refuses the file's inertias: " + e.reference_error[:50] + ")"
             what = f"DOF {e.dof}, limbs {list(e.limbs)}"
+            exp = "-" if e.export_error is None else f"{e.export_error:.1e}"
+            names = "kept" if not e.renamed else "; ".join(e.renamed)
         else:
             kin, what = "-", e.reason.split(": ", 1)[-1]
-        rows.append([e.path, e.status, what, kin])
+            exp = names = "-"
+        rows.append([e.path, e.status, what, kin, exp, names])
         if args.verbose:
-            rows += [["", "", "note: " + n, ""] for n in e.notes]
-    print(_table(["file", "status", "robot / reason", "kinematics vs MuJoCo (m)"], rows,
-                 right=set()))
+            rows += [["", "", "note: " + n, "", "", ""] for n in e.notes]
+    print(_table(["file", "status", "robot / reason", "kinematics vs MuJoCo (m)",
+                  "export vs MuJoCo (m)", "names through export"], rows, right=set()))
     n_ok = sum(e.status == "loads" for e in entries)
     worst = max((e.kinematics_error for e in entries if e.kinematics_error is not None),
                 default=None)
+    exported = [e for e in entries if e.export_error is not None and e.export_error <= 1e-5
+                and not e.renamed]
     print(f"{n_ok} of {len(entries)} files load, {len(entries) - n_ok} refused"
           + (f"; largest kinematics difference to MuJoCo {worst:.1e} m" if worst is not None
-             else ""))
+             else "")
+          + f"; {len(exported)} load, export with every name kept and compile to the same "
+            "body positions as MuJoCo's compile of the original (1e-5 m)")
     return 0
 
 
