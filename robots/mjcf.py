@@ -3,12 +3,13 @@
 Writer: :func:`to_mjcf` turns a :class:`~robots.model.Robot` into MJCF that
 ``mujoco.MjModel.from_xml_string`` compiles. Every other layer relies on its names:
 
-* body = ``link.name``; hinge joint ``"<link>_joint"``; actuator ``"<link>_motor"`` (a
-  ``<motor>``, ``<position>``, ``<velocity>`` or ``<general>`` element by
-  ``Actuator.kind``, with ``forcerange`` if set; joint springs and ``actuatorfrcrange`` on the
-  joint); capsule geom ``"<link>_geom"``; end-effector site ``Limb.tip_site``
-  (``"<limb>_tip"``);
-* floating base: body ``"torso"`` with free joint ``"root"``; fixed base: body ``"base"``;
+* body = ``link.name``; hinge joint ``Link.joint_name`` (``"<link>_joint"`` unless the joint
+  has a name from a file); actuator ``"<link>_motor"`` (a ``<motor>``, ``<position>``,
+  ``<velocity>`` or ``<general>`` element by ``Actuator.kind``, with ``forcerange`` if set;
+  joint springs and ``actuatorfrcrange`` on the joint); capsule geom ``"<link>_geom"``;
+  end-effector site ``Limb.tip_site`` (``"<limb>_tip"`` unless named from a file);
+* floating base: body ``"torso"`` with free joint ``"root"``; fixed base: body ``"base"``
+  (``Base.body_name`` / ``Base.free_joint_name``: a file's names when read from one);
 * joints and actuators in ``Robot.links`` order, so MuJoCo's hinge ``qpos`` equals ours (for a
   floating base after the 7 free-joint coordinates).
 
@@ -210,10 +211,10 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         )
 
     base = robot.base
-    base_name = "torso" if base.floating else "base"
+    base_name = base.body_name
     body = _sub(world, "body", name=base_name, pos=_v(base.pos))
     if base.floating:
-        _sub(body, "freejoint", name="root")
+        _sub(body, "freejoint", name=base.free_joint_name)
     if base.inertial is not None:
         _inertial_el(body, base.inertial)
     _sub(
@@ -245,7 +246,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
             lb = _sub(parent, "body", **attrs)
             j = link.joint
             jattrs = {
-                "name": f"{link.name}_joint",
+                "name": link.joint_name,
                 "type": "hinge",
                 "pos": "0 0 0",
                 "axis": _v(j.axis),
@@ -286,7 +287,7 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
         a = link.actuator
         if a is None:
             continue
-        _sub(actuators, a.kind, **_actuator_attrs(link.name, a))
+        _sub(actuators, a.kind, **{**_actuator_attrs(link.name, a), "joint": link.joint_name})
 
     etree.indent(root, space="  ")
     return etree.tostring(root, encoding="unicode") + "\n"
