@@ -43,8 +43,21 @@ RATES: dict[tuple[str, str], float] = {
 #: ``python benchmarks/protocol_rates.py`` on the study jobs' own configurations, one process
 #: on the 2-core development machine beside other work (docs/experiments.md, "The authors'
 #: protocol").
-ROLLOUT_RATES: dict[tuple[str, str], float] = {}
-UPDATE_S: dict[tuple[str, str], float] = {}
+#: Measured 2026-12-22 as CPU time of the benchmark's process (``time.process_time``: the
+#: cost on a core of its own; the machine's load average was 25 on its 2 cores, the wall-clock
+#: rates 7-10x lower): ``python benchmarks/protocol_rates.py --jobs crawler-casnet
+#: crawler-hcp_i crawler-expert`` and ``--quick --jobs manipulator-casnet manipulator-hcp_i
+#: manipulator-expert``.
+ROLLOUT_RATES: dict[tuple[str, str], float] = {
+    ("crawler", "casnet"): 606.0, ("crawler", "hcp_i"): 760.0, ("crawler", "expert"): 631.0,
+    ("manipulator", "casnet"): 5590.0, ("manipulator", "hcp_i"): 11300.0,
+    ("manipulator", "expert"): 1390.0,
+}
+UPDATE_S: dict[tuple[str, str], float] = {
+    ("crawler", "casnet"): 0.301, ("crawler", "hcp_i"): 0.066, ("crawler", "expert"): 2.41,
+    ("manipulator", "casnet"): 0.071, ("manipulator", "hcp_i"): 0.024,
+    ("manipulator", "expert"): 0.493,
+}
 
 #: (family, policy) -> env steps/s of deterministic evaluation episodes (one world per
 #: episode, all robots in one vector env). "random" = the random policy.
