@@ -49,11 +49,16 @@ SB3_ROBOT = {"reacher": "Reacher-v20", "crawler": "Quadruped-v10",
 MAX_E2E_UPDATES = 500
 
 
-def _updates_per_iteration(algo: str, c, num_envs: int) -> float:
-    """Gradient steps one ``learn`` iteration makes, from the config (per world step or per
-    world episode where the config says so; older per-vector-step fields otherwise)."""
+def _updates_per_iteration(algo: str, c, num_envs: int, n_robots: int = 1) -> float:
+    """Gradient steps one ``learn`` iteration makes, from the config (its update clock:
+    per step or episode of all ``n_robots`` or of one world; older fields otherwise)."""
     if algo == "ppo":
         return float(c.n_epochs * c.n_minibatches)
+    if hasattr(c, "schedule"):
+        ratio, unit = c.schedule()
+        ticks = num_envs if unit == "world" else num_envs / max(n_robots, 1)
+        per_iter = (c.steps_per_iteration if algo == "sac" else c.episodes_per_iteration)
+        return float(ratio) * ticks * per_iter
     if algo == "sac":
         per = getattr(c, "updates_per_env_step", None)
         if per is not None:
@@ -214,7 +219,7 @@ def measure_ours(family: str, policy: str, which: str, quick: bool, repeats: int
         # end to end: one whole iteration (already warm: the parts above ran first). An
         # iteration whose gradient steps would take too long here (DDPG+HER at the paper's 40
         # per world episode on 240 arms: 9,600) is computed from the measured parts instead.
-        updates = _updates_per_iteration(cfg.algo, c, B)
+        updates = _updates_per_iteration(cfg.algo, c, B, len(cfg.robots))
         if updates > (100 if quick else MAX_E2E_UPDATES):
             row["e2e"] = e2e_steps / (e2e_steps / row["rollout"] + updates / row["grad_steps"])
             row["e2e_from_parts"] = True
