@@ -36,6 +36,7 @@ import numpy as np
 from analysis.claims import (
     PAIRED,
     UNPAIRED,
+    Diff,
     interval_verdict,
     mean_interval,
     ranking_claim,
@@ -824,6 +825,10 @@ def _new_dof_jobs(ctx: Context) -> list[Job]:
     return jobs
 
 
+def _mean_or_nan(v: list[float]) -> float:
+    return float(np.mean(v)) if v else float("nan")
+
+
 def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict]) -> dict:
     su = setup("reacher", ctx)
     rnd = {}
@@ -862,15 +867,17 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
                          "score_zero_pct": _score(zero[n], rnd[n], exp[n])
                          if n in zero and not fail else "",
                          "expert_failed": 1 if fail else ""})
-        loss, _ = retraining_loss([before[n] for n in ok], [after[n] for n in ok],
-                                  [rnd[n] for n in ok], [exp[n] for n in ok])
+        # no robot with a working Expert of this seed: no score, the seed is left out
+        loss = retraining_loss([before[n] for n in ok], [after[n] for n in ok],
+                               [rnd[n] for n in ok], [exp[n] for n in ok])[0] if ok \
+            else float("nan")
         per_seed.append(loss)
         # the paper's unit: the drop in per cent of each earlier robot's return magnitude
         per_seed_ret.append(float(np.mean([100.0 * (before[n] - after[n]) / abs(before[n])
                                            for n in earlier])))
-        gain_seed.append(float(np.mean([_score(after[n], rnd[n], exp[n])
-                                        - _score(before[n], rnd[n], exp[n]) for n in su.ood
-                                        if (seed, n) not in bad])))
+        gains = [_score(after[n], rnd[n], exp[n]) - _score(before[n], rnd[n], exp[n])
+                 for n in su.ood if (seed, n) not in bad]
+        gain_seed.append(float(np.mean(gains)) if gains else float("nan"))
     cols = ["study", "seed", "robot", "group", "random_return", "expert_return",
             "casnet_before_return", "casnet_after_return", "score_before_pct",
             "score_after_pct", "zero_return", "score_zero_pct", "expert_failed"]
@@ -899,18 +906,23 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     for grp in ("train", "test"):
         names = su.train if grp == "train" else su.test
         # each robot's mean over the seeds with a working Expert, then over the robots
-        b = float(np.mean([x.mean for n in names if (x := stat(n, "score_before_pct"))]))
-        a = float(np.mean([x.mean for n in names if (x := stat(n, "score_after_pct"))]))
+        b = _mean_or_nan([x.mean for n in names if (x := stat(n, "score_before_pct"))])
+        a = _mean_or_nan([x.mean for n in names if (x := stat(n, "score_after_pct"))])
         zs = [stat(n, "score_zero_pct") for n in names]
         z = f"{np.mean([x.mean for x in zs]):.1f}" if all(zs) else "—"
         md.append(f"| mean of the {len(names)} {grp} reachers | {b:.1f} | {a:.1f} | "
                   f"{a - b:+.1f} | {z} |")
-    loss_m, loss_s = float(np.mean(per_seed)), float(np.std(per_seed))
-    ood_gain = float(np.mean(gain_seed))
+    per_seed = [x for x in per_seed if math.isfinite(x)]  # seeds with a working Expert
+    gain_seed = [x for x in gain_seed if math.isfinite(x)]
+    loss_m = _mean_or_nan(per_seed)
+    loss_s = float(np.std(per_seed)) if per_seed else float("nan")
+    ood_gain = _mean_or_nan(gain_seed)
     # The paper gives one number, in per cent of return; ours: per-seed losses with a 95 % t
     # interval over seeds, in both units (analysis.claims).
-    ci_pts, ci_ret = mean_interval(per_seed), mean_interval(per_seed_ret)
-    gain = mean_interval(gain_seed)
+    nan = Diff("value", "0", float("nan"), -math.inf, math.inf, 0)
+    ci_pts = mean_interval(per_seed) if per_seed else nan
+    ci_ret = mean_interval(per_seed_ret)
+    gain = mean_interval(gain_seed) if gain_seed else nan
     verdict_loss = interval_verdict(ci_ret.low, ci_ret.high, paper.RETRAINING_LOSS_PCT)
     gain_verdict = {1: "yes", -1: "no", 0: "unresolved"}[gain.sign]
     n = len(ctx.seeds)
@@ -944,11 +956,11 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
     def fin(x: float) -> float | None:  # meta.json is strict JSON: one seed gives +-inf
         return float(x) if math.isfinite(x) else None
 
-    return {"retraining_loss_pct": loss_m, "retraining_loss_std": loss_s,
+    return {"retraining_loss_pct": fin(loss_m), "retraining_loss_std": fin(loss_s),
             "retraining_loss_points_ci": [fin(ci_pts.low), fin(ci_pts.high)],
             "retraining_loss_return_pct": ci_ret.mean,
             "retraining_loss_return_pct_ci": [fin(ci_ret.low), fin(ci_ret.high)],
-            "ood_gain_points": ood_gain, "ood_gain_ci": [fin(gain.low), fin(gain.high)]}
+            "ood_gain_points": fin(ood_gain), "ood_gain_ci": [fin(gain.low), fin(gain.high)]}
 
 
 # -- DOV sweep --------------------------------------------------------------------------------

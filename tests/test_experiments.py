@@ -22,7 +22,7 @@ from casnet_warp.config import TrainConfig
 
 CSV_COLUMNS = ["study", "method", "seed", "tag", "robot", "split", "group", "dof", "episodes",
                "mean_return", "std_return", "success_ratio", "final_distance",
-               "forward_distance", "mean_speed", "dov_distance"]
+               "forward_distance", "mean_speed", "dov_distance", "failed"]
 
 
 def _csv(path: Path) -> list[dict]:
