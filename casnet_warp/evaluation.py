@@ -79,6 +79,7 @@ MAX_REPRESENTATION_ROWS = 2000
 # ----------------------------------------------------------------------------------------------
 # Which robots
 
+
 @dataclass(frozen=True)
 class _Target:
     robot: Any  # robots.model.Robot
