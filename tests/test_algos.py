@@ -648,6 +648,7 @@ def test_stacked_update_path_equals_one_call_per_network(name):
     make = make_ddpg_expert if name == "ddpg_expert" else MAKERS[name][0]
     per_iter = 5 * 4
     a, b = make(0), make(0)
+    a.stack_networks = True  # DDPG+HER stacks on a GPU only by default
     use_one_call_per_network(b)
     for x in (a, b):
         x.learn(4 * per_iter)

@@ -151,8 +151,11 @@ class DDPGHER(Algorithm):
     #: Run the target actor with the actor, and the target critic with the critic, as one
     #: stacked pass each (``nn.policy_means`` / ``nn.q_values``; the actor's pass moves before
     #: the critic step, which does not change the actor); False: one call per network, the
-    #: path before (same function, other rounding).
-    stack_networks = True
+    #: path before (same function, other rounding). None: stacked on a GPU only. The stacked
+    #: pass also runs the backward of the target members, whose gradients nobody needs: on the
+    #: CPU that is 41% more matrix FLOPs for the manipulators study's CASNET job and measured
+    #: slower there (docs/throughput.md); on a GPU the saved launches should outweigh it.
+    stack_networks: bool | None = None
 
     def _build(self, net_cfgs):
         cfg = self.config
@@ -319,7 +322,10 @@ class DDPGHER(Algorithm):
         nxt = self.normalizer.normalize(b.next_obs)
         robot = b.robot
         reduce = self._reduce(robot)
-        if self.stack_networks:
+        stack = self.stack_networks
+        if stack is None:
+            stack = self.device.type == "cuda"
+        if stack:
             means, _ = policy_means([self.actor_target, self.actor], [nxt, obs], robot,
                                     self.spec.max_actuators)
             a2 = self._squash(means[0].detach(), nxt)[0]
@@ -337,7 +343,7 @@ class DDPGHER(Algorithm):
         critic_loss.backward()
         self.critic_opt.step()
 
-        if not self.stack_networks:
+        if not stack:
             a_pi, mask = self._act(self.actor, obs, robot)
         self.critic.requires_grad_(False)
         actor_loss = ddpg_actor_loss(
