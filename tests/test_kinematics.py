@@ -392,7 +392,7 @@ def test_user_mjcf_robot_goes_through_the_model_and_urdf(tmp_path):
     path = tmp_path / "user_arm.xml"
     path.write_text(USER_ARM)
     robot, chain = chain_from_file(path)
-    assert chain.get_joint_parameter_names() == [f"{lk.name}_joint" for lk in robot.links]
+    assert chain.get_joint_parameter_names() == [lk.joint_name for lk in robot.links]
     m = mujoco.MjModel.from_xml_string(USER_ARM)  # the user's own file, not our writer's
     d = mujoco.MjData(m)
     kin = FamilyKinematics([robot], [0, 0, 0], dtype=torch.float64)
