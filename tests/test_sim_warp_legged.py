@@ -366,3 +366,12 @@ def test_springs_servos_and_actuator_force_limits_match_mujoco_in_flight():
             assert np.abs(ours[t, w, :m.nq] - d.qpos).max() < 1e-4, (r.name, t)
     # the servos and springs matter: the hinges move differently from the motor robot's
     assert np.abs(ours[:, 0, 7:15] - ours[:, 1, 7:15]).max() > 0.1
+
+
+def test_gradients_through_springs_servos_and_force_limits_in_flight():
+    # the servo quadruped (and its motor twin) airborne for 4 env steps: the servo, spring
+    # and force-clamp terms on the tape, against central finite differences
+    sim = LeggedWarpSimulator(_servo_pair(), 1, dtype="float64", nleg_max=6)
+    rng = np.random.default_rng(4)
+    qp, qv = random_airborne(sim, rng, lift=0.5, speed=0.5)
+    _fd_check(sim, qp, qv, 4, rng)
