@@ -17,7 +17,9 @@ between the fixed-base and legged builders) must leave every number unchanged:
 
 Compiles the forward and backward kernels of five configurations (fixed base: float32 and
 float64 with 5 links, RK4; float64 with 4 links, Euler; legged: float32 and float64 with 6
-legs): a few minutes on a cold kernel cache.
+legs): a few minutes on a cold kernel cache. Besides the families' motor-driven robots, the
+cases cover joint springs, actuator force limits and servos (``servo_f64_rk4``,
+``legged_servo_float64``: robots.samples.servo_arm, servo_quadruped).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from casnet_warp.sim.warp_backend import WarpSimulator
 from casnet_warp.sim.warp_legged import LeggedWarpSimulator
 from robots import registry
 from robots.model import Robot
-from robots.samples import limited_arm
+from robots.samples import limited_arm, servo_arm, servo_quadruped
 
 STEPS = 20  # environment steps of the stepping check
 GRAD_STEPS = 4  # environment steps of the differentiable rollout
@@ -53,8 +55,10 @@ def _fixed_cases():
     arms = [registry.get(n) for n in MANIPULATORS]
     euler = [_with_integrator(registry.get(n), "Euler") for n in ("Reacher-v20", "Reacher-v40")]
     euler.append(limited_arm("Euler"))
+    servos = [servo_arm("RK4"), servo_arm("RK4", planar=True)]
     return [
         ("reacher_f32_rk4", reachers, "float32", 5),
+        ("servo_f64_rk4", servos, "float64", 5),
         ("manipulator_f32_rk4", arms, "float32", 5),
         ("reacher_f64_rk4", reachers, "float64", 5),
         ("manipulator_f64_rk4", arms, "float64", 5),
@@ -143,10 +147,12 @@ def run() -> dict[str, np.ndarray]:
         flat = WarpSimulator(robots, 1, dtype=dtype, nlink_max=nlink, planar=False)
         _stepping(out, f"{key}/nonplanar", flat, _fixed_state, rng)
         _gradients(out, f"{key}/grad", one, _fixed_state, ("length", "damping", "gear"), rng)
-    for dtype in ("float32", "float64"):
-        key = f"legged_{dtype}"
+    for key, dtype, robots in (
+        ("legged_float32", "float32", [registry.get(n) for n in LEGGED]),
+        ("legged_float64", "float64", [registry.get(n) for n in LEGGED]),
+        ("legged_servo_float64", "float64", [servo_quadruped(), registry.get(LEGGED[1])]),
+    ):
         rng = np.random.default_rng(1)
-        robots = [registry.get(n) for n in LEGGED]
         big = LeggedWarpSimulator(robots, 43, dtype=dtype, nleg_max=6, nthread=2)
         _stepping(out, f"{key}/threads", big, _legged_state, rng)
         big.close()
