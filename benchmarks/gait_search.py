@@ -1,6 +1,6 @@
 """How fast can a crawler walk at all? Cross-entropy search over open-loop gaits.
 
-    python benchmarks/gait_search.py [--robot Quadruped-v10] [--gear 3 6] [--min-z 0.09 0]
+    python benchmarks/gait_search.py [--robot Quadruped-v10] [--gear 150 75] [--min-z 0.2 0]
 
 Each gait drives every actuator with ``offset + amplitude * sin(2 pi f t + phase)`` (one
 frequency per gait, per-actuator amplitude, phase and offset), clipped to the control range.
@@ -93,7 +93,8 @@ def main() -> int:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robot", default="Quadruped-v10")
-    p.add_argument("--gear", type=float, nargs="+", default=[3.0])
+    # default: the robot's own gear (150 on the authors' crawlers; the old robots had 3)
+    p.add_argument("--gear", type=float, nargs="+", default=[150.0])
     p.add_argument("--min-z", type=float, nargs="+", default=[None])
     p.add_argument("--ctrl-weight", type=float, default=None)
     p.add_argument("--steps", type=int, default=200)
