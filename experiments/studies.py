@@ -949,7 +949,9 @@ def _new_dof_report(ctx: Context, job_list: list[Job], results: dict[str, dict])
 
     st = {"zero-shot": {n: stat(n, "score_before_pct") for n in su.ood},
           "retrained": {n: stat(n, "score_after_pct") for n in su.ood}}
-    st = {k: {n: Stat(v.mean, v.std, v.n) for n, v in d.items()} for k, d in st.items()}
+    # a robot whose every seed's Expert failed has no score (listed under the table)
+    st = {k: {n: Stat(v.mean, v.std, v.n) for n, v in d.items() if v is not None}
+          for k, d in st.items()}
     (ctx.out / "new_dof.png").write_bytes(bar_png(su.ood, ["zero-shot", "retrained"], st,
                                                   "% of expert (0 % = random)",
                                                   "CASNET on 6-DOF reachers"))

@@ -35,7 +35,8 @@ def _cell(md: str, row: str, col: int) -> tuple[float, float]:
     for line in md.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if cells and cells[0] == row:
-            m = re.match(r"^(-?[\d.]+) ± ([\d.]+)$", cells[col + 1].strip("*"))
+            # an Expert cell may add how many failed Experts it left out: "m ± s (k failed)"
+            m = re.match(r"^(-?[\d.]+) ± ([\d.]+)( \(\d+ failed\))?$", cells[col + 1].strip("*"))
             assert m, f"no 'mean ± std' in row {row}, column {col}: {cells}"
             return float(m.group(1)), float(m.group(2))
     raise AssertionError(f"no row {row!r} in the table")
@@ -105,6 +106,13 @@ def test_reachers_smoke_files_and_values(reachers):
         for robot in test_robots:
             (r,) = [x for x in rows if x["method"] == method and x["tag"] == "test"
                     and x["robot"] == robot]
+            if r["failed"]:
+                # a smoke Expert below zero action: a failed job, shown as such, not averaged
+                assert method == "Expert"
+                (line,) = [ln for ln in md.splitlines() if ln.startswith(f"| {robot} |")]
+                assert line.split("|")[2].strip() == "— (1 failed)"
+                assert f"{robot} seed 1 " in md  # listed under the table
+                continue
             m, s = _cell(md, robot, col)
             assert m == pytest.approx(float(r["mean_return"]), abs=0.051) and s == 0.0
             means.append(float(r["mean_return"]))
@@ -112,6 +120,8 @@ def test_reachers_smoke_files_and_values(reachers):
                 (e,) = [x for x in job["evals"]["test"]["robots"] if x["robot"] == robot]
                 assert len(e["returns"]) == 2
                 assert float(r["mean_return"]) == pytest.approx(np.mean(e["returns"]), rel=1e-5)
+        if not means:
+            continue
         # Cumulative by hand: mean of the rows, sqrt(mean(std^2) + var(means)) with std 0.
         cm, cs = _cell(md, "**Cumulative**", col)
         assert cm == pytest.approx(np.mean(means), abs=0.051)
@@ -205,9 +215,13 @@ def test_grouped_studies_smoke(base, name, groups, value):
     md = (out / "table.md").read_text()
     for col, method in enumerate(["Expert", "CASNET", "HCP-I"]):
         for g in groups:
-            sel = [float(r[value]) for r in rows
+            got = [r for r in rows
                    if r["method"] == method and r["tag"] == "test" and r["group"] == g]
-            assert len(sel) == 1  # smoke: one test robot per group, one seed
+            assert len(got) == 1  # smoke: one test robot per group, one seed
+            if got[0]["failed"]:  # a smoke Expert below zero action: failed, not averaged
+                assert method == "Expert" and "**Failed Experts**" in md
+                continue
+            sel = [float(got[0][value])]
             m, s = _cell(md, g, col)
             assert m == pytest.approx(sel[0], abs=0.006 if value == "success_ratio" else 0.051)
             assert s == 0.0
@@ -276,6 +290,9 @@ def test_new_dof_smoke(base, reachers):
                                           "Reacher-v21", "Reacher-v60"}
     for r in rows:
         rnd, exp = float(r["random_return"]), float(r["expert_return"])
+        if r["expert_failed"]:  # no score against a failed Expert
+            assert r["score_before_pct"] == r["score_after_pct"] == ""
+            continue
         for before_after in ("before", "after"):
             ret = float(r[f"casnet_{before_after}_return"])
             assert float(r[f"score_{before_after}_pct"]) == pytest.approx(
