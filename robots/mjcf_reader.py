@@ -1064,7 +1064,7 @@ class _MjcfReader:
         fs = custom_numeric(m, CUSTOM_PREFIX + "frame_skip")
         frame_skip = 1
         if fs is not None:
-            if fs.size != 1 or fs[0] != int(fs[0]) or fs[0] < 1:
+            if fs.size != 1 or not np.isfinite(fs[0]) or fs[0] != int(fs[0]) or fs[0] < 1:
                 self.src.error(None, f"custom numeric {CUSTOM_PREFIX}frame_skip must be one "
                                      f"integer >= 1, got {fs.tolist()}")
             frame_skip = int(fs[0])

@@ -510,6 +510,19 @@ def test_robot_values_out_of_bounds_are_refused(fmt, old, new, needle, tmp_path)
     assert info.value.line is not None  # names the element
 
 
+@pytest.mark.parametrize("value", ["nan", "inf", "2.5", "0"])
+def test_a_frame_skip_that_is_not_a_count_is_refused_by_name(value, tmp_path):
+    from robots.xmlsafe import RobotFileError
+
+    text = robot_to_string(registry.get("Reacher-v21"), "mjcf")
+    old = 'name="casnet_frame_skip" data="2"'
+    assert old in text
+    path = tmp_path / "arm.xml"
+    path.write_text(text.replace(old, f'name="casnet_frame_skip" data="{value}"', 1))
+    with pytest.raises(RobotFileError, match="casnet_frame_skip must be one integer >= 1"):
+        load_robot(path)
+
+
 def test_robot_limits_keep_every_registered_robot():
     from robots.model import LIMITS
 
