@@ -310,9 +310,15 @@ def test_new_dof_smoke(base, reachers):
     assert float(r60["casnet_after_return"]) != float(r60["casnet_before_return"])
     md = (out / "table.md").read_text()
     assert "Reacher-v60 (retrained on)" in md and "1.27 %" in md
-    earlier = [r for r in rows if r["robot"] != "Reacher-v60"]
-    loss = np.mean([float(r["score_before_pct"]) - float(r["score_after_pct"]) for r in earlier])
-    assert meta["summary"]["retraining_loss_pct"] == pytest.approx(loss, rel=1e-4, abs=1e-3)
+    # robots whose Expert failed (smoke Experts may end below zero action) have no score
+    earlier = [r for r in rows if r["robot"] != "Reacher-v60" and not r["expert_failed"]]
+    if earlier:
+        loss = np.mean([float(r["score_before_pct"]) - float(r["score_after_pct"])
+                        for r in earlier])
+        assert meta["summary"]["retraining_loss_pct"] == pytest.approx(loss, rel=1e-4,
+                                                                       abs=1e-3)
+    else:
+        assert meta["summary"]["retraining_loss_pct"] is None
 
 
 def test_results_without_their_runs_are_not_reused(reachers, tmp_path):
