@@ -174,24 +174,36 @@ def test_fixed_base_full_models(runs, integrator):
 
 
 def test_crawlers_standing_default_pyramidal_cone():
+    """The training crawlers under zero control with MuJoCo Warp's defaults (pyramidal cone).
+    The authors' crawlers start with their ankles 10 deg outside the joint range, so the first
+    ~100 steps are a landing under a strongly violated limit, which the two solvers resolve
+    differently (one-step torso differences up to ~8 mm there, float32 against float64): that
+    part is only checked to end standing in both. Standing after it, one step from the same
+    state agrees to 0.3 mm at worst and 1.5e-7 m in the median (measured); bounds 1e-3 / 1e-5."""
     robots = registry.family("crawler").train
     sw = MjWarpSimulator(robots, 1)
     sc = MujocoSimulator(robots, 1)
-    err = np.zeros(sc.nworld)
     u = torch.zeros(tuple(sc.ctrl.shape), dtype=torch.float64)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # calibrated buffers must not overflow here
-        for _ in range(CRAWLER_STEPS):
+        for _ in range(CRAWLER_STEPS // 2):  # the landing, free-running in both
+            sw.step(u)
+            sc.step(u)
+        # they did stand on the ground, not fall through it or fly off (start: 0.75 m)
+        for s in (sw, sc):
+            z = s.qpos[:, 2].double()
+            assert (z > 0.2).all() and (z < 0.8).all(), z
+        err = np.zeros(sc.nworld)
+        for _ in range(CRAWLER_STEPS // 2):  # standing: one step from the same state
+            sc.reset(qpos=sw.qpos.double(), qvel=sw.qvel.double())
             sw.step(u)
             sc.step(u)
             d = (sw.qpos[:, :3].double() - sc.qpos[:, :3]).norm(dim=1).numpy()
             err = np.maximum(err, d)
     assert sw.bad_worlds() == []
     worst = int(np.argmax(err))
-    assert err.max() <= 0.1, f"{robots[worst].name}: torso off by {err.max():.3f} m"
-    assert np.median(err) <= 1e-4
-    # they did stand on the ground, not fall through it or fly off (start: 0.75 m)
-    assert (sc.qpos[:, 2] > 0.2).all() and (sc.qpos[:, 2] < 0.8).all()
+    assert err.max() <= 1e-3, f"{robots[worst].name}: torso off by {err.max():.2e} m"
+    assert np.median(err) <= 1e-5
 
 
 def test_crawlers_one_step_elliptic_cone():
