@@ -361,6 +361,7 @@ class RobotResult:
             "dof": self.dof, "final_distances": floats(self.final_distances),
             "sim_errors": self.sim_errors, "forward_distances": floats(self.forward_distances),
             "mean_speeds": floats(self.mean_speeds),
+            "final_successes": floats(self.final_successes),
         }
 
 

@@ -1159,7 +1159,12 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
         model = mujoco.MjModel.from_xml_string(src.compile_text())
     except ValueError as exc:
         msg = str(exc).strip().replace("\n", " ")
-        raise RobotFileError(path, f"MuJoCo cannot compile the model: {msg}") from None
+        # MuJoCo's XML errors give the line ("Line number=106"; the compile text keeps the
+        # file's lines where no <include> was expanded)
+        at = re.search(r"[Ll]ine(?: number)?\s*[=:]?\s*(\d+)", msg)
+        line = int(at.group(1)) if at and not src.file_of else None
+        raise RobotFileError(path, f"MuJoCo cannot compile the model: {msg}",
+                             line=line) from None
     return _MjcfReader(src, model).read(path, lock_notes)
 
 

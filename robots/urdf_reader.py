@@ -4,6 +4,7 @@ docstring). The writer, whose ``casnet`` extension the reader restores, is :mod:
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import io
 import json
@@ -153,6 +154,10 @@ class _UrdfReader:
                 if el.tag in kinds and key not in el.attrib:
                     return el
             return None
+        tag = re.match(r"Unknown tag: (\S+)", str(exc))
+        if tag:
+            for el in self.root.iter(tag.group(1)):
+                return el
         m = re.search(r"'([^']*)'\s*$", str(exc))
         if not m or not m.group(1).strip() or "NoneType" in str(exc):
             # a required child is missing
@@ -169,8 +174,13 @@ class _UrdfReader:
                     return el
             return None
         bad = m.group(1)
+        try:  # the message quotes the value's repr: '\\ufeff1.0' stands for '\ufeff1.0'
+            unquoted = ast.literal_eval(f"'{bad}'")
+        except (ValueError, SyntaxError):
+            unquoted = bad
         for el in self.root.iter():
-            if isinstance(el.tag, str) and any(bad in v for v in el.attrib.values()):
+            if isinstance(el.tag, str) and any(b in v for v in el.attrib.values()
+                                               for b in {bad, unquoted} if b):
                 return el
         return None
 
