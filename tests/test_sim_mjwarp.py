@@ -213,7 +213,9 @@ def test_crawlers_one_step_elliptic_cone():
     sc = MujocoSimulator(robots, 1, mjcf=xml)
     err = np.zeros(sc.nworld)
     u = torch.zeros(tuple(sc.ctrl.shape), dtype=torch.float64)
-    for _ in range(CRAWLER_STEPS // 2):
+    for _ in range(CRAWLER_STEPS // 2):  # the landing (ankles start outside their range)
+        sw.step(u)
+    for _ in range(CRAWLER_STEPS // 2):  # standing: one step from the same state
         sc.reset(qpos=sw.qpos.double(), qvel=sw.qvel.double())
         sw.step(u)
         sc.step(u)
