@@ -414,7 +414,7 @@ def test_dov_sweep_manipulators_smoke(base):
         for col, method in ((2, "CASNET"), (3, "HCP-I"), (4, "Random"), (5, "Zero action")):
             m = float(cells[col].split(" [")[0])
             assert m == pytest.approx(_level_mean(rows, method, lv, "success_pct"), abs=0.051)
-        dists = [float(x) for x in cells[7].split(" / ")]
+        dists = [float(x) for x in cells[8].split(" / ")]  # after the last-step column
         for d, method in zip(dists, ("CASNET", "HCP-I", "Zero action"), strict=True):
             assert d == pytest.approx(_level_mean(rows, method, lv, "final_distance_m"),
                                       abs=6e-4)
