@@ -31,10 +31,11 @@ episode, as ours does.
 Metrics, per evaluation: mean return, forward distance (m) and mean speed (m/s) for the
 crawler, success at the last step and final fingertip distance (m) for the arm; the zero-action
 ("stand still") and random policies on the same episodes beside them. The verdict per task
-compares the final figures paired over seeds, measured from the random policy's figure R0
-on the same episodes (a return of 512 for standing still is not "90 %" of anything):
-d_s = (ours_s - R0) - 0.9 (sb3_s - R0), mean +- t(0.975, n-1) sd / sqrt(n); "ours >= 90 % of
-SB3" if the interval lies above 0, "below 90 %" if below, "unresolved at this budget"
+compares the final figures of the two sides as independent samples (seed k of ours and seed
+k of SB3 share nothing), measured from the random policy's figure R0 on the same episodes (a
+return of 512 for standing still is not "90 %" of anything): (mean(ours) - R0) - 0.9
+(mean(sb3) - R0) with Welch's 95 % interval; "ours >= 90 % of SB3" if the interval lies
+above 0, "below 90 %" if below, "unresolved at this budget"
 otherwise. Beside it, as a robustness check, the same rule on each seed's mean over the
 evaluations in the last 20 % of the budget (one snapshot can dip on either side).
 
@@ -59,7 +60,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -70,6 +70,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from analysis.claims import welch_t  # noqa: E402  (after the path set-up above)
 
 TASKS = {
     "crawler": {"robot": "Quadruped-v10", "algo": "sac", "backend": "mujoco", "worlds": 1,
@@ -345,38 +347,44 @@ def run_ours(task: str, seed: int, budget: int, points: list[int], episodes: int
 # ------------------------------------------------------------------------------------------
 # report
 
-def paired_verdict(ours: list[float], ref: list[float], floor: float = 0.0
-                   ) -> tuple[float, float, str]:
-    """d_s = (ours_s - floor) - 0.9 (ref_s - floor): mean, 95 % half-width (t over seeds),
-    verdict."""
-    d = (np.asarray(ours, float) - floor) - 0.9 * (np.asarray(ref, float) - floor)
-    n = d.size
-    if n < 2:
-        return float(d.mean()) if n else float("nan"), float("inf"), "unresolved (1 seed)"
-    hw = T_975.get(n - 1, 1.96) * float(d.std(ddof=1)) / math.sqrt(n)
-    m = float(d.mean())
-    if m - hw > 0:
-        return m, hw, "ours >= 90 % of SB3"
-    if m + hw < 0:
-        return m, hw, "ours below 90 % of SB3"
-    return m, hw, "unresolved at this budget"
+def unpaired_verdict(ours: list[float], ref: list[float], floor: float = 0.0
+                     ) -> tuple[float, float, str]:
+    """(mean(ours) - floor) - 0.9 (mean(ref) - floor): value, 95 % half-width, verdict.
+
+    Seed k of our learner and seed k of SB3 share nothing (other code, networks, random
+    streams), so the two sides are independent samples: Welch's t
+    (:func:`analysis.claims.welch_t` of ``ours`` against ``0.9 ref + 0.1 floor``, whose mean
+    difference is the value above), not a paired t over seed numbers."""
+    o = np.asarray(ours, float)
+    r = np.asarray(ref, float)
+    if o.size < 2 or r.size < 2:
+        m = float(o.mean() - floor - 0.9 * (r.mean() - floor)) if o.size and r.size else float(
+            "nan")
+        return m, float("inf"), "unresolved (fewer than 2 seeds a side)"
+    d = welch_t(o, 0.9 * r + 0.1 * floor, "ours", "0.9 SB3")
+    hw = (d.high - d.low) / 2
+    if d.low > 0:
+        return d.mean, hw, "ours >= 90 % of SB3"
+    if d.high < 0:
+        return d.mean, hw, "ours below 90 % of SB3"
+    return d.mean, hw, "unresolved at this budget"
 
 
-def paired_gap(ours: list[float], ref: list[float]) -> tuple[float, float]:
-    """Mean of ours_s - ref_s over seeds and its 95 % half-width (t; inf with one seed)."""
-    d = np.asarray(ours, float) - np.asarray(ref, float)
-    if d.size < 2:
-        return (float(d.mean()) if d.size else float("nan")), float("inf")
-    return float(d.mean()), T_975.get(d.size - 1, 1.96) * float(d.std(ddof=1)) / math.sqrt(
-        d.size)
+def unpaired_gap(ours: list[float], ref: list[float]) -> tuple[float, float]:
+    """mean(ours) - mean(ref) and its Welch 95 % half-width (inf with under 2 seeds a side)."""
+    if len(ours) < 2 or len(ref) < 2:
+        m = float(np.mean(ours) - np.mean(ref)) if len(ours) and len(ref) else float("nan")
+        return m, float("inf")
+    d = welch_t(ours, ref, "ours", "SB3")
+    return d.mean, (d.high - d.low) / 2
 
 
 def _distance_line(o: list[float], r: list[float]) -> str:
-    """Goal tasks: the paired final-distance gap (the metric a person checks for an arm)."""
-    m, hw = paired_gap(o, r)
+    """Goal tasks: the final-distance gap (the metric a person checks for an arm), unpaired."""
+    m, hw = unpaired_gap(o, r)
     what = ("ours closer, resolved" if m + hw < 0 else "SB3 closer, resolved" if m - hw > 0
             else "unresolved")
-    return (f"Final distance, ours - SB3 (paired over the same seeds): {m:+.3g} ± {hw:.3g} m "
+    return (f"Final distance, ours - SB3 (Welch, unpaired): {m:+.3g} ± {hw:.3g} m "
             f"(95 %): **{what}**; ours {np.mean(o):.3g} m, SB3 {np.mean(r):.3g} m.")
 
 
@@ -439,31 +447,32 @@ def report(out: Path) -> str:
                 lines.append(f"| {name} | - | " + " | ".join(
                     f"{row[m]:.3g}" if m in row else "" for m in metrics) + " | | |")
             if "sb3" in finals and "ours" in finals:
-                seeds = sorted(set(finals["sb3"]) & set(finals["ours"]))
                 key = t["metric"]
-                o = [finals["ours"][s][key] for s in seeds]
-                r = [finals["sb3"][s][key] for s in seeds]
+                seeds_o = sorted(finals["ours"])
+                seeds_r = sorted(finals["sb3"])
+                o = [finals["ours"][s][key] for s in seeds_o]
+                r = [finals["sb3"][s][key] for s in seeds_r]
                 floor = float((base.get(task) or {}).get("Random", {}).get(key, 0.0))
-                m, hw, verdict = paired_verdict(o, r, floor)
-                per_seed = ", ".join(f"s{s} ({a:.3g}, {b:.3g})"
-                                     for s, a, b in zip(seeds, o, r, strict=True))
-                lines += ["", f"Verdict on the final {key} ({len(seeds)} paired seeds; R0 = "
-                          f"random = {floor:.3g}): (ours - R0) - 0.9 (SB3 - R0) = {m:.3g} ± "
-                          f"{hw:.3g} (95 %): **{verdict}**. Per seed (ours, SB3): {per_seed}."]
+                m, hw, verdict = unpaired_verdict(o, r, floor)
+                per_side = "; ".join(
+                    side + " " + ", ".join(f"s{s} {v:.3g}" for s, v in zip(sd, vals, strict=True))
+                    for side, sd, vals in (("ours", seeds_o, o), ("SB3", seeds_r, r)))
+                lines += ["", f"Verdict on the final {key} ({len(o)} + {len(r)} independent "
+                          f"seeds, Welch; R0 = random = {floor:.3g}): (ours - R0) - 0.9 (SB3 - "
+                          f"R0) = {m:.3g} ± {hw:.3g} (95 %): **{verdict}**. Per seed: "
+                          f"{per_side}."]
                 # Robustness check: one evaluation snapshot dips on both sides (policy noise), so
                 # the same rule on the mean of every evaluation in the last 20 % of the budget.
-                late = {impl: {s: _late_mean(curves[impl][s], key, budget) for s in seeds}
-                        for impl in ("ours", "sb3")}
-                ol = [late["ours"][s] for s in seeds]
-                rl = [late["sb3"][s] for s in seeds]
-                ml, hwl, vl = paired_verdict(ol, rl, floor)
+                ol = [_late_mean(curves["ours"][s], key, budget) for s in seeds_o]
+                rl = [_late_mean(curves["sb3"][s], key, budget) for s in seeds_r]
+                ml, hwl, vl = unpaired_verdict(ol, rl, floor)
                 lines += ["", f"Same rule on the mean {key} of the evaluations in the last "
                           f"20 % of the budget: {ml:.3g} ± {hwl:.3g} (95 %): **{vl}**; ours "
                           f"{np.mean(ol):.3g}, SB3 {np.mean(rl):.3g}."]
-                if all("final_distance" in finals[i][s] for i in ("ours", "sb3") for s in seeds):
+                if all("final_distance" in c for i in ("ours", "sb3") for c in finals[i].values()):
                     lines += ["", _distance_line(
-                        [finals["ours"][s]["final_distance"] for s in seeds],
-                        [finals["sb3"][s]["final_distance"] for s in seeds])]
+                        [finals["ours"][s]["final_distance"] for s in seeds_o],
+                        [finals["sb3"][s]["final_distance"] for s in seeds_r])]
             lines.append("")
     partial = [p for p in sorted((out / "runs").glob("*.progress.jsonl"))
                if not p.with_name(p.name.replace(".progress.jsonl", ".json")).is_file()]

@@ -45,21 +45,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from robots import model as rm
 from robots.geometry import merge_inertial
-from robots.model import (
-    Actuator,
-    Base,
-    Inertial,
-    Joint,
-    Limb,
-    Link,
-    Robot,
-    SimOptions,
-    axis_angle_quat,
-    box_inertial,
-    capsule_inertial,
-    sphere_inertial,
-)
 
 #: Where the numbers come from (a comment in each robot's tags names its file).
 AUTHORS_REPO = "github.com/Ashish017/CASNET"
@@ -97,7 +84,7 @@ FRAME_SKIP = 5
 #: bonus and the episode end when ``z < 0.2``; no upper bound).
 HEALTHY_MIN_Z = 0.2
 
-CRAWLER_OPTIONS = SimOptions(
+CRAWLER_OPTIONS = rm.SimOptions(
     timestep=TIMESTEP, integrator="RK4", frame_skip=FRAME_SKIP, ground=True
 )
 
@@ -406,35 +393,36 @@ def _apply(legs: list[_LegSpec], mod: Mod, robot: str) -> None:
         leg.ranges[part] = (c - h, c + h)
 
 
-def _link(leg_name: str, part: str, spec: _LegSpec) -> Link:
+def _link(leg_name: str, part: str, spec: _LegSpec) -> rm.Link:
     if part == "C":
         # The authors' mirror convention: the hip turns about -z on the -x side.
         axis = (0.0, 0.0, 1.0) if spec.attach[0] >= 0 else (0.0, 0.0, -1.0)
     else:
         axis = (0.0, 1.0, 0.0)
-    return Link(
+    return rm.Link(
         name=f"{leg_name}_{PART_NAME[part]}",
         length=spec.lengths[part],
-        joint=Joint(axis=axis, range=spec.ranges[part], damping=DAMPING,
-                    frictionloss=FRICTIONLOSS, armature=ARMATURE),
-        actuator=Actuator(gear=GEAR, ctrlrange=CTRLRANGE),
+        joint=rm.Joint(axis=axis, range=spec.ranges[part], damping=DAMPING,
+                       frictionloss=FRICTIONLOSS, armature=ARMATURE),
+        actuator=rm.Actuator(gear=GEAR, ctrlrange=CTRLRANGE),
         direction=(1.0, 0.0, 0.0),
         radius=LEG_RADIUS,
         density=DENSITY,
     )
 
 
-def torso_inertial(symmetry: str, attach: list[tuple[float, float]]) -> Inertial:
+def torso_inertial(symmetry: str, attach: list[tuple[float, float]]) -> rm.Inertial:
     """Mass properties of the torso geom (sphere or box at DENSITY) with the fixed capsules
     from its centre to each leg's attachment point merged in (torso frame)."""
     if symmetry == "radial":
-        out = sphere_inertial(TORSO_RADIUS, density=DENSITY)
+        out = rm.sphere_inertial(TORSO_RADIUS, density=DENSITY)
     else:
-        out = box_inertial(TORSO_BOX, DENSITY)
+        out = rm.box_inertial(TORSO_BOX, DENSITY)
     for x, y in attach:
         n = math.hypot(x, y)
         if n > 0:
-            out = merge_inertial(out, capsule_inertial(n, LEG_RADIUS, DENSITY, (x / n, y / n, 0.0)))
+            leg = rm.capsule_inertial(n, LEG_RADIUS, DENSITY, (x / n, y / n, 0.0))
+            out = merge_inertial(out, leg)
     return out
 
 
@@ -448,7 +436,7 @@ def make_crawler(
     tags: dict | None = None,
     lengths: dict[str, float] | None = None,
     spans: dict[str, float] | None = None,
-) -> Robot:
+) -> rm.Robot:
     """A crawler of the nominal design (module docstring) with the modifications applied in
     order.
 
@@ -482,11 +470,11 @@ def make_crawler(
         _apply(legs, mod, name)
 
     limbs = tuple(
-        Limb(
+        rm.Limb(
             name=f"leg{k}",
             links=tuple(_link(f"leg{k}", p, spec) for p in spec.parts()),
             base_pos=(spec.attach[0], spec.attach[1], 0.0),
-            base_quat=axis_angle_quat((0.0, 0.0, 1.0), spec.heading),
+            base_quat=rm.axis_angle_quat((0.0, 0.0, 1.0), spec.heading),
             tip_offset=LEG_RADIUS,
         )
         for k, spec in enumerate(legs, start=1)
@@ -501,11 +489,11 @@ def make_crawler(
     }
     all_tags.update(tags or {})
     attach = [s.attach for s in legs]
-    return Robot(
+    return rm.Robot(
         name=name,
         family="crawler",
         limbs=limbs,
-        base=Base(
+        base=rm.Base(
             floating=True,
             pos=(0.0, 0.0, START_Z),
             radius=TORSO_RADIUS if symmetry == "radial" else min(TORSO_BOX),
@@ -518,7 +506,7 @@ def make_crawler(
     )
 
 
-def paper_crawlers() -> list[Robot]:
+def paper_crawlers() -> list[rm.Robot]:
     """The 56 crawlers of the paper's two tables, in table order (starred = train)."""
     robots = []
     for row in CRAWLER_TABLE:

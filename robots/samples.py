@@ -16,18 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from robots.model import (
-    Actuator,
-    Base,
-    Inertial,
-    Joint,
-    Limb,
-    Link,
-    Robot,
-    SimOptions,
-    axis_angle_quat,
-    sphere_inertial,
-)
+from robots import model as rm
 
 __all__ = [
     "SAMPLES",
@@ -48,136 +37,136 @@ def planar_reacher(
     integrator: str = "RK4",
     length_step: float = 0.01,
     name: str = "PlanarReacher-3",
-) -> Robot:
+) -> rm.Robot:
     """``n`` links about z of 0.1, 0.1 + length_step, ... m; the first joint unlimited, the
     others limited to +-3 rad; a training-split robot whose tags need XML escaping."""
     links = tuple(
-        Link(
+        rm.Link(
             name=f"link{i}",
             length=0.1 + length_step * i,
-            joint=Joint(
+            joint=rm.Joint(
                 axis=(0.0, 0.0, 1.0),
                 range=None if i == 0 else (-3.0, 3.0),
                 damping=1.0,
                 armature=1.0,
             ),
-            actuator=Actuator(gear=20.0),
+            actuator=rm.Actuator(gear=20.0),
             radius=0.01,
         )
         for i in range(n)
     )
-    return Robot(
+    return rm.Robot(
         name=name,
         family="reacher",
-        limbs=(Limb("arm", links, tip_offset=0.01),),
-        options=SimOptions(timestep=0.01, integrator=integrator, frame_skip=2),
+        limbs=(rm.Limb("arm", links, tip_offset=0.01),),
+        options=rm.SimOptions(timestep=0.01, integrator=integrator, frame_skip=2),
         split="train",
         tags={"dov_group": 3, "note": 'quotes " and <tags>'},
     )
 
 
-def spatial_arm() -> Robot:
+def spatial_arm() -> rm.Robot:
     """Five links, alternating axes, tilted frames, skewed link directions, one passive joint."""
     axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
     dirs = [(0.0, 0.0, 1.0), (0.6, 0.0, 0.8), (0.6, 0.8, 0.0), (1.0, 0.0, 0.0), (0.0, 0.6, 0.8)]
     links = tuple(
-        Link(
+        rm.Link(
             name=f"seg{i}",
             length=0.24 + 0.05 * i,
-            joint=Joint(
+            joint=rm.Joint(
                 axis=axes[i],
                 range=(-1.5 + 0.1 * i, 1.5),
                 damping=22.0 + i,
                 frictionloss=9.0 + 0.5 * i,
                 armature=0.1 * i,
             ),
-            actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.5 + i)),
+            actuator=None if i == 3 else rm.Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.5 + i)),
             direction=dirs[i],
-            quat=axis_angle_quat((1.0, 0.3, 0.0), 0.3 * i),
+            quat=rm.axis_angle_quat((1.0, 0.3, 0.0), 0.3 * i),
             radius=0.03,
             density=500.0 + 100 * i,
         )
         for i in range(5)
     )
-    return Robot(
+    return rm.Robot(
         name="Arm-5",
         family="manipulator",
-        limbs=(Limb("arm", links, base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
-        base=Base(floating=False, pos=(0.1, -0.2, 0.3), radius=0.05),
-        options=SimOptions(timestep=0.005, integrator="Euler", gravity=(0.0, 0.0, 0.0)),
+        limbs=(rm.Limb("arm", links, base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=rm.Base(floating=False, pos=(0.1, -0.2, 0.3), radius=0.05),
+        options=rm.SimOptions(timestep=0.005, integrator="Euler", gravity=(0.0, 0.0, 0.0)),
         split="test",
     )
 
 
-def quadruped() -> Robot:
+def quadruped() -> rm.Robot:
     """A floating-base four-legged crawler on the ground: two links a leg (hip yaw, ankle
     pitch), legs mounted with rotations."""
     limbs = []
     for k in range(4):
         ang = math.pi / 4 + k * math.pi / 2
-        hip = Link(
+        hip = rm.Link(
             f"leg{k}_hip",
             0.2828,
-            Joint(axis=(0.0, 0.0, 1.0), range=(-0.52, 0.52), damping=1.0, armature=1.0),
-            Actuator(gear=150.0),
+            rm.Joint(axis=(0.0, 0.0, 1.0), range=(-0.52, 0.52), damping=1.0, armature=1.0),
+            rm.Actuator(gear=150.0),
             radius=0.06,
             density=5.0,
         )
-        ankle = Link(
+        ankle = rm.Link(
             f"leg{k}_ankle",
             0.5656,
-            Joint(axis=(0.0, 1.0, 0.0), range=(0.17, 1.57), damping=1.0, armature=1.0),
-            Actuator(gear=150.0),
-            quat=axis_angle_quat((0.0, 1.0, 0.0), 0.7),
+            rm.Joint(axis=(0.0, 1.0, 0.0), range=(0.17, 1.57), damping=1.0, armature=1.0),
+            rm.Actuator(gear=150.0),
+            quat=rm.axis_angle_quat((0.0, 1.0, 0.0), 0.7),
             radius=0.06,
             density=5.0,
         )
         limbs.append(
-            Limb(
+            rm.Limb(
                 f"leg{k}",
                 (hip, ankle),
                 base_pos=(0.2 * math.cos(ang), 0.2 * math.sin(ang), 0.0),
-                base_quat=axis_angle_quat((0.0, 0.0, 1.0), ang),
+                base_quat=rm.axis_angle_quat((0.0, 0.0, 1.0), ang),
             )
         )
-    return Robot(
+    return rm.Robot(
         name="Quadruped-test",
         family="crawler",
         limbs=tuple(limbs),
-        base=Base(
-            floating=True, pos=(0.0, 0.0, 0.75), radius=0.25, inertial=sphere_inertial(0.25, 5.0)
+        base=rm.Base(
+            floating=True, pos=(0.0, 0.0, 0.75), radius=0.25, inertial=rm.sphere_inertial(0.25, 5.0)
         ),
-        options=SimOptions(timestep=0.01, integrator="RK4", frame_skip=5, ground=True),
+        options=rm.SimOptions(timestep=0.01, integrator="RK4", frame_skip=5, ground=True),
     )
 
 
-def limited_arm(integrator: str = "RK4") -> Robot:
+def limited_arm(integrator: str = "RK4") -> rm.Robot:
     """A 4-link 3-D arm with gravity, tight joint limits and friction loss (constraints
     active in most steps)."""
     axes = [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0)]
     links = tuple(
-        Link(
+        rm.Link(
             name=f"seg{i}",
             length=0.3 + 0.05 * i,
-            joint=Joint(
+            joint=rm.Joint(
                 axis=axes[i],
                 range=(-0.25, 0.3),
                 damping=25.0 + i,
                 frictionloss=6.0 + i,
                 armature=1.0,
             ),
-            actuator=Actuator(gear=80.0 - 3 * i),
+            actuator=rm.Actuator(gear=80.0 - 3 * i),
             direction=(0.0, 0.0, 1.0) if i == 0 else (1.0, 0.0, 0.0),
-            quat=axis_angle_quat((1.0, 0.2, 0.0), 0.2 * i),
+            quat=rm.axis_angle_quat((1.0, 0.2, 0.0), 0.2 * i),
             radius=0.05,
         )
         for i in range(4)
     )
-    return Robot(
+    return rm.Robot(
         name="Arm4",
         family="manipulator",
-        limbs=(Limb("arm", links, tip_offset=0.02),),
-        options=SimOptions(
+        limbs=(rm.Limb("arm", links, tip_offset=0.02),),
+        options=rm.SimOptions(
             timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, 0.0, -9.81)
         ),
     )
@@ -185,7 +174,7 @@ def limited_arm(integrator: str = "RK4") -> Robot:
 
 def inertial_arm(
     name: str = "Arm3D", integrator: str = "RK4", gravity=(0.0, 0.0, -9.81)
-) -> Robot:
+) -> rm.Robot:
     """Six links: alternating and skewed axes, tilted frames, one passive joint, one link
     with explicit (non-capsule) inertia, limits, friction loss, armature."""
     axes = [(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0), (1.0, 0, 0)]
@@ -194,59 +183,59 @@ def inertial_arm(
     for i in range(6):
         inertial = None
         if i == 2:
-            inertial = Inertial(
+            inertial = rm.Inertial(
                 mass=2.5, com=(0.12, 0.01, -0.02), inertia=(0.02, 0.05, 0.04, 0.003, -0.002, 0.001)
             )
         links.append(
-            Link(
+            rm.Link(
                 name=f"seg{i}",
                 length=0.25 + 0.04 * i,
-                joint=Joint(
+                joint=rm.Joint(
                     axis=axes[i],
                     range=(-1.4 + 0.1 * i, 1.3),
                     damping=20.0 + 2 * i,
                     frictionloss=8.0 + 0.5 * i,
                     armature=0.5 + 0.1 * i,
                 ),
-                actuator=None if i == 3 else Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.8)),
+                actuator=None if i == 3 else rm.Actuator(gear=70.0 + 3 * i, ctrlrange=(-1.0, 0.8)),
                 direction=dirs[i],
-                quat=axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i),
+                quat=rm.axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i),
                 radius=0.05,
                 density=900.0 + 50 * i,
                 inertial=inertial,
             )
         )
-    return Robot(
+    return rm.Robot(
         name=name,
         family="custom",
-        limbs=(Limb("arm", tuple(links), base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
-        base=Base(pos=(0.1, -0.2, 0.3)),
-        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2, gravity=gravity),
+        limbs=(rm.Limb("arm", tuple(links), base_pos=(0.0, 0.0, 0.1), tip_offset=0.02),),
+        base=rm.Base(pos=(0.1, -0.2, 0.3)),
+        options=rm.SimOptions(timestep=0.005, integrator=integrator, frame_skip=2, gravity=gravity),
     )
 
 
-def two_limb_tree(integrator: str = "RK4") -> Robot:
+def two_limb_tree(integrator: str = "RK4") -> rm.Robot:
     """A fixed base carrying two 3-D chains (a tree), one mounted with a rotation."""
 
-    def limb(k: int, quat) -> Limb:
+    def limb(k: int, quat) -> rm.Limb:
         links = tuple(
-            Link(
+            rm.Link(
                 name=f"l{k}_{i}",
                 length=0.2 + 0.05 * i,
-                joint=Joint(
+                joint=rm.Joint(
                     axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0)][i],
                     range=(-1.0, 1.0) if i else None,
                     damping=3.0,
                     frictionloss=0.5 * k,
                     armature=0.2,
                 ),
-                actuator=Actuator(gear=10.0 + k),
+                actuator=rm.Actuator(gear=10.0 + k),
                 direction=(1.0, 0.0, 0.0),
                 radius=0.03,
             )
             for i in range(3)
         )
-        return Limb(
+        return rm.Limb(
             f"leg{k}",
             links,
             base_pos=(0.1 * (2 * k - 1), 0.05, 0.0),
@@ -254,39 +243,39 @@ def two_limb_tree(integrator: str = "RK4") -> Robot:
             tip_offset=0.01,
         )
 
-    return Robot(
+    return rm.Robot(
         name="Tree2x3",
         family="custom",
-        limbs=(limb(0, (1.0, 0.0, 0.0, 0.0)), limb(1, axis_angle_quat((0.2, 1.0, 0.3), 0.9))),
-        options=SimOptions(
+        limbs=(limb(0, (1.0, 0.0, 0.0, 0.0)), limb(1, rm.axis_angle_quat((0.2, 1.0, 0.3), 0.9))),
+        options=rm.SimOptions(
             timestep=0.01, integrator=integrator, frame_skip=2, gravity=(0.0, -3.0, -9.81)
         ),
     )
 
 
-def _servo_parts(i: int) -> tuple[Joint, Actuator | None]:
+def _servo_parts(i: int) -> tuple[rm.Joint, rm.Actuator | None]:
     """Joint spring / actuator-force limit and actuator of link ``i`` (cycling through the
     kinds): position servo, velocity servo with a force range, general affine actuator,
     passive, motor."""
     k = i % 5
-    joint = Joint(
+    joint = rm.Joint(
         stiffness=(40.0, 0.0, 25.0, 60.0, 10.0)[k],
         springref=(0.3, 0.0, -0.4, 0.2, 0.0)[k],
         actuatorfrcrange=((-30.0, 25.0), None, None, None, (-12.0, 15.0))[k],
     )
     act = [
-        Actuator(gear=2.0, ctrlrange=(-1.5, 1.5), kind="position", kp=40.0, kv=3.0),
-        Actuator(gear=1.5, ctrlrange=(-4.0, 4.0), kind="velocity", kv=6.0,
-                 forcerange=(-9.0, 8.0)),
-        Actuator(gear=3.0, ctrlrange=(-1.0, 1.0), kind="general", gain=20.0,
-                 bias=(1.5, -12.0, -2.0)),
+        rm.Actuator(gear=2.0, ctrlrange=(-1.5, 1.5), kind="position", kp=40.0, kv=3.0),
+        rm.Actuator(gear=1.5, ctrlrange=(-4.0, 4.0), kind="velocity", kv=6.0,
+                    forcerange=(-9.0, 8.0)),
+        rm.Actuator(gear=3.0, ctrlrange=(-1.0, 1.0), kind="general", gain=20.0,
+                    bias=(1.5, -12.0, -2.0)),
         None,
-        Actuator(gear=30.0, ctrlrange=(-1.0, 1.0)),
+        rm.Actuator(gear=30.0, ctrlrange=(-1.0, 1.0)),
     ][k]
     return joint, act
 
 
-def servo_arm(integrator: str = "RK4", planar: bool = False, n: int = 5) -> Robot:
+def servo_arm(integrator: str = "RK4", planar: bool = False, n: int = 5) -> rm.Robot:
     """``n`` (<= 5) links with joint springs, joint actuator-force limits and the actuator
     kinds of :func:`_servo_parts` (all of them for 5 links, all but the motor for 4); 3-D
     (tilted frames, alternating axes, limits, friction loss) or planar (all axes z, no
@@ -302,27 +291,27 @@ def servo_arm(integrator: str = "RK4", planar: bool = False, n: int = 5) -> Robo
                 sj, axis=[(0, 0, 1.0), (0, 1.0, 0), (1.0, 0, 0), (0, 0.6, 0.8), (0, 1.0, 0)][i],
                 range=(-1.2 + 0.1 * i, 1.1), damping=2.0 + i, frictionloss=0.5 * (i % 2),
                 armature=0.1)
-            quat = axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i)
+            quat = rm.axis_angle_quat((1.0, 0.3, 0.2), 0.25 * i)
             direction = [(0, 0, 1.0), (0.6, 0, 0.8), (1.0, 0, 0), (0.6, 0.8, 0), (1.0, 0, 0)][i]
-        links.append(Link(name=f"s{i}", length=0.2 + 0.03 * i, joint=joint, actuator=act,
-                          direction=direction, quat=quat, radius=0.04, density=800.0))
-    return Robot(
+        links.append(rm.Link(name=f"s{i}", length=0.2 + 0.03 * i, joint=joint, actuator=act,
+                             direction=direction, quat=quat, radius=0.04, density=800.0))
+    return rm.Robot(
         name=f"ServoArm{n}" + ("-planar" if planar else ""),
         family="custom",
-        limbs=(Limb("arm", tuple(links), tip_offset=0.02),),
-        base=Base(pos=(0.0, 0.0, 0.2)),
-        options=SimOptions(timestep=0.005, integrator=integrator, frame_skip=2,
-                           gravity=(0.0, 0.0, 0.0) if planar else (0.0, 0.0, -9.81)),
+        limbs=(rm.Limb("arm", tuple(links), tip_offset=0.02),),
+        base=rm.Base(pos=(0.0, 0.0, 0.2)),
+        options=rm.SimOptions(timestep=0.005, integrator=integrator, frame_skip=2,
+                              gravity=(0.0, 0.0, 0.0) if planar else (0.0, 0.0, -9.81)),
     )
 
 
-def servo_quadruped() -> Robot:
+def servo_quadruped() -> rm.Robot:
     """:func:`quadruped` with joint springs, joint actuator-force limits and servos on the
     legs (every kind of :func:`_servo_parts`, the passive one excepted)."""
     r = quadruped()
     kinds = [0, 1, 2, 4, 0, 2, 1, 4]
 
-    def edit(i: int, link: Link) -> Link:
+    def edit(i: int, link: rm.Link) -> rm.Link:
         sj, act = _servo_parts(kinds[i])
         act = dataclasses.replace(act, gear=act.gear * (5.0 if act.kind == "motor" else 2.5))
         frc = sj.actuatorfrcrange

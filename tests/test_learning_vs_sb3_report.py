@@ -1,5 +1,5 @@
 """The report arithmetic of ``benchmarks/learning_vs_sb3.py`` (the 90 % rule, the late-mean
-robustness line and the paired final-distance gap) on hand-made run records, with the values
+robustness line and the final-distance gap, both unpaired: Welch's t) on hand-made run records, with the values
 worked out by hand."""
 
 from __future__ import annotations
@@ -24,18 +24,27 @@ def _write_arm(out: Path, impl: str, seed: int, success: float, dist: float) -> 
     (out / "runs" / f"arm-{impl}-s{seed}.json").write_text(json.dumps(rec))
 
 
-def test_paired_rules_by_hand(lvs):
-    # d = ours - 0.9 sb3 = (0.32, 0.42, 0.52): mean 0.42, sd 0.1, half-width 4.303 * 0.1 / sqrt 3
-    m, hw, verdict = lvs.paired_verdict([0.5, 0.6, 0.7], [0.2, 0.2, 0.2])
+def test_unpaired_rules_by_hand(lvs):
+    """Seeds of the two implementations are independent samples: Welch's t, not a paired t."""
+    from scipy import stats
+
+    # ours (0.5, 0.6, 0.7) against 0.9 sb3 = (0.18, 0.18, 0.18): mean 0.42; SB3 has no spread,
+    # so se^2 = 0.01 / 3 and Welch's df = 2: half-width t(2) sqrt(0.01 / 3)
+    m, hw, verdict = lvs.unpaired_verdict([0.5, 0.6, 0.7], [0.2, 0.2, 0.2])
     assert m == pytest.approx(0.42) and hw == pytest.approx(0.24843, abs=1e-4)
     assert verdict == "ours >= 90 % of SB3"
-    # with a floor (random's return R0 = -10): (ours + 10) - 0.9 (sb3 + 10)
-    m, hw, verdict = lvs.paired_verdict([0.0, 0.0], [20.0, 20.0], floor=-10.0)
+    # with a floor (random's return R0 = -10): (ours + 10) - 0.9 (sb3 + 10), no spread at all
+    m, hw, verdict = lvs.unpaired_verdict([0.0, 0.0], [20.0, 20.0], floor=-10.0)
     assert m == pytest.approx(10 - 27) and hw == 0.0 and verdict == "ours below 90 % of SB3"
-    assert lvs.paired_verdict([1.0], [1.0])[2] == "unresolved (1 seed)"
-    m, hw = lvs.paired_gap([0.1, 0.2, 0.3], [0.5, 0.5, 0.8])
-    assert m == pytest.approx(-0.4) and hw == pytest.approx(0.24843, abs=1e-4)
-    assert lvs.paired_gap([0.1], [0.5])[1] == float("inf")
+    assert lvs.unpaired_verdict([1.0], [1.0, 2.0])[2] == "unresolved (fewer than 2 seeds a side)"
+    # spread on both sides: var 0.01 and 0.03 over 3 seeds each; se^2 = 0.04 / 3,
+    # df = se^4 / ((0.01/3)^2 / 2 + (0.03/3)^2 / 2) = 3.2
+    m, hw = lvs.unpaired_gap([0.1, 0.2, 0.3], [0.5, 0.5, 0.8])
+    assert m == pytest.approx(-0.4)
+    assert hw == pytest.approx(stats.t.ppf(0.975, 3.2) * (0.04 / 3) ** 0.5, rel=1e-6)
+    # reordering one side's seeds changes nothing (a paired t would change)
+    assert lvs.unpaired_gap([0.3, 0.1, 0.2], [0.5, 0.5, 0.8]) == pytest.approx((m, hw))
+    assert lvs.unpaired_gap([0.1], [0.5])[1] == float("inf")
 
 
 def test_arm_report_lines(lvs, tmp_path):
@@ -54,7 +63,7 @@ def test_arm_report_lines(lvs, tmp_path):
     assert "= 0.42 ± 0.248 (95 %): **ours >= 90 % of SB3**" in text
     # the late mean (evaluations at >= 80 % of the budget) is the final one here
     assert "last 20 % of the budget: 0.42 ± 0.248 (95 %)" in text
-    assert ("Final distance, ours - SB3 (paired over the same seeds): -0.4 ± 0.248 m (95 %): "
+    assert ("Final distance, ours - SB3 (Welch, unpaired): -0.4 ± 0.355 m (95 %): "
             "**ours closer, resolved**; ours 0.2 m, SB3 0.6 m.") in text
     assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
 
