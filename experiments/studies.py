@@ -314,9 +314,25 @@ def _header(ctx: Context, title: str, su: Setup, extra: list[str] | None = None,
              budget or f"Budget: {_steps_text(su)}, {_expert_budget(su)}; {su.episodes} "
              f"evaluation episodes per robot (seed {EVAL_SEED}, the same goals for every "
              "method)."]
+    lines += ["", _scale_text(su)]
     if results is not None:
         lines += ["", _provenance(ctx, results)]
     return lines + (extra or [])
+
+
+def _scale_text(su: Setup) -> str:
+    """What fraction of the paper's protocol the shared policies' runs got: their env steps
+    (summed over the training robots) against the paper's on the family's full training set
+    (``budgets.BUDGETS``, the budget at ``--budget-scale 1``)."""
+    full = budgets.BUDGETS[su.family]
+    n_train = len(registry.names(su.family, "train"))
+    paper_steps = (full["steps_per_robot"] * n_train if "steps_per_robot" in full
+                   else full["steps"])
+    frac = su.steps / paper_steps
+    pct = f"{100 * frac:.3g} %"
+    return (f"Scale: the CASNET/HCP-I runs got {pct} of the paper's protocol in env steps "
+            f"({su.steps:,} of {paper_steps:,}, the budget of `--budget-scale 1` on the "
+            f"{n_train} training {su.family}s).")
 
 
 def _recorded_setup(su: Setup, results: Mapping[str, dict]) -> Setup:
@@ -340,7 +356,37 @@ def _recorded_setup(su: Setup, results: Mapping[str, dict]) -> Setup:
         su, steps=int(c.get("total_steps", su.steps)),
         worlds=int(c.get("worlds_per_robot", su.worlds)),
         episodes=int(ev[0]["episodes"]) if ev and "episodes" in ev[0] else su.episodes,
+        # the update clock the jobs ran with (records from before the authors' protocol
+        # carry their own ratios: the header must not count updates by today's settings)
+        hparams=dict(c["hparams"]) if isinstance(c.get("hparams"), dict) else su.hparams,
         expert_convergence=conv)
+
+
+def success_rule(results: Mapping[str, dict]) -> str:
+    """Which success rule a goal study's job records were evaluated under: ``"any"`` (the
+    authors' rule: the goal reached after any step; such records carry ``final_successes``,
+    the last-step outcome, beside ``successes``), ``"last"`` (records evaluated before the
+    any-step rule: their ``successes`` are last-step outcomes and there is no any-step
+    figure) or ``"mixed"``."""
+    kinds = set()
+    for r in results.values():
+        for ev in (r.get("evals") or {}).values():
+            for rr in ev.get("robots", []):
+                if "successes" in rr:
+                    kinds.add("any" if "final_successes" in rr else "last")
+    return kinds.pop() if len(kinds) == 1 else ("mixed" if kinds else "any")
+
+
+#: The success rule's words in a table header, by :func:`success_rule`.
+RULE_TEXT = {
+    "any": "the goal reached after any step of the episode: the authors' rule, as the paper's "
+           "values",
+    "last": "the goal reached at the episode's last step: these runs were evaluated before the "
+            "authors' any-step rule was adopted, so they count the last step only and are not "
+            "the paper's metric (a rerun gives both)",
+    "mixed": "MIXED RULES: some runs counted any step (the authors' rule), others only the "
+             "last step (evaluated before the any-step rule); the rows are not comparable",
+}
 
 
 def _short(commit: str | None) -> str:
@@ -736,8 +782,7 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
                                    "Group", all_rows)
         table += _failed_md(failed)
         what = "success ratio" if value == "success_ratio" else "average return"
-        rule = (" (the goal reached after any step of the episode: the authors' rule, as the "
-                "paper's values)" if value == "success_ratio" else "")
+        rule = f" ({RULE_TEXT[success_rule(results)]})" if value == "success_ratio" else ""
         md = _header(ctx, title, su, results=results)
         still = "stand still" if family == "crawler" else "hold"
         md += ["", f"{what.capitalize()}{rule} ± std per DOV group over the (robot, seed) "
@@ -745,7 +790,7 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
                f"Random and Zero action ({still}: every control 0): one run each, no training "
                "seed).", "",
                _claims_md(ctx, what), ""]
-        md += table + _distance_md(rows, order) + _walk_md(rows, order)
+        md += table + _distance_md(rows, order, success_rule(results)) + _walk_md(rows, order)
         md += _breakdown_md(_breakdowns(results))
         md += ["", "![](groups.png)"]
         _write_common(ctx, all_rows, md)
@@ -759,17 +804,21 @@ def _grouped_report(family: str, title: str, value: str, decimals: int, paper_ro
     return report
 
 
-def _distance_md(rows: list[dict], order: list[str]) -> list[str]:
+def _distance_md(rows: list[dict], order: list[str], rule: str = "any") -> list[str]:
     """Goal tasks: the fingertip's mean distance to the goal at the episode's end (m) per DOV
     group, on the test robots and (CASNET, HCP-I) the training robots: it shows how close a
-    policy comes where the success ratio is 0."""
+    policy comes where the success ratio is 0. ``rule``: :func:`success_rule` of the
+    records (with ``"last"`` the table above is the last-step ratio already)."""
     have = [r for r in rows if r.get("final_distance") not in ("", None)]
     if not have:
         return []
     methods = [*paper.METHODS, RANDOM, ZERO]
+    above = ("the table above counts an episode whose fingertip came that close after any "
+             "step, the authors' rule" if rule == "any" else
+             "the table above already counts the last step only: its runs were evaluated "
+             "before the any-step rule")
     out = ["", "At the episode's last step: success ratio (fingertip < 0.05 m from the goal "
-           "after the episode's last step; the table above counts an episode whose fingertip "
-           "came that close after any step, the authors' rule) and the fingertip's distance to "
+           f"after the episode's last step; {above}) and the fingertip's distance to "
            "the goal (m); mean ± std over the (robot, seed) means (runs evaluated before the "
            "last-step ratio was recorded show as —):", "",
            "| Group | split | metric | " + " | ".join(methods) + " |",
@@ -1268,7 +1317,9 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
         for lv in levels:
             by_dof: dict[int, list[tuple[float, float]]] = {}
             for r in res["evals"][f"w{lv:g}"]["robots"]:
-                sr = 100.0 * float(np.mean(r["successes"]))  # any step: the authors' rule
+                # any step (the authors' rule) where final_successes is recorded beside it;
+                # else the last step (records from before that rule: success_rule)
+                sr = 100.0 * float(np.mean(r["successes"]))
                 fd = float(np.mean(r["final_distances"]))
                 # last step (None: evaluated before it was recorded)
                 ls = (None if r.get("final_successes") is None
@@ -1301,18 +1352,19 @@ def _manip_sweep_report(ctx: Context, job_list: list[Job], results: dict[str, di
     dsumm = {m: sweep_summary(by_level(v)) for m, v in dist.items() if v}
     lsumm = {m: sweep_summary(by_level(v)) for m, v in last.items() if v}
     paper_limit = [25 + lv for lv in levels]
+    rsu = _recorded_setup(su, results)  # what the jobs ran with
     md = _header(ctx, "DOV-limit sweep: CASNET vs HCP-I on manipulators drawn from widened "
                  "limits", su, results=results,
-                 budget=f"Budget: {su.steps:,} env steps per CASNET/HCP-I run ({su.worlds} "
-                 f"world{'' if su.worlds == 1 else 's'} per arm, the manipulators study's "
+                 budget=f"Budget: {rsu.steps:,} env steps per CASNET/HCP-I run ({rsu.worlds} "
+                 f"world{'' if rsu.worlds == 1 else 's'} per arm, the manipulators study's "
                  "runs); no Experts (the sweep is scored in success, the family's own unit).")
     md += ["", "Levels: the manipulator DOV limits (nominal +- 25 % in the paper, the training "
            f"limits) widened by {', '.join(f'{lv:g}' for lv in levels)} %, i.e. nominal +- "
            f"{', '.join(f'{x:g}' for x in paper_limit)} % (`robots.ood.widened`; lengths, "
            f"dampings, friction losses and gears), {n_robots} new arms per level, {per_dof} "
            "episodes per DOF. Success % per (seed, DOF) = the share of episodes whose fingertip "
-           "came within the goal tolerance after any of their steps (the authors' rule, as "
-           "the paper's), averaged over that level's arms of that DOF; mean over "
+           f"came within the goal tolerance ({RULE_TEXT[success_rule(results)]}), averaged "
+           "over that level's arms of that DOF; mean over "
            "(seed, DOF) with a 95 % bootstrap interval. Random and zero action (hold: every "
            "control 0) are one run each. CASNET - HCP-I: the difference of the two methods' "
            f"means over the {len(ctx.seeds)} seeds of each seed's success (percentage points, "
