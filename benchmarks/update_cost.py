@@ -1,6 +1,6 @@
 """Cost of one off-policy gradient step, the old update path beside the new one in one run.
 
-    python benchmarks/update_cost.py            # the study jobs + the SB3 SAC peer (~10 min)
+    python benchmarks/update_cost.py            # the study jobs, each beside the SB3 SAC step
     python benchmarks/update_cost.py --quick    # smoke run (a few minutes)
     python benchmarks/update_cost.py --cases crawler-casnet --steps 10
 
@@ -14,8 +14,8 @@ where the learner does it per step) on the
   (``rnn_path="packed"``: the valid steps gathered per network, ``fastrnn.PackedGRU``);
 - ``new`` path: the defaults: twin critics / targets and DDPG+HER's target and online
   networks as one stacked pass each (``nn.q_values``, ``nn.policy_means``), a study's
-  Experts as one batched ensemble (``FlatBackbone.grouped``), CASNET's GRUs dense and
-  right-padded with every ensemble member in one batched product (``fastrnn.DenseGRU``).
+  Experts as one batched ensemble (``FlatBackbone.grouped``), CASNET's GRUs on the packed
+  valid steps with every ensemble member in one batched product (``fastrnn.EnsembleGRU``).
 
 Both paths compute the same function (``tests/test_fastrnn.py``, ``tests/test_algos.py``).
 Cases:
@@ -27,8 +27,12 @@ Cases:
   per test arm, batch 64 per arm);
 - ``study-manipulator-casnet``: the manipulators study's CASNET DDPG+HER job;
 - ``crawler-casnet``: SAC CASNET (default networks), batch 256, on 4 training crawlers;
+- ``crawler-expert``: SAC Expert (SAC's 256x256 MLPs), batch 256, on Quadruped-v10 alone;
 - ``sb3-sac``: Stable-Baselines3 SAC, MlpPolicy 256x256, batch 256, 64-dim observations,
-  12 actions: one ``model.train(gradient_steps=1)`` (the peer; one path only).
+  12 actions: one ``model.train(gradient_steps=1)`` (the peer; one path only). Unless
+  ``--no-sb3``, this step is also timed beside every case, in the same alternation as the
+  case's old and new paths (the row ``SB3 SAC (same run)``; last column: a path's step over
+  it).
 
 Per case and path: ms per gradient step (wall clock, median of ``--repeats`` repeats of
 ``--steps`` steps, the two paths alternating) and the CPU ms of the timing thread (less
@@ -36,13 +40,15 @@ disturbed by other work on a shared machine), aten calls per step and matrix-pro
 (``torch.profiler`` with FLOP counting over ``--profile-steps`` more steps: every ``aten::``
 call, nested ones included; FLOPs of ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm``), and the
 achieved GFLOP/s (those FLOPs over the step time). Torch on one thread unless
-``--threads``. The machine is shared: compare the columns of one run, not runs of
+``--threads``; ``--two-threads`` adds the new path on two threads to the alternation. The
+load average is printed at the start and the end. The machine is shared: compare the columns of one run, not runs of
 different days.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -96,13 +102,16 @@ def build(case: str):
     from casnet_warp.envs import FamilyVecEnv
     from robots import registry
 
-    if case != "crawler-casnet":
+    if case not in ("crawler-casnet", "crawler-expert"):
         raise SystemExit(f"unknown case {case!r}")
     seed_everything(0)
-    robots = registry.names("crawler", split="train")[:4]
+    if case == "crawler-expert":  # one robot, SAC's 256x256 MLPs (sac.MLP_NET)
+        robots, arch = ["Quadruped-v10"], "expert"
+    else:
+        robots, arch = registry.names("crawler", split="train")[:4], "casnet"
     env = FamilyVecEnv(robots, 2, backend="mujoco", task={"max_steps": 50})
     cfg = SACConfig(batch_size=256, learning_starts=256, steps_per_iteration=25)
-    algo = SAC(env, arch="casnet", config=cfg, seed=0)
+    algo = SAC(env, arch=arch, config=cfg, seed=0)
     fill(algo)
     return algo
 
@@ -167,11 +176,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", nargs="+", default=["study-crawler-casnet",
                                                    "study-manipulator-expert",
-                                                   "study-manipulator-casnet", "sb3-sac"])
+                                                   "study-manipulator-casnet"])
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile-steps", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--two-threads", action="store_true",
+                    help="also time the new path on two torch threads (alternating with the "
+                         "others; profiled on one)")
+    ap.add_argument("--no-sb3", action="store_true",
+                    help="without the SB3 SAC step timed beside every case")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     if args.quick:
@@ -183,31 +197,55 @@ def main() -> int:
     from casnet_warp.algos.utils import use_one_call_per_network
 
     print(f"# update_cost: torch {torch.__version__}, {args.threads} thread(s), "
-          f"{args.steps} steps x {args.repeats} repeats, profile over {args.profile_steps}")
+          f"{args.steps} steps x {args.repeats} repeats, profile over {args.profile_steps}; "
+          f"load average {os.getloadavg()[0]:.1f} at the start")
     print("| case | path | ms per gradient step | CPU ms per step | aten calls per step | "
-          "GFLOP per step (matmul) | achieved GFLOP/s | old / new (CPU) |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+          "GFLOP per step (matmul) | achieved GFLOP/s | old / this (CPU) | this / SB3 SAC |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    # the peer, timed in the same alternation as every case's paths
+    sb3 = None
+    if not args.no_sb3 and "sb3-sac" not in args.cases:
+        sb3 = build("sb3-sac")
+        time_steps(sb3, 2)
+        sb3_prof = profile_steps(sb3, args.profile_steps)
     for case in args.cases:
         if case == "sb3-sac":
-            variants = {"sb3": build(case)}
+            variants = {"sb3": (build(case), args.threads)}
         else:
             old = build(case)
             use_one_call_per_network(old)
-            variants = {"old": old, "new": build(case)}
-        for algo in variants.values():
+            new = build(case)
+            variants = {"old": (old, args.threads), "new": (new, args.threads)}
+            if args.two_threads:
+                variants["new, 2 threads"] = (new, 2)
+            if sb3 is not None:
+                variants["SB3 SAC (same run)"] = (sb3, args.threads)
+        for algo, _ in variants.values():
             time_steps(algo, 2)  # warm-up: layouts, allocator, Adam state
         times: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
         for _ in range(args.repeats):
-            for k, algo in variants.items():
+            for k, (algo, threads) in variants.items():
+                torch.set_num_threads(threads)
                 times[k].append(time_steps(algo, args.steps))
+                torch.set_num_threads(args.threads)
         ms = {k: statistics.median(w for w, _ in v) * 1e3 for k, v in times.items()}
         cpu = {k: statistics.median(c for _, c in v) * 1e3 for k, v in times.items()}
-        for k, algo in variants.items():
-            calls, gflop = profile_steps(algo, args.profile_steps)
-            ratio = (f"{ms['old'] / ms['new']:.2f}x ({cpu['old'] / cpu['new']:.2f}x)"
-                     if k == "new" else "")
+        peer = next((k for k in variants if k.startswith("SB3") or k == "sb3"), None)
+        for k, (algo, _) in variants.items():
+            if k.startswith("SB3"):
+                calls, gflop = sb3_prof
+            elif k == "new, 2 threads":
+                calls, gflop = prof_new
+            else:
+                calls, gflop = profile_steps(algo, args.profile_steps)
+            if k == "new":
+                prof_new = (calls, gflop)
+            ratio = (f"{ms['old'] / ms[k]:.2f}x ({cpu['old'] / cpu[k]:.2f}x)"
+                     if "old" in ms and k.startswith("new") else "")
+            vs = (f"{ms[k] / ms[peer]:.2f}x" if peer is not None and k != peer else "")
             print(f"| {case} | {k} | {ms[k]:.1f} | {cpu[k]:.1f} | {calls:,.0f} | {gflop:.2f} | "
-                  f"{gflop / (ms[k] / 1e3):.1f} | {ratio} |", flush=True)
+                  f"{gflop / (ms[k] / 1e3):.1f} | {ratio} | {vs} |", flush=True)
+    print(f"# load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
 
