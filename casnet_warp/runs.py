@@ -79,6 +79,10 @@ ProgressFn = Callable[[Progress], None]
 # ----------------------------------------------------------------------------------------------
 # Environments
 
+#: The device ``make_env`` gives the simulator, whatever ``--device`` is (see ``make_env``).
+PHYSICS_DEVICE = "cpu"
+
+
 def make_env(
     config: TrainConfig,
     robots: Sequence,
@@ -87,7 +91,10 @@ def make_env(
     device: str | None = None,
 ):
     """The family vector env of a run's settings (backend, features, task) over ``robots``
-    (names or Robot objects) with ``worlds_per_robot`` worlds each."""
+    (names or Robot objects) with ``worlds_per_robot`` worlds each, its observations on
+    ``device`` (default ``config.device``). The physics is given ``PHYSICS_DEVICE`` (the CPU:
+    the Warp simulators take a CUDA device, ``make_simulator(device=)``, but the env's step
+    has not been run with one yet; ``benchmarks/gpu_check.py`` is that check)."""
     init_warp()  # before the simulators' own wp.init(): no CUDA warning without a driver
     return FamilyVecEnv(
         list(robots),
@@ -97,6 +104,7 @@ def make_env(
         task=dict(config.task) or None,
         family=config.family,
         device=device or config.device,
+        sim_device=PHYSICS_DEVICE,
     )
 
 

@@ -107,6 +107,9 @@ class FamilyVecEnv:
             until :meth:`reset` / :meth:`reset_worlds` (used by the single-robot env).
         sim: an existing Simulator over exactly these robots and worlds (else one is built).
         device, dtype: of the observations.
+        sim_device: where the simulator this env builds runs (``make_simulator``'s
+            ``device``; ``"cpu"`` unless given; MuJoCo C runs on the CPU only). Ignored with
+            ``sim``.
 
     Attributes:
         num_envs, max_actuators, robot_names (per world), robots, world_robot (num_envs,),
@@ -132,6 +135,7 @@ class FamilyVecEnv:
         sim: Simulator | None = None,
         device: str | torch.device = "cpu",
         dtype: torch.dtype = torch.float32,
+        sim_device: str = "cpu",
     ):
         self.robots = [_resolve(r) for r in robots]
         if not self.robots:
@@ -148,8 +152,8 @@ class FamilyVecEnv:
             self.task = make_task(family, **(task or {}))
         wr = expand_worlds(self.robots, worlds_per_robot)
         self.backend = backend or default_backend(self.robots)
-        self.sim = sim if sim is not None else make_simulator(self.robots, worlds_per_robot,
-                                                              backend=self.backend)
+        self.sim = sim if sim is not None else make_simulator(
+            self.robots, worlds_per_robot, backend=self.backend, device=str(sim_device))
         if list(self.sim.world_robot.tolist()) != wr:
             raise ValueError("the simulator's world_robot does not match robots x worlds_per_robot")
         self.num_envs = len(wr)
