@@ -39,10 +39,10 @@ Per case and path: ms per gradient step (wall clock, median of ``--repeats`` rep
 disturbed by other work on a shared machine), aten calls per step and matrix-product GFLOP per step
 (``torch.profiler`` with FLOP counting over ``--profile-steps`` more steps: every ``aten::``
 call, nested ones included; FLOPs of ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm``), and the
-achieved GFLOP/s (those FLOPs over the step time). Torch on one thread unless
-``--threads``; ``--two-threads`` adds the new path on two threads to the alternation. The
-load average is printed at the start and the end. The machine is shared: compare the columns of one run, not runs of
-different days.
+achieved GFLOP/s (those FLOPs over the step's wall time, and over its CPU time). Torch on one
+thread unless ``--threads``; ``--two-threads`` adds the new path on two threads to the
+alternation. The load average is printed at the start and the end. The machine is shared:
+compare the columns of one run, not runs of different days.
 """
 
 from __future__ import annotations
@@ -200,7 +200,8 @@ def main() -> int:
           f"{args.steps} steps x {args.repeats} repeats, profile over {args.profile_steps}; "
           f"load average {os.getloadavg()[0]:.1f} at the start")
     print("| case | path | ms per gradient step | CPU ms per step | aten calls per step | "
-          "GFLOP per step (matmul) | achieved GFLOP/s | old / this (CPU) | this / SB3 SAC |")
+          "GFLOP per step (matmul) | achieved GFLOP/s (CPU) | old / this (CPU) | "
+          "this / SB3 SAC (CPU) |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     # the peer, timed in the same alternation as every case's paths
     sb3 = None
@@ -242,9 +243,11 @@ def main() -> int:
                 prof_new = (calls, gflop)
             ratio = (f"{ms['old'] / ms[k]:.2f}x ({cpu['old'] / cpu[k]:.2f}x)"
                      if "old" in ms and k.startswith("new") else "")
-            vs = (f"{ms[k] / ms[peer]:.2f}x" if peer is not None and k != peer else "")
+            vs = (f"{ms[k] / ms[peer]:.2f}x ({cpu[k] / cpu[peer]:.2f}x)"
+                  if peer is not None and k != peer else "")
             print(f"| {case} | {k} | {ms[k]:.1f} | {cpu[k]:.1f} | {calls:,.0f} | {gflop:.2f} | "
-                  f"{gflop / (ms[k] / 1e3):.1f} | {ratio} | {vs} |", flush=True)
+                  f"{gflop / (ms[k] / 1e3):.1f} ({gflop / (cpu[k] / 1e3):.1f}) | {ratio} | {vs} |",
+                  flush=True)
     print(f"# load average {os.getloadavg()[0]:.1f} at the end")
     return 0
 
