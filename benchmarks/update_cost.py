@@ -232,15 +232,14 @@ def main() -> int:
         ms = {k: statistics.median(w for w, _ in v) * 1e3 for k, v in times.items()}
         cpu = {k: statistics.median(c for _, c in v) * 1e3 for k, v in times.items()}
         peer = next((k for k in variants if k.startswith("SB3") or k == "sb3"), None)
+        profiled: dict[int, tuple[float, float]] = {}  # by learner: one profile each
         for k, (algo, _) in variants.items():
             if k.startswith("SB3"):
                 calls, gflop = sb3_prof
-            elif k == "new, 2 threads":
-                calls, gflop = prof_new
             else:
-                calls, gflop = profile_steps(algo, args.profile_steps)
-            if k == "new":
-                prof_new = (calls, gflop)
+                if id(algo) not in profiled:
+                    profiled[id(algo)] = profile_steps(algo, args.profile_steps)
+                calls, gflop = profiled[id(algo)]
             ratio = (f"{ms['old'] / ms[k]:.2f}x ({cpu['old'] / cpu[k]:.2f}x)"
                      if "old" in ms and k.startswith("new") else "")
             vs = (f"{ms[k] / ms[peer]:.2f}x ({cpu[k] / cpu[peer]:.2f}x)"
