@@ -10,8 +10,8 @@ loss, backward, optimiser step, polyak) eagerly, the other the same method throu
 
 - what dynamo makes of the step (``torch._dynamo.explain`` on a third copy): graphs, graph
   breaks and their first reasons;
-- the compile time: the first compiled call, minus one eager step; then the calls that
-  recompiled later (dynamo counts recompiles);
+- the compile time: the first compiled call's wall time (printed beside one eager step's),
+  then the next eager + compiled pair (recompiles show there);
 - ms per step, eager and compiled, timed in alternating repeats (medians), with the CPU ms
   of the timing thread;
 - how far the two learners' parameters are apart after the same steps from the same state
