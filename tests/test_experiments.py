@@ -176,6 +176,7 @@ def test_rerun_with_other_parameters_is_refused_and_loses_nothing(reachers, tmp_
     assert {p.name: p.read_bytes() for p in (out / "jobs").iterdir()} == before
     assert not (out / "runs").exists()
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
     """A CASNET job stopped after a checkpoint half way (its run directory trained to half the
     budget, as a killed job leaves it) continues from there and ends where the uninterrupted
@@ -201,7 +202,10 @@ def test_interrupted_job_resumes_to_the_same_result(reachers, tmp_path):
 
 
 @pytest.mark.parametrize(("name", "groups", "value"), [
-    ("crawlers", ["Hexapod-v1x", "Quadruped-v1x"], "mean_return"),
+    # the crawler smoke study (MuJoCo C crawlers, SAC) runs in the slow tier; the manipulator
+    # one covers the grouped report in the default run
+    pytest.param("crawlers", ["Hexapod-v1x", "Quadruped-v1x"], "mean_return",
+                 marks=pytest.mark.slow),
     ("manipulators", ["Manipulator-v5x", "Manipulator-v7x"], "success_ratio"),
 ])
 def test_grouped_studies_smoke(base, name, groups, value):
@@ -330,6 +334,7 @@ def test_new_dof_smoke(base, reachers):
         assert meta["summary"]["retraining_loss_pct"] is None
 
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_results_without_their_runs_are_not_reused(reachers, tmp_path):
     """A copy of the reachers results without the run directories (a clone of the repository:
     runs/ is not tracked) has job records but no policies: new-dof trains its own base CASNET
@@ -421,6 +426,7 @@ def test_dov_sweep_manipulators_smoke(base):
     assert "nominal +- 25, 75 %" in md and "CASNET better than HCP-I" in md
     assert len(meta["summary"]["gaps"]) == 2
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_killed_study_stops_its_workers_and_resumes(tmp_path):
     """SIGTERM to a running `casnet-warp experiment` (as `kill PID` sends it) ends the command
     and its worker processes; rerunning the command resumes the interrupted training jobs from
@@ -467,6 +473,7 @@ def test_killed_study_stops_its_workers_and_resumes(tmp_path):
         assert doc["steps"] >= doc["params"]["config"]["total_steps"]
 
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_ray_executor_gives_the_pools_results(reachers, tmp_path):
     """The same smoke study with every job a Ray task on a local Ray (started by the run,
     stopped after it) writes byte for byte the results.csv of the process pool; a rerun skips
