@@ -213,7 +213,11 @@ def to_mjcf(robot: Robot, disable: Iterable[str] = ()) -> str:
     base = robot.base
     base_name = base.body_name
     body = _sub(world, "body", name=base_name, pos=_v(base.pos))
-    if base.floating:
+    if base.floating and (base.damping or base.armature):
+        # <freejoint> takes no damping or armature: the general form does.
+        _sub(body, "joint", name=base.free_joint_name, type="free", damping=_f(base.damping),
+             armature=_f(base.armature))
+    elif base.floating:
         _sub(body, "freejoint", name=base.free_joint_name)
     if base.inertial is not None:
         _inertial_el(body, base.inertial)

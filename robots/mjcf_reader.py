@@ -672,15 +672,29 @@ class _MjcfReader:
                               "frame starts aligned with the world")
         j = self.joints(b)[0]
         d = m.jnt_dofadr[j]
-        if np.any(m.dof_damping[d:d + 6]) or np.any(m.dof_armature[d:d + 6]) or \
-                np.any(m.dof_frictionloss[d:d + 6]):
-            self.fail("joint", j, "damping, armature or friction loss on the free joint is "
+        if np.any(m.dof_frictionloss[d:d + 6]) and not {"frictionloss", "constraint"} & \
+                self.disabled:
+            self.fail("joint", j, "friction loss on the free joint is not supported",
+                      owner_body=b)
+        # Damping and armature: one value on the free joint's 6 dofs (a joint attribute is a
+        # scalar), kept as Base.damping / Base.armature and simulated by every backend.
+        damping, armature = (float(m.dof_damping[d]), float(m.dof_armature[d]))
+        if np.any(m.dof_damping[d:d + 6] != damping) or \
+                np.any(m.dof_armature[d:d + 6] != armature):  # not from a file: no attribute
+            self.fail("joint", j, "different damping or armature on the free joint's dofs is "
                                   "not supported", owner_body=b)
+        if {"damper", "passive"} & self.disabled:
+            damping = 0.0
+        if damping or armature:
+            self.notes.append(f"free joint {self.name(mj.mjtObj.mjOBJ_JOINT, j) or ''!r}: "
+                              f"damping {damping:g} and armature {armature:g} on its 6 dofs, "
+                              "as MuJoCo applies them (kept on the floating base)")
         radius, box = self.base_shape(v, ground, floating=True)
         body, joint = self.name(mj.mjtObj.mjOBJ_BODY, b), self.name(mj.mjtObj.mjOBJ_JOINT, j)
         return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
                     inertial=v.inertial, box=box, name=None if body == "torso" else body,
-                    joint_name=None if joint == "root" else joint)
+                    joint_name=None if joint == "root" else joint, damping=damping,
+                    armature=armature)
 
     def read_fixed_base(self, v: _VLink, ground: bool):
         m = self.m

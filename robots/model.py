@@ -453,6 +453,12 @@ class Base:
         box: half extents (3,) of a box torso centred at the origin, m, or ``None`` for the
             sphere of ``radius`` (a box torso's contact and geometry is the box; ``radius``
             is then only a size hint).
+        damping, armature: a floating base's free-joint damping (N s/m on the 3 translational
+            dofs, N m s/rad on the 3 rotational ones) and armature (kg on the translational,
+            kg m^2 on the rotational dofs), one value on all 6 dofs as a MuJoCo ``<joint
+            type="free" damping=... armature=...>`` gives them: damping force ``-damping *
+            qvel`` on each free dof (linear velocity in the world frame, angular in the torso
+            frame), armature added to the mass matrix's diagonal there. 0 for a fixed base.
     """
 
     floating: bool = False
@@ -470,6 +476,13 @@ class Base:
                 _check_range(f"{path}.box[{i}]", h, 0.0, math.inf, lo_open=True)
         if self.floating and self.inertial is None:
             raise ValidationError(f"{path}.inertial", None, "mass properties for a floating base")
+        for attr in ("damping", "armature"):
+            value = getattr(self, attr)
+            if self.floating:
+                _check_range(f"{path}.{attr}", value, 0.0, math.inf)
+            elif value != 0.0:
+                raise ValidationError(f"{path}.{attr}", value, "0 for a fixed base (it has no "
+                                      "joint)")
         if self.inertial is not None:
             self.inertial.validate(f"{path}.inertial")
 
@@ -488,6 +501,9 @@ class Base:
     #: the generated ones (:attr:`body_name`, :attr:`free_joint_name`). Only naming.
     name: str | None = None
     joint_name: str | None = None
+    #: The free joint's damping and armature (see above); 0: none, as generated robots.
+    damping: float = 0.0
+    armature: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -234,6 +234,9 @@ def _extension(robot: Robot) -> etree._Element:
     base_el = _sub(ext, EXT + "base", floating="true" if b.floating else "false", pos=_v(b.pos))
     if b.floating and b.joint_name:  # URDF has no free joint: its name from a file goes here
         base_el.set("joint_name", b.joint_name)
+    if b.floating and (b.damping or b.armature):  # ... and its damping and armature
+        base_el.set("damping", _f(b.damping))
+        base_el.set("armature", _f(b.armature))
     for limb in robot.limbs:
         _sub(ext, EXT + "limb", name=limb.name, base_quat=_v(limb.base_quat))
     for link in robot.links:

@@ -364,6 +364,9 @@ class _UrdfReader:
             out["floating"] = b.get("floating") == "true"
             if b.get("joint_name"):
                 out["free_joint"] = b.get("joint_name")
+            for attr in ("damping", "armature"):
+                if b.get(attr) is not None:
+                    out["base_" + attr] = _floats(b.get(attr), 1, attr, fail_on(b))[0]
             out["base_pos"] = _floats(b.get("pos", "0 0 0"), 3, "pos", fail_on(b))
         for el in ext.findall(EXT + "limb"):
             out["limbs"][el.get("name")] = _floats(
@@ -518,7 +521,9 @@ class _UrdfReader:
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
                     radius=radius, inertial=base_inertial, box=box,
                     name=None if base_link == ("torso" if floating else "base") else base_link,
-                    joint_name=free_joint if floating and free_joint != "root" else None)
+                    joint_name=free_joint if floating and free_joint != "root" else None,
+                    damping=ext.get("base_damping", 0.0) if floating else 0.0,
+                    armature=ext.get("base_armature", 0.0) if floating else 0.0)
 
         limb_joints = self.moving_from[base_link]
         if not limb_joints:

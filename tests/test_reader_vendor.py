@@ -233,3 +233,106 @@ def test_a_slider_alone_is_not_a_finger():
         from_urdf(bad / "prismatic.urdf")
     with pytest.raises(RobotFileError, match="slide joints"):
         from_mjcf(bad / "slide.xml")
+
+
+def _quadruped_mjcf(free_extra: str = "", default_joint: str = 'damping="1" armature="0.1"',
+                    meshdir: str = "") -> str:
+    legs = []
+    for name, x, y in (("FL", 0.2, 0.1), ("FR", 0.2, -0.1), ("RL", -0.2, 0.1),
+                       ("RR", -0.2, -0.1)):
+        legs.append(
+            f'<body name="{name}_hip" pos="{x} {y} 0">'
+            f'<inertial pos="0 0 0" mass="0.5" diaginertia="0.001 0.001 0.001"/>'
+            f'<joint name="{name}_hip_joint" axis="1 0 0" range="-0.8 0.8"/>'
+            f'<body name="{name}_thigh" pos="0 {0.05 if y > 0 else -0.05} 0">'
+            f'<inertial pos="0 0 -0.1" mass="1" diaginertia="0.01 0.01 0.002"/>'
+            f'<joint name="{name}_thigh_joint" axis="0 1 0" range="-1 2"/>'
+            f'<geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.02"/>'
+            f'<site name="{name}_foot" pos="0 0 -0.2"/></body></body>')
+    acts = "".join(f'<motor joint="{n}_{p}_joint" ctrlrange="-20 20"/>'
+                   for n in ("FL", "FR", "RL", "RR") for p in ("hip", "thigh"))
+    compiler = f'<compiler meshdir="{meshdir}"/>' if meshdir else ""
+    return (f'<mujoco model="dog">{compiler}<option timestep="0.002"/>'
+            f'<default><default class="dog"><joint {default_joint}/></default></default>'
+            '<worldbody><body name="base_link" pos="0 0 0.5" childclass="dog">'
+            '<inertial pos="0.01 0 0" mass="8" diaginertia="0.1 0.2 0.25"/>'
+            f'<joint name="floating_base_joint" type="free" {free_extra}/>'
+            '<geom type="sphere" size="0.1"/>'
+            + "".join(legs) + f"</body></worldbody><actuator>{acts}</actuator></mujoco>")
+
+
+def _floating_trajectory_error(path: Path, steps: int = 300) -> float:
+    """Max |qpos| difference (free joint and hinges) between MuJoCo on the original file and
+    on to_mjcf(read(file)) under the same random controls, from the same random state,
+    contacts off (no ground here)."""
+    from robots.mjcf import to_mjcf
+
+    robot = load_robot(path)
+    ref = mujoco.MjModel.from_xml_string(path.read_text())
+    ours = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    assert (ref.nq, ref.nv, ref.nu) == (ours.nq, ours.nv, ours.nu)
+    dr, do = mujoco.MjData(ref), mujoco.MjData(ours)
+    rng = np.random.default_rng(0)
+    q0 = ref.qpos0.copy()
+    q0[7:] = random_configurations(robot, 1, seed=1)[0]
+    v0 = rng.normal(0.0, 1.0, ref.nv)
+    for d in (dr, do):
+        d.qpos[:] = q0
+        d.qvel[:] = v0
+    err = 0.0
+    for t in range(steps):
+        if t % 50 == 0:  # controls held for 0.1 s
+            u = rng.uniform(-20, 20, ref.nu)
+        dr.ctrl[:] = u
+        do.ctrl[:] = u
+        mujoco.mj_step(ref, dr)
+        mujoco.mj_step(ours, do)
+        err = max(err, float(np.abs(dr.qpos - do.qpos).max()))
+    assert np.abs(do.qpos[7:] - q0[7:]).max() > 0.05  # it moved
+    return err
+
+
+def test_mjcf_free_joint_damping_and_armature_from_a_childclass(tmp_path):
+    # Unitree's B2/B2W: <joint damping armature> in a childclass default that the torso's
+    # free joint inherits too; MuJoCo applies both on the free joint's 6 dofs.
+    path = tmp_path / "dog.xml"
+    path.write_text(_quadruped_mjcf())
+    robot = from_mjcf(path)
+    assert (robot.base.damping, robot.base.armature) == (1.0, 0.1)
+    assert all((lk.joint.damping, lk.joint.armature) == (1.0, 0.1) for lk in robot.links)
+    assert any("free joint 'floating_base_joint': damping 1 and armature 0.1" in n
+               for n in robot.tags["import_notes"])
+    ref = mujoco.MjModel.from_xml_string(path.read_text())
+    assert np.all(ref.dof_damping[:6] == 1.0) and np.all(ref.dof_armature[:6] == 0.1)
+    assert _floating_trajectory_error(path) < 1e-9
+    # Without them on the free joint the motion differs (the test can fail).
+    bare = tmp_path / "bare.xml"
+    bare.write_text(_quadruped_mjcf(free_extra='damping="0" armature="0"'))
+    assert (from_mjcf(bare).base.damping, from_mjcf(bare).base.armature) == (0.0, 0.0)
+    import dataclasses
+
+    from robots.mjcf import to_mjcf
+    dropped = dataclasses.replace(robot, base=dataclasses.replace(robot.base, damping=0.0,
+                                                                  armature=0.0))
+    m1 = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+    m0 = mujoco.MjModel.from_xml_string(to_mjcf(dropped))
+    d1, d0 = mujoco.MjData(m1), mujoco.MjData(m0)
+    for d in (d1, d0):
+        d.qvel[:6] = 1.0
+    for _ in range(100):
+        mujoco.mj_step(m1, d1)
+        mujoco.mj_step(m0, d0)
+    assert np.abs(d1.qpos[:7] - d0.qpos[:7]).max() > 1e-2
+    # Both writers keep them: MJCF and URDF (casnet extension) round trips.
+    from robots.io import save_robot
+
+    for suffix, fmt in ((".xml", "mjcf"), (".urdf", "urdf")):
+        again = load_robot(save_robot(robot, tmp_path / f"again{suffix}", fmt))
+        assert (again.base.damping, again.base.armature) == (1.0, 0.1), fmt
+
+
+def test_free_joint_friction_loss_is_still_refused(tmp_path):
+    path = tmp_path / "dog.xml"
+    path.write_text(_quadruped_mjcf(free_extra='frictionloss="0.5"'))
+    with pytest.raises(RobotFileError, match="friction loss on the free joint"):
+        from_mjcf(path)

@@ -381,3 +381,54 @@ def test_gradients_through_springs_servos_and_force_limits_in_flight():
     rng = np.random.default_rng(4)
     qp, qv = random_airborne(sim, rng, lift=0.5, speed=0.5)
     _fd_check(sim, qp, qv, 4, rng)
+
+
+def test_free_joint_damping_and_armature_match_mujoco_in_flight():
+    # Base.damping / Base.armature (Unitree B2's free joint: damping 1, armature 0.1 from a
+    # childclass default): the mass matrix's torso block gets the armature on its diagonal,
+    # the free dofs the force -damping * qvel, as MuJoCo's compile of to_mjcf. Then 300
+    # airborne env steps (frame_skip physics steps each) against mj_step (the free body's
+    # RK4 gap, as above).
+    base = _servo_pair()[1]  # no ground, one physics step per env step
+    robot = dataclasses.replace(base, name="damped", base=dataclasses.replace(
+        base.base, damping=1.5, armature=0.3))
+    sim = LeggedWarpSimulator([robot, base], 1, dtype="float64", nleg_max=6)
+    rng = np.random.default_rng(3)
+    qp, qv = random_airborne(sim, rng)
+    M, f = sim.dynamics_terms(qp, qv)
+    m = mj_model(robot)
+    assert np.all(m.dof_damping[:6] == 1.5) and np.all(m.dof_armature[:6] == 0.3)
+    d = mujoco.MjData(m)
+    d.qpos[:] = qp[0, :m.nq].numpy()
+    d.qvel[:] = qv[0, :m.nv].numpy()
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    np.testing.assert_allclose(M[0, :m.nv, :m.nv].numpy(), full, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(f[0, :m.nv].numpy(), -d.qfrc_bias - m.dof_damping * d.qvel,
+                               rtol=0, atol=1e-11)
+    steps = 300
+    ctrl = rng.uniform(-1.3, 1.3, (steps, 2, sim.nu_max))
+    qp = sim.initial_qpos().numpy()
+    qp[:, 7:15] = rng.uniform(-0.3, 0.3, 8)
+    qv = np.zeros((2, sim.nv_max))
+    qv[:, :14] = rng.normal(size=14)  # the torso moves and turns too
+    qp, qv = torch.tensor(qp), torch.tensor(qv)
+    sim.reset(qpos=qp, qvel=qv)
+    ours = []
+    for t in range(steps):
+        sim.step(torch.tensor(ctrl[t]))
+        ours.append(sim.qpos.numpy().copy())
+    ours = np.array(ours)
+    d = mujoco.MjData(m)
+    d.qpos[:] = qp[0, :m.nq].numpy()
+    d.qvel[:] = qv[0, :m.nv].numpy()
+    for t in range(steps):
+        d.ctrl[:] = ctrl[t, 0, :m.nu]
+        for _ in range(sim.frame_skip):
+            mujoco.mj_step(m, d)
+        err = np.abs(ours[t, 0, :m.nq] - d.qpos).max()
+        assert err < 1e-4, (t, err)
+    print(f"free-joint damping/armature, 300 steps: last |qpos| gap {err:.1e}")
+    # the undamped twin (same start, same controls) ends elsewhere
+    assert np.abs(ours[-1, 0, :7] - ours[-1, 1, :7]).max() > 1e-2

@@ -245,6 +245,8 @@ class LeggedWarpSimulator(WarpBatch):
             "torso_radius": f(),
             "torso_box": f(3),
             "torso_c_mass": f(),
+            "torso_damping": f(),
+            "torso_armature": f(),
             "site_slot": np.full((nw, nl), -1, dtype=np.int64),
             "site_offset": f(nl, 3),
             "timestep": f(),
@@ -313,6 +315,8 @@ class LeggedWarpSimulator(WarpBatch):
                     last.direction, dtype=np.float64
                 )
             a["torso_mass"][w] = base.inertial.mass
+            a["torso_damping"][w] = base.damping
+            a["torso_armature"][w] = base.armature
             a["torso_com"][w] = base.inertial.com
             a["torso_inertia"][w] = base.inertial.matrix()
             a["torso_radius"][w] = base.radius
@@ -447,7 +451,8 @@ _FIELDS = (
     "frame_axis", "seg", "radius", "body_mass", "body_com", "body_inertia", "armature",
     "frictionloss", "limited", "range_lo", "range_hi", "act_index", "ctrl_lo", "ctrl_hi",
     "invweight0", "c_mass", "damping", "gear", "torso_mass", "torso_com", "torso_inertia",
-    "torso_radius", "torso_box", "torso_c_mass", "site_slot", "site_offset", "timestep", "gravity",
+    "torso_radius", "torso_box", "torso_c_mass", "torso_damping", "torso_armature",
+    "site_slot", "site_offset", "timestep", "gravity",
     "lim_k", "lim_b", "fr_b", "c_k", "c_b", "c_mu", "c_soft", "c_enable",
     *force_arrays(1, 1),
 )

@@ -759,6 +759,11 @@ def floating(dtype: str, nleg: int):
                 C00 = C00 + d00
                 g0 = g0 + dg0
         f0 = g0 - _root_t(R0, p0, F0a, F0l)
+        # The free joint's damping and armature (one value on its 6 dofs, as MuJoCo's).
+        d0 = m.torso_damping[w]
+        a0 = m.torso_armature[w]
+        for i in range(wp.static(6)):
+            f0[i] = f0[i] - d0 * v[i]
         M00 = mat66()
         for j in range(wp.static(6)):
             mw = vec3()
@@ -772,6 +777,7 @@ def floating(dtype: str, nleg: int):
             col = _root_t(R0, p0, fa, fl)
             for i in range(wp.static(6)):
                 M00[i, j] = col[i] + C00[i, j]
+            M00[j, j] = M00[j, j] + a0
         return M00, M0h, Mhh, f0, fh
 
     @wp.func

@@ -224,6 +224,8 @@ def legged_model(dtype: str, nleg: int):
                 torso_inertia: (nworld,) 3x3, kg m^2 about the com.
             torso_radius: (nworld,) m, torso sphere (contact).
             torso_c_mass: (nworld,) kg, mass scale of the torso's contact force.
+            torso_damping, torso_armature: (nworld,) the free joint's damping and armature,
+                one value on its 6 dofs (``Base.damping`` / ``Base.armature``).
             site_slot: (nworld, nleg) slot carrying leg l's tip site.
             site_offset: (nworld, nleg) 3, m, the tip site in that link's frame.
             timestep: (nworld,) s; gravity: (nworld,) 3, m/s^2.
@@ -271,6 +273,8 @@ def legged_model(dtype: str, nleg: int):
         torso_radius: wp.array(dtype=S)
         torso_box: wp.array(dtype=vec3)
         torso_c_mass: wp.array(dtype=S)
+        torso_damping: wp.array(dtype=S)
+        torso_armature: wp.array(dtype=S)
         site_slot: wp.array2d(dtype=int)
         site_offset: wp.array2d(dtype=vec3)
         timestep: wp.array(dtype=S)
