@@ -67,7 +67,7 @@ def robot_files(paths) -> list[Path]:
 
 def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
                      fixed_joints: tuple[str, ...] = (), inertiafromgeom: str | None = None,
-                     kinematics_only: bool = False):
+                     kinematics_only: bool = False, root: str | Path | None = None):
     """MuJoCo's compile of a robot file (``mujoco.MjModel``), opening no other file.
 
     URDF: MuJoCo's URDF loader after removing visuals and mesh collisions (the meshes are not
@@ -77,10 +77,10 @@ def mujoco_reference(path: str | Path, *, balanceinertia: bool = True,
     ``fixed`` joints, as the reader's option of that name does; ``inertiafromgeom`` sets that
     compiler attribute; ``kinematics_only`` replaces every URDF ``<inertial>`` by a unit one
     (for files whose tensors MuJoCo refuses even balanced: kinematics do not use them). MJCF:
-    the file as :func:`robots.mjcf_reader.from_mjcf` compiles it."""
+    the file as :func:`robots.mjcf_reader.from_mjcf` compiles it (``root``: as its option)."""
     import mujoco
     if format_of(path) == "mjcf":
-        return mujoco.MjModel.from_xml_string(compiled_text(path))
+        return mujoco.MjModel.from_xml_string(compiled_text(path, root))
     root = read_xml(path)
     for el in list(root.iter("visual")) + list(root.iter("gazebo")) + list(
             root.iter("transmission")):
@@ -244,15 +244,16 @@ def joint_ids(robot: Robot, model) -> list[int]:
 
 
 def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool = False,
-           configurations: int = 5) -> list[SurveyEntry]:
+           configurations: int = 5, root: str | Path | None = None) -> list[SurveyEntry]:
     """Load every robot file under ``paths`` (see :func:`robot_files`); see the module
-    docstring. ``floating`` / ``inertia_from_geometry`` are passed to the URDF reader."""
+    docstring. ``floating`` / ``inertia_from_geometry`` are passed to the URDF reader,
+    ``root`` to both readers (a folder enclosing the files that their references may reach)."""
     out = []
     for f in robot_files(paths):
-        kw = {}
+        kw = {"root": root}
         if format_of(f) == "urdf":
-            kw = {"floating": floating, "inertia_from_geometry": inertia_from_geometry,
-                  "strict": False}
+            kw.update({"floating": floating, "inertia_from_geometry": inertia_from_geometry,
+                       "strict": False})
         try:
             robot = load_robot(f, **kw)
         except (ValueError, OSError) as exc:
@@ -262,7 +263,7 @@ def survey(paths, *, floating: bool | None = None, inertia_from_geometry: bool =
                         limbs=tuple(len(lb.links) for lb in robot.limbs),
                         notes=list(robot.tags.get("import_notes", [])))
         try:
-            model = mujoco_reference(f)
+            model = mujoco_reference(f, root=root)
         except ValueError as exc:
             e.reference_error = str(exc).strip().splitlines()[0]
             if format_of(f) != "urdf":

@@ -64,7 +64,8 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
 
     ``options`` go to the reader: for URDF those of :func:`robots.urdf_reader.from_urdf`
     (``floating``, ``strict``, ``inertia_from_geometry``, ``fixed_joints``, ``lock``); MJCF
-    takes ``lock`` (joint names, :func:`robots.mjcf_reader.from_mjcf`) and
+    takes ``lock`` (joint names, :func:`robots.mjcf_reader.from_mjcf`), ``root`` (both
+    formats: a folder enclosing the file that its file references may reach) and
     ``inertia_from_geometry`` (no effect: MuJoCo already infers the mass of a body without
     ``<inertial>`` from its geoms) and none of the others.
 
@@ -81,11 +82,12 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
         from robots.mjcf_reader import from_mjcf
 
         other = sorted(k for k, v in options.items() if k not in ("inertia_from_geometry",
-                                                                    "lock")
+                                                                    "lock", "root")
                        and v not in (None, (), [], False))
         if other:
             raise ValueError(f"options {other} apply to URDF files only, not to {path}")
-        return from_mjcf(path, lock=tuple(options.get("lock") or ()))
+        return from_mjcf(path, lock=tuple(options.get("lock") or ()),
+                         root=options.get("root"))
     from robots.urdf_reader import from_urdf
 
     return from_urdf(path, **options)

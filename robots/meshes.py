@@ -42,9 +42,11 @@ _PACKAGE_RE = re.compile(r"^package://([^/]+)/(.*)$")
 _FILE_RE = re.compile(r"^file://")
 
 
-def mesh_path(ref: str, robot_file: str | Path, line: int | None = None) -> Path:
+def mesh_path(ref: str, robot_file: str | Path, line: int | None = None,
+              tree: Path | None = None) -> Path:
     """The mesh file a URDF ``<mesh filename>`` names, inside the robot file's folder tree (see
-    the module docstring). Raises :class:`RobotFileError` otherwise."""
+    the module docstring), or inside ``tree`` for a relative path when the user named one
+    (``root=``, ``--root DIR``). Raises :class:`RobotFileError` otherwise."""
     robot_file = Path(robot_file)
     folder = robot_file.resolve().parent
     m = _PACKAGE_RE.match(ref)
@@ -59,11 +61,14 @@ def mesh_path(ref: str, robot_file: str | Path, line: int | None = None) -> Path
                                              "robot file, so the package is not at hand",
                                  line=line)
         target = resolve_inside(root, rest, path=robot_file, line=line)
+    elif tree is not None:  # the tree the user named
+        target = resolve_inside(folder, _FILE_RE.sub("", ref), path=robot_file, line=line,
+                                tree=tree)
     else:
-        tree = next((p for p in (folder, *folder.parents)[:PACKAGE_LEVELS + 1]
-                     if (p / "package.xml").is_file()), folder)
-        rel = os.path.relpath(folder / _FILE_RE.sub("", ref), tree)
-        target = resolve_inside(tree, rel, path=robot_file, line=line)
+        pkg = next((p for p in (folder, *folder.parents)[:PACKAGE_LEVELS + 1]
+                    if (p / "package.xml").is_file()), folder)
+        rel = os.path.relpath(folder / _FILE_RE.sub("", ref), pkg)
+        target = resolve_inside(pkg, rel, path=robot_file, line=line)
     if target.suffix.lower() not in MESH_SUFFIXES:
         raise RobotFileError(robot_file, f"mesh {ref!r}: only {', '.join(MESH_SUFFIXES)} files "
                                          "are read", line=line)

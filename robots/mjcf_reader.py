@@ -39,7 +39,7 @@ from robots.model import (
     ValidationError,
     quat_to_mat,
 )
-from robots.xmlsafe import RobotFileError, describe, read_xml, resolve_inside
+from robots.xmlsafe import RobotFileError, check_root, describe, read_xml, resolve_inside
 
 #: Elements the morphology model cannot represent: tag -> reason.
 _UNSUPPORTED_TAGS = {
@@ -74,9 +74,11 @@ def _elements(root: etree._Element):
 class _Source:
     """The parsed document after <include> expansion, with each element's file for messages."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, root: str | Path | None = None):
         self.path = path
         self.folder = path.resolve().parent
+        #: A larger tree the user allows file references to reach (``root=``), or None.
+        self.tree = check_root(path, root)
         self.root = read_xml(path)
         self.file_of: dict[etree._Element, Path] = {}
         if _tag(self.root) != "mujoco":
@@ -95,7 +97,7 @@ class _Source:
             if not ref:
                 self.error(inc, "<include> without a file attribute")
             target = resolve_inside(self.folder, ref, path=self.file_of.get(inc, path),
-                                    line=inc.sourceline)
+                                    line=inc.sourceline, tree=self.tree)
             if depth >= _MAX_INCLUDE_DEPTH or target in chain:
                 self.error(inc, f"<include> nesting too deep or circular at {ref!r}")
             sub = read_xml(target)
@@ -219,15 +221,16 @@ class _Source:
                 for attr in ("assetdir", "meshdir", "texturedir"):
                     if el.get(attr) is not None:
                         resolve_inside(self.folder, el.get(attr), path=self.path,
-                                       line=el.sourceline)
+                                       line=el.sourceline, tree=self.tree)
                         compiler_dirs[attr] = el.get(attr)
             for attr, value in el.attrib.items():
                 if attr.startswith("file"):
                     where = self.file_of.get(el, self.path)
-                    resolve_inside(self.folder, value, path=where, line=el.sourceline)
+                    resolve_inside(self.folder, value, path=where, line=el.sourceline,
+                                   tree=self.tree)
                     for d in compiler_dirs.values():
                         resolve_inside(self.folder, str(Path(d) / value), path=where,
-                                       line=el.sourceline)
+                                       line=el.sourceline, tree=self.tree)
             if tag == "default" or ptag == "default":
                 continue  # defaults classes only hold attribute values
             if ptag in _UNSUPPORTED_CHILDREN:
@@ -1099,7 +1102,8 @@ class _MjcfReader:
         return {"frame_skip": frame_skip, "family": family, "split": split, "tags": tags}
 
 
-def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Robot:
+def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = (),
+              root: str | Path | None = None) -> Robot:
     """Read a user's MJCF file into the morphology model.
 
     Supported: a serial arm (fixed base: a jointless base body, or hinge-jointed bodies straight
@@ -1157,6 +1161,9 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     as small placeholder tetrahedra (the dynamics use the bodies' explicit ``<inertial>``s; a
     body whose mass would come from a mesh is refused; a note names the meshes), height
     fields are refused. MuJoCo compiles the resulting string, so it opens no file.
+    ``root`` (CLI ``--root DIR``): a folder enclosing the robot file that file references may
+    reach instead of the file's own folder (a vendor's ``meshdir="../meshes"``, an include
+    from a sibling folder); the user names it, the default stays the file's folder.
 
     Raises:
         FileNotFoundError: no such file.
@@ -1166,7 +1173,7 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
 
 
     path = Path(path)
-    src = _Source(path)
+    src = _Source(path, root)
     lock_notes = src.apply_locks(tuple(lock))
     src.check_supported()
     try:
@@ -1182,10 +1189,10 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     return _MjcfReader(src, model).read(path, lock_notes)
 
 
-def compiled_text(path: str | Path) -> str:
+def compiled_text(path: str | Path, root: str | Path | None = None) -> str:
     """The MJCF text of the file at ``path`` as :func:`from_mjcf` compiles it (includes
     expanded, no file read by MuJoCo: meshes and textures replaced by placeholders)."""
-    return _Source(Path(path)).compile_text()
+    return _Source(Path(path), root).compile_text()
 
 
 __all__ = ["compiled_text", "from_mjcf"]

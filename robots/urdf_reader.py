@@ -39,7 +39,7 @@ from robots.model import (
     quat_to_mat,
 )
 from robots.urdf import EXT
-from robots.xmlsafe import RobotFileError, describe, read_xml
+from robots.xmlsafe import RobotFileError, check_root, describe, read_xml
 
 #: Armature (kg m^2, rotor inertia reflected through the gearbox) of a joint that the file does
 #: not give one (plain URDF cannot): URDF link inertias of small arms are tiny (1e-5 kg m^2), and
@@ -112,6 +112,7 @@ class _UrdfReader:
     def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool,
                  inertia_from_geometry: bool = False, fixed_joints: tuple[str, ...] = ()):
         self.path = path
+        self.tree: Path | None = None  # a tree the user allows meshes from (root=)
         self.root = root
         self.strict = strict
         self.floating_arg = floating
@@ -662,7 +663,7 @@ class _UrdfReader:
         from robots.meshes import mesh_inertial, mesh_path
 
         line = self.link_el[name].sourceline
-        target = mesh_path(mesh.filename, self.path, line=line)
+        target = mesh_path(mesh.filename, self.path, line=line, tree=self.tree)
         return mesh_inertial(target, mesh.scale, GEOMETRY_DENSITY, robot_file=self.path,
                              line=line)
 
@@ -960,6 +961,7 @@ def from_urdf(
     inertia_from_geometry: bool = False,
     fixed_joints: tuple[str, ...] | list[str] = (),
     lock: tuple[str, ...] | list[str] = (),
+    root: str | Path | None = None,
 ) -> Robot:
     """Read a user's URDF file into the morphology model.
 
@@ -1015,6 +1017,9 @@ def from_urdf(
             prismatic joints with no revolute joint below them (gripper fingers) and joints
             mimicking a locked joint are locked by default, with a note (a prismatic joint
             with a revolute one above it and none below).
+        root: a folder enclosing the robot file that mesh paths (read with
+            ``inertia_from_geometry``) may reach instead of the file's folder tree (CLI
+            ``--root DIR``).
 
     Raises:
         FileNotFoundError: no such file.
@@ -1025,9 +1030,11 @@ def from_urdf(
             outside the model's ranges.
     """
     path = Path(path)
-    root = read_xml(path)
-    return _UrdfReader(path, root, floating, strict, inertia_from_geometry,
-                       tuple(fixed_joints) + tuple(lock)).read()
+    tree = check_root(path, root)
+    reader = _UrdfReader(path, read_xml(path), floating, strict, inertia_from_geometry,
+                         tuple(fixed_joints) + tuple(lock))
+    reader.tree = tree
+    return reader.read()
 
 
 __all__ = ["DEFAULT_ARMATURE", "GEOMETRY_DENSITY", "PLAIN_URDF_OPTIONS", "TIP_NAMES", "from_urdf"]

@@ -237,15 +237,17 @@ def read_file_bytes(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes:
         os.close(fd)
 
 
-def resolve_inside(folder: str | Path, ref: str, *, path: str | Path, line=None) -> Path:
-    """The file ``ref`` names, relative to ``folder``, provided it stays inside ``folder``.
+def resolve_inside(folder: str | Path, ref: str, *, path: str | Path, line=None,
+                   tree: str | Path | None = None) -> Path:
+    """The file ``ref`` names, relative to ``folder``, provided it stays inside ``folder``
+    (or inside ``tree``, when the user named a tree that may be read: ``--root``).
 
     ``folder`` is the robot file's folder; ``path`` and ``line`` locate the reference for the
-    error message. Absolute paths are accepted only if they point inside the folder; URLs
-    (``file://``, ``http://``, ``package://``, ...) never.
+    error message. Absolute paths are accepted only if they point inside the folder (tree);
+    URLs (``file://``, ``http://``, ``package://``, ...) never.
 
     Raises:
-        RobotFileError: the reference leaves the folder or is a URL.
+        RobotFileError: the reference leaves the folder (tree) or is a URL.
     """
     if _URL_RE.match(ref):
         raise RobotFileError(
@@ -253,14 +255,29 @@ def resolve_inside(folder: str | Path, ref: str, *, path: str | Path, line=None)
             line=line,
         )
     base = Path(folder).resolve()
+    bound = base if tree is None else Path(tree).resolve()
     target = (base / ref).resolve()
-    if target != base and base not in target.parents:
-        raise RobotFileError(
-            path,
-            f"file reference {ref!r} leaves the robot file's folder {str(base)!r}: refused",
-            line=line,
-        )
+    if target != bound and bound not in target.parents:
+        where = (f"the robot file's folder {str(base)!r}" if tree is None else
+                 f"the tree root={str(bound)!r} names")
+        hint = ("; root=DIR (--root DIR) names a larger tree that may be read"
+                if tree is None else "")
+        raise RobotFileError(path, f"file reference {ref!r} leaves {where}: refused{hint}",
+                             line=line)
     return target
+
+
+def check_root(path: str | Path, root: str | Path | None) -> Path | None:
+    """The resolved ``root`` (a folder the user allows the reader to read from), checking that
+    the robot file lies inside it; ``None`` for ``None``."""
+    if root is None:
+        return None
+    tree = Path(root).resolve()
+    if not tree.is_dir():
+        raise RobotFileError(path, f"root {str(root)!r} is not a folder")
+    if tree not in Path(path).resolve().parents:
+        raise RobotFileError(path, f"the robot file is not inside root {str(tree)!r}")
+    return tree
 
 
 def describe(el: etree._Element) -> str:
@@ -271,4 +288,4 @@ def describe(el: etree._Element) -> str:
 
 
 __all__ = ["MAX_DEPTH", "MAX_ELEMENTS", "MAX_FILE_BYTES", "RobotFileError", "check_regular",
-           "describe", "parse_bytes", "read_file_bytes", "read_xml", "resolve_inside"]
+           "check_root", "describe", "parse_bytes", "read_file_bytes", "read_xml", "resolve_inside"]

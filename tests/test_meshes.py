@@ -168,3 +168,20 @@ def test_mesh_size_cap_fifo_and_empty_mesh(tmp_path, monkeypatch):
     inside_out.export(pkg / "meshes" / "inverted.stl")
     with pytest.raises(RobotFileError, match="encloses no volume"):
         mesh_inertial(pkg / "meshes" / "inverted.stl")
+
+
+def test_root_lets_urdf_meshes_come_from_a_named_tree(tmp_path):
+    # No package.xml: "../meshes/box.stl" leaves the file's folder, refused by default; with
+    # root= naming the enclosing folder it is read (and the same inertia as from a package).
+    pkg = _package(tmp_path)
+    (pkg / "package.xml").unlink()
+    path = pkg / "urdf" / "robot.urdf"
+    path.write_text(URDF.format(ref="../meshes/box.stl", ref2="../meshes/two.obj"))
+    with pytest.raises(RobotFileError, match=r"leaves the robot file's folder.*--root DIR"):
+        from_urdf(path, inertia_from_geometry=True)
+    robot = from_urdf(path, inertia_from_geometry=True, root=pkg)
+    (pkg / "package.xml").write_text("<package><name>meshy_description</name></package>\n")
+    same = from_urdf(path, inertia_from_geometry=True)
+    assert [lk.inertial for lk in robot.links] == [lk.inertial for lk in same.links]
+    with pytest.raises(RobotFileError, match=r"leaves the tree root="):
+        from_urdf(path, inertia_from_geometry=True, root=pkg / "urdf")

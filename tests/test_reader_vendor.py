@@ -336,3 +336,28 @@ def test_free_joint_friction_loss_is_still_refused(tmp_path):
     path.write_text(_quadruped_mjcf(free_extra='frictionloss="0.5"'))
     with pytest.raises(RobotFileError, match="friction loss on the free joint"):
         from_mjcf(path)
+
+
+def test_root_names_the_tree_a_robot_file_may_reach(tmp_path, capsys):
+    # unitree_ros's b2_description_mujoco/xml/b2.xml: meshdir="../meshes" leaves the file's
+    # folder. Refused by default (pointing at root=); read when the user names the tree.
+    xml = tmp_path / "pkg" / "xml"
+    xml.mkdir(parents=True)
+    (tmp_path / "pkg" / "meshes").mkdir()
+    path = xml / "dog.xml"
+    path.write_text(_quadruped_mjcf(meshdir="../meshes"))
+    with pytest.raises(RobotFileError, match=r"leaves the robot file's folder .*: refused; "
+                                             r"root=DIR \(--root DIR\)"):
+        load_robot(path)
+    robot = load_robot(path, root=tmp_path / "pkg")
+    assert robot.dof == 8 and robot.base.damping == 1.0
+    assert from_mjcf(path, root=tmp_path).dof == 8
+    with pytest.raises(RobotFileError, match="not inside root"):
+        load_robot(path, root=tmp_path / "pkg" / "meshes")
+    # The tree bounds the references too: leaving it is refused.
+    far = xml / "far.xml"
+    far.write_text(_quadruped_mjcf(meshdir="../../../elsewhere"))
+    with pytest.raises(RobotFileError, match=r"leaves the tree root="):
+        load_robot(far, root=tmp_path / "pkg")
+    rc, out, _ = cli_run(capsys, "robots", "show", str(path), "--root", str(tmp_path / "pkg"))
+    assert rc == 0 and "DOF 8," in out

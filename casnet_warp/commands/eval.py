@@ -159,8 +159,8 @@ def run(args: argparse.Namespace) -> int:
     opts = reader_options(args)
     files = [t for t in targets if looks_like_path(t)]
     if opts and not files:
-        raise ValueError("--inertia-from-geometry / --fix-joint / --floating apply to robot "
-                         "files, and no robot file was given")
+        raise ValueError("--inertia-from-geometry / --fix-joint / --lock / --floating / --root "
+                         "apply to robot files, and no robot file was given")
     targets = [load_robot(t, **opts) if looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     check_config_family(cfg.family, cfg.robots, args.run)

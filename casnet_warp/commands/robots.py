@@ -59,6 +59,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="read URDF bases as floating (legged robots)")
     p.add_argument("--inertia-from-geometry", action="store_true",
                    help="estimate missing URDF inertials from collision/visual primitives")
+    p.add_argument("--root", metavar="DIR",
+                   help="a folder enclosing every surveyed file that their file references "
+                        "may reach (e.g. the repositories' checkouts); default: each file's "
+                        "own folder (tree)")
     p.add_argument("-v", "--verbose", action="store_true", help="also print import notes")
     p.set_defaults(func=cmd_survey)
 
@@ -86,6 +90,10 @@ def add_reader_options(p: argparse.ArgumentParser) -> None:
                         "fingers are locked by default, with a note)")
     p.add_argument("--floating", action="store_true",
                    help="URDF: the base floats (legged robots; URDF has no free joint)")
+    p.add_argument("--root", metavar="DIR",
+                   help="a folder enclosing the robot file that its file references (MJCF "
+                        "meshdir/include/textures, URDF meshes) may reach; default: only the "
+                        "file's own folder (tree)")
 
 
 def reader_options(args: argparse.Namespace) -> dict:
@@ -99,6 +107,8 @@ def reader_options(args: argparse.Namespace) -> dict:
         opts["lock"] = tuple(args.lock)
     if getattr(args, "floating", False):
         opts["floating"] = True
+    if getattr(args, "root", None):
+        opts["root"] = args.root
     return opts
 
 
@@ -233,7 +243,7 @@ def cmd_survey(args: argparse.Namespace) -> int:
     from robots.corpus import survey
 
     entries = survey(args.paths, floating=True if args.floating else None,
-                     inertia_from_geometry=args.inertia_from_geometry)
+                     inertia_from_geometry=args.inertia_from_geometry, root=args.root)
     if not entries:
         raise ValueError(f"no .urdf / .xml robot files under {args.paths}")
     rows = []
