@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import sys
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -146,6 +147,16 @@ def resolve_robots(
         else:
             raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
 
+    for k, t in enumerate(out):
+        if t.split == "custom" and len(t.robot.limbs) > 1:
+            # Vendors' leg order (FL, FR, RL, RR) -> the domain's (clockwise from the front
+            # right), by the hips' azimuths about the torso; the note says the mapping.
+            from kinematics.features import order_limbs_clockwise
+
+            robot, note = order_limbs_clockwise(t.robot)
+            if note is not None:
+                print(f"note: robot {robot.name!r}: {note}", file=sys.stderr)
+                out[k] = _Target(robot, t.split)
     for t in out:
         if t.split != "custom":
             continue

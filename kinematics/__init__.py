@@ -20,6 +20,7 @@ from kinematics.features import (
     check_limb_order,
     feature_set,
     goal_dim,
+    order_limbs_clockwise,
 )
 
 __all__ = [
@@ -37,5 +38,6 @@ __all__ = [
     "ObsBuilder",
     "check_limb_order",
     "feature_set",
+    "order_limbs_clockwise",
     "goal_dim",
 ]

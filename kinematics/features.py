@@ -37,7 +37,9 @@ Ordering rule for parallel subsystems (the paper's "sequence of observations"): 
 in ``Robot.limbs`` order, which every family defines clockwise about +z seen from above
 (:mod:`robots.crawler`: starting at the front-right leg). :func:`check_limb_order` verifies it
 and :class:`ObsBuilder` refuses a multi-limb robot that breaks it, since the action layout
-(``Robot.links`` order) must match the observation order and cannot be silently permuted.
+(``Robot.links`` order) must match the observation order and cannot be silently permuted;
+:func:`order_limbs_clockwise` reorders a robot's limbs (and so its links and actuators) by
+geometry, returning a note with the mapping (the evaluation of a user's robot file does so).
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ __all__ = [
     "feature_set",
     "goal_dim",
     "check_limb_order",
+    "order_limbs_clockwise",
     "ObsBuilder",
 ]
 
@@ -252,6 +255,38 @@ def check_limb_order(robot: Robot) -> bool:
     # Clockwise steps a_i -> a_{i+1} decrease the azimuth; once round is 2 pi in total.
     total = sum((az[i] - az[(i + 1) % len(az)]) % two_pi for i in range(len(az)))
     return abs(total - two_pi) < 1e-6
+
+
+def order_limbs_clockwise(robot: Robot, forward_deg: float = 90.0) -> tuple[Robot, str | None]:
+    """The robot with its limbs in the domain's ordering rule, by geometry: sorted clockwise
+    about +z by the azimuth of their attachment about the base's centre of mass
+    (:func:`limb_azimuths`), starting with the first limb clockwise from ``forward_deg`` (the
+    crawler family's forward, +y: its front-right leg first). Vendors list legs FL, FR, RL, RR
+    (Unitree) or LF, RF, LH, RH (ANYmal), which the rule refuses. Only the order of
+    ``Robot.limbs`` (and so of the links, actuators and observations) changes: every body,
+    joint and name stays as it was. Returns ``(robot, note)``; ``note`` names the mapping,
+    ``None`` when the order already holds (or the robot has one limb)."""
+    if len(robot.limbs) < 2 or check_limb_order(robot):
+        return robot, None
+    az = limb_azimuths(robot)
+    fwd = math.radians(forward_deg)
+    order = sorted(range(len(az)), key=lambda i: ((fwd - az[i]) % (2 * math.pi), i))
+    limbs = tuple(robot.limbs[i] for i in order)
+    out = robot.replace(limbs=limbs)
+    if not check_limb_order(out):  # two limbs at one azimuth: no clockwise order exists
+        raise ValueError(f"robot {robot.name!r}: its limbs cannot be put in clockwise order "
+                         f"(azimuths {[round(math.degrees(a), 1) for a in az]} deg)")
+
+    def label(lb) -> str:
+        return f"{lb.name} ({lb.links[0].name}, {math.degrees(az[robot.limbs.index(lb)]):.1f} deg)"
+
+    note = ("limbs reordered clockwise about +z (the domain's ordering rule, first the limb "
+            f"clockwise from {forward_deg:g} deg): " + ", ".join(
+                f"{k + 1}. {label(lb)}" for k, lb in enumerate(limbs))
+            + f"; file order was {', '.join(lb.name for lb in robot.limbs)}")
+    tags = dict(out.tags)
+    tags["import_notes"] = [*tags.get("import_notes", []), note]
+    return out.replace(tags=tags), note
 
 
 class ObsBuilder:
