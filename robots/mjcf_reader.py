@@ -608,7 +608,16 @@ class _MjcfReader:
                 jt = mj.mjtJoint(int(self.m.jnt_type[j])).name.replace("mjJNT_", "").lower()
                 self.fail("joint", j, f"{jt} joints are not supported (only hinge)",
                           owner_body=b)
-        self.fail_body(b, "more than one joint in a body is not supported")
+        names = [self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}" for j in self.joints(b)]
+        # MuJoCo turns the body by each joint in turn about its own anchor, all in the body's
+        # frame: a chain whose links between the joints have no mass. The model gives every
+        # hinge a link of positive mass (and MuJoCo refuses a massless moving body written as
+        # a body of its own), and splitting the body's mass between such links would change
+        # its dynamics: refused, pointing at lock.
+        self.fail_body(b, f"more than one joint in a body is not supported ({len(names)} "
+                          f"joints: {names}): the model drives each link, of positive mass, by "
+                          "one hinge, and this body would need massless links between its "
+                          "joints; lock=[...] / --lock JOINT... keeps one of them")
 
     def collect(self, b: int, t: np.ndarray, into: _VLink) -> None:
         """Put body b's mass, geoms and sites into ``into`` (b's frame is ``t`` (4, 4) in

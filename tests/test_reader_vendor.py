@@ -361,3 +361,56 @@ def test_root_names_the_tree_a_robot_file_may_reach(tmp_path, capsys):
         load_robot(far, root=tmp_path / "pkg")
     rc, out, _ = cli_run(capsys, "robots", "show", str(path), "--root", str(tmp_path / "pkg"))
     assert rc == 0 and "DOF 8," in out
+
+
+TWO_HINGE_ARM = """<mujoco model="wrist">
+  <worldbody>
+    <body name="base" pos="0 0 0.3">
+      <inertial pos="0 0 0" mass="2" diaginertia="0.01 0.01 0.01"/>
+      <body name="l1"><joint name="j1" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+        <body name="l2" pos="0.2 0 0">
+          <joint name="j2a" axis="0 1 0"/><joint name="j2b" pos="0.01 0 0" axis="1 0 0"/>
+          <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+          <site name="tip" pos="0.2 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="j1" ctrlrange="-1 1"/><motor joint="j2a" ctrlrange="-1 1"/>
+    <motor joint="j2b" ctrlrange="-1 1"/>
+  </actuator>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("keep", ["j2a", "j2b"])
+def test_several_joints_in_one_body_refused_and_read_with_one_locked(tmp_path, keep):
+    # MuJoCo turns the body by j2a, then by j2b about its own anchor, in the body's frame: a
+    # chain whose link between the two has no mass, which the model (positive mass per link)
+    # cannot hold exactly. Refused, naming the joints; with one locked the body is a link.
+    path = tmp_path / "wrist.xml"
+    path.write_text(TWO_HINGE_ARM)
+    with pytest.raises(RobotFileError, match=r"<body name='l2'>: more than one joint in a body "
+                                             r"is not supported \(2 joints: \['j2a', 'j2b'\]\).*"
+                                             r"massless links.*--lock"):
+        from_mjcf(path)
+    locked = "j2b" if keep == "j2a" else "j2a"
+    robot = from_mjcf(path, lock=[locked])
+    assert [lk.joint_name for lk in robot.links] == ["j1", keep]
+    assert any("joints locked" in n and repr(locked) in n for n in robot.tags["import_notes"])
+    # Reference: MuJoCo's compile of the file without the locked joint and its motor.
+    ref_path = tmp_path / "ref.xml"
+    text = TWO_HINGE_ARM
+    for el in (f'<joint name="{locked}"', f'<motor joint="{locked}"'):
+        start = text.index(el)
+        text = text[:start] + text[text.index("/>", start) + 2:]
+    ref_path.write_text(text)
+    ref = mujoco.MjModel.from_xml_string(text)
+    assert ref.njnt == 2
+    assert kinematics_error(robot, ref, random_configurations(robot, 10)) < 1e-12
+    # The locked read is the reference file's robot (notes aside), whose to_mjcf follows
+    # MuJoCo's compile of that file over 300 steps of random torques.
+    assert robot.replace(tags={}) == from_mjcf(ref_path).replace(tags={})
+    assert trajectory_error(ref_path) < 1e-9
