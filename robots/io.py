@@ -226,6 +226,8 @@ def robot_differences(
     if a.base.floating and b.base.floating:
         d.eq("base.free_joint_name", a.base.free_joint_name, b.base.free_joint_name)
     d.num("base.pos", a.base.pos, b.base.pos)
+    d.num("base.damping", a.base.damping, b.base.damping)
+    d.num("base.armature", a.base.armature, b.base.armature)
     d.num("base.radius", a.base.radius, b.base.radius)
     d.eq("base.box is None", a.base.box is None, b.base.box is None)
     if a.base.box is not None and b.base.box is not None:

@@ -324,11 +324,14 @@ def test_mjcf_free_joint_damping_and_armature_from_a_childclass(tmp_path):
         mujoco.mj_step(m0, d0)
     assert np.abs(d1.qpos[:7] - d0.qpos[:7]).max() > 1e-2
     # Both writers keep them: MJCF and URDF (casnet extension) round trips.
-    from robots.io import save_robot
+    from robots.io import robot_differences, save_robot
 
     for suffix, fmt in ((".xml", "mjcf"), (".urdf", "urdf")):
         again = load_robot(save_robot(robot, tmp_path / f"again{suffix}", fmt))
         assert (again.base.damping, again.base.armature) == (1.0, 0.1), fmt
+        assert robot_differences(robot, again, tags=False) == [], fmt
+    assert robot_differences(robot, dropped, tags=False) == ["base.damping: 1.0 != 0.0",
+                                                             "base.armature: 0.1 != 0.0"]
 
 
 def test_free_joint_friction_loss_is_still_refused(tmp_path):
