@@ -759,11 +759,11 @@ def floating(dtype: str, nleg: int):
                 C00 = C00 + d00
                 g0 = g0 + dg0
         f0 = g0 - _root_t(R0, p0, F0a, F0l)
-        # The free joint's damping and armature (one value on its 6 dofs, as MuJoCo's).
+        # The free joint's damping and armature (one value on its 6 dofs, as MuJoCo's); no
+        # in-place updates of f0 / M00, which the adjoint would not replay.
         d0 = m.torso_damping[w]
         a0 = m.torso_armature[w]
-        for i in range(wp.static(6)):
-            f0[i] = f0[i] - d0 * v[i]
+        f0 = f0 - d0 * vec6(v[0], v[1], v[2], v[3], v[4], v[5])
         M00 = mat66()
         for j in range(wp.static(6)):
             mw = vec3()
@@ -776,8 +776,10 @@ def floating(dtype: str, nleg: int):
             fa, fl = _inertia_mul(CI0, CH0, CM0, mw, mv)
             col = _root_t(R0, p0, fa, fl)
             for i in range(wp.static(6)):
-                M00[i, j] = col[i] + C00[i, j]
-            M00[j, j] = M00[j, j] + a0
+                if wp.static(i == j):
+                    M00[i, j] = col[i] + C00[i, j] + a0
+                else:
+                    M00[i, j] = col[i] + C00[i, j]
         return M00, M0h, Mhh, f0, fh
 
     @wp.func
