@@ -64,7 +64,8 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
 
     ``options`` go to the reader: for URDF those of :func:`robots.urdf_reader.from_urdf`
     (``floating``, ``strict``, ``inertia_from_geometry``, ``fixed_joints``, ``lock``); MJCF
-    takes ``lock`` (joint names, :func:`robots.mjcf_reader.from_mjcf`) and
+    takes ``lock`` (joint names, :func:`robots.mjcf_reader.from_mjcf`), ``root`` (both
+    formats: a folder enclosing the file that its file references may reach) and
     ``inertia_from_geometry`` (no effect: MuJoCo already infers the mass of a body without
     ``<inertial>`` from its geoms) and none of the others.
 
@@ -81,11 +82,12 @@ def load_robot(path: str | Path, **options: Any) -> Robot:
         from robots.mjcf_reader import from_mjcf
 
         other = sorted(k for k, v in options.items() if k not in ("inertia_from_geometry",
-                                                                    "lock")
+                                                                    "lock", "root")
                        and v not in (None, (), [], False))
         if other:
             raise ValueError(f"options {other} apply to URDF files only, not to {path}")
-        return from_mjcf(path, lock=tuple(options.get("lock") or ()))
+        return from_mjcf(path, lock=tuple(options.get("lock") or ()),
+                         root=options.get("root"))
     from robots.urdf_reader import from_urdf
 
     return from_urdf(path, **options)
@@ -224,6 +226,8 @@ def robot_differences(
     if a.base.floating and b.base.floating:
         d.eq("base.free_joint_name", a.base.free_joint_name, b.base.free_joint_name)
     d.num("base.pos", a.base.pos, b.base.pos)
+    d.num("base.damping", a.base.damping, b.base.damping)
+    d.num("base.armature", a.base.armature, b.base.armature)
     d.num("base.radius", a.base.radius, b.base.radius)
     d.eq("base.box is None", a.base.box is None, b.base.box is None)
     if a.base.box is not None and b.base.box is not None:

@@ -39,7 +39,7 @@ from robots.model import (
     ValidationError,
     quat_to_mat,
 )
-from robots.xmlsafe import RobotFileError, describe, read_xml, resolve_inside
+from robots.xmlsafe import RobotFileError, check_root, describe, read_xml, resolve_inside
 
 #: Elements the morphology model cannot represent: tag -> reason.
 _UNSUPPORTED_TAGS = {
@@ -74,9 +74,11 @@ def _elements(root: etree._Element):
 class _Source:
     """The parsed document after <include> expansion, with each element's file for messages."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, root: str | Path | None = None):
         self.path = path
         self.folder = path.resolve().parent
+        #: A larger tree the user allows file references to reach (``root=``), or None.
+        self.tree = check_root(path, root)
         self.root = read_xml(path)
         self.file_of: dict[etree._Element, Path] = {}
         if _tag(self.root) != "mujoco":
@@ -95,7 +97,7 @@ class _Source:
             if not ref:
                 self.error(inc, "<include> without a file attribute")
             target = resolve_inside(self.folder, ref, path=self.file_of.get(inc, path),
-                                    line=inc.sourceline)
+                                    line=inc.sourceline, tree=self.tree)
             if depth >= _MAX_INCLUDE_DEPTH or target in chain:
                 self.error(inc, f"<include> nesting too deep or circular at {ref!r}")
             sub = read_xml(target)
@@ -219,15 +221,16 @@ class _Source:
                 for attr in ("assetdir", "meshdir", "texturedir"):
                     if el.get(attr) is not None:
                         resolve_inside(self.folder, el.get(attr), path=self.path,
-                                       line=el.sourceline)
+                                       line=el.sourceline, tree=self.tree)
                         compiler_dirs[attr] = el.get(attr)
             for attr, value in el.attrib.items():
                 if attr.startswith("file"):
                     where = self.file_of.get(el, self.path)
-                    resolve_inside(self.folder, value, path=where, line=el.sourceline)
+                    resolve_inside(self.folder, value, path=where, line=el.sourceline,
+                                   tree=self.tree)
                     for d in compiler_dirs.values():
                         resolve_inside(self.folder, str(Path(d) / value), path=where,
-                                       line=el.sourceline)
+                                       line=el.sourceline, tree=self.tree)
             if tag == "default" or ptag == "default":
                 continue  # defaults classes only hold attribute values
             if ptag in _UNSUPPORTED_CHILDREN:
@@ -605,7 +608,16 @@ class _MjcfReader:
                 jt = mj.mjtJoint(int(self.m.jnt_type[j])).name.replace("mjJNT_", "").lower()
                 self.fail("joint", j, f"{jt} joints are not supported (only hinge)",
                           owner_body=b)
-        self.fail_body(b, "more than one joint in a body is not supported")
+        names = [self.name(mj.mjtObj.mjOBJ_JOINT, j) or f"joint#{j}" for j in self.joints(b)]
+        # MuJoCo turns the body by each joint in turn about its own anchor, all in the body's
+        # frame: a chain whose links between the joints have no mass. The model gives every
+        # hinge a link of positive mass (and MuJoCo refuses a massless moving body written as
+        # a body of its own), and splitting the body's mass between such links would change
+        # its dynamics: refused, pointing at lock.
+        self.fail_body(b, f"more than one joint in a body is not supported ({len(names)} "
+                          f"joints: {names}): the model drives each link, of positive mass, by "
+                          "one hinge, and this body would need massless links between its "
+                          "joints; lock=[...] / --lock JOINT... keeps one of them")
 
     def collect(self, b: int, t: np.ndarray, into: _VLink) -> None:
         """Put body b's mass, geoms and sites into ``into`` (b's frame is ``t`` (4, 4) in
@@ -672,15 +684,29 @@ class _MjcfReader:
                               "frame starts aligned with the world")
         j = self.joints(b)[0]
         d = m.jnt_dofadr[j]
-        if np.any(m.dof_damping[d:d + 6]) or np.any(m.dof_armature[d:d + 6]) or \
-                np.any(m.dof_frictionloss[d:d + 6]):
-            self.fail("joint", j, "damping, armature or friction loss on the free joint is "
+        if np.any(m.dof_frictionloss[d:d + 6]) and not {"frictionloss", "constraint"} & \
+                self.disabled:
+            self.fail("joint", j, "friction loss on the free joint is not supported",
+                      owner_body=b)
+        # Damping and armature: one value on the free joint's 6 dofs (a joint attribute is a
+        # scalar), kept as Base.damping / Base.armature and simulated by every backend.
+        damping, armature = (float(m.dof_damping[d]), float(m.dof_armature[d]))
+        if np.any(m.dof_damping[d:d + 6] != damping) or \
+                np.any(m.dof_armature[d:d + 6] != armature):  # not from a file: no attribute
+            self.fail("joint", j, "different damping or armature on the free joint's dofs is "
                                   "not supported", owner_body=b)
+        if {"damper", "passive"} & self.disabled:
+            damping = 0.0
+        if damping or armature:
+            self.notes.append(f"free joint {self.name(mj.mjtObj.mjOBJ_JOINT, j) or ''!r}: "
+                              f"damping {damping:g} and armature {armature:g} on its 6 dofs, "
+                              "as MuJoCo applies them (kept on the floating base)")
         radius, box = self.base_shape(v, ground, floating=True)
         body, joint = self.name(mj.mjtObj.mjOBJ_BODY, b), self.name(mj.mjtObj.mjOBJ_JOINT, j)
         return Base(floating=True, pos=tuple(float(x) for x in m.body_pos[b]), radius=radius,
                     inertial=v.inertial, box=box, name=None if body == "torso" else body,
-                    joint_name=None if joint == "root" else joint)
+                    joint_name=None if joint == "root" else joint, damping=damping,
+                    armature=armature)
 
     def read_fixed_base(self, v: _VLink, ground: bool):
         m = self.m
@@ -1085,7 +1111,8 @@ class _MjcfReader:
         return {"frame_skip": frame_skip, "family": family, "split": split, "tags": tags}
 
 
-def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Robot:
+def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = (),
+              root: str | Path | None = None) -> Robot:
     """Read a user's MJCF file into the morphology model.
 
     Supported: a serial arm (fixed base: a jointless base body, or hinge-jointed bodies straight
@@ -1143,6 +1170,9 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     as small placeholder tetrahedra (the dynamics use the bodies' explicit ``<inertial>``s; a
     body whose mass would come from a mesh is refused; a note names the meshes), height
     fields are refused. MuJoCo compiles the resulting string, so it opens no file.
+    ``root`` (CLI ``--root DIR``): a folder enclosing the robot file that file references may
+    reach instead of the file's own folder (a vendor's ``meshdir="../meshes"``, an include
+    from a sibling folder); the user names it, the default stays the file's folder.
 
     Raises:
         FileNotFoundError: no such file.
@@ -1152,7 +1182,7 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
 
 
     path = Path(path)
-    src = _Source(path)
+    src = _Source(path, root)
     lock_notes = src.apply_locks(tuple(lock))
     src.check_supported()
     try:
@@ -1168,10 +1198,10 @@ def from_mjcf(path: str | Path, *, lock: tuple[str, ...] | list[str] = ()) -> Ro
     return _MjcfReader(src, model).read(path, lock_notes)
 
 
-def compiled_text(path: str | Path) -> str:
+def compiled_text(path: str | Path, root: str | Path | None = None) -> str:
     """The MJCF text of the file at ``path`` as :func:`from_mjcf` compiles it (includes
     expanded, no file read by MuJoCo: meshes and textures replaced by placeholders)."""
-    return _Source(Path(path)).compile_text()
+    return _Source(Path(path), root).compile_text()
 
 
 __all__ = ["compiled_text", "from_mjcf"]

@@ -39,7 +39,7 @@ from robots.model import (
     quat_to_mat,
 )
 from robots.urdf import EXT
-from robots.xmlsafe import RobotFileError, describe, read_xml
+from robots.xmlsafe import RobotFileError, check_root, describe, read_xml
 
 #: Armature (kg m^2, rotor inertia reflected through the gearbox) of a joint that the file does
 #: not give one (plain URDF cannot): URDF link inertias of small arms are tiny (1e-5 kg m^2), and
@@ -112,6 +112,7 @@ class _UrdfReader:
     def __init__(self, path: Path, root: etree._Element, floating: bool | None, strict: bool,
                  inertia_from_geometry: bool = False, fixed_joints: tuple[str, ...] = ()):
         self.path = path
+        self.tree: Path | None = None  # a tree the user allows meshes from (root=)
         self.root = root
         self.strict = strict
         self.floating_arg = floating
@@ -364,6 +365,9 @@ class _UrdfReader:
             out["floating"] = b.get("floating") == "true"
             if b.get("joint_name"):
                 out["free_joint"] = b.get("joint_name")
+            for attr in ("damping", "armature"):
+                if b.get(attr) is not None:
+                    out["base_" + attr] = _floats(b.get(attr), 1, attr, fail_on(b))[0]
             out["base_pos"] = _floats(b.get("pos", "0 0 0"), 3, "pos", fail_on(b))
         for el in ext.findall(EXT + "limb"):
             out["limbs"][el.get("name")] = _floats(
@@ -518,7 +522,9 @@ class _UrdfReader:
         base = Base(floating=floating, pos=tuple(float(x) for x in base_pos),
                     radius=radius, inertial=base_inertial, box=box,
                     name=None if base_link == ("torso" if floating else "base") else base_link,
-                    joint_name=free_joint if floating and free_joint != "root" else None)
+                    joint_name=free_joint if floating and free_joint != "root" else None,
+                    damping=ext.get("base_damping", 0.0) if floating else 0.0,
+                    armature=ext.get("base_armature", 0.0) if floating else 0.0)
 
         limb_joints = self.moving_from[base_link]
         if not limb_joints:
@@ -657,7 +663,7 @@ class _UrdfReader:
         from robots.meshes import mesh_inertial, mesh_path
 
         line = self.link_el[name].sourceline
-        target = mesh_path(mesh.filename, self.path, line=line)
+        target = mesh_path(mesh.filename, self.path, line=line, tree=self.tree)
         return mesh_inertial(target, mesh.scale, GEOMETRY_DENSITY, robot_file=self.path,
                              line=line)
 
@@ -955,6 +961,7 @@ def from_urdf(
     inertia_from_geometry: bool = False,
     fixed_joints: tuple[str, ...] | list[str] = (),
     lock: tuple[str, ...] | list[str] = (),
+    root: str | Path | None = None,
 ) -> Robot:
     """Read a user's URDF file into the morphology model.
 
@@ -1010,6 +1017,9 @@ def from_urdf(
             prismatic joints with no revolute joint below them (gripper fingers) and joints
             mimicking a locked joint are locked by default, with a note (a prismatic joint
             with a revolute one above it and none below).
+        root: a folder enclosing the robot file that mesh paths (read with
+            ``inertia_from_geometry``) may reach instead of the file's folder tree (CLI
+            ``--root DIR``).
 
     Raises:
         FileNotFoundError: no such file.
@@ -1020,9 +1030,11 @@ def from_urdf(
             outside the model's ranges.
     """
     path = Path(path)
-    root = read_xml(path)
-    return _UrdfReader(path, root, floating, strict, inertia_from_geometry,
-                       tuple(fixed_joints) + tuple(lock)).read()
+    tree = check_root(path, root)
+    reader = _UrdfReader(path, read_xml(path), floating, strict, inertia_from_geometry,
+                         tuple(fixed_joints) + tuple(lock))
+    reader.tree = tree
+    return reader.read()
 
 
 __all__ = ["DEFAULT_ARMATURE", "GEOMETRY_DENSITY", "PLAIN_URDF_OPTIONS", "TIP_NAMES", "from_urdf"]
