@@ -100,12 +100,16 @@ def looks_like_path(item: str) -> bool:
 
 
 def resolve_robots(
-    robots: str | os.PathLike | Sequence, config: TrainConfig
+    robots: str | os.PathLike | Sequence, config: TrainConfig, *, ground: bool = False,
+    heading: float = 0.0,
 ) -> list[tuple[Any, str]]:
     """(Robot, label) per evaluation robot (module docstring), duplicates removed.
 
     ``robots``: one item or a sequence of items, each a split name, a registered robot name,
-    a path to an MJCF/URDF file or a Robot."""
+    a path to an MJCF/URDF file or a Robot. ``heading`` (deg) turns every custom robot (one not
+    of the run's family) about the torso's +z, ``ground`` puts it on a floor with its lowest
+    point at z = 0 (:mod:`robots.placement`), each with a note on stderr; registered robots
+    are never changed."""
     items = [robots] if isinstance(robots, (str, os.PathLike, Robot)) else list(robots)
     if not items:
         raise ValueError("no robots to evaluate")
@@ -147,6 +151,20 @@ def resolve_robots(
         else:
             raise ValueError(f"cannot evaluate {item!r}: give a robot name, split, file or Robot")
 
+    for k, t in enumerate(out):
+        if t.split != "custom" or not (ground or heading % 360.0):
+            continue
+        from robots.placement import place_on_ground, turn_robot
+
+        robot = t.robot
+        if heading % 360.0:
+            robot = turn_robot(robot, heading)
+            print(f"note: robot {robot.name!r}: turned {heading:g} deg about the torso's +z "
+                  "(limbs' attachments, torso inertia and box)", file=sys.stderr)
+        if ground:
+            robot, note = place_on_ground(robot)
+            print(f"note: robot {robot.name!r}: {note}", file=sys.stderr)
+        out[k] = _Target(robot, t.split)
     for k, t in enumerate(out):
         if t.split == "custom" and len(t.robot.limbs) > 1:
             # Vendors' leg order (FL, FR, RL, RR) -> the domain's (clockwise from the front
@@ -370,6 +388,8 @@ def evaluate(
     save: bool = False,
     representations: bool = False,
     progress_fn: ProgressFn | None = None,
+    ground: bool = False,
+    heading: float = 0.0,
 ) -> EvalResults:
     """Evaluate a trained run on ``robots`` (module docstring), zero-shot.
 
@@ -385,6 +405,12 @@ def evaluate(
             ``REPRESENTATION_EVERY`` steps (CASNET: the top encoder's final hidden state) and,
             with ``save``, write ``<run>/representations.safetensors``.
         progress_fn: called with ``Progress("eval", step, episode_steps)``.
+        ground: put every custom robot (a file's, not of the run's family) on a floor, its
+            lowest point at the start on z = 0 (:func:`robots.placement.place_on_ground`);
+            default: as the file is (a vendor's robot alone has no floor: a free fall).
+        heading: turn every custom robot by this many degrees about the torso's +z first
+            (:func:`robots.placement.turn_robot`; 90 turns a file's +x forward into the
+            crawler task's +y).
 
     Returns:
         EvalResults with one RobotResult per robot.
@@ -396,7 +422,7 @@ def evaluate(
     run = Path(run_dir)
     cfg = load_run_config(run)
     algo = load_algorithm(run, device=device)
-    targets = resolve_robots(robots, cfg)
+    targets = resolve_robots(robots, cfg, ground=ground, heading=heading)
     spec = algo.spec
     _check_can_act(cfg, spec, targets)
     names = list(spec.robot_names)
@@ -464,13 +490,15 @@ def _evaluate_baseline(
     episodes: int,
     seed: int,
     progress_fn: ProgressFn | None,
+    ground: bool = False,
+    heading: float = 0.0,
 ) -> EvalResults:
     """Episodes of a policy without a run: ``policy(env, targets, episodes, seed)`` gives the
     ``act(obs) -> (B, max_actuators)`` function."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     cfg = config.resolved() if isinstance(config, TrainConfig) else load_run_config(config)
-    targets = resolve_robots(robots, cfg)
+    targets = resolve_robots(robots, cfg, ground=ground, heading=heading)
     with torch_threads(1):  # evaluation: small batches beside the physics
         env = make_env(cfg, [r for r, _ in targets], episodes, device="cpu")
         try:
@@ -521,6 +549,8 @@ def evaluate_random(
     episodes: int = 10,
     seed: int = 12345,
     progress_fn: ProgressFn | None = None,
+    ground: bool = False,
+    heading: float = 0.0,
 ) -> EvalResults:
     """The random-policy baseline: actions uniform in each actuator's control range, on the
     same episodes (goals) as :func:`evaluate` with the same ``seed``.
@@ -528,9 +558,10 @@ def evaluate_random(
     Args:
         config: a TrainConfig or a run directory (its family, backend, features, task and
             training robots, for labels and DOV distances).
+        ground, heading: as for :func:`evaluate` (the same robots, placed the same way).
     """
     return _evaluate_baseline(RANDOM_METHOD, _random_policy, config, robots, episodes, seed,
-                              progress_fn)
+                              progress_fn, ground, heading)
 
 
 def evaluate_zero(
@@ -540,11 +571,13 @@ def evaluate_zero(
     episodes: int = 10,
     seed: int = 12345,
     progress_fn: ProgressFn | None = None,
+    ground: bool = False,
+    heading: float = 0.0,
 ) -> EvalResults:
     """The zero-action baseline ("stand still"): every control 0 (the middle of a symmetric
     ``ctrlrange``), on the same episodes (start states, goals) as :func:`evaluate` with the
     same ``seed``. A crawler earns its survival bonus without moving; an arm stays where it
     starts. Method name ``config.ZERO_METHOD``. Arguments as :func:`evaluate_random`."""
     return _evaluate_baseline(ZERO_METHOD, _zero_policy, config, robots, episodes, seed,
-                              progress_fn)
+                              progress_fn, ground, heading)
 

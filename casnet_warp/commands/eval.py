@@ -5,6 +5,7 @@
     casnet-warp eval RUN Reacher-v21 my_arm.xml          # robots may also follow RUN
     casnet-warp eval RUN --robots ur5.urdf panda.urdf --fix-joint panda_finger_joint1 ...
     casnet-warp eval RUN --episodes 1 Reacher-v21        # ... before or after the options
+    casnet-warp eval RUN --robots go2.xml --ground --heading 90  # a vendor quadruped on a floor
 
 Robots: a split of the run's family (``train``, ``test``, ``ood``), registered names, or paths
 to a user's MJCF/URDF robot file (read with ``robots.io.load_robot``); default: ``test``. The
@@ -46,6 +47,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     from casnet_warp.commands.robots import add_reader_options
 
     add_reader_options(p)
+    p.add_argument("--ground", action="store_true",
+                   help="put a robot file's floating robot on a floor: the ground plane on, the "
+                   "torso's start height so that its lowest point (hinges at 0) is on z = 0 "
+                   "(default: as the file is; a vendor's robot alone has no floor)")
+    p.add_argument("--heading", type=float, default=0.0, metavar="DEG",
+                   help="turn a robot file's robot by DEG about the torso's +z (90: a file's "
+                   "+x forward becomes the crawler task's +y; default 0)")
     p.add_argument("--episodes", type=int, default=10, help="episodes per robot (default 10)")
     p.add_argument("--seed", type=int, default=None,
                    help="episode seed (default: the run's eval_seed)")
@@ -161,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
     if opts and not files:
         raise ValueError("--inertia-from-geometry / --fix-joint / --lock / --floating / --root "
                          "apply to robot files, and no robot file was given")
+    if (args.ground or args.heading) and not files:
+        raise ValueError("--ground / --heading apply to robot files, and no robot file was given")
+    if not math.isfinite(args.heading):
+        raise ValueError(f"--heading must be a finite angle in degrees, got {args.heading}")
     targets = [load_robot(t, **opts) if looks_like_path(t) else t for t in targets]
     cfg = load_run_config(args.run)
     check_config_family(cfg.family, cfg.robots, args.run)
@@ -176,11 +188,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         res = evaluate(args.run, targets, episodes=args.episodes, seed=seed,
                        deterministic=not args.stochastic, save=not args.no_save,
-                       progress_fn=bars)
+                       progress_fn=bars, ground=args.ground, heading=args.heading)
         rnd = None
         if args.random:
             rnd = evaluate_random(args.run, targets, episodes=args.episodes, seed=seed,
-                                  progress_fn=bars)
+                                  progress_fn=bars, ground=args.ground, heading=args.heading)
     finally:
         bars.close()
     print(f"{res.method} ({cfg.algo}, seed {cfg.seed}) on {len(res.robots)} robots, "
