@@ -188,3 +188,15 @@ def test_eval_puts_a_custom_robot_on_the_ground(dog, tmp_path, capsys):
     off = evaluate_zero(run, [str(dog)], episodes=1, seed=1)
     assert on.robots[0].returns[0] > 9.0
     assert off.robots[0].returns[0] != on.robots[0].returns[0]
+    # The CLI: the same options on a robot file; refused without one.
+    from support import cli_run
+
+    rc, out, err = cli_run(capsys, "eval", str(run), "--robots", str(dog), "--ground",
+                           "--heading", "90", "--episodes", "1", "--seed", "1", "--no-save",
+                           "--no-progress")
+    assert rc == 0, err
+    assert "ground plane added at z = 0" in err and "turned 90 deg" in err
+    row = next(ln.split() for ln in out.splitlines() if ln.startswith("dog "))
+    assert float(row[3]) == pytest.approx(float(r.returns[0]), abs=0.051)  # same episode
+    rc, _, err = cli_run(capsys, "eval", str(run), "Quadruped-v10", "--ground")
+    assert rc == 2 and "--ground / --heading apply to robot files" in err
