@@ -15,11 +15,11 @@ between the fixed-base and legged builders) must leave every number unchanged:
     git stash pop
     python benchmarks/kernel_identity.py compare /tmp/kernel_identity.npz
 
-Compiles the forward and backward kernels of five configurations (fixed base: float32 and
-float64 with 5 links, RK4; float64 with 4 links, Euler; legged: float32 and float64 with 6
-legs): a few minutes on a cold kernel cache. Besides the families' motor-driven robots, the
-cases cover joint springs, actuator force limits and servos (``servo_f64_rk4``,
-``legged_servo_float64``: robots.samples.servo_arm, servo_quadruped).
+Compiles the forward and backward kernels of six configurations (fixed base: float32 and
+float64 with 5 links, RK4; float32 and float64 with 4 links, Euler; legged: float32 and
+float64 with 6 legs): a few minutes on a cold kernel cache. Besides the families'
+motor-driven robots, the cases cover joint springs, actuator force limits and servos
+(``servo_f64_rk4``, ``legged_servo_float64``: robots.samples.servo_arm, servo_quadruped).
 """
 
 from __future__ import annotations
@@ -63,6 +63,7 @@ def _fixed_cases():
         ("reacher_f64_rk4", reachers, "float64", 5),
         ("manipulator_f64_rk4", arms, "float64", 5),
         ("fixed_f64_euler", euler, "float64", 4),
+        ("fixed_f32_euler", euler, "float32", 4),
     ]
 
 
