@@ -9,22 +9,29 @@ One module per stage, as MuJoCo Warp lays out its sources:
 ``linalg``      Cholesky solves: dense (fixed base), 6 x 6, block-arrow (legged)
 ``dynamics``    link rotations; one body's spatial algebra; mass matrix and bias forces of
                 fixed-base trees (3-D and planar) and of a floating base with legs;
-                MuJoCo's position integration
+                MuJoCo's position integration; link frames and tip sites
 ``contact``     smooth sphere-plane contact (normal force, implicit friction)
 ``constraints`` joint limits and friction loss: MuJoCo's rows (per hinge and per world)
                 and their exact solve
-``step``        the step kernel shared by both builders (with its guarded physics step),
-                actuation, the health check, FTZ mode
+``step``        the step kernel shared by both builders (with its guarded physics step);
+                its load and store and the joints' actuator and spring forces, one
+                implementation for both layouts (``joints``: links or slots); actuation,
+                the health check, FTZ mode
 ``fixed``       :func:`fixed.build`: the kernels of one fixed-base configuration
 ``legged``      :func:`legged.build`: the kernels of one legged configuration
 =============== =========================================================================
 
-Building blocks are *cached factories*: ``linalg.dense(dtype, n)`` and the like return a
-namespace of Warp functions generated once per (dtype, size) and shared by every kernel
-module that uses them. A builder (``fixed.build``, ``legged.build``) puts all the kernels of
-one configuration in one Warp module (``casnet_warp_sim_float32_n5_RK4_fwd``, ...); Warp
-compiles the functions those kernels reference into that module, under its options
-(``max_unroll`` of the legged modules applies to the shared functions too).
+Building blocks are *cached factories*: ``linalg.dense(dtype, n)``, ``dynamics.tree(dtype,
+n)``, ``step.joints(dtype, legged, size)`` and the like return a namespace of Warp functions
+generated once per (dtype, size) and shared by every kernel module that uses them. A builder
+(``fixed.build``, ``legged.build``) holds only what depends on its configuration (integrator,
+adjoints): the stage dynamics, the physics step and the kernels, all of one configuration in
+one Warp module (``casnet_warp_sim_float32_n5_RK4_fwd``, ...); Warp compiles the functions
+those kernels reference into that module, under its options (``max_unroll`` of the legged
+modules applies to the shared functions too). Inner functions call the building blocks
+through their namespaces (``_la.chol(...)``, ``_tree.mass_bias(...)``): Warp's code
+generation resolves attribute access on a closure variable, and ``wp.static`` of an
+attribute (``wp.static(ns.N)``), though not of a namespace itself.
 
 Rules every kernel here follows:
 

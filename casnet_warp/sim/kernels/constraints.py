@@ -358,12 +358,8 @@ def dense_solver(dtype: str, n: int):
     vecN = wp.types.vector(N, S)
     matNN = wp.types.matrix((N, N), S)
     _la = linalg.dense(dtype, N)
-    _spd_solve = _la.spd_solve
-    _sym_mul = _la.sym_mul
     _as = active_set(dtype, N)
-    _states = _as.states
-    _piece_terms = _as.piece_terms
-    _line_search = constraint_funcs(dtype, N).line_search
+    _cf = constraint_funcs(dtype, N)
 
     @wp.func
     def _piece(
@@ -379,8 +375,8 @@ def dense_solver(dtype: str, n: int):
         floss: vecN,
     ) -> vecN:
         """Minimiser of the constraint problem's quadratic piece selected by ``cls``."""
-        dq, rhs = _piece_terms(cls, fs, n, ls, laref, lD, fD, faref, floss)
-        return _spd_solve(M, dq, rhs, n)
+        dq, rhs = _as.piece_terms(cls, fs, n, ls, laref, lD, fD, faref, floss)
+        return _la.spd_solve(M, dq, rhs, n)
 
     @wp.func
     def _solve_constraints(
@@ -414,25 +410,25 @@ def dense_solver(dtype: str, n: int):
         b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
         a = b
         for _it in range(MAX_NEWTON):
-            cb = _states(b, n, ls, laref, fD, faref, floss)
+            cb = _as.states(b, n, ls, laref, fD, faref, floss)
             if cb[0] == cls[0] and cb[1] == cls[1] and cb[2] == cls[2]:
                 return cls, b
             if _it > 0:
                 # Newton step from a (whose active set is cls) to b, the minimiser of its
                 # piece, then the exact line search along it.
                 d = b - a
-                Md = _sym_mul(M, d, n)
+                Md = _la.sym_mul(M, d, n)
                 dMd = wp.dot(d, Md)
                 # d' M (a - a0) = (M d)' a - d' fs since M a0 = fs.
                 dMr = wp.dot(Md, a) - wp.dot(d, fs)
                 if dMd <= S(0.0):
                     return cb, b
-                alpha = _line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
+                alpha = _cf.line_search(dMd, dMr, a, d, n, ls, laref, lD, fD, faref, floss)
                 a = a + alpha * d
             else:
                 # The guess failed: start Newton's method at its piece's minimiser.
                 a = b
-            cls = _states(a, n, ls, laref, fD, faref, floss)
+            cls = _as.states(a, n, ls, laref, fD, faref, floss)
             b = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
         return cls, b
 
@@ -494,12 +490,8 @@ def arrow_solver(dtype: str, nleg: int):
     matS3 = wp.types.matrix((NS, 3), S)
     matS6 = wp.types.matrix((NS, 6), S)
     _arrow = linalg.arrow(dtype, nleg)
-    _solve = _arrow.solve
-    _mmul = _arrow.mmul
     _as = active_set(dtype, NS)
-    _states = _as.states
-    _piece_terms = _as.piece_terms
-    _line_search = constraint_funcs(dtype, NS).line_search
+    _cf = constraint_funcs(dtype, NS)
 
     @wp.func
     def _active(
@@ -512,32 +504,32 @@ def arrow_solver(dtype: str, nleg: int):
         certified, else Newton's method with an exact line search along the
         piecewise-quadratic cost until the certificate holds)."""
         cls = g
-        dq, rhs = _piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
-        b0, bh = _solve(leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
+        dq, rhs = _as.piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
+        b0, bh = _arrow.solve(leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
         a0 = b0
         ah = bh
         for _it in range(MAX_NEWTON):
-            cb = _states(bh, NS, ls, laref, fD, faref, floss)
+            cb = _as.states(bh, NS, ls, laref, fD, faref, floss)
             if cb[0] == cls[0] and cb[1] == cls[1] and cb[2] == cls[2]:
                 break
             if _it > 0:
                 d0 = b0 - a0
                 dh = bh - ah
-                m0, mh = _mmul(M00, M0h, Mhh, d0, dh)
+                m0, mh = _arrow.mmul(M00, M0h, Mhh, d0, dh)
                 dMd = wp.dot(d0, m0) + wp.dot(dh, mh)
                 dMr = wp.dot(m0, a0) + wp.dot(mh, ah) - wp.dot(d0, f0) - wp.dot(dh, fh)
                 if dMd <= S(0.0):
                     cls = cb
                     break
-                alpha = _line_search(dMd, dMr, ah, dh, NS, ls, laref, lD, fD, faref, floss)
+                alpha = _cf.line_search(dMd, dMr, ah, dh, NS, ls, laref, lD, fD, faref, floss)
                 a0 = a0 + alpha * d0
                 ah = ah + alpha * dh
             else:
                 a0 = b0
                 ah = bh
-            cls = _states(ah, NS, ls, laref, fD, faref, floss)
-            dq, rhs = _piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
-            b0, bh = _solve(leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
+            cls = _as.states(ah, NS, ls, laref, fD, faref, floss)
+            dq, rhs = _as.piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
+            b0, bh = _arrow.solve(leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
         return cls
 
     @wp.func_grad(_active)

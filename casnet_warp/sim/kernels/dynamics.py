@@ -133,7 +133,8 @@ def tree(dtype: str, nlink: int):
         each ``(M lower triangle, C)`` from the arrays they read; ``mass_bias(m, w, n, q, qd,
         grav)`` (the world's path: planar if ``m.planar[w]``) and ``terms_3d(m, ...)`` (the
         3-D path for every world), both inlined; ``frames(m, w, n, q)`` (link frame
-        origins and orientations).
+        origins and orientations) and ``write_sites(m, w, n, q, site_out, xpos_out)`` (link
+        frame origins and tip sites, written).
     """
     S = scalar(dtype)
     N = int(nlink)
@@ -144,12 +145,8 @@ def tree(dtype: str, nlink: int):
     matNN = wp.types.matrix((N, N), S)
     matN3 = wp.types.matrix((N, 3), S)
     Model = fixed_model(dtype, N)
-    _local_rot = rotations(dtype).local_rot
+    _rot = rotations(dtype)
     _sp = spatial(dtype)
-    _inertia_mul = _sp.inertia_mul
-    _body = _sp.body
-    _joint_motion = _sp.joint_motion
-    _rnea_force = _sp.rnea_force
 
     @wp.func
     def _terms(
@@ -194,7 +191,7 @@ def tree(dtype: str, nlink: int):
         av = vec3()
         for i in range(wp.static(N)):
             if i < n:
-                Lr = _local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
+                Lr = _rot.local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
                 ax = frame_axis[w, i]
                 if link_root[w, i] == 1:
                     p = root_pos[w, i]
@@ -210,10 +207,10 @@ def tree(dtype: str, nlink: int):
                     R = R @ Lr
                 sl = wp.cross(p, ax)
                 # velocity and velocity-product acceleration (qdd = 0)
-                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax * qd[i], sl * qd[i])
+                vw, vv, aw, av = _sp.joint_motion(vw, vv, aw, av, ax * qd[i], sl * qd[i])
                 mass = body_mass[w, i]
-                h, Io = _body(R, p, mass, body_com[w, i], body_inertia[w, i])
-                fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)
+                h, Io = _sp.body(R, p, mass, body_com[w, i], body_inertia[w, i])
+                fa, fl = _sp.rnea_force(Io, h, mass, vw, vv, aw, av)
                 FA[i] = fa
                 FL[i] = fl
                 SA[i] = ax
@@ -258,7 +255,7 @@ def tree(dtype: str, nlink: int):
                 sa = SA[i]
                 sl = SL[i]
                 C[i] = wp.dot(sa, fa_i) + wp.dot(sl, fl_i)
-                fa, fl = _inertia_mul(ci_i, ch_i, cm_i, sa, sl)
+                fa, fl = _sp.inertia_mul(ci_i, ch_i, cm_i, sa, sl)
                 M[i, i] = wp.dot(sa, fa) + wp.dot(sl, fl) + armature[w, i]
                 limb = link_limb[w, i]
                 for j in range(wp.static(i)):
@@ -432,7 +429,7 @@ def tree(dtype: str, nlink: int):
         RZ = matN3()
         for i in range(wp.static(N)):
             if i < n:
-                Lr = _local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
+                Lr = _rot.local_rot(frame_rot[w, i], frame_qk[w, i], frame_qk2[w, i], q[i])
                 if link_root[w, i] == 1:
                     p = root_pos[w, i]
                     R = Lr
@@ -496,12 +493,41 @@ def tree(dtype: str, nlink: int):
             M, C = _terms_3d(m, w, n, q, qd, grav)
         return M, C
 
+    @wp.func
+    def _write_sites(
+        m: Model,
+        w: int,
+        n: int,
+        q: vecN,
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        """World w's link frame origins and tip sites at q (the step kernel's
+        ``write_sites``)."""
+        direction = m.direction
+        length = m.length
+        site_link = m.site_link
+        site_offset = m.site_offset
+        P, RX, RY, RZ = _frames(m, w, n, q)
+        for i in range(wp.static(N)):
+            if i < n:
+                xpos_out[w, i] = P[i]
+        for s in range(wp.static(N)):
+            k = -1
+            if s < site_out.shape[1]:
+                k = site_link[w, s]
+            if k >= 0:
+                off = (length[w, k] + site_offset[w, s]) * direction[w, k]
+                R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
+                site_out[w, s] = P[k] + R @ off
+
     return types.SimpleNamespace(
         terms=_terms,
         terms_planar=_terms_planar,
         terms_3d=_terms_3d,
         mass_bias=_mass_bias,
         frames=_frames,
+        write_sites=_write_sites,
     )
 
 
@@ -515,7 +541,8 @@ def floating(dtype: str, nleg: int):
         A namespace with ``root_t`` (the free joint's generalised force of a wrench),
         ``leg`` (recursive Newton-Euler and composite inertias of one leg), ``dyn`` (the
         arrow mass matrix blocks and smooth forces of a world), ``integrate`` (MuJoCo's
-        mj_integratePos) and ``vel`` (joins the torso and hinge parts of a velocity).
+        mj_integratePos), ``vel`` (joins the torso and hinge parts of a velocity) and
+        ``write_sites(m, w, n, x, site_out, xpos_out)`` (the legs' tip sites, written).
     """
     S = scalar(dtype)
     NL = int(nleg)
@@ -535,14 +562,8 @@ def floating(dtype: str, nleg: int):
     matS6 = wp.types.matrix((NS, 6), S)
     Model = legged_model(dtype, NL)
     _rot = rotations(dtype)
-    _local_rot = _rot.local_rot
-    _quat_mat = _rot.quat_mat
-    _contact_terms = _contact_mod.ground(dtype).contact_terms
+    _ground = _contact_mod.ground(dtype)
     _sp = spatial(dtype)
-    _inertia_mul = _sp.inertia_mul
-    _body = _sp.body
-    _joint_motion = _sp.joint_motion
-    _rnea_force = _sp.rnea_force
 
     @wp.func
     def _root_t(R0: mat33, p0: vec3, fa: vec3, fl: vec3) -> vec6:
@@ -607,7 +628,7 @@ def floating(dtype: str, nleg: int):
         for k in range(wp.static(K)):
             if k < nl:
                 s = base + k
-                Lr = _local_rot(frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s], x[7 + s])
+                Lr = _rot.local_rot(frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s], x[7 + s])
                 p = p + R @ frame_pos[w, s]
                 ax = R @ frame_axis[w, s]
                 R = R @ Lr
@@ -615,17 +636,17 @@ def floating(dtype: str, nleg: int):
                 LA[k] = ax
                 LL[k] = sl
                 qd = v[6 + s]
-                vw, vv, aw, av = _joint_motion(vw, vv, aw, av, ax * qd, sl * qd)
+                vw, vv, aw, av = _sp.joint_motion(vw, vv, aw, av, ax * qd, sl * qd)
                 mass = body_mass[w, s]
-                h, Io = _body(R, p, mass, body_com[w, s], body_inertia[w, s])
-                fa, fl = _rnea_force(Io, h, mass, vw, vv, aw, av)
+                h, Io = _sp.body(R, p, mass, body_com[w, s], body_inertia[w, s])
+                fa, fl = _sp.rnea_force(Io, h, mass, vw, vv, aw, av)
                 if contact == 1:
                     r = radius[w, s]
                     mc = c_mass[w, s]
-                    ta, tl, d00, dr, dl, dg0, dgl = _contact_terms(
+                    ta, tl, d00, dr, dl, dg0, dgl = _ground.contact_terms(
                         p, r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA, LL
                     )
-                    tb, tbl, e00, er, el, eg0, egl = _contact_terms(
+                    tb, tbl, e00, er, el, eg0, egl = _ground.contact_terms(
                         p + R @ seg[w, s], r, vw, vv, mc, kc, bc, mu, soft, R0, p0, LA, LL
                     )
                     fa = fa - ta - tb
@@ -665,7 +686,7 @@ def floating(dtype: str, nleg: int):
                 f3[k] = gl[k] + tau[s] - damping[w, d] * v[6 + s] - (
                     wp.dot(sa, tfa) + wp.dot(sl, tfl)
                 )
-                fa, fl = _inertia_mul(tI, th, tm, sa, sl)
+                fa, fl = _sp.inertia_mul(tI, th, tm, sa, sl)
                 row = vec3()
                 for j in range(wp.static(K)):
                     if wp.static(j < k):
@@ -695,7 +716,7 @@ def floating(dtype: str, nleg: int):
         grav = m.gravity[w]
 
         p0 = vec3(x[0], x[1], x[2])
-        R0 = _quat_mat(x[3], x[4], x[5], x[6])
+        R0 = _rot.quat_mat(x[3], x[4], x[5], x[6])
         vp = vec3(v[0], v[1], v[2])
         om = R0 @ vec3(v[3], v[4], v[5])
         V0w = om
@@ -703,8 +724,8 @@ def floating(dtype: str, nleg: int):
         A0w = vec3()
         A0v = wp.cross(vp, om) - grav
         m0 = m.torso_mass[w]
-        h0, I0 = _body(R0, p0, m0, m.torso_com[w], m.torso_inertia[w])
-        F0a, F0l = _rnea_force(I0, h0, m0, V0w, V0v, A0w, A0v)
+        h0, I0 = _sp.body(R0, p0, m0, m.torso_com[w], m.torso_inertia[w])
+        F0a, F0l = _sp.rnea_force(I0, h0, m0, V0w, V0v, A0w, A0v)
         C00 = mat66()
         g0 = vec6()
         if contact == 1:
@@ -718,7 +739,7 @@ def floating(dtype: str, nleg: int):
                     sy = S(1.0) if (c & 2) == 0 else S(-1.0)
                     sz = S(1.0) if (c & 4) == 0 else S(-1.0)
                     corner = p0 + R0 @ vec3(sx * hb[0], sy * hb[1], sz * hb[2])
-                    ta, tl, cc, dr, dl, gc, dgl = _contact_terms(
+                    ta, tl, cc, dr, dl, gc, dgl = _ground.contact_terms(
                         corner, S(0.0), V0w, V0v, cm, kc, bc, mu, soft, R0, p0,
                         mat33(), mat33(),
                     )
@@ -727,7 +748,7 @@ def floating(dtype: str, nleg: int):
                     C00 = C00 + cc
                     g0 = g0 + gc
             else:
-                ta, tl, C00, dr, dl, g0, dgl = _contact_terms(
+                ta, tl, C00, dr, dl, g0, dgl = _ground.contact_terms(
                     p0, m.torso_radius[w], V0w, V0v, m.torso_c_mass[w], kc, bc, mu, soft, R0,
                     p0, mat33(), mat33(),
                 )
@@ -768,7 +789,7 @@ def floating(dtype: str, nleg: int):
             else:
                 mw = vec3(R0[0, j - 3], R0[1, j - 3], R0[2, j - 3])
                 mv = wp.cross(p0, mw)
-            fa, fl = _inertia_mul(CI0, CH0, CM0, mw, mv)
+            fa, fl = _sp.inertia_mul(CI0, CH0, CM0, mw, mv)
             col = _root_t(R0, p0, fa, fl)
             for i in range(wp.static(6)):
                 M00[i, j] = col[i] + C00[i, j]
@@ -822,6 +843,40 @@ def floating(dtype: str, nleg: int):
             out[6 + s] = ah[s]
         return out
 
+    @wp.func
+    def _write_sites(
+        m: Model,
+        w: int,
+        n: int,
+        x: vecQ,
+        site_out: wp.array2d(dtype=vec3),
+        xpos_out: wp.array2d(dtype=vec3),
+    ):
+        """Tip sites (one per leg, leg order) from the torso pose and the hinge angles (the
+        step kernel's ``write_sites``; no link frames: ``xpos_out`` is not written)."""
+        frame_pos = m.frame_pos
+        frame_qk = m.frame_qk
+        frame_qk2 = m.frame_qk2
+        frame_rot = m.frame_rot
+        leg_n = m.leg_n
+        site_offset = m.site_offset
+        p0 = vec3(x[0], x[1], x[2])
+        R0 = _rot.quat_mat(x[3], x[4], x[5], x[6])
+        for l in range(wp.static(NL)):
+            nl = leg_n[w, l]
+            if nl > 0:
+                R = R0
+                p = p0
+                for k in range(wp.static(K)):
+                    s = wp.static(l * K + k)
+                    if k < nl:
+                        p = p + R @ frame_pos[w, s]
+                        R = R @ _rot.local_rot(
+                            frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s], x[7 + s]
+                        )
+                site_out[w, l] = p + R @ site_offset[w, l]
+
     return types.SimpleNamespace(
-        root_t=_root_t, leg=_leg, dyn=_dyn, integrate=_integrate, vel=_vel
+        root_t=_root_t, leg=_leg, dyn=_dyn, integrate=_integrate, vel=_vel,
+        write_sites=_write_sites,
     )

@@ -11,7 +11,7 @@ Per stage: kinematics and dynamics terms (:mod:`.dynamics`: mass matrix by compo
 bodies plus armature, bias forces by recursive Newton-Euler), ``qacc = M^-1 (gear *
 clamp(ctrl) - damping * qd - C + qfrc_constraint)`` by Cholesky (in worlds with servos,
 joint actuator force limits or springs, ``gear * clamp(ctrl)`` becomes
-:func:`.step.joint_force` of the stage's state) (:mod:`.linalg`), joint
+:func:`.step.joint_force` of the stage's state: :func:`.step.joints`) (:mod:`.linalg`), joint
 limits and friction loss solved exactly (:mod:`.constraints`), then MuJoCo's RK4 (4 stages,
 everything recomputed per stage) or its semi-implicit Euler with implicit joint damping
 ``(M + h D) qacc = ...`` inside the shared step kernel (:mod:`.step`).
@@ -67,46 +67,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
 
     Model = fixed_model(dtype, N)
     _la = linalg.dense(dtype, N)
-    _chol = _la.chol
-    _chol_solve = _la.chol_solve
-    _spd_solve = _la.spd_solve
-    _sym_mul = _la.sym_mul
     _tree = dynamics.tree(dtype, N)
-    _frames = _tree.frames
-    _mass_bias = _tree.mass_bias
-    _terms_3d = _tree.terms_3d
-    _rows = constraints.constraint_funcs(dtype, N).rows
+    _cf = constraints.constraint_funcs(dtype, N)
     _solver = constraints.dense_solver(dtype, N)
-    _classify = _solver.classify
-    _piece = _solver.piece
-    _solve_constraints = _solver.solve_constraints
-    _actuate = step.actuation(dtype)
-    _joint_force = step.joint_force(dtype)
-
-    @wp.func
-    def _forces(m: Model, w: int, n: int, q: vecN, qd: vecN, tau: vecN) -> vecN:
-        """Actuator and spring forces of a world with affine actuators, joint actuator
-        force limits or springs (:func:`.step.joint_force`); ``tau`` as ``_load`` made it."""
-        act_bias0 = m.act_bias0
-        act_bias1 = m.act_bias1
-        act_bias2 = m.act_bias2
-        act_frc_hi = m.act_frc_hi
-        act_frc_lo = m.act_frc_lo
-        affine = m.affine
-        gear = m.gear
-        jnt_frc_hi = m.jnt_frc_hi
-        jnt_frc_lo = m.jnt_frc_lo
-        springref = m.springref
-        stiffness = m.stiffness
-        out = vecN()
-        for i in range(wp.static(N)):
-            if i < n:
-                out[i] = _joint_force(
-                    tau[i], q[i], qd[i], gear[w, i], affine[w, i], act_bias0[w, i],
-                    act_bias1[w, i], act_bias2[w, i], act_frc_lo[w, i], act_frc_hi[w, i],
-                    jnt_frc_lo[w, i], jnt_frc_hi[w, i], stiffness[w, i], springref[w, i],
-                )
-        return out
+    _io = step.joints(dtype, False, N)
 
     @wp.func(inline=True)
     def _acc(
@@ -123,10 +87,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         limited = m.limited
         range_hi = m.range_hi
         range_lo = m.range_lo
-        M, C = _mass_bias(m, w, n, q, qd, grav)
+        M, C = _tree.mass_bias(m, w, n, q, qd, grav)
         tq = tau
         if m.extra[w] == 1:
-            tq = _forces(m, w, n, q, qd, tau)
+            tq = _io.forces(m, w, n, q, qd, tau)
         fs = vecN()
         damp = vecN()
         for i in range(wp.static(N)):
@@ -134,7 +98,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                 dmp = damping[w, i]
                 damp[i] = dmp
                 fs[i] = tq[i] - dmp * qd[i] - C[i]
-        has, ls, laref, lD, fD, faref, floss = _rows(
+        has, ls, laref, lD, fD, faref, floss = _cf.rows(
             w, n, q, qd, invweight0, frictionloss, limited, range_lo, range_hi, lim_k[w],
             lim_b[w], fr_b[w],
         )
@@ -142,21 +106,23 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         cls = wp.vec3i(0, 0, 0)
         if has == 0:
             if wp.static(RK4):
-                acc = _spd_solve(M, vecN(), fs, n)
+                acc = _la.spd_solve(M, vecN(), fs, n)
             else:
                 # MuJoCo's Euler integrates damping implicitly: (M + h D) qacc = qfrc_smooth.
-                acc = _spd_solve(M, h * damp, fs, n)
+                acc = _la.spd_solve(M, h * damp, fs, n)
         else:
             if wp.static(backward):
-                cls = _classify(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
-                acc = _piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
+                cls = _solver.classify(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
+                acc = _solver.piece(M, fs, n, cls, ls, laref, lD, fD, faref, floss)
             else:
-                # The same computation as the differentiable branch (the same _piece call).
-                cls, acc = _solve_constraints(M, fs, n, guess, ls, laref, lD, fD, faref, floss)
+                # The same computation as the differentiable branch (the same piece call).
+                cls, acc = _solver.solve_constraints(
+                    M, fs, n, guess, ls, laref, lD, fD, faref, floss
+                )
             if wp.static(not RK4):
                 # The constraint force comes from the problem with M, the velocity update
                 # from (M + h D) qacc = qfrc_smooth + qfrc_constraint = M qacc_constrained.
-                acc = _spd_solve(M, h * damp, _sym_mul(M, acc, n), n)
+                acc = _la.spd_solve(M, h * damp, _la.sym_mul(M, acc, n), n)
         return acc, cls
 
     @wp.func(inline=True)
@@ -186,93 +152,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
             qn = q + h * vn
         return qn, vn, c
 
-    @wp.func
-    def _row(w: int, n: int, a: wp.array2d(dtype=S)) -> vecN:
-        """World w's leading ``n`` entries of a per-link array (zeros past them)."""
-        out = vecN()
-        for i in range(wp.static(N)):
-            if i < n:
-                out[i] = a[w, i]
-        return out
-
-    @wp.func
-    def _load(
-        m: Model,
-        w: int,
-        qpos_in: wp.array2d(dtype=S),
-        qvel_in: wp.array2d(dtype=S),
-        ctrl_in: wp.array2d(dtype=S),
-        ctrl_out: wp.array2d(dtype=S),
-    ):
-        """World w's (qpos, qvel, gear * clamped ctrl, ndof); padded entries are ignored and
-        ``ctrl_out`` gets the clamped controls."""
-        act_gain = m.act_gain
-        act_index = m.act_index
-        affine = m.affine
-        ctrl_hi = m.ctrl_hi
-        ctrl_lo = m.ctrl_lo
-        gear = m.gear
-        ndof = m.ndof
-        n = ndof[w]
-        q = _row(w, n, qpos_in)
-        qd = _row(w, n, qvel_in)
-        tau = vecN()
-        for i in range(wp.static(N)):
-            if i < n:
-                k = act_index[w, i]
-                if k >= 0:
-                    # A motor's torque gear * u; an affine actuator's gain * u (the rest of
-                    # its force depends on the state: _forces, every stage).
-                    mul = gear[w, i]
-                    if affine[w, i] == 1:
-                        mul = act_gain[w, i]
-                    tau[i] = _actuate(ctrl_in, ctrl_out, w, k, ctrl_lo[w, i], ctrl_hi[w, i], mul)
-        return q, qd, tau, n
-
-    @wp.func
-    def _store(
-        m: Model,
-        w: int,
-        n: int,
-        q: vecN,
-        qd: vecN,
-        qpos_out: wp.array2d(dtype=S),
-        qvel_out: wp.array2d(dtype=S),
-    ):
-        for i in range(wp.static(N)):
-            if i < n:
-                qpos_out[w, i] = q[i]
-                qvel_out[w, i] = qd[i]
-
-    @wp.func
-    def _write_sites(
-        m: Model,
-        w: int,
-        n: int,
-        q: vecN,
-        site_out: wp.array2d(dtype=vec3),
-        xpos_out: wp.array2d(dtype=vec3),
-    ):
-        direction = m.direction
-        length = m.length
-        site_link = m.site_link
-        site_offset = m.site_offset
-        P, RX, RY, RZ = _frames(m, w, n, q)
-        for i in range(wp.static(N)):
-            if i < n:
-                xpos_out[w, i] = P[i]
-        for s in range(wp.static(N)):
-            k = -1
-            if s < site_out.shape[1]:
-                k = site_link[w, s]
-            if k >= 0:
-                off = (length[w, k] + site_offset[w, s]) * direction[w, k]
-                R = wp.matrix_from_rows(RX[k], RY[k], RZ[k])
-                site_out[w, s] = P[k] + R @ off
-
     healthy = step.health(dtype, N, N, True)
     step_k = step.step_kernel(
-        MODULE, backward, Model, dtype, _load, _physics_step, healthy, _store, _write_sites
+        MODULE, backward, Model, dtype, _io.load, _physics_step, healthy, _io.store,
+        _tree.write_sites,
     )
 
     @wp.kernel(enable_backward=backward, module=MODULE)
@@ -285,7 +168,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         w = wp.tid()
         ndof = m.ndof
         n = ndof[w]
-        _write_sites(m, w, n, _row(w, n, qpos), site_out, xpos_out)
+        _tree.write_sites(m, w, n, _io.gather_q(m, w, n, qpos), site_out, xpos_out)
 
     @wp.kernel(enable_backward=backward, module=MODULE)
     def inertia(
@@ -348,13 +231,13 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         w = wp.tid()
         ndof = m.ndof
         n = ndof[w]
-        M, C = _terms_3d(m, w, n, vecN(), vecN(), vec3())
-        L, invd = _chol(M, vecN(), n)
+        M, C = _tree.terms_3d(m, w, n, vecN(), vecN(), vec3())
+        L, invd = _la.chol(M, vecN(), n)
         for i in range(wp.static(N)):
             if i < n:
                 e = vecN()
                 e[i] = S(1.0)
-                x = _chol_solve(L, invd, e, n)
+                x = _la.chol_solve(L, invd, e, n)
                 out[w, i] = x[i]
 
     @wp.kernel(enable_backward=False, module=MODULE)
@@ -372,10 +255,10 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
         ndof = m.ndof
         timestep = m.timestep
         n = ndof[w]
-        q = _row(w, n, qpos)
-        qd = _row(w, n, qvel)
+        q = _io.gather_q(m, w, n, qpos)
+        qd = _io.gather_v(m, w, n, qvel)
         grav = gravity[w]
-        M, C = _mass_bias(m, w, n, q, qd, grav)
+        M, C = _tree.mass_bias(m, w, n, q, qd, grav)
         acc, cls = _acc(m, w, n, q, qd, vecN(), grav, timestep[w], wp.vec3i(0, 0, 0))
         for i in range(wp.static(N)):
             if i < n:
@@ -385,28 +268,7 @@ def build(dtype: str, nlink: int, integrator: str, backward: bool):
                     M_out[w, i, j] = M[i, j]
                     M_out[w, j, i] = M[i, j]
 
-    funcs = types.SimpleNamespace(
-        chol=_chol,
-        chol_solve=_chol_solve,
-        spd_solve=_spd_solve,
-        classify=_classify,
-        solve_constraints=_solve_constraints,
-        piece=_piece,
-        mass_bias=_mass_bias,
-        acc=_acc,
-    )
     return types.SimpleNamespace(
-        funcs=funcs,
-        Model=Model,
-        step=step_k,
-        kinematics=kinematics,
-        inertia=inertia,
-        invweight=invweight,
-        terms=terms,
-        scalar=S,
-        vec2=vec2,
-        vec3=vec3,
-        vec6=vec6,
-        mat33=mat33,
-        nlink=N,
+        Model=Model, step=step_k, kinematics=kinematics, inertia=inertia, invweight=invweight,
+        terms=terms, scalar=S, vec2=vec2, vec3=vec3, vec6=vec6, mat33=mat33, nlink=N,
     )

@@ -18,10 +18,11 @@ arrow-shaped mass matrix by composite rigid bodies, solved by block elimination
 set (:mod:`.constraints`); MuJoCo's RK4 (``mj_RungeKutta``, quaternions integrated with
 ``mju_quatIntegrate``) inside the shared step kernel (:mod:`.step`).
 
-The physics step, the state's load and store and the tip sites keep the shape of the
-fixed-base builder's (the step kernel's interface) but not its algebra: positions integrate
-through the quaternion (``integrate``), and the state moves between MuJoCo's dof order and
-slots (``slot_dof``).
+The state's load and store and the joints' actuator and spring forces are the fixed-base
+builder's (:func:`.step.joints`, whose slot layout moves the state between MuJoCo's dof
+order and slots by ``slot_dof``); the physics step keeps the fixed-base one's shape (the
+step kernel's interface) but not its algebra: positions integrate through the quaternion
+(``integrate``).
 """
 
 import functools
@@ -69,19 +70,12 @@ def build(dtype: str, nleg: int, backward: bool):
     Model = legged_model(dtype, NL)
     # The rows (unrolled over NS) and the solve, as the fixed-base kernels use them (the
     # solve's loops over the slots run at run time: the active set has no gradient).
-    _rows = constraints.constraint_funcs(dtype, NS).rows
-    _active = constraints.arrow_solver(dtype, NL).active
-    _piece_terms = constraints.active_set(dtype, NS).piece_terms
-    _solve = _linalg.arrow(dtype, NL).solve
+    _cf = constraints.constraint_funcs(dtype, NS)
+    _solver = constraints.arrow_solver(dtype, NL)
+    _as = constraints.active_set(dtype, NS)
+    _arrow = _linalg.arrow(dtype, NL)
     _fl = dynamics.floating(dtype, NL)
-    _dyn = _fl.dyn
-    _integrate = _fl.integrate
-    _vel = _fl.vel
-    _rot = dynamics.rotations(dtype)
-    _local_rot = _rot.local_rot
-    _quat_mat = _rot.quat_mat
-    _actuate = step.actuation(dtype)
-    _joint_force = step.joint_force(dtype)
+    _io = step.joints(dtype, True, NL)
     # Loops over the slots (18 for hexapods) and the state (25) must be unrolled like the
     # others: Warp's default limit (16) would leave them dynamic, and the adjoint of a dynamic
     # loop does not replay its loop-carried variables (the gradients would be wrong). The
@@ -91,55 +85,28 @@ def build(dtype: str, nleg: int, backward: bool):
     wp.set_module_options({"max_unroll": NQ + 1}, module=MODULE)
 
     @wp.func
-    def _forces(m: Model, w: int, x: vecQ, v: vecV, tau: vecS) -> vecS:
-        """Actuator and spring forces (slot order) of a world with affine actuators, joint
-        actuator force limits or springs (:func:`.step.joint_force`)."""
-        act_bias0 = m.act_bias0
-        act_bias1 = m.act_bias1
-        act_bias2 = m.act_bias2
-        act_frc_hi = m.act_frc_hi
-        act_frc_lo = m.act_frc_lo
-        affine = m.affine
-        gear = m.gear
-        jnt_frc_hi = m.jnt_frc_hi
-        jnt_frc_lo = m.jnt_frc_lo
-        slot_dof = m.slot_dof
-        springref = m.springref
-        stiffness = m.stiffness
-        out = vecS()
-        for s in range(wp.static(NS)):
-            d = slot_dof[w, s]
-            if d >= 0:
-                out[s] = _joint_force(
-                    tau[s], x[7 + s], v[6 + s], gear[w, d], affine[w, s], act_bias0[w, s],
-                    act_bias1[w, s], act_bias2[w, s], act_frc_lo[w, s], act_frc_hi[w, s],
-                    jnt_frc_lo[w, s], jnt_frc_hi[w, s], stiffness[w, s], springref[w, s],
-                )
-        return out
-
-    @wp.func
-    def _acc(m: Model, w: int, x: vecQ, v: vecV, tau: vecS, guess: wp.vec3i):
+    def _acc(m: Model, w: int, n: int, x: vecQ, v: vecV, tau: vecS, guess: wp.vec3i):
         """qacc (a0 (6,), ah (NS,)) and the active set of the joint constraints."""
         tq = tau
         if m.extra[w] == 1:
-            tq = _forces(m, w, x, v, tau)
-        M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, tq, m.c_enable[w])
+            tq = _io.forces(m, w, n, x, v, tau)
+        M00, M0h, Mhh, f0, fh = _fl.dyn(m, w, x, v, tq, m.c_enable[w])
         qh = vecS()
         vh = vecS()
         for s in range(wp.static(NS)):
             qh[s] = x[7 + s]
             vh[s] = v[6 + s]
-        has, ls, laref, lD, fD, faref, floss = _rows(
+        has, ls, laref, lD, fD, faref, floss = _cf.rows(
             w, NS, qh, vh, m.invweight0, m.frictionloss, m.limited, m.range_lo, m.range_hi,
             m.lim_k[w], m.lim_b[w], m.fr_b[w],
         )
         cls = wp.vec3i(0, 0, 0)
         if has == 1:
-            cls = _active(
+            cls = _solver.active(
                 m.leg_n, w, M00, M0h, Mhh, f0, fh, guess, ls, laref, lD, fD, faref, floss
             )
-        dq, rhs = _piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
-        a0, ah = _solve(m.leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
+        dq, rhs = _as.piece_terms(cls, fh, NS, ls, laref, lD, fD, faref, floss)
+        a0, ah = _arrow.solve(m.leg_n, w, M00, M0h, Mhh, f0, rhs, dq)
         return a0, ah, cls
 
     @wp.func
@@ -148,133 +115,36 @@ def build(dtype: str, nleg: int, backward: bool):
     ):
         """One MuJoCo RK4 step (mj_RungeKutta with A = diag(1/2, 1/2, 1), B = 1/6 (1 2 2 1))."""
         half = S(0.5) * h
-        a1, b1, c = _acc(m, w, x, v, tau, guess)
-        k1 = _vel(a1, b1)
+        a1, b1, c = _acc(m, w, n, x, v, tau, guess)
+        k1 = _fl.vel(a1, b1)
         v2 = v + half * k1
-        x2 = _integrate(x, v, half)
-        a2, b2, c = _acc(m, w, x2, v2, tau, c)
-        k2 = _vel(a2, b2)
+        x2 = _fl.integrate(x, v, half)
+        a2, b2, c = _acc(m, w, n, x2, v2, tau, c)
+        k2 = _fl.vel(a2, b2)
         v3 = v + half * k2
-        x3 = _integrate(x, v2, half)
-        a3, b3, c = _acc(m, w, x3, v3, tau, c)
-        k3 = _vel(a3, b3)
+        x3 = _fl.integrate(x, v2, half)
+        a3, b3, c = _acc(m, w, n, x3, v3, tau, c)
+        k3 = _fl.vel(a3, b3)
         v4 = v + h * k3
-        x4 = _integrate(x, v3, h)
-        a4, b4, c = _acc(m, w, x4, v4, tau, c)
-        k4 = _vel(a4, b4)
+        x4 = _fl.integrate(x, v3, h)
+        a4, b4, c = _acc(m, w, n, x4, v4, tau, c)
+        k4 = _fl.vel(a4, b4)
         sixth = h / S(6.0)
         vbar = (v + S(2.0) * v2 + S(2.0) * v3 + v4) * S(1.0 / 6.0)
-        xn = _integrate(x, vbar, h)
+        xn = _fl.integrate(x, vbar, h)
         vn = v + sixth * (k1 + S(2.0) * k2 + S(2.0) * k3 + k4)
         return xn, vn, c
 
-    @wp.func
-    def _write_sites(
-        m: Model,
-        w: int,
-        n: int,
-        x: vecQ,
-        site_out: wp.array2d(dtype=vec3),
-        xpos_out: wp.array2d(dtype=vec3),
-    ):
-        """Tip sites (one per leg, leg order) from the torso pose and the hinge angles."""
-        frame_pos = m.frame_pos
-        frame_qk = m.frame_qk
-        frame_qk2 = m.frame_qk2
-        frame_rot = m.frame_rot
-        leg_n = m.leg_n
-        site_offset = m.site_offset
-        p0 = vec3(x[0], x[1], x[2])
-        R0 = _quat_mat(x[3], x[4], x[5], x[6])
-        for l in range(wp.static(NL)):
-            nl = leg_n[w, l]
-            if nl > 0:
-                R = R0
-                p = p0
-                for k in range(wp.static(K)):
-                    s = wp.static(l * K + k)
-                    if k < nl:
-                        p = p + R @ frame_pos[w, s]
-                        R = R @ _local_rot(frame_rot[w, s], frame_qk[w, s], frame_qk2[w, s],
-                                           x[7 + s])
-                site_out[w, l] = p + R @ site_offset[w, l]
-
-    def _gatherer(vecX, nfree: int):
-        @wp.func
-        def _gather(m: Model, w: int, rows: wp.array2d(dtype=S)) -> vecX:
-            """World w's qpos (or qvel) row, MuJoCo's dof order, in slot order: the free
-            joint's ``nfree`` entries, then the hinges."""
-            x = vecX()
-            for i in range(wp.static(nfree)):
-                x[i] = rows[w, i]
-            for s in range(wp.static(NS)):
-                d = m.slot_dof[w, s]
-                if d >= 0:
-                    x[nfree + s] = rows[w, nfree + d]
-            return x
-
-        return _gather
-
-    _gather_q = _gatherer(vecQ, 7)
-    _gather_v = _gatherer(vecV, 6)
-
-    @wp.func
-    def _load(
-        m: Model, w: int, qpos_in: wp.array2d(dtype=S), qvel_in: wp.array2d(dtype=S),
-        ctrl_in: wp.array2d(dtype=S), ctrl_out: wp.array2d(dtype=S),
-    ):
-        act_gain = m.act_gain
-        act_index = m.act_index
-        affine = m.affine
-        ctrl_hi = m.ctrl_hi
-        ctrl_lo = m.ctrl_lo
-        gear = m.gear
-        slot_dof = m.slot_dof
-        x = _gather_q(m, w, qpos_in)
-        v = _gather_v(m, w, qvel_in)
-        tau = vecS()
-        for s in range(wp.static(NS)):
-            d = slot_dof[w, s]
-            if d >= 0:
-                k = act_index[w, s]
-                if k >= 0:
-                    # gear * u of a motor, gain * u of an affine actuator (as fixed-base).
-                    mul = gear[w, d]
-                    if affine[w, s] == 1:
-                        mul = act_gain[w, s]
-                    tau[s] = _actuate(ctrl_in, ctrl_out, w, k, ctrl_lo[w, s], ctrl_hi[w, s], mul)
-        return x, v, tau, m.nh[w]
-
-    @wp.func
-    def _store(
-        m: Model,
-        w: int,
-        n: int,
-        x: vecQ,
-        v: vecV,
-        qpos_out: wp.array2d(dtype=S),
-        qvel_out: wp.array2d(dtype=S),
-    ):
-        slot_dof = m.slot_dof
-        for i in range(wp.static(7)):
-            qpos_out[w, i] = x[i]
-        for i in range(wp.static(6)):
-            qvel_out[w, i] = v[i]
-        for s in range(wp.static(NS)):
-            d = slot_dof[w, s]
-            if d >= 0:
-                qpos_out[w, 7 + d] = x[7 + s]
-                qvel_out[w, 6 + d] = v[6 + s]
-
     healthy = step.health(dtype, NQ, NV, False)
     step_k = step.step_kernel(
-        MODULE, backward, Model, dtype, _load, _physics_step, healthy, _store, _write_sites
+        MODULE, backward, Model, dtype, _io.load, _physics_step, healthy, _io.store,
+        _fl.write_sites,
     )
 
     @wp.kernel(enable_backward=False, module=MODULE)
     def sites(m: Model, qpos: wp.array2d(dtype=S), site_out: wp.array2d(dtype=vec3)):
         w = wp.tid()
-        _write_sites(m, w, 0, _gather_q(m, w, qpos), site_out, site_out)
+        _fl.write_sites(m, w, 0, _io.gather_q(m, w, 0, qpos), site_out, site_out)
 
     @wp.kernel(enable_backward=False, module=MODULE)
     def terms(
@@ -289,9 +159,9 @@ def build(dtype: str, nleg: int, backward: bool):
         at zero control (``-qfrc_bias - damping qd`` plus contact forces if ``contact``)."""
         w = wp.tid()
         slot_dof = m.slot_dof
-        x = _gather_q(m, w, qpos)
-        v = _gather_v(m, w, qvel)
-        M00, M0h, Mhh, f0, fh = _dyn(m, w, x, v, vecS(), contact)
+        x = _io.gather_q(m, w, 0, qpos)
+        v = _io.gather_v(m, w, 0, qvel)
+        M00, M0h, Mhh, f0, fh = _fl.dyn(m, w, x, v, vecS(), contact)
         for i in range(wp.static(6)):
             f_out[w, i] = f0[i]
             for j in range(wp.static(6)):

@@ -1,5 +1,6 @@
-"""Stepping: the step kernel shared by the fixed-base and legged builders, the health check
-of a world's state and the floating-point mode of a step.
+"""Stepping: the step kernel shared by the fixed-base and legged builders, the state's load
+and store and the joints' forces (:func:`joints`, both layouts), the health check of a
+world's state and the floating-point mode of a step.
 
 A step kernel runs ``nsub`` physics steps of one world per thread holding the control (one
 environment step: ``nsub = frame_skip``); a world whose state becomes non-finite or exceeds
@@ -9,11 +10,12 @@ loop-carried state of runtime loops.
 """
 
 import functools
+import types
 from typing import Any
 
 import warp as wp
 
-from casnet_warp.sim.kernels.types import scalar
+from casnet_warp.sim.kernels.types import K, fixed_model, legged_model, scalar
 
 # x86 MXCSR: flush denormal results to zero (FTZ, bit 15) and read denormal inputs as zero
 # (DAZ, bit 6) while a step kernel runs, then restore the caller's mode. A damped robot at
@@ -120,6 +122,147 @@ def joint_force(dtype: str):
         return wp.clamp(f, jlo, jhi) - k * (q - ref)
 
     return _joint_force
+
+
+@functools.cache
+def joints(dtype: str, legged: bool, size: int):
+    """The step kernel's ``load`` and ``store``, the state's gather from ``qpos`` / ``qvel``
+    rows and the joints' actuator and spring forces, for one model layout (cached).
+
+    Fixed base (``legged=False``, ``size`` links): entry ``i`` of a state vector is link
+    ``i``, a world's leading ``n = ndof[w]`` entries. Legged (``size`` legs): the state
+    vectors start with the free joint's 7 qpos / 6 qvel entries, then hold one entry per
+    slot ``s = l * K + k``, hinge ``slot_dof[w, s]`` of MuJoCo's dof order (-1: an empty
+    slot); ``n = nh[w]`` is passed on but not needed. The two layouts differ only in that
+    map from entries to dofs (``gear`` and the state rows are in dof order, the rest of the
+    actuator fields per entry).
+
+    Returns:
+        A namespace with ``gather_q(m, w, n, rows)`` and ``gather_v`` (a world's qpos or
+        qvel row in the kernel layout), ``forces(m, w, n, x, v, tau)`` (the joints'
+        generalised forces in worlds with affine actuators, joint actuator force limits or
+        springs, :func:`joint_force`; ``tau`` as ``load`` made it), ``load`` and ``store``
+        (:func:`step_kernel`'s).
+    """
+    S = scalar(dtype)
+    if legged:
+        Model = legged_model(dtype, size)
+        N = int(size) * K
+        NQF, NVF = 7, 6
+    else:
+        Model = fixed_model(dtype, size)
+        N = int(size)
+        NQF, NVF = 0, 0
+    vecN = wp.types.vector(N, S)
+    vecQ = wp.types.vector(NQF + N, S)
+    vecV = wp.types.vector(NVF + N, S)
+    _actuate = actuation(dtype)
+    _joint_force = joint_force(dtype)
+
+    @wp.func(inline=True)
+    def _dof(m: Model, w: int, n: int, s: int) -> int:
+        """The dof (MuJoCo's order) of world w's entry ``s``, -1 for none."""
+        d = s
+        if wp.static(legged):
+            d = m.slot_dof[w, s]
+        elif s >= n:
+            d = -1
+        return d
+
+    def _gatherer(vecX, nfree: int):
+        @wp.func(inline=True)
+        def _gather(m: Model, w: int, n: int, rows: wp.array2d(dtype=S)) -> vecX:
+            """World w's qpos (or qvel) row, MuJoCo's dof order, in the kernel layout (the
+            free joint's ``nfree`` entries, then the hinges; zeros past a world's own)."""
+            x = vecX()
+            for i in range(wp.static(nfree)):
+                x[i] = rows[w, i]
+            for s in range(wp.static(N)):
+                d = _dof(m, w, n, s)
+                if d >= 0:
+                    x[nfree + s] = rows[w, nfree + d]
+            return x
+
+        return _gather
+
+    _gather_q = _gatherer(vecQ, NQF)
+    _gather_v = _gatherer(vecV, NVF)
+
+    @wp.func
+    def _forces(m: Model, w: int, n: int, x: vecQ, v: vecV, tau: vecN) -> vecN:
+        act_bias0 = m.act_bias0
+        act_bias1 = m.act_bias1
+        act_bias2 = m.act_bias2
+        act_frc_hi = m.act_frc_hi
+        act_frc_lo = m.act_frc_lo
+        affine = m.affine
+        gear = m.gear
+        jnt_frc_hi = m.jnt_frc_hi
+        jnt_frc_lo = m.jnt_frc_lo
+        springref = m.springref
+        stiffness = m.stiffness
+        out = vecN()
+        for s in range(wp.static(N)):
+            d = _dof(m, w, n, s)
+            if d >= 0:
+                out[s] = _joint_force(
+                    tau[s], x[NQF + s], v[NVF + s], gear[w, d], affine[w, s], act_bias0[w, s],
+                    act_bias1[w, s], act_bias2[w, s], act_frc_lo[w, s], act_frc_hi[w, s],
+                    jnt_frc_lo[w, s], jnt_frc_hi[w, s], stiffness[w, s], springref[w, s],
+                )
+        return out
+
+    @wp.func
+    def _load(
+        m: Model, w: int, qpos_in: wp.array2d(dtype=S), qvel_in: wp.array2d(dtype=S),
+        ctrl_in: wp.array2d(dtype=S), ctrl_out: wp.array2d(dtype=S),
+    ):
+        """World w's (x, v, actuator forces, n); ``ctrl_out`` gets the clamped controls."""
+        act_gain = m.act_gain
+        act_index = m.act_index
+        affine = m.affine
+        ctrl_hi = m.ctrl_hi
+        ctrl_lo = m.ctrl_lo
+        gear = m.gear
+        n = wp.int32(0)
+        if wp.static(legged):
+            n = m.nh[w]
+        else:
+            n = m.ndof[w]
+        x = _gather_q(m, w, n, qpos_in)
+        v = _gather_v(m, w, n, qvel_in)
+        tau = vecN()
+        for s in range(wp.static(N)):
+            d = _dof(m, w, n, s)
+            if d >= 0:
+                k = act_index[w, s]
+                if k >= 0:
+                    # A motor's torque gear * u; an affine actuator's gain * u (the rest of
+                    # its force depends on the state: forces, every stage).
+                    mul = gear[w, d]
+                    if affine[w, s] == 1:
+                        mul = act_gain[w, s]
+                    tau[s] = _actuate(ctrl_in, ctrl_out, w, k, ctrl_lo[w, s], ctrl_hi[w, s], mul)
+        return x, v, tau, n
+
+    @wp.func
+    def _store(
+        m: Model, w: int, n: int, x: vecQ, v: vecV, qpos_out: wp.array2d(dtype=S),
+        qvel_out: wp.array2d(dtype=S),
+    ):
+        for i in range(wp.static(NQF)):
+            qpos_out[w, i] = x[i]
+        for i in range(wp.static(NVF)):
+            qvel_out[w, i] = v[i]
+        for s in range(wp.static(N)):
+            d = _dof(m, w, n, s)
+            if d >= 0:
+                qpos_out[w, NQF + d] = x[NQF + s]
+                qvel_out[w, NVF + d] = v[NVF + s]
+
+    return types.SimpleNamespace(
+        gather_q=_gather_q, gather_v=_gather_v, forces=_forces, load=_load, store=_store
+    )
 
 
 def step_kernel(module: str, backward: bool, Model, dtype: str, load, physics_step, healthy,

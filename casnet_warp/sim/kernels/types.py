@@ -6,8 +6,9 @@ world's ``ndof``), legged arrays ``(nworld, nleg_max * K)`` by *slot* ``l * K + 
 ``l``, link ``k``) or ``(nworld, nh_max)`` in MuJoCo's dof order (``damping``, ``gear``),
 torso arrays ``(nworld,)``. The host-side layout and the meaning of each field:
 :mod:`casnet_warp.sim.model_arrays` and ``LeggedWarpSimulator._compile``. The two structs
-declare some of the same fields (frames, inertias, joint and actuator data): they are field
-tables of different layouts (links vs slots), not shared logic.
+declare some of the same fields (frames, inertias, joint data) as field tables of different
+layouts (links vs slots); the actuator and spring fields, alike in both, are declared once
+(``_actuation_fields``).
 """
 
 import functools
@@ -27,6 +28,31 @@ def scalar(dtype: str):
     raise ValueError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
 
 
+def _actuation_fields(S) -> dict:
+    """The per-link (fixed base) or per-slot (legged) fields of the joints' actuators and
+    springs and the world's ``extra`` flag: both structs declare them alike, last."""
+    return {
+        "affine": wp.array2d(dtype=int),
+        "act_gain": wp.array2d(dtype=S),
+        "act_bias0": wp.array2d(dtype=S),
+        "act_bias1": wp.array2d(dtype=S),
+        "act_bias2": wp.array2d(dtype=S),
+        "act_frc_lo": wp.array2d(dtype=S),
+        "act_frc_hi": wp.array2d(dtype=S),
+        "jnt_frc_lo": wp.array2d(dtype=S),
+        "jnt_frc_hi": wp.array2d(dtype=S),
+        "stiffness": wp.array2d(dtype=S),
+        "springref": wp.array2d(dtype=S),
+        "extra": wp.array(dtype=int),
+    }
+
+
+def _with_fields(cls, fields: dict):
+    """``cls`` with ``fields`` appended to its annotations (which ``wp.struct`` reads)."""
+    cls.__annotations__ = {**cls.__annotations__, **fields}
+    return cls
+
+
 @functools.cache
 def fixed_model(dtype: str, nlink: int):
     """The Warp struct of per-world fixed-base model arrays for one (dtype, nlink) (cached)."""
@@ -36,7 +62,6 @@ def fixed_model(dtype: str, nlink: int):
     vec6 = wp.types.vector(6, S)
     mat33 = wp.types.matrix((3, 3), S)
 
-    @wp.struct
     class Model:
         """Per-world fixed-base model arrays (host side: :mod:`..model_arrays`). Shapes:
         ``(nworld,)`` per world, ``(nworld, nlink)`` per link (link ``i`` in
@@ -147,18 +172,6 @@ def fixed_model(dtype: str, nlink: int):
         gear: wp.array2d(dtype=S)
         ctrl_lo: wp.array2d(dtype=S)
         ctrl_hi: wp.array2d(dtype=S)
-        affine: wp.array2d(dtype=int)
-        act_gain: wp.array2d(dtype=S)
-        act_bias0: wp.array2d(dtype=S)
-        act_bias1: wp.array2d(dtype=S)
-        act_bias2: wp.array2d(dtype=S)
-        act_frc_lo: wp.array2d(dtype=S)
-        act_frc_hi: wp.array2d(dtype=S)
-        jnt_frc_lo: wp.array2d(dtype=S)
-        jnt_frc_hi: wp.array2d(dtype=S)
-        stiffness: wp.array2d(dtype=S)
-        springref: wp.array2d(dtype=S)
-        extra: wp.array(dtype=int)
         site_link: wp.array2d(dtype=int)
         site_offset: wp.array2d(dtype=S)
         timestep: wp.array(dtype=S)
@@ -176,7 +189,7 @@ def fixed_model(dtype: str, nlink: int):
         pl_grav: wp.array(dtype=vec2)
         body_planar: wp.array2d(dtype=vec3)
 
-    return Model
+    return wp.struct(_with_fields(Model, _actuation_fields(S)))
 
 
 @functools.cache
@@ -186,7 +199,6 @@ def legged_model(dtype: str, nleg: int):
     vec3 = wp.types.vector(3, S)
     mat33 = wp.types.matrix((3, 3), S)
 
-    @wp.struct
     class LeggedModel:
         """Per-world legged model arrays (host side: ``LeggedWarpSimulator._compile``).
         Shapes: ``(nworld,)`` per world; ``(nworld, nleg * K)`` per slot ``l * K + k`` (leg
@@ -283,17 +295,5 @@ def legged_model(dtype: str, nleg: int):
         c_mu: wp.array(dtype=S)
         c_soft: wp.array(dtype=S)
         c_enable: wp.array(dtype=int)
-        affine: wp.array2d(dtype=int)
-        act_gain: wp.array2d(dtype=S)
-        act_bias0: wp.array2d(dtype=S)
-        act_bias1: wp.array2d(dtype=S)
-        act_bias2: wp.array2d(dtype=S)
-        act_frc_lo: wp.array2d(dtype=S)
-        act_frc_hi: wp.array2d(dtype=S)
-        jnt_frc_lo: wp.array2d(dtype=S)
-        jnt_frc_hi: wp.array2d(dtype=S)
-        stiffness: wp.array2d(dtype=S)
-        springref: wp.array2d(dtype=S)
-        extra: wp.array(dtype=int)
 
-    return LeggedModel
+    return wp.struct(_with_fields(LeggedModel, _actuation_fields(S)))
