@@ -159,34 +159,46 @@ def joints(dtype: str, legged: bool, size: int):
     _actuate = actuation(dtype)
     _joint_force = joint_force(dtype)
 
+    # The per-entry helpers (_dof, _rows) take arrays, not the model struct: a struct
+    # argument is copied at every call (kernels/__init__.py). The entry map travels as an
+    # array, ``slot_dof`` (legged) or ``link_limb`` (fixed base: passed, never read).
     @wp.func(inline=True)
-    def _dof(m: Model, w: int, n: int, s: int) -> int:
+    def _dof(dofs: wp.array2d(dtype=int), w: int, n: int, s: int) -> int:
         """The dof (MuJoCo's order) of world w's entry ``s``, -1 for none."""
         d = s
         if wp.static(legged):
-            d = m.slot_dof[w, s]
+            d = dofs[w, s]
         elif s >= n:
             d = -1
         return d
 
     def _gatherer(vecX, nfree: int):
-        @wp.func(inline=True)
-        def _gather(m: Model, w: int, n: int, rows: wp.array2d(dtype=S)) -> vecX:
+        @wp.func
+        def _rows(dofs: wp.array2d(dtype=int), w: int, n: int, rows: wp.array2d(dtype=S)) -> vecX:
             """World w's qpos (or qvel) row, MuJoCo's dof order, in the kernel layout (the
             free joint's ``nfree`` entries, then the hinges; zeros past a world's own)."""
             x = vecX()
             for i in range(wp.static(nfree)):
                 x[i] = rows[w, i]
             for s in range(wp.static(N)):
-                d = _dof(m, w, n, s)
+                d = _dof(dofs, w, n, s)
                 if d >= 0:
                     x[nfree + s] = rows[w, nfree + d]
             return x
 
-        return _gather
+        @wp.func
+        def _gather(m: Model, w: int, n: int, rows: wp.array2d(dtype=S)) -> vecX:
+            """:func:`_rows` for a kernel (once per launch: the struct copy is no cost)."""
+            if wp.static(legged):
+                dofs = m.slot_dof
+            else:
+                dofs = m.link_limb
+            return _rows(dofs, w, n, rows)
 
-    _gather_q = _gatherer(vecQ, NQF)
-    _gather_v = _gatherer(vecV, NVF)
+        return _rows, _gather
+
+    _rows_q, _gather_q = _gatherer(vecQ, NQF)
+    _rows_v, _gather_v = _gatherer(vecV, NVF)
 
     @wp.func
     def _forces(m: Model, w: int, n: int, x: vecQ, v: vecV, tau: vecN) -> vecN:
@@ -201,9 +213,13 @@ def joints(dtype: str, legged: bool, size: int):
         jnt_frc_lo = m.jnt_frc_lo
         springref = m.springref
         stiffness = m.stiffness
+        if wp.static(legged):
+            dofs = m.slot_dof
+        else:
+            dofs = m.link_limb
         out = vecN()
         for s in range(wp.static(N)):
-            d = _dof(m, w, n, s)
+            d = _dof(dofs, w, n, s)
             if d >= 0:
                 out[s] = _joint_force(
                     tau[s], x[NQF + s], v[NVF + s], gear[w, d], affine[w, s], act_bias0[w, s],
@@ -226,14 +242,16 @@ def joints(dtype: str, legged: bool, size: int):
         gear = m.gear
         n = wp.int32(0)
         if wp.static(legged):
+            dofs = m.slot_dof
             n = m.nh[w]
         else:
+            dofs = m.link_limb
             n = m.ndof[w]
-        x = _gather_q(m, w, n, qpos_in)
-        v = _gather_v(m, w, n, qvel_in)
+        x = _rows_q(dofs, w, n, qpos_in)
+        v = _rows_v(dofs, w, n, qvel_in)
         tau = vecN()
         for s in range(wp.static(N)):
-            d = _dof(m, w, n, s)
+            d = _dof(dofs, w, n, s)
             if d >= 0:
                 k = act_index[w, s]
                 if k >= 0:
@@ -250,12 +268,16 @@ def joints(dtype: str, legged: bool, size: int):
         m: Model, w: int, n: int, x: vecQ, v: vecV, qpos_out: wp.array2d(dtype=S),
         qvel_out: wp.array2d(dtype=S),
     ):
+        if wp.static(legged):
+            dofs = m.slot_dof
+        else:
+            dofs = m.link_limb
         for i in range(wp.static(NQF)):
             qpos_out[w, i] = x[i]
         for i in range(wp.static(NVF)):
             qvel_out[w, i] = v[i]
         for s in range(wp.static(N)):
-            d = _dof(m, w, n, s)
+            d = _dof(dofs, w, n, s)
             if d >= 0:
                 qpos_out[w, NQF + d] = x[NQF + s]
                 qvel_out[w, NVF + d] = v[NVF + s]
