@@ -136,6 +136,38 @@ def test_quickstart_takes_the_second_core_only_while_it_is_idle(cores, load, thr
     assert update_threads_for(cores, load) == threads
 
 
+def _fake_stat(root, pid, tid, state, nice, comm="py (x) y"):
+    d = root / str(pid) / "task" / str(tid)
+    d.mkdir(parents=True, exist_ok=True)
+    # pid (comm) state, then fields 4-18, then nice (field 19)
+    fields = [state] + ["0"] * 15 + [str(nice)] + ["1", "0"]
+    (d / "stat").write_text(f"{tid} ({comm}) " + " ".join(fields) + "\n")
+
+
+def test_competing_load_counts_runnable_threads_at_our_priority_or_above(tmp_path):
+    """A niced background job does not take the second core from the quickstart (measured:
+    two update threads 1.16x end to end beside niced work at load average 3); a runnable
+    thread at the same priority does."""
+    import os
+
+    from casnet_warp.commands.quickstart import competing_load, update_threads_for
+
+    mine = os.nice(0)
+    _fake_stat(tmp_path, 100, 100, "R", mine)        # competes
+    _fake_stat(tmp_path, 100, 101, "S", mine)        # sleeping thread of the same process
+    _fake_stat(tmp_path, 200, 200, "R", mine + 10)   # niced: does not compete
+    _fake_stat(tmp_path, 300, 301, "R", mine - 1 if mine > -20 else mine)  # higher priority
+    _fake_stat(tmp_path, os.getpid(), os.getpid(), "R", mine)  # ourselves: not counted
+    load = competing_load(tmp_path, samples=2, interval_s=0.0)
+    assert load == 2.0
+    assert update_threads_for(2, load) == 1
+    (tmp_path / "100" / "task" / "100" / "stat").write_text(
+        "100 (py) S " + " ".join(["0"] * 15 + [str(mine), "1", "0"]))
+    (tmp_path / "300" / "task" / "301" / "stat").unlink()
+    assert competing_load(tmp_path, samples=1) == 0.0
+    assert update_threads_for(2, competing_load(tmp_path, samples=1)) == 2
+
+
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [

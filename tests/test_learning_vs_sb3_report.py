@@ -1,7 +1,6 @@
 """The report arithmetic of ``benchmarks/learning_vs_sb3.py`` (the 90 % rule, the late-mean
 robustness line and the final-distance gap, both unpaired: Welch's t) on hand-made run records,
-with the values
-worked out by hand."""
+with the values worked out by hand."""
 
 from __future__ import annotations
 

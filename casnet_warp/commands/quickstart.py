@@ -57,7 +57,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--threads", type=int, default=None,
                    help="torch threads of PPO's update (default: 2 where a second core is "
-                   "idle, by the load average at the start; else 1)")
+                   "idle at the start (no other runnable thread at this priority); else 1)")
     p.add_argument("--backend", default=None, help="physics backend (default: warp)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -67,13 +67,63 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def update_threads_for(cores: int | None, load: float | None) -> int:
     """Torch threads of the quickstart's update: 2 where the machine has a second core that
-    nothing else is using (1-minute load average below ``cores - 1``), else 1. Two OpenMP
-    threads made PPO-CASNET's update 1.48x and the whole run 1.15x as fast on the idle 2-core
-    machine, but 3.6-6x slower wherever another job shares the cores (docs/throughput.md,
-    "Two torch threads"; ``python benchmarks/quickstart_threads.py`` measures both)."""
+    nothing else competes for (``load``: the runnable threads of other processes at the
+    quickstart's priority or above, :func:`competing_load`, below ``cores - 1``), else 1. Two
+    OpenMP threads made PPO-CASNET's update 1.48x and the whole run 1.15x as fast on the idle
+    2-core machine, and 1.33x / 1.16x beside niced background work, but 3.6-6x slower wherever
+    another job shares the cores at the same priority (docs/throughput.md, "Two torch
+    threads"; ``python benchmarks/quickstart_threads.py`` measures both)."""
     if not cores or cores < 2 or load is None:
         return 1
     return 2 if load < cores - 1 else 1
+
+
+def _stat_fields(path: Path) -> tuple[str, int] | None:
+    """(state, nice) of one ``/proc/.../stat`` file; None where it cannot be read."""
+    try:
+        text = path.read_text()
+    except OSError:  # the thread or process ended meanwhile
+        return None
+    rest = text[text.rfind(")") + 2:].split()  # the command name may hold spaces and ")"
+    if len(rest) < 17:
+        return None
+    try:
+        return rest[0], int(rest[16])
+    except ValueError:
+        return None
+
+
+def competing_load(proc: Path = Path("/proc"), samples: int = 5, interval_s: float = 0.05
+                   ) -> float | None:
+    """Mean number of runnable threads of *other* processes whose nice value is at most ours,
+    over ``samples`` looks at ``proc`` (Linux's ``/proc/<pid>/task/<tid>/stat``). A niced
+    background job gets a small share of a core against a process at nice 0, so it does not
+    take the second core from the quickstart; the load average counts it all the same. None
+    where ``proc`` has no process table (then :func:`_load_average` decides)."""
+    if not (proc / "self").exists() and not any(p.name.isdigit() for p in proc.iterdir()):
+        return None
+    own = str(os.getpid())
+    mine = os.nice(0)
+    counts = []
+    for k in range(max(1, samples)):
+        if k:
+            time.sleep(interval_s)
+        n = 0
+        for pdir in proc.iterdir():
+            if not pdir.name.isdigit() or pdir.name == own:
+                continue
+            tasks = pdir / "task"
+            try:
+                stats = [t / "stat" for t in tasks.iterdir()] if tasks.is_dir() else [
+                    pdir / "stat"]
+            except OSError:
+                continue
+            for st in stats:
+                f = _stat_fields(st)
+                if f is not None and f[0] == "R" and f[1] <= mine:
+                    n += 1
+        counts.append(n)
+    return sum(counts) / len(counts)
 
 
 def _load_average() -> float | None:
@@ -81,6 +131,16 @@ def _load_average() -> float | None:
         return os.getloadavg()[0]
     except (OSError, AttributeError):  # not on every platform
         return None
+
+
+def _competition() -> float | None:
+    """What :func:`update_threads_for` decides by: :func:`competing_load` where the OS has a
+    process table, else the 1-minute load average."""
+    try:
+        c = competing_load()
+    except OSError:
+        c = None
+    return _load_average() if c is None else c
 
 
 def quickstart_config(args: argparse.Namespace):
@@ -92,7 +152,7 @@ def quickstart_config(args: argparse.Namespace):
     train_s = max(30.0, args.minutes * 60.0 - RESERVE_S)
     threads = getattr(args, "threads", None)
     if threads is None:
-        threads = update_threads_for(os.cpu_count(), _load_average())
+        threads = update_threads_for(os.cpu_count(), _competition())
     return TrainConfig(
         family="reacher",
         algo="ppo",
