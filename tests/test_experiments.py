@@ -293,6 +293,7 @@ def test_grouped_studies_smoke(base, name, groups, value):
         assert cfg["hparams"]["learning_starts"] == 4 * 2
 
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_new_dof_smoke(base, reachers):
     out = experiments.run("new-dof", out=base / "new-dof", seeds=(1,), smoke=True, jobs=1)
     meta = _check_common(out, n_jobs=6)
@@ -354,6 +355,7 @@ def test_results_without_their_runs_are_not_reused(reachers, tmp_path):
     assert meta["jobs"]["retrain-s1"]["steps"] > 0
 
 
+@pytest.mark.slow  # a long study integration test: the slow tier (pyproject addopts)
 def test_dov_sweep_smoke(base, reachers):
     out = experiments.run("dov-sweep", out=base / "dov-sweep", seeds=(1,), smoke=True, jobs=1)
     meta = _check_common(out, n_jobs=7)

@@ -155,14 +155,15 @@ def test_one_model_per_topology(runs):
     assert all(nconmax == 0 for nconmax, _ in sw.buffer_sizes)  # no contact without ground
 
 
-@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+# Euler in the slow tier (pyproject addopts): RK4 covers the same models in the default run
+@pytest.mark.parametrize("integrator", ["RK4", pytest.param("Euler", marks=pytest.mark.slow)])
 def test_fixed_base_no_limits_no_friction(runs, integrator):
     names, free, one, _, _ = runs(integrator, "off")
     worst = int(np.argmax(free))
     assert free.max() <= 1e-4, f"{names[worst]}: |dqpos| = {free.max():.2e} rad"
 
 
-@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+@pytest.mark.parametrize("integrator", ["RK4", pytest.param("Euler", marks=pytest.mark.slow)])
 def test_fixed_base_full_models(runs, integrator):
     names, free, one, sens, _ = runs(integrator, "full")
     worst = int(np.argmax(one))
@@ -173,6 +174,7 @@ def test_fixed_base_full_models(runs, integrator):
     assert not bad, f"free-running |dqpos| beyond max(1e-4, 50 x float32 sensitivity): {bad}"
 
 
+@pytest.mark.slow  # the training crawlers over CRAWLER_STEPS; the elliptic-cone step stays default
 def test_crawlers_standing_default_pyramidal_cone():
     """The training crawlers under zero control with MuJoCo Warp's defaults (pyramidal cone).
     The authors' crawlers start with their ankles 10 deg outside the joint range, so the first
