@@ -73,6 +73,15 @@ if str(ROOT) not in sys.path:
 
 from analysis.claims import welch_t  # noqa: E402  (after the path set-up above)
 
+#: The paper's training budget per robot for each pair's robot, in its env steps, and where it
+#: comes from (the authors' protocol, docs/experiments.md "The authors' protocol").
+PAPER_STEPS = {"crawler": 200_000, "arm": 625_000, "reacher": 600_000}
+PAPER_STEPS_TEXT = {
+    "crawler": "the authors' Expert SAC: 200,000 steps of its crawler",
+    "arm": "the authors' manipulator protocol: 250 epochs x 50 cycles of one 50-step episode",
+    "reacher": "the paper's 2,000 episodes of 300 steps per training reacher",
+}
+
 TASKS = {
     "crawler": {"robot": "Quadruped-v10", "algo": "sac", "backend": "mujoco", "worlds": 1,
                 "metric": "return", "episodes": 3, "budget": 6_000},
@@ -421,8 +430,11 @@ def report(out: Path) -> str:
         # one section per budget, the smallest first (a pair at a larger budget sits beside
         # the one it extends; run records are told apart by their "budget", not their name)
         for budget, l2 in sorted({(int(v["budget"]), _l2(v)) for v in have.values()}):
+            paper = PAPER_STEPS[task]
             lines += [f"## {task}: {t['robot']}, {t['algo']}, budget {budget:,} env steps"
                       + (f", action penalty {l2:g} on both sides" if l2 else ""), "",
+                      f"Scale: {100 * budget / paper:.3g} % of the paper's {paper:,} env steps "
+                      f"per robot ({PAPER_STEPS_TEXT[task]}).", "",
                       "| policy | seeds | " + " | ".join(metrics) + " | wall s | updates |",
                       "|---|---:|" + "---:|" * (len(metrics) + 2)]
             finals: dict[str, dict[int, dict]] = {}
